@@ -1,0 +1,524 @@
+//! The run's configuration: one TOML file whose defaults are the paper's Table 1 and MODEL.md.
+//!
+//! `ceslam config` prints [`default_toml`], the default file with a comment per key. Every
+//! field is checked by [`Config::validate`]; unknown keys are refused by the parser.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::rng::MAX_FIELD;
+
+/// Which cost a rollout is scored by (MODEL.md §8).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum CostKind {
+    /// Trace of the final covariance plus actuation (Eq. 24).
+    Tcm,
+    /// Minus the landmarks under observation, summed over steps, plus actuation (Eqs. 25-26).
+    Tuo,
+}
+
+/// How a rollout treats noise (MODEL.md §9).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum RolloutMode {
+    /// No noise: zero innovations, visibility on the predicted state.
+    Expected,
+    /// Monte Carlo: `samples` truths drawn from the belief, with process and measurement noise.
+    Sampled,
+}
+
+impl std::fmt::Display for CostKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            CostKind::Tcm => "tcm",
+            CostKind::Tuo => "tuo",
+        })
+    }
+}
+
+impl std::fmt::Display for RolloutMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            RolloutMode::Expected => "expected",
+            RolloutMode::Sampled => "sampled",
+        })
+    }
+}
+
+/// The whole configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Seed of every random number of the run (MODEL.md §9).
+    pub seed: u64,
+    /// The relative orbit (MODEL.md §1).
+    pub orbit: OrbitConfig,
+    /// Sectors, boxes and steps (MODEL.md §2).
+    pub timing: TimingConfig,
+    /// The sensor (MODEL.md §4).
+    pub sensor: SensorConfig,
+    /// The target's landmarks (MODEL.md §5).
+    pub landmarks: LandmarkConfig,
+    /// The noise the simulated truth is driven by.
+    pub truth: TruthConfig,
+    /// The filter's noise model and initial belief (MODEL.md §6).
+    pub filter: FilterConfig,
+    /// The cross-entropy planner and its rollouts (MODEL.md §8-9).
+    pub planner: PlannerConfig,
+    /// The sequence of orbits (MODEL.md §7).
+    pub mission: MissionConfig,
+}
+
+/// The relative orbit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OrbitConfig {
+    /// Mean motion `n`.
+    pub mean_motion: f64,
+    /// Semi-major axis of the relative ellipse.
+    pub d_max: f64,
+    /// Semi-minor axis of the relative ellipse.
+    pub d_min: f64,
+}
+
+/// Time discretisation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimingConfig {
+    /// Sectors per orbit `s`.
+    pub sectors: u32,
+    /// Boxes per sector `m` (the dimension of a CE candidate).
+    pub boxes: u32,
+    /// Filter steps per box `k`.
+    pub steps_per_box: u32,
+}
+
+/// The sensor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorConfig {
+    /// Maximum range.
+    pub range: f64,
+    /// Half field of view in azimuth, degrees.
+    pub half_fov_azimuth_deg: f64,
+    /// Half field of view in elevation, degrees.
+    pub half_fov_elevation_deg: f64,
+    /// Largest sensor rotation `|θ|`, degrees.
+    pub theta_max_deg: f64,
+    /// Largest rotational acceleration `|η|`.
+    pub a_max: f64,
+    /// Boresight offset `ψ0`, degrees.
+    pub psi0_deg: f64,
+}
+
+/// The landmarks.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LandmarkConfig {
+    /// Number of landmarks `N`.
+    pub count: u32,
+    /// Side of the cube they are drawn in, as a fraction of `d_min`.
+    pub cube_fraction: f64,
+}
+
+/// The truth's noise.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TruthConfig {
+    /// Process noise σ per step on `[x, y, z, φ, θ]`.
+    pub process_sigma: [f64; 5],
+    /// Measurement noise σ on `[r, a, e]`.
+    pub measurement_sigma: [f64; 3],
+}
+
+/// The filter's noise model and initial belief.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FilterConfig {
+    /// Process noise σ per step on `[x, y, z, φ, θ]` (`Q = diag(σ²)`).
+    pub process_sigma: [f64; 5],
+    /// Measurement noise σ on `[r, a, e]`.
+    pub measurement_sigma: [f64; 3],
+    /// Initial pose σ on `[x, y, z, φ, θ]`.
+    pub initial_sigma: [f64; 5],
+}
+
+/// The planner.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerConfig {
+    /// Cost function.
+    pub cost: CostKind,
+    /// Rollout mode.
+    pub rollout: RolloutMode,
+    /// Monte Carlo samples per candidate (sampled mode).
+    pub samples: u32,
+    /// Candidates per CE iteration `N_traj`.
+    pub candidates: u32,
+    /// Largest number of CE iterations `N_CE`.
+    pub iterations: u32,
+    /// Elite fraction `ρ`.
+    pub elite_fraction: f64,
+    /// Stop when μ and σ move less than this (absolute, in acceleration units).
+    pub tolerance: f64,
+    /// Actuation weight `R`.
+    pub actuation_weight: f64,
+}
+
+/// The mission.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MissionConfig {
+    /// Orbits with `ω_θ = 0` that build the map.
+    pub recognition_orbits: u32,
+    /// Orbits planned sector by sector with CE.
+    pub optimisation_orbits: u32,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            seed: 1,
+            orbit: OrbitConfig::default(),
+            timing: TimingConfig::default(),
+            sensor: SensorConfig::default(),
+            landmarks: LandmarkConfig::default(),
+            truth: TruthConfig::default(),
+            filter: FilterConfig::default(),
+            planner: PlannerConfig::default(),
+            mission: MissionConfig::default(),
+        }
+    }
+}
+
+impl Default for OrbitConfig {
+    fn default() -> Self {
+        OrbitConfig { mean_motion: 0.38, d_max: 29.2, d_min: 15.7 }
+    }
+}
+
+impl Default for TimingConfig {
+    fn default() -> Self {
+        TimingConfig { sectors: 6, boxes: 5, steps_per_box: 10 }
+    }
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        SensorConfig {
+            range: 31.4,
+            half_fov_azimuth_deg: 10.0,
+            half_fov_elevation_deg: 10.0,
+            theta_max_deg: 60.0,
+            a_max: 0.8,
+            psi0_deg: 180.0,
+        }
+    }
+}
+
+impl Default for LandmarkConfig {
+    fn default() -> Self {
+        LandmarkConfig { count: 30, cube_fraction: 0.2 }
+    }
+}
+
+impl Default for TruthConfig {
+    fn default() -> Self {
+        TruthConfig { process_sigma: [0.005; 5], measurement_sigma: [0.005; 3] }
+    }
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        FilterConfig {
+            process_sigma: [0.005; 5],
+            measurement_sigma: [0.005; 3],
+            initial_sigma: [0.01, 0.01, 0.01, 0.001, 0.001],
+        }
+    }
+}
+
+impl Default for PlannerConfig {
+    fn default() -> Self {
+        PlannerConfig {
+            cost: CostKind::Tuo,
+            rollout: RolloutMode::Expected,
+            samples: 16,
+            candidates: 1000,
+            iterations: 10,
+            elite_fraction: 0.1,
+            tolerance: 1e-3,
+            actuation_weight: 0.01,
+        }
+    }
+}
+
+impl Default for MissionConfig {
+    fn default() -> Self {
+        MissionConfig { recognition_orbits: 1, optimisation_orbits: 1 }
+    }
+}
+
+/// One documented key of the default file.
+struct Key {
+    section: &'static str,
+    key: &'static str,
+    value: String,
+    comment: &'static str,
+}
+
+fn toml_value<T: Serialize>(v: &T) -> String {
+    // `toml` serialises scalars and arrays of scalars inline through a one-key table.
+    #[derive(Serialize)]
+    struct One<'a, T: Serialize> {
+        v: &'a T,
+    }
+    let s = toml::to_string(&One { v }).expect("scalar serialises");
+    s.trim().trim_start_matches("v = ").to_string()
+}
+
+fn keys(c: &Config) -> Vec<Key> {
+    let k = |section, key, value: String, comment| Key { section, key, value, comment };
+    let (o, t, s, l, tr, f, p, m) =
+        (&c.orbit, &c.timing, &c.sensor, &c.landmarks, &c.truth, &c.filter, &c.planner, &c.mission);
+    vec![
+        k("", "seed", toml_value(&c.seed), "Seed of every random number of the run (any u64)."),
+        k("orbit", "mean_motion", toml_value(&o.mean_motion), "Mean motion n (> 0). Period T = 2π/n."),
+        k("orbit", "d_max", toml_value(&o.d_max), "Semi-major axis of the relative ellipse (> 0); α = d_max/2."),
+        k("orbit", "d_min", toml_value(&o.d_min), "Semi-minor axis, d_max/2 < d_min <= d_max; β = sqrt(d_min² − α²)."),
+        k("timing", "sectors", toml_value(&t.sectors), "Sectors per orbit s (>= 1)."),
+        k("timing", "boxes", toml_value(&t.boxes), "Boxes per sector m (>= 1): the dimension of a CE candidate."),
+        k("timing", "steps_per_box", toml_value(&t.steps_per_box), "Filter steps per box k (>= 1). δt = T/(s·m·k)."),
+        k("sensor", "range", toml_value(&s.range), "Maximum range (> 0)."),
+        k("sensor", "half_fov_azimuth_deg", toml_value(&s.half_fov_azimuth_deg), "Half field of view in azimuth, degrees, in (0, 90)."),
+        k("sensor", "half_fov_elevation_deg", toml_value(&s.half_fov_elevation_deg), "Half field of view in elevation, degrees, in (0, 90)."),
+        k("sensor", "theta_max_deg", toml_value(&s.theta_max_deg), "Largest sensor rotation |θ|, degrees, in (0, 180]."),
+        k("sensor", "a_max", toml_value(&s.a_max), "Largest rotational acceleration |η| (> 0): the CE bounds."),
+        k("sensor", "psi0_deg", toml_value(&s.psi0_deg), "Boresight offset ψ0, degrees, in [-360, 360]; 180 points at the target at t = 0."),
+        k("landmarks", "count", toml_value(&l.count), "Number of landmarks N, 1 to 1000."),
+        k("landmarks", "cube_fraction", toml_value(&l.cube_fraction), "Side of the landmark cube as a fraction of d_min, in (0, 1]."),
+        k("truth", "process_sigma", toml_value(&tr.process_sigma), "Truth process noise σ per step on [x, y, z, φ, θ] (>= 0; all 0 for a noise-free run)."),
+        k("truth", "measurement_sigma", toml_value(&tr.measurement_sigma), "Truth measurement noise σ on [r, a, e] (>= 0)."),
+        k("filter", "process_sigma", toml_value(&f.process_sigma), "Filter process noise σ per step on [x, y, z, φ, θ] (>= 0): Q = diag(σ²)."),
+        k("filter", "measurement_sigma", toml_value(&f.measurement_sigma), "Filter measurement noise σ on [r, a, e] (> 0): R_v = diag(σ²)."),
+        k("filter", "initial_sigma", toml_value(&f.initial_sigma), "Initial pose σ on [x, y, z, φ, θ] (>= 0)."),
+        k("planner", "cost", toml_value(&p.cost), "Cost function: \"tuo\" (time under observation) or \"tcm\" (trace of the covariance)."),
+        k("planner", "rollout", toml_value(&p.rollout), "Rollout mode: \"expected\" (no noise) or \"sampled\" (Monte Carlo)."),
+        k("planner", "samples", toml_value(&p.samples), "Monte Carlo samples K per candidate in sampled mode, 1 to 65535."),
+        k("planner", "candidates", toml_value(&p.candidates), "Candidates per CE iteration N_traj, 2 to 16777216."),
+        k("planner", "iterations", toml_value(&p.iterations), "Largest number of CE iterations N_CE, 1 to 65534."),
+        k("planner", "elite_fraction", toml_value(&p.elite_fraction), "Elite fraction ρ in (0, 1]: the best ⌈ρN⌉ candidates refit μ and σ."),
+        k("planner", "tolerance", toml_value(&p.tolerance), "Stop once μ and σ move less than this (>= 0; 0 runs all iterations)."),
+        k("planner", "actuation_weight", toml_value(&p.actuation_weight), "Actuation weight R (>= 0) of Σ_k ½ R η_k²."),
+        k("mission", "recognition_orbits", toml_value(&m.recognition_orbits), "Uncontrolled orbits that build the map (>= 1)."),
+        k("mission", "optimisation_orbits", toml_value(&m.optimisation_orbits), "Orbits planned sector by sector with CE (>= 0)."),
+    ]
+}
+
+/// The default configuration file, one comment per key.
+pub fn default_toml() -> String {
+    let mut out = String::from(
+        "# ceslam configuration. Defaults: the paper's Table 1 and MODEL.md.\n\
+         # All quantities are non-dimensional. Every key may be left out.\n",
+    );
+    let mut section = "";
+    for key in keys(&Config::default()) {
+        if key.section != section {
+            section = key.section;
+            let _ = write!(out, "\n[{section}]\n");
+        }
+        let _ = write!(out, "# {}\n{} = {}\n", key.comment, key.key, key.value);
+    }
+    out
+}
+
+impl Config {
+    /// Reads and validates a configuration file.
+    pub fn from_file(path: &Path) -> Result<Config> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::io(format!("cannot read configuration {}", path.display()), e))?;
+        Config::from_toml(&text, path)
+    }
+
+    /// Parses and validates configuration text; `path` only names it in errors.
+    pub fn from_toml(text: &str, path: &Path) -> Result<Config> {
+        let config: Config = toml::from_str(text).map_err(|e| Error::ConfigParse {
+            path: path.to_path_buf(),
+            message: e.to_string().trim().to_string(),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Checks every field; the error names the field, the value and the allowed range.
+    pub fn validate(&self) -> Result<()> {
+        let (o, t, s, l, p, m) =
+            (&self.orbit, &self.timing, &self.sensor, &self.landmarks, &self.planner, &self.mission);
+        positive("orbit.mean_motion", o.mean_motion)?;
+        positive("orbit.d_max", o.d_max)?;
+        positive("orbit.d_min", o.d_min)?;
+        if o.d_min > o.d_max {
+            return Err(Error::invalid(
+                "orbit.d_min",
+                o.d_min,
+                &format!("d_min <= d_max (d_max = {})", o.d_max),
+            ));
+        }
+        if o.d_min <= o.d_max / 2.0 {
+            return Err(Error::invalid(
+                "orbit.d_min",
+                o.d_min,
+                &format!("d_min > d_max/2 = {} (a closed CW ellipse through the target)", o.d_max / 2.0),
+            ));
+        }
+        int_range("timing.sectors", t.sectors, 1, MAX_FIELD)?;
+        int_range("timing.boxes", t.boxes, 1, 64)?;
+        int_range("timing.steps_per_box", t.steps_per_box, 1, MAX_FIELD)?;
+        let per_sector = u64::from(t.boxes) * u64::from(t.steps_per_box);
+        if per_sector > u64::from(MAX_FIELD) {
+            return Err(Error::invalid(
+                "timing.steps_per_box",
+                t.steps_per_box,
+                &format!("boxes × steps_per_box <= {MAX_FIELD} (the step counter is 16 bits)"),
+            ));
+        }
+        positive("sensor.range", s.range)?;
+        open_range("sensor.half_fov_azimuth_deg", s.half_fov_azimuth_deg, 0.0, 90.0)?;
+        open_range("sensor.half_fov_elevation_deg", s.half_fov_elevation_deg, 0.0, 90.0)?;
+        finite("sensor.theta_max_deg", s.theta_max_deg)?;
+        if !(s.theta_max_deg > 0.0 && s.theta_max_deg <= 180.0) {
+            return Err(Error::invalid("sensor.theta_max_deg", s.theta_max_deg, "0 < theta_max_deg <= 180"));
+        }
+        positive("sensor.a_max", s.a_max)?;
+        finite("sensor.psi0_deg", s.psi0_deg)?;
+        if s.psi0_deg.abs() > 360.0 {
+            return Err(Error::invalid("sensor.psi0_deg", s.psi0_deg, "-360 <= psi0_deg <= 360"));
+        }
+        int_range("landmarks.count", l.count, 1, 1000)?;
+        finite("landmarks.cube_fraction", l.cube_fraction)?;
+        if !(l.cube_fraction > 0.0 && l.cube_fraction <= 1.0) {
+            return Err(Error::invalid("landmarks.cube_fraction", l.cube_fraction, "0 < cube_fraction <= 1"));
+        }
+        sigmas("truth.process_sigma", &self.truth.process_sigma, false)?;
+        sigmas("truth.measurement_sigma", &self.truth.measurement_sigma, false)?;
+        sigmas("filter.process_sigma", &self.filter.process_sigma, false)?;
+        sigmas("filter.measurement_sigma", &self.filter.measurement_sigma, true)?;
+        sigmas("filter.initial_sigma", &self.filter.initial_sigma, false)?;
+        int_range("planner.samples", p.samples, 1, MAX_FIELD)?;
+        int_range("planner.candidates", p.candidates, 2, 1 << 24)?;
+        int_range("planner.iterations", p.iterations, 1, MAX_FIELD - 1)?;
+        finite("planner.elite_fraction", p.elite_fraction)?;
+        if !(p.elite_fraction > 0.0 && p.elite_fraction <= 1.0) {
+            return Err(Error::invalid("planner.elite_fraction", p.elite_fraction, "0 < elite_fraction <= 1"));
+        }
+        non_negative("planner.tolerance", p.tolerance)?;
+        non_negative("planner.actuation_weight", p.actuation_weight)?;
+        int_range("mission.recognition_orbits", m.recognition_orbits, 1, 1000)?;
+        int_range("mission.optimisation_orbits", m.optimisation_orbits, 0, 1000)?;
+        let total_sectors = u64::from(m.recognition_orbits + m.optimisation_orbits) * u64::from(t.sectors);
+        if total_sectors > u64::from(MAX_FIELD) {
+            return Err(Error::invalid(
+                "mission.optimisation_orbits",
+                m.optimisation_orbits,
+                &format!("(recognition_orbits + optimisation_orbits) × sectors <= {MAX_FIELD}"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The whole configuration as TOML (written into every run folder).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("configuration serialises")
+    }
+}
+
+fn finite(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, "a finite number"))
+    }
+}
+
+fn positive(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, "a finite number > 0"))
+    }
+}
+
+fn non_negative(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, "a finite number >= 0"))
+    }
+}
+
+fn open_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
+    if v.is_finite() && v > lo && v < hi {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, &format!("{lo} < value < {hi}")))
+    }
+}
+
+fn int_range(field: &str, v: u32, lo: u32, hi: u32) -> Result<()> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, &format!("an integer from {lo} to {hi}")))
+    }
+}
+
+fn sigmas(field: &str, v: &[f64], strictly_positive: bool) -> Result<()> {
+    for (i, &s) in v.iter().enumerate() {
+        let ok = s.is_finite() && if strictly_positive { s > 0.0 } else { s >= 0.0 };
+        if !ok {
+            let rule = if strictly_positive { "each a finite number > 0" } else { "each a finite number >= 0" };
+            return Err(Error::invalid(&format!("{field}[{i}]"), s, rule));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_file_parses_to_the_defaults() {
+        let text = default_toml();
+        let parsed = Config::from_toml(&text, Path::new("default")).unwrap();
+        assert_eq!(parsed, Config::default());
+        // one comment line per key
+        assert_eq!(text.lines().filter(|l| l.starts_with("# ") && !l.starts_with("# ceslam") && !l.starts_with("# All")).count(), keys(&Config::default()).len());
+    }
+
+    #[test]
+    fn round_trip_through_to_toml() {
+        let c = Config::default();
+        assert_eq!(Config::from_toml(&c.to_toml(), Path::new("x")).unwrap(), c);
+    }
+
+    #[test]
+    fn rules_name_field_and_range() {
+        let mut c = Config::default();
+        c.planner.elite_fraction = 1.5;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("planner.elite_fraction") && e.contains("1.5") && e.contains("<= 1"), "{e}");
+        let mut c = Config::default();
+        c.orbit.d_min = 40.0;
+        assert!(c.validate().unwrap_err().to_string().contains("d_min <= d_max"));
+        let mut c = Config::default();
+        c.filter.measurement_sigma[1] = f64::NAN;
+        assert!(c.validate().unwrap_err().to_string().contains("filter.measurement_sigma[1]"));
+        let e = Config::from_toml("[planner]\ncandidatez = 3\n", Path::new("f.toml")).unwrap_err().to_string();
+        assert!(e.contains("candidatez"), "{e}");
+    }
+}

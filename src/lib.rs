@@ -1,0 +1,16 @@
+//! `ceslam`: EKF-SLAM of a non-cooperative target's landmarks from a chaser in a closed
+//! Clohessy-Wiltshire orbit, with the sensor's rotation planned sector by sector by the
+//! cross-entropy method (Antonello & Tsiotras, IAC-16-A6). `MODEL.md` fixes the reading of the
+//! paper; `docs/MODEL-DECISIONS.md` lists what this project decided where it is silent.
+//!
+//! Layout: [`model`] (orbit, sensor, filter), [`planning`] (CE), [`eval`] (rollouts and the
+//! batch evaluators), [`mission`] (recognition and optimisation orbits), [`output`] (run
+//! folder files), [`config`], [`rng`].
+
+pub mod config;
+pub mod error;
+pub mod model;
+pub mod rng;
+
+pub use config::Config;
+pub use error::{Error, Result};

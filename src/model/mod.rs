@@ -1,0 +1,12 @@
+//! The physical model: orbit and frames, sensor, filter (MODEL.md §1-6).
+//!
+//! Every function here is generic over [`Real`] so that one text serves the `f64` reference
+//! path and the `f32` mirror of the GPU shaders, with the same operation order.
+
+pub mod ekf;
+pub mod filter;
+pub mod orbit;
+pub mod params;
+pub mod sensor;
+
+pub use params::{Params, Real};

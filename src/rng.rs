@@ -1,0 +1,250 @@
+//! Counter-based random numbers: Philox4x32-10 and the maps from its words to floats.
+//!
+//! MODEL.md §9: every random number of a rollout is a pure function of
+//! (seed, sector, CE iteration, candidate, sample, step), so the CPU and GPU paths draw the
+//! very same numbers and a run repeats exactly for any thread count. The generator is
+//! Philox4x32-10 (Salmon, Moraes, Dror, Shaw, "Parallel random numbers: as easy as 1, 2, 3",
+//! SC 2011), checked against the known-answer vectors of Random123 (`kat_vectors`).
+//!
+//! # Counter layout
+//! The key is the 64-bit run seed, `[seed as u32, (seed >> 32) as u32]`. The four counter words
+//! are
+//!
+//! | word | content |
+//! |------|---------|
+//! | `c0` | candidate index (or the global step for mission noise) |
+//! | `c1` | `sector << 16 \| ce_iteration` |
+//! | `c2` | `sample << 16 \| step` |
+//! | `c3` | `stream << 24 \| block` |
+//!
+//! One block (one Philox call) gives four 32-bit words and so four normals (two Box-Muller
+//! pairs) or four uniforms. The `j`-th normal of a `(…, step)` tuple is lane `j % 4` of block
+//! `j / 4`. The streams keep different uses of the same tuple apart ([`Stream`]).
+//!
+//! # Words to floats (identical on CPU and GPU, computed in `f32`)
+//! - uniform in `[0, 1)`: `(w >> 8) · 2⁻²⁴` (exact in `f32`);
+//! - uniform in `(0, 1]`: `((w >> 8) + 1) · 2⁻²⁴`;
+//! - normals by Box-Muller on the words `(w0, w1)` and `(w2, w3)`:
+//!   `ρ = sqrt(−2 ln u1)`, `u1 ∈ (0, 1]` from `w0`, `u2 ∈ [0, 1)` from `w1`,
+//!   `n0 = ρ cos(2π u2)`, `n1 = ρ sin(2π u2)`; likewise `n2, n3` from `(w2, w3)`.
+
+/// Philox4x32 multipliers and Weyl key increments (Random123).
+const M0: u32 = 0xD251_1F53;
+const M1: u32 = 0xCD9E_8D57;
+const W0: u32 = 0x9E37_79B9;
+const W1: u32 = 0xBB67_AE85;
+
+/// Philox4x32 with 10 rounds: the block function `counter, key -> 4 words`.
+pub fn philox4x32_10(ctr: [u32; 4], key: [u32; 2]) -> [u32; 4] {
+    let mut c = ctr;
+    let mut k = key;
+    for round in 0..10 {
+        if round > 0 {
+            k[0] = k[0].wrapping_add(W0);
+            k[1] = k[1].wrapping_add(W1);
+        }
+        let p0 = u64::from(M0) * u64::from(c[0]);
+        let p1 = u64::from(M1) * u64::from(c[2]);
+        c = [
+            ((p1 >> 32) as u32) ^ c[1] ^ k[0],
+            p1 as u32,
+            ((p0 >> 32) as u32) ^ c[3] ^ k[1],
+            p0 as u32,
+        ];
+    }
+    c
+}
+
+/// What a block of random numbers is for; the stream id sits in the top byte of `c3`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u32)]
+pub enum Stream {
+    /// Process and measurement noise of one step of a sampled rollout.
+    RolloutStep = 0,
+    /// The truth drawn from the belief `N(x̂, P)` at the start of a sampled rollout.
+    RolloutInit = 1,
+    /// CE candidate sampling (uniform in iteration 0, normal later).
+    CeSample = 2,
+    /// Truth process and measurement noise of the simulated mission.
+    MissionNoise = 3,
+    /// The true landmark positions.
+    Landmarks = 4,
+}
+
+/// The largest sector, iteration, sample or step index that fits its 16-bit counter field.
+pub const MAX_FIELD: u32 = 0xFFFF;
+/// The largest block index that fits the 24-bit block field.
+pub const MAX_BLOCK: u32 = 0x00FF_FFFF;
+
+/// Splits a 64-bit seed into the Philox key.
+pub fn key_of(seed: u64) -> [u32; 2] {
+    [seed as u32, (seed >> 32) as u32]
+}
+
+/// One tuple `(seed, sector, iteration, candidate, sample, step)` of the counter layout.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Tuple {
+    /// Philox key, from the run seed.
+    pub key: [u32; 2],
+    /// Word `c0`: candidate (or global step for mission noise).
+    pub c0: u32,
+    /// Word `c1`: `sector << 16 | iteration`.
+    pub c1: u32,
+    /// Word `c2`: `sample << 16 | step`.
+    pub c2: u32,
+}
+
+impl Tuple {
+    /// The tuple of one rollout step. Fields above 16 bits are a caller error (validated in
+    /// the configuration); they are masked here so a bug cannot alias silently into `c0`.
+    pub fn new(seed: u64, sector: u32, iteration: u32, candidate: u32, sample: u32, step: u32) -> Self {
+        debug_assert!(sector <= MAX_FIELD && iteration <= MAX_FIELD);
+        debug_assert!(sample <= MAX_FIELD && step <= MAX_FIELD);
+        Tuple {
+            key: key_of(seed),
+            c0: candidate,
+            c1: (sector & MAX_FIELD) << 16 | (iteration & MAX_FIELD),
+            c2: (sample & MAX_FIELD) << 16 | (step & MAX_FIELD),
+        }
+    }
+
+    /// The four raw words of `block` in `stream`.
+    pub fn block(&self, stream: Stream, block: u32) -> [u32; 4] {
+        debug_assert!(block <= MAX_BLOCK);
+        philox4x32_10(
+            [self.c0, self.c1, self.c2, (stream as u32) << 24 | (block & MAX_BLOCK)],
+            self.key,
+        )
+    }
+
+    /// The four normals of `block` in `stream`.
+    pub fn normals(&self, stream: Stream, block: u32) -> [f32; 4] {
+        box_muller(self.block(stream, block))
+    }
+
+    /// The four uniforms in `[0, 1)` of `block` in `stream`.
+    pub fn uniforms(&self, stream: Stream, block: u32) -> [f32; 4] {
+        self.block(stream, block).map(uniform_co)
+    }
+}
+
+/// `2⁻²⁴`.
+const TWO_M24: f32 = 1.0 / 16_777_216.0;
+
+/// Uniform in `[0, 1)` from the top 24 bits of a word (exact in `f32`).
+pub fn uniform_co(w: u32) -> f32 {
+    (w >> 8) as f32 * TWO_M24
+}
+
+/// Uniform in `(0, 1]` from the top 24 bits of a word (exact in `f32`; never 0, so `ln` is finite).
+pub fn uniform_oc(w: u32) -> f32 {
+    ((w >> 8) + 1) as f32 * TWO_M24
+}
+
+/// Box-Muller in `f32`: four standard normals from four words (see the module docs).
+pub fn box_muller(w: [u32; 4]) -> [f32; 4] {
+    let pair = |a: u32, b: u32| {
+        let rho = (-2.0f32 * uniform_oc(a).ln()).sqrt();
+        let ang = std::f32::consts::TAU * uniform_co(b);
+        (rho * ang.cos(), rho * ang.sin())
+    };
+    let (n0, n1) = pair(w[0], w[1]);
+    let (n2, n3) = pair(w[2], w[3]);
+    [n0, n1, n2, n3]
+}
+
+/// A lazily filled run of normals of one tuple and stream: normal `j` is lane `j % 4` of block
+/// `j / 4`. Blocks are computed once each, in any access order.
+pub struct NormalRun {
+    tuple: Tuple,
+    stream: Stream,
+    cached_block: u32,
+    cached: [f32; 4],
+}
+
+impl NormalRun {
+    /// A run over `stream` of `tuple`.
+    pub fn new(tuple: Tuple, stream: Stream) -> Self {
+        NormalRun { tuple, stream, cached_block: u32::MAX, cached: [0.0; 4] }
+    }
+
+    /// Normal number `j` of the run.
+    pub fn get(&mut self, j: u32) -> f32 {
+        let b = j / 4;
+        if b != self.cached_block {
+            self.cached = self.tuple.normals(self.stream, b);
+            self.cached_block = b;
+        }
+        self.cached[(j % 4) as usize]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The three `philox4x32 10` lines of Random123's `kat_vectors`.
+    #[test]
+    fn philox_known_answers() {
+        assert_eq!(
+            philox4x32_10([0, 0, 0, 0], [0, 0]),
+            [0x6627e8d5, 0xe169c58d, 0xbc57ac4c, 0x9b00dbd8]
+        );
+        assert_eq!(
+            philox4x32_10([u32::MAX; 4], [u32::MAX; 2]),
+            [0x408f276d, 0x41c83b0e, 0xa20bc7c6, 0x6d5451fd]
+        );
+        assert_eq!(
+            philox4x32_10([0x243f6a88, 0x85a308d3, 0x13198a2e, 0x03707344], [0xa4093822, 0x299f31d0]),
+            [0xd16cfe09, 0x94fdcceb, 0x5001e420, 0x24126ea1]
+        );
+    }
+
+    #[test]
+    fn uniform_map_ends() {
+        assert_eq!(uniform_co(0), 0.0);
+        assert_eq!(uniform_co(u32::MAX), 1.0 - TWO_M24);
+        assert_eq!(uniform_oc(0), TWO_M24);
+        assert_eq!(uniform_oc(u32::MAX), 1.0);
+        // Box-Muller at u1 = 1 gives exactly zero radius, at the smallest u1 a finite tail.
+        assert_eq!(box_muller([u32::MAX, 0, u32::MAX, 0]), [0.0; 4]);
+        let tail = box_muller([0, 0, 0, 0]);
+        assert!(tail[0].is_finite() && tail[0] > 5.7 && tail[0] < 5.8, "{tail:?}");
+    }
+
+    /// Moments of 400,000 normals: mean within 5 standard errors of 0, variance of 1, and the
+    /// fraction beyond 1.96 within 5 standard errors of 5%.
+    #[test]
+    fn normals_have_standard_moments() {
+        let t = Tuple::new(42, 3, 1, 7, 0, 0);
+        let (mut s1, mut s2, mut tail) = (0.0f64, 0.0f64, 0usize);
+        let count = 100_000u32;
+        for b in 0..count {
+            for x in t.normals(Stream::RolloutStep, b) {
+                let x = f64::from(x);
+                s1 += x;
+                s2 += x * x;
+                tail += usize::from(x.abs() > 1.959_964);
+            }
+        }
+        let n = f64::from(4 * count);
+        let mean = s1 / n;
+        let var = s2 / n - mean * mean;
+        assert!(mean.abs() < 5.0 / n.sqrt(), "mean {mean}");
+        assert!((var - 1.0).abs() < 5.0 * (2.0 / n).sqrt(), "variance {var}");
+        let p = tail as f64 / n;
+        assert!((p - 0.05).abs() < 5.0 * (0.05 * 0.95 / n).sqrt(), "tail fraction {p}");
+    }
+
+    #[test]
+    fn tuples_are_distinct_streams() {
+        let a = Tuple::new(1, 0, 0, 0, 0, 1);
+        let b = Tuple::new(1, 0, 0, 0, 1, 0);
+        assert_ne!(a.block(Stream::RolloutStep, 0), b.block(Stream::RolloutStep, 0));
+        assert_ne!(a.block(Stream::RolloutStep, 0), a.block(Stream::RolloutInit, 0));
+        let mut run = NormalRun::new(a, Stream::RolloutStep);
+        let direct = a.normals(Stream::RolloutStep, 2);
+        assert_eq!(run.get(9), direct[1]);
+        assert_eq!(run.get(0), a.normals(Stream::RolloutStep, 0)[0]);
+    }
+}
