@@ -9,7 +9,10 @@
 
 pub mod config;
 pub mod error;
+pub mod eval;
+pub mod mission;
 pub mod model;
+pub mod planning;
 pub mod rng;
 
 pub use config::Config;

@@ -1,0 +1,79 @@
+//! The CPU batch evaluator: rayon over candidates, in `f64` (reference) or `f32` (the mirror
+//! of the GPU path). Every candidate's cost depends only on its own random numbers, so the
+//! result is the same for any thread count.
+
+use rayon::prelude::*;
+
+use super::rollout::{expected, sampled, RolloutCost, Scratch};
+use super::sector::{SectorData, SectorProblem};
+use super::Evaluator;
+use crate::config::RolloutMode;
+use crate::error::{Error, Result};
+use crate::model::params::Real;
+
+/// Arithmetic of the CPU path.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Precision {
+    /// `f64`: the reference path.
+    F64,
+    /// `f32`: the same operations in the order the shader performs them.
+    F32,
+}
+
+/// Rayon-parallel evaluator on a pool of its own.
+pub struct CpuEvaluator {
+    precision: Precision,
+    pool: rayon::ThreadPool,
+}
+
+impl CpuEvaluator {
+    /// An evaluator on `threads` threads (0: one per core).
+    pub fn new(precision: Precision, threads: usize) -> Result<Self> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| Error::Numerical(format!("cannot start {threads} CPU threads: {e}")))?;
+        Ok(CpuEvaluator { precision, pool })
+    }
+
+    /// Threads in the pool.
+    pub fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+}
+
+/// Scores one candidate of `problem` in precision `T`.
+pub fn score<T: Real>(problem: &SectorProblem, d: &SectorData<T>, iteration: u32, candidate: u32, eta: &[f64], s: &mut Scratch<T>) -> RolloutCost<T> {
+    let eta: Vec<T> = eta.iter().map(|&e| T::of(e)).collect();
+    match problem.mode {
+        RolloutMode::Expected => expected(d, problem.cost, &eta, s),
+        RolloutMode::Sampled => sampled(d, problem.cost, (problem.seed, problem.sector, iteration, candidate), problem.samples, &eta, s),
+    }
+}
+
+fn batch<T: Real>(problem: &SectorProblem, d: &SectorData<T>, iteration: u32, candidates: &[f64], costs: &mut [f64]) {
+    let m = problem.boxes;
+    costs.par_iter_mut().enumerate().for_each_init(
+        || Scratch::<T>::new(d.n),
+        |s, (c, out)| {
+            let eta = &candidates[c * m..(c + 1) * m];
+            *out = score(problem, d, iteration, c as u32, eta, s).cost.f64();
+        },
+    );
+}
+
+impl Evaluator for CpuEvaluator {
+    fn describe(&self) -> String {
+        format!("cpu ({}, {} threads)", if self.precision == Precision::F64 { "f64" } else { "f32" }, self.threads())
+    }
+
+    fn evaluate(&mut self, problem: &SectorProblem, iteration: u32, candidates: &[f64], costs: &mut [f64]) -> Result<()> {
+        assert_eq!(candidates.len(), costs.len() * problem.boxes, "one row of `boxes` entries per cost");
+        let precision = self.precision;
+        self.pool.install(|| match precision {
+            Precision::F64 => batch(problem, &problem.f64, iteration, candidates, costs),
+            Precision::F32 => batch(problem, &problem.f32, iteration, candidates, costs),
+        });
+        Ok(())
+    }
+}

@@ -1,0 +1,178 @@
+//! One candidate's rollout over a sector, and its cost (MODEL.md §8-9; Eqs. 24-26, 34).
+//!
+//! Generic over precision: the `f64` instance is the reference, the `f32` instance mirrors
+//! `shaders/rollout.wgsl` operation by operation (same loops, same order, `fma` where the
+//! shader has `fma`).
+//!
+//! Per step `k` of the sector, with `η` the box's acceleration:
+//! `ω ← ω + η δt`, `θ ← θ + ω δt` (Eq. 34, then Eq. 14), the predict, then the updates of the
+//! visible mapped landmarks in slot order. A candidate whose nominal θ leaves ±θ_max at any
+//! step is infeasible: its cost is `+∞`. Nominal θ is the belief's θ integrated with the
+//! candidate's rates, the same in both modes. The actuation cost is `Σ_k ½ R η_k²` over the
+//! sector's filter steps.
+
+use super::sector::SectorData;
+use crate::config::CostKind;
+use crate::model::filter::{predict, predict_cov, scalar_update, slot_base, trace, update_landmark};
+use crate::model::orbit::{step_pose, POSE};
+use crate::model::params::Real;
+use crate::model::sensor::{in_azimuth, sight};
+use crate::rng::{NormalRun, Stream, Tuple};
+
+/// Per-thread working memory of rollouts, sized for one sector's state.
+#[derive(Clone, Debug, Default)]
+pub struct Scratch<T> {
+    p: Vec<T>,
+    b: Vec<T>,
+    x: Vec<T>,
+    truth: Vec<T>,
+}
+
+impl<T: Real> Scratch<T> {
+    /// Working memory for state dimension `n`.
+    pub fn new(n: usize) -> Self {
+        Scratch { p: Vec::with_capacity(n * (n + 1) / 2), b: vec![T::zero(); n], x: vec![T::zero(); n], truth: vec![T::zero(); n] }
+    }
+}
+
+/// What a rollout reports: its cost and the landmark-steps under observation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RolloutCost<T> {
+    /// Cost to minimise (`+∞` when infeasible).
+    pub cost: T,
+    /// Mapped landmarks visible, summed over steps (mean over samples in sampled mode).
+    pub observed: T,
+}
+
+/// `½ R Σ_k η_k²` and the feasibility of the nominal θ path.
+fn actuation<T: Real>(d: &SectorData<T>, eta: &[T]) -> Option<T> {
+    let dt = d.params.dt;
+    let mut omega = d.omega0;
+    let mut theta = d.x0[4];
+    let mut sum = T::zero();
+    for k in 0..d.steps {
+        let e = eta[k / d.steps_per_box];
+        sum = e.mul_add(e, sum);
+        omega = e.mul_add(dt, omega);
+        theta = omega.mul_add(dt, theta);
+        if theta.abs() > d.params.theta_max {
+            return None;
+        }
+    }
+    Some(T::of(0.5) * d.actuation_weight * sum)
+}
+
+/// The expected rollout: no noise, visibility on the nominal path, covariance through the
+/// EKF's predict and updates (TCM only: TUO needs visibility alone).
+pub fn expected<T: Real>(d: &SectorData<T>, cost: CostKind, eta: &[T], s: &mut Scratch<T>) -> RolloutCost<T> {
+    let Some(act) = actuation(d, eta) else {
+        return RolloutCost { cost: T::infinity(), observed: T::zero() };
+    };
+    let tcm = cost == CostKind::Tcm;
+    if tcm {
+        s.p.clear();
+        s.p.extend_from_slice(&d.p0);
+    }
+    let (n, nl, dt) = (d.n, d.landmarks, d.params.dt);
+    let mut omega = d.omega0;
+    let mut theta = d.x0[4];
+    let mut seen = 0u32;
+    for k in 0..d.steps {
+        let e = eta[k / d.steps_per_box];
+        omega = e.mul_add(dt, omega);
+        theta = omega.mul_add(dt, theta);
+        if tcm {
+            predict_cov(&mut s.p, n, d.g[k], &d.params.q);
+        }
+        for i in 0..nl {
+            let j = k * nl + i;
+            if d.in_range[j] && in_azimuth(&d.params, d.bearing[j], theta) {
+                seen += 1;
+                if tcm {
+                    for c in 0..3 {
+                        scalar_update(&mut s.p, n, slot_base(i), &d.h[3 * j + c], d.params.r[c], &mut s.b, None);
+                    }
+                }
+            }
+        }
+    }
+    let observed = T::of(f64::from(seen));
+    let terminal = if tcm { trace(&s.p, n) } else { -observed };
+    RolloutCost { cost: terminal + act, observed }
+}
+
+/// The sampled rollout: `samples` truths drawn from `N(x̂, P)`, each run beside its EKF with
+/// process and measurement noise of the filter's model; visibility on the sampled truth. The
+/// cost is the mean over samples. TUO does not run the EKF (its cost needs the truth alone).
+pub fn sampled<T: Real>(
+    d: &SectorData<T>,
+    cost: CostKind,
+    key: (u64, u32, u32, u32),
+    samples: u32,
+    eta: &[T],
+    s: &mut Scratch<T>,
+) -> RolloutCost<T> {
+    let Some(act) = actuation(d, eta) else {
+        return RolloutCost { cost: T::infinity(), observed: T::zero() };
+    };
+    let (seed, sector, iteration, candidate) = key;
+    let tcm = cost == CostKind::Tcm;
+    let (n, nl, dt) = (d.n, d.landmarks, d.params.dt);
+    let normal = |run: &mut NormalRun, j: u32| T::of(f64::from(run.get(j)));
+    let mut total = T::zero();
+    let mut observed = T::zero();
+    for sample in 0..samples {
+        // Truth from the belief: x = x̂ + L z.
+        let mut init = NormalRun::new(Tuple::new(seed, sector, iteration, candidate, sample, 0), Stream::RolloutInit);
+        for (i, t) in s.truth[..n].iter_mut().enumerate() {
+            *t = d.x0[i];
+        }
+        for j in 0..n {
+            let z = normal(&mut init, j as u32);
+            for i in j..n {
+                s.truth[i] = d.chol[i * (i + 1) / 2 + j].mul_add(z, s.truth[i]);
+            }
+        }
+        if tcm {
+            s.x.clear();
+            s.x.extend_from_slice(&d.x0);
+            s.p.clear();
+            s.p.extend_from_slice(&d.p0);
+        }
+        let mut omega = d.omega0;
+        let mut seen = 0u32;
+        for k in 0..d.steps {
+            let e = eta[k / d.steps_per_box];
+            omega = e.mul_add(dt, omega);
+            let mut noise = NormalRun::new(Tuple::new(seed, sector, iteration, candidate, sample, k as u32 + 1), Stream::RolloutStep);
+            step_pose(&d.params, &mut s.truth, omega);
+            for j in 0..POSE {
+                s.truth[j] = d.params.q_sigma[j].mul_add(normal(&mut noise, j as u32), s.truth[j]);
+            }
+            if tcm {
+                predict(&d.params, &mut s.x[..n], &mut s.p, omega);
+            }
+            for i in 0..nl {
+                let b = slot_base(i);
+                let lm = [s.truth[b], s.truth[b + 1], s.truth[b + 2]];
+                let view = sight(&d.params, &s.truth, lm);
+                if view.in_range(&d.params) && in_azimuth(&d.params, view.bearing, s.truth[4]) {
+                    seen += 1;
+                    if tcm {
+                        let mut z = view.z(s.truth[4]);
+                        for (c, zc) in z.iter_mut().enumerate() {
+                            let v = normal(&mut noise, (POSE + 3 * i + c) as u32);
+                            *zc = d.params.r_sigma[c].mul_add(v, *zc);
+                        }
+                        update_landmark(&d.params, &mut s.x[..n], &mut s.p, i, z, &mut s.b);
+                    }
+                }
+            }
+        }
+        let seen = T::of(f64::from(seen));
+        observed = observed + seen;
+        total = total + if tcm { trace(&s.p, n) } else { -seen };
+    }
+    let k = T::of(f64::from(samples));
+    RolloutCost { cost: total / k + act, observed: observed / k }
+}

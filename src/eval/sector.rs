@@ -1,0 +1,191 @@
+//! One sector's planning problem, built once from the filter's belief at the sector's start.
+//!
+//! In expected mode the mean does not depend on the candidate except through θ: position and
+//! heading follow the motion model alone, and zero innovations leave the mean unchanged. So
+//! the nominal path, each mapped landmark's bearing (azimuth before θ), its range and
+//! elevation test, and its `H` rows are tabulated once per sector here, and every candidate's
+//! rollout only integrates θ, tests azimuths and (TCM) updates its covariance.
+
+use crate::config::{Config, CostKind, RolloutMode};
+use crate::error::{Error, Result};
+use crate::model::filter::{at, packed_len, row, slot_base};
+use crate::model::orbit::{motion_jacobian, step_pose, POSE};
+use crate::model::params::{Params, Real};
+use crate::model::sensor::{jacobian_of, sight};
+
+/// What the planner needs of the mission at a sector's start.
+#[derive(Clone, Debug)]
+pub struct Belief<'a> {
+    /// Filter mean `[pose, landmarks]`.
+    pub x: &'a [f64],
+    /// Packed covariance.
+    pub p: &'a [f64],
+    /// Sensor rate at the sector's start.
+    pub omega: f64,
+}
+
+/// The tables of one sector in precision `T`.
+#[derive(Clone, Debug)]
+pub struct SectorData<T> {
+    /// Model constants.
+    pub params: Params<T>,
+    /// State dimension `5 + 3Ñ`.
+    pub n: usize,
+    /// Mapped landmarks `Ñ`.
+    pub landmarks: usize,
+    /// Filter steps in the sector.
+    pub steps: usize,
+    /// Steps per box.
+    pub steps_per_box: usize,
+    /// Mean at the start.
+    pub x0: Vec<T>,
+    /// Packed covariance at the start.
+    pub p0: Vec<T>,
+    /// Packed lower Cholesky factor of `p0` (sampled mode only, else empty).
+    pub chol: Vec<T>,
+    /// Sensor rate at the start.
+    pub omega0: T,
+    /// Actuation weight `R`.
+    pub actuation_weight: T,
+    /// Per step: the φ column of `F` (at the heading before the step).
+    pub g: Vec<[T; 3]>,
+    /// Per step and landmark (`k·Ñ + i`): bearing on the nominal path.
+    pub bearing: Vec<T>,
+    /// Per step and landmark: range and elevation within limits on the nominal path.
+    pub in_range: Vec<bool>,
+    /// Per step, landmark and component (`3(k·Ñ + i) + c`): the `H` row over the 8 entries.
+    pub h: Vec<[T; 8]>,
+}
+
+/// One sector's planning problem: keys, cost, mode and tables in both precisions.
+#[derive(Clone, Debug)]
+pub struct SectorProblem {
+    /// Run seed.
+    pub seed: u64,
+    /// Global sector index (recognition sectors included), a key of the random numbers.
+    pub sector: u32,
+    /// Cost function.
+    pub cost: CostKind,
+    /// Rollout mode.
+    pub mode: RolloutMode,
+    /// Monte Carlo samples per candidate (sampled mode).
+    pub samples: u32,
+    /// Boxes per sector: the candidate dimension.
+    pub boxes: usize,
+    /// The reference tables.
+    pub f64: SectorData<f64>,
+    /// The same tables rounded to `f32`, for the GPU path and its CPU mirror.
+    pub f32: SectorData<f32>,
+}
+
+impl SectorProblem {
+    /// Builds the sector's tables from the belief at its start.
+    pub fn new(config: &Config, params: &Params<f64>, sector: u32, belief: Belief<'_>) -> Result<Self> {
+        let n = belief.x.len();
+        let landmarks = (n - POSE) / 3;
+        let t = &config.timing;
+        let steps_per_box = t.steps_per_box as usize;
+        let steps = steps_per_box * t.boxes as usize;
+        let mut pose: Vec<f64> = belief.x[..POSE].to_vec();
+        let mut g = Vec::with_capacity(steps);
+        let mut bearing = Vec::with_capacity(steps * landmarks);
+        let mut in_range = Vec::with_capacity(steps * landmarks);
+        let mut h = Vec::with_capacity(3 * steps * landmarks);
+        for _ in 0..steps {
+            g.push(motion_jacobian(params, pose[3]));
+            step_pose(params, &mut pose, 0.0);
+            for i in 0..landmarks {
+                let b = slot_base(i);
+                let s = sight(params, &pose, [belief.x[b], belief.x[b + 1], belief.x[b + 2]]);
+                bearing.push(s.bearing);
+                in_range.push(s.in_range(params));
+                h.extend(jacobian_of(params, &s));
+            }
+        }
+        let chol = match config.planner.rollout {
+            RolloutMode::Sampled => cholesky_packed(belief.p, n)?,
+            RolloutMode::Expected => Vec::new(),
+        };
+        let data = SectorData {
+            params: params.clone(),
+            n,
+            landmarks,
+            steps,
+            steps_per_box,
+            x0: belief.x.to_vec(),
+            p0: belief.p.to_vec(),
+            chol,
+            omega0: belief.omega,
+            actuation_weight: config.planner.actuation_weight,
+            g,
+            bearing,
+            in_range,
+            h,
+        };
+        Ok(SectorProblem {
+            seed: config.seed,
+            sector,
+            cost: config.planner.cost,
+            mode: config.planner.rollout,
+            samples: config.planner.samples,
+            boxes: t.boxes as usize,
+            f32: data.cast(),
+            f64: data,
+        })
+    }
+
+    /// Rollouts one candidate costs: 1 in expected mode, `samples` in sampled mode.
+    pub fn rollouts_per_candidate(&self) -> u64 {
+        match self.mode {
+            RolloutMode::Expected => 1,
+            RolloutMode::Sampled => u64::from(self.samples),
+        }
+    }
+}
+
+impl SectorData<f64> {
+    /// The same tables rounded to precision `T`.
+    pub fn cast<T: Real>(&self) -> SectorData<T> {
+        let v = |a: &[f64]| a.iter().map(|&x| T::of(x)).collect::<Vec<T>>();
+        SectorData {
+            params: self.params.cast(),
+            n: self.n,
+            landmarks: self.landmarks,
+            steps: self.steps,
+            steps_per_box: self.steps_per_box,
+            x0: v(&self.x0),
+            p0: v(&self.p0),
+            chol: v(&self.chol),
+            omega0: T::of(self.omega0),
+            actuation_weight: T::of(self.actuation_weight),
+            g: self.g.iter().map(|g| g.map(T::of)).collect(),
+            bearing: v(&self.bearing),
+            in_range: self.in_range.clone(),
+            h: self.h.iter().map(|r| r.map(T::of)).collect(),
+        }
+    }
+}
+
+/// Packed lower Cholesky factor `L` (`P = L Lᵀ`) of a packed covariance. A semi-definite `P`
+/// (a zero-variance entry) is factored after adding `ε·trace(P)` to the diagonal, with `ε` the
+/// first of 1e-15 and 1e-12 that works.
+pub fn cholesky_packed(p: &[f64], n: usize) -> Result<Vec<f64>> {
+    let dense = nalgebra::DMatrix::from_fn(n, n, |i, j| p[at(i, j)]);
+    let tr: f64 = (0..n).map(|i| dense[(i, i)]).sum();
+    let mut chol = None;
+    for jitter in [0.0, 1e-15, 1e-12] {
+        let m = &dense + nalgebra::DMatrix::identity(n, n) * (jitter * tr);
+        if let Some(c) = m.cholesky() {
+            chol = Some(c.l());
+            break;
+        }
+    }
+    let l = chol.ok_or_else(|| Error::Numerical(format!("belief covariance ({n}×{n}) is not positive definite")))?;
+    let mut out = vec![0.0; packed_len(n)];
+    for i in 0..n {
+        for j in 0..=i {
+            out[row(i) + j] = l[(i, j)];
+        }
+    }
+    Ok(out)
+}

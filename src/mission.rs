@@ -1,0 +1,358 @@
+//! The mission (MODEL.md §7): recognition orbits that build the map, then optimisation orbits
+//! planned sector by sector from the filter's belief and executed on truth and filter.
+//!
+//! Every run carries its uncontrolled twin: the same seed and the same truth noise draws
+//! (keyed by the global step), no control after recognition. The two share the recognition
+//! orbits exactly, so controlled against uncontrolled is a paired comparison.
+
+use crate::config::Config;
+use crate::error::Result;
+use crate::eval::sector::Belief;
+use crate::eval::{Evaluator, SectorProblem};
+use crate::model::ekf::Ekf;
+use crate::model::filter::at;
+use crate::model::orbit::{initial_pose, step_pose, POSE};
+use crate::model::params::Params;
+use crate::model::sensor::visible;
+use crate::planning::ce::{CeIteration, CeObserver};
+use crate::planning::sector::plan_sector;
+use crate::rng::{NormalRun, Stream, Tuple};
+
+/// The fixed part of a run: model constants and the true landmarks.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    /// Model constants.
+    pub params: Params<f64>,
+    /// True landmark positions in {G}, by id.
+    pub landmarks: Vec<[f64; 3]>,
+}
+
+impl Scenario {
+    /// Validates the configuration and draws the landmarks: uniform in a cube of side
+    /// `cube_fraction · d_min` centred on the target (MODEL.md §5). Landmark `i` takes the
+    /// uniforms of block 0 of the tuple `(seed, 0, 0, i, 0, 0)` in [`Stream::Landmarks`].
+    pub fn new(config: &Config) -> Result<Self> {
+        config.validate()?;
+        let params = Params::from_config(config)?;
+        let side = config.landmarks.cube_fraction * config.orbit.d_min;
+        let landmarks = (0..config.landmarks.count)
+            .map(|i| {
+                let u = Tuple::new(config.seed, 0, 0, i, 0, 0).uniforms(Stream::Landmarks, 0);
+                [0, 1, 2].map(|k| side * (f64::from(u[k]) - 0.5))
+            })
+            .collect();
+        Ok(Scenario { params, landmarks })
+    }
+}
+
+/// One filter step of a run, as written to `trajectory.csv`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepRecord {
+    /// Global step, from 1.
+    pub step: u32,
+    /// Time `step · δt`.
+    pub t: f64,
+    /// True pose `[x, y, z, φ, θ]`.
+    pub truth: [f64; POSE],
+    /// Estimated pose.
+    pub estimate: [f64; POSE],
+    /// Marginal σ of the estimated pose.
+    pub sigma: [f64; POSE],
+    /// Landmarks measured at this step.
+    pub visible: u32,
+    /// Sensor rate `ω_θ` after this step's acceleration.
+    pub omega: f64,
+    /// This step's acceleration `η`.
+    pub eta: f64,
+}
+
+/// One measurement, as written to `measurements.csv`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Measurement {
+    /// Global step.
+    pub step: u32,
+    /// Landmark id.
+    pub landmark: u32,
+    /// `(r, a, e)` with noise.
+    pub z: [f64; 3],
+}
+
+/// Truth, filter and log of one of the twins.
+#[derive(Clone, Debug)]
+pub struct Run {
+    /// True pose.
+    pub truth: [f64; POSE],
+    /// Sensor rate.
+    pub omega: f64,
+    /// The filter.
+    pub ekf: Ekf,
+    /// Per-step log.
+    pub steps: Vec<StepRecord>,
+    /// Every measurement.
+    pub measurements: Vec<Measurement>,
+    /// Global step at which each landmark was first mapped.
+    pub first_seen: Vec<Option<u32>>,
+}
+
+impl Run {
+    /// The start of a run: true initial pose, the filter's initial belief (MODEL.md §6).
+    pub fn new(config: &Config, scenario: &Scenario) -> Self {
+        let pose = initial_pose(&scenario.params);
+        let n = scenario.landmarks.len();
+        Run {
+            truth: pose,
+            omega: 0.0,
+            ekf: Ekf::new(pose, config.filter.initial_sigma, n),
+            steps: Vec::new(),
+            measurements: Vec::new(),
+            first_seen: vec![None; n],
+        }
+    }
+
+    /// One step with acceleration `eta`: truth with noise, predict, measure, update, map.
+    /// Noise of global step `step` is the tuple `(seed, 0, 0, step, 0, 0)` in
+    /// [`Stream::MissionNoise`]: normals 0-4 drive the pose, `5 + 3i + c` landmark `i`'s
+    /// component `c`.
+    pub fn advance(&mut self, config: &Config, scenario: &Scenario, step: u32, eta: f64) {
+        let p = &scenario.params;
+        self.omega += eta * p.dt;
+        let mut noise = NormalRun::new(Tuple::new(config.seed, 0, 0, step, 0, 0), Stream::MissionNoise);
+        step_pose(p, &mut self.truth, self.omega);
+        for j in 0..POSE {
+            self.truth[j] += config.truth.process_sigma[j] * f64::from(noise.get(j as u32));
+        }
+        self.ekf.predict(p, self.omega);
+        let mut seen = Vec::new();
+        for (id, &lm) in scenario.landmarks.iter().enumerate() {
+            if let Some(mut z) = visible(p, &self.truth, lm) {
+                for (c, zc) in z.iter_mut().enumerate() {
+                    *zc += config.truth.measurement_sigma[c] * f64::from(noise.get((POSE + 3 * id + c) as u32));
+                }
+                seen.push((id, z));
+                self.measurements.push(Measurement { step, landmark: id as u32, z });
+            }
+        }
+        // Mapped landmarks in slot order, then new ones in id order.
+        let mut by_slot: Vec<(usize, [f64; 3])> =
+            seen.iter().filter_map(|&(id, z)| self.ekf.slot_of[id].map(|s| (s, z))).collect();
+        by_slot.sort_by_key(|&(s, _)| s);
+        for (slot, z) in by_slot {
+            self.ekf.update(p, slot, z);
+        }
+        for &(id, z) in &seen {
+            if self.ekf.slot_of[id].is_none() {
+                self.ekf.augment(p, id, z);
+                self.first_seen[id] = Some(step);
+            }
+        }
+        let mut estimate = [0.0; POSE];
+        estimate.copy_from_slice(&self.ekf.x[..POSE]);
+        self.steps.push(StepRecord {
+            step,
+            t: f64::from(step) * p.dt,
+            truth: self.truth,
+            estimate,
+            sigma: std::array::from_fn(|i| self.ekf.sigma(i)),
+            visible: seen.len() as u32,
+            omega: self.omega,
+            eta,
+        });
+    }
+
+    /// Landmark-steps under observation over global steps `from..=to`.
+    pub fn observed(&self, from: u32, to: u32) -> u64 {
+        self.steps.iter().filter(|s| s.step >= from && s.step <= to).map(|s| u64::from(s.visible)).sum()
+    }
+
+    /// End-of-run statistics against the truth.
+    pub fn summary(&self, scenario: &Scenario) -> RunSummary {
+        let ekf = &self.ekf;
+        let mapped = ekf.ids.len();
+        let mut sq = 0.0;
+        for (slot, &id) in ekf.ids.iter().enumerate() {
+            let est = ekf.landmark(slot);
+            sq += (0..3).map(|k| (est[k] - scenario.landmarks[id][k]).powi(2)).sum::<f64>();
+        }
+        let rmse = if mapped > 0 { (sq / mapped as f64).sqrt() } else { f64::NAN };
+        let (pose_nees, landmark_nees) = nees(ekf, &self.truth, scenario);
+        RunSummary { mapped, landmark_trace: ekf.landmark_trace(), rmse, pose_nees, landmark_nees }
+    }
+}
+
+/// End-of-run statistics of one twin.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunSummary {
+    /// Landmarks mapped.
+    pub mapped: usize,
+    /// Trace of the landmark block of the covariance.
+    pub landmark_trace: f64,
+    /// RMSE of the landmark estimates (per landmark, 3-D distance).
+    pub rmse: f64,
+    /// NEES of the pose (5 degrees of freedom).
+    pub pose_nees: f64,
+    /// Joint NEES of the mapped landmarks (`3 · mapped` degrees of freedom).
+    pub landmark_nees: f64,
+}
+
+/// Pose and joint-landmark NEES, `eᵀ P⁻¹ e`, of the filter against the truth.
+pub fn nees(ekf: &Ekf, truth: &[f64; POSE], scenario: &Scenario) -> (f64, f64) {
+    let quad = |idx: &[usize], err: &[f64]| -> f64 {
+        let k = idx.len();
+        let m = nalgebra::DMatrix::from_fn(k, k, |a, b| ekf.p[at(idx[a], idx[b])]);
+        let e = nalgebra::DVector::from_column_slice(err);
+        match m.cholesky() {
+            Some(c) => (e.transpose() * c.solve(&e))[(0, 0)],
+            None => f64::NAN,
+        }
+    };
+    let pose_idx: Vec<usize> = (0..POSE).collect();
+    let pose_err: Vec<f64> = (0..POSE).map(|i| ekf.x[i] - truth[i]).collect();
+    let lm_idx: Vec<usize> = (POSE..ekf.dim()).collect();
+    let lm_err: Vec<f64> = lm_idx.iter().map(|&i| ekf.x[i] - scenario.landmarks[ekf.ids[(i - POSE) / 3]][(i - POSE) % 3]).collect();
+    let lm = if lm_idx.is_empty() { f64::NAN } else { quad(&lm_idx, &lm_err) };
+    (quad(&pose_idx, &pose_err), lm)
+}
+
+/// One planned sector, as written to `sectors.csv`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SectorRecord {
+    /// Optimisation orbit, from 0.
+    pub orbit: u32,
+    /// Global sector index (recognition sectors counted).
+    pub sector: u32,
+    /// Cost of the null profile.
+    pub null_cost: f64,
+    /// Best CE cost.
+    pub ce_best: f64,
+    /// Whether the CE profile was applied (it beat the null cost).
+    pub applied: bool,
+    /// CE iterations run.
+    pub ce_iterations: u32,
+    /// Whether CE stopped on its tolerance.
+    pub converged: bool,
+    /// The executed box accelerations.
+    pub profile: Vec<f64>,
+    /// Landmark-steps observed in the sector, controlled.
+    pub observed_controlled: u64,
+    /// Landmark-steps observed in the sector, uncontrolled twin.
+    pub observed_uncontrolled: u64,
+    /// Rollouts the sector's planning ran.
+    pub rollouts: u64,
+}
+
+/// One CE iteration of one sector, as written to `ce_history.csv`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CeRecord {
+    /// Global sector index.
+    pub sector: u32,
+    /// The sector's null cost.
+    pub null_cost: f64,
+    /// The iteration.
+    pub iteration: CeIteration,
+}
+
+/// Everything a mission produced.
+#[derive(Clone, Debug)]
+pub struct MissionReport {
+    /// The configuration it ran.
+    pub config: Config,
+    /// Model constants and true landmarks.
+    pub scenario: Scenario,
+    /// The evaluator that scored the rollouts.
+    pub evaluator: String,
+    /// Planned sectors.
+    pub sectors: Vec<SectorRecord>,
+    /// CE history of every planned sector.
+    pub ce: Vec<CeRecord>,
+    /// The controlled run.
+    pub controlled: Run,
+    /// Its uncontrolled twin.
+    pub uncontrolled: Run,
+    /// Rollouts run in all.
+    pub rollouts: u64,
+    /// First global step of the optimisation orbits.
+    pub first_optimisation_step: u32,
+}
+
+/// Progress of a mission; every hook defaults to nothing.
+pub trait MissionObserver {
+    /// A sector's planning starts (`index` of `total` planned sectors).
+    fn sector_started(&mut self, _index: usize, _total: usize) {}
+    /// A CE iteration ended.
+    fn ce_iteration(&mut self, _record: &CeIteration) {}
+    /// A sector was planned and executed.
+    fn sector_done(&mut self, _record: &SectorRecord) {}
+}
+
+impl MissionObserver for () {}
+
+struct Forward<'a>(&'a mut dyn MissionObserver);
+
+impl CeObserver for Forward<'_> {
+    fn observe_iter(&mut self, record: &CeIteration) {
+        self.0.ce_iteration(record);
+    }
+}
+
+/// Runs the mission and its uncontrolled twin.
+pub fn run_mission(config: &Config, evaluator: &mut dyn Evaluator, observer: &mut dyn MissionObserver) -> Result<MissionReport> {
+    let scenario = Scenario::new(config)?;
+    let t = &config.timing;
+    let steps_per_sector = t.boxes * t.steps_per_box;
+    let mut run = Run::new(config, &scenario);
+    let mut step = 0u32;
+    let mut sector = 0u32;
+    for _ in 0..config.mission.recognition_orbits * t.sectors {
+        for _ in 0..steps_per_sector {
+            step += 1;
+            run.advance(config, &scenario, step, 0.0);
+        }
+        sector += 1;
+    }
+    let first_optimisation_step = step + 1;
+    let mut twin = run.clone();
+    let planned = (config.mission.optimisation_orbits * t.sectors) as usize;
+    let mut sectors = Vec::with_capacity(planned);
+    let mut ce = Vec::new();
+    let mut rollouts = 0u64;
+    for index in 0..planned {
+        observer.sector_started(index, planned);
+        let problem = SectorProblem::new(config, &scenario.params, sector, Belief { x: &run.ekf.x, p: &run.ekf.p, omega: run.omega })?;
+        let plan = plan_sector(config, &problem, evaluator, &mut Forward(observer))?;
+        rollouts += plan.rollouts;
+        let first = step + 1;
+        for k in 0..steps_per_sector {
+            step += 1;
+            run.advance(config, &scenario, step, plan.applied[(k / t.steps_per_box) as usize]);
+            twin.advance(config, &scenario, step, 0.0);
+        }
+        let record = SectorRecord {
+            orbit: index as u32 / t.sectors,
+            sector,
+            null_cost: plan.null_cost,
+            ce_best: plan.ce.best_cost,
+            applied: plan.used_ce,
+            ce_iterations: plan.ce.history.len() as u32,
+            converged: plan.ce.converged,
+            profile: plan.applied.clone(),
+            observed_controlled: run.observed(first, step),
+            observed_uncontrolled: twin.observed(first, step),
+            rollouts: plan.rollouts,
+        };
+        observer.sector_done(&record);
+        ce.extend(plan.ce.history.into_iter().map(|iteration| CeRecord { sector, null_cost: plan.null_cost, iteration }));
+        sectors.push(record);
+        sector += 1;
+    }
+    Ok(MissionReport {
+        config: config.clone(),
+        scenario,
+        evaluator: evaluator.describe(),
+        sectors,
+        ce,
+        controlled: run,
+        uncontrolled: twin,
+        rollouts,
+        first_optimisation_step,
+    })
+}
