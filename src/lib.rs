@@ -12,6 +12,7 @@ pub mod error;
 pub mod eval;
 pub mod mission;
 pub mod model;
+pub mod output;
 pub mod planning;
 pub mod rng;
 

@@ -1,0 +1,341 @@
+//! The run folder: `summary.json`, `sectors.csv`, `ce_history.csv`, `trajectory.csv`,
+//! `landmarks.csv`, `measurements.csv`, `config.toml` (all deterministic for a seed and
+//! configuration, whatever the thread count) and `timing.json` (wall time: the one file that
+//! differs between runs). Columns are documented in `README.md`.
+//!
+//! Files are written into `<out>.partial` and the folder is renamed to `<out>` at the end, so
+//! an interrupted run never leaves a folder that looks complete.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::mission::{MissionReport, Run, RunSummary};
+use crate::model::orbit::POSE;
+
+/// Quantiles written per CE iteration (nearest rank on the sorted costs, `+∞` included).
+pub const QUANTILES: [f64; 5] = [0.1, 0.25, 0.5, 0.75, 0.9];
+
+/// Nearest-rank quantile `q` of an ascending slice: element `round(q (n − 1))`.
+pub fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((q * (sorted.len() - 1) as f64).round() as usize).min(sorted.len() - 1)]
+}
+
+/// Totals of one twin over the optimisation orbits.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct TwinTotals {
+    /// Landmark-steps under observation in the optimisation orbits.
+    pub observed: u64,
+    /// The same times δt: time under observation, landmark·time units.
+    pub time_under_observation: f64,
+    /// End-of-run statistics.
+    pub landmarks_mapped: usize,
+    /// Trace of the landmark covariance at the end.
+    pub landmark_trace: f64,
+    /// RMSE of the landmark estimates at the end.
+    pub landmark_rmse: f64,
+    /// Pose NEES at the end (5 dof).
+    pub pose_nees: f64,
+    /// Joint landmark NEES at the end (3·mapped dof).
+    pub landmark_nees: f64,
+}
+
+/// The run's summary, as written to `summary.json`.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Summary {
+    /// Seed.
+    pub seed: u64,
+    /// Cost function.
+    pub cost: String,
+    /// Rollout mode.
+    pub rollout: String,
+    /// Landmark-steps observed in the recognition orbits (shared by both twins).
+    pub observed_recognition: u64,
+    /// Controlled twin.
+    pub controlled: TwinTotals,
+    /// Uncontrolled twin.
+    pub uncontrolled: TwinTotals,
+    /// Controlled over uncontrolled time under observation in the optimisation orbits.
+    pub observation_ratio: f64,
+    /// Sectors where the CE profile beat the null cost.
+    pub sectors_applied: usize,
+    /// Sectors planned.
+    pub sectors_planned: usize,
+    /// Rollouts run.
+    pub rollouts: u64,
+}
+
+impl Summary {
+    /// The summary of a report.
+    pub fn of(report: &MissionReport) -> Summary {
+        let s0 = report.first_optimisation_step;
+        let dt = report.scenario.params.dt;
+        let totals = |run: &Run| {
+            let RunSummary { mapped, landmark_trace, rmse, pose_nees, landmark_nees } = run.summary(&report.scenario);
+            let observed = run.observed(s0, u32::MAX);
+            TwinTotals {
+                observed,
+                time_under_observation: observed as f64 * dt,
+                landmarks_mapped: mapped,
+                landmark_trace,
+                landmark_rmse: rmse,
+                pose_nees,
+                landmark_nees,
+            }
+        };
+        let controlled = totals(&report.controlled);
+        let uncontrolled = totals(&report.uncontrolled);
+        Summary {
+            seed: report.config.seed,
+            cost: report.config.planner.cost.to_string(),
+            rollout: report.config.planner.rollout.to_string(),
+            observed_recognition: report.controlled.observed(1, s0.saturating_sub(1)),
+            observation_ratio: controlled.observed as f64 / uncontrolled.observed as f64,
+            controlled,
+            uncontrolled,
+            sectors_applied: report.sectors.iter().filter(|s| s.applied).count(),
+            sectors_planned: report.sectors.len(),
+            rollouts: report.rollouts,
+        }
+    }
+}
+
+/// Wall-clock figures, as written to `timing.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct Timing {
+    /// The evaluator.
+    pub evaluator: String,
+    /// Whole run, seconds.
+    pub wall_s: f64,
+    /// Rollouts run.
+    pub rollouts: u64,
+    /// Rollouts per second of wall time.
+    pub rollouts_per_s: f64,
+}
+
+fn csv_row(out: &mut String, fields: &[String]) {
+    out.push_str(&fields.join(","));
+    out.push('\n');
+}
+
+fn f(x: f64) -> String {
+    format!("{x}")
+}
+
+/// `sectors.csv`.
+pub fn sectors_csv(report: &MissionReport) -> String {
+    let m = report.config.timing.boxes as usize;
+    let mut out = String::new();
+    let mut head: Vec<String> = ["orbit", "sector", "null_cost", "ce_best", "applied", "ce_iterations", "converged", "observed_controlled", "observed_uncontrolled", "rollouts"]
+        .map(String::from)
+        .to_vec();
+    head.extend((1..=m).map(|i| format!("eta_{i}")));
+    csv_row(&mut out, &head);
+    for s in &report.sectors {
+        let mut row = vec![
+            s.orbit.to_string(),
+            s.sector.to_string(),
+            f(s.null_cost),
+            f(s.ce_best),
+            s.applied.to_string(),
+            s.ce_iterations.to_string(),
+            s.converged.to_string(),
+            s.observed_controlled.to_string(),
+            s.observed_uncontrolled.to_string(),
+            s.rollouts.to_string(),
+        ];
+        row.extend(s.profile.iter().map(|&e| f(e)));
+        csv_row(&mut out, &row);
+    }
+    out
+}
+
+/// `ce_history.csv`.
+pub fn ce_history_csv(report: &MissionReport) -> String {
+    let m = report.config.timing.boxes as usize;
+    let mut out = String::new();
+    let mut head: Vec<String> = ["sector", "iteration", "candidates", "feasible", "elites", "min"].map(String::from).to_vec();
+    head.extend(QUANTILES.iter().map(|q| format!("q{:02}", (q * 100.0).round() as u32)));
+    head.extend(["max", "elite_threshold", "best_cost", "null_cost"].map(String::from));
+    head.extend((1..=m).map(|i| format!("mu_{i}")));
+    head.extend((1..=m).map(|i| format!("sigma_{i}")));
+    csv_row(&mut out, &head);
+    for r in &report.ce {
+        let it = &r.iteration;
+        let sorted = &it.sorted_costs;
+        let mut row = vec![
+            r.sector.to_string(),
+            it.iteration.to_string(),
+            sorted.len().to_string(),
+            it.feasible.to_string(),
+            it.elites.to_string(),
+            f(sorted.first().copied().unwrap_or(f64::NAN)),
+        ];
+        row.extend(QUANTILES.iter().map(|&q| f(quantile(sorted, q))));
+        row.push(f(sorted.last().copied().unwrap_or(f64::NAN)));
+        row.extend([f(it.threshold), f(it.best_cost), f(r.null_cost)]);
+        row.extend(it.mu.iter().map(|&v| f(v)));
+        row.extend(it.sigma.iter().map(|&v| f(v)));
+        csv_row(&mut out, &row);
+    }
+    out
+}
+
+const POSE_NAMES: [&str; POSE] = ["x", "y", "z", "phi", "theta"];
+
+/// `trajectory.csv`, both twins.
+pub fn trajectory_csv(report: &MissionReport) -> String {
+    let mut out = String::new();
+    let mut head: Vec<String> = ["run", "step", "t", "phase"].map(String::from).to_vec();
+    head.extend(POSE_NAMES.iter().map(|n| format!("true_{n}")));
+    head.extend(POSE_NAMES.iter().map(|n| format!("est_{n}")));
+    head.extend(POSE_NAMES.iter().map(|n| format!("sigma_{n}")));
+    head.extend(["visible", "omega", "eta"].map(String::from));
+    csv_row(&mut out, &head);
+    for (name, run) in [("controlled", &report.controlled), ("uncontrolled", &report.uncontrolled)] {
+        for s in &run.steps {
+            let phase = if s.step < report.first_optimisation_step { "recognition" } else { "optimisation" };
+            let mut row = vec![name.to_string(), s.step.to_string(), f(s.t), phase.to_string()];
+            row.extend(s.truth.iter().chain(&s.estimate).chain(&s.sigma).map(|&v| f(v)));
+            row.extend([s.visible.to_string(), f(s.omega), f(s.eta)]);
+            csv_row(&mut out, &row);
+        }
+    }
+    out
+}
+
+/// `landmarks.csv`, both twins: truth, final estimate and σ (empty while unmapped).
+pub fn landmarks_csv(report: &MissionReport) -> String {
+    let mut out = String::from("run,id,true_x,true_y,true_z,est_x,est_y,est_z,sigma_x,sigma_y,sigma_z,first_seen_step\n");
+    for (name, run) in [("controlled", &report.controlled), ("uncontrolled", &report.uncontrolled)] {
+        for (id, lm) in report.scenario.landmarks.iter().enumerate() {
+            let mut row = vec![name.to_string(), id.to_string()];
+            row.extend(lm.iter().map(|&v| f(v)));
+            match run.ekf.slot_of[id] {
+                Some(slot) => {
+                    let est = run.ekf.landmark(slot);
+                    let base = crate::model::filter::slot_base(slot);
+                    row.extend(est.iter().map(|&v| f(v)));
+                    row.extend((0..3).map(|k| f(run.ekf.sigma(base + k))));
+                }
+                None => row.extend(std::iter::repeat_n(String::new(), 6)),
+            }
+            row.push(run.first_seen[id].map_or(String::new(), |s| s.to_string()));
+            csv_row(&mut out, &row);
+        }
+    }
+    out
+}
+
+/// `measurements.csv`, both twins.
+pub fn measurements_csv(report: &MissionReport) -> String {
+    let mut out = String::from("run,step,landmark,r,a,e\n");
+    for (name, run) in [("controlled", &report.controlled), ("uncontrolled", &report.uncontrolled)] {
+        for m in &run.measurements {
+            let _ = writeln!(out, "{name},{},{},{},{},{}", m.step, m.landmark, f(m.z[0]), f(m.z[1]), f(m.z[2]));
+        }
+    }
+    out
+}
+
+/// Picks a fresh run folder: `out` itself if given (it must not exist or be empty), else
+/// `runs/seed-<seed>-<cost>-<rollout>` with `-2`, `-3`, … appended until unused.
+pub fn choose_folder(out: Option<&Path>, report_name: &str) -> Result<PathBuf> {
+    if let Some(dir) = out {
+        let busy = dir.exists() && std::fs::read_dir(dir).map(|mut d| d.next().is_some()).unwrap_or(true);
+        if busy {
+            return Err(Error::invalid("--out", dir.display(), "a folder that does not exist yet or is empty (nothing is overwritten)"));
+        }
+        return Ok(dir.to_path_buf());
+    }
+    let base = PathBuf::from("runs").join(report_name);
+    let mut candidate = base.clone();
+    let mut k = 2;
+    while candidate.exists() {
+        candidate = PathBuf::from(format!("{}-{k}", base.display()));
+        k += 1;
+    }
+    Ok(candidate)
+}
+
+/// Writes every file of the run folder `dir` (see the module docs).
+pub fn write_run(dir: &Path, report: &MissionReport, timing: &Timing) -> Result<()> {
+    let partial = PathBuf::from(format!("{}.partial", dir.display()));
+    let io = |what: &str, p: &Path, e| Error::io(format!("cannot {what} {}", p.display()), e);
+    if partial.exists() {
+        std::fs::remove_dir_all(&partial).map_err(|e| io("clear", &partial, e))?;
+    }
+    std::fs::create_dir_all(&partial).map_err(|e| io("create", &partial, e))?;
+    let summary = serde_json::to_string_pretty(&Summary::of(report)).expect("summary serialises") + "\n";
+    let timing = serde_json::to_string_pretty(timing).expect("timing serialises") + "\n";
+    let files = [
+        ("summary.json", summary),
+        ("sectors.csv", sectors_csv(report)),
+        ("ce_history.csv", ce_history_csv(report)),
+        ("trajectory.csv", trajectory_csv(report)),
+        ("landmarks.csv", landmarks_csv(report)),
+        ("measurements.csv", measurements_csv(report)),
+        ("config.toml", report.config.to_toml()),
+        ("timing.json", timing),
+    ];
+    for (name, text) in files {
+        let path = partial.join(name);
+        std::fs::write(&path, text).map_err(|e| io("write", &path, e))?;
+    }
+    if dir.exists() {
+        // An empty folder given with --out.
+        std::fs::remove_dir(dir).map_err(|e| io("replace", dir, e))?;
+    }
+    std::fs::rename(&partial, dir).map_err(|e| io("finish", dir, e))
+}
+
+/// The summary table printed after a run.
+pub fn summary_table(report: &MissionReport, timing: &Timing) -> String {
+    let s = Summary::of(report);
+    let mut t = String::new();
+    let _ = writeln!(t, "ceslam run: seed {}, cost {}, rollout {}, evaluator {}", s.seed, s.cost, s.rollout, report.evaluator);
+    let _ = writeln!(t);
+    let _ = writeln!(t, "{:>6} {:>12} {:>12} {:>8} {:>6} {:>9} {:>9}", "sector", "null cost", "CE best", "applied", "iters", "TUO ctrl", "TUO unc");
+    for r in &report.sectors {
+        let _ = writeln!(
+            t,
+            "{:>6} {:>12.4} {:>12.4} {:>8} {:>6} {:>9} {:>9}",
+            r.sector,
+            r.null_cost,
+            r.ce_best,
+            if r.applied { "yes" } else { "no" },
+            r.ce_iterations,
+            r.observed_controlled,
+            r.observed_uncontrolled
+        );
+    }
+    let _ = writeln!(
+        t,
+        "{:>6} {:>12} {:>12} {:>8} {:>6} {:>9} {:>9}",
+        "total",
+        "",
+        "",
+        format!("{}/{}", s.sectors_applied, s.sectors_planned),
+        report.sectors.iter().map(|r| r.ce_iterations).sum::<u32>(),
+        s.controlled.observed,
+        s.uncontrolled.observed
+    );
+    let _ = writeln!(t);
+    let _ = writeln!(t, "time under observation (optimisation orbits, landmark-steps): controlled {} / uncontrolled {} = {:.3}", s.controlled.observed, s.uncontrolled.observed, s.observation_ratio);
+    let _ = writeln!(t, "{:<14} {:>8} {:>14} {:>14} {:>10} {:>14}", "", "mapped", "landmark trace", "landmark RMSE", "pose NEES", "landmark NEES");
+    for (name, tw) in [("controlled", &s.controlled), ("uncontrolled", &s.uncontrolled)] {
+        let _ = writeln!(
+            t,
+            "{:<14} {:>8} {:>14.6} {:>14.6} {:>10.3} {:>14.3}",
+            name, tw.landmarks_mapped, tw.landmark_trace, tw.landmark_rmse, tw.pose_nees, tw.landmark_nees
+        );
+    }
+    let _ = writeln!(t);
+    let _ = writeln!(t, "wall time {:.2} s, {} rollouts, {:.0} rollouts/s", timing.wall_s, timing.rollouts, timing.rollouts_per_s);
+    t
+}
