@@ -34,6 +34,15 @@ const M1: u32 = 0xCD9E_8D57;
 const W0: u32 = 0x9E37_79B9;
 const W1: u32 = 0xBB67_AE85;
 
+/// Philox4x32 multiplier 0 (shared with the GPU kernels' generated header).
+pub const PHILOX_M0: u32 = M0;
+/// Philox4x32 multiplier 1.
+pub const PHILOX_M1: u32 = M1;
+/// Philox4x32 Weyl key increment 0.
+pub const PHILOX_W0: u32 = W0;
+/// Philox4x32 Weyl key increment 1.
+pub const PHILOX_W1: u32 = W1;
+
 /// Philox4x32 with 10 rounds: the block function `counter, key -> 4 words`.
 pub fn philox4x32_10(ctr: [u32; 4], key: [u32; 2]) -> [u32; 4] {
     let mut c = ctr;
@@ -129,7 +138,7 @@ impl Tuple {
 }
 
 /// `2⁻²⁴`.
-const TWO_M24: f32 = 1.0 / 16_777_216.0;
+pub const TWO_M24: f32 = 1.0 / 16_777_216.0;
 
 /// Uniform in `[0, 1)` from the top 24 bits of a word (exact in `f32`).
 pub fn uniform_co(w: u32) -> f32 {

@@ -6,6 +6,8 @@
 //! `f32` instance mirrors the shader's operation order.
 
 pub mod cpu;
+pub mod flops;
+pub mod gpu;
 pub mod rollout;
 pub mod sector;
 

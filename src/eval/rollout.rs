@@ -13,7 +13,7 @@
 
 use super::sector::SectorData;
 use crate::config::CostKind;
-use crate::model::filter::{predict, predict_cov, scalar_update, slot_base, trace, update_landmark};
+use crate::model::filter::{landmark_scratch, landmark_update, predict, predict_cov, slot_base, trace, update_landmark};
 use crate::model::orbit::{step_pose, POSE};
 use crate::model::params::Real;
 use crate::model::sensor::{in_azimuth, sight};
@@ -31,7 +31,12 @@ pub struct Scratch<T> {
 impl<T: Real> Scratch<T> {
     /// Working memory for state dimension `n`.
     pub fn new(n: usize) -> Self {
-        Scratch { p: Vec::with_capacity(n * (n + 1) / 2), b: vec![T::zero(); n], x: vec![T::zero(); n], truth: vec![T::zero(); n] }
+        Scratch { p: Vec::with_capacity(n * (n + 1) / 2), b: vec![T::zero(); landmark_scratch(n)], x: vec![T::zero(); n], truth: vec![T::zero(); n] }
+    }
+
+    /// The packed covariance the last TCM rollout ended with (numerics tests).
+    pub fn covariance(&self) -> &[T] {
+        &self.p
     }
 }
 
@@ -89,9 +94,8 @@ pub fn expected<T: Real>(d: &SectorData<T>, cost: CostKind, eta: &[T], s: &mut S
             if d.in_range[j] && in_azimuth(&d.params, d.bearing[j], theta) {
                 seen += 1;
                 if tcm {
-                    for c in 0..3 {
-                        scalar_update(&mut s.p, n, slot_base(i), &d.h[3 * j + c], d.params.r[c], &mut s.b, None);
-                    }
+                    let h = [d.h[3 * j], d.h[3 * j + 1], d.h[3 * j + 2]];
+                    landmark_update(&mut s.p, n, slot_base(i), &h, &d.params.r, &mut s.b, None);
                 }
             }
         }
@@ -115,64 +119,77 @@ pub fn sampled<T: Real>(
     let Some(act) = actuation(d, eta) else {
         return RolloutCost { cost: T::infinity(), observed: T::zero() };
     };
+    let mut total = T::zero();
+    let mut observed = T::zero();
+    for sample in 0..samples {
+        let one = sample_terminal(d, cost, key, sample, eta, s);
+        total = total + one.cost;
+        observed = observed + one.observed;
+    }
+    let k = T::of(f64::from(samples));
+    RolloutCost { cost: total / k + act, observed: observed / k }
+}
+
+/// One sample of a sampled rollout: its terminal cost (trace of `P` for TCM, minus the
+/// landmark-steps observed for TUO) without actuation and without the feasibility screen.
+/// `key` is `(seed, sector, iteration, candidate)`.
+pub fn sample_terminal<T: Real>(
+    d: &SectorData<T>,
+    cost: CostKind,
+    key: (u64, u32, u32, u32),
+    sample: u32,
+    eta: &[T],
+    s: &mut Scratch<T>,
+) -> RolloutCost<T> {
     let (seed, sector, iteration, candidate) = key;
     let tcm = cost == CostKind::Tcm;
     let (n, nl, dt) = (d.n, d.landmarks, d.params.dt);
     let normal = |run: &mut NormalRun, j: u32| T::of(f64::from(run.get(j)));
-    let mut total = T::zero();
-    let mut observed = T::zero();
-    for sample in 0..samples {
-        // Truth from the belief: x = x̂ + L z.
-        let mut init = NormalRun::new(Tuple::new(seed, sector, iteration, candidate, sample, 0), Stream::RolloutInit);
-        for (i, t) in s.truth[..n].iter_mut().enumerate() {
-            *t = d.x0[i];
+    // Truth from the belief: x = x̂ + L z.
+    let mut init = NormalRun::new(Tuple::new(seed, sector, iteration, candidate, sample, 0), Stream::RolloutInit);
+    s.truth[..n].copy_from_slice(&d.x0);
+    for j in 0..n {
+        let z = normal(&mut init, j as u32);
+        for i in j..n {
+            s.truth[i] = d.chol[i * (i + 1) / 2 + j].mul_add(z, s.truth[i]);
         }
-        for j in 0..n {
-            let z = normal(&mut init, j as u32);
-            for i in j..n {
-                s.truth[i] = d.chol[i * (i + 1) / 2 + j].mul_add(z, s.truth[i]);
-            }
+    }
+    if tcm {
+        s.x.clear();
+        s.x.extend_from_slice(&d.x0);
+        s.p.clear();
+        s.p.extend_from_slice(&d.p0);
+    }
+    let mut omega = d.omega0;
+    let mut seen = 0u32;
+    for k in 0..d.steps {
+        let e = eta[k / d.steps_per_box];
+        omega = e.mul_add(dt, omega);
+        let mut noise = NormalRun::new(Tuple::new(seed, sector, iteration, candidate, sample, k as u32 + 1), Stream::RolloutStep);
+        step_pose(&d.params, &mut s.truth, omega);
+        for j in 0..POSE {
+            s.truth[j] = d.params.q_sigma[j].mul_add(normal(&mut noise, j as u32), s.truth[j]);
         }
         if tcm {
-            s.x.clear();
-            s.x.extend_from_slice(&d.x0);
-            s.p.clear();
-            s.p.extend_from_slice(&d.p0);
+            predict(&d.params, &mut s.x[..n], &mut s.p, omega);
         }
-        let mut omega = d.omega0;
-        let mut seen = 0u32;
-        for k in 0..d.steps {
-            let e = eta[k / d.steps_per_box];
-            omega = e.mul_add(dt, omega);
-            let mut noise = NormalRun::new(Tuple::new(seed, sector, iteration, candidate, sample, k as u32 + 1), Stream::RolloutStep);
-            step_pose(&d.params, &mut s.truth, omega);
-            for j in 0..POSE {
-                s.truth[j] = d.params.q_sigma[j].mul_add(normal(&mut noise, j as u32), s.truth[j]);
-            }
-            if tcm {
-                predict(&d.params, &mut s.x[..n], &mut s.p, omega);
-            }
-            for i in 0..nl {
-                let b = slot_base(i);
-                let lm = [s.truth[b], s.truth[b + 1], s.truth[b + 2]];
-                let view = sight(&d.params, &s.truth, lm);
-                if view.in_range(&d.params) && in_azimuth(&d.params, view.bearing, s.truth[4]) {
-                    seen += 1;
-                    if tcm {
-                        let mut z = view.z(s.truth[4]);
-                        for (c, zc) in z.iter_mut().enumerate() {
-                            let v = normal(&mut noise, (POSE + 3 * i + c) as u32);
-                            *zc = d.params.r_sigma[c].mul_add(v, *zc);
-                        }
-                        update_landmark(&d.params, &mut s.x[..n], &mut s.p, i, z, &mut s.b);
+        for i in 0..nl {
+            let b = slot_base(i);
+            let lm = [s.truth[b], s.truth[b + 1], s.truth[b + 2]];
+            let view = sight(&d.params, &s.truth, lm);
+            if view.in_range(&d.params) && in_azimuth(&d.params, view.bearing, s.truth[4]) {
+                seen += 1;
+                if tcm {
+                    let mut z = view.z(s.truth[4]);
+                    for (c, zc) in z.iter_mut().enumerate() {
+                        let v = normal(&mut noise, (POSE + 3 * i + c) as u32);
+                        *zc = d.params.r_sigma[c].mul_add(v, *zc);
                     }
+                    update_landmark(&d.params, &mut s.x[..n], &mut s.p, i, z, &mut s.b);
                 }
             }
         }
-        let seen = T::of(f64::from(seen));
-        observed = observed + seen;
-        total = total + if tcm { trace(&s.p, n) } else { -seen };
     }
-    let k = T::of(f64::from(samples));
-    RolloutCost { cost: total / k + act, observed: observed / k }
+    let seen = T::of(f64::from(seen));
+    RolloutCost { cost: if tcm { trace(&s.p, n) } else { -seen }, observed: seen }
 }

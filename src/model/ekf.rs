@@ -1,7 +1,7 @@
 //! The mission's EKF-SLAM: state augmentation and bookkeeping of mapped landmarks
 //! (MODEL.md §6). Predict and update are the shared kernels of [`super::filter`].
 
-use super::filter::{packed_len, predict, row, slot_base, update_landmark};
+use super::filter::{landmark_scratch, packed_len, predict, row, slot_base, update_landmark};
 use super::orbit::POSE;
 use super::params::Params;
 use super::sensor::inverse;
@@ -44,7 +44,7 @@ impl Ekf {
     /// Update with a measurement of a mapped landmark.
     pub fn update(&mut self, params: &Params<f64>, slot: usize, z: [f64; 3]) {
         let n = self.dim();
-        self.scratch.resize(n, 0.0);
+        self.scratch.resize(landmark_scratch(n), 0.0);
         update_landmark(params, &mut self.x, &mut self.p, slot, z, &mut self.scratch);
     }
 

@@ -6,9 +6,14 @@
 //!
 //! **Update order** (the project's choice, used by every path): the visible, mapped landmarks
 //! of a step are processed one at a time in slot order (the order in which they were first
-//! mapped), and each landmark's `(r, a, e)` as three scalar updates in that order, each
-//! linearised at the current estimate. A scalar update is
-//! `b = P hᵀ`, `s = h b + σ²`, `x ← x + b ν / s`, `P ← P − b bᵀ / s`.
+//! mapped). Each landmark's `(r, a, e)` is one joint EKF update linearised at the current
+//! estimate, computed as three sequential scalar updates `r`, `a`, `e` against that one
+//! linearisation ([`landmark_update`]):
+//! `b_c = P_{c−1} h_cᵀ = P h_cᵀ − Σ_{l<c} b_l (h_c·b_l)/s_l`, `s_c = h_c·b_c + σ_c²`,
+//! `ν'_c = ν_c − Σ_{l<c} (h_c·b_l) ν'_l / s_l`, then in one pass over the triangle
+//! `P ← P − Σ_c b_c b_cᵀ / s_c` (three fused multiply-adds per entry, in the order `c = 0, 1, 2`)
+//! and `x ← x + Σ_c b_c ν'_c / s_c`. In exact arithmetic this is the joint update with
+//! `S = H P Hᵀ + R`; the fused pass reads and writes `P` once per landmark instead of three times.
 
 use super::orbit::{motion_jacobian, step_pose, POSE};
 use super::params::{wrap, Params, Real};
@@ -72,58 +77,111 @@ pub fn predict<T: Real>(params: &Params<T>, x: &mut [T], p: &mut [T], omega: T) 
     predict_cov(p, x.len(), g, &params.q);
 }
 
-/// One scalar update with the sparse row `h` over the pose and landmark slot `base..base+3`.
-/// `b` is scratch of length `n`. Returns the gain direction scale `ν / s` applied to the mean
-/// when `x` is given.
+/// Scratch length [`landmark_update`] needs at state dimension `n`: 8 gathered columns and 3
+/// gain vectors.
+pub fn landmark_scratch(n: usize) -> usize {
+    11 * n
+}
+
+/// `Σ_k h_k v[idx_k]` over the 8 entries a landmark's `H` row touches.
 #[inline]
-pub fn scalar_update<T: Real>(p: &mut [T], n: usize, base: usize, h: &[T; 8], var: T, b: &mut [T], x: Option<(&mut [T], T)>) {
+fn dot8<T: Real>(h: &[T; 8], idx: &[usize; 8], v: &[T]) -> T {
+    let mut acc = T::zero();
+    for k in 0..8 {
+        acc = h[k].mul_add(v[idx[k]], acc);
+    }
+    acc
+}
+
+/// One landmark's joint update (see the module docs) with the `H` rows `h` of `(r, a, e)` over
+/// the pose and the landmark slot at `base`. `scratch` has [`landmark_scratch`]`(n)` entries.
+/// With `mean = Some((x, ν))` the mean moves by the innovations `ν = z − ẑ`.
+pub fn landmark_update<T: Real>(p: &mut [T], n: usize, base: usize, h: &[[T; 8]; 3], var: &[T; 3], scratch: &mut [T], mean: Option<(&mut [T], [T; 3])>) {
     let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
-    // b = P hᵀ, accumulated over the eight columns in order.
-    b[..n].fill(T::zero());
+    let (cols, bs) = scratch[..11 * n].split_at_mut(8 * n);
+    // The 8 columns of P the rows touch, gathered once.
     for (k, &c) in idx.iter().enumerate() {
-        let hk = h[k];
+        let col = &mut cols[k * n..(k + 1) * n];
         let rc = row(c);
-        for (i, bi) in b[..c].iter_mut().enumerate() {
-            *bi = hk.mul_add(p[rc + i], *bi);
-        }
-        for (i, bi) in b[c..n].iter_mut().enumerate() {
-            *bi = hk.mul_add(p[row(c + i) + c], *bi);
+        col[..c].copy_from_slice(&p[rc..rc + c]);
+        // Down column c: entry (i, c) for i ≥ c, row offsets advancing by i + 1.
+        let mut off = rc + c;
+        for (i, v) in col[c..].iter_mut().enumerate() {
+            *v = p[off];
+            off += c + i + 1;
         }
     }
-    let mut s = T::zero();
-    for (k, &c) in idx.iter().enumerate() {
-        s = h[k].mul_add(b[c], s);
+    let mut nu = mean.as_ref().map_or([T::zero(); 3], |m| m.1);
+    let mut s = [T::zero(); 3];
+    for c in 0..3 {
+        let (done, rest) = bs.split_at_mut(c * n);
+        let bc = &mut rest[..n];
+        bc.fill(T::zero());
+        for k in 0..8 {
+            let hk = h[c][k];
+            for (b, &v) in bc.iter_mut().zip(&cols[k * n..(k + 1) * n]) {
+                *b = hk.mul_add(v, *b);
+            }
+        }
+        for l in 0..c {
+            let bl = &done[l * n..(l + 1) * n];
+            let coef = dot8(&h[c], &idx, bl) / s[l];
+            for (b, &v) in bc.iter_mut().zip(bl) {
+                *b = (-coef).mul_add(v, *b);
+            }
+            nu[c] = (-coef).mul_add(nu[l], nu[c]);
+        }
+        s[c] = dot8(&h[c], &idx, bc) + var[c];
     }
-    let s = s + var;
-    let inv = T::one() / s;
+    let inv = s.map(|v| T::one() / v);
+    let (b0, rest) = bs.split_at(n);
+    let (b1, b2) = rest.split_at(n);
     for i in 0..n {
-        let ci = -(b[i] * inv);
+        let c = [-(b0[i] * inv[0]), -(b1[i] * inv[1]), -(b2[i] * inv[2])];
         let r = row(i);
-        for (pj, &bj) in p[r..=r + i].iter_mut().zip(&b[..=i]) {
-            *pj = ci.mul_add(bj, *pj);
-        }
+        rank3_row(&mut p[r..=r + i], c, [&b0[..=i], &b1[..=i], &b2[..=i]]);
     }
-    if let Some((x, nu)) = x {
-        let gain = nu * inv;
-        for (xi, &bi) in x.iter_mut().zip(&b[..n]) {
-            *xi = bi.mul_add(gain, *xi);
+    if let Some((x, _)) = mean {
+        for (c, b) in [b0, b1, b2].into_iter().enumerate() {
+            let gain = nu[c] * inv[c];
+            for (xi, &bi) in x.iter_mut().zip(b) {
+                *xi = bi.mul_add(gain, *xi);
+            }
         }
     }
 }
 
-/// Updates the filter with measurement `z = (r, a, e)` of the landmark in `slot`: three scalar
-/// updates, each linearised at the current estimate, azimuth innovation wrapped to `(−π, π]`.
-pub fn update_landmark<T: Real>(params: &Params<T>, x: &mut [T], p: &mut [T], slot: usize, z: [T; 3], b: &mut [T]) {
+/// `p_j ← c2 u2_j + (c1 u1_j + (c0 u0_j + p_j))` along one row: 8 entries at a time (zipped
+/// chunks, so no bounds checks), then 4, then single ones. Every entry gets the same three
+/// fused multiply-adds in the same order whatever the chunking.
+#[inline(always)]
+fn rank3_row<T: Real>(p: &mut [T], c: [T; 3], u: [&[T]; 3]) {
+    #[inline(always)]
+    fn lanes<T: Real, const W: usize>(p: &mut [T], c: [T; 3], u: [&[T]; 3]) -> usize {
+        let mut done = 0;
+        for (((pc, a), b), d) in p.chunks_exact_mut(W).zip(u[0].chunks_exact(W)).zip(u[1].chunks_exact(W)).zip(u[2].chunks_exact(W)) {
+            for l in 0..W {
+                pc[l] = c[2].mul_add(d[l], c[1].mul_add(b[l], c[0].mul_add(a[l], pc[l])));
+            }
+            done += W;
+        }
+        done
+    }
+    let mut j = lanes::<T, 8>(p, c, u);
+    j += lanes::<T, 4>(&mut p[j..], c, [&u[0][j..], &u[1][j..], &u[2][j..]]);
+    let _ = lanes::<T, 1>(&mut p[j..], c, [&u[0][j..], &u[1][j..], &u[2][j..]]);
+}
+
+/// Updates the filter with measurement `z = (r, a, e)` of the landmark in `slot`, linearised
+/// at the current estimate, azimuth innovation wrapped to `(−π, π]` ([`landmark_update`]).
+pub fn update_landmark<T: Real>(params: &Params<T>, x: &mut [T], p: &mut [T], slot: usize, z: [T; 3], scratch: &mut [T]) {
     let n = x.len();
     let base = slot_base(slot);
-    for c in 0..3 {
-        let lm = [x[base], x[base + 1], x[base + 2]];
-        let s = sight(params, x, lm);
-        let h = jacobian_of(params, &s)[c];
-        let zhat = s.z(x[4])[c];
-        let nu = if c == 1 { wrap(z[c] - zhat) } else { z[c] - zhat };
-        scalar_update(p, n, base, &h, params.r[c], b, Some((x, nu)));
-    }
+    let s = sight(params, x, [x[base], x[base + 1], x[base + 2]]);
+    let h = jacobian_of(params, &s);
+    let zhat = s.z(x[4]);
+    let nu = [z[0] - zhat[0], wrap(z[1] - zhat[1]), z[2] - zhat[2]];
+    landmark_update(p, n, base, &h, &params.r, scratch, Some((x, nu)));
 }
 
 /// `trace(P)`, summed in index order.
@@ -184,32 +242,35 @@ mod tests {
         assert!((unpack(&packed, n) - dense).amax() < 1e-12);
     }
 
-    /// The packed scalar update equals the dense Kalman update for a sparse row.
+    /// The fused landmark update equals the dense joint Kalman update with `S = H P Hᵀ + R`.
     #[test]
-    fn packed_update_equals_dense() {
+    fn fused_landmark_update_equals_dense_joint_update() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(4);
-        let n = 17;
-        let pm = random_spd(n, &mut rng);
-        let base = 11;
-        let h8: [f64; 8] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
-        let mut h = DVector::zeros(n);
-        for (k, &c) in [0, 1, 2, 3, 4, base, base + 1, base + 2].iter().enumerate() {
-            h[c] = h8[k];
-        }
-        let var = 0.3;
-        let nu = 0.7;
-        let x0 = DVector::from_fn(n, |i, _| i as f64);
-        let s = (h.transpose() * &pm * &h)[(0, 0)] + var;
-        let k = &pm * &h / s;
-        let dense_p = &pm - &k * k.transpose() * s;
-        let dense_x = &x0 + &k * nu;
-        let mut packed = pack(&pm);
-        let mut x: Vec<f64> = x0.iter().copied().collect();
-        let mut b = vec![0.0; n];
-        scalar_update(&mut packed, n, base, &h8, var, &mut b, Some((&mut x, nu)));
-        assert!((unpack(&packed, n) - dense_p).amax() < 1e-12);
-        for i in 0..n {
-            assert!((x[i] - dense_x[i]).abs() < 1e-12);
+        for n in [8usize, 17, 29] {
+            let pm = random_spd(n, &mut rng);
+            let base = n - 3;
+            let h8: [[f64; 8]; 3] = std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
+            let mut hm = DMatrix::zeros(3, n);
+            for c in 0..3 {
+                for (k, &col) in [0, 1, 2, 3, 4, base, base + 1, base + 2].iter().enumerate() {
+                    hm[(c, col)] += h8[c][k];
+                }
+            }
+            let var = [0.3, 0.2, 0.5];
+            let nu = [0.7, -0.1, 0.4];
+            let x0 = DVector::from_fn(n, |i, _| i as f64);
+            let s = &hm * &pm * hm.transpose() + DMatrix::from_diagonal(&DVector::from_column_slice(&var));
+            let k = &pm * hm.transpose() * s.clone().try_inverse().unwrap();
+            let dense_p = &pm - &k * &s * k.transpose();
+            let dense_x = &x0 + &k * DVector::from_column_slice(&nu);
+            let mut packed = pack(&pm);
+            let mut x: Vec<f64> = x0.iter().copied().collect();
+            let mut scratch = vec![0.0; landmark_scratch(n)];
+            landmark_update(&mut packed, n, base, &h8, &var, &mut scratch, Some((&mut x, nu)));
+            assert!((unpack(&packed, n) - dense_p).amax() < 1e-12, "n = {n}");
+            for i in 0..n {
+                assert!((x[i] - dense_x[i]).abs() < 1e-12);
+            }
         }
     }
 }

@@ -1,0 +1,824 @@
+// rollout.wgsl: batched rollouts of one sector's CE candidates (MODEL.md §8-9; paper Eqs. 14,
+// 18-20, 24-26, 30, 34). The CPU twin is `src/eval/rollout.rs` (its `f32` instance performs the
+// same operations in the same order, `fma` where this file has `fma`); the host side is
+// `src/eval/gpu.rs`, the equivalence test `tests/gpu_rollout.rs`.
+//
+// The host prepends a generated header of constants (`gpu.rs`, `KernelLayout::header`): the
+// workgroup sizes `WG` and `WG1`, the state dimension `N`, the landmark count `NL`, the packed
+// covariance length `PACKED = N(N+1)/2`, the sizes of the workgroup arrays, the per-rollout
+// state stride and offsets, `UNITS` (work units per step), the mode flags `TCM` and `SAMPLED`,
+// and the bit patterns of π, 2π, 2⁻²⁴, +∞ and the Philox constants. Nothing numeric that the
+// host also knows is typed here.
+//
+// # What a rollout computes
+// Per step k of the sector, with η the box's acceleration (Eq. 34, then Eq. 14):
+//   ω ← fma(η, δt, ω);  θ ← fma(ω, δt, θ)  (expected: θ is the nominal sensor angle)
+//   predict  P ← F P Fᵀ + Q, F = I + g e_φᵀ on the position rows (Eq. 30)
+//   for each mapped landmark in slot order, if visible: one joint update of (r, a, e)
+//     linearised once, as three sequential scalar updates b_c = P_{c−1} h_cᵀ,
+//     s_c = h_c b_c + σ_c², fused into one pass P ← P − Σ_c b_c b_cᵀ/s_c and (sampled)
+//     x ← x + Σ_c b_c ν'_c/s_c (src/model/filter.rs, `landmark_update`).
+// Expected mode takes g, each landmark's bearing, its range/elevation test and its H rows from
+// the sector's tables; sampled mode draws the truth x = x̂ + L z from the belief, drives it and
+// the EKF with Philox4x32-10 noise keyed as in `src/rng.rs`, and decides visibility on the
+// truth. TCM's terminal cost is trace(P), TUO's −(landmark-steps seen); the cost is the mean
+// terminal over the samples plus ½ R Σ_k η_k² (Eqs. 24-26), +∞ when θ leaves ±θ_max.
+//
+// # Work units, dispatches and the loop budget
+// The steps of a sector are cut into units: unit u = k·UNITS + i is the predict of step k
+// (i = 0) or the update of landmark i − 1 at step k. One dispatch runs units [begin, end) of
+// every rollout of a batch; the host picks the cut so that no invocation runs more than
+// LOOP_BUDGET loop iterations in a dispatch (Mesa's llvmpipe stops every loop of an invocation
+// after 65,535 iterations in total). Between dispatches a rollout's state lives in `state`.
+//
+// # Memory layout
+// - `tables` (read-only, f32, offsets in `Sector`): x0 [N], p0 [PACKED], chol [PACKED]
+//   (sampled), g [4·steps] (expected TCM: the φ column of F per step, padded to 4),
+//   sight [2·steps·NL] (expected: bearing, in_range as 1/0 per (k, landmark)),
+//   h [24·steps·NL] (expected TCM: H row c of (k, i) at ((k·NL + i)·3 + c)·8).
+// - `eta` (read-only): the batch's candidates, `boxes` accelerations each.
+// - `cand` (read-write): one `CandState` per candidate: actuation, feasibility, sample sums.
+// - `state` (read-write): one slot of STRIDE f32 per rollout of the batch:
+//   [0] ω, [1] θ, [2] landmark-steps seen (u32 bits), [3] terminal cost, then P at OFF_P
+//   (TCM), the EKF mean at OFF_X (sampled TCM), the truth at OFF_TRUTH (sampled).
+// - `costs` (read-write): the cost of each candidate of the batch.
+// - Workgroup memory of a cooperative kernel (one workgroup per rollout): the packed P
+//   `wp[P_WG]`, the three gain directions `wb[B_WG]` (b_c at c·N; also the init's normals),
+//   the EKF mean `wx[X_WG]`, the landmark's H rows `wh[24]`, the innovations `wnu`, the φ
+//   column `wg`, the measurement `wz`, the truth pose `wt` and two scalars.
+//
+// # Precision
+// All f32. Packed covariance: entry (i, j), i ≥ j, at i(i+1)/2 + j. No function-local array is
+// indexed dynamically (the GL backend miscompiles them); workgroup arrays and buffers are.
+
+struct Sector {
+    steps: u32,
+    steps_per_box: u32,
+    boxes: u32,
+    samples: u32,
+    key_lo: u32,
+    key_hi: u32,
+    sector: u32,
+    total_units: u32,
+    off_g: u32,
+    off_sight: u32,
+    off_h: u32,
+    off_x0: u32,
+    off_p0: u32,
+    off_chol: u32,
+    pad0: u32,
+    pad1: u32,
+    dt: f32,
+    mean_motion: f32,
+    alpha: f32,
+    beta: f32,
+    range: f32,
+    half_az: f32,
+    half_el: f32,
+    psi0: f32,
+    theta_max: f32,
+    omega0: f32,
+    theta0: f32,
+    actuation_weight: f32,
+    i_h: vec4<f32>,
+    j_h: vec4<f32>,
+    k_h: vec4<f32>,
+    q_lo: vec4<f32>,
+    q_hi: vec4<f32>,
+    q_sigma_lo: vec4<f32>,
+    q_sigma_hi: vec4<f32>,
+    r: vec4<f32>,
+    r_sigma: vec4<f32>,
+}
+
+struct Chunk {
+    iteration: u32,
+    cand_base: u32,
+    candidates: u32,
+    first_rollout: u32,
+    rollouts: u32,
+    begin: u32,
+    end: u32,
+    cand_first: u32,
+}
+
+struct CandState {
+    omega: f32,
+    theta: f32,
+    sum: f32,
+    feasible: u32,
+    total: f32,
+    observed: f32,
+    act: f32,
+    pad: u32,
+}
+
+struct Sight {
+    d: vec3<f32>,
+    r: f32,
+    bearing: f32,
+    e: f32,
+}
+
+@group(0) @binding(0) var<uniform> sec: Sector;
+@group(0) @binding(1) var<uniform> chunk: Chunk;
+@group(0) @binding(2) var<storage, read> tables: array<f32>;
+@group(0) @binding(3) var<storage, read> eta: array<f32>;
+@group(0) @binding(4) var<storage, read_write> cand: array<CandState>;
+@group(0) @binding(5) var<storage, read_write> state: array<f32>;
+@group(0) @binding(6) var<storage, read_write> costs: array<f32>;
+
+var<workgroup> wp: array<f32, P_WG>;
+var<workgroup> wb: array<f32, B_WG>;
+var<workgroup> wx: array<f32, X_WG>;
+var<workgroup> wh: array<f32, 24>;
+var<workgroup> wg: array<f32, 4>;
+var<workgroup> wz: array<f32, 4>;
+var<workgroup> wt: array<f32, 8>;
+var<workgroup> wnu: array<f32, 4>;
+var<workgroup> wflag: u32;
+var<workgroup> whead: vec4<f32>;
+
+// ---------------------------------------------------------------------------------------------
+// Indexing, angles and the model's pieces (src/model/{filter,params,orbit,sensor}.rs).
+
+fn row(i: u32) -> u32 {
+    return i * (i + 1u) / 2u;
+}
+
+fn at(i: u32, j: u32) -> u32 {
+    if (i >= j) {
+        return row(i) + j;
+    }
+    return row(j) + i;
+}
+
+// The row i of packed index e: the largest i with row(i) <= e (f32 estimate, then fixed up).
+fn row_of(e: u32) -> u32 {
+    var i = u32((sqrt(f32(8u * e + 1u)) - 1.0) * 0.5);
+    if (row(i + 1u) <= e) {
+        i = i + 1u;
+    }
+    if (row(i) > e) {
+        i = i - 1u;
+    }
+    return i;
+}
+
+// Column of entry k of a sparse H row: the pose [0, 5), then the landmark at `base`.
+fn hcol(k: u32, base: u32) -> u32 {
+    return select(base + k - 5u, k, k < 5u);
+}
+
+fn wrap(x: f32) -> f32 {
+    return x - TAU_F32 * ceil((x - PI_F32) / TAU_F32);
+}
+
+fn in_azimuth(bearing: f32, theta: f32) -> bool {
+    return abs(wrap(bearing - theta)) <= sec.half_az;
+}
+
+fn q_of(j: u32) -> f32 {
+    if (j < 4u) {
+        return sec.q_lo[j];
+    }
+    return sec.q_hi.x;
+}
+
+fn q_sigma_of(j: u32) -> f32 {
+    if (j < 4u) {
+        return sec.q_sigma_lo[j];
+    }
+    return sec.q_sigma_hi.x;
+}
+
+// d = p − c in {H}, range, bearing (azimuth before θ) and elevation (Eqs. 18-20).
+fn sight(pose: vec4<f32>, lm: vec3<f32>) -> Sight {
+    let dg = lm - pose.xyz;
+    let d0 = dg.x * sec.i_h.x + dg.y * sec.i_h.y + dg.z * sec.i_h.z;
+    let d1 = dg.x * sec.j_h.x + dg.y * sec.j_h.y + dg.z * sec.j_h.z;
+    let d2 = dg.x * sec.k_h.x + dg.y * sec.k_h.y + dg.z * sec.k_h.z;
+    let rho = sqrt(d0 * d0 + d1 * d1);
+    let r = sqrt(d0 * d0 + d1 * d1 + d2 * d2);
+    return Sight(vec3<f32>(d0, d1, d2), r, atan2(d1, d0) - pose.w - sec.psi0, atan2(d2, rho));
+}
+
+fn in_range(s: Sight) -> bool {
+    return s.r <= sec.range && abs(s.e) <= sec.half_el;
+}
+
+// Component k of the gradient of measurement c with respect to d (src/model/sensor.rs).
+fn jac(c: u32, s: Sight, ih: f32, jh: f32, kh: f32) -> f32 {
+    let u = s.d.x;
+    let v = s.d.y;
+    let w = s.d.z;
+    let rho2 = u * u + v * v;
+    if (c == 0u) {
+        return (u * ih + v * jh + w * kh) / s.r;
+    }
+    if (c == 1u) {
+        return (u * jh - v * ih) / rho2;
+    }
+    let rho = sqrt(rho2);
+    let r2 = s.r * s.r;
+    return (rho * kh) / r2 - (w * (u * ih + v * jh)) / (rho * r2);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Philox4x32-10 and Box-Muller (src/rng.rs).
+
+// (hi, lo) of the 64-bit product a·b.
+fn mulhilo(a: u32, b: u32) -> vec2<u32> {
+    let a0 = a & 0xffffu;
+    let a1 = a >> 16u;
+    let b0 = b & 0xffffu;
+    let b1 = b >> 16u;
+    let p00 = a0 * b0;
+    let p01 = a0 * b1;
+    let p10 = a1 * b0;
+    let p11 = a1 * b1;
+    let mid = (p00 >> 16u) + (p01 & 0xffffu) + (p10 & 0xffffu);
+    let hi = p11 + (p01 >> 16u) + (p10 >> 16u) + (mid >> 16u);
+    return vec2<u32>(hi, a * b);
+}
+
+fn philox(ctr: vec4<u32>) -> vec4<u32> {
+    var c = ctr;
+    var k = vec2<u32>(sec.key_lo, sec.key_hi);
+    for (var rnd = 0u; rnd < 10u; rnd = rnd + 1u) {
+        if (rnd > 0u) {
+            k = k + vec2<u32>(PHILOX_W0, PHILOX_W1);
+        }
+        let p0 = mulhilo(PHILOX_M0, c.x);
+        let p1 = mulhilo(PHILOX_M1, c.z);
+        c = vec4<u32>(p1.x ^ c.y ^ k.x, p1.y, p0.x ^ c.w ^ k.y, p0.y);
+    }
+    return c;
+}
+
+fn uniform_co(w: u32) -> f32 {
+    return f32(w >> 8u) * TWO_M24;
+}
+
+fn uniform_oc(w: u32) -> f32 {
+    return f32((w >> 8u) + 1u) * TWO_M24;
+}
+
+// The four normals of one block: Box-Muller on (w0, w1) and (w2, w3).
+fn normals4(c0: u32, c1: u32, c2: u32, stream: u32, block: u32) -> vec4<f32> {
+    let w = philox(vec4<u32>(c0, c1, c2, (stream << 24u) | (block & MAX_BLOCK)));
+    let rho0 = sqrt(-2.0 * log(uniform_oc(w.x)));
+    let ang0 = TAU_F32 * uniform_co(w.y);
+    let rho1 = sqrt(-2.0 * log(uniform_oc(w.z)));
+    let ang1 = TAU_F32 * uniform_co(w.w);
+    return vec4<f32>(rho0 * cos(ang0), rho0 * sin(ang0), rho1 * cos(ang1), rho1 * sin(ang1));
+}
+
+fn lane(v: vec4<f32>, l: u32) -> f32 {
+    if (l == 0u) {
+        return v.x;
+    }
+    if (l == 1u) {
+        return v.y;
+    }
+    if (l == 2u) {
+        return v.z;
+    }
+    return v.w;
+}
+
+// Normal number j of a tuple and stream: lane j % 4 of block j / 4.
+fn normal(c0: u32, c1: u32, c2: u32, stream: u32, j: u32) -> f32 {
+    return lane(normals4(c0, c1, c2, stream, j / 4u), j % 4u);
+}
+
+fn word_c1() -> u32 {
+    return ((sec.sector & MAX_FIELD) << 16u) | (chunk.iteration & MAX_FIELD);
+}
+
+fn word_c2(sample: u32, step: u32) -> u32 {
+    return ((sample & MAX_FIELD) << 16u) | (step & MAX_FIELD);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Motion model (Eq. 14) on a pose held in four scalars plus θ.
+
+fn step_xyz(pose: vec4<f32>, ndt: f32) -> vec4<f32> {
+    let s = sin(pose.w);
+    let c = cos(pose.w);
+    return vec4<f32>(
+        pose.x + sec.alpha * c * ndt,
+        pose.y - (sec.alpha + sec.alpha) * s * ndt,
+        pose.z + sec.beta * c * ndt,
+        pose.w + ndt,
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// Cooperative pieces: one workgroup per rollout, P in `wp`.
+
+// P ← F P Fᵀ + Q with F = I + g e_φᵀ on the position rows; g in `wg` (filter.rs predict_cov).
+// Phase A: the position block (6 entries, threads 0..6), reading row φ before it changes.
+fn predict_a(t: u32) {
+    if (t < 6u) {
+        let i = row_of(t);
+        let j = t - row(i);
+        let p33 = wp[row(3u) + 3u];
+        let upd = wg[i] * wp[at(3u, j)] + wg[j] * wp[at(i, 3u)] + wg[i] * wg[j] * p33;
+        wp[row(i) + j] = wp[row(i) + j] + upd;
+    }
+}
+
+// Phase B: rows φ, θ and the landmarks against the position columns, then Q on the diagonal.
+// Q of rows 3 and 4 is added by the thread of that row after it read P(i, 3).
+fn predict_b(t: u32) {
+    for (var i = 3u + t; i < N; i = i + WG) {
+        let ri = row(i);
+        let pi3 = wp[ri + 3u];
+        for (var j = 0u; j < 3u; j = j + 1u) {
+            wp[ri + j] = wp[ri + j] + wg[j] * pi3;
+        }
+        if (i < POSE) {
+            wp[ri + i] = wp[ri + i] + q_of(i);
+        }
+    }
+    if (t < 3u) {
+        wp[row(t) + t] = wp[row(t) + t] + q_of(t);
+    }
+}
+
+// `Σ_k h_c,k · b_l[idx_k]` over the 8 entries of H row c (filter.rs `dot8`).
+fn dot8(c: u32, l: u32, base: u32) -> f32 {
+    var acc = 0.0;
+    for (var k = 0u; k < 8u; k = k + 1u) {
+        acc = fma(wh[8u * c + k], wb[l * N + hcol(k, base)], acc);
+    }
+    return acc;
+}
+
+// One landmark's joint update (filter.rs `landmark_update`) with its three H rows in `wh`:
+// b_c = P h_cᵀ − Σ_{l<c} b_l (h_c·b_l)/s_l, s_c = h_c·b_c + σ_c², then one pass over the
+// triangle P ← P − Σ_c b_c b_cᵀ/s_c (fma in the order c = 0, 1, 2) and, with `mean`,
+// x ← x + Σ_c b_c ν'_c/s_c with ν in `wnu`. Starts after a barrier that published `wh` and
+// `wnu`, ends with one. b_c lives in `wb[c·N ..]`.
+fn landmark_update(t: u32, base: u32, mean: bool) {
+    for (var i = t; i < N; i = i + WG) {
+        var b0 = 0.0;
+        var b1 = 0.0;
+        var b2 = 0.0;
+        for (var k = 0u; k < 8u; k = k + 1u) {
+            let v = wp[at(i, hcol(k, base))];
+            b0 = fma(wh[k], v, b0);
+            b1 = fma(wh[8u + k], v, b1);
+            b2 = fma(wh[16u + k], v, b2);
+        }
+        wb[i] = b0;
+        wb[N + i] = b1;
+        wb[2u * N + i] = b2;
+    }
+    workgroupBarrier();
+    let s0 = dot8(0u, 0u, base) + sec.r.x;
+    let coef10 = dot8(1u, 0u, base) / s0;
+    let coef20 = dot8(2u, 0u, base) / s0;
+    for (var i = t; i < N; i = i + WG) {
+        let b0 = wb[i];
+        wb[N + i] = fma(-coef10, b0, wb[N + i]);
+        wb[2u * N + i] = fma(-coef20, b0, wb[2u * N + i]);
+    }
+    workgroupBarrier();
+    let s1 = dot8(1u, 1u, base) + sec.r.y;
+    let coef21 = dot8(2u, 1u, base) / s1;
+    for (var i = t; i < N; i = i + WG) {
+        wb[2u * N + i] = fma(-coef21, wb[N + i], wb[2u * N + i]);
+    }
+    workgroupBarrier();
+    let s2 = dot8(2u, 2u, base) + sec.r.z;
+    let inv0 = 1.0 / s0;
+    let inv1 = 1.0 / s1;
+    let inv2 = 1.0 / s2;
+    for (var e = t; e < PACKED; e = e + WG) {
+        let i = row_of(e);
+        let j = e - row(i);
+        let c0 = -(wb[i] * inv0);
+        let c1 = -(wb[N + i] * inv1);
+        let c2 = -(wb[2u * N + i] * inv2);
+        wp[e] = fma(c2, wb[2u * N + j], fma(c1, wb[N + j], fma(c0, wb[j], wp[e])));
+    }
+    if (mean) {
+        let nu0 = wnu[0];
+        let nu1 = fma(-coef10, nu0, wnu[1]);
+        let nu2 = fma(-coef21, nu1, fma(-coef20, nu0, wnu[2]));
+        let g0 = nu0 * inv0;
+        let g1 = nu1 * inv1;
+        let g2 = nu2 * inv2;
+        for (var i = t; i < N; i = i + WG) {
+            wx[i] = fma(wb[2u * N + i], g2, fma(wb[N + i], g1, fma(wb[i], g0, wx[i])));
+        }
+    }
+    workgroupBarrier();
+}
+
+fn trace_wp() -> f32 {
+    var tr = 0.0;
+    for (var i = 0u; i < N; i = i + 1u) {
+        tr = tr + wp[row(i) + i];
+    }
+    return tr;
+}
+
+fn wx_pose() -> vec4<f32> {
+    return vec4<f32>(wx[0], wx[1], wx[2], wx[3]);
+}
+
+fn wt_pose() -> vec4<f32> {
+    return vec4<f32>(wt[0], wt[1], wt[2], wt[3]);
+}
+
+// Thread 0 of a sampled TCM rollout: linearise the measurement of the landmark at `base` at
+// the current estimate, publish its three H rows in `wh` and its innovations in `wnu`
+// (filter.rs `update_landmark`). The measurement is in `wz`.
+fn linearise(base: u32) {
+    let s = sight(wx_pose(), vec3<f32>(wx[base], wx[base + 1u], wx[base + 2u]));
+    for (var c = 0u; c < 3u; c = c + 1u) {
+        let g0 = jac(c, s, sec.i_h.x, sec.j_h.x, sec.k_h.x);
+        let g1 = jac(c, s, sec.i_h.y, sec.j_h.y, sec.k_h.y);
+        let g2 = jac(c, s, sec.i_h.z, sec.j_h.z, sec.k_h.z);
+        let ang = select(0.0, -1.0, c == 1u);
+        wh[8u * c] = -g0;
+        wh[8u * c + 1u] = -g1;
+        wh[8u * c + 2u] = -g2;
+        wh[8u * c + 3u] = ang;
+        wh[8u * c + 4u] = ang;
+        wh[8u * c + 5u] = g0;
+        wh[8u * c + 6u] = g1;
+        wh[8u * c + 7u] = g2;
+    }
+    wnu[0] = wz[0] - s.r;
+    wnu[1] = wrap(wz[1] - wrap(s.bearing - wx[4]));
+    wnu[2] = wz[2] - s.e;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Entry points.
+
+// Actuation ½ R Σ η² and feasibility of the nominal θ path (rollout.rs `actuation`), over steps
+// [begin, end); one thread per candidate. Also clears the candidate's sample sums.
+@compute @workgroup_size(WG1)
+fn prepare(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let c = gid.x;
+    if (c >= chunk.candidates) {
+        return;
+    }
+    var cs: CandState;
+    if (chunk.begin == 0u) {
+        cs = CandState(sec.omega0, sec.theta0, 0.0, 1u, 0.0, 0.0, 0.0, 0u);
+    } else {
+        cs = cand[c];
+    }
+    if (cs.feasible != 0u) {
+        for (var k = chunk.begin; k < chunk.end; k = k + 1u) {
+            let e = eta[c * sec.boxes + k / sec.steps_per_box];
+            cs.sum = fma(e, e, cs.sum);
+            cs.omega = fma(e, sec.dt, cs.omega);
+            cs.theta = fma(cs.omega, sec.dt, cs.theta);
+            if (abs(cs.theta) > sec.theta_max) {
+                cs.feasible = 0u;
+                break;
+            }
+        }
+        if (chunk.end == sec.steps && cs.feasible != 0u) {
+            cs.act = 0.5 * sec.actuation_weight * cs.sum;
+        }
+    }
+    cand[c] = cs;
+}
+
+// The start of each rollout of a batch: header, P = p0 (TCM), x = x0 (sampled TCM) and the
+// truth x0 + L z, z ~ N(0, I) from the rollout's init stream (sampled).
+@compute @workgroup_size(WG)
+fn init(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {
+    let r = wid.x;
+    if (r >= chunk.rollouts) {
+        return;
+    }
+    let g = chunk.first_rollout + r;
+    let lc = g / sec.samples;
+    let sample = g % sec.samples;
+    if (t == 0u) {
+        wflag = cand[lc].feasible;
+    }
+    if (workgroupUniformLoad(&wflag) == 0u) {
+        return;
+    }
+    let base = r * STRIDE;
+    if (t == 0u) {
+        state[base] = sec.omega0;
+        state[base + 1u] = sec.theta0;
+        state[base + 2u] = bitcast<f32>(0u);
+        state[base + 3u] = 0.0;
+    }
+    if (TCM) {
+        for (var e = t; e < PACKED; e = e + WG) {
+            state[base + OFF_P + e] = tables[sec.off_p0 + e];
+        }
+        if (SAMPLED) {
+            for (var i = t; i < N; i = i + WG) {
+                state[base + OFF_X + i] = tables[sec.off_x0 + i];
+            }
+        }
+    }
+    if (SAMPLED) {
+        let c0 = chunk.cand_base + lc;
+        let c2 = word_c2(sample, 0u);
+        for (var b = t; 4u * b < N; b = b + WG) {
+            let v = normals4(c0, word_c1(), c2, STREAM_INIT, b);
+            for (var l = 0u; l < 4u; l = l + 1u) {
+                if (4u * b + l < N) {
+                    wb[4u * b + l] = lane(v, l);
+                }
+            }
+        }
+        workgroupBarrier();
+        for (var i = t; i < N; i = i + WG) {
+            var v = tables[sec.off_x0 + i];
+            let ri = row(i);
+            for (var j = 0u; j <= i; j = j + 1u) {
+                v = fma(tables[sec.off_chol + ri + j], wb[j], v);
+            }
+            state[base + OFF_TRUTH + i] = v;
+        }
+    }
+}
+
+// TCM rollouts, expected or sampled, units [begin, end) of each rollout of the batch.
+@compute @workgroup_size(WG)
+fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {
+    let r = wid.x;
+    if (r >= chunk.rollouts) {
+        return;
+    }
+    let g = chunk.first_rollout + r;
+    let lc = g / sec.samples;
+    let sample = g % sec.samples;
+    if (t == 0u) {
+        wflag = cand[lc].feasible;
+    }
+    if (workgroupUniformLoad(&wflag) == 0u) {
+        return;
+    }
+    let base = r * STRIDE;
+    for (var e = t; e < PACKED; e = e + WG) {
+        wp[e] = state[base + OFF_P + e];
+    }
+    if (SAMPLED) {
+        for (var i = t; i < N; i = i + WG) {
+            wx[i] = state[base + OFF_X + i];
+        }
+        if (t < POSE) {
+            wt[t] = state[base + OFF_TRUTH + t];
+        }
+    }
+    if (t == 0u) {
+        whead = vec4<f32>(state[base], state[base + 1u], state[base + 2u], state[base + 3u]);
+    }
+    let head = workgroupUniformLoad(&whead);
+    var omega = head.x;
+    var theta = head.y;
+    var seen = bitcast<u32>(head.z);
+    let c0 = chunk.cand_base + lc;
+    let c1 = word_c1();
+    let ndt = sec.mean_motion * sec.dt;
+    for (var u = chunk.begin; u < chunk.end; u = u + 1u) {
+        let k = u / UNITS;
+        let i = u % UNITS;
+        if (i == 0u) {
+            let e = eta[lc * sec.boxes + k / sec.steps_per_box];
+            omega = fma(e, sec.dt, omega);
+            if (SAMPLED) {
+                if (t == 0u) {
+                    // Truth: the motion model, then process noise (normals 0-4 of the step).
+                    let c2 = word_c2(sample, k + 1u);
+                    let n0 = normals4(c0, c1, c2, STREAM_STEP, 0u);
+                    let n1 = normals4(c0, c1, c2, STREAM_STEP, 1u);
+                    let tp = step_xyz(wt_pose(), ndt);
+                    let t4 = wt[4] + omega * sec.dt;
+                    wt[0] = fma(sec.q_sigma_lo.x, n0.x, tp.x);
+                    wt[1] = fma(sec.q_sigma_lo.y, n0.y, tp.y);
+                    wt[2] = fma(sec.q_sigma_lo.z, n0.z, tp.z);
+                    wt[3] = fma(sec.q_sigma_lo.w, n0.w, tp.w);
+                    wt[4] = fma(sec.q_sigma_hi.x, n1.x, t4);
+                    // The EKF mean, and F's φ column at the heading before the step.
+                    let phi = wx[3];
+                    let s = sin(phi);
+                    let c = cos(phi);
+                    wg[0] = -(sec.alpha * s * ndt);
+                    wg[1] = -((sec.alpha + sec.alpha) * c * ndt);
+                    wg[2] = -(sec.beta * s * ndt);
+                    let xp = step_xyz(wx_pose(), ndt);
+                    wx[0] = xp.x;
+                    wx[1] = xp.y;
+                    wx[2] = xp.z;
+                    wx[3] = xp.w;
+                    wx[4] = wx[4] + omega * sec.dt;
+                }
+            } else {
+                theta = fma(omega, sec.dt, theta);
+                if (t < 3u) {
+                    wg[t] = tables[sec.off_g + 4u * k + t];
+                }
+            }
+            workgroupBarrier();
+            predict_a(t);
+            workgroupBarrier();
+            predict_b(t);
+            workgroupBarrier();
+        } else {
+            let lm = i - 1u;
+            let slot = POSE + 3u * lm;
+            let j = k * NL + lm;
+            var visible = false;
+            if (SAMPLED) {
+                if (t == 0u) {
+                    let tb = base + OFF_TRUTH + slot;
+                    let s = sight(wt_pose(), vec3<f32>(state[tb], state[tb + 1u], state[tb + 2u]));
+                    var vis = 0u;
+                    if (in_range(s) && in_azimuth(s.bearing, wt[4])) {
+                        vis = 1u;
+                        let c2 = word_c2(sample, k + 1u);
+                        let nz = POSE + 3u * lm;
+                        wz[0] = fma(sec.r_sigma.x, normal(c0, c1, c2, STREAM_STEP, nz), s.r);
+                        wz[1] = fma(sec.r_sigma.y, normal(c0, c1, c2, STREAM_STEP, nz + 1u), wrap(s.bearing - wt[4]));
+                        wz[2] = fma(sec.r_sigma.z, normal(c0, c1, c2, STREAM_STEP, nz + 2u), s.e);
+                    }
+                    wflag = vis;
+                }
+                visible = workgroupUniformLoad(&wflag) != 0u;
+            } else {
+                visible = tables[sec.off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sec.off_sight + 2u * j], theta);
+            }
+            if (visible) {
+                seen = seen + 1u;
+                if (SAMPLED) {
+                    if (t == 0u) {
+                        linearise(slot);
+                    }
+                } else if (t < 24u) {
+                    wh[t] = tables[sec.off_h + 24u * j + t];
+                }
+                workgroupBarrier();
+                landmark_update(t, slot, SAMPLED);
+            }
+        }
+    }
+    workgroupBarrier();
+    for (var e = t; e < PACKED; e = e + WG) {
+        state[base + OFF_P + e] = wp[e];
+    }
+    if (SAMPLED) {
+        for (var i = t; i < N; i = i + WG) {
+            state[base + OFF_X + i] = wx[i];
+        }
+        if (t < POSE) {
+            state[base + OFF_TRUTH + t] = wt[t];
+        }
+    }
+    if (t == 0u) {
+        state[base] = omega;
+        state[base + 1u] = theta;
+        state[base + 2u] = bitcast<f32>(seen);
+        if (chunk.end == sec.total_units) {
+            state[base + 3u] = trace_wp();
+        }
+    }
+}
+
+// TUO rollouts, expected (visibility on the nominal path from the tables), one thread each.
+@compute @workgroup_size(WG1)
+fn tuo_expected(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let r = gid.x;
+    if (r >= chunk.rollouts) {
+        return;
+    }
+    let lc = (chunk.first_rollout + r) / sec.samples;
+    if (cand[lc].feasible == 0u) {
+        return;
+    }
+    let base = r * STRIDE;
+    var omega = state[base];
+    var theta = state[base + 1u];
+    var seen = bitcast<u32>(state[base + 2u]);
+    for (var u = chunk.begin; u < chunk.end; u = u + 1u) {
+        let k = u / UNITS;
+        let i = u % UNITS;
+        if (i == 0u) {
+            let e = eta[lc * sec.boxes + k / sec.steps_per_box];
+            omega = fma(e, sec.dt, omega);
+            theta = fma(omega, sec.dt, theta);
+        } else {
+            let j = k * NL + i - 1u;
+            if (tables[sec.off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sec.off_sight + 2u * j], theta)) {
+                seen = seen + 1u;
+            }
+        }
+    }
+    state[base] = omega;
+    state[base + 1u] = theta;
+    state[base + 2u] = bitcast<f32>(seen);
+    if (chunk.end == sec.total_units) {
+        state[base + 3u] = -f32(seen);
+    }
+}
+
+// TUO rollouts, sampled: the truth alone (no EKF), visibility on the truth, one thread each.
+@compute @workgroup_size(WG1)
+fn tuo_sampled(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let r = gid.x;
+    if (r >= chunk.rollouts) {
+        return;
+    }
+    let g = chunk.first_rollout + r;
+    let lc = g / sec.samples;
+    let sample = g % sec.samples;
+    if (cand[lc].feasible == 0u) {
+        return;
+    }
+    let base = r * STRIDE;
+    let tb = base + OFF_TRUTH;
+    var omega = state[base];
+    var seen = bitcast<u32>(state[base + 2u]);
+    var pose = vec4<f32>(state[tb], state[tb + 1u], state[tb + 2u], state[tb + 3u]);
+    var theta = state[tb + 4u];
+    let c0 = chunk.cand_base + lc;
+    let c1 = word_c1();
+    let ndt = sec.mean_motion * sec.dt;
+    for (var u = chunk.begin; u < chunk.end; u = u + 1u) {
+        let k = u / UNITS;
+        let i = u % UNITS;
+        if (i == 0u) {
+            let e = eta[lc * sec.boxes + k / sec.steps_per_box];
+            omega = fma(e, sec.dt, omega);
+            let c2 = word_c2(sample, k + 1u);
+            let n0 = normals4(c0, c1, c2, STREAM_STEP, 0u);
+            let n1 = normals4(c0, c1, c2, STREAM_STEP, 1u);
+            let tp = step_xyz(pose, ndt);
+            let t4 = theta + omega * sec.dt;
+            pose = vec4<f32>(
+                fma(sec.q_sigma_lo.x, n0.x, tp.x),
+                fma(sec.q_sigma_lo.y, n0.y, tp.y),
+                fma(sec.q_sigma_lo.z, n0.z, tp.z),
+                fma(sec.q_sigma_lo.w, n0.w, tp.w),
+            );
+            theta = fma(sec.q_sigma_hi.x, n1.x, t4);
+        } else {
+            let lb = tb + POSE + 3u * (i - 1u);
+            let s = sight(pose, vec3<f32>(state[lb], state[lb + 1u], state[lb + 2u]));
+            if (in_range(s) && in_azimuth(s.bearing, theta)) {
+                seen = seen + 1u;
+            }
+        }
+    }
+    state[base] = omega;
+    state[base + 2u] = bitcast<f32>(seen);
+    state[tb] = pose.x;
+    state[tb + 1u] = pose.y;
+    state[tb + 2u] = pose.z;
+    state[tb + 3u] = pose.w;
+    state[tb + 4u] = theta;
+    if (chunk.end == sec.total_units) {
+        state[base + 3u] = -f32(seen);
+    }
+}
+
+// Folds the terminal costs of rollouts [begin, end) (batch-local rollout indices, in sample
+// order) into their candidates' sums; writes a candidate's cost once its last sample is in.
+// One thread per candidate, from candidate `cand_first`.
+@compute @workgroup_size(WG1)
+fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let lc = chunk.cand_first + gid.x;
+    if (lc >= chunk.candidates) {
+        return;
+    }
+    let first = lc * sec.samples;
+    let last = first + sec.samples;
+    let lo = max(chunk.begin, first);
+    let hi = min(chunk.end, last);
+    if (lo >= hi) {
+        return;
+    }
+    var cs = cand[lc];
+    if (cs.feasible != 0u) {
+        for (var g = lo; g < hi; g = g + 1u) {
+            let base = (g - chunk.first_rollout) * STRIDE;
+            cs.observed = cs.observed + f32(bitcast<u32>(state[base + 2u]));
+            cs.total = cs.total + state[base + 3u];
+        }
+    }
+    if (hi == last) {
+        if (cs.feasible != 0u) {
+            costs[lc] = cs.total / f32(sec.samples) + cs.act;
+        } else {
+            costs[lc] = bitcast<f32>(F32_INF_BITS);
+        }
+    }
+    cand[lc] = cs;
+}

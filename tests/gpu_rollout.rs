@@ -1,0 +1,398 @@
+//! `shaders/rollout.wgsl` against its CPU twins: the `f32` mirror of `src/eval/rollout.rs`
+//! (same operations in the same order) and the `f64` reference.
+//!
+//! Every test prints the adapter it ran on. Without an adapter the tests print that they were
+//! skipped, and fail when `CESLAM_REQUIRE_GPU=1`. All GPU tests share one evaluator (one
+//! device, pipelines compiled once per kernel shape) and so run one at a time.
+//!
+//! # Tolerances
+//! - GPU vs CPU `f32` mirror, relative `1e-4`: the two perform the same `f32` operations in
+//!   the same order; they differ only where the shader compiler contracts `a·b + c` into an
+//!   `fma` (SPIR-V without `NoContraction` allows it), in the device's `sin`, `cos`, `atan2`,
+//!   `log`, `sqrt` and division (sampled mode), each an ulp-level change per operation. The
+//!   measured worst cases are printed and recorded in `docs/GPU-NOTES.md`; `1e-4` is the
+//!   requirement of the issue and sits well above them.
+//! - GPU vs CPU `f64`, relative `1e-3`: adds the rounding of `f32` itself over a sector's
+//!   chain of rank-1 downdates (measured and printed likewise).
+//! - Sampled mode: visibility is a discrete decision on a sampled truth; a landmark within an
+//!   ulp-level distance of the field-of-view edge can be seen on one path and not the other.
+//!   Such *flips* are detected per rollout (the landmark-steps seen differ), counted, printed
+//!   and bounded; rollouts without a flip are compared at the tolerance above.
+
+use std::sync::{Mutex, OnceLock};
+
+use ceslam::config::{Config, CostKind, RolloutMode};
+use ceslam::eval::cpu::{score, CpuEvaluator, Precision};
+use ceslam::eval::gpu::{GpuEvaluator, GpuOptions, RolloutDetail};
+use ceslam::eval::rollout::{sample_terminal, Scratch};
+use ceslam::eval::sector::{Belief, SectorData, SectorProblem};
+use ceslam::eval::Evaluator;
+use ceslam::mission::{Run, Scenario};
+use ceslam::model::params::Real;
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+
+/// Relative tolerance of GPU against the CPU `f32` mirror.
+const TOL_F32: f64 = 1e-4;
+/// Relative tolerance of GPU against the CPU `f64` reference.
+const TOL_F64: f64 = 1e-3;
+
+static GPU: OnceLock<Mutex<Option<GpuEvaluator>>> = OnceLock::new();
+
+/// Runs `f` on the shared evaluator, or reports the skip (a failure with `CESLAM_REQUIRE_GPU=1`).
+fn with_gpu(test: &str, f: impl FnOnce(&mut GpuEvaluator)) {
+    let cell = GPU.get_or_init(|| {
+        Mutex::new(match GpuEvaluator::new(GpuOptions { allow_software: true, max_buffer_bytes: None }) {
+            Ok(ev) => Some(ev),
+            Err(e) => {
+                if std::env::var("CESLAM_REQUIRE_GPU").as_deref() == Ok("1") {
+                    panic!("CESLAM_REQUIRE_GPU=1 but no GPU evaluator: {e}");
+                }
+                eprintln!("GPU tests SKIPPED: no adapter ({e})");
+                None
+            }
+        })
+    });
+    let mut guard = cell.lock().unwrap_or_else(|p| p.into_inner());
+    match guard.as_mut() {
+        Some(ev) => {
+            println!("{test}: adapter {}", ev.describe());
+            f(ev);
+        }
+        None => {
+            if std::env::var("CESLAM_REQUIRE_GPU").as_deref() == Ok("1") {
+                panic!("CESLAM_REQUIRE_GPU=1 but no GPU evaluator");
+            }
+            println!("{test}: SKIPPED (no GPU adapter)");
+            eprintln!("{test}: SKIPPED (no GPU adapter)");
+        }
+    }
+}
+
+/// A configuration whose sectors have `steps` filter steps at the paper's `δt` (5 boxes;
+/// `300 / steps` sectors per orbit), with `landmarks` landmarks.
+fn config(seed: u64, landmarks: u32, steps: u32, cost: CostKind, mode: RolloutMode, samples: u32) -> Config {
+    let mut c = Config::default();
+    c.seed = seed;
+    c.landmarks.count = landmarks;
+    assert!(300 % steps == 0 && steps % 5 == 0);
+    c.timing.sectors = 300 / steps;
+    c.timing.boxes = 5;
+    c.timing.steps_per_box = steps / 5;
+    c.planner.cost = cost;
+    c.planner.rollout = mode;
+    c.planner.samples = samples;
+    c
+}
+
+/// The sector after one recognition orbit, from the mission's own filter.
+fn problem(config: &Config) -> SectorProblem {
+    let scenario = Scenario::new(config).unwrap();
+    let mut run = Run::new(config, &scenario);
+    for step in 1..=300 {
+        run.advance(config, &scenario, step, 0.0);
+    }
+    SectorProblem::new(config, &scenario.params, config.timing.sectors, Belief { x: &run.ekf.x, p: &run.ekf.p, omega: run.omega }).unwrap()
+}
+
+/// `count` candidates: most with accelerations small enough for θ to stay within ±θ_max over
+/// the sector, a few at the full bounds (mostly infeasible), and the null profile.
+fn candidates(p: &SectorProblem, config: &Config, count: usize, seed: u64) -> Vec<f64> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let m = p.boxes;
+    let horizon = p.f64.params.dt * p.f64.steps as f64;
+    let gentle = (2.0 * p.f64.params.theta_max / (horizon * horizon)).min(config.sensor.a_max);
+    let mut out = Vec::with_capacity(count * m);
+    for c in 0..count {
+        let a = if c % 8 == 7 { config.sensor.a_max } else { gentle };
+        for _ in 0..m {
+            out.push(if c == 0 { 0.0 } else { rng.random_range(-a..a) });
+        }
+    }
+    out
+}
+
+/// Per-candidate `(cost, observed)` of the CPU path in precision `T`.
+fn cpu_scores<T: Real>(p: &SectorProblem, d: &SectorData<T>, iteration: u32, cands: &[f64]) -> Vec<(f64, f64)> {
+    let m = p.boxes;
+    (0..cands.len() / m)
+        .into_par_iter()
+        .map_init(
+            || Scratch::<T>::new(d.n),
+            |s, c| {
+                let r = score(p, d, iteration, c as u32, &cands[c * m..(c + 1) * m], s);
+                (r.cost.f64(), r.observed.f64())
+            },
+        )
+        .collect()
+}
+
+/// Per-rollout `(terminal, seen)` of the CPU path in precision `T`, candidate-major; `None`
+/// where `feasible` is false.
+fn cpu_samples<T: Real>(p: &SectorProblem, d: &SectorData<T>, iteration: u32, cands: &[f64], feasible: &[bool]) -> Vec<Option<(f64, u32)>> {
+    let m = p.boxes;
+    let k = p.samples as usize;
+    (0..feasible.len() * k)
+        .into_par_iter()
+        .map_init(
+            || Scratch::<T>::new(d.n),
+            |s, g| {
+                let c = g / k;
+                if !feasible[c] {
+                    return None;
+                }
+                let eta: Vec<T> = cands[c * m..(c + 1) * m].iter().map(|&e| T::of(e)).collect();
+                let r = sample_terminal(d, p.cost, (p.seed, p.sector, iteration, c as u32), (g % k) as u32, &eta, s);
+                Some((r.cost.f64(), r.observed.f64() as u32))
+            },
+        )
+        .collect()
+}
+
+fn rel(a: f64, b: f64) -> f64 {
+    if a == b {
+        0.0
+    } else {
+        (a - b).abs() / b.abs().max(1e-30)
+    }
+}
+
+fn label(p: &SectorProblem) -> String {
+    format!("{} {} seed {} landmarks {} steps {} K {}", p.cost, p.mode, p.seed, p.f64.landmarks, p.f64.steps, p.rollouts_per_candidate())
+}
+
+/// What one comparison measured.
+#[derive(Debug, Default)]
+struct Measured {
+    /// Worst relative error against the `f32` mirror (candidates / rollouts without a flip).
+    e32: f64,
+    /// Worst relative error against `f64` (likewise).
+    e64: f64,
+    /// Candidates (expected) or rollouts (sampled) whose seen count differs, GPU vs `f32`.
+    flips_gpu_f32: usize,
+    /// Likewise `f32` mirror vs `f64`.
+    flips_f32_f64: usize,
+    /// Items compared.
+    items: usize,
+}
+
+/// Expected mode: GPU against both CPU paths, candidate by candidate. Returns the GPU costs.
+fn compare_expected(ev: &mut GpuEvaluator, p: &SectorProblem, cands: &[f64], iteration: u32) -> (Measured, Vec<f64>, Vec<f64>) {
+    let count = cands.len() / p.boxes;
+    let mut gpu = vec![0.0; count];
+    let details = ev.rollout_details(p, iteration, cands, &mut gpu).unwrap();
+    let f32c = cpu_scores(p, &p.f32, iteration, cands);
+    let f64c = cpu_scores(p, &p.f64, iteration, cands);
+    let what = label(p);
+    let mut m = Measured { items: count, ..Default::default() };
+    for c in 0..count {
+        let (g, (r32, o32), (r64, o64)) = (gpu[c], f32c[c], f64c[c]);
+        assert!(!g.is_nan(), "{what}: candidate {c} is NaN");
+        // Feasibility is the same f32 fma chain on both f32 paths.
+        assert_eq!(g.is_infinite(), r32.is_infinite(), "{what}: candidate {c} feasibility: gpu {g}, f32 {r32}");
+        if g.is_infinite() {
+            assert!(details[c].is_none());
+            continue;
+        }
+        let seen = details[c].as_ref().expect("feasible rollout").seen;
+        // Expected mode decides visibility on the same tables and the same θ: no flips allowed.
+        if f64::from(seen) != o32 {
+            m.flips_gpu_f32 += 1;
+        }
+        m.e32 = m.e32.max(rel(g, r32));
+        if r64.is_finite() && o64 == o32 {
+            m.e64 = m.e64.max(rel(g, r64));
+        } else {
+            m.flips_f32_f64 += 1;
+        }
+    }
+    let feasible = gpu.iter().filter(|c| c.is_finite()).count();
+    println!(
+        "{what}: {count} candidates ({feasible} feasible): worst relative error vs f32 mirror {:.2e}, vs f64 {:.2e}; \
+         visibility flips gpu/f32 {}, f32/f64 {}",
+        m.e32, m.e64, m.flips_gpu_f32, m.flips_f32_f64
+    );
+    assert!(feasible * 2 > count, "{what}: too few feasible candidates ({feasible}) to test anything");
+    assert_eq!(m.flips_gpu_f32, 0, "{what}: the GPU saw other landmarks than the f32 mirror");
+    assert!(m.e32 <= TOL_F32, "{what}: GPU vs f32 mirror {:e} > {TOL_F32:e}", m.e32);
+    assert!(m.e64 <= TOL_F64, "{what}: GPU vs f64 {:e} > {TOL_F64:e}", m.e64);
+    // f32 against f64 visibility flips are decisions at the field-of-view edge in f32 itself,
+    // shared by both f32 paths; they must stay rare.
+    assert!(m.flips_f32_f64 * 20 <= count, "{what}: {} of {count} candidates flip between f32 and f64", m.flips_f32_f64);
+    (m, gpu, f32c.iter().map(|c| c.0).collect())
+}
+
+/// The elite set the CE method would take: the best `⌈ρN⌉` feasible candidates, ties by index.
+fn elites(costs: &[f64], fraction: f64) -> Vec<usize> {
+    let k = ((fraction * costs.len() as f64).ceil() as usize).max(1);
+    let mut idx: Vec<usize> = (0..costs.len()).filter(|&c| costs[c].is_finite()).collect();
+    idx.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]).then(a.cmp(&b)));
+    idx.truncate(k);
+    idx.sort_unstable();
+    idx
+}
+
+/// Expected mode, both costs, random seeds, 64-512 candidates, 5-30 landmarks, 10-50 steps;
+/// the elite sets of GPU and f32 mirror are equal.
+#[test]
+fn expected_costs_match_cpu() {
+    with_gpu("expected_costs_match_cpu", |ev| {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        for (landmarks, steps, count) in [(5u32, 10u32, 512usize), (12, 50, 256), (30, 50, 64), (20, 10, 128)] {
+            for cost in [CostKind::Tcm, CostKind::Tuo] {
+                let seed = rng.random_range(1..1_000_000);
+                let c = config(seed, landmarks, steps, cost, RolloutMode::Expected, 1);
+                let p = problem(&c);
+                let cands = candidates(&p, &c, count, seed ^ 0xabc);
+                let (_, gpu, cpu) = compare_expected(ev, &p, &cands, rng.random_range(0..10));
+                assert_eq!(elites(&gpu, c.planner.elite_fraction), elites(&cpu, c.planner.elite_fraction), "{}: elite sets differ", label(&p));
+            }
+        }
+    });
+}
+
+/// Sampled mode: GPU against both CPU paths, rollout by rollout (per-sample terminal costs and
+/// seen counts) and candidate by candidate where no sample flipped.
+fn compare_sampled(ev: &mut GpuEvaluator, p: &SectorProblem, cands: &[f64], iteration: u32) -> Measured {
+    let count = cands.len() / p.boxes;
+    let k = p.samples as usize;
+    let mut gpu = vec![0.0; count];
+    let details = ev.rollout_details(p, iteration, cands, &mut gpu).unwrap();
+    let f32c = cpu_scores(p, &p.f32, iteration, cands);
+    let feasible: Vec<bool> = f32c.iter().map(|c| c.0.is_finite()).collect();
+    let s32 = cpu_samples(p, &p.f32, iteration, cands, &feasible);
+    let s64 = cpu_samples(p, &p.f64, iteration, cands, &feasible);
+    let what = label(p);
+    let mut m = Measured { items: count * k, ..Default::default() };
+    let mut flipped_candidates = vec![false; count];
+    for g in 0..count * k {
+        let c = g / k;
+        assert_eq!(details[g].is_some(), feasible[c], "{what}: rollout {g} feasibility");
+        let (Some(d), Some((t32, n32)), Some((t64, n64))) = (&details[g], s32[g], s64[g]) else { continue };
+        let RolloutDetail { terminal, seen, .. } = d;
+        assert!(terminal.is_finite(), "{what}: rollout {g} terminal {terminal}");
+        if *seen != n32 {
+            m.flips_gpu_f32 += 1;
+            flipped_candidates[c] = true;
+            continue;
+        }
+        m.e32 = m.e32.max(rel(f64::from(*terminal), t32));
+        if n64 == n32 {
+            m.e64 = m.e64.max(rel(f64::from(*terminal), t64));
+        } else {
+            m.flips_f32_f64 += 1;
+        }
+    }
+    let mut cost_err: f64 = 0.0;
+    for c in 0..count {
+        assert_eq!(gpu[c].is_infinite(), !feasible[c], "{what}: candidate {c} feasibility");
+        if feasible[c] && !flipped_candidates[c] {
+            cost_err = cost_err.max(rel(gpu[c], f32c[c].0));
+        }
+    }
+    let live = feasible.iter().filter(|&&f| f).count();
+    println!(
+        "{what}: {count} candidates ({live} feasible), {} rollouts: worst relative error per sample vs f32 mirror {:.2e}, vs f64 {:.2e}, \
+         per candidate vs f32 {cost_err:.2e}; visibility flips gpu/f32 {} rollouts, f32/f64 {} rollouts",
+        count * k,
+        m.e32,
+        m.e64,
+        m.flips_gpu_f32,
+        m.flips_f32_f64
+    );
+    assert!(live * 2 > count, "{what}: too few feasible candidates ({live})");
+    assert!(m.e32 <= TOL_F32 && cost_err <= TOL_F32, "{what}: GPU vs f32 mirror {:e} / {cost_err:e} > {TOL_F32:e}", m.e32);
+    assert!(m.e64 <= TOL_F64, "{what}: GPU vs f64 {:e} > {TOL_F64:e}", m.e64);
+    // A flip needs a landmark within rounding distance of the field-of-view edge: rare.
+    assert!(m.flips_gpu_f32 * 100 <= count * k, "{what}: {} of {} rollouts flip between GPU and f32", m.flips_gpu_f32, count * k);
+    assert!(m.flips_f32_f64 * 20 <= count * k, "{what}: {} of {} rollouts flip between f32 and f64", m.flips_f32_f64, count * k);
+    m
+}
+
+/// Sampled mode, both costs, random seeds and sizes.
+#[test]
+fn sampled_costs_match_cpu() {
+    with_gpu("sampled_costs_match_cpu", |ev| {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(12);
+        let mut flips = (0, 0, 0);
+        for (landmarks, steps, count, samples) in [(5u32, 10u32, 64usize, 4u32), (12, 50, 64, 4), (30, 50, 64, 2), (20, 10, 128, 3)] {
+            for cost in [CostKind::Tcm, CostKind::Tuo] {
+                let seed = rng.random_range(1..1_000_000);
+                let c = config(seed, landmarks, steps, cost, RolloutMode::Sampled, samples);
+                let p = problem(&c);
+                let cands = candidates(&p, &c, count, seed ^ 0xdef);
+                let m = compare_sampled(ev, &p, &cands, rng.random_range(0..10));
+                flips = (flips.0 + m.flips_gpu_f32, flips.1 + m.flips_f32_f64, flips.2 + m.items);
+            }
+        }
+        println!("sampled: visibility flips GPU/f32 {} and f32/f64 {} in {} rollouts", flips.0, flips.1, flips.2);
+    });
+}
+
+/// Smallest eigenvalue, relative Frobenius distance to `reference`, and NaN-freedom of a packed
+/// `f32` covariance.
+fn psd_report(p: &[f32], reference: &[f64], n: usize) -> (f64, f64, f64) {
+    assert!(p.iter().all(|v| v.is_finite()), "covariance has NaN or infinity");
+    let m = nalgebra::DMatrix::from_fn(n, n, |i, j| f64::from(p[if i >= j { i * (i + 1) / 2 + j } else { j * (j + 1) / 2 + i }]));
+    let r = nalgebra::DMatrix::from_fn(n, n, |i, j| reference[if i >= j { i * (i + 1) / 2 + j } else { j * (j + 1) / 2 + i }]);
+    let eig = m.clone().symmetric_eigen().eigenvalues;
+    let eig_ref = r.clone().symmetric_eigen().eigenvalues;
+    (eig.min(), eig_ref.min(), (&m - &r).norm() / r.norm())
+}
+
+/// A whole orbit in one sector (300 steps, 30 landmarks): the step chunks keep every
+/// invocation within the loop budget (a single dispatch would pass llvmpipe's 65,535-iteration
+/// limit and return wrong numbers), costs still match, and the f32 covariance of both f32 paths
+/// stays positive definite, finite and close to the f64 one.
+#[test]
+fn long_horizon_matches_and_stays_positive_definite() {
+    with_gpu("long_horizon_matches_and_stays_positive_definite", |ev| {
+        let c = config(7, 30, 300, CostKind::Tcm, RolloutMode::Expected, 1);
+        let p = problem(&c);
+        let n = p.f64.n;
+        let layout = ceslam::eval::gpu::KernelLayout::of(&p);
+        let (predict, landmark) = layout.unit_cost(ceslam::eval::gpu::Kernel::Rollout);
+        let whole = 300 * (predict + landmark * layout.landmarks as u64);
+        println!("worst-case loop iterations of one invocation over the sector: {whole} (budget per dispatch {})", ceslam::eval::gpu::LOOP_BUDGET);
+        assert!(whole > ceslam::eval::gpu::LLVMPIPE_LOOP_LIMIT, "the test must exceed the driver's limit to catch it");
+        let cands = candidates(&p, &c, 64, 99);
+        let mut gpu = vec![0.0; 64];
+        let details = ev.rollout_details(&p, 0, &cands, &mut gpu).unwrap();
+        let f32c = cpu_scores(&p, &p.f32, 0, &cands);
+        let f64c = cpu_scores(&p, &p.f64, 0, &cands);
+        let (mut e32, mut e64) = (0.0f64, 0.0f64);
+        let mut checked = 0;
+        let mut s32 = Scratch::<f32>::new(n);
+        let mut s64 = Scratch::<f64>::new(n);
+        let (mut worst_eig, mut worst_frob) = (f64::INFINITY, 0.0f64);
+        for cand in 0..64 {
+            if !gpu[cand].is_finite() {
+                assert!(f32c[cand].0.is_infinite());
+                continue;
+            }
+            e32 = e32.max(rel(gpu[cand], f32c[cand].0));
+            if f64c[cand].1 == f32c[cand].1 {
+                e64 = e64.max(rel(gpu[cand], f64c[cand].0));
+            }
+            if cand % 8 == 0 {
+                let eta = &cands[cand * p.boxes..(cand + 1) * p.boxes];
+                score(&p, &p.f32, 0, cand as u32, eta, &mut s32);
+                score(&p, &p.f64, 0, cand as u32, eta, &mut s64);
+                let gp = &details[cand].as_ref().expect("feasible").p;
+                let (lg, l64, fg) = psd_report(gp, s64.covariance(), n);
+                let (lc, _, fc) = psd_report(s32.covariance(), s64.covariance(), n);
+                println!("candidate {cand}: λ_min GPU {lg:.3e}, f32 mirror {lc:.3e}, f64 {l64:.3e}; ‖P − P64‖/‖P64‖ GPU {fg:.2e}, f32 mirror {fc:.2e}");
+                assert!(lg > 0.0 && lc > 0.0, "f32 covariance lost positive definiteness");
+                worst_eig = worst_eig.min(lg.min(lc) / l64);
+                worst_frob = worst_frob.max(fg.max(fc));
+                checked += 1;
+            }
+        }
+        println!("{}: worst relative error vs f32 mirror {e32:.2e}, vs f64 {e64:.2e}; λ_min ratio f32/f64 ≥ {worst_eig:.3}, ‖ΔP‖/‖P‖ ≤ {worst_frob:.2e}", label(&p));
+        assert!(checked >= 4);
+        assert!(e32 <= TOL_F32 && e64 <= TOL_F64, "{e32:e} {e64:e}");
+        // Frobenius distance of the f32 covariance to the f64 one: f32 rounding, amplified by
+        // the chain of downdates; 1e-3 is the f64 tolerance of the costs.
+        assert!(worst_frob <= TOL_F64, "{worst_frob:e}");
+    });
+}
