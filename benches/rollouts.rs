@@ -33,13 +33,33 @@ fn workload(cost: CostKind, batch: usize) -> (SectorProblem, Vec<f64>, u64) {
     for step in 1..=300 {
         run.advance(&config, &scenario, step, 0.0);
     }
-    let problem = SectorProblem::new(&config, &scenario.params, 6, Belief { x: &run.ekf.x, p: &run.ekf.p, omega: 0.0 }).unwrap();
+    let problem = SectorProblem::new(
+        &config,
+        &scenario.params,
+        6,
+        Belief {
+            x: &run.ekf.x,
+            p: &run.ekf.p,
+            omega: 0.0,
+        },
+    )
+    .unwrap();
     // A TUO plan of the sector finds a profile that keeps the target in view; the batch is that
     // profile with small perturbations.
     let mut plan_config = config.clone();
     plan_config.planner.cost = CostKind::Tuo;
     plan_config.planner.candidates = 200;
-    let tuo_problem = SectorProblem::new(&plan_config, &scenario.params, 6, Belief { x: &run.ekf.x, p: &run.ekf.p, omega: 0.0 }).unwrap();
+    let tuo_problem = SectorProblem::new(
+        &plan_config,
+        &scenario.params,
+        6,
+        Belief {
+            x: &run.ekf.x,
+            p: &run.ekf.p,
+            omega: 0.0,
+        },
+    )
+    .unwrap();
     let mut ev = CpuEvaluator::new(Precision::F64, 0).unwrap();
     let plan = plan_sector(&plan_config, &tuo_problem, &mut ev, &mut ()).unwrap();
     let mut ce = settings(&config, 6);
@@ -51,7 +71,10 @@ fn workload(cost: CostKind, batch: usize) -> (SectorProblem, Vec<f64>, u64) {
     tuo.cost = CostKind::Tuo;
     tuo.f64.actuation_weight = 0.0;
     let mut costs = vec![0.0; batch];
-    CpuEvaluator::new(Precision::F64, 1).unwrap().evaluate(&tuo, 0, &candidates, &mut costs).unwrap();
+    CpuEvaluator::new(Precision::F64, 1)
+        .unwrap()
+        .evaluate(&tuo, 0, &candidates, &mut costs)
+        .unwrap();
     let observed: f64 = costs.iter().map(|c| -c).sum();
     (problem, candidates, observed as u64)
 }
@@ -75,7 +98,12 @@ fn fma_peak() -> f64 {
     (iters as f64) * 12.0 * 8.0 * 2.0 / t
 }
 
-fn rate(ev: &mut CpuEvaluator, problem: &SectorProblem, candidates: &[f64], min_time: Duration) -> f64 {
+fn rate(
+    ev: &mut CpuEvaluator,
+    problem: &SectorProblem,
+    candidates: &[f64],
+    min_time: Duration,
+) -> f64 {
     let batch = candidates.len() / 5;
     let mut costs = vec![0.0; batch];
     let start = Instant::now();
@@ -94,7 +122,14 @@ fn bench_rollouts(c: &mut Criterion) {
     let mut group = c.benchmark_group("cpu_rollouts");
     group.sample_size(10);
     for cost in [CostKind::Tcm, CostKind::Tuo] {
-        let (problem, candidates, _) = workload(cost, if cost == CostKind::Tuo { batch * 64 } else { batch });
+        let (problem, candidates, _) = workload(
+            cost,
+            if cost == CostKind::Tuo {
+                batch * 64
+            } else {
+                batch
+            },
+        );
         let n = candidates.len() / 5;
         group.throughput(Throughput::Elements(n as u64));
         for t in [1, threads] {
@@ -123,23 +158,53 @@ fn summary() {
     let (tuo, tuo_cands, _) = workload(CostKind::Tuo, batch * 64);
     let t1 = rate(&mut one, &tuo, &tuo_cands, min_time);
     let tn = rate(&mut all, &tuo, &tuo_cands, min_time);
-    println!("\nrollout summary (n = {n}, 50 steps, {:.1} landmarks in view on average)", observed as f64 / (50.0 * batch as f64));
-    println!("f64 FMA peak (probe, one core): {:.1} GFLOP/s; {threads} cores: {:.1} GFLOP/s", peak / 1e9, peak * threads as f64 / 1e9);
+    println!(
+        "\nrollout summary (n = {n}, 50 steps, {:.1} landmarks in view on average)",
+        observed as f64 / (50.0 * batch as f64)
+    );
+    println!(
+        "f64 FMA peak (probe, one core): {:.1} GFLOP/s; {threads} cores: {:.1} GFLOP/s",
+        peak / 1e9,
+        peak * threads as f64 / 1e9
+    );
     println!("flops per TCM rollout: {:.2} MFLOP", per_rollout / 1e6);
-    println!("{:<24} {:>12} {:>10} {:>10}", "case", "rollouts/s", "GFLOP/s", "of peak");
-    for (name, r, cores) in [("tcm expected, 1 thread", r1, 1.0), (&format!("tcm expected, {threads} threads") as &str, rn, threads as f64)] {
+    println!(
+        "{:<24} {:>12} {:>10} {:>10}",
+        "case", "rollouts/s", "GFLOP/s", "of peak"
+    );
+    for (name, r, cores) in [
+        ("tcm expected, 1 thread", r1, 1.0),
+        (
+            &format!("tcm expected, {threads} threads") as &str,
+            rn,
+            threads as f64,
+        ),
+    ] {
         let g = r * per_rollout;
-        println!("{name:<24} {r:>12.1} {:>10.2} {:>9.1}%", g / 1e9, 100.0 * g / (peak * cores));
+        println!(
+            "{name:<24} {r:>12.1} {:>10.2} {:>9.1}%",
+            g / 1e9,
+            100.0 * g / (peak * cores)
+        );
     }
     println!("{:<24} {t1:>12.0}", "tuo expected, 1 thread");
-    println!("{:<24} {tn:>12.0}", format!("tuo expected, {threads} threads"));
-    println!("thread speedup (tcm): {:.2}x; tuo/tcm rate ratio: {:.0}x (1 thread)", rn / r1, t1 / r1);
+    println!(
+        "{:<24} {tn:>12.0}",
+        format!("tuo expected, {threads} threads")
+    );
+    println!(
+        "thread speedup (tcm): {:.2}x; tuo/tcm rate ratio: {:.0}x (1 thread)",
+        rn / r1,
+        t1 / r1
+    );
 }
 
 criterion_group!(benches, bench_rollouts);
 
 fn main() {
     benches();
-    criterion::Criterion::default().configure_from_args().final_summary();
+    criterion::Criterion::default()
+        .configure_from_args()
+        .final_summary();
     summary();
 }

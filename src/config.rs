@@ -197,13 +197,21 @@ impl Default for Config {
 
 impl Default for OrbitConfig {
     fn default() -> Self {
-        OrbitConfig { mean_motion: 0.38, d_max: 29.2, d_min: 15.7 }
+        OrbitConfig {
+            mean_motion: 0.38,
+            d_max: 29.2,
+            d_min: 15.7,
+        }
     }
 }
 
 impl Default for TimingConfig {
     fn default() -> Self {
-        TimingConfig { sectors: 6, boxes: 5, steps_per_box: 10 }
+        TimingConfig {
+            sectors: 6,
+            boxes: 5,
+            steps_per_box: 10,
+        }
     }
 }
 
@@ -222,13 +230,19 @@ impl Default for SensorConfig {
 
 impl Default for LandmarkConfig {
     fn default() -> Self {
-        LandmarkConfig { count: 30, cube_fraction: 0.2 }
+        LandmarkConfig {
+            count: 30,
+            cube_fraction: 0.2,
+        }
     }
 }
 
 impl Default for TruthConfig {
     fn default() -> Self {
-        TruthConfig { process_sigma: [0.005; 5], measurement_sigma: [0.005; 3] }
+        TruthConfig {
+            process_sigma: [0.005; 5],
+            measurement_sigma: [0.005; 3],
+        }
     }
 }
 
@@ -259,7 +273,10 @@ impl Default for PlannerConfig {
 
 impl Default for MissionConfig {
     fn default() -> Self {
-        MissionConfig { recognition_orbits: 1, optimisation_orbits: 1 }
+        MissionConfig {
+            recognition_orbits: 1,
+            optimisation_orbits: 1,
+        }
     }
 }
 
@@ -282,40 +299,203 @@ fn toml_value<T: Serialize>(v: &T) -> String {
 }
 
 fn keys(c: &Config) -> Vec<Key> {
-    let k = |section, key, value: String, comment| Key { section, key, value, comment };
-    let (o, t, s, l, tr, f, p, m) =
-        (&c.orbit, &c.timing, &c.sensor, &c.landmarks, &c.truth, &c.filter, &c.planner, &c.mission);
+    let k = |section, key, value: String, comment| Key {
+        section,
+        key,
+        value,
+        comment,
+    };
+    let (o, t, s, l, tr, f, p, m) = (
+        &c.orbit,
+        &c.timing,
+        &c.sensor,
+        &c.landmarks,
+        &c.truth,
+        &c.filter,
+        &c.planner,
+        &c.mission,
+    );
     vec![
-        k("", "seed", toml_value(&c.seed), "Seed of every random number of the run (any u64)."),
-        k("orbit", "mean_motion", toml_value(&o.mean_motion), "Mean motion n (> 0). Period T = 2π/n."),
-        k("orbit", "d_max", toml_value(&o.d_max), "Semi-major axis of the relative ellipse (> 0); α = d_max/2."),
-        k("orbit", "d_min", toml_value(&o.d_min), "Semi-minor axis, d_max/2 < d_min <= d_max; β = sqrt(d_min² − α²)."),
-        k("timing", "sectors", toml_value(&t.sectors), "Sectors per orbit s (>= 1)."),
-        k("timing", "boxes", toml_value(&t.boxes), "Boxes per sector m (>= 1): the dimension of a CE candidate."),
-        k("timing", "steps_per_box", toml_value(&t.steps_per_box), "Filter steps per box k (>= 1). δt = T/(s·m·k)."),
-        k("sensor", "range", toml_value(&s.range), "Maximum range (> 0)."),
-        k("sensor", "half_fov_azimuth_deg", toml_value(&s.half_fov_azimuth_deg), "Half field of view in azimuth, degrees, in (0, 90)."),
-        k("sensor", "half_fov_elevation_deg", toml_value(&s.half_fov_elevation_deg), "Half field of view in elevation, degrees, in (0, 90)."),
-        k("sensor", "theta_max_deg", toml_value(&s.theta_max_deg), "Largest sensor rotation |θ|, degrees, in (0, 180]."),
-        k("sensor", "a_max", toml_value(&s.a_max), "Largest rotational acceleration |η| (> 0): the CE bounds."),
-        k("sensor", "psi0_deg", toml_value(&s.psi0_deg), "Boresight offset ψ0, degrees, in [-360, 360]; 180 points at the target at t = 0."),
-        k("landmarks", "count", toml_value(&l.count), "Number of landmarks N, 1 to 1000."),
-        k("landmarks", "cube_fraction", toml_value(&l.cube_fraction), "Side of the landmark cube as a fraction of d_min, in (0, 1]."),
-        k("truth", "process_sigma", toml_value(&tr.process_sigma), "Truth process noise σ per step on [x, y, z, φ, θ] (>= 0; all 0 for a noise-free run)."),
-        k("truth", "measurement_sigma", toml_value(&tr.measurement_sigma), "Truth measurement noise σ on [r, a, e] (>= 0)."),
-        k("filter", "process_sigma", toml_value(&f.process_sigma), "Filter process noise σ per step on [x, y, z, φ, θ] (>= 0): Q = diag(σ²)."),
-        k("filter", "measurement_sigma", toml_value(&f.measurement_sigma), "Filter measurement noise σ on [r, a, e] (> 0): R_v = diag(σ²)."),
-        k("filter", "initial_sigma", toml_value(&f.initial_sigma), "Initial pose σ on [x, y, z, φ, θ] (>= 0)."),
-        k("planner", "cost", toml_value(&p.cost), "Cost function: \"tuo\" (time under observation) or \"tcm\" (trace of the covariance)."),
-        k("planner", "rollout", toml_value(&p.rollout), "Rollout mode: \"expected\" (no noise) or \"sampled\" (Monte Carlo)."),
-        k("planner", "samples", toml_value(&p.samples), "Monte Carlo samples K per candidate in sampled mode, 1 to 65535."),
-        k("planner", "candidates", toml_value(&p.candidates), "Candidates per CE iteration N_traj, 2 to 16777216."),
-        k("planner", "iterations", toml_value(&p.iterations), "Largest number of CE iterations N_CE, 1 to 65534."),
-        k("planner", "elite_fraction", toml_value(&p.elite_fraction), "Elite fraction ρ in (0, 1]: the best ⌈ρN⌉ candidates refit μ and σ."),
-        k("planner", "tolerance", toml_value(&p.tolerance), "Stop once μ and σ move less than this (>= 0; 0 runs all iterations)."),
-        k("planner", "actuation_weight", toml_value(&p.actuation_weight), "Actuation weight R (>= 0) of Σ_k ½ R η_k²."),
-        k("mission", "recognition_orbits", toml_value(&m.recognition_orbits), "Uncontrolled orbits that build the map (>= 1)."),
-        k("mission", "optimisation_orbits", toml_value(&m.optimisation_orbits), "Orbits planned sector by sector with CE (>= 0)."),
+        k(
+            "",
+            "seed",
+            toml_value(&c.seed),
+            "Seed of every random number of the run (any u64).",
+        ),
+        k(
+            "orbit",
+            "mean_motion",
+            toml_value(&o.mean_motion),
+            "Mean motion n (> 0). Period T = 2π/n.",
+        ),
+        k(
+            "orbit",
+            "d_max",
+            toml_value(&o.d_max),
+            "Semi-major axis of the relative ellipse (> 0); α = d_max/2.",
+        ),
+        k(
+            "orbit",
+            "d_min",
+            toml_value(&o.d_min),
+            "Semi-minor axis, d_max/2 < d_min <= d_max; β = sqrt(d_min² − α²).",
+        ),
+        k(
+            "timing",
+            "sectors",
+            toml_value(&t.sectors),
+            "Sectors per orbit s (>= 1).",
+        ),
+        k(
+            "timing",
+            "boxes",
+            toml_value(&t.boxes),
+            "Boxes per sector m (>= 1): the dimension of a CE candidate.",
+        ),
+        k(
+            "timing",
+            "steps_per_box",
+            toml_value(&t.steps_per_box),
+            "Filter steps per box k (>= 1). δt = T/(s·m·k).",
+        ),
+        k(
+            "sensor",
+            "range",
+            toml_value(&s.range),
+            "Maximum range (> 0).",
+        ),
+        k(
+            "sensor",
+            "half_fov_azimuth_deg",
+            toml_value(&s.half_fov_azimuth_deg),
+            "Half field of view in azimuth, degrees, in (0, 90).",
+        ),
+        k(
+            "sensor",
+            "half_fov_elevation_deg",
+            toml_value(&s.half_fov_elevation_deg),
+            "Half field of view in elevation, degrees, in (0, 90).",
+        ),
+        k(
+            "sensor",
+            "theta_max_deg",
+            toml_value(&s.theta_max_deg),
+            "Largest sensor rotation |θ|, degrees, in (0, 180].",
+        ),
+        k(
+            "sensor",
+            "a_max",
+            toml_value(&s.a_max),
+            "Largest rotational acceleration |η| (> 0): the CE bounds.",
+        ),
+        k(
+            "sensor",
+            "psi0_deg",
+            toml_value(&s.psi0_deg),
+            "Boresight offset ψ0, degrees, in [-360, 360]; 180 points at the target at t = 0.",
+        ),
+        k(
+            "landmarks",
+            "count",
+            toml_value(&l.count),
+            "Number of landmarks N, 1 to 1000.",
+        ),
+        k(
+            "landmarks",
+            "cube_fraction",
+            toml_value(&l.cube_fraction),
+            "Side of the landmark cube as a fraction of d_min, in (0, 1].",
+        ),
+        k(
+            "truth",
+            "process_sigma",
+            toml_value(&tr.process_sigma),
+            "Truth process noise σ per step on [x, y, z, φ, θ] (>= 0; all 0 for a noise-free run).",
+        ),
+        k(
+            "truth",
+            "measurement_sigma",
+            toml_value(&tr.measurement_sigma),
+            "Truth measurement noise σ on [r, a, e] (>= 0).",
+        ),
+        k(
+            "filter",
+            "process_sigma",
+            toml_value(&f.process_sigma),
+            "Filter process noise σ per step on [x, y, z, φ, θ] (>= 0): Q = diag(σ²).",
+        ),
+        k(
+            "filter",
+            "measurement_sigma",
+            toml_value(&f.measurement_sigma),
+            "Filter measurement noise σ on [r, a, e] (> 0): R_v = diag(σ²).",
+        ),
+        k(
+            "filter",
+            "initial_sigma",
+            toml_value(&f.initial_sigma),
+            "Initial pose σ on [x, y, z, φ, θ] (>= 0).",
+        ),
+        k(
+            "planner",
+            "cost",
+            toml_value(&p.cost),
+            "Cost function: \"tuo\" (time under observation) or \"tcm\" (trace of the covariance).",
+        ),
+        k(
+            "planner",
+            "rollout",
+            toml_value(&p.rollout),
+            "Rollout mode: \"expected\" (no noise) or \"sampled\" (Monte Carlo).",
+        ),
+        k(
+            "planner",
+            "samples",
+            toml_value(&p.samples),
+            "Monte Carlo samples K per candidate in sampled mode, 1 to 65535.",
+        ),
+        k(
+            "planner",
+            "candidates",
+            toml_value(&p.candidates),
+            "Candidates per CE iteration N_traj, 2 to 16777216.",
+        ),
+        k(
+            "planner",
+            "iterations",
+            toml_value(&p.iterations),
+            "Largest number of CE iterations N_CE, 1 to 65534.",
+        ),
+        k(
+            "planner",
+            "elite_fraction",
+            toml_value(&p.elite_fraction),
+            "Elite fraction ρ in (0, 1]: the best ⌈ρN⌉ candidates refit μ and σ.",
+        ),
+        k(
+            "planner",
+            "tolerance",
+            toml_value(&p.tolerance),
+            "Stop once μ and σ move less than this (>= 0; 0 runs all iterations).",
+        ),
+        k(
+            "planner",
+            "actuation_weight",
+            toml_value(&p.actuation_weight),
+            "Actuation weight R (>= 0) of Σ_k ½ R η_k².",
+        ),
+        k(
+            "mission",
+            "recognition_orbits",
+            toml_value(&m.recognition_orbits),
+            "Uncontrolled orbits that build the map (>= 1).",
+        ),
+        k(
+            "mission",
+            "optimisation_orbits",
+            toml_value(&m.optimisation_orbits),
+            "Orbits planned sector by sector with CE (>= 0).",
+        ),
     ]
 }
 
@@ -356,8 +536,14 @@ impl Config {
 
     /// Checks every field; the error names the field, the value and the allowed range.
     pub fn validate(&self) -> Result<()> {
-        let (o, t, s, l, p, m) =
-            (&self.orbit, &self.timing, &self.sensor, &self.landmarks, &self.planner, &self.mission);
+        let (o, t, s, l, p, m) = (
+            &self.orbit,
+            &self.timing,
+            &self.sensor,
+            &self.landmarks,
+            &self.planner,
+            &self.mission,
+        );
         positive("orbit.mean_motion", o.mean_motion)?;
         positive("orbit.d_max", o.d_max)?;
         positive("orbit.d_min", o.d_min)?;
@@ -372,7 +558,10 @@ impl Config {
             return Err(Error::invalid(
                 "orbit.d_min",
                 o.d_min,
-                &format!("d_min > d_max/2 = {} (a closed CW ellipse through the target)", o.d_max / 2.0),
+                &format!(
+                    "d_min > d_max/2 = {} (a closed CW ellipse through the target)",
+                    o.d_max / 2.0
+                ),
             ));
         }
         int_range("timing.sectors", t.sectors, 1, MAX_FIELD)?;
@@ -387,39 +576,79 @@ impl Config {
             ));
         }
         positive("sensor.range", s.range)?;
-        open_range("sensor.half_fov_azimuth_deg", s.half_fov_azimuth_deg, 0.0, 90.0)?;
-        open_range("sensor.half_fov_elevation_deg", s.half_fov_elevation_deg, 0.0, 90.0)?;
+        open_range(
+            "sensor.half_fov_azimuth_deg",
+            s.half_fov_azimuth_deg,
+            0.0,
+            90.0,
+        )?;
+        open_range(
+            "sensor.half_fov_elevation_deg",
+            s.half_fov_elevation_deg,
+            0.0,
+            90.0,
+        )?;
         finite("sensor.theta_max_deg", s.theta_max_deg)?;
         if !(s.theta_max_deg > 0.0 && s.theta_max_deg <= 180.0) {
-            return Err(Error::invalid("sensor.theta_max_deg", s.theta_max_deg, "0 < theta_max_deg <= 180"));
+            return Err(Error::invalid(
+                "sensor.theta_max_deg",
+                s.theta_max_deg,
+                "0 < theta_max_deg <= 180",
+            ));
         }
         positive("sensor.a_max", s.a_max)?;
         finite("sensor.psi0_deg", s.psi0_deg)?;
         if s.psi0_deg.abs() > 360.0 {
-            return Err(Error::invalid("sensor.psi0_deg", s.psi0_deg, "-360 <= psi0_deg <= 360"));
+            return Err(Error::invalid(
+                "sensor.psi0_deg",
+                s.psi0_deg,
+                "-360 <= psi0_deg <= 360",
+            ));
         }
         int_range("landmarks.count", l.count, 1, 1000)?;
         finite("landmarks.cube_fraction", l.cube_fraction)?;
         if !(l.cube_fraction > 0.0 && l.cube_fraction <= 1.0) {
-            return Err(Error::invalid("landmarks.cube_fraction", l.cube_fraction, "0 < cube_fraction <= 1"));
+            return Err(Error::invalid(
+                "landmarks.cube_fraction",
+                l.cube_fraction,
+                "0 < cube_fraction <= 1",
+            ));
         }
         sigmas("truth.process_sigma", &self.truth.process_sigma, false)?;
-        sigmas("truth.measurement_sigma", &self.truth.measurement_sigma, false)?;
+        sigmas(
+            "truth.measurement_sigma",
+            &self.truth.measurement_sigma,
+            false,
+        )?;
         sigmas("filter.process_sigma", &self.filter.process_sigma, false)?;
-        sigmas("filter.measurement_sigma", &self.filter.measurement_sigma, true)?;
+        sigmas(
+            "filter.measurement_sigma",
+            &self.filter.measurement_sigma,
+            true,
+        )?;
         sigmas("filter.initial_sigma", &self.filter.initial_sigma, false)?;
         int_range("planner.samples", p.samples, 1, MAX_FIELD)?;
         int_range("planner.candidates", p.candidates, 2, 1 << 24)?;
         int_range("planner.iterations", p.iterations, 1, MAX_FIELD - 1)?;
         finite("planner.elite_fraction", p.elite_fraction)?;
         if !(p.elite_fraction > 0.0 && p.elite_fraction <= 1.0) {
-            return Err(Error::invalid("planner.elite_fraction", p.elite_fraction, "0 < elite_fraction <= 1"));
+            return Err(Error::invalid(
+                "planner.elite_fraction",
+                p.elite_fraction,
+                "0 < elite_fraction <= 1",
+            ));
         }
         non_negative("planner.tolerance", p.tolerance)?;
         non_negative("planner.actuation_weight", p.actuation_weight)?;
         int_range("mission.recognition_orbits", m.recognition_orbits, 1, 1000)?;
-        int_range("mission.optimisation_orbits", m.optimisation_orbits, 0, 1000)?;
-        let total_sectors = u64::from(m.recognition_orbits + m.optimisation_orbits) * u64::from(t.sectors);
+        int_range(
+            "mission.optimisation_orbits",
+            m.optimisation_orbits,
+            0,
+            1000,
+        )?;
+        let total_sectors =
+            u64::from(m.recognition_orbits + m.optimisation_orbits) * u64::from(t.sectors);
         if total_sectors > u64::from(MAX_FIELD) {
             return Err(Error::invalid(
                 "mission.optimisation_orbits",
@@ -472,7 +701,11 @@ fn int_range(field: &str, v: u32, lo: u32, hi: u32) -> Result<()> {
     if (lo..=hi).contains(&v) {
         Ok(())
     } else {
-        Err(Error::invalid(field, v, &format!("an integer from {lo} to {hi}")))
+        Err(Error::invalid(
+            field,
+            v,
+            &format!("an integer from {lo} to {hi}"),
+        ))
     }
 }
 
@@ -480,7 +713,11 @@ fn sigmas(field: &str, v: &[f64], strictly_positive: bool) -> Result<()> {
     for (i, &s) in v.iter().enumerate() {
         let ok = s.is_finite() && if strictly_positive { s > 0.0 } else { s >= 0.0 };
         if !ok {
-            let rule = if strictly_positive { "each a finite number > 0" } else { "each a finite number >= 0" };
+            let rule = if strictly_positive {
+                "each a finite number > 0"
+            } else {
+                "each a finite number >= 0"
+            };
             return Err(Error::invalid(&format!("{field}[{i}]"), s, rule));
         }
     }
@@ -497,7 +734,14 @@ mod tests {
         let parsed = Config::from_toml(&text, Path::new("default")).unwrap();
         assert_eq!(parsed, Config::default());
         // one comment line per key
-        assert_eq!(text.lines().filter(|l| l.starts_with("# ") && !l.starts_with("# ceslam") && !l.starts_with("# All")).count(), keys(&Config::default()).len());
+        assert_eq!(
+            text.lines()
+                .filter(|l| l.starts_with("# ")
+                    && !l.starts_with("# ceslam")
+                    && !l.starts_with("# All"))
+                .count(),
+            keys(&Config::default()).len()
+        );
     }
 
     #[test]
@@ -511,14 +755,27 @@ mod tests {
         let mut c = Config::default();
         c.planner.elite_fraction = 1.5;
         let e = c.validate().unwrap_err().to_string();
-        assert!(e.contains("planner.elite_fraction") && e.contains("1.5") && e.contains("<= 1"), "{e}");
+        assert!(
+            e.contains("planner.elite_fraction") && e.contains("1.5") && e.contains("<= 1"),
+            "{e}"
+        );
         let mut c = Config::default();
         c.orbit.d_min = 40.0;
-        assert!(c.validate().unwrap_err().to_string().contains("d_min <= d_max"));
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("d_min <= d_max"));
         let mut c = Config::default();
         c.filter.measurement_sigma[1] = f64::NAN;
-        assert!(c.validate().unwrap_err().to_string().contains("filter.measurement_sigma[1]"));
-        let e = Config::from_toml("[planner]\ncandidatez = 3\n", Path::new("f.toml")).unwrap_err().to_string();
+        assert!(c
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("filter.measurement_sigma[1]"));
+        let e = Config::from_toml("[planner]\ncandidatez = 3\n", Path::new("f.toml"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("candidatez"), "{e}");
     }
 }

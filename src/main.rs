@@ -55,7 +55,7 @@ struct RunArgs {
     #[arg(long)]
     ce_iterations: Option<u32>,
     /// Elite fraction ρ (`planner.elite_fraction`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     elite_fraction: Option<f64>,
     /// Optimisation orbits (`mission.optimisation_orbits`).
     #[arg(long)]
@@ -139,7 +139,10 @@ impl MissionObserver for Progress {
 
 fn run(args: RunArgs) -> anyhow::Result<()> {
     let config = args.config()?;
-    let name = format!("seed-{}-{}-{}", config.seed, config.planner.cost, config.planner.rollout);
+    let name = format!(
+        "seed-{}-{}-{}",
+        config.seed, config.planner.cost, config.planner.rollout
+    );
     let dir = ceslam::output::choose_folder(args.out.as_deref(), &name)?;
     let mut evaluator = CpuEvaluator::new(args.precision, args.threads)?;
     let show = !args.quiet && std::io::stderr().is_terminal();
@@ -148,7 +151,11 @@ fn run(args: RunArgs) -> anyhow::Result<()> {
         bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} CE iterations, {msg}, eta {eta}").expect("template"));
         bar
     });
-    let mut progress = Progress { bar, iterations: u64::from(config.planner.iterations), done: 0 };
+    let mut progress = Progress {
+        bar,
+        iterations: u64::from(config.planner.iterations),
+        done: 0,
+    };
     let start = Instant::now();
     let report = run_mission(&config, &mut evaluator, &mut progress)?;
     let wall_s = start.elapsed().as_secs_f64();
@@ -161,7 +168,8 @@ fn run(args: RunArgs) -> anyhow::Result<()> {
         rollouts: report.rollouts,
         rollouts_per_s: report.rollouts as f64 / wall_s,
     };
-    ceslam::output::write_run(&dir, &report, &timing).with_context(|| format!("writing the run folder {}", dir.display()))?;
+    ceslam::output::write_run(&dir, &report, &timing)
+        .with_context(|| format!("writing the run folder {}", dir.display()))?;
     if !args.quiet {
         print!("{}", ceslam::output::summary_table(&report, &timing));
         println!("run folder: {}", dir.display());

@@ -116,7 +116,10 @@ impl Run {
     pub fn advance(&mut self, config: &Config, scenario: &Scenario, step: u32, eta: f64) {
         let p = &scenario.params;
         self.omega += eta * p.dt;
-        let mut noise = NormalRun::new(Tuple::new(config.seed, 0, 0, step, 0, 0), Stream::MissionNoise);
+        let mut noise = NormalRun::new(
+            Tuple::new(config.seed, 0, 0, step, 0, 0),
+            Stream::MissionNoise,
+        );
         step_pose(p, &mut self.truth, self.omega);
         for j in 0..POSE {
             self.truth[j] += config.truth.process_sigma[j] * f64::from(noise.get(j as u32));
@@ -126,15 +129,22 @@ impl Run {
         for (id, &lm) in scenario.landmarks.iter().enumerate() {
             if let Some(mut z) = visible(p, &self.truth, lm) {
                 for (c, zc) in z.iter_mut().enumerate() {
-                    *zc += config.truth.measurement_sigma[c] * f64::from(noise.get((POSE + 3 * id + c) as u32));
+                    *zc += config.truth.measurement_sigma[c]
+                        * f64::from(noise.get((POSE + 3 * id + c) as u32));
                 }
                 seen.push((id, z));
-                self.measurements.push(Measurement { step, landmark: id as u32, z });
+                self.measurements.push(Measurement {
+                    step,
+                    landmark: id as u32,
+                    z,
+                });
             }
         }
         // Mapped landmarks in slot order, then new ones in id order.
-        let mut by_slot: Vec<(usize, [f64; 3])> =
-            seen.iter().filter_map(|&(id, z)| self.ekf.slot_of[id].map(|s| (s, z))).collect();
+        let mut by_slot: Vec<(usize, [f64; 3])> = seen
+            .iter()
+            .filter_map(|&(id, z)| self.ekf.slot_of[id].map(|s| (s, z)))
+            .collect();
         by_slot.sort_by_key(|&(s, _)| s);
         for (slot, z) in by_slot {
             self.ekf.update(p, slot, z);
@@ -161,7 +171,11 @@ impl Run {
 
     /// Landmark-steps under observation over global steps `from..=to`.
     pub fn observed(&self, from: u32, to: u32) -> u64 {
-        self.steps.iter().filter(|s| s.step >= from && s.step <= to).map(|s| u64::from(s.visible)).sum()
+        self.steps
+            .iter()
+            .filter(|s| s.step >= from && s.step <= to)
+            .map(|s| u64::from(s.visible))
+            .sum()
     }
 
     /// End-of-run statistics against the truth.
@@ -171,11 +185,23 @@ impl Run {
         let mut sq = 0.0;
         for (slot, &id) in ekf.ids.iter().enumerate() {
             let est = ekf.landmark(slot);
-            sq += (0..3).map(|k| (est[k] - scenario.landmarks[id][k]).powi(2)).sum::<f64>();
+            sq += (0..3)
+                .map(|k| (est[k] - scenario.landmarks[id][k]).powi(2))
+                .sum::<f64>();
         }
-        let rmse = if mapped > 0 { (sq / mapped as f64).sqrt() } else { f64::NAN };
+        let rmse = if mapped > 0 {
+            (sq / mapped as f64).sqrt()
+        } else {
+            f64::NAN
+        };
         let (pose_nees, landmark_nees) = nees(ekf, &self.truth, scenario);
-        RunSummary { mapped, landmark_trace: ekf.landmark_trace(), rmse, pose_nees, landmark_nees }
+        RunSummary {
+            mapped,
+            landmark_trace: ekf.landmark_trace(),
+            rmse,
+            pose_nees,
+            landmark_nees,
+        }
     }
 }
 
@@ -208,8 +234,15 @@ pub fn nees(ekf: &Ekf, truth: &[f64; POSE], scenario: &Scenario) -> (f64, f64) {
     let pose_idx: Vec<usize> = (0..POSE).collect();
     let pose_err: Vec<f64> = (0..POSE).map(|i| ekf.x[i] - truth[i]).collect();
     let lm_idx: Vec<usize> = (POSE..ekf.dim()).collect();
-    let lm_err: Vec<f64> = lm_idx.iter().map(|&i| ekf.x[i] - scenario.landmarks[ekf.ids[(i - POSE) / 3]][(i - POSE) % 3]).collect();
-    let lm = if lm_idx.is_empty() { f64::NAN } else { quad(&lm_idx, &lm_err) };
+    let lm_err: Vec<f64> = lm_idx
+        .iter()
+        .map(|&i| ekf.x[i] - scenario.landmarks[ekf.ids[(i - POSE) / 3]][(i - POSE) % 3])
+        .collect();
+    let lm = if lm_idx.is_empty() {
+        f64::NAN
+    } else {
+        quad(&lm_idx, &lm_err)
+    };
     (quad(&pose_idx, &pose_err), lm)
 }
 
@@ -295,7 +328,11 @@ impl CeObserver for Forward<'_> {
 }
 
 /// Runs the mission and its uncontrolled twin.
-pub fn run_mission(config: &Config, evaluator: &mut dyn Evaluator, observer: &mut dyn MissionObserver) -> Result<MissionReport> {
+pub fn run_mission(
+    config: &Config,
+    evaluator: &mut dyn Evaluator,
+    observer: &mut dyn MissionObserver,
+) -> Result<MissionReport> {
     let scenario = Scenario::new(config)?;
     let t = &config.timing;
     let steps_per_sector = t.boxes * t.steps_per_box;
@@ -317,13 +354,27 @@ pub fn run_mission(config: &Config, evaluator: &mut dyn Evaluator, observer: &mu
     let mut rollouts = 0u64;
     for index in 0..planned {
         observer.sector_started(index, planned);
-        let problem = SectorProblem::new(config, &scenario.params, sector, Belief { x: &run.ekf.x, p: &run.ekf.p, omega: run.omega })?;
+        let problem = SectorProblem::new(
+            config,
+            &scenario.params,
+            sector,
+            Belief {
+                x: &run.ekf.x,
+                p: &run.ekf.p,
+                omega: run.omega,
+            },
+        )?;
         let plan = plan_sector(config, &problem, evaluator, &mut Forward(observer))?;
         rollouts += plan.rollouts;
         let first = step + 1;
         for k in 0..steps_per_sector {
             step += 1;
-            run.advance(config, &scenario, step, plan.applied[(k / t.steps_per_box) as usize]);
+            run.advance(
+                config,
+                &scenario,
+                step,
+                plan.applied[(k / t.steps_per_box) as usize],
+            );
             twin.advance(config, &scenario, step, 0.0);
         }
         let record = SectorRecord {
@@ -340,7 +391,11 @@ pub fn run_mission(config: &Config, evaluator: &mut dyn Evaluator, observer: &mu
             rollouts: plan.rollouts,
         };
         observer.sector_done(&record);
-        ce.extend(plan.ce.history.into_iter().map(|iteration| CeRecord { sector, null_cost: plan.null_cost, iteration }));
+        ce.extend(plan.ce.history.into_iter().map(|iteration| CeRecord {
+            sector,
+            null_cost: plan.null_cost,
+            iteration,
+        }));
         sectors.push(record);
         sector += 1;
     }

@@ -76,7 +76,13 @@ impl Summary {
         let s0 = report.first_optimisation_step;
         let dt = report.scenario.params.dt;
         let totals = |run: &Run| {
-            let RunSummary { mapped, landmark_trace, rmse, pose_nees, landmark_nees } = run.summary(&report.scenario);
+            let RunSummary {
+                mapped,
+                landmark_trace,
+                rmse,
+                pose_nees,
+                landmark_nees,
+            } = run.summary(&report.scenario);
             let observed = run.observed(s0, u32::MAX);
             TwinTotals {
                 observed,
@@ -131,9 +137,20 @@ fn f(x: f64) -> String {
 pub fn sectors_csv(report: &MissionReport) -> String {
     let m = report.config.timing.boxes as usize;
     let mut out = String::new();
-    let mut head: Vec<String> = ["orbit", "sector", "null_cost", "ce_best", "applied", "ce_iterations", "converged", "observed_controlled", "observed_uncontrolled", "rollouts"]
-        .map(String::from)
-        .to_vec();
+    let mut head: Vec<String> = [
+        "orbit",
+        "sector",
+        "null_cost",
+        "ce_best",
+        "applied",
+        "ce_iterations",
+        "converged",
+        "observed_controlled",
+        "observed_uncontrolled",
+        "rollouts",
+    ]
+    .map(String::from)
+    .to_vec();
     head.extend((1..=m).map(|i| format!("eta_{i}")));
     csv_row(&mut out, &head);
     for s in &report.sectors {
@@ -159,8 +176,21 @@ pub fn sectors_csv(report: &MissionReport) -> String {
 pub fn ce_history_csv(report: &MissionReport) -> String {
     let m = report.config.timing.boxes as usize;
     let mut out = String::new();
-    let mut head: Vec<String> = ["sector", "iteration", "candidates", "feasible", "elites", "min"].map(String::from).to_vec();
-    head.extend(QUANTILES.iter().map(|q| format!("q{:02}", (q * 100.0).round() as u32)));
+    let mut head: Vec<String> = [
+        "sector",
+        "iteration",
+        "candidates",
+        "feasible",
+        "elites",
+        "min",
+    ]
+    .map(String::from)
+    .to_vec();
+    head.extend(
+        QUANTILES
+            .iter()
+            .map(|q| format!("q{:02}", (q * 100.0).round() as u32)),
+    );
     head.extend(["max", "elite_threshold", "best_cost", "null_cost"].map(String::from));
     head.extend((1..=m).map(|i| format!("mu_{i}")));
     head.extend((1..=m).map(|i| format!("sigma_{i}")));
@@ -197,11 +227,29 @@ pub fn trajectory_csv(report: &MissionReport) -> String {
     head.extend(POSE_NAMES.iter().map(|n| format!("sigma_{n}")));
     head.extend(["visible", "omega", "eta"].map(String::from));
     csv_row(&mut out, &head);
-    for (name, run) in [("controlled", &report.controlled), ("uncontrolled", &report.uncontrolled)] {
+    for (name, run) in [
+        ("controlled", &report.controlled),
+        ("uncontrolled", &report.uncontrolled),
+    ] {
         for s in &run.steps {
-            let phase = if s.step < report.first_optimisation_step { "recognition" } else { "optimisation" };
-            let mut row = vec![name.to_string(), s.step.to_string(), f(s.t), phase.to_string()];
-            row.extend(s.truth.iter().chain(&s.estimate).chain(&s.sigma).map(|&v| f(v)));
+            let phase = if s.step < report.first_optimisation_step {
+                "recognition"
+            } else {
+                "optimisation"
+            };
+            let mut row = vec![
+                name.to_string(),
+                s.step.to_string(),
+                f(s.t),
+                phase.to_string(),
+            ];
+            row.extend(
+                s.truth
+                    .iter()
+                    .chain(&s.estimate)
+                    .chain(&s.sigma)
+                    .map(|&v| f(v)),
+            );
             row.extend([s.visible.to_string(), f(s.omega), f(s.eta)]);
             csv_row(&mut out, &row);
         }
@@ -211,8 +259,13 @@ pub fn trajectory_csv(report: &MissionReport) -> String {
 
 /// `landmarks.csv`, both twins: truth, final estimate and σ (empty while unmapped).
 pub fn landmarks_csv(report: &MissionReport) -> String {
-    let mut out = String::from("run,id,true_x,true_y,true_z,est_x,est_y,est_z,sigma_x,sigma_y,sigma_z,first_seen_step\n");
-    for (name, run) in [("controlled", &report.controlled), ("uncontrolled", &report.uncontrolled)] {
+    let mut out = String::from(
+        "run,id,true_x,true_y,true_z,est_x,est_y,est_z,sigma_x,sigma_y,sigma_z,first_seen_step\n",
+    );
+    for (name, run) in [
+        ("controlled", &report.controlled),
+        ("uncontrolled", &report.uncontrolled),
+    ] {
         for (id, lm) in report.scenario.landmarks.iter().enumerate() {
             let mut row = vec![name.to_string(), id.to_string()];
             row.extend(lm.iter().map(|&v| f(v)));
@@ -235,9 +288,20 @@ pub fn landmarks_csv(report: &MissionReport) -> String {
 /// `measurements.csv`, both twins.
 pub fn measurements_csv(report: &MissionReport) -> String {
     let mut out = String::from("run,step,landmark,r,a,e\n");
-    for (name, run) in [("controlled", &report.controlled), ("uncontrolled", &report.uncontrolled)] {
+    for (name, run) in [
+        ("controlled", &report.controlled),
+        ("uncontrolled", &report.uncontrolled),
+    ] {
         for m in &run.measurements {
-            let _ = writeln!(out, "{name},{},{},{},{},{}", m.step, m.landmark, f(m.z[0]), f(m.z[1]), f(m.z[2]));
+            let _ = writeln!(
+                out,
+                "{name},{},{},{},{},{}",
+                m.step,
+                m.landmark,
+                f(m.z[0]),
+                f(m.z[1]),
+                f(m.z[2])
+            );
         }
     }
     out
@@ -247,9 +311,16 @@ pub fn measurements_csv(report: &MissionReport) -> String {
 /// `runs/seed-<seed>-<cost>-<rollout>` with `-2`, `-3`, … appended until unused.
 pub fn choose_folder(out: Option<&Path>, report_name: &str) -> Result<PathBuf> {
     if let Some(dir) = out {
-        let busy = dir.exists() && std::fs::read_dir(dir).map(|mut d| d.next().is_some()).unwrap_or(true);
+        let busy = dir.exists()
+            && std::fs::read_dir(dir)
+                .map(|mut d| d.next().is_some())
+                .unwrap_or(true);
         if busy {
-            return Err(Error::invalid("--out", dir.display(), "a folder that does not exist yet or is empty (nothing is overwritten)"));
+            return Err(Error::invalid(
+                "--out",
+                dir.display(),
+                "a folder that does not exist yet or is empty (nothing is overwritten)",
+            ));
         }
         return Ok(dir.to_path_buf());
     }
@@ -271,7 +342,8 @@ pub fn write_run(dir: &Path, report: &MissionReport, timing: &Timing) -> Result<
         std::fs::remove_dir_all(&partial).map_err(|e| io("clear", &partial, e))?;
     }
     std::fs::create_dir_all(&partial).map_err(|e| io("create", &partial, e))?;
-    let summary = serde_json::to_string_pretty(&Summary::of(report)).expect("summary serialises") + "\n";
+    let summary =
+        serde_json::to_string_pretty(&Summary::of(report)).expect("summary serialises") + "\n";
     let timing = serde_json::to_string_pretty(timing).expect("timing serialises") + "\n";
     let files = [
         ("summary.json", summary),
@@ -298,9 +370,17 @@ pub fn write_run(dir: &Path, report: &MissionReport, timing: &Timing) -> Result<
 pub fn summary_table(report: &MissionReport, timing: &Timing) -> String {
     let s = Summary::of(report);
     let mut t = String::new();
-    let _ = writeln!(t, "ceslam run: seed {}, cost {}, rollout {}, evaluator {}", s.seed, s.cost, s.rollout, report.evaluator);
+    let _ = writeln!(
+        t,
+        "ceslam run: seed {}, cost {}, rollout {}, evaluator {}",
+        s.seed, s.cost, s.rollout, report.evaluator
+    );
     let _ = writeln!(t);
-    let _ = writeln!(t, "{:>6} {:>12} {:>12} {:>8} {:>6} {:>9} {:>9}", "sector", "null cost", "CE best", "applied", "iters", "TUO ctrl", "TUO unc");
+    let _ = writeln!(
+        t,
+        "{:>6} {:>12} {:>12} {:>8} {:>6} {:>9} {:>9}",
+        "sector", "null cost", "CE best", "applied", "iters", "TUO ctrl", "TUO unc"
+    );
     for r in &report.sectors {
         let _ = writeln!(
             t,
@@ -327,15 +407,31 @@ pub fn summary_table(report: &MissionReport, timing: &Timing) -> String {
     );
     let _ = writeln!(t);
     let _ = writeln!(t, "time under observation (optimisation orbits, landmark-steps): controlled {} / uncontrolled {} = {:.3}", s.controlled.observed, s.uncontrolled.observed, s.observation_ratio);
-    let _ = writeln!(t, "{:<14} {:>8} {:>14} {:>14} {:>10} {:>14}", "", "mapped", "landmark trace", "landmark RMSE", "pose NEES", "landmark NEES");
-    for (name, tw) in [("controlled", &s.controlled), ("uncontrolled", &s.uncontrolled)] {
+    let _ = writeln!(
+        t,
+        "{:<14} {:>8} {:>14} {:>14} {:>10} {:>14}",
+        "", "mapped", "landmark trace", "landmark RMSE", "pose NEES", "landmark NEES"
+    );
+    for (name, tw) in [
+        ("controlled", &s.controlled),
+        ("uncontrolled", &s.uncontrolled),
+    ] {
         let _ = writeln!(
             t,
             "{:<14} {:>8} {:>14.6} {:>14.6} {:>10.3} {:>14.3}",
-            name, tw.landmarks_mapped, tw.landmark_trace, tw.landmark_rmse, tw.pose_nees, tw.landmark_nees
+            name,
+            tw.landmarks_mapped,
+            tw.landmark_trace,
+            tw.landmark_rmse,
+            tw.pose_nees,
+            tw.landmark_nees
         );
     }
     let _ = writeln!(t);
-    let _ = writeln!(t, "wall time {:.2} s, {} rollouts, {:.0} rollouts/s", timing.wall_s, timing.rollouts, timing.rollouts_per_s);
+    let _ = writeln!(
+        t,
+        "wall time {:.2} s, {} rollouts, {:.0} rollouts/s",
+        timing.wall_s, timing.rollouts, timing.rollouts_per_s
+    );
     t
 }

@@ -106,7 +106,14 @@ pub struct Tuple {
 impl Tuple {
     /// The tuple of one rollout step. Fields above 16 bits are a caller error (validated in
     /// the configuration); they are masked here so a bug cannot alias silently into `c0`.
-    pub fn new(seed: u64, sector: u32, iteration: u32, candidate: u32, sample: u32, step: u32) -> Self {
+    pub fn new(
+        seed: u64,
+        sector: u32,
+        iteration: u32,
+        candidate: u32,
+        sample: u32,
+        step: u32,
+    ) -> Self {
         debug_assert!(sector <= MAX_FIELD && iteration <= MAX_FIELD);
         debug_assert!(sample <= MAX_FIELD && step <= MAX_FIELD);
         Tuple {
@@ -121,7 +128,12 @@ impl Tuple {
     pub fn block(&self, stream: Stream, block: u32) -> [u32; 4] {
         debug_assert!(block <= MAX_BLOCK);
         philox4x32_10(
-            [self.c0, self.c1, self.c2, (stream as u32) << 24 | (block & MAX_BLOCK)],
+            [
+                self.c0,
+                self.c1,
+                self.c2,
+                (stream as u32) << 24 | (block & MAX_BLOCK),
+            ],
             self.key,
         )
     }
@@ -174,7 +186,12 @@ pub struct NormalRun {
 impl NormalRun {
     /// A run over `stream` of `tuple`.
     pub fn new(tuple: Tuple, stream: Stream) -> Self {
-        NormalRun { tuple, stream, cached_block: u32::MAX, cached: [0.0; 4] }
+        NormalRun {
+            tuple,
+            stream,
+            cached_block: u32::MAX,
+            cached: [0.0; 4],
+        }
     }
 
     /// Normal number `j` of the run.
@@ -204,7 +221,10 @@ mod tests {
             [0x408f276d, 0x41c83b0e, 0xa20bc7c6, 0x6d5451fd]
         );
         assert_eq!(
-            philox4x32_10([0x243f6a88, 0x85a308d3, 0x13198a2e, 0x03707344], [0xa4093822, 0x299f31d0]),
+            philox4x32_10(
+                [0x243f6a88, 0x85a308d3, 0x13198a2e, 0x03707344],
+                [0xa4093822, 0x299f31d0]
+            ),
             [0xd16cfe09, 0x94fdcceb, 0x5001e420, 0x24126ea1]
         );
     }
@@ -218,7 +238,10 @@ mod tests {
         // Box-Muller at u1 = 1 gives exactly zero radius, at the smallest u1 a finite tail.
         assert_eq!(box_muller([u32::MAX, 0, u32::MAX, 0]), [0.0; 4]);
         let tail = box_muller([0, 0, 0, 0]);
-        assert!(tail[0].is_finite() && tail[0] > 5.7 && tail[0] < 5.8, "{tail:?}");
+        assert!(
+            tail[0].is_finite() && tail[0] > 5.7 && tail[0] < 5.8,
+            "{tail:?}"
+        );
     }
 
     /// Moments of 400,000 normals: mean within 5 standard errors of 0, variance of 1, and the
@@ -242,15 +265,24 @@ mod tests {
         assert!(mean.abs() < 5.0 / n.sqrt(), "mean {mean}");
         assert!((var - 1.0).abs() < 5.0 * (2.0 / n).sqrt(), "variance {var}");
         let p = tail as f64 / n;
-        assert!((p - 0.05).abs() < 5.0 * (0.05 * 0.95 / n).sqrt(), "tail fraction {p}");
+        assert!(
+            (p - 0.05).abs() < 5.0 * (0.05 * 0.95 / n).sqrt(),
+            "tail fraction {p}"
+        );
     }
 
     #[test]
     fn tuples_are_distinct_streams() {
         let a = Tuple::new(1, 0, 0, 0, 0, 1);
         let b = Tuple::new(1, 0, 0, 0, 1, 0);
-        assert_ne!(a.block(Stream::RolloutStep, 0), b.block(Stream::RolloutStep, 0));
-        assert_ne!(a.block(Stream::RolloutStep, 0), a.block(Stream::RolloutInit, 0));
+        assert_ne!(
+            a.block(Stream::RolloutStep, 0),
+            b.block(Stream::RolloutStep, 0)
+        );
+        assert_ne!(
+            a.block(Stream::RolloutStep, 0),
+            a.block(Stream::RolloutInit, 0)
+        );
         let mut run = NormalRun::new(a, Stream::RolloutStep);
         let direct = a.normals(Stream::RolloutStep, 2);
         assert_eq!(run.get(9), direct[1]);

@@ -2,6 +2,11 @@
 //! NEES of the pose and of the mapped landmarks at the end of the orbit lies in the two-sided
 //! 95% χ² interval, and the landmark RMSE falls from first mapping to the end of the orbit.
 
+#![expect(
+    clippy::field_reassign_with_default,
+    reason = "tests change a few fields of the defaults"
+)]
+
 use ceslam::config::Config;
 use ceslam::mission::{nees, Run, Scenario};
 use ceslam::model::filter::slot_base;
@@ -43,17 +48,34 @@ fn recognition_orbit_is_consistent_and_landmark_rmse_falls() {
             let b = slot_base(slot);
             let init = initial[id].unwrap();
             first_sq += (0..3).map(|k| (init[k] - truth[k]).powi(2)).sum::<f64>();
-            last_sq += (0..3).map(|k| (run.ekf.x[b + k] - truth[k]).powi(2)).sum::<f64>();
+            last_sq += (0..3)
+                .map(|k| (run.ekf.x[b + k] - truth[k]).powi(2))
+                .sum::<f64>();
             count += 1;
         }
     }
     let (lo, hi) = chi2_interval(5.0 * seeds as f64);
-    println!("pose NEES sum {pose_sum:.1} over {} dof, 95% interval [{lo:.1}, {hi:.1}]", 5 * seeds);
-    assert!(pose_sum > lo && pose_sum < hi, "pose NEES {pose_sum} outside [{lo}, {hi}]");
+    println!(
+        "pose NEES sum {pose_sum:.1} over {} dof, 95% interval [{lo:.1}, {hi:.1}]",
+        5 * seeds
+    );
+    assert!(
+        pose_sum > lo && pose_sum < hi,
+        "pose NEES {pose_sum} outside [{lo}, {hi}]"
+    );
     let (lo, hi) = chi2_interval(lm_dof);
     println!("landmark NEES sum {lm_sum:.1} over {lm_dof} dof, 95% interval [{lo:.1}, {hi:.1}]");
-    assert!(lm_sum > lo && lm_sum < hi, "landmark NEES {lm_sum} outside [{lo}, {hi}]");
-    let (first, last) = ((first_sq / count as f64).sqrt(), (last_sq / count as f64).sqrt());
+    assert!(
+        lm_sum > lo && lm_sum < hi,
+        "landmark NEES {lm_sum} outside [{lo}, {hi}]"
+    );
+    let (first, last) = (
+        (first_sq / count as f64).sqrt(),
+        (last_sq / count as f64).sqrt(),
+    );
     println!("landmark RMSE at first mapping {first:.4}, at the end of the orbit {last:.4}");
-    assert!(last < 0.8 * first, "landmark RMSE did not fall: {first} -> {last}");
+    assert!(
+        last < 0.8 * first,
+        "landmark RMSE did not fall: {first} -> {last}"
+    );
 }

@@ -1,39 +1,110 @@
-//! Sampled (Monte Carlo) rollouts against the expected rollout (MODEL.md §9): the mean TCM
-//! cost over K samples approaches the expected rollout's cost as K grows.
+//! Sampled (Monte Carlo) rollouts against the expected rollout (MODEL.md §9).
+//!
+//! The mean TCM cost over K samples approaches the expected rollout's cost as K grows. Two
+//! effects separate them: the Monte Carlo standard error, which falls as 1/√K, and the bias of
+//! deciding visibility on sampled truths (a landmark near the edge of the field of view is seen
+//! by some samples and not on the nominal path), which does not. Measured here (seed 5, the
+//! first optimisation sector, K = 512):
+//! - with a field of view so wide that every landmark is always seen, the gap is 0.06%
+//!   (the linearisation's own bias), so the test asserts < 0.2%;
+//! - with the paper's field of view the gap is 1.1% (null profile), 4.8% (a profile that turns
+//!   the sensor away, leaving most landmarks at the edge) and 0.03% (a profile that keeps the
+//!   target centred), so the test asserts < 7%, and that the standard error shrinks.
+
+#![expect(
+    clippy::field_reassign_with_default,
+    reason = "tests change a few fields of the defaults"
+)]
 
 use ceslam::config::{Config, CostKind, RolloutMode};
-use ceslam::eval::rollout::{expected, sampled, Scratch};
+use ceslam::eval::rollout::{expected, sample_terminal, sampled, Scratch};
 use ceslam::eval::sector::{Belief, SectorProblem};
 use ceslam::mission::{Run, Scenario};
 
 /// The belief after one recognition orbit, as a sector problem in sampled TCM mode.
-fn problem(seed: u64) -> SectorProblem {
+fn problem(wide: bool) -> SectorProblem {
     let mut config = Config::default();
-    config.seed = seed;
+    config.seed = 5;
     config.planner.cost = CostKind::Tcm;
     config.planner.rollout = RolloutMode::Sampled;
+    config.planner.actuation_weight = 0.0;
     let scenario = Scenario::new(&config).unwrap();
     let mut run = Run::new(&config, &scenario);
     for step in 1..=300 {
         run.advance(&config, &scenario, step, 0.0);
     }
-    SectorProblem::new(&config, &scenario.params, 6, Belief { x: &run.ekf.x, p: &run.ekf.p, omega: 0.0 }).unwrap()
+    if wide {
+        config.sensor.half_fov_azimuth_deg = 89.0;
+        config.sensor.half_fov_elevation_deg = 89.0;
+        config.sensor.range = 1000.0;
+    }
+    let params = ceslam::model::Params::from_config(&config).unwrap();
+    SectorProblem::new(
+        &config,
+        &params,
+        6,
+        Belief {
+            x: &run.ekf.x,
+            p: &run.ekf.p,
+            omega: 0.0,
+        },
+    )
+    .unwrap()
+}
+
+/// Relative gap to the expected cost and relative standard error of the mean of the first `k`
+/// samples.
+fn gap_and_error(costs: &[f64], k: usize, expected: f64) -> (f64, f64) {
+    let m = costs[..k].iter().sum::<f64>() / k as f64;
+    let var = costs[..k].iter().map(|c| (c - m).powi(2)).sum::<f64>() / (k - 1) as f64;
+    (
+        (m - expected).abs() / expected,
+        (var / k as f64).sqrt() / expected,
+    )
+}
+
+fn check(wide: bool, profiles: &[[f64; 5]], max_gap: f64) {
+    let p = problem(wide);
+    let d = &p.f64;
+    let mut s = Scratch::new(d.n);
+    let key = (p.seed, p.sector, 0, 0);
+    for eta in profiles {
+        let exp = expected(d, CostKind::Tcm, eta, &mut s).cost;
+        let costs: Vec<f64> = (0..512)
+            .map(|k| sample_terminal(d, CostKind::Tcm, key, k, eta, &mut s).cost)
+            .collect();
+        // `sampled` with K samples is the mean of the first K samples.
+        let mean16 = costs[..16].iter().sum::<f64>() / 16.0;
+        assert!(
+            (sampled(d, CostKind::Tcm, key, 16, eta, &mut s).cost - mean16).abs() < 1e-12 * mean16
+        );
+        let rows: Vec<(usize, (f64, f64))> = [4, 16, 64, 256, 512]
+            .map(|k| (k, gap_and_error(&costs, k, exp)))
+            .to_vec();
+        println!("wide {wide}, eta {eta:?}: expected {exp:.6}; (K, (relative gap, relative standard error)): {rows:.4?}");
+        let (gap, se) = rows[4].1;
+        assert!(gap < max_gap, "relative gap {gap} at K = 512");
+        assert!(
+            se < 0.5 * rows[1].1 .1,
+            "standard error did not shrink: {rows:?}"
+        );
+    }
 }
 
 #[test]
-fn mean_sampled_tcm_cost_approaches_the_expected_cost() {
-    let p = problem(5);
-    let d = &p.f64;
-    let mut s = Scratch::new(d.n);
-    for eta in [[0.0; 5], [0.3, -0.2, -0.1, 0.0, 0.0], [-0.4, 0.2, 0.1, 0.1, 0.0]] {
-        let exp = expected(d, CostKind::Tcm, &eta, &mut s).cost;
-        let mut errs = Vec::new();
-        for k in [4u32, 16, 64, 256] {
-            let mean = sampled(d, CostKind::Tcm, (p.seed, p.sector, 0, 0), k, &eta, &mut s).cost;
-            errs.push((mean - exp).abs() / exp);
-        }
-        println!("eta {eta:?}: expected {exp:.6}, relative gap at K = 4, 16, 64, 256: {errs:?}");
-        assert!(errs[3] < 0.01, "gap at K = 256: {}", errs[3]);
-        assert!(errs[3] < errs[0] || errs[0] < 1e-3, "no convergence: {errs:?}");
-    }
+fn without_visibility_decisions_the_sampled_mean_converges_to_the_expected_cost() {
+    check(true, &[[0.0; 5]], 0.002);
+}
+
+#[test]
+fn with_the_papers_field_of_view_the_gap_is_the_visibility_bias() {
+    check(
+        false,
+        &[
+            [0.0; 5],
+            [0.3, -0.2, -0.1, 0.0, 0.0],
+            [-0.4, 0.2, 0.1, 0.1, 0.0],
+        ],
+        0.07,
+    );
 }

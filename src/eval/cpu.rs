@@ -43,15 +43,35 @@ impl CpuEvaluator {
 }
 
 /// Scores one candidate of `problem` in precision `T`.
-pub fn score<T: Real>(problem: &SectorProblem, d: &SectorData<T>, iteration: u32, candidate: u32, eta: &[f64], s: &mut Scratch<T>) -> RolloutCost<T> {
+pub fn score<T: Real>(
+    problem: &SectorProblem,
+    d: &SectorData<T>,
+    iteration: u32,
+    candidate: u32,
+    eta: &[f64],
+    s: &mut Scratch<T>,
+) -> RolloutCost<T> {
     let eta: Vec<T> = eta.iter().map(|&e| T::of(e)).collect();
     match problem.mode {
         RolloutMode::Expected => expected(d, problem.cost, &eta, s),
-        RolloutMode::Sampled => sampled(d, problem.cost, (problem.seed, problem.sector, iteration, candidate), problem.samples, &eta, s),
+        RolloutMode::Sampled => sampled(
+            d,
+            problem.cost,
+            (problem.seed, problem.sector, iteration, candidate),
+            problem.samples,
+            &eta,
+            s,
+        ),
     }
 }
 
-fn batch<T: Real>(problem: &SectorProblem, d: &SectorData<T>, iteration: u32, candidates: &[f64], costs: &mut [f64]) {
+fn batch<T: Real>(
+    problem: &SectorProblem,
+    d: &SectorData<T>,
+    iteration: u32,
+    candidates: &[f64],
+    costs: &mut [f64],
+) {
     let m = problem.boxes;
     costs.par_iter_mut().enumerate().for_each_init(
         || Scratch::<T>::new(d.n),
@@ -64,11 +84,29 @@ fn batch<T: Real>(problem: &SectorProblem, d: &SectorData<T>, iteration: u32, ca
 
 impl Evaluator for CpuEvaluator {
     fn describe(&self) -> String {
-        format!("cpu ({}, {} threads)", if self.precision == Precision::F64 { "f64" } else { "f32" }, self.threads())
+        format!(
+            "cpu ({}, {} threads)",
+            if self.precision == Precision::F64 {
+                "f64"
+            } else {
+                "f32"
+            },
+            self.threads()
+        )
     }
 
-    fn evaluate(&mut self, problem: &SectorProblem, iteration: u32, candidates: &[f64], costs: &mut [f64]) -> Result<()> {
-        assert_eq!(candidates.len(), costs.len() * problem.boxes, "one row of `boxes` entries per cost");
+    fn evaluate(
+        &mut self,
+        problem: &SectorProblem,
+        iteration: u32,
+        candidates: &[f64],
+        costs: &mut [f64],
+    ) -> Result<()> {
+        assert_eq!(
+            candidates.len(),
+            costs.len() * problem.boxes,
+            "one row of `boxes` entries per cost"
+        );
         let precision = self.precision;
         self.pool.install(|| match precision {
             Precision::F64 => batch(problem, &problem.f64, iteration, candidates, costs),

@@ -23,5 +23,11 @@ pub trait Evaluator {
     /// Writes into `costs[c]` the cost of candidate `c`, whose `m` box accelerations are
     /// `candidates[c·m .. (c+1)·m]`. `iteration` keys the random numbers (MODEL.md §9).
     /// Infeasible candidates (θ leaves ±θ_max) get `+∞`.
-    fn evaluate(&mut self, problem: &SectorProblem, iteration: u32, candidates: &[f64], costs: &mut [f64]) -> Result<()>;
+    fn evaluate(
+        &mut self,
+        problem: &SectorProblem,
+        iteration: u32,
+        candidates: &[f64],
+        costs: &mut [f64],
+    ) -> Result<()>;
 }

@@ -13,7 +13,9 @@
 
 use super::sector::SectorData;
 use crate::config::CostKind;
-use crate::model::filter::{landmark_scratch, landmark_update, predict, predict_cov, slot_base, trace, update_landmark};
+use crate::model::filter::{
+    landmark_scratch, landmark_update, predict, predict_cov, slot_base, trace, update_landmark,
+};
 use crate::model::orbit::{step_pose, POSE};
 use crate::model::params::Real;
 use crate::model::sensor::{in_azimuth, sight};
@@ -31,7 +33,12 @@ pub struct Scratch<T> {
 impl<T: Real> Scratch<T> {
     /// Working memory for state dimension `n`.
     pub fn new(n: usize) -> Self {
-        Scratch { p: Vec::with_capacity(n * (n + 1) / 2), b: vec![T::zero(); landmark_scratch(n)], x: vec![T::zero(); n], truth: vec![T::zero(); n] }
+        Scratch {
+            p: Vec::with_capacity(n * (n + 1) / 2),
+            b: vec![T::zero(); landmark_scratch(n)],
+            x: vec![T::zero(); n],
+            truth: vec![T::zero(); n],
+        }
     }
 
     /// The packed covariance the last TCM rollout ended with (numerics tests).
@@ -69,9 +76,17 @@ fn actuation<T: Real>(d: &SectorData<T>, eta: &[T]) -> Option<T> {
 
 /// The expected rollout: no noise, visibility on the nominal path, covariance through the
 /// EKF's predict and updates (TCM only: TUO needs visibility alone).
-pub fn expected<T: Real>(d: &SectorData<T>, cost: CostKind, eta: &[T], s: &mut Scratch<T>) -> RolloutCost<T> {
+pub fn expected<T: Real>(
+    d: &SectorData<T>,
+    cost: CostKind,
+    eta: &[T],
+    s: &mut Scratch<T>,
+) -> RolloutCost<T> {
     let Some(act) = actuation(d, eta) else {
-        return RolloutCost { cost: T::infinity(), observed: T::zero() };
+        return RolloutCost {
+            cost: T::infinity(),
+            observed: T::zero(),
+        };
     };
     let tcm = cost == CostKind::Tcm;
     if tcm {
@@ -102,7 +117,10 @@ pub fn expected<T: Real>(d: &SectorData<T>, cost: CostKind, eta: &[T], s: &mut S
     }
     let observed = T::of(f64::from(seen));
     let terminal = if tcm { trace(&s.p, n) } else { -observed };
-    RolloutCost { cost: terminal + act, observed }
+    RolloutCost {
+        cost: terminal + act,
+        observed,
+    }
 }
 
 /// The sampled rollout: `samples` truths drawn from `N(x̂, P)`, each run beside its EKF with
@@ -117,7 +135,10 @@ pub fn sampled<T: Real>(
     s: &mut Scratch<T>,
 ) -> RolloutCost<T> {
     let Some(act) = actuation(d, eta) else {
-        return RolloutCost { cost: T::infinity(), observed: T::zero() };
+        return RolloutCost {
+            cost: T::infinity(),
+            observed: T::zero(),
+        };
     };
     let mut total = T::zero();
     let mut observed = T::zero();
@@ -127,7 +148,10 @@ pub fn sampled<T: Real>(
         observed = observed + one.observed;
     }
     let k = T::of(f64::from(samples));
-    RolloutCost { cost: total / k + act, observed: observed / k }
+    RolloutCost {
+        cost: total / k + act,
+        observed: observed / k,
+    }
 }
 
 /// One sample of a sampled rollout: its terminal cost (trace of `P` for TCM, minus the
@@ -146,7 +170,10 @@ pub fn sample_terminal<T: Real>(
     let (n, nl, dt) = (d.n, d.landmarks, d.params.dt);
     let normal = |run: &mut NormalRun, j: u32| T::of(f64::from(run.get(j)));
     // Truth from the belief: x = x̂ + L z.
-    let mut init = NormalRun::new(Tuple::new(seed, sector, iteration, candidate, sample, 0), Stream::RolloutInit);
+    let mut init = NormalRun::new(
+        Tuple::new(seed, sector, iteration, candidate, sample, 0),
+        Stream::RolloutInit,
+    );
     s.truth[..n].copy_from_slice(&d.x0);
     for j in 0..n {
         let z = normal(&mut init, j as u32);
@@ -165,7 +192,10 @@ pub fn sample_terminal<T: Real>(
     for k in 0..d.steps {
         let e = eta[k / d.steps_per_box];
         omega = e.mul_add(dt, omega);
-        let mut noise = NormalRun::new(Tuple::new(seed, sector, iteration, candidate, sample, k as u32 + 1), Stream::RolloutStep);
+        let mut noise = NormalRun::new(
+            Tuple::new(seed, sector, iteration, candidate, sample, k as u32 + 1),
+            Stream::RolloutStep,
+        );
         step_pose(&d.params, &mut s.truth, omega);
         for j in 0..POSE {
             s.truth[j] = d.params.q_sigma[j].mul_add(normal(&mut noise, j as u32), s.truth[j]);
@@ -191,5 +221,8 @@ pub fn sample_terminal<T: Real>(
         }
     }
     let seen = T::of(f64::from(seen));
-    RolloutCost { cost: if tcm { trace(&s.p, n) } else { -seen }, observed: seen }
+    RolloutCost {
+        cost: if tcm { trace(&s.p, n) } else { -seen },
+        observed: seen,
+    }
 }

@@ -80,7 +80,12 @@ pub struct SectorProblem {
 
 impl SectorProblem {
     /// Builds the sector's tables from the belief at its start.
-    pub fn new(config: &Config, params: &Params<f64>, sector: u32, belief: Belief<'_>) -> Result<Self> {
+    pub fn new(
+        config: &Config,
+        params: &Params<f64>,
+        sector: u32,
+        belief: Belief<'_>,
+    ) -> Result<Self> {
         let n = belief.x.len();
         let landmarks = (n - POSE) / 3;
         let t = &config.timing;
@@ -96,7 +101,11 @@ impl SectorProblem {
             step_pose(params, &mut pose, 0.0);
             for i in 0..landmarks {
                 let b = slot_base(i);
-                let s = sight(params, &pose, [belief.x[b], belief.x[b + 1], belief.x[b + 2]]);
+                let s = sight(
+                    params,
+                    &pose,
+                    [belief.x[b], belief.x[b + 1], belief.x[b + 2]],
+                );
                 bearing.push(s.bearing);
                 in_range.push(s.in_range(params));
                 h.extend(jacobian_of(params, &s));
@@ -180,7 +189,11 @@ pub fn cholesky_packed(p: &[f64], n: usize) -> Result<Vec<f64>> {
             break;
         }
     }
-    let l = chol.ok_or_else(|| Error::Numerical(format!("belief covariance ({n}×{n}) is not positive definite")))?;
+    let l = chol.ok_or_else(|| {
+        Error::Numerical(format!(
+            "belief covariance ({n}×{n}) is not positive definite"
+        ))
+    })?;
     let mut out = vec![0.0; packed_len(n)];
     for i in 0..n {
         for j in 0..=i {

@@ -28,7 +28,13 @@ impl Ekf {
         for k in 0..POSE {
             p[row(k) + k] = sigma[k] * sigma[k];
         }
-        Ekf { x: pose.to_vec(), p, ids: Vec::new(), slot_of: vec![None; landmarks], scratch: vec![0.0; POSE] }
+        Ekf {
+            x: pose.to_vec(),
+            p,
+            ids: Vec::new(),
+            slot_of: vec![None; landmarks],
+            scratch: vec![0.0; POSE],
+        }
     }
 
     /// State dimension.
@@ -64,7 +70,9 @@ impl Ekf {
         for a in 0..3 {
             for b in 0..3 {
                 let mut v: f64 = (0..POSE).map(|k| gx[a][k] * new_rows[k][b]).sum();
-                v += (0..3).map(|k| gz[a][k] * params.r[k] * gz[b][k]).sum::<f64>();
+                v += (0..3)
+                    .map(|k| gz[a][k] * params.r[k] * gz[b][k])
+                    .sum::<f64>();
                 ppp[a][b] = v;
             }
         }

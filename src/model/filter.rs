@@ -96,7 +96,15 @@ fn dot8<T: Real>(h: &[T; 8], idx: &[usize; 8], v: &[T]) -> T {
 /// One landmark's joint update (see the module docs) with the `H` rows `h` of `(r, a, e)` over
 /// the pose and the landmark slot at `base`. `scratch` has [`landmark_scratch`]`(n)` entries.
 /// With `mean = Some((x, ν))` the mean moves by the innovations `ν = z − ẑ`.
-pub fn landmark_update<T: Real>(p: &mut [T], n: usize, base: usize, h: &[[T; 8]; 3], var: &[T; 3], scratch: &mut [T], mean: Option<(&mut [T], [T; 3])>) {
+pub fn landmark_update<T: Real>(
+    p: &mut [T],
+    n: usize,
+    base: usize,
+    h: &[[T; 8]; 3],
+    var: &[T; 3],
+    scratch: &mut [T],
+    mean: Option<(&mut [T], [T; 3])>,
+) {
     let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
     let (cols, bs) = scratch[..11 * n].split_at_mut(8 * n);
     // The 8 columns of P the rows touch, gathered once.
@@ -159,7 +167,12 @@ fn rank3_row<T: Real>(p: &mut [T], c: [T; 3], u: [&[T]; 3]) {
     #[inline(always)]
     fn lanes<T: Real, const W: usize>(p: &mut [T], c: [T; 3], u: [&[T]; 3]) -> usize {
         let mut done = 0;
-        for (((pc, a), b), d) in p.chunks_exact_mut(W).zip(u[0].chunks_exact(W)).zip(u[1].chunks_exact(W)).zip(u[2].chunks_exact(W)) {
+        for (((pc, a), b), d) in p
+            .chunks_exact_mut(W)
+            .zip(u[0].chunks_exact(W))
+            .zip(u[1].chunks_exact(W))
+            .zip(u[2].chunks_exact(W))
+        {
             for l in 0..W {
                 pc[l] = c[2].mul_add(d[l], c[1].mul_add(b[l], c[0].mul_add(a[l], pc[l])));
             }
@@ -174,7 +187,14 @@ fn rank3_row<T: Real>(p: &mut [T], c: [T; 3], u: [&[T]; 3]) {
 
 /// Updates the filter with measurement `z = (r, a, e)` of the landmark in `slot`, linearised
 /// at the current estimate, azimuth innovation wrapped to `(−π, π]` ([`landmark_update`]).
-pub fn update_landmark<T: Real>(params: &Params<T>, x: &mut [T], p: &mut [T], slot: usize, z: [T; 3], scratch: &mut [T]) {
+pub fn update_landmark<T: Real>(
+    params: &Params<T>,
+    x: &mut [T],
+    p: &mut [T],
+    slot: usize,
+    z: [T; 3],
+    scratch: &mut [T],
+) {
     let n = x.len();
     let base = slot_base(slot);
     let s = sight(params, x, [x[base], x[base + 1], x[base + 2]]);
@@ -249,7 +269,8 @@ mod tests {
         for n in [8usize, 17, 29] {
             let pm = random_spd(n, &mut rng);
             let base = n - 3;
-            let h8: [[f64; 8]; 3] = std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
+            let h8: [[f64; 8]; 3] =
+                std::array::from_fn(|_| std::array::from_fn(|_| rng.random_range(-1.0..1.0)));
             let mut hm = DMatrix::zeros(3, n);
             for c in 0..3 {
                 for (k, &col) in [0, 1, 2, 3, 4, base, base + 1, base + 2].iter().enumerate() {
@@ -259,14 +280,23 @@ mod tests {
             let var = [0.3, 0.2, 0.5];
             let nu = [0.7, -0.1, 0.4];
             let x0 = DVector::from_fn(n, |i, _| i as f64);
-            let s = &hm * &pm * hm.transpose() + DMatrix::from_diagonal(&DVector::from_column_slice(&var));
+            let s = &hm * &pm * hm.transpose()
+                + DMatrix::from_diagonal(&DVector::from_column_slice(&var));
             let k = &pm * hm.transpose() * s.clone().try_inverse().unwrap();
             let dense_p = &pm - &k * &s * k.transpose();
             let dense_x = &x0 + &k * DVector::from_column_slice(&nu);
             let mut packed = pack(&pm);
             let mut x: Vec<f64> = x0.iter().copied().collect();
             let mut scratch = vec![0.0; landmark_scratch(n)];
-            landmark_update(&mut packed, n, base, &h8, &var, &mut scratch, Some((&mut x, nu)));
+            landmark_update(
+                &mut packed,
+                n,
+                base,
+                &h8,
+                &var,
+                &mut scratch,
+                Some((&mut x, nu)),
+            );
             assert!((unpack(&packed, n) - dense_p).amax() < 1e-12, "n = {n}");
             for i in 0..n {
                 assert!((x[i] - dense_x[i]).abs() < 1e-12);

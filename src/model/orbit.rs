@@ -15,7 +15,11 @@ pub fn closed_form(p: &Params<f64>, t: f64) -> ([f64; 3], [f64; 3]) {
     let (s, c) = u.sin_cos();
     (
         [p.alpha * s, 2.0 * p.alpha * c, p.beta * s],
-        [p.alpha * p.n * c, -2.0 * p.alpha * p.n * s, p.beta * p.n * c],
+        [
+            p.alpha * p.n * c,
+            -2.0 * p.alpha * p.n * s,
+            p.beta * p.n * c,
+        ],
     )
 }
 
@@ -42,10 +46,18 @@ pub fn step_pose<T: Real>(p: &Params<T>, pose: &mut [T], omega: T) {
 pub fn motion_jacobian<T: Real>(p: &Params<T>, phi: T) -> [T; 3] {
     let (s, c) = phi.sin_cos();
     let ndt = p.n * p.dt;
-    [-(p.alpha * s * ndt), -((p.alpha + p.alpha) * c * ndt), -(p.beta * s * ndt)]
+    [
+        -(p.alpha * s * ndt),
+        -((p.alpha + p.alpha) * c * ndt),
+        -(p.beta * s * ndt),
+    ]
 }
 
 #[cfg(test)]
+#[expect(
+    clippy::needless_range_loop,
+    reason = "index loops mirror the matrix formulas they check"
+)]
 mod tests {
     use super::*;
     use crate::config::Config;
@@ -67,12 +79,23 @@ mod tests {
             let (x0, v0) = closed_form(&p, t);
             let (xm, _) = closed_form(&p, t - h);
             let (xp, _) = closed_form(&p, t + h);
-            let acc: Vec<f64> = (0..3).map(|i| (xp[i] - 2.0 * x0[i] + xm[i]) / (h * h)).collect();
+            let acc: Vec<f64> = (0..3)
+                .map(|i| (xp[i] - 2.0 * x0[i] + xm[i]) / (h * h))
+                .collect();
             // The MODEL's orbit: x = α sin u, y = 2α cos u. With x radial this is the closed
             // (drift-free, centred) CW solution: ẍ = −n² x, and 3n²x + 2nẏ = 3n²x − 4n²x = −n²x.
-            let hill = [3.0 * n * n * x0[0] + 2.0 * n * v0[1], -2.0 * n * v0[0], -n * n * x0[2]];
+            let hill = [
+                3.0 * n * n * x0[0] + 2.0 * n * v0[1],
+                -2.0 * n * v0[0],
+                -n * n * x0[2],
+            ];
             for i in 0..3 {
-                assert!((acc[i] - hill[i]).abs() < 1e-5, "t={t} axis {i}: {} vs {}", acc[i], hill[i]);
+                assert!(
+                    (acc[i] - hill[i]).abs() < 1e-5,
+                    "t={t} axis {i}: {} vs {}",
+                    acc[i],
+                    hill[i]
+                );
             }
             // Velocity matches the derivative of the position.
             for i in 0..3 {
@@ -104,7 +127,10 @@ mod tests {
         }
         for w in errors.windows(2) {
             let ratio = w[0] / w[1];
-            assert!((1.8..2.2).contains(&ratio), "error ratio {ratio} in {errors:?}");
+            assert!(
+                (1.8..2.2).contains(&ratio),
+                "error ratio {ratio} in {errors:?}"
+            );
         }
         assert!(errors[3] < 0.1, "{errors:?}");
     }

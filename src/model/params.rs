@@ -73,7 +73,7 @@ impl Params<f64> {
     pub fn from_config(c: &Config) -> Result<Self> {
         let alpha = c.orbit.d_max / 2.0;
         let b2 = c.orbit.d_min * c.orbit.d_min - alpha * alpha;
-        if !(b2 > 0.0) {
+        if b2.is_nan() || b2 <= 0.0 {
             return Err(Error::invalid(
                 "orbit.d_min",
                 c.orbit.d_min,
@@ -142,7 +142,11 @@ impl Params<f64> {
 
 /// `a × b`.
 pub fn cross<T: Real>(a: [T; 3], b: [T; 3]) -> [T; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 /// `a · b`, summed left to right.

@@ -24,7 +24,12 @@ pub fn sight<T: Real>(p: &Params<T>, pose: &[T], lm: [T; 3]) -> Sight<T> {
     let d = [dot(dg, p.i_h), dot(dg, p.j_h), dot(dg, p.k_h)];
     let rho = (d[0] * d[0] + d[1] * d[1]).sqrt();
     let r = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-    Sight { d, r, bearing: d[1].atan2(d[0]) - pose[3] - p.psi0, e: d[2].atan2(rho) }
+    Sight {
+        d,
+        r,
+        bearing: d[1].atan2(d[0]) - pose[3] - p.psi0,
+        e: d[2].atan2(rho),
+    }
 }
 
 impl<T: Real> Sight<T> {
@@ -88,7 +93,11 @@ pub fn jacobian<T: Real>(p: &Params<T>, pose: &[T], lm: [T; 3]) -> [[T; 8]; 3] {
 
 /// Inverse measurement model (MODEL.md §6): the landmark at `z = (r, a, e)` from `pose`,
 /// with its Jacobians `G_x` (3×5, over the pose) and `G_z` (3×3, over `(r, a, e)`).
-pub fn inverse(p: &Params<f64>, pose: &[f64], z: [f64; 3]) -> ([f64; 3], [[f64; 5]; 3], [[f64; 3]; 3]) {
+pub fn inverse(
+    p: &Params<f64>,
+    pose: &[f64],
+    z: [f64; 3],
+) -> ([f64; 3], [[f64; 5]; 3], [[f64; 3]; 3]) {
     let [r, a, e] = z;
     let psi = pose[3] + pose[4] + p.psi0;
     let (sa, ca) = (a + psi).sin_cos();
@@ -122,7 +131,13 @@ mod tests {
     fn random_pose(rng: &mut impl Rng) -> [f64; 5] {
         let u: f64 = rng.random_range(0.0..std::f64::consts::TAU);
         let p = params();
-        [p.alpha * u.sin(), 2.0 * p.alpha * u.cos(), p.beta * u.sin(), u + rng.random_range(-0.1..0.1), rng.random_range(-1.0..1.0)]
+        [
+            p.alpha * u.sin(),
+            2.0 * p.alpha * u.cos(),
+            p.beta * u.sin(),
+            u + rng.random_range(-0.1..0.1),
+            rng.random_range(-1.0..1.0),
+        ]
     }
 
     /// Central differences with step 1e-6 agree with `H` to 1e-6: the truncation error is
@@ -133,7 +148,11 @@ mod tests {
         let mut rng = rand::rngs::StdRng::seed_from_u64(7);
         for _ in 0..200 {
             let pose = random_pose(&mut rng);
-            let lm = [rng.random_range(-1.6..1.6), rng.random_range(-1.6..1.6), rng.random_range(-1.6..1.6)];
+            let lm = [
+                rng.random_range(-1.6..1.6),
+                rng.random_range(-1.6..1.6),
+                rng.random_range(-1.6..1.6),
+            ];
             let h = jacobian(&p, &pose, lm);
             let mut vars: Vec<f64> = pose.to_vec();
             vars.extend(lm);
@@ -151,7 +170,11 @@ mod tests {
                         diff = wrap(diff);
                     }
                     let fd = diff / (2.0 * eps);
-                    assert!((fd - h[c][j]).abs() < 1e-6, "row {c} col {j}: fd {fd} vs {}", h[c][j]);
+                    assert!(
+                        (fd - h[c][j]).abs() < 1e-6,
+                        "row {c} col {j}: fd {fd} vs {}",
+                        h[c][j]
+                    );
                 }
             }
         }
@@ -164,7 +187,11 @@ mod tests {
         let mut checked = 0;
         while checked < 200 {
             let pose = random_pose(&mut rng);
-            let lm = [rng.random_range(-1.6..1.6), rng.random_range(-1.6..1.6), rng.random_range(-1.6..1.6)];
+            let lm = [
+                rng.random_range(-1.6..1.6),
+                rng.random_range(-1.6..1.6),
+                rng.random_range(-1.6..1.6),
+            ];
             let Some(z) = visible(&p, &pose, lm).or_else(|| {
                 // Point the sensor at the landmark so that it is in view.
                 let s = sight(&p, &pose, lm);
@@ -219,6 +246,10 @@ mod tests {
             }
             worst = worst.max(a.abs());
         }
-        assert!((worst.to_degrees() - 17.5).abs() < 1.0, "{}", worst.to_degrees());
+        assert!(
+            (worst.to_degrees() - 17.5).abs() < 1.0,
+            "{}",
+            worst.to_degrees()
+        );
     }
 }

@@ -93,13 +93,30 @@ impl CeSettings {
             return Err(Error::invalid("iterations", self.iterations, "1 to 65534"));
         }
         if !(self.elite_fraction > 0.0 && self.elite_fraction <= 1.0) {
-            return Err(Error::invalid("elite_fraction", self.elite_fraction, "0 < elite_fraction <= 1"));
+            return Err(Error::invalid(
+                "elite_fraction",
+                self.elite_fraction,
+                "0 < elite_fraction <= 1",
+            ));
         }
         if self.lower.is_empty() || self.lower.len() != self.upper.len() || self.lower.len() > 64 {
-            return Err(Error::invalid("bounds", self.lower.len(), "lower and upper of equal length, 1 to 64"));
+            return Err(Error::invalid(
+                "bounds",
+                self.lower.len(),
+                "lower and upper of equal length, 1 to 64",
+            ));
         }
-        if self.lower.iter().zip(&self.upper).any(|(l, u)| !(l.is_finite() && u.is_finite() && l < u)) {
-            return Err(Error::invalid("bounds", format!("{:?}..{:?}", self.lower, self.upper), "finite, lower < upper"));
+        if self
+            .lower
+            .iter()
+            .zip(&self.upper)
+            .any(|(l, u)| !(l.is_finite() && u.is_finite() && l < u))
+        {
+            return Err(Error::invalid(
+                "bounds",
+                format!("{:?}..{:?}", self.lower, self.upper),
+                "finite, lower < upper",
+            ));
         }
         Ok(())
     }
@@ -128,7 +145,8 @@ impl CeSettings {
                     let z = crate::rng::box_muller(words);
                     for (l, v) in chunk.iter_mut().enumerate() {
                         let d = 4 * b + l;
-                        *v = (mu[d] + sigma[d] * f64::from(z[l])).clamp(self.lower[d], self.upper[d]);
+                        *v = (mu[d] + sigma[d] * f64::from(z[l]))
+                            .clamp(self.lower[d], self.upper[d]);
                     }
                 }
             }
@@ -137,14 +155,28 @@ impl CeSettings {
 }
 
 /// Minimises `cost` with the CE method.
-pub fn minimise(settings: &CeSettings, cost: &mut dyn BatchCost, observer: &mut dyn CeObserver) -> Result<CeOutcome> {
+pub fn minimise(
+    settings: &CeSettings,
+    cost: &mut dyn BatchCost,
+    observer: &mut dyn CeObserver,
+) -> Result<CeOutcome> {
     settings.validate()?;
     let m = settings.lower.len();
     let n = settings.candidates;
     let ne = settings.elite_count();
     // The uniform's moments, so that the first refit is compared with something meaningful.
-    let mut mu: Vec<f64> = settings.lower.iter().zip(&settings.upper).map(|(l, u)| 0.5 * (l + u)).collect();
-    let mut sigma: Vec<f64> = settings.lower.iter().zip(&settings.upper).map(|(l, u)| (u - l) / 12f64.sqrt()).collect();
+    let mut mu: Vec<f64> = settings
+        .lower
+        .iter()
+        .zip(&settings.upper)
+        .map(|(l, u)| 0.5 * (l + u))
+        .collect();
+    let mut sigma: Vec<f64> = settings
+        .lower
+        .iter()
+        .zip(&settings.upper)
+        .map(|(l, u)| (u - l) / 12f64.sqrt())
+        .collect();
     let mut candidates = vec![0.0; n * m];
     let mut costs = vec![0.0; n];
     let mut order: Vec<usize> = (0..n).collect();
@@ -163,7 +195,12 @@ pub fn minimise(settings: &CeSettings, cost: &mut dyn BatchCost, observer: &mut 
         order.iter_mut().enumerate().for_each(|(i, o)| *o = i);
         order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]).then(a.cmp(&b)));
         let feasible = costs.iter().filter(|c| c.is_finite()).count();
-        let elite: Vec<usize> = order.iter().copied().take(ne).filter(|&i| costs[i].is_finite()).collect();
+        let elite: Vec<usize> = order
+            .iter()
+            .copied()
+            .take(ne)
+            .filter(|&i| costs[i].is_finite())
+            .collect();
         if let Some(&first) = elite.first() {
             if costs[first] < best_cost {
                 best_cost = costs[first];
@@ -175,7 +212,11 @@ pub fn minimise(settings: &CeSettings, cost: &mut dyn BatchCost, observer: &mut 
             let k = elite.len() as f64;
             for d in 0..m {
                 let mean = elite.iter().map(|&i| candidates[i * m + d]).sum::<f64>() / k;
-                let var = elite.iter().map(|&i| (candidates[i * m + d] - mean).powi(2)).sum::<f64>() / k;
+                let var = elite
+                    .iter()
+                    .map(|&i| (candidates[i * m + d] - mean).powi(2))
+                    .sum::<f64>()
+                    / k;
                 mu[d] = mean;
                 sigma[d] = var.sqrt();
             }
@@ -192,13 +233,23 @@ pub fn minimise(settings: &CeSettings, cost: &mut dyn BatchCost, observer: &mut 
         };
         observer.observe_iter(&record);
         history.push(record);
-        let moved = old_mu.iter().zip(&mu).chain(old_sigma.iter().zip(&sigma)).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let moved = old_mu
+            .iter()
+            .zip(&mu)
+            .chain(old_sigma.iter().zip(&sigma))
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         if iteration > 0 && moved < settings.tolerance {
             converged = true;
             break;
         }
     }
-    Ok(CeOutcome { best, best_cost, history, converged })
+    Ok(CeOutcome {
+        best,
+        best_cost,
+        history,
+        converged,
+    })
 }
 
 #[cfg(test)]
@@ -213,7 +264,10 @@ mod tests {
     const OPT: [f64; 5] = [0.5, -0.3, 0.2, -0.7, 0.05];
 
     fn bowl(x: &[f64]) -> f64 {
-        x.iter().zip(OPT).map(|(v, o)| (v - o).powi(2) + 0.1 * (1.0 - (5.0 * (v - o)).cos())).sum()
+        x.iter()
+            .zip(OPT)
+            .map(|(v, o)| (v - o).powi(2) + 0.1 * (1.0 - (5.0 * (v - o)).cos()))
+            .sum()
     }
 
     impl BatchCost for Bowl {
@@ -236,7 +290,10 @@ mod tests {
     }
     impl CeObserver for Checker {
         fn observe_iter(&mut self, r: &CeIteration) {
-            assert!(r.threshold.is_nan() || r.threshold.is_finite(), "an infinite cost entered the elite set");
+            assert!(
+                r.threshold.is_nan() || r.threshold.is_finite(),
+                "an infinite cost entered the elite set"
+            );
             assert!(r.mu.iter().all(|&m| m >= self.lower && m <= self.upper));
             assert!(r.sorted_costs.windows(2).all(|w| w[0] <= w[1]));
         }
@@ -258,14 +315,27 @@ mod tests {
     #[test]
     fn reaches_the_known_optimum_of_a_bounded_5d_function() {
         let s = settings();
-        let mut f = Bowl { evaluated_infeasible: false };
-        let out = minimise(&s, &mut f, &mut Checker { lower: -1.0, upper: 1.0 }).unwrap();
+        let mut f = Bowl {
+            evaluated_infeasible: false,
+        };
+        let out = minimise(
+            &s,
+            &mut f,
+            &mut Checker {
+                lower: -1.0,
+                upper: 1.0,
+            },
+        )
+        .unwrap();
         let best = out.best.unwrap();
         for (b, o) in best.iter().zip(OPT) {
             assert!((b - o).abs() < 1e-2, "{best:?}");
         }
         assert!(out.best_cost < 1e-3, "{}", out.best_cost);
-        assert!(f.evaluated_infeasible, "the test must exercise infeasible candidates");
+        assert!(
+            f.evaluated_infeasible,
+            "the test must exercise infeasible candidates"
+        );
     }
 
     /// With the optimum outside the bounds, the best candidate sits on the bound and no
@@ -274,9 +344,17 @@ mod tests {
     fn respects_the_bounds_and_finds_the_constrained_optimum() {
         struct Outside;
         impl BatchCost for Outside {
-            fn cost_batch(&mut self, _it: u32, candidates: &[f64], costs: &mut [f64]) -> Result<()> {
+            fn cost_batch(
+                &mut self,
+                _it: u32,
+                candidates: &[f64],
+                costs: &mut [f64],
+            ) -> Result<()> {
                 for (row, c) in candidates.chunks(5).zip(costs.iter_mut()) {
-                    assert!(row.iter().all(|v| (-1.0..=1.0).contains(v)), "{row:?} out of bounds");
+                    assert!(
+                        row.iter().all(|v| (-1.0..=1.0).contains(v)),
+                        "{row:?} out of bounds"
+                    );
                     *c = row.iter().map(|v| (v - 3.0).powi(2)).sum();
                 }
                 Ok(())
@@ -291,17 +369,42 @@ mod tests {
     fn never_lets_an_infeasible_candidate_into_the_elite_set() {
         struct Sparse;
         impl BatchCost for Sparse {
-            fn cost_batch(&mut self, _it: u32, candidates: &[f64], costs: &mut [f64]) -> Result<()> {
+            fn cost_batch(
+                &mut self,
+                _it: u32,
+                candidates: &[f64],
+                costs: &mut [f64],
+            ) -> Result<()> {
                 for (row, c) in candidates.chunks(5).zip(costs.iter_mut()) {
-                    *c = if row.iter().all(|v| *v > 0.3) { -row.iter().sum::<f64>() } else { f64::INFINITY };
+                    *c = if row.iter().all(|v| *v > 0.3) {
+                        -row.iter().sum::<f64>()
+                    } else {
+                        f64::INFINITY
+                    };
                 }
                 Ok(())
             }
         }
-        let out = minimise(&settings(), &mut Sparse, &mut Checker { lower: -1.0, upper: 1.0 }).unwrap();
+        let out = minimise(
+            &settings(),
+            &mut Sparse,
+            &mut Checker {
+                lower: -1.0,
+                upper: 1.0,
+            },
+        )
+        .unwrap();
         let first = &out.history[0];
-        assert!(first.elites <= first.feasible && first.elites < 40, "{} elites of {} feasible", first.elites, first.feasible);
-        assert!(out.history.iter().all(|r| r.threshold.is_nan() || r.threshold.is_finite()));
+        assert!(
+            first.elites <= first.feasible && first.elites < 40,
+            "{} elites of {} feasible",
+            first.elites,
+            first.feasible
+        );
+        assert!(out
+            .history
+            .iter()
+            .all(|r| r.threshold.is_nan() || r.threshold.is_finite()));
         assert!(out.best.unwrap().iter().all(|&v| v > 0.3));
     }
 
@@ -314,6 +417,15 @@ mod tests {
         assert_eq!(a, b);
         let mut bad = settings();
         bad.elite_fraction = 0.0;
-        assert!(minimise(&bad, &mut Bowl { evaluated_infeasible: false }, &mut ()).unwrap_err().to_string().contains("elite_fraction"));
+        assert!(minimise(
+            &bad,
+            &mut Bowl {
+                evaluated_infeasible: false
+            },
+            &mut ()
+        )
+        .unwrap_err()
+        .to_string()
+        .contains("elite_fraction"));
     }
 }

@@ -38,7 +38,8 @@ pub struct SectorCost<'a> {
 impl BatchCost for SectorCost<'_> {
     fn cost_batch(&mut self, iteration: u32, candidates: &[f64], costs: &mut [f64]) -> Result<()> {
         self.rollouts += costs.len() as u64 * self.problem.rollouts_per_candidate();
-        self.evaluator.evaluate(self.problem, iteration, candidates, costs)
+        self.evaluator
+            .evaluate(self.problem, iteration, candidates, costs)
     }
 }
 
@@ -60,15 +61,34 @@ pub fn settings(config: &Config, sector: u32) -> CeSettings {
 }
 
 /// Plans a sector: the null cost, the CE run, and the choice between them.
-pub fn plan_sector(config: &Config, problem: &SectorProblem, evaluator: &mut dyn Evaluator, observer: &mut dyn CeObserver) -> Result<SectorPlan> {
+pub fn plan_sector(
+    config: &Config,
+    problem: &SectorProblem,
+    evaluator: &mut dyn Evaluator,
+    observer: &mut dyn CeObserver,
+) -> Result<SectorPlan> {
     let m = problem.boxes;
     let zeros = vec![0.0; m];
     let mut null = [0.0];
     evaluator.evaluate(problem, NULL_ITERATION, &zeros, &mut null)?;
-    let mut cost = SectorCost { problem, evaluator, rollouts: problem.rollouts_per_candidate() };
+    let mut cost = SectorCost {
+        problem,
+        evaluator,
+        rollouts: problem.rollouts_per_candidate(),
+    };
     let ce = minimise(&settings(config, problem.sector), &mut cost, observer)?;
     let rollouts = cost.rollouts;
     let used_ce = ce.best.is_some() && ce.best_cost < null[0];
-    let applied = if used_ce { ce.best.clone().expect("checked") } else { zeros };
-    Ok(SectorPlan { null_cost: null[0], ce, applied, used_ce, rollouts })
+    let applied = if used_ce {
+        ce.best.clone().expect("checked")
+    } else {
+        zeros
+    };
+    Ok(SectorPlan {
+        null_cost: null[0],
+        ce,
+        applied,
+        used_ce,
+        rollouts,
+    })
 }
