@@ -266,7 +266,7 @@ impl Default for PlannerConfig {
             iterations: 10,
             elite_fraction: 0.1,
             tolerance: 1e-3,
-            actuation_weight: 0.01,
+            actuation_weight: 1e-3,
         }
     }
 }
