@@ -1,18 +1,8 @@
-//! The `ceslam` command line: `run`, `config`.
+//! The `ceslam` command line. Each subcommand lives in `src/cli/<name>.rs`.
 
-use std::io::IsTerminal;
-use std::path::PathBuf;
-use std::time::Instant;
+mod cli;
 
-use anyhow::Context;
-use clap::{Args, Parser, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
-
-use ceslam::config::{CostKind, RolloutMode};
-use ceslam::eval::cpu::{CpuEvaluator, Precision};
-use ceslam::mission::{run_mission, MissionObserver, SectorRecord};
-use ceslam::planning::ce::CeIteration;
-use ceslam::Config;
+use clap::{Parser, Subcommand};
 
 /// EKF-SLAM of a non-cooperative target with cross-entropy sensor planning
 /// (Antonello & Tsiotras, IAC-16-A6).
@@ -26,161 +16,15 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run a mission (recognition orbits, then CE-planned orbits) and its uncontrolled twin.
-    Run(RunArgs),
+    Run(cli::run::RunArgs),
     /// Print the default configuration file, one comment per key.
     Config,
-}
-
-#[derive(Args)]
-struct RunArgs {
-    /// Configuration file (TOML); flags below override its values.
-    #[arg(long, short)]
-    config: Option<PathBuf>,
-    /// Seed (`seed`).
-    #[arg(long)]
-    seed: Option<u64>,
-    /// Cost function (`planner.cost`).
-    #[arg(long, value_enum)]
-    cost: Option<CostKind>,
-    /// Rollout mode (`planner.rollout`).
-    #[arg(long, value_enum)]
-    rollout: Option<RolloutMode>,
-    /// Monte Carlo samples per candidate (`planner.samples`).
-    #[arg(long)]
-    samples: Option<u32>,
-    /// Candidates per CE iteration (`planner.candidates`).
-    #[arg(long)]
-    candidates: Option<u32>,
-    /// Largest number of CE iterations (`planner.iterations`).
-    #[arg(long)]
-    ce_iterations: Option<u32>,
-    /// Elite fraction ρ (`planner.elite_fraction`).
-    #[arg(long, allow_negative_numbers = true)]
-    elite_fraction: Option<f64>,
-    /// Optimisation orbits (`mission.optimisation_orbits`).
-    #[arg(long)]
-    orbits: Option<u32>,
-    /// CPU threads (0: one per core).
-    #[arg(long, default_value_t = 0)]
-    threads: usize,
-    /// Arithmetic of the CPU evaluator.
-    #[arg(long, value_enum, default_value_t = Precision::F64)]
-    precision: Precision,
-    /// Run folder (must not exist or be empty); default `runs/seed-<seed>-<cost>-<rollout>[-k]`.
-    #[arg(long)]
-    out: Option<PathBuf>,
-    /// No progress bar and no summary table.
-    #[arg(long, short)]
-    quiet: bool,
-}
-
-impl RunArgs {
-    fn config(&self) -> anyhow::Result<Config> {
-        let mut c = match &self.config {
-            Some(path) => Config::from_file(path)?,
-            None => Config::default(),
-        };
-        let p = &mut c.planner;
-        if let Some(v) = self.seed {
-            c.seed = v;
-        }
-        if let Some(v) = self.cost {
-            p.cost = v;
-        }
-        if let Some(v) = self.rollout {
-            p.rollout = v;
-        }
-        if let Some(v) = self.samples {
-            p.samples = v;
-        }
-        if let Some(v) = self.candidates {
-            p.candidates = v;
-        }
-        if let Some(v) = self.ce_iterations {
-            p.iterations = v;
-        }
-        if let Some(v) = self.elite_fraction {
-            p.elite_fraction = v;
-        }
-        if let Some(v) = self.orbits {
-            c.mission.optimisation_orbits = v;
-        }
-        c.validate()?;
-        Ok(c)
-    }
-}
-
-/// The progress bar: one tick per CE iteration of every planned sector.
-struct Progress {
-    bar: Option<ProgressBar>,
-    iterations: u64,
-    done: u64,
-}
-
-impl MissionObserver for Progress {
-    fn sector_started(&mut self, index: usize, total: usize) {
-        if let Some(bar) = &self.bar {
-            bar.set_length(total as u64 * self.iterations);
-            bar.set_message(format!("sector {}/{total}", index + 1));
-        }
-    }
-    fn ce_iteration(&mut self, _record: &CeIteration) {
-        if let Some(bar) = &self.bar {
-            bar.inc(1);
-        }
-    }
-    fn sector_done(&mut self, _record: &SectorRecord) {
-        self.done += self.iterations;
-        if let Some(bar) = &self.bar {
-            bar.set_position(self.done);
-        }
-    }
-}
-
-fn run(args: RunArgs) -> anyhow::Result<()> {
-    let config = args.config()?;
-    let name = format!(
-        "seed-{}-{}-{}",
-        config.seed, config.planner.cost, config.planner.rollout
-    );
-    let dir = ceslam::output::choose_folder(args.out.as_deref(), &name)?;
-    let mut evaluator = CpuEvaluator::new(args.precision, args.threads)?;
-    let show = !args.quiet && std::io::stderr().is_terminal();
-    let bar = show.then(|| {
-        let bar = ProgressBar::new(0);
-        bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} CE iterations, {msg}, eta {eta}").expect("template"));
-        bar
-    });
-    let mut progress = Progress {
-        bar,
-        iterations: u64::from(config.planner.iterations),
-        done: 0,
-    };
-    let start = Instant::now();
-    let report = run_mission(&config, &mut evaluator, &mut progress)?;
-    let wall_s = start.elapsed().as_secs_f64();
-    if let Some(bar) = &progress.bar {
-        bar.finish_and_clear();
-    }
-    let timing = ceslam::output::Timing {
-        evaluator: report.evaluator.clone(),
-        wall_s,
-        rollouts: report.rollouts,
-        rollouts_per_s: report.rollouts as f64 / wall_s,
-    };
-    ceslam::output::write_run(&dir, &report, &timing)
-        .with_context(|| format!("writing the run folder {}", dir.display()))?;
-    if !args.quiet {
-        print!("{}", ceslam::output::summary_table(&report, &timing));
-        println!("run folder: {}", dir.display());
-    }
-    Ok(())
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run(args) => run(args),
+        Command::Run(args) => cli::run::run(args),
         Command::Config => {
             print!("{}", ceslam::config::default_toml());
             Ok(())

@@ -1,0 +1,3 @@
+//! The subcommands of the `ceslam` binary, one file each.
+
+pub mod run;
