@@ -9,7 +9,8 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use ceslam::config::{CostKind, RolloutMode};
-use ceslam::eval::cpu::{CpuEvaluator, Precision};
+use ceslam::eval::backend::{make_evaluator, Backend};
+use ceslam::eval::cpu::Precision;
 use ceslam::mission::{run_mission, MissionObserver, SectorRecord};
 use ceslam::planning::ce::CeIteration;
 use ceslam::Config;
@@ -46,6 +47,10 @@ pub struct RunArgs {
     /// CPU threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     threads: usize,
+    /// Evaluator: a hardware GPU if there is one (`auto`), the GPU path on any adapter
+    /// including software ones (`gpu`), or the CPU path (`cpu`).
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    pub backend: Backend,
     /// Arithmetic of the CPU evaluator.
     #[arg(long, value_enum, default_value_t = Precision::F64)]
     precision: Precision,
@@ -127,7 +132,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         config.seed, config.planner.cost, config.planner.rollout
     );
     let dir = ceslam::output::choose_folder(args.out.as_deref(), &name)?;
-    let mut evaluator = CpuEvaluator::new(args.precision, args.threads)?;
+    let (mut evaluator, fallback) = make_evaluator(args.backend, args.precision, args.threads)?;
+    if let (Some(why), false) = (fallback, args.quiet) {
+        eprintln!("note: no hardware GPU ({why}); using the CPU path");
+    }
     let show = !args.quiet && std::io::stderr().is_terminal();
     let bar = show.then(|| {
         let bar = ProgressBar::new(0);
@@ -140,7 +148,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         done: 0,
     };
     let start = Instant::now();
-    let report = run_mission(&config, &mut evaluator, &mut progress)?;
+    let report = run_mission(&config, evaluator.as_mut(), &mut progress)?;
     let wall_s = start.elapsed().as_secs_f64();
     if let Some(bar) = &progress.bar {
         bar.finish_and_clear();

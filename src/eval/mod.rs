@@ -5,6 +5,7 @@
 //! built once per sector; [`rollout`] is the rollout itself, generic over precision, whose
 //! `f32` instance mirrors the shader's operation order.
 
+pub mod backend;
 pub mod cpu;
 pub mod flops;
 pub mod gpu;
