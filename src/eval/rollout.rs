@@ -15,15 +15,18 @@ use super::sector::SectorData;
 use crate::config::CostKind;
 use crate::model::filter::{
     landmark_scratch, landmark_update, predict, predict_cov, slot_base, trace, update_landmark,
+    Layout,
 };
 use crate::model::orbit::{step_pose, POSE};
 use crate::model::params::Real;
 use crate::model::sensor::{in_azimuth, sight};
 use crate::rng::{NormalRun, Stream, Tuple};
 
-/// Per-thread working memory of rollouts, sized for one sector's state.
-#[derive(Clone, Debug, Default)]
+/// Per-thread working memory of rollouts, sized for one sector's state. The covariance is
+/// kept in the padded layout ([`Layout::padded`]): same arithmetic, no scalar loop tails.
+#[derive(Clone, Debug)]
 pub struct Scratch<T> {
+    layout: Layout,
     p: Vec<T>,
     b: Vec<T>,
     x: Vec<T>,
@@ -33,17 +36,26 @@ pub struct Scratch<T> {
 impl<T: Real> Scratch<T> {
     /// Working memory for state dimension `n`.
     pub fn new(n: usize) -> Self {
+        let layout = Layout::padded(n);
         Scratch {
-            p: Vec::with_capacity(n * (n + 1) / 2),
-            b: vec![T::zero(); landmark_scratch(n)],
+            p: Vec::with_capacity(layout.len()),
+            b: vec![T::zero(); landmark_scratch(&layout)],
             x: vec![T::zero(); n],
             truth: vec![T::zero(); n],
+            layout,
         }
     }
 
-    /// The packed covariance the last TCM rollout ended with (numerics tests).
-    pub fn covariance(&self) -> &[T] {
-        &self.p
+    /// The covariance the last TCM rollout ended with, as a canonical packed triangle
+    /// (numerics tests).
+    pub fn covariance(&self) -> Vec<T> {
+        let n = self.layout.n();
+        let mut out = Vec::with_capacity(n * (n + 1) / 2);
+        for i in 0..n {
+            let r = self.layout.row(i);
+            out.extend_from_slice(&self.p[r..=r + i]);
+        }
+        out
     }
 }
 
@@ -90,10 +102,9 @@ pub fn expected<T: Real>(
     };
     let tcm = cost == CostKind::Tcm;
     if tcm {
-        s.p.clear();
-        s.p.extend_from_slice(&d.p0);
+        s.layout.load(&d.p0, &mut s.p);
     }
-    let (n, nl, dt) = (d.n, d.landmarks, d.params.dt);
+    let (nl, dt) = (d.landmarks, d.params.dt);
     let mut omega = d.omega0;
     let mut theta = d.x0[4];
     let mut seen = 0u32;
@@ -102,7 +113,7 @@ pub fn expected<T: Real>(
         omega = e.mul_add(dt, omega);
         theta = omega.mul_add(dt, theta);
         if tcm {
-            predict_cov(&mut s.p, n, d.g[k], &d.params.q);
+            predict_cov(&mut s.p, &s.layout, d.g[k], &d.params.q);
         }
         for i in 0..nl {
             let j = k * nl + i;
@@ -110,13 +121,25 @@ pub fn expected<T: Real>(
                 seen += 1;
                 if tcm {
                     let h = [d.h[3 * j], d.h[3 * j + 1], d.h[3 * j + 2]];
-                    landmark_update(&mut s.p, n, slot_base(i), &h, &d.params.r, &mut s.b, None);
+                    landmark_update(
+                        &mut s.p,
+                        &s.layout,
+                        slot_base(i),
+                        &h,
+                        &d.params.r,
+                        &mut s.b,
+                        None,
+                    );
                 }
             }
         }
     }
     let observed = T::of(f64::from(seen));
-    let terminal = if tcm { trace(&s.p, n) } else { -observed };
+    let terminal = if tcm {
+        trace(&s.p, &s.layout)
+    } else {
+        -observed
+    };
     RolloutCost {
         cost: terminal + act,
         observed,
@@ -184,8 +207,7 @@ pub fn sample_terminal<T: Real>(
     if tcm {
         s.x.clear();
         s.x.extend_from_slice(&d.x0);
-        s.p.clear();
-        s.p.extend_from_slice(&d.p0);
+        s.layout.load(&d.p0, &mut s.p);
     }
     let mut omega = d.omega0;
     let mut seen = 0u32;
@@ -201,7 +223,7 @@ pub fn sample_terminal<T: Real>(
             s.truth[j] = d.params.q_sigma[j].mul_add(normal(&mut noise, j as u32), s.truth[j]);
         }
         if tcm {
-            predict(&d.params, &mut s.x[..n], &mut s.p, omega);
+            predict(&d.params, &mut s.x[..n], &mut s.p, &s.layout, omega);
         }
         for i in 0..nl {
             let b = slot_base(i);
@@ -215,14 +237,22 @@ pub fn sample_terminal<T: Real>(
                         let v = normal(&mut noise, (POSE + 3 * i + c) as u32);
                         *zc = d.params.r_sigma[c].mul_add(v, *zc);
                     }
-                    update_landmark(&d.params, &mut s.x[..n], &mut s.p, i, z, &mut s.b);
+                    update_landmark(
+                        &d.params,
+                        &mut s.x[..n],
+                        &mut s.p,
+                        &s.layout,
+                        i,
+                        z,
+                        &mut s.b,
+                    );
                 }
             }
         }
     }
     let seen = T::of(f64::from(seen));
     RolloutCost {
-        cost: if tcm { trace(&s.p, n) } else { -seen },
+        cost: if tcm { trace(&s.p, &s.layout) } else { -seen },
         observed: seen,
     }
 }

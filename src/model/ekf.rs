@@ -1,7 +1,9 @@
 //! The mission's EKF-SLAM: state augmentation and bookkeeping of mapped landmarks
 //! (MODEL.md §6). Predict and update are the shared kernels of [`super::filter`].
 
-use super::filter::{landmark_scratch, packed_len, predict, row, slot_base, update_landmark};
+use super::filter::{
+    landmark_scratch, packed_len, predict, row, slot_base, update_landmark, Layout,
+};
 use super::orbit::POSE;
 use super::params::Params;
 use super::sensor::inverse;
@@ -17,6 +19,7 @@ pub struct Ekf {
     pub ids: Vec<usize>,
     /// Slot of each landmark id, `None` while unmapped.
     pub slot_of: Vec<Option<usize>>,
+    layout: Layout,
     scratch: Vec<f64>,
 }
 
@@ -33,7 +36,8 @@ impl Ekf {
             p,
             ids: Vec::new(),
             slot_of: vec![None; landmarks],
-            scratch: vec![0.0; POSE],
+            layout: Layout::canonical(POSE),
+            scratch: Vec::new(),
         }
     }
 
@@ -44,14 +48,21 @@ impl Ekf {
 
     /// One prediction with sensor rate `omega`.
     pub fn predict(&mut self, params: &Params<f64>, omega: f64) {
-        predict(params, &mut self.x, &mut self.p, omega);
+        predict(params, &mut self.x, &mut self.p, &self.layout, omega);
     }
 
     /// Update with a measurement of a mapped landmark.
     pub fn update(&mut self, params: &Params<f64>, slot: usize, z: [f64; 3]) {
-        let n = self.dim();
-        self.scratch.resize(landmark_scratch(n), 0.0);
-        update_landmark(params, &mut self.x, &mut self.p, slot, z, &mut self.scratch);
+        self.scratch.resize(landmark_scratch(&self.layout), 0.0);
+        update_landmark(
+            params,
+            &mut self.x,
+            &mut self.p,
+            &self.layout,
+            slot,
+            z,
+            &mut self.scratch,
+        );
     }
 
     /// Maps landmark `id` from its first measurement `z` by the inverse model at the current
@@ -84,6 +95,7 @@ impl Ekf {
             }
         }
         self.x.extend(lm);
+        self.layout = Layout::canonical(self.dim());
         self.slot_of[id] = Some(self.ids.len());
         self.ids.push(id);
         debug_assert_eq!(self.p.len(), packed_len(self.dim()));

@@ -41,6 +41,88 @@ pub fn packed_len(n: usize) -> usize {
     n * (n + 1) / 2
 }
 
+/// Entries per vector chunk of the padded layout: a row of it is a whole number of chunks.
+pub const PAD: usize = 8;
+
+/// Where each row of a packed lower triangle starts. Row `i` holds entries `(i, 0..=i)` and is
+/// `width(i) ≥ i + 1` entries long: exactly `i + 1` in the canonical layout (`i(i+1)/2 + j`,
+/// the interchange form of every covariance), rounded up to a multiple of [`PAD`] in the padded
+/// layout the CPU rollouts use, so that their vector loops have no scalar tails. Entries past
+/// the diagonal of a padded row are scratch: updated along with the row, never read.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Layout {
+    start: Vec<usize>,
+}
+
+impl Layout {
+    /// The canonical packed triangle of an `n × n` matrix.
+    pub fn canonical(n: usize) -> Self {
+        Layout {
+            start: (0..=n).map(row).collect(),
+        }
+    }
+
+    /// The padded triangle: row widths rounded up to a multiple of [`PAD`].
+    pub fn padded(n: usize) -> Self {
+        let mut start = vec![0; n + 1];
+        for i in 0..n {
+            start[i + 1] = start[i] + (i + 1).div_ceil(PAD) * PAD;
+        }
+        Layout { start }
+    }
+
+    /// Matrix dimension.
+    pub fn n(&self) -> usize {
+        self.start.len() - 1
+    }
+
+    /// Numbers stored.
+    pub fn len(&self) -> usize {
+        self.start[self.n()]
+    }
+
+    /// Whether the matrix is 0 × 0.
+    pub fn is_empty(&self) -> bool {
+        self.n() == 0
+    }
+
+    /// Offset of row `i`.
+    #[inline]
+    pub fn row(&self, i: usize) -> usize {
+        self.start[i]
+    }
+
+    /// Stored width of row `i`.
+    #[inline]
+    pub fn width(&self, i: usize) -> usize {
+        self.start[i + 1] - self.start[i]
+    }
+
+    /// The widest row: the length the gain vectors need.
+    pub fn max_width(&self) -> usize {
+        (0..self.n()).map(|i| self.width(i)).max().unwrap_or(0)
+    }
+
+    /// Offset of `(i, j)`, either order.
+    #[inline]
+    pub fn at(&self, i: usize, j: usize) -> usize {
+        if i >= j {
+            self.start[i] + j
+        } else {
+            self.start[j] + i
+        }
+    }
+
+    /// Copies a canonical triangle into this layout, padding set to zero.
+    pub fn load<T: Real>(&self, canonical: &[T], out: &mut Vec<T>) {
+        out.clear();
+        out.resize(self.len(), T::zero());
+        for i in 0..self.n() {
+            out[self.start[i]..=self.start[i] + i].copy_from_slice(&canonical[row(i)..=row(i) + i]);
+        }
+    }
+}
+
 /// State index of the first coordinate of landmark slot `slot`.
 #[inline]
 pub fn slot_base(slot: usize) -> usize {
@@ -49,38 +131,40 @@ pub fn slot_base(slot: usize) -> usize {
 
 /// `P ← F P Fᵀ + Q` with `F = I + g e_φᵀ` on the position rows (Eq. 30); only pose rows and
 /// columns change. `g` is [`motion_jacobian`] at the heading before the step.
-pub fn predict_cov<T: Real>(p: &mut [T], n: usize, g: [T; 3], q: &[T; 5]) {
-    let p33 = p[row(3) + 3];
+pub fn predict_cov<T: Real>(p: &mut [T], layout: &Layout, g: [T; 3], q: &[T; 5]) {
+    let l = layout;
+    let p33 = p[l.row(3) + 3];
     // The position block first: it reads row φ before row φ changes.
     for i in 0..3 {
         for j in 0..=i {
-            let upd = g[i] * p[at(3, j)] + g[j] * p[at(i, 3)] + g[i] * g[j] * p33;
-            p[row(i) + j] = p[row(i) + j] + upd;
+            let upd = g[i] * p[l.at(3, j)] + g[j] * p[l.at(i, 3)] + g[i] * g[j] * p33;
+            p[l.row(i) + j] = p[l.row(i) + j] + upd;
         }
     }
     // Rows φ, θ and the landmarks against the position columns.
-    for i in 3..n {
-        let pi3 = p[row(i) + 3];
+    for i in 3..l.n() {
+        let r = l.row(i);
+        let pi3 = p[r + 3];
         for j in 0..3 {
-            p[row(i) + j] = p[row(i) + j] + g[j] * pi3;
+            p[r + j] = p[r + j] + g[j] * pi3;
         }
     }
     for (k, &qk) in q.iter().enumerate() {
-        p[row(k) + k] = p[row(k) + k] + qk;
+        p[l.row(k) + k] = p[l.row(k) + k] + qk;
     }
 }
 
 /// The mean and covariance prediction of one step (MODEL.md §6).
-pub fn predict<T: Real>(params: &Params<T>, x: &mut [T], p: &mut [T], omega: T) {
+pub fn predict<T: Real>(params: &Params<T>, x: &mut [T], p: &mut [T], layout: &Layout, omega: T) {
     let g = motion_jacobian(params, x[3]);
     step_pose(params, x, omega);
-    predict_cov(p, x.len(), g, &params.q);
+    predict_cov(p, layout, g, &params.q);
 }
 
-/// Scratch length [`landmark_update`] needs at state dimension `n`: 8 gathered columns and 3
-/// gain vectors.
-pub fn landmark_scratch(n: usize) -> usize {
-    11 * n
+/// Scratch length [`landmark_update`] needs for `layout`: 8 gathered columns and 3 gain
+/// vectors as long as the widest row.
+pub fn landmark_scratch(layout: &Layout) -> usize {
+    8 * layout.n() + 3 * layout.max_width()
 }
 
 /// `Σ_k h_k v[idx_k]` over the 8 entries a landmark's `H` row touches.
@@ -94,35 +178,35 @@ fn dot8<T: Real>(h: &[T; 8], idx: &[usize; 8], v: &[T]) -> T {
 }
 
 /// One landmark's joint update (see the module docs) with the `H` rows `h` of `(r, a, e)` over
-/// the pose and the landmark slot at `base`. `scratch` has [`landmark_scratch`]`(n)` entries.
+/// the pose and the landmark slot at `base`. `scratch` has [`landmark_scratch`] entries.
 /// With `mean = Some((x, ν))` the mean moves by the innovations `ν = z − ẑ`.
 pub fn landmark_update<T: Real>(
     p: &mut [T],
-    n: usize,
+    layout: &Layout,
     base: usize,
     h: &[[T; 8]; 3],
     var: &[T; 3],
     scratch: &mut [T],
     mean: Option<(&mut [T], [T; 3])>,
 ) {
+    let n = layout.n();
+    let w = layout.max_width();
     let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
-    let (cols, bs) = scratch[..11 * n].split_at_mut(8 * n);
+    let (cols, bs) = scratch[..8 * n + 3 * w].split_at_mut(8 * n);
     // The 8 columns of P the rows touch, gathered once.
     for (k, &c) in idx.iter().enumerate() {
         let col = &mut cols[k * n..(k + 1) * n];
-        let rc = row(c);
+        let rc = layout.row(c);
         col[..c].copy_from_slice(&p[rc..rc + c]);
-        // Down column c: entry (i, c) for i ≥ c, row offsets advancing by i + 1.
-        let mut off = rc + c;
         for (i, v) in col[c..].iter_mut().enumerate() {
-            *v = p[off];
-            off += c + i + 1;
+            *v = p[layout.row(c + i) + c];
         }
     }
     let mut nu = mean.as_ref().map_or([T::zero(); 3], |m| m.1);
     let mut s = [T::zero(); 3];
     for c in 0..3 {
-        let (done, rest) = bs.split_at_mut(c * n);
+        let (done, rest) = bs.split_at_mut(c * w);
+        rest[n..w].fill(T::zero());
         let bc = &mut rest[..n];
         bc.fill(T::zero());
         for k in 0..8 {
@@ -132,7 +216,7 @@ pub fn landmark_update<T: Real>(
             }
         }
         for l in 0..c {
-            let bl = &done[l * n..(l + 1) * n];
+            let bl = &done[l * w..l * w + n];
             let coef = dot8(&h[c], &idx, bl) / s[l];
             for (b, &v) in bc.iter_mut().zip(bl) {
                 *b = (-coef).mul_add(v, *b);
@@ -142,15 +226,15 @@ pub fn landmark_update<T: Real>(
         s[c] = dot8(&h[c], &idx, bc) + var[c];
     }
     let inv = s.map(|v| T::one() / v);
-    let (b0, rest) = bs.split_at(n);
-    let (b1, b2) = rest.split_at(n);
+    let (b0, rest) = bs.split_at(w);
+    let (b1, b2) = rest.split_at(w);
     for i in 0..n {
         let c = [-(b0[i] * inv[0]), -(b1[i] * inv[1]), -(b2[i] * inv[2])];
-        let r = row(i);
-        rank3_row(&mut p[r..=r + i], c, [&b0[..=i], &b1[..=i], &b2[..=i]]);
+        let (r, len) = (layout.row(i), layout.width(i));
+        rank3_row(&mut p[r..r + len], c, [&b0[..len], &b1[..len], &b2[..len]]);
     }
     if let Some((x, _)) = mean {
-        for (c, b) in [b0, b1, b2].into_iter().enumerate() {
+        for (c, b) in [&b0[..n], &b1[..n], &b2[..n]].into_iter().enumerate() {
             let gain = nu[c] * inv[c];
             for (xi, &bi) in x.iter_mut().zip(b) {
                 *xi = bi.mul_add(gain, *xi);
@@ -191,24 +275,24 @@ pub fn update_landmark<T: Real>(
     params: &Params<T>,
     x: &mut [T],
     p: &mut [T],
+    layout: &Layout,
     slot: usize,
     z: [T; 3],
     scratch: &mut [T],
 ) {
-    let n = x.len();
     let base = slot_base(slot);
     let s = sight(params, x, [x[base], x[base + 1], x[base + 2]]);
     let h = jacobian_of(params, &s);
     let zhat = s.z(x[4]);
     let nu = [z[0] - zhat[0], wrap(z[1] - zhat[1]), z[2] - zhat[2]];
-    landmark_update(p, n, base, &h, &params.r, scratch, Some((x, nu)));
+    landmark_update(p, layout, base, &h, &params.r, scratch, Some((x, nu)));
 }
 
 /// `trace(P)`, summed in index order.
-pub fn trace<T: Real>(p: &[T], n: usize) -> T {
+pub fn trace<T: Real>(p: &[T], layout: &Layout) -> T {
     let mut t = T::zero();
-    for i in 0..n {
-        t = t + p[row(i) + i];
+    for i in 0..layout.n() {
+        t = t + p[layout.row(i) + i];
     }
     t
 }
@@ -258,7 +342,7 @@ mod tests {
         }
         let dense = &f * &pm * f.transpose() + qm;
         let mut packed = pack(&pm);
-        predict_cov(&mut packed, n, g, &q);
+        predict_cov(&mut packed, &Layout::canonical(n), g, &q);
         assert!((unpack(&packed, n) - dense).amax() < 1e-12);
     }
 
@@ -285,21 +369,25 @@ mod tests {
             let k = &pm * hm.transpose() * s.clone().try_inverse().unwrap();
             let dense_p = &pm - &k * &s * k.transpose();
             let dense_x = &x0 + &k * DVector::from_column_slice(&nu);
-            let mut packed = pack(&pm);
-            let mut x: Vec<f64> = x0.iter().copied().collect();
-            let mut scratch = vec![0.0; landmark_scratch(n)];
-            landmark_update(
-                &mut packed,
-                n,
-                base,
-                &h8,
-                &var,
-                &mut scratch,
-                Some((&mut x, nu)),
-            );
-            assert!((unpack(&packed, n) - dense_p).amax() < 1e-12, "n = {n}");
-            for i in 0..n {
-                assert!((x[i] - dense_x[i]).abs() < 1e-12);
+            for layout in [Layout::canonical(n), Layout::padded(n)] {
+                let mut packed = Vec::new();
+                layout.load(&pack(&pm), &mut packed);
+                let mut x: Vec<f64> = x0.iter().copied().collect();
+                let mut scratch = vec![0.0; landmark_scratch(&layout)];
+                landmark_update(
+                    &mut packed,
+                    &layout,
+                    base,
+                    &h8,
+                    &var,
+                    &mut scratch,
+                    Some((&mut x, nu)),
+                );
+                let got = DMatrix::from_fn(n, n, |i, j| packed[layout.at(i, j)]);
+                assert!((got - &dense_p).amax() < 1e-12, "n = {n}, {layout:?}");
+                for i in 0..n {
+                    assert!((x[i] - dense_x[i]).abs() < 1e-12);
+                }
             }
         }
     }
