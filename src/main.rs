@@ -17,6 +17,14 @@ struct Cli {
 enum Command {
     /// Run a mission (recognition orbits, then CE-planned orbits) and its uncontrolled twin.
     Run(cli::run::RunArgs),
+    /// Run a study: a grid of seeded runs into one results store (or `study merge` shards).
+    Study(cli::study::StudyArgs),
+    /// Draw the figures of a run folder or a study store (SVG and PNG).
+    Plot(cli::plot::PlotArgs),
+    /// Measure rollout throughput against the floor (one table, or `--json`).
+    Bench(cli::bench::BenchArgs),
+    /// List every GPU adapter with the limits and features the GPU evaluator relies on.
+    Adapters,
     /// Print the default configuration file, one comment per key.
     Config,
 }
@@ -25,6 +33,13 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(args) => cli::run::run(args),
+        Command::Study(args) => cli::study::run(args),
+        Command::Plot(args) => cli::plot::run(args),
+        Command::Bench(args) => cli::bench::bench(args),
+        Command::Adapters => {
+            cli::adapters();
+            Ok(())
+        }
         Command::Config => {
             print!("{}", ceslam::config::default_toml());
             Ok(())

@@ -11,6 +11,7 @@ pub mod flops;
 pub mod gpu;
 pub mod rollout;
 pub mod sector;
+pub mod workload;
 
 pub use sector::SectorProblem;
 

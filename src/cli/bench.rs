@@ -1,0 +1,212 @@
+//! `ceslam bench`: rollout throughput by backend, batch size, landmarks, cost and mode, against
+//! the floor (the machine's peak), as one table or JSON.
+
+use std::time::{Duration, Instant};
+
+use clap::Args;
+use serde::Serialize;
+
+use ceslam::config::{CostKind, RolloutMode};
+use ceslam::eval::backend::{make_evaluator, Backend};
+use ceslam::eval::cpu::Precision;
+use ceslam::eval::workload::{f64_fma_peak, Workload};
+use ceslam::planning::ce::{minimise, BatchCost};
+use ceslam::planning::sector::settings;
+use ceslam::Config;
+
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Evaluator (see `run --backend`).
+    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    backend: Backend,
+    /// Batch sizes (candidates per evaluation).
+    #[arg(long, value_delimiter = ',', default_values_t = [256u32, 1024, 4096])]
+    candidates: Vec<u32>,
+    /// Landmark counts of the scenario.
+    #[arg(long, value_delimiter = ',', default_values_t = [30u32])]
+    landmarks: Vec<u32>,
+    /// Cost functions.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [CostKind::Tcm, CostKind::Tuo])]
+    cost: Vec<CostKind>,
+    /// Rollout modes.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [RolloutMode::Expected])]
+    rollout: Vec<RolloutMode>,
+    /// Samples per candidate in sampled mode.
+    #[arg(long, default_value_t = 4)]
+    samples: u32,
+    /// CPU threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// Least time measured per row, milliseconds.
+    #[arg(long, default_value_t = 1000)]
+    min_time_ms: u64,
+    /// The device's peak in GFLOP/s for the floor column; default: the CPU's measured f64 FMA
+    /// peak × threads, or a known GPU's f32 FMA peak.
+    #[arg(long)]
+    peak_gflops: Option<f64>,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// One row of the table.
+#[derive(Serialize)]
+struct Row {
+    backend: String,
+    adapter: String,
+    cost: String,
+    rollout: String,
+    candidates: usize,
+    landmarks: usize,
+    state_dim: usize,
+    steps: usize,
+    rollouts_per_s: f64,
+    gflops: f64,
+    covariance_gb_per_s: f64,
+    fraction_of_floor: Option<f64>,
+    ce_iteration_over_evaluation: f64,
+}
+
+/// A batch cost that hands back recorded costs: the CE iteration's host work, timed alone.
+struct Replay<'a>(&'a [f64]);
+
+impl BatchCost for Replay<'_> {
+    fn cost_batch(
+        &mut self,
+        _iteration: u32,
+        _candidates: &[f64],
+        costs: &mut [f64],
+    ) -> ceslam::Result<()> {
+        costs.copy_from_slice(self.0);
+        Ok(())
+    }
+}
+
+/// Published f32 FMA peaks (GFLOP/s, non-tensor) of GPUs this project has been measured on.
+fn known_gpu_peak(adapter: &str) -> Option<f64> {
+    let a = adapter.to_ascii_lowercase();
+    if a.contains("h100") && a.contains("pcie") {
+        Some(51_200.0)
+    } else if a.contains("h100") || a.contains("h200") {
+        Some(66_900.0)
+    } else {
+        None
+    }
+}
+
+pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
+    let (mut evaluator, fallback) = make_evaluator(args.backend, Precision::F64, args.threads)?;
+    if let Some(why) = fallback {
+        eprintln!("note: no hardware GPU ({why}); benchmarking the CPU path");
+    }
+    let adapter = evaluator.describe();
+    let on_cpu = adapter.starts_with("cpu");
+    let peak = match args.peak_gflops {
+        Some(p) => Some(p),
+        None if on_cpu => {
+            let threads = if args.threads == 0 {
+                std::thread::available_parallelism().map_or(1, |n| n.get())
+            } else {
+                args.threads
+            };
+            Some(f64_fma_peak(20_000_000) / 1e9 * threads as f64)
+        }
+        None => known_gpu_peak(&adapter),
+    };
+    let min_time = Duration::from_millis(args.min_time_ms);
+    let mut rows = Vec::new();
+    for &landmarks in &args.landmarks {
+        for &cost in &args.cost {
+            for &mode in &args.rollout {
+                for &batch in &args.candidates {
+                    let w = Workload::new(cost, mode, landmarks, args.samples, batch as usize)?;
+                    let mut costs = vec![0.0; w.batch()];
+                    evaluator.evaluate(&w.problem, 0, &w.candidates, &mut costs)?; // warm-up
+                    let start = Instant::now();
+                    let mut reps = 0u32;
+                    while reps == 0 || start.elapsed() < min_time {
+                        evaluator.evaluate(&w.problem, 0, &w.candidates, &mut costs)?;
+                        reps += 1;
+                    }
+                    let eval_s = start.elapsed().as_secs_f64() / f64::from(reps);
+                    // A whole CE iteration is sampling, evaluation, sorting and the elite refit:
+                    // time the host part with the evaluation replaced by these costs.
+                    let mut config = Config::default();
+                    config.planner.candidates = batch;
+                    config.planner.iterations = 1;
+                    let ce = settings(&config, w.problem.sector);
+                    let start = Instant::now();
+                    let mut ce_reps = 0u32;
+                    while ce_reps == 0 || start.elapsed() < min_time / 4 {
+                        minimise(&ce, &mut Replay(&costs), &mut ())?;
+                        ce_reps += 1;
+                    }
+                    let host_s = start.elapsed().as_secs_f64() / f64::from(ce_reps);
+                    let ce_s = eval_s + host_s;
+                    let rollouts = w.batch() as f64 * w.problem.rollouts_per_candidate() as f64;
+                    let gflops = w.flops() as f64 / eval_s / 1e9;
+                    let bytes = w.covariance_bytes(if on_cpu { 8 } else { 4 });
+                    rows.push(Row {
+                        backend: args.backend.to_string(),
+                        adapter: adapter.clone(),
+                        cost: cost.to_string(),
+                        rollout: mode.to_string(),
+                        candidates: w.batch(),
+                        landmarks: w.mapped,
+                        state_dim: w.problem.f64.n,
+                        steps: w.problem.f64.steps,
+                        rollouts_per_s: rollouts / eval_s,
+                        gflops,
+                        covariance_gb_per_s: bytes as f64 / eval_s / 1e9,
+                        fraction_of_floor: peak
+                            .filter(|_| cost == CostKind::Tcm)
+                            .map(|p| gflops / p),
+                        ce_iteration_over_evaluation: ce_s / eval_s,
+                    });
+                }
+            }
+        }
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+        return Ok(());
+    }
+    println!(
+        "adapter: {adapter}; peak for the floor: {}",
+        peak.map_or("unknown (pass --peak-gflops)".to_string(), |p| format!(
+            "{p:.1} GFLOP/s"
+        ))
+    );
+    println!(
+        "{:<8} {:<5} {:<9} {:>10} {:>9} {:>5} {:>14} {:>10} {:>9} {:>9} {:>10}",
+        "backend",
+        "cost",
+        "rollout",
+        "candidates",
+        "landmarks",
+        "steps",
+        "rollouts/s",
+        "GFLOP/s",
+        "GB/s",
+        "of floor",
+        "CE it/eval"
+    );
+    for r in &rows {
+        println!(
+            "{:<8} {:<5} {:<9} {:>10} {:>9} {:>5} {:>14.1} {:>10.2} {:>9.2} {:>9} {:>10.2}",
+            r.backend,
+            r.cost,
+            r.rollout,
+            r.candidates,
+            r.landmarks,
+            r.steps,
+            r.rollouts_per_s,
+            r.gflops,
+            r.covariance_gb_per_s,
+            r.fraction_of_floor
+                .map_or("-".to_string(), |f| format!("{:.1}%", 100.0 * f)),
+            r.ce_iteration_over_evaluation
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,142 @@
+//! Benchmark workloads at paper scale, shared by `ceslam bench` and the criterion benches.
+//!
+//! A workload is the first optimisation sector after one recognition orbit of the default
+//! scenario (with `landmarks` landmarks), and a batch of candidates that keep the target in
+//! view: a TUO plan of the sector finds a tracking profile, and the batch is that profile with
+//! small perturbations (σ = 0.01), so the rollouts do the full update work of a real CE
+//! iteration near convergence.
+
+use super::cpu::{CpuEvaluator, Precision};
+use super::flops;
+use super::sector::{Belief, SectorProblem};
+use super::Evaluator;
+use crate::config::{Config, CostKind, RolloutMode};
+use crate::error::Result;
+use crate::mission::{Run, Scenario};
+use crate::planning::sector::{plan_sector, settings};
+
+/// A sector problem and a batch of candidates for it.
+#[derive(Clone, Debug)]
+pub struct Workload {
+    /// The sector.
+    pub problem: SectorProblem,
+    /// Row-major candidates, `boxes` entries each.
+    pub candidates: Vec<f64>,
+    /// Mapped landmarks in the belief.
+    pub mapped: usize,
+    /// Landmark-steps in view on the nominal path, summed over the batch (the flop model uses it
+    /// for sampled mode too).
+    pub observed: u64,
+}
+
+impl Workload {
+    /// Builds the workload (see the module docs).
+    pub fn new(
+        cost: CostKind,
+        mode: RolloutMode,
+        landmarks: u32,
+        samples: u32,
+        batch: usize,
+    ) -> Result<Self> {
+        let mut config = Config::default();
+        config.landmarks.count = landmarks;
+        config.planner.cost = cost;
+        config.planner.rollout = mode;
+        config.planner.samples = samples;
+        let scenario = Scenario::new(&config)?;
+        let mut run = Run::new(&config, &scenario);
+        let steps = config.timing.sectors * config.timing.boxes * config.timing.steps_per_box;
+        for step in 1..=steps {
+            run.advance(&config, &scenario, step, 0.0);
+        }
+        let sector = config.timing.sectors;
+        let belief = || Belief {
+            x: &run.ekf.x,
+            p: &run.ekf.p,
+            omega: run.omega,
+        };
+        let mut plan_config = config.clone();
+        plan_config.planner.cost = CostKind::Tuo;
+        plan_config.planner.rollout = RolloutMode::Expected;
+        plan_config.planner.candidates = 200;
+        let tuo = SectorProblem::new(&plan_config, &scenario.params, sector, belief())?;
+        let mut cpu = CpuEvaluator::new(Precision::F64, 0)?;
+        let plan = plan_sector(&plan_config, &tuo, &mut cpu, &mut ())?;
+        let problem = SectorProblem::new(&config, &scenario.params, sector, belief())?;
+        let mut ce = settings(&config, sector);
+        ce.candidates = batch;
+        let mut candidates = vec![0.0; batch * problem.boxes];
+        ce.sample(
+            1,
+            &plan.applied,
+            &vec![0.01; problem.boxes],
+            &mut candidates,
+        );
+        // Landmark-steps in view: minus the TUO cost with R = 0, on the nominal path.
+        let mut count = tuo.clone();
+        count.f64.actuation_weight = 0.0;
+        let mut costs = vec![0.0; batch];
+        cpu.evaluate(&count, 0, &candidates, &mut costs)?;
+        let observed = costs.iter().map(|c| -c).sum::<f64>().max(0.0) as u64;
+        Ok(Workload {
+            mapped: problem.f64.landmarks,
+            problem,
+            candidates,
+            observed,
+        })
+    }
+
+    /// Candidates in the batch.
+    pub fn batch(&self) -> usize {
+        self.candidates.len() / self.problem.boxes
+    }
+
+    /// Flops of the whole batch by the model of [`flops`] (TCM: predicts and landmark updates,
+    /// times the samples in sampled mode; TUO: the visibility tests, 12 flops per landmark-step).
+    pub fn flops(&self) -> u64 {
+        let d = &self.problem.f64;
+        let (n, steps) = (d.n as u64, d.steps as u64);
+        let k = self.problem.rollouts_per_candidate();
+        match self.problem.cost {
+            CostKind::Tcm => {
+                k * (self.batch() as u64 * steps * flops::predict(n)
+                    + self.observed * flops::landmark_update(n))
+            }
+            CostKind::Tuo => k * self.batch() as u64 * steps * d.landmarks as u64 * 12,
+        }
+    }
+
+    /// Covariance bytes the batch's updates read and write by the model (TCM; 0 for TUO), at
+    /// 4 bytes (GPU, f32) or 8 (CPU, f64) per number.
+    pub fn covariance_bytes(&self, bytes_per_real: u64) -> u64 {
+        match self.problem.cost {
+            CostKind::Tcm => {
+                self.problem.rollouts_per_candidate()
+                    * self.observed
+                    * flops::landmark_update_bytes(self.problem.f64.n as u64, bytes_per_real)
+            }
+            CostKind::Tuo => 0,
+        }
+    }
+}
+
+/// This core's f64 multiply-add peak, measured by a probe: 12 independent 8-wide accumulators,
+/// so every FMA unit stays busy whatever its latency. Returns flops per second.
+pub fn f64_fma_peak(iterations: u64) -> f64 {
+    let mut acc = [[1.0f64; 8]; 12];
+    let (a, b) = (
+        std::hint::black_box(0.999_999_9),
+        std::hint::black_box(1e-9),
+    );
+    let start = std::time::Instant::now();
+    for _ in 0..iterations {
+        for v in acc.iter_mut() {
+            for x in v.iter_mut() {
+                *x = x.mul_add(a, b);
+            }
+        }
+    }
+    let t = start.elapsed().as_secs_f64();
+    std::hint::black_box(acc);
+    iterations as f64 * 12.0 * 8.0 * 2.0 / t
+}
