@@ -38,6 +38,26 @@ pub enum Error {
     /// The GPU path failed or the device cannot meet a request (the message names the limit).
     #[error("GPU: {0}")]
     Gpu(String),
+    /// A study spec that cannot be read or names a bad key or value (the message says which
+    /// and what is allowed).
+    #[error("study spec {path}: {message}")]
+    Spec {
+        /// The spec file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A study store that is damaged, foreign to the spec, or cannot be merged.
+    #[error("study store {path}: {message}")]
+    Store {
+        /// The store's folder.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A figure could not be drawn (missing or malformed input, or the drawing backend failed).
+    #[error("plot: {0}")]
+    Plot(String),
 }
 
 impl Error {

@@ -14,7 +14,9 @@ pub mod mission;
 pub mod model;
 pub mod output;
 pub mod planning;
+pub mod plot;
 pub mod rng;
+pub mod study;
 
 pub use config::Config;
 pub use error::{Error, Result};

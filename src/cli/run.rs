@@ -60,6 +60,9 @@ pub struct RunArgs {
     /// No progress bar and no summary table.
     #[arg(long, short)]
     quiet: bool,
+    /// Also draw the run's figures into `<run folder>/figures` (SVG and PNG).
+    #[arg(long)]
+    plots: bool,
 }
 
 impl RunArgs {
@@ -164,6 +167,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if !args.quiet {
         print!("{}", ceslam::output::summary_table(&report, &timing));
         println!("run folder: {}", dir.display());
+    }
+    if args.plots {
+        ceslam::plot::run_figures(&dir, None).context("drawing the run's figures")?;
     }
     Ok(())
 }

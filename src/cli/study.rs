@@ -1,0 +1,166 @@
+//! `ceslam study SPEC.toml` and `ceslam study merge`: grids of seeded runs into one store.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use ceslam::study::runs::RunResult;
+use ceslam::study::{run_study, Shard, StudyObserver, StudyOptions, StudySpec};
+
+#[derive(Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct StudyArgs {
+    #[command(subcommand)]
+    command: Option<StudyCommand>,
+    /// The study spec (TOML); see docs/STUDIES.md.
+    spec: Option<PathBuf>,
+    /// Store folder; default `studies/<spec name>` (`-shard-<i>-of-<n>` appended with --shard).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Continue the store in --out: finished runs are kept, the rest are run.
+    #[arg(long)]
+    resume: bool,
+    /// Run only part `i` of `n` of the grid: the runs with `id % n == i` (0 <= i < n).
+    #[arg(long)]
+    shard: Option<Shard>,
+    /// Runs at a time (0: one per core with the CPU backend, 1 otherwise).
+    #[arg(long, default_value_t = 0)]
+    jobs: usize,
+    /// CPU threads per run (0: cores / jobs).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+    /// No progress bar and no closing lines.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+#[derive(Subcommand)]
+enum StudyCommand {
+    /// Join shard stores of one spec into one store (refuses duplicates and other specs).
+    Merge {
+        /// The merged store (must not exist or be empty).
+        #[arg(long)]
+        out: PathBuf,
+        /// The shard stores.
+        #[arg(required = true)]
+        stores: Vec<PathBuf>,
+    },
+}
+
+struct Progress {
+    bar: Option<ProgressBar>,
+    quiet: bool,
+}
+
+impl StudyObserver for Progress {
+    fn started(&mut self, pending: usize, done: usize, part: usize) {
+        if !self.quiet && done > 0 {
+            eprintln!("resuming: {done} of {part} runs already in the store, {pending} to run");
+        }
+        if let Some(bar) = &self.bar {
+            bar.set_length(pending as u64);
+        }
+    }
+    fn run_done(&mut self, _result: &RunResult) {
+        if let Some(bar) = &self.bar {
+            bar.inc(1);
+        }
+    }
+    fn note(&mut self, message: &str) {
+        if !self.quiet {
+            match &self.bar {
+                Some(bar) => bar.println(format!("note: {message}")),
+                None => eprintln!("note: {message}"),
+            }
+        }
+    }
+}
+
+fn default_out(spec: &Path, shard: Option<Shard>) -> PathBuf {
+    let stem = spec
+        .file_stem()
+        .map_or("study".into(), |s| s.to_string_lossy().to_string());
+    let name = match shard {
+        Some(s) => format!("{stem}-shard-{}-of-{}", s.index, s.count),
+        None => stem,
+    };
+    PathBuf::from("studies").join(name)
+}
+
+pub fn run(args: StudyArgs) -> anyhow::Result<()> {
+    if let Some(StudyCommand::Merge { out, stores }) = args.command {
+        let report = ceslam::study::merge(&out, &stores)?;
+        if !args.quiet {
+            println!(
+                "merged {} stores into {}: {} runs{}",
+                stores.len(),
+                out.display(),
+                report.runs,
+                if report.missing == 0 {
+                    ", complete; aggregate.csv written".to_string()
+                } else {
+                    format!(
+                        "; {} runs missing (finish them with `ceslam study SPEC --out {} --resume`)",
+                        report.missing,
+                        out.display()
+                    )
+                }
+            );
+        }
+        return Ok(());
+    }
+    let Some(spec_path) = args.spec else {
+        anyhow::bail!("give a study spec (ceslam study SPEC.toml) or `ceslam study merge`");
+    };
+    let spec = StudySpec::from_file(&spec_path)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out(&spec_path, args.shard));
+    let show = !args.quiet && std::io::stderr().is_terminal();
+    let bar = show.then(|| {
+        let bar = ProgressBar::new(0);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} runs, {per_sec}, eta {eta}",
+            )
+            .expect("template"),
+        );
+        bar
+    });
+    let mut progress = Progress {
+        bar,
+        quiet: args.quiet,
+    };
+    let options = StudyOptions {
+        shard: args.shard,
+        resume: args.resume,
+        jobs: args.jobs,
+        threads: args.threads,
+    };
+    let start = std::time::Instant::now();
+    let outcome = run_study(&spec, &out, &options, &mut progress);
+    if let Some(bar) = &progress.bar {
+        bar.finish_and_clear();
+    }
+    let outcome = outcome?;
+    if !args.quiet {
+        println!(
+            "ceslam study: {} kind, {} grid points × {} seeds = {} runs{}; ran {} in {:.1} s; store {} holds {}/{}{}",
+            spec.kind,
+            spec.grid_points(),
+            spec.seeds,
+            spec.runs(),
+            args.shard.map_or(String::new(), |s| format!(", shard {s}")),
+            outcome.ran,
+            start.elapsed().as_secs_f64(),
+            out.display(),
+            outcome.done,
+            outcome.part,
+            if outcome.complete { ", complete: aggregate.csv written" } else { "" }
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,171 @@
+//! Studies: many seeded runs over a grid of settings, one results store (`docs/STUDIES.md`).
+//!
+//! [`spec`] parses the spec and expands its grid; [`runs`] runs one mission or one sector plan
+//! and gives its metrics; [`store`] is the crash-safe store (append-only `runs.csv`, resume,
+//! shards, merge, `aggregate.csv`); [`stats`] the per-grid-point statistics. [`run_study`]
+//! runs a store's pending runs on worker threads, each with an evaluator built once.
+//!
+//! A run's metrics depend only on its configuration and seed (the library's evaluators are
+//! deterministic for any thread count), so the order runs finish in, the number of workers and
+//! the sharding change nothing but the wall time.
+
+pub mod runs;
+pub mod spec;
+pub mod stats;
+pub mod store;
+
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc;
+
+pub use spec::{StudyKind, StudySpec};
+pub use store::{merge, MergeReport, Shard, Store, StoreData};
+
+use crate::error::Result;
+use crate::eval::backend::{make_evaluator, Backend};
+use runs::RunResult;
+
+/// How a study process runs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StudyOptions {
+    /// The part of the grid this process runs (`None`: all of it).
+    pub shard: Option<Shard>,
+    /// Continue the store in the output folder instead of refusing it.
+    pub resume: bool,
+    /// Runs at a time (0: one per core with the CPU backend, 1 otherwise).
+    pub jobs: usize,
+    /// CPU threads per run's evaluator (0: cores / jobs).
+    pub threads: usize,
+}
+
+/// Progress of a study; every hook defaults to nothing.
+pub trait StudyObserver {
+    /// The runs start: `pending` to run, `done` already in the store, `part` in all.
+    fn started(&mut self, _pending: usize, _done: usize, _part: usize) {}
+    /// A run finished and was written.
+    fn run_done(&mut self, _result: &RunResult) {}
+    /// A remark for the user (e.g. the CPU fallback of `--backend auto`).
+    fn note(&mut self, _message: &str) {}
+}
+
+impl StudyObserver for () {}
+
+/// What [`run_study`] did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StudyOutcome {
+    /// Runs this process ran.
+    pub ran: usize,
+    /// Runs the store holds now.
+    pub done: usize,
+    /// Runs the store is meant to hold (its shard of the grid).
+    pub part: usize,
+    /// Whether the store is complete (then `aggregate.csv` was written).
+    pub complete: bool,
+}
+
+enum Message {
+    Note(String),
+    Done(Result<RunResult>),
+}
+
+/// The number of workers and evaluator threads for `options`.
+pub fn workers(backend: Backend, options: &StudyOptions, pending: usize) -> (usize, usize) {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let jobs = match (options.jobs, backend) {
+        (0, Backend::Cpu) => cores,
+        (0, _) => 1,
+        (j, _) => j,
+    }
+    .clamp(1, pending.max(1));
+    let threads = match options.threads {
+        0 => (cores / jobs).max(1),
+        t => t,
+    };
+    (jobs, threads)
+}
+
+/// Runs the pending runs of the store at `dir` for `spec` (making the store if needed), then,
+/// once the store is complete, sorts it and writes `aggregate.csv`. A failed run stops the
+/// study after the runs in flight; finished runs stay in the store.
+pub fn run_study(
+    spec: &StudySpec,
+    dir: &Path,
+    options: &StudyOptions,
+    observer: &mut dyn StudyObserver,
+) -> Result<StudyOutcome> {
+    let mut store = Store::open(dir, spec, options.shard, options.resume)?;
+    let pending = store.pending();
+    let part = pending.len() + store.done();
+    observer.started(pending.len(), store.done(), part);
+    let (jobs, threads) = workers(spec.backend, options, pending.len());
+    let next = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
+    let mut first_error = None;
+    let mut ran = 0;
+    if !pending.is_empty() {
+        let (tx, rx) = mpsc::channel::<Message>();
+        std::thread::scope(|scope| {
+            for worker in 0..jobs {
+                let tx = tx.clone();
+                let (pending, next, stop) = (&pending, &next, &stop);
+                scope.spawn(move || {
+                    let (mut evaluator, note) =
+                        match make_evaluator(spec.backend, spec.precision, threads) {
+                            Ok(e) => e,
+                            Err(e) => {
+                                let _ = tx.send(Message::Done(Err(e)));
+                                return;
+                            }
+                        };
+                    if let (Some(why), 0) = (note, worker) {
+                        let _ = tx.send(Message::Note(format!(
+                            "no hardware GPU ({why}); using the CPU path"
+                        )));
+                    }
+                    while !stop.load(Ordering::Relaxed) {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(&id) = pending.get(i) else { break };
+                        let (g, seed) = spec.run_of(id);
+                        let result = spec.config(g, seed).and_then(|c| {
+                            runs::execute(spec.kind, spec.sector, id, &c, evaluator.as_mut())
+                        });
+                        if tx.send(Message::Done(result)).is_err() {
+                            break;
+                        }
+                    }
+                });
+            }
+            drop(tx);
+            for message in rx {
+                match message {
+                    Message::Note(n) => observer.note(&n),
+                    Message::Done(Ok(r)) if first_error.is_none() => match store.append(spec, &r) {
+                        Ok(()) => {
+                            ran += 1;
+                            observer.run_done(&r);
+                        }
+                        Err(e) => {
+                            stop.store(true, Ordering::Relaxed);
+                            first_error = Some(e);
+                        }
+                    },
+                    Message::Done(Ok(_)) => {}
+                    Message::Done(Err(e)) => {
+                        stop.store(true, Ordering::Relaxed);
+                        first_error.get_or_insert(e);
+                    }
+                }
+            }
+        });
+    }
+    if let Some(e) = first_error {
+        return Err(e);
+    }
+    let complete = store.finish()?;
+    Ok(StudyOutcome {
+        ran,
+        done: store.done(),
+        part,
+        complete,
+    })
+}

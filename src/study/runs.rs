@@ -1,0 +1,196 @@
+//! One run of a study and its metrics: a whole mission, or one sector's CE plan.
+
+use std::time::Instant;
+
+use crate::config::Config;
+use crate::error::Result;
+use crate::eval::sector::Belief;
+use crate::eval::{Evaluator, SectorProblem};
+use crate::mission::{run_mission, Run, Scenario};
+use crate::output::{quantile, Summary, QUANTILES};
+use crate::planning::sector::plan_sector;
+
+use super::spec::StudyKind;
+
+/// Metric columns of a mission study, in `runs.csv` order.
+pub const MISSION_METRICS: [&str; 19] = [
+    "tuo_controlled",
+    "tuo_uncontrolled",
+    "observation_ratio",
+    "observed_controlled",
+    "observed_uncontrolled",
+    "trace_controlled",
+    "trace_uncontrolled",
+    "rmse_controlled",
+    "rmse_uncontrolled",
+    "pose_nees_controlled",
+    "pose_nees_uncontrolled",
+    "landmark_nees_controlled",
+    "landmark_nees_uncontrolled",
+    "mapped_controlled",
+    "mapped_uncontrolled",
+    "sectors_applied",
+    "sectors_planned",
+    "ce_iterations",
+    "rollouts",
+];
+
+/// Metric columns of a sector study, in `runs.csv` order.
+pub const SECTOR_METRICS: [&str; 9] = [
+    "null_cost",
+    "ce_best",
+    "improvement",
+    "applied",
+    "ce_iterations",
+    "converged",
+    "mapped",
+    "trace_start",
+    "rollouts",
+];
+
+/// Columns of `history.csv` after `run_id` (one row per CE iteration of a sector run).
+pub const HISTORY_COLUMNS: [&str; 14] = [
+    "iteration",
+    "candidates",
+    "feasible",
+    "elites",
+    "min",
+    "q10",
+    "q25",
+    "q50",
+    "q75",
+    "q90",
+    "max",
+    "elite_threshold",
+    "best_cost",
+    "null_cost",
+];
+
+/// The metric columns of a kind of study.
+pub fn metric_names(kind: StudyKind) -> &'static [&'static str] {
+    match kind {
+        StudyKind::Mission => &MISSION_METRICS,
+        StudyKind::Sector => &SECTOR_METRICS,
+    }
+}
+
+/// What one run produced.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunResult {
+    /// The run id.
+    pub id: u64,
+    /// Metric values, in the order of [`metric_names`].
+    pub metrics: Vec<f64>,
+    /// Sector kind: one row per CE iteration, in the order of [`HISTORY_COLUMNS`].
+    pub history: Vec<Vec<f64>>,
+    /// Wall time of the run, seconds (the one value that differs between repeats).
+    pub wall_s: f64,
+}
+
+/// Runs `config` as a run of `kind` (`sector`: the sector of the first optimisation orbit
+/// planned, the sectors before it run uncontrolled).
+pub fn execute(
+    kind: StudyKind,
+    sector: u32,
+    id: u64,
+    config: &Config,
+    evaluator: &mut dyn Evaluator,
+) -> Result<RunResult> {
+    let start = Instant::now();
+    let (metrics, history) = match kind {
+        StudyKind::Mission => (mission_metrics(config, evaluator)?, Vec::new()),
+        StudyKind::Sector => sector_metrics(config, sector, evaluator)?,
+    };
+    Ok(RunResult {
+        id,
+        metrics,
+        history,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+fn mission_metrics(config: &Config, evaluator: &mut dyn Evaluator) -> Result<Vec<f64>> {
+    let report = run_mission(config, evaluator, &mut ())?;
+    let s = Summary::of(&report);
+    let (c, u) = (&s.controlled, &s.uncontrolled);
+    let iterations: u32 = report.sectors.iter().map(|r| r.ce_iterations).sum();
+    Ok(vec![
+        c.time_under_observation,
+        u.time_under_observation,
+        s.observation_ratio,
+        c.observed as f64,
+        u.observed as f64,
+        c.landmark_trace,
+        u.landmark_trace,
+        c.landmark_rmse,
+        u.landmark_rmse,
+        c.pose_nees,
+        u.pose_nees,
+        c.landmark_nees,
+        u.landmark_nees,
+        c.landmarks_mapped as f64,
+        u.landmarks_mapped as f64,
+        s.sectors_applied as f64,
+        s.sectors_planned as f64,
+        f64::from(iterations),
+        s.rollouts as f64,
+    ])
+}
+
+type SectorOut = (Vec<f64>, Vec<Vec<f64>>);
+
+fn sector_metrics(
+    config: &Config,
+    sector: u32,
+    evaluator: &mut dyn Evaluator,
+) -> Result<SectorOut> {
+    let scenario = Scenario::new(config)?;
+    let t = &config.timing;
+    let global = config.mission.recognition_orbits * t.sectors + sector;
+    let mut run = Run::new(config, &scenario);
+    for step in 1..=global * t.boxes * t.steps_per_box {
+        run.advance(config, &scenario, step, 0.0);
+    }
+    let problem = SectorProblem::new(
+        config,
+        &scenario.params,
+        global,
+        Belief {
+            x: &run.ekf.x,
+            p: &run.ekf.p,
+            omega: run.omega,
+        },
+    )?;
+    let plan = plan_sector(config, &problem, evaluator, &mut ())?;
+    let history = plan
+        .ce
+        .history
+        .iter()
+        .map(|it| {
+            let sorted = &it.sorted_costs;
+            let mut row = vec![
+                f64::from(it.iteration),
+                sorted.len() as f64,
+                it.feasible as f64,
+                it.elites as f64,
+                sorted.first().copied().unwrap_or(f64::NAN),
+            ];
+            row.extend(QUANTILES.iter().map(|&q| quantile(sorted, q)));
+            row.push(sorted.last().copied().unwrap_or(f64::NAN));
+            row.extend([it.threshold, it.best_cost, plan.null_cost]);
+            row
+        })
+        .collect();
+    let metrics = vec![
+        plan.null_cost,
+        plan.ce.best_cost,
+        plan.null_cost - plan.ce.best_cost,
+        f64::from(u8::from(plan.used_ce)),
+        plan.ce.history.len() as f64,
+        f64::from(u8::from(plan.ce.converged)),
+        run.ekf.ids.len() as f64,
+        run.ekf.landmark_trace(),
+        plan.rollouts as f64,
+    ];
+    Ok((metrics, history))
+}

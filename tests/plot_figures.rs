@@ -1,0 +1,167 @@
+//! `ceslam plot` and `ceslam run --plots`: every figure is written as well-formed, non-empty SVG
+//! and PNG, and the figure data is the run's CSV data.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use ceslam::plot::data::{RunData, Table};
+use ceslam::plot::run::{MinMax, Trace, Visible};
+
+const BIN: &str = env!("CARGO_BIN_EXE_ceslam");
+
+fn scratch(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("plot-{name}"));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn ceslam(args: &[&str]) {
+    let out = Command::new(BIN).args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "ceslam {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// A well-formed SVG (XML with an svg root and drawn elements) and a decodable PNG of the
+/// expected size with more than one colour.
+fn check_figure(stem: &Path) {
+    let svg = std::fs::read_to_string(stem.with_extension("svg")).unwrap();
+    assert!(
+        svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"),
+        "{}",
+        stem.display()
+    );
+    assert!(
+        svg.contains("<text")
+            && (svg.contains("<polyline") || svg.contains("<path") || svg.contains("<circle"))
+    );
+    assert_eq!(svg.matches("<svg").count(), svg.matches("</svg>").count());
+    let png = std::fs::read(stem.with_extension("png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{}", stem.display());
+    let width = u32::from_be_bytes(png[16..20].try_into().unwrap());
+    let height = u32::from_be_bytes(png[20..24].try_into().unwrap());
+    assert!(
+        width >= 800 && height >= 400,
+        "{}: {width}x{height}",
+        stem.display()
+    );
+    assert!(
+        png.len() > 20_000,
+        "{}: {} bytes is an empty picture",
+        stem.display(),
+        png.len()
+    );
+}
+
+#[test]
+fn run_figures_are_written_and_match_the_run_files() {
+    let dir = scratch("run");
+    let run = dir.join("run");
+    let r = run.to_str().unwrap();
+    ceslam(&[
+        "run",
+        "-q",
+        "--backend",
+        "cpu",
+        "--candidates",
+        "60",
+        "--ce-iterations",
+        "4",
+        "--out",
+        r,
+        "--plots",
+    ]);
+    let figs = run.join("figures");
+    for name in [
+        "orbit",
+        "ce_sorted_costs",
+        "ce_min_max",
+        "visible",
+        "landmark_trace",
+    ] {
+        check_figure(&figs.join(name));
+    }
+    // `ceslam plot` draws the same files elsewhere.
+    let other = dir.join("again");
+    ceslam(&["plot", r, "--out", other.to_str().unwrap(), "-q"]);
+    for name in [
+        "orbit",
+        "ce_sorted_costs",
+        "ce_min_max",
+        "visible",
+        "landmark_trace",
+    ] {
+        assert_eq!(
+            std::fs::read(figs.join(format!("{name}.svg"))).unwrap(),
+            std::fs::read(other.join(format!("{name}.svg"))).unwrap()
+        );
+    }
+
+    let data = RunData::read(&run).unwrap();
+    // Fig. 7's points are ce_history.csv's sector, iteration, min, max and null_cost.
+    let h = Table::read(&run.join("ce_history.csv")).unwrap();
+    let (sector, iteration, min, max, null) = (
+        h.numbers("sector").unwrap(),
+        h.numbers("iteration").unwrap(),
+        h.numbers("min").unwrap(),
+        h.numbers("max").unwrap(),
+        h.numbers("null_cost").unwrap(),
+    );
+    let mut k = 0;
+    for (s, pts, n) in MinMax(&data).points() {
+        for (it, lo, hi) in pts {
+            assert_eq!((f64::from(s), f64::from(it)), (sector[k], iteration[k]));
+            assert_eq!(lo.to_bits(), min[k].to_bits());
+            assert_eq!(hi.to_bits(), max[k].to_bits());
+            assert_eq!(n.to_bits(), null[k].to_bits());
+            k += 1;
+        }
+    }
+    assert_eq!(k, h.rows.len());
+    assert_eq!(k, 6 * 4, "6 sectors × 4 iterations");
+    // The visible-landmarks figure is trajectory.csv's `visible` column.
+    let t = Table::read(&run.join("trajectory.csv")).unwrap();
+    let visible = t.numbers("visible").unwrap();
+    let [c, u] = Visible(&data).series();
+    let drawn: Vec<f64> = c.iter().chain(&u).map(|p| p.1).collect();
+    assert_eq!(drawn, visible);
+    // The replayed landmark trace ends at summary.json's, to the bit, for both twins.
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    let trace = Trace::new(&data);
+    for (k, twin) in ["controlled", "uncontrolled"].iter().enumerate() {
+        let last = trace.series[k].last().unwrap().1;
+        assert_eq!(
+            last,
+            summary[twin]["landmark_trace"].as_f64().unwrap(),
+            "{twin}"
+        );
+    }
+}
+
+#[test]
+fn study_figures_are_written_per_swept_key() {
+    let dir = scratch("study");
+    let spec = dir.join("spec.toml");
+    std::fs::write(
+        &spec,
+        "kind = \"sector\"\nseeds = 3\nbackend = \"cpu\"\n[config]\nplanner.candidates = 40\nplanner.iterations = 3\n\
+         [[sweep]]\nkey = \"planner.cost\"\nvalues = [\"tuo\", \"tcm\"]\n\
+         [[sweep]]\nkey = \"planner.candidates\"\nvalues = [30, 60]\n",
+    )
+    .unwrap();
+    let store = dir.join("store");
+    ceslam(&[
+        "study",
+        spec.to_str().unwrap(),
+        "--out",
+        store.to_str().unwrap(),
+        "-q",
+    ]);
+    ceslam(&["plot", store.to_str().unwrap(), "-q"]);
+    check_figure(&store.join("figures/vs_planner_cost"));
+    check_figure(&store.join("figures/vs_planner_candidates"));
+}

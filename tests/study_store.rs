@@ -1,0 +1,354 @@
+//! The study store through the binary: SIGKILL and resume, torn lines, shards and merge,
+//! refusal of changed specs and foreign stores, sector studies' CE history.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_ceslam");
+
+/// A fresh folder under the target's temporary directory.
+fn scratch(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("study-{name}"));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// 2 × 2 grid × 2 seeds of short TUO missions (8 runs, about a second).
+const SPEC: &str = "kind = \"mission\"\nseeds = 2\nbackend = \"cpu\"\n\
+[config]\nplanner.cost = \"tuo\"\nplanner.candidates = 50\nplanner.iterations = 2\n\
+[[sweep]]\nkey = \"planner.elite_fraction\"\nvalues = [0.1, 0.2]\n\
+[[sweep]]\nkey = \"planner.actuation_weight\"\nvalues = [1e-4, 1e-3]\n";
+
+fn write_spec(dir: &Path, text: &str) -> PathBuf {
+    let p = dir.join("spec.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn ceslam(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).output().unwrap()
+}
+
+fn ok(out: &Output) {
+    assert!(
+        out.status.success(),
+        "ceslam failed: {}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn refused(out: &Output, needles: &[&str]) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "expected a refusal, got {err}");
+    for n in needles {
+        assert!(err.contains(n), "`{n}` not in: {err}");
+    }
+}
+
+/// Rows of a CSV file (no quoted fields in these stores), header first.
+fn rows(path: &Path) -> Vec<Vec<String>> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect()
+}
+
+/// Rows without the last column (`wall_s`, the one value that differs between repeats).
+fn without_wall(rows: &[Vec<String>]) -> Vec<Vec<String>> {
+    rows.iter().map(|r| r[..r.len() - 1].to_vec()).collect()
+}
+
+fn study(spec: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "study",
+        spec.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "-q",
+    ];
+    args.extend_from_slice(extra);
+    ceslam(&args)
+}
+
+/// Every run id exactly once, the file sorted by id.
+fn assert_complete(runs: &[Vec<String>], n: u64) {
+    let ids: Vec<u64> = runs[1..].iter().map(|r| r[0].parse().unwrap()).collect();
+    assert_eq!(ids, (0..n).collect::<Vec<_>>());
+}
+
+#[test]
+fn sigkill_then_resume_finishes_every_run_once_and_keeps_earlier_rows() {
+    let dir = scratch("kill");
+    // 2 × 3 grid × 3 seeds = 18 runs, one at a time, so the kill lands mid-study.
+    let spec = write_spec(
+        &dir,
+        &SPEC
+            .replace("seeds = 2", "seeds = 3")
+            .replace("values = [0.1, 0.2]", "values = [0.1, 0.2, 0.3]"),
+    );
+    let store = dir.join("store");
+    let runs_csv = store.join("runs.csv");
+    let mut child = Command::new(BIN)
+        .args([
+            "study",
+            spec.to_str().unwrap(),
+            "--out",
+            store.to_str().unwrap(),
+        ])
+        .args(["-q", "--jobs", "1", "--threads", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    loop {
+        let n = std::fs::read_to_string(&runs_csv).map_or(0, |t| t.lines().count());
+        if n >= 4 {
+            break; // header + 3 runs
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "no rows appeared"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL on Unix
+    let status = child.wait().unwrap();
+    assert!(!status.success(), "the study finished before the kill");
+    let before = std::fs::read_to_string(&runs_csv).unwrap();
+    let complete_before: Vec<&str> = before
+        .split_inclusive('\n')
+        .filter(|l| l.ends_with('\n'))
+        .collect();
+    assert!(
+        complete_before.len() < 19,
+        "the kill came too late to test anything"
+    );
+    assert!(!store.join("aggregate.csv").exists());
+
+    ok(&study(&spec, &store, &["--resume"]));
+    let after = std::fs::read_to_string(&runs_csv).unwrap();
+    for line in &complete_before {
+        assert!(
+            after.contains(line),
+            "row changed or lost by the resume: {line}"
+        );
+    }
+    let runs = rows(&runs_csv);
+    assert_complete(&runs, 18);
+    assert!(store.join("aggregate.csv").exists());
+
+    // Same results as an uninterrupted study (wall time aside).
+    let reference = dir.join("reference");
+    ok(&study(&spec, &reference, &[]));
+    assert_eq!(
+        without_wall(&runs),
+        without_wall(&rows(&reference.join("runs.csv")))
+    );
+    assert_eq!(
+        std::fs::read(store.join("aggregate.csv")).unwrap(),
+        std::fs::read(reference.join("aggregate.csv")).unwrap()
+    );
+}
+
+#[test]
+fn a_torn_last_line_is_dropped_and_its_run_redone() {
+    let dir = scratch("torn");
+    let spec = write_spec(&dir, SPEC);
+    let store = dir.join("store");
+    ok(&study(&spec, &store, &[]));
+    let runs_csv = store.join("runs.csv");
+    let full = rows(&runs_csv);
+    let text = std::fs::read_to_string(&runs_csv).unwrap();
+    let lines: Vec<&str> = text.split_inclusive('\n').collect();
+    // Drop the last row and tear the one before it in the middle, as a kill -9 mid-write would.
+    let torn = &lines[lines.len() - 2][..20];
+    let cut = lines[..lines.len() - 2].concat() + torn;
+    std::fs::write(&runs_csv, &cut).unwrap();
+    std::fs::remove_file(store.join("aggregate.csv")).unwrap();
+    ok(&study(&spec, &store, &["--resume"]));
+    let again = rows(&runs_csv);
+    assert_complete(&again, 8);
+    assert_eq!(without_wall(&again), without_wall(&full));
+    // The six untouched rows are byte-identical, wall time included.
+    assert_eq!(again[..7], full[..7]);
+}
+
+#[test]
+fn two_shards_merged_equal_the_single_process_study() {
+    let dir = scratch("shards");
+    let spec = write_spec(&dir, SPEC);
+    let whole = dir.join("whole");
+    ok(&study(&spec, &whole, &[]));
+    let (s0, s1, merged) = (dir.join("s0"), dir.join("s1"), dir.join("merged"));
+    ok(&study(&spec, &s0, &["--shard", "0/2"]));
+    ok(&study(&spec, &s1, &["--shard", "1/2", "--jobs", "1"]));
+    let ids = |p: &Path| -> Vec<u64> {
+        rows(&p.join("runs.csv"))[1..]
+            .iter()
+            .map(|r| r[0].parse().unwrap())
+            .collect()
+    };
+    assert_eq!(ids(&s0), [0, 2, 4, 6]);
+    assert_eq!(ids(&s1), [1, 3, 5, 7]);
+    let out = ceslam(&[
+        "study",
+        "merge",
+        "--out",
+        merged.to_str().unwrap(),
+        s1.to_str().unwrap(),
+        s0.to_str().unwrap(),
+    ]);
+    ok(&out);
+    let (a, b) = (
+        rows(&merged.join("runs.csv")),
+        rows(&whole.join("runs.csv")),
+    );
+    assert_complete(&a, 8);
+    assert_eq!(
+        without_wall(&a),
+        without_wall(&b),
+        "row for row, wall time aside"
+    );
+    assert_eq!(
+        std::fs::read(merged.join("aggregate.csv")).unwrap(),
+        std::fs::read(whole.join("aggregate.csv")).unwrap()
+    );
+    let json = |p: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p.join("study.json")).unwrap()).unwrap()
+    };
+    assert_eq!(json(&merged), json(&whole));
+}
+
+#[test]
+fn changed_specs_foreign_stores_and_duplicates_are_refused() {
+    let dir = scratch("refuse");
+    let spec = write_spec(&dir, SPEC);
+    let store = dir.join("store");
+    ok(&study(&spec, &store, &["--shard", "0/2"]));
+    // Without --resume an existing store is never touched.
+    refused(&study(&spec, &store, &["--shard", "0/2"]), &["--resume"]);
+    // The same spec, another shard.
+    refused(
+        &study(&spec, &store, &["--resume", "--shard", "1/2"]),
+        &["shard 0/2"],
+    );
+    // A changed spec.
+    let changed = dir.join("changed.toml");
+    std::fs::write(&changed, SPEC.replace("seeds = 2", "seeds = 3")).unwrap();
+    refused(
+        &study(&changed, &store, &["--resume", "--shard", "0/2"]),
+        &["different spec", "seeds"],
+    );
+    let changed_base = dir.join("changed-base.toml");
+    std::fs::write(
+        &changed_base,
+        SPEC.replace("candidates = 50", "candidates = 60"),
+    )
+    .unwrap();
+    refused(
+        &study(&changed_base, &store, &["--resume", "--shard", "0/2"]),
+        &["different spec", "base"],
+    );
+    // A folder that is not a store.
+    let other = dir.join("not-a-store");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), "x").unwrap();
+    refused(&study(&spec, &other, &["--resume"]), &["not empty"]);
+    // Merge: a duplicate shard, and a store of another spec.
+    let s = store.to_str().unwrap();
+    refused(
+        &ceslam(&[
+            "study",
+            "merge",
+            "--out",
+            dir.join("m1").to_str().unwrap(),
+            s,
+            s,
+        ]),
+        &["also in"],
+    );
+    let foreign = dir.join("foreign");
+    ok(&study(&changed, &foreign, &["--shard", "1/2"]));
+    refused(
+        &ceslam(&[
+            "study",
+            "merge",
+            "--out",
+            dir.join("m2").to_str().unwrap(),
+            s,
+            foreign.to_str().unwrap(),
+        ]),
+        &["different spec"],
+    );
+    assert!(!dir.join("m1").exists() && !dir.join("m2").exists());
+    // A bad value in a sweep names the key, the value and the rule, before anything is written.
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, SPEC.replace("[0.1, 0.2]", "[0.1, 1.5]")).unwrap();
+    refused(
+        &study(&bad, &dir.join("bad-store"), &[]),
+        &["planner.elite_fraction", "1.5", "<= 1"],
+    );
+    assert!(!dir.join("bad-store").exists());
+}
+
+#[test]
+fn a_sector_study_records_the_cost_history_of_every_run() {
+    let dir = scratch("sector");
+    let spec = write_spec(
+        &dir,
+        "kind = \"sector\"\nseeds = 2\nbackend = \"cpu\"\nsector = 1\n\
+         [config]\nplanner.candidates = 60\nplanner.iterations = 4\nplanner.tolerance = 0.0\n\
+         [[sweep]]\nkey = \"planner.elite_fraction\"\nvalues = [0.1, 0.3]\n",
+    );
+    let store = dir.join("store");
+    ok(&study(&spec, &store, &["--shard", "0/2"]));
+    ok(&study(&spec, &dir.join("s1"), &["--shard", "1/2"]));
+    let merged = dir.join("merged");
+    ok(&ceslam(&[
+        "study",
+        "merge",
+        "--out",
+        merged.to_str().unwrap(),
+        store.to_str().unwrap(),
+        dir.join("s1").to_str().unwrap(),
+    ]));
+    let whole = dir.join("whole");
+    ok(&study(&spec, &whole, &[]));
+    assert_eq!(
+        std::fs::read(merged.join("history.csv")).unwrap(),
+        std::fs::read(whole.join("history.csv")).unwrap()
+    );
+    let runs = rows(&whole.join("runs.csv"));
+    let history = rows(&whole.join("history.csv"));
+    let col = |name: &str| runs[0].iter().position(|h| h == name).unwrap();
+    let hcol = |name: &str| history[0].iter().position(|h| h == name).unwrap();
+    assert_complete(&runs, 4);
+    for r in &runs[1..] {
+        let its: Vec<&Vec<String>> = history[1..].iter().filter(|h| h[0] == r[0]).collect();
+        assert_eq!(its.len(), 4, "tolerance 0 runs every iteration");
+        assert_eq!(r[col("ce_iterations")], "4");
+        let last = its.last().unwrap();
+        assert_eq!(last[hcol("best_cost")], r[col("ce_best")]);
+        assert_eq!(last[hcol("null_cost")], r[col("null_cost")]);
+        let best: Vec<f64> = its
+            .iter()
+            .map(|h| h[hcol("best_cost")].parse().unwrap())
+            .collect();
+        assert!(
+            best.windows(2).all(|w| w[1] <= w[0]),
+            "best so far never rises: {best:?}"
+        );
+        for h in &its {
+            let (min, max): (f64, f64) = (
+                h[hcol("min")].parse().unwrap(),
+                h[hcol("max")].parse().unwrap(),
+            );
+            assert!(min <= max);
+        }
+    }
+}
