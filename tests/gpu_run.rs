@@ -1,0 +1,136 @@
+//! `ceslam run --backend gpu` on whatever adapter is present (lavapipe in CI) reproduces the CPU
+//! run: the same profiles applied in every sector and the same summary.
+//!
+//! The CE decisions depend on the order of the costs only. In expected TUO mode the GPU and the
+//! CPU `f32` mirror give identical costs (GPU-NOTES.md), so the runs must agree exactly; in TCM
+//! mode costs agree to ~1e-5 relative, so a profile may differ only by a near-tie, and the
+//! summaries are compared within 1e-3 relative.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn gpu_available() -> bool {
+    let usable = ceslam::eval::gpu::list_adapters()
+        .iter()
+        .any(|a| a.unusable.is_none());
+    if !usable {
+        if std::env::var("CESLAM_REQUIRE_GPU").as_deref() == Ok("1") {
+            panic!("CESLAM_REQUIRE_GPU=1 but no usable GPU adapter");
+        }
+        use std::io::Write;
+        let _ = writeln!(
+            std::io::stderr(),
+            "gpu_run: SKIPPED (no GPU adapter; set CESLAM_REQUIRE_GPU=1 to fail instead)"
+        );
+    }
+    usable
+}
+
+fn run(dir: &Path, out: &str, args: &[&str]) -> PathBuf {
+    let mut all = vec!["run", "--quiet", "--seed", "3", "--out", out];
+    all.extend_from_slice(args);
+    let o = Command::new(env!("CARGO_BIN_EXE_ceslam"))
+        .args(&all)
+        .current_dir(dir)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "{all:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    dir.join(out)
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// Every number of two JSON trees agrees within `rel` relative (or exactly when `rel` is 0).
+fn assert_close(a: &serde_json::Value, b: &serde_json::Value, rel: f64, path: &str) {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            for (k, v) in x {
+                assert_close(v, &y[k], rel, &format!("{path}.{k}"));
+            }
+        }
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            assert!(
+                (x - y).abs() <= rel * x.abs().max(y.abs()),
+                "{path}: {x} vs {y}"
+            );
+        }
+        _ => assert_eq!(a, b, "{path}"),
+    }
+}
+
+fn temp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ceslam-gpu-run-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+#[test]
+fn gpu_run_reproduces_the_cpu_run_tuo() {
+    if !gpu_available() {
+        return;
+    }
+    let dir = temp("tuo");
+    let common = ["--candidates", "256", "--ce-iterations", "4"];
+    let gpu = run(&dir, "gpu", &[&["--backend", "gpu"][..], &common].concat());
+    let cpu = run(
+        &dir,
+        "cpu",
+        &[&["--backend", "cpu", "--precision", "f32"][..], &common].concat(),
+    );
+    let timing: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(gpu.join("timing.json")).unwrap()).unwrap();
+    println!("gpu run on {}", timing["evaluator"]);
+    assert!(
+        timing["evaluator"].as_str().unwrap().starts_with("gpu"),
+        "{timing}"
+    );
+    for file in [
+        "sectors.csv",
+        "ce_history.csv",
+        "trajectory.csv",
+        "summary.json",
+    ] {
+        let (a, b) = (
+            std::fs::read(gpu.join(file)).unwrap(),
+            std::fs::read(cpu.join(file)).unwrap(),
+        );
+        assert!(
+            a == b,
+            "{file} differs between --backend gpu and --backend cpu --precision f32"
+        );
+    }
+}
+
+#[test]
+fn gpu_run_reproduces_the_cpu_run_tcm() {
+    if !gpu_available() {
+        return;
+    }
+    let dir = temp("tcm");
+    let config = dir.join("small.toml");
+    // Few landmarks and candidates: lavapipe runs the cooperative TCM kernel slowly.
+    std::fs::write(
+        &config,
+        "[landmarks]\ncount = 6\n[planner]\ncost = \"tcm\"\ncandidates = 32\niterations = 2\n",
+    )
+    .unwrap();
+    let c = config.to_str().unwrap();
+    let gpu = run(&dir, "gpu", &["--config", c, "--backend", "gpu"]);
+    let cpu = run(
+        &dir,
+        "cpu",
+        &["--config", c, "--backend", "cpu", "--precision", "f32"],
+    );
+    let cpu64 = run(&dir, "cpu64", &["--config", c, "--backend", "cpu"]);
+    assert_close(&summary(&gpu), &summary(&cpu), 1e-3, "summary");
+    assert_close(&summary(&gpu), &summary(&cpu64), 1e-3, "summary");
+}
