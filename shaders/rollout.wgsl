@@ -317,82 +317,102 @@ fn step_xyz(pose: vec4<f32>, ndt: f32) -> vec4<f32> {
 // ---------------------------------------------------------------------------------------------
 // Cooperative pieces: one workgroup per rollout, P in `wp`.
 
-// P ← F P Fᵀ + Q with F = I + g e_φᵀ on the position rows; g in `wg` (filter.rs predict_cov).
-// Phase A: the position block (6 entries, threads 0..6), reading row φ before it changes.
-fn predict_a(t: u32) {
-    if (t < 6u) {
-        let i = row_of(t);
-        let j = t - row(i);
-        let p33 = wp[row(3u) + 3u];
-        let upd = wg[i] * wp[at(3u, j)] + wg[j] * wp[at(i, 3u)] + wg[i] * wg[j] * p33;
-        wp[row(i) + j] = wp[row(i) + j] + upd;
+// Entry j of F's φ column at step k: from the tables (expected) or from `wg` (sampled).
+fn gcol(j: u32, k: u32) -> f32 {
+    if (SAMPLED) {
+        return wg[j];
     }
+    return tables[sec.off_g + 4u * k + j];
 }
 
-// Phase B: rows φ, θ and the landmarks against the position columns, then Q on the diagonal.
-// Q of rows 3 and 4 is added by the thread of that row after it read P(i, 3).
-fn predict_b(t: u32) {
+// Entry k of H row c of the current landmark: from the tables at `hb` (expected) or from `wh`
+// (sampled, published by thread 0).
+fn hval(c: u32, k: u32, hb: u32) -> f32 {
+    if (SAMPLED) {
+        return wh[8u * c + k];
+    }
+    return tables[hb + 8u * c + k];
+}
+
+// P ← F P Fᵀ + Q with F = I + g e_φᵀ on the position rows (filter.rs `predict_cov`), in one
+// pass without a barrier: thread 0 updates the position block first (it reads row φ before
+// row φ changes) and then row 3 (φ), its first row; the other rows i ≥ 4 touch only their own
+// entries. Q of rows 0-3 is added by thread 0, of row 4 by the thread of that row.
+fn predict_cov(t: u32, k: u32) {
+    if (t == 0u) {
+        let p33 = wp[row(3u) + 3u];
+        for (var e = 0u; e < 6u; e = e + 1u) {
+            let i = row_of(e);
+            let j = e - row(i);
+            let gi = gcol(i, k);
+            let gj = gcol(j, k);
+            let upd = gi * wp[at(3u, j)] + gj * wp[at(i, 3u)] + gi * gj * p33;
+            wp[row(i) + j] = wp[row(i) + j] + upd;
+        }
+    }
     for (var i = 3u + t; i < N; i = i + WG) {
         let ri = row(i);
         let pi3 = wp[ri + 3u];
         for (var j = 0u; j < 3u; j = j + 1u) {
-            wp[ri + j] = wp[ri + j] + wg[j] * pi3;
-        }
-        if (i < POSE) {
-            wp[ri + i] = wp[ri + i] + q_of(i);
+            wp[ri + j] = wp[ri + j] + gcol(j, k) * pi3;
         }
     }
-    if (t < 3u) {
-        wp[row(t) + t] = wp[row(t) + t] + q_of(t);
+    if (t == 0u) {
+        for (var j = 0u; j < 4u; j = j + 1u) {
+            wp[row(j) + j] = wp[row(j) + j] + q_of(j);
+        }
+    }
+    if (4u < N && t == (4u - 3u) % WG) {
+        wp[row(4u) + 4u] = wp[row(4u) + 4u] + q_of(4u);
     }
 }
 
 // `Σ_k h_c,k · b_l[idx_k]` over the 8 entries of H row c (filter.rs `dot8`).
-fn dot8(c: u32, l: u32, base: u32) -> f32 {
+fn dot8(c: u32, l: u32, base: u32, hb: u32) -> f32 {
     var acc = 0.0;
     for (var k = 0u; k < 8u; k = k + 1u) {
-        acc = fma(wh[8u * c + k], wb[l * N + hcol(k, base)], acc);
+        acc = fma(hval(c, k, hb), wb[l * N + hcol(k, base)], acc);
     }
     return acc;
 }
 
-// One landmark's joint update (filter.rs `landmark_update`) with its three H rows in `wh`:
+// One landmark's joint update (filter.rs `landmark_update`) with its three H rows (`hval`):
 // b_c = P h_cᵀ − Σ_{l<c} b_l (h_c·b_l)/s_l, s_c = h_c·b_c + σ_c², then one pass over the
 // triangle P ← P − Σ_c b_c b_cᵀ/s_c (fma in the order c = 0, 1, 2) and, with `mean`,
-// x ← x + Σ_c b_c ν'_c/s_c with ν in `wnu`. Starts after a barrier that published `wh` and
-// `wnu`, ends with one. b_c lives in `wb[c·N ..]`.
-fn landmark_update(t: u32, base: u32, mean: bool) {
+// x ← x + Σ_c b_c ν'_c/s_c with ν in `wnu`. Starts after a barrier (in sampled mode the one
+// that published `wh` and `wnu`), ends with one. b_c lives in `wb[c·N ..]`.
+fn landmark_update(t: u32, base: u32, hb: u32, mean: bool) {
     for (var i = t; i < N; i = i + WG) {
         var b0 = 0.0;
         var b1 = 0.0;
         var b2 = 0.0;
         for (var k = 0u; k < 8u; k = k + 1u) {
             let v = wp[at(i, hcol(k, base))];
-            b0 = fma(wh[k], v, b0);
-            b1 = fma(wh[8u + k], v, b1);
-            b2 = fma(wh[16u + k], v, b2);
+            b0 = fma(hval(0u, k, hb), v, b0);
+            b1 = fma(hval(1u, k, hb), v, b1);
+            b2 = fma(hval(2u, k, hb), v, b2);
         }
         wb[i] = b0;
         wb[N + i] = b1;
         wb[2u * N + i] = b2;
     }
     workgroupBarrier();
-    let s0 = dot8(0u, 0u, base) + sec.r.x;
-    let coef10 = dot8(1u, 0u, base) / s0;
-    let coef20 = dot8(2u, 0u, base) / s0;
+    let s0 = dot8(0u, 0u, base, hb) + sec.r.x;
+    let coef10 = dot8(1u, 0u, base, hb) / s0;
+    let coef20 = dot8(2u, 0u, base, hb) / s0;
     for (var i = t; i < N; i = i + WG) {
         let b0 = wb[i];
         wb[N + i] = fma(-coef10, b0, wb[N + i]);
         wb[2u * N + i] = fma(-coef20, b0, wb[2u * N + i]);
     }
     workgroupBarrier();
-    let s1 = dot8(1u, 1u, base) + sec.r.y;
-    let coef21 = dot8(2u, 1u, base) / s1;
+    let s1 = dot8(1u, 1u, base, hb) + sec.r.y;
+    let coef21 = dot8(2u, 1u, base, hb) / s1;
     for (var i = t; i < N; i = i + WG) {
         wb[2u * N + i] = fma(-coef21, wb[N + i], wb[2u * N + i]);
     }
     workgroupBarrier();
-    let s2 = dot8(2u, 2u, base) + sec.r.z;
+    let s2 = dot8(2u, 2u, base, hb) + sec.r.z;
     let inv0 = 1.0 / s0;
     let inv1 = 1.0 / s1;
     let inv2 = 1.0 / s2;
@@ -621,16 +641,11 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
                     wx[3] = xp.w;
                     wx[4] = wx[4] + omega * sec.dt;
                 }
+                workgroupBarrier();
             } else {
                 theta = fma(omega, sec.dt, theta);
-                if (t < 3u) {
-                    wg[t] = tables[sec.off_g + 4u * k + t];
-                }
             }
-            workgroupBarrier();
-            predict_a(t);
-            workgroupBarrier();
-            predict_b(t);
+            predict_cov(t, k);
             workgroupBarrier();
         } else {
             let lm = i - 1u;
@@ -649,24 +664,18 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
                         wz[0] = fma(sec.r_sigma.x, normal(c0, c1, c2, STREAM_STEP, nz), s.r);
                         wz[1] = fma(sec.r_sigma.y, normal(c0, c1, c2, STREAM_STEP, nz + 1u), wrap(s.bearing - wt[4]));
                         wz[2] = fma(sec.r_sigma.z, normal(c0, c1, c2, STREAM_STEP, nz + 2u), s.e);
+                        linearise(slot);
                     }
                     wflag = vis;
                 }
+                // Also publishes `wh` and `wnu` (the load is a barrier).
                 visible = workgroupUniformLoad(&wflag) != 0u;
             } else {
                 visible = tables[sec.off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sec.off_sight + 2u * j], theta);
             }
             if (visible) {
                 seen = seen + 1u;
-                if (SAMPLED) {
-                    if (t == 0u) {
-                        linearise(slot);
-                    }
-                } else if (t < 24u) {
-                    wh[t] = tables[sec.off_h + 24u * j + t];
-                }
-                workgroupBarrier();
-                landmark_update(t, slot, SAMPLED);
+                landmark_update(t, slot, sec.off_h + 24u * j, SAMPLED);
             }
         }
     }

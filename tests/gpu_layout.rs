@@ -12,7 +12,12 @@ fn layouts() -> Vec<KernelLayout> {
     for landmarks in [0u32, 1, 5, 30] {
         for cost in [CostKind::Tcm, CostKind::Tuo] {
             for mode in [RolloutMode::Expected, RolloutMode::Sampled] {
-                out.push(KernelLayout { n: 5 + 3 * landmarks, landmarks, cost, mode });
+                out.push(KernelLayout {
+                    n: 5 + 3 * landmarks,
+                    landmarks,
+                    cost,
+                    mode,
+                });
             }
         }
     }
@@ -21,10 +26,14 @@ fn layouts() -> Vec<KernelLayout> {
 
 fn parse(layout: &KernelLayout) -> (naga::Module, naga::valid::ModuleInfo) {
     let source = layout.source();
-    let module = naga::front::wgsl::parse_str(&source).unwrap_or_else(|e| panic!("{layout:?}: {}", e.emit_to_string(&source)));
-    let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
-        .validate(&module)
+    let module = naga::front::wgsl::parse_str(&source)
         .unwrap_or_else(|e| panic!("{layout:?}: {}", e.emit_to_string(&source)));
+    let info = naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::empty(),
+    )
+    .validate(&module)
+    .unwrap_or_else(|e| panic!("{layout:?}: {}", e.emit_to_string(&source)));
     (module, info)
 }
 
@@ -33,9 +42,23 @@ fn parse(layout: &KernelLayout) -> (naga::Module, naga::valid::ModuleInfo) {
 fn shader_validates_for_every_kernel_shape() {
     for layout in layouts() {
         let (module, _) = parse(&layout);
-        let names: Vec<&str> = module.entry_points.iter().map(|e| e.name.as_str()).collect();
-        for entry in ["prepare", "init", "tcm", "tuo_expected", "tuo_sampled", "finish"] {
-            assert!(names.contains(&entry), "{layout:?}: entry point {entry} missing in {names:?}");
+        let names: Vec<&str> = module
+            .entry_points
+            .iter()
+            .map(|e| e.name.as_str())
+            .collect();
+        for entry in [
+            "prepare",
+            "init",
+            "tcm",
+            "tuo_expected",
+            "tuo_sampled",
+            "finish",
+        ] {
+            assert!(
+                names.contains(&entry),
+                "{layout:?}: entry point {entry} missing in {names:?}"
+            );
         }
     }
 }
@@ -45,7 +68,13 @@ fn wgsl_struct(module: &naga::Module, name: &str) -> (Vec<(String, u32)>, u32) {
     for (_, ty) in module.types.iter() {
         if ty.name.as_deref() == Some(name) {
             if let naga::TypeInner::Struct { members, span } = &ty.inner {
-                return (members.iter().map(|m| (m.name.clone().unwrap_or_default(), m.offset)).collect(), *span);
+                return (
+                    members
+                        .iter()
+                        .map(|m| (m.name.clone().unwrap_or_default(), m.offset))
+                        .collect(),
+                    *span,
+                );
             }
         }
     }
@@ -61,14 +90,63 @@ macro_rules! host_offsets {
 /// The `#[repr(C)]` twins match `Sector`, `Chunk` and `CandState` member by member.
 #[test]
 fn host_structs_match_wgsl_declarations() {
-    let (module, _) = parse(&KernelLayout { n: 95, landmarks: 30, cost: CostKind::Tcm, mode: RolloutMode::Sampled });
+    let (module, _) = parse(&KernelLayout {
+        n: 95,
+        landmarks: 30,
+        cost: CostKind::Tcm,
+        mode: RolloutMode::Sampled,
+    });
     let sector = host_offsets!(
         SectorUniform,
-        steps, steps_per_box, boxes, samples, key_lo, key_hi, sector, total_units, off_g, off_sight, off_h, off_x0, off_p0,
-        off_chol, pad0, pad1, dt, mean_motion, alpha, beta, range, half_az, half_el, psi0, theta_max, omega0, theta0,
-        actuation_weight, i_h, j_h, k_h, q_lo, q_hi, q_sigma_lo, q_sigma_hi, r, r_sigma,
+        steps,
+        steps_per_box,
+        boxes,
+        samples,
+        key_lo,
+        key_hi,
+        sector,
+        total_units,
+        off_g,
+        off_sight,
+        off_h,
+        off_x0,
+        off_p0,
+        off_chol,
+        pad0,
+        pad1,
+        dt,
+        mean_motion,
+        alpha,
+        beta,
+        range,
+        half_az,
+        half_el,
+        psi0,
+        theta_max,
+        omega0,
+        theta0,
+        actuation_weight,
+        i_h,
+        j_h,
+        k_h,
+        q_lo,
+        q_hi,
+        q_sigma_lo,
+        q_sigma_hi,
+        r,
+        r_sigma,
     );
-    let chunk = host_offsets!(ChunkUniform, iteration, cand_base, candidates, first_rollout, rollouts, begin, end, cand_first);
+    let chunk = host_offsets!(
+        ChunkUniform,
+        iteration,
+        cand_base,
+        candidates,
+        first_rollout,
+        rollouts,
+        begin,
+        end,
+        cand_first
+    );
     let cand = host_offsets!(CandState, omega, theta, sum, feasible, total, observed, act, pad);
     for (name, host, size) in [
         ("Sector", sector, size_of::<SectorUniform>()),
@@ -76,7 +154,10 @@ fn host_structs_match_wgsl_declarations() {
         ("CandState", cand, size_of::<CandState>()),
     ] {
         let (wgsl, span) = wgsl_struct(&module, name);
-        assert_eq!(wgsl, host, "{name}: WGSL members (left) vs host fields (right)");
+        assert_eq!(
+            wgsl, host,
+            "{name}: WGSL members (left) vs host fields (right)"
+        );
         assert_eq!(span as usize, size, "{name}: WGSL size vs host size");
     }
 }
@@ -85,7 +166,12 @@ fn host_structs_match_wgsl_declarations() {
 #[test]
 fn chunks_cover_the_units_within_the_budget() {
     use ceslam::eval::gpu::Kernel;
-    for layout in layouts().into_iter().chain([KernelLayout { n: 95, landmarks: 30, cost: CostKind::Tcm, mode: RolloutMode::Sampled }]) {
+    for layout in layouts().into_iter().chain([KernelLayout {
+        n: 95,
+        landmarks: 30,
+        cost: CostKind::Tcm,
+        mode: RolloutMode::Sampled,
+    }]) {
         let total = 300 * u64::from(layout.units_per_step());
         let chunks = layout.chunks(Kernel::Rollout, total).unwrap();
         let (predict, landmark) = layout.unit_cost(Kernel::Rollout);
@@ -97,8 +183,12 @@ fn chunks_cover_the_units_within_the_budget() {
             let ups = layout.units_per_step();
             let predicts = (b..e).filter(|u| u % ups == 0).count() as u64;
             let landmarks = u64::from(e - b) - predicts;
-            let cost = layout.fixed_cost(Kernel::Rollout) + predicts * predict + landmarks * landmark;
-            assert!(cost <= LOOP_BUDGET, "{layout:?}: chunk {b}..{e} costs {cost}");
+            let cost =
+                layout.fixed_cost(Kernel::Rollout) + predicts * predict + landmarks * landmark;
+            assert!(
+                cost <= LOOP_BUDGET,
+                "{layout:?}: chunk {b}..{e} costs {cost}"
+            );
             next = e;
         }
         assert_eq!(u64::from(next), total);
@@ -108,14 +198,43 @@ fn chunks_cover_the_units_within_the_budget() {
 /// The generated float constants reach the shader bit for bit.
 #[test]
 fn float_constants_keep_their_bits() {
-    let (module, _) = parse(&KernelLayout { n: 20, landmarks: 5, cost: CostKind::Tcm, mode: RolloutMode::Expected });
+    let (module, _) = parse(&KernelLayout {
+        n: 20,
+        landmarks: 5,
+        cost: CostKind::Tcm,
+        mode: RolloutMode::Expected,
+    });
     let pi = std::f32::consts::PI;
-    let want = [("PI_F32", pi), ("TAU_F32", pi + pi), ("TWO_M24", 1.0f32 / 16_777_216.0)];
+    let want = [
+        ("PI_F32", pi),
+        ("TAU_F32", pi + pi),
+        ("TWO_M24", 1.0f32 / 16_777_216.0),
+    ];
     for (name, value) in want {
-        let (_, c) = module.constants.iter().find(|(_, c)| c.name.as_deref() == Some(name)).unwrap_or_else(|| panic!("{name} missing"));
+        let (_, c) = module
+            .constants
+            .iter()
+            .find(|(_, c)| c.name.as_deref() == Some(name))
+            .unwrap_or_else(|| panic!("{name} missing"));
         match module.global_expressions[c.init] {
-            naga::Expression::Literal(naga::Literal::F32(v)) => assert_eq!(v.to_bits(), value.to_bits(), "{name}"),
+            naga::Expression::Literal(naga::Literal::F32(v)) => {
+                assert_eq!(v.to_bits(), value.to_bits(), "{name}")
+            }
             ref other => panic!("{name}: {other:?}"),
         }
     }
+}
+
+/// The loop probe shader validates too.
+#[test]
+fn loop_probe_validates() {
+    let source = ceslam::eval::gpu::LOOP_PROBE_SOURCE;
+    let module = naga::front::wgsl::parse_str(source)
+        .unwrap_or_else(|e| panic!("{}", e.emit_to_string(source)));
+    naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::empty(),
+    )
+    .validate(&module)
+    .unwrap_or_else(|e| panic!("{}", e.emit_to_string(source)));
 }

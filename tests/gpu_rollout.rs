@@ -39,41 +39,63 @@ const TOL_F64: f64 = 1e-3;
 
 static GPU: OnceLock<Mutex<Option<GpuEvaluator>>> = OnceLock::new();
 
+/// Writes a line to the process's stderr directly, past the test harness's output capture, so
+/// that a skip shows in a normal `cargo test` run.
+fn visible(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr().lock(), "{line}");
+}
+
 /// Runs `f` on the shared evaluator, or reports the skip (a failure with `CESLAM_REQUIRE_GPU=1`).
 fn with_gpu(test: &str, f: impl FnOnce(&mut GpuEvaluator)) {
     let cell = GPU.get_or_init(|| {
-        Mutex::new(match GpuEvaluator::new(GpuOptions { allow_software: true, max_buffer_bytes: None }) {
-            Ok(ev) => Some(ev),
-            Err(e) => {
-                if std::env::var("CESLAM_REQUIRE_GPU").as_deref() == Ok("1") {
-                    panic!("CESLAM_REQUIRE_GPU=1 but no GPU evaluator: {e}");
+        Mutex::new(
+            match GpuEvaluator::new(GpuOptions {
+                allow_software: true,
+                max_buffer_bytes: None,
+            }) {
+                Ok(ev) => Some(ev),
+                Err(e) => {
+                    if std::env::var("CESLAM_REQUIRE_GPU").as_deref() == Ok("1") {
+                        panic!("CESLAM_REQUIRE_GPU=1 but no GPU evaluator: {e}");
+                    }
+                    visible(&format!("GPU tests SKIPPED: no adapter ({e})"));
+                    None
                 }
-                eprintln!("GPU tests SKIPPED: no adapter ({e})");
-                None
-            }
-        })
+            },
+        )
     });
     let mut guard = cell.lock().unwrap_or_else(|p| p.into_inner());
     match guard.as_mut() {
         Some(ev) => {
-            println!("{test}: adapter {}", ev.describe());
+            visible(&format!("{test}: adapter {}", ev.describe()));
             f(ev);
         }
         None => {
             if std::env::var("CESLAM_REQUIRE_GPU").as_deref() == Ok("1") {
                 panic!("CESLAM_REQUIRE_GPU=1 but no GPU evaluator");
             }
-            println!("{test}: SKIPPED (no GPU adapter)");
-            eprintln!("{test}: SKIPPED (no GPU adapter)");
+            visible(&format!(
+                "{test}: SKIPPED (no GPU adapter; set CESLAM_REQUIRE_GPU=1 to fail instead)"
+            ));
         }
     }
 }
 
 /// A configuration whose sectors have `steps` filter steps at the paper's `δt` (5 boxes;
 /// `300 / steps` sectors per orbit), with `landmarks` landmarks.
-fn config(seed: u64, landmarks: u32, steps: u32, cost: CostKind, mode: RolloutMode, samples: u32) -> Config {
-    let mut c = Config::default();
-    c.seed = seed;
+fn config(
+    seed: u64,
+    landmarks: u32,
+    steps: u32,
+    cost: CostKind,
+    mode: RolloutMode,
+    samples: u32,
+) -> Config {
+    let mut c = Config {
+        seed,
+        ..Default::default()
+    };
     c.landmarks.count = landmarks;
     assert!(300 % steps == 0 && steps % 5 == 0);
     c.timing.sectors = 300 / steps;
@@ -92,7 +114,17 @@ fn problem(config: &Config) -> SectorProblem {
     for step in 1..=300 {
         run.advance(config, &scenario, step, 0.0);
     }
-    SectorProblem::new(config, &scenario.params, config.timing.sectors, Belief { x: &run.ekf.x, p: &run.ekf.p, omega: run.omega }).unwrap()
+    SectorProblem::new(
+        config,
+        &scenario.params,
+        config.timing.sectors,
+        Belief {
+            x: &run.ekf.x,
+            p: &run.ekf.p,
+            omega: run.omega,
+        },
+    )
+    .unwrap()
 }
 
 /// `count` candidates: most with accelerations small enough for θ to stay within ±θ_max over
@@ -104,7 +136,11 @@ fn candidates(p: &SectorProblem, config: &Config, count: usize, seed: u64) -> Ve
     let gentle = (2.0 * p.f64.params.theta_max / (horizon * horizon)).min(config.sensor.a_max);
     let mut out = Vec::with_capacity(count * m);
     for c in 0..count {
-        let a = if c % 8 == 7 { config.sensor.a_max } else { gentle };
+        let a = if c % 8 == 7 {
+            config.sensor.a_max
+        } else {
+            gentle
+        };
         for _ in 0..m {
             out.push(if c == 0 { 0.0 } else { rng.random_range(-a..a) });
         }
@@ -113,7 +149,12 @@ fn candidates(p: &SectorProblem, config: &Config, count: usize, seed: u64) -> Ve
 }
 
 /// Per-candidate `(cost, observed)` of the CPU path in precision `T`.
-fn cpu_scores<T: Real>(p: &SectorProblem, d: &SectorData<T>, iteration: u32, cands: &[f64]) -> Vec<(f64, f64)> {
+fn cpu_scores<T: Real>(
+    p: &SectorProblem,
+    d: &SectorData<T>,
+    iteration: u32,
+    cands: &[f64],
+) -> Vec<(f64, f64)> {
     let m = p.boxes;
     (0..cands.len() / m)
         .into_par_iter()
@@ -129,7 +170,13 @@ fn cpu_scores<T: Real>(p: &SectorProblem, d: &SectorData<T>, iteration: u32, can
 
 /// Per-rollout `(terminal, seen)` of the CPU path in precision `T`, candidate-major; `None`
 /// where `feasible` is false.
-fn cpu_samples<T: Real>(p: &SectorProblem, d: &SectorData<T>, iteration: u32, cands: &[f64], feasible: &[bool]) -> Vec<Option<(f64, u32)>> {
+fn cpu_samples<T: Real>(
+    p: &SectorProblem,
+    d: &SectorData<T>,
+    iteration: u32,
+    cands: &[f64],
+    feasible: &[bool],
+) -> Vec<Option<(f64, u32)>> {
     let m = p.boxes;
     let k = p.samples as usize;
     (0..feasible.len() * k)
@@ -141,8 +188,18 @@ fn cpu_samples<T: Real>(p: &SectorProblem, d: &SectorData<T>, iteration: u32, ca
                 if !feasible[c] {
                     return None;
                 }
-                let eta: Vec<T> = cands[c * m..(c + 1) * m].iter().map(|&e| T::of(e)).collect();
-                let r = sample_terminal(d, p.cost, (p.seed, p.sector, iteration, c as u32), (g % k) as u32, &eta, s);
+                let eta: Vec<T> = cands[c * m..(c + 1) * m]
+                    .iter()
+                    .map(|&e| T::of(e))
+                    .collect();
+                let r = sample_terminal(
+                    d,
+                    p.cost,
+                    (p.seed, p.sector, iteration, c as u32),
+                    (g % k) as u32,
+                    &eta,
+                    s,
+                );
                 Some((r.cost.f64(), r.observed.f64() as u32))
             },
         )
@@ -158,7 +215,15 @@ fn rel(a: f64, b: f64) -> f64 {
 }
 
 fn label(p: &SectorProblem) -> String {
-    format!("{} {} seed {} landmarks {} steps {} K {}", p.cost, p.mode, p.seed, p.f64.landmarks, p.f64.steps, p.rollouts_per_candidate())
+    format!(
+        "{} {} seed {} landmarks {} steps {} K {}",
+        p.cost,
+        p.mode,
+        p.seed,
+        p.f64.landmarks,
+        p.f64.steps,
+        p.rollouts_per_candidate()
+    )
 }
 
 /// What one comparison measured.
@@ -177,19 +242,31 @@ struct Measured {
 }
 
 /// Expected mode: GPU against both CPU paths, candidate by candidate. Returns the GPU costs.
-fn compare_expected(ev: &mut GpuEvaluator, p: &SectorProblem, cands: &[f64], iteration: u32) -> (Measured, Vec<f64>, Vec<f64>) {
+fn compare_expected(
+    ev: &mut GpuEvaluator,
+    p: &SectorProblem,
+    cands: &[f64],
+    iteration: u32,
+) -> (Measured, Vec<f64>, Vec<f64>) {
     let count = cands.len() / p.boxes;
     let mut gpu = vec![0.0; count];
     let details = ev.rollout_details(p, iteration, cands, &mut gpu).unwrap();
     let f32c = cpu_scores(p, &p.f32, iteration, cands);
     let f64c = cpu_scores(p, &p.f64, iteration, cands);
     let what = label(p);
-    let mut m = Measured { items: count, ..Default::default() };
+    let mut m = Measured {
+        items: count,
+        ..Default::default()
+    };
     for c in 0..count {
         let (g, (r32, o32), (r64, o64)) = (gpu[c], f32c[c], f64c[c]);
         assert!(!g.is_nan(), "{what}: candidate {c} is NaN");
         // Feasibility is the same f32 fma chain on both f32 paths.
-        assert_eq!(g.is_infinite(), r32.is_infinite(), "{what}: candidate {c} feasibility: gpu {g}, f32 {r32}");
+        assert_eq!(
+            g.is_infinite(),
+            r32.is_infinite(),
+            "{what}: candidate {c} feasibility: gpu {g}, f32 {r32}"
+        );
         if g.is_infinite() {
             assert!(details[c].is_none());
             continue;
@@ -212,13 +289,31 @@ fn compare_expected(ev: &mut GpuEvaluator, p: &SectorProblem, cands: &[f64], ite
          visibility flips gpu/f32 {}, f32/f64 {}",
         m.e32, m.e64, m.flips_gpu_f32, m.flips_f32_f64
     );
-    assert!(feasible * 2 > count, "{what}: too few feasible candidates ({feasible}) to test anything");
-    assert_eq!(m.flips_gpu_f32, 0, "{what}: the GPU saw other landmarks than the f32 mirror");
-    assert!(m.e32 <= TOL_F32, "{what}: GPU vs f32 mirror {:e} > {TOL_F32:e}", m.e32);
-    assert!(m.e64 <= TOL_F64, "{what}: GPU vs f64 {:e} > {TOL_F64:e}", m.e64);
+    assert!(
+        feasible * 2 > count,
+        "{what}: too few feasible candidates ({feasible}) to test anything"
+    );
+    assert_eq!(
+        m.flips_gpu_f32, 0,
+        "{what}: the GPU saw other landmarks than the f32 mirror"
+    );
+    assert!(
+        m.e32 <= TOL_F32,
+        "{what}: GPU vs f32 mirror {:e} > {TOL_F32:e}",
+        m.e32
+    );
+    assert!(
+        m.e64 <= TOL_F64,
+        "{what}: GPU vs f64 {:e} > {TOL_F64:e}",
+        m.e64
+    );
     // f32 against f64 visibility flips are decisions at the field-of-view edge in f32 itself,
     // shared by both f32 paths; they must stay rare.
-    assert!(m.flips_f32_f64 * 20 <= count, "{what}: {} of {count} candidates flip between f32 and f64", m.flips_f32_f64);
+    assert!(
+        m.flips_f32_f64 * 20 <= count,
+        "{what}: {} of {count} candidates flip between f32 and f64",
+        m.flips_f32_f64
+    );
     (m, gpu, f32c.iter().map(|c| c.0).collect())
 }
 
@@ -238,14 +333,24 @@ fn elites(costs: &[f64], fraction: f64) -> Vec<usize> {
 fn expected_costs_match_cpu() {
     with_gpu("expected_costs_match_cpu", |ev| {
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
-        for (landmarks, steps, count) in [(5u32, 10u32, 512usize), (12, 50, 256), (30, 50, 64), (20, 10, 128)] {
+        for (landmarks, steps, count) in [
+            (5u32, 10u32, 512usize),
+            (12, 50, 256),
+            (30, 50, 64),
+            (20, 10, 128),
+        ] {
             for cost in [CostKind::Tcm, CostKind::Tuo] {
                 let seed = rng.random_range(1..1_000_000);
                 let c = config(seed, landmarks, steps, cost, RolloutMode::Expected, 1);
                 let p = problem(&c);
                 let cands = candidates(&p, &c, count, seed ^ 0xabc);
                 let (_, gpu, cpu) = compare_expected(ev, &p, &cands, rng.random_range(0..10));
-                assert_eq!(elites(&gpu, c.planner.elite_fraction), elites(&cpu, c.planner.elite_fraction), "{}: elite sets differ", label(&p));
+                assert_eq!(
+                    elites(&gpu, c.planner.elite_fraction),
+                    elites(&cpu, c.planner.elite_fraction),
+                    "{}: elite sets differ",
+                    label(&p)
+                );
             }
         }
     });
@@ -253,7 +358,12 @@ fn expected_costs_match_cpu() {
 
 /// Sampled mode: GPU against both CPU paths, rollout by rollout (per-sample terminal costs and
 /// seen counts) and candidate by candidate where no sample flipped.
-fn compare_sampled(ev: &mut GpuEvaluator, p: &SectorProblem, cands: &[f64], iteration: u32) -> Measured {
+fn compare_sampled(
+    ev: &mut GpuEvaluator,
+    p: &SectorProblem,
+    cands: &[f64],
+    iteration: u32,
+) -> Measured {
     let count = cands.len() / p.boxes;
     let k = p.samples as usize;
     let mut gpu = vec![0.0; count];
@@ -263,14 +373,26 @@ fn compare_sampled(ev: &mut GpuEvaluator, p: &SectorProblem, cands: &[f64], iter
     let s32 = cpu_samples(p, &p.f32, iteration, cands, &feasible);
     let s64 = cpu_samples(p, &p.f64, iteration, cands, &feasible);
     let what = label(p);
-    let mut m = Measured { items: count * k, ..Default::default() };
+    let mut m = Measured {
+        items: count * k,
+        ..Default::default()
+    };
     let mut flipped_candidates = vec![false; count];
     for g in 0..count * k {
         let c = g / k;
-        assert_eq!(details[g].is_some(), feasible[c], "{what}: rollout {g} feasibility");
-        let (Some(d), Some((t32, n32)), Some((t64, n64))) = (&details[g], s32[g], s64[g]) else { continue };
+        assert_eq!(
+            details[g].is_some(),
+            feasible[c],
+            "{what}: rollout {g} feasibility"
+        );
+        let (Some(d), Some((t32, n32)), Some((t64, n64))) = (&details[g], s32[g], s64[g]) else {
+            continue;
+        };
         let RolloutDetail { terminal, seen, .. } = d;
-        assert!(terminal.is_finite(), "{what}: rollout {g} terminal {terminal}");
+        assert!(
+            terminal.is_finite(),
+            "{what}: rollout {g} terminal {terminal}"
+        );
         if *seen != n32 {
             m.flips_gpu_f32 += 1;
             flipped_candidates[c] = true;
@@ -285,7 +407,11 @@ fn compare_sampled(ev: &mut GpuEvaluator, p: &SectorProblem, cands: &[f64], iter
     }
     let mut cost_err: f64 = 0.0;
     for c in 0..count {
-        assert_eq!(gpu[c].is_infinite(), !feasible[c], "{what}: candidate {c} feasibility");
+        assert_eq!(
+            gpu[c].is_infinite(),
+            !feasible[c],
+            "{what}: candidate {c} feasibility"
+        );
         if feasible[c] && !flipped_candidates[c] {
             cost_err = cost_err.max(rel(gpu[c], f32c[c].0));
         }
@@ -300,12 +426,33 @@ fn compare_sampled(ev: &mut GpuEvaluator, p: &SectorProblem, cands: &[f64], iter
         m.flips_gpu_f32,
         m.flips_f32_f64
     );
-    assert!(live * 2 > count, "{what}: too few feasible candidates ({live})");
-    assert!(m.e32 <= TOL_F32 && cost_err <= TOL_F32, "{what}: GPU vs f32 mirror {:e} / {cost_err:e} > {TOL_F32:e}", m.e32);
-    assert!(m.e64 <= TOL_F64, "{what}: GPU vs f64 {:e} > {TOL_F64:e}", m.e64);
+    assert!(
+        live * 2 > count,
+        "{what}: too few feasible candidates ({live})"
+    );
+    assert!(
+        m.e32 <= TOL_F32 && cost_err <= TOL_F32,
+        "{what}: GPU vs f32 mirror {:e} / {cost_err:e} > {TOL_F32:e}",
+        m.e32
+    );
+    assert!(
+        m.e64 <= TOL_F64,
+        "{what}: GPU vs f64 {:e} > {TOL_F64:e}",
+        m.e64
+    );
     // A flip needs a landmark within rounding distance of the field-of-view edge: rare.
-    assert!(m.flips_gpu_f32 * 100 <= count * k, "{what}: {} of {} rollouts flip between GPU and f32", m.flips_gpu_f32, count * k);
-    assert!(m.flips_f32_f64 * 20 <= count * k, "{what}: {} of {} rollouts flip between f32 and f64", m.flips_f32_f64, count * k);
+    assert!(
+        m.flips_gpu_f32 * 100 <= count * k,
+        "{what}: {} of {} rollouts flip between GPU and f32",
+        m.flips_gpu_f32,
+        count * k
+    );
+    assert!(
+        m.flips_f32_f64 * 20 <= count * k,
+        "{what}: {} of {} rollouts flip between f32 and f64",
+        m.flips_f32_f64,
+        count * k
+    );
     m
 }
 
@@ -315,26 +462,55 @@ fn sampled_costs_match_cpu() {
     with_gpu("sampled_costs_match_cpu", |ev| {
         let mut rng = rand::rngs::StdRng::seed_from_u64(12);
         let mut flips = (0, 0, 0);
-        for (landmarks, steps, count, samples) in [(5u32, 10u32, 64usize, 4u32), (12, 50, 64, 4), (30, 50, 64, 2), (20, 10, 128, 3)] {
+        for (landmarks, steps, count, samples) in [
+            (5u32, 10u32, 64usize, 4u32),
+            (12, 50, 64, 4),
+            (30, 50, 64, 2),
+            (20, 10, 128, 3),
+        ] {
             for cost in [CostKind::Tcm, CostKind::Tuo] {
                 let seed = rng.random_range(1..1_000_000);
                 let c = config(seed, landmarks, steps, cost, RolloutMode::Sampled, samples);
                 let p = problem(&c);
                 let cands = candidates(&p, &c, count, seed ^ 0xdef);
                 let m = compare_sampled(ev, &p, &cands, rng.random_range(0..10));
-                flips = (flips.0 + m.flips_gpu_f32, flips.1 + m.flips_f32_f64, flips.2 + m.items);
+                flips = (
+                    flips.0 + m.flips_gpu_f32,
+                    flips.1 + m.flips_f32_f64,
+                    flips.2 + m.items,
+                );
             }
         }
-        println!("sampled: visibility flips GPU/f32 {} and f32/f64 {} in {} rollouts", flips.0, flips.1, flips.2);
+        println!(
+            "sampled: visibility flips GPU/f32 {} and f32/f64 {} in {} rollouts",
+            flips.0, flips.1, flips.2
+        );
     });
 }
 
 /// Smallest eigenvalue, relative Frobenius distance to `reference`, and NaN-freedom of a packed
 /// `f32` covariance.
 fn psd_report(p: &[f32], reference: &[f64], n: usize) -> (f64, f64, f64) {
-    assert!(p.iter().all(|v| v.is_finite()), "covariance has NaN or infinity");
-    let m = nalgebra::DMatrix::from_fn(n, n, |i, j| f64::from(p[if i >= j { i * (i + 1) / 2 + j } else { j * (j + 1) / 2 + i }]));
-    let r = nalgebra::DMatrix::from_fn(n, n, |i, j| reference[if i >= j { i * (i + 1) / 2 + j } else { j * (j + 1) / 2 + i }]);
+    assert!(
+        p.iter().all(|v| v.is_finite()),
+        "covariance has NaN or infinity"
+    );
+    let m = nalgebra::DMatrix::from_fn(n, n, |i, j| {
+        f64::from(
+            p[if i >= j {
+                i * (i + 1) / 2 + j
+            } else {
+                j * (j + 1) / 2 + i
+            }],
+        )
+    });
+    let r = nalgebra::DMatrix::from_fn(n, n, |i, j| {
+        reference[if i >= j {
+            i * (i + 1) / 2 + j
+        } else {
+            j * (j + 1) / 2 + i
+        }]
+    });
     let eig = m.clone().symmetric_eigen().eigenvalues;
     let eig_ref = r.clone().symmetric_eigen().eigenvalues;
     (eig.min(), eig_ref.min(), (&m - &r).norm() / r.norm())
@@ -354,7 +530,10 @@ fn long_horizon_matches_and_stays_positive_definite() {
         let (predict, landmark) = layout.unit_cost(ceslam::eval::gpu::Kernel::Rollout);
         let whole = 300 * (predict + landmark * layout.landmarks as u64);
         println!("worst-case loop iterations of one invocation over the sector: {whole} (budget per dispatch {})", ceslam::eval::gpu::LOOP_BUDGET);
-        assert!(whole > ceslam::eval::gpu::LLVMPIPE_LOOP_LIMIT, "the test must exceed the driver's limit to catch it");
+        assert!(
+            whole > ceslam::eval::gpu::LLVMPIPE_LOOP_LIMIT,
+            "the test must exceed the driver's limit to catch it"
+        );
         let cands = candidates(&p, &c, 64, 99);
         let mut gpu = vec![0.0; 64];
         let details = ev.rollout_details(&p, 0, &cands, &mut gpu).unwrap();
@@ -379,10 +558,13 @@ fn long_horizon_matches_and_stays_positive_definite() {
                 score(&p, &p.f32, 0, cand as u32, eta, &mut s32);
                 score(&p, &p.f64, 0, cand as u32, eta, &mut s64);
                 let gp = &details[cand].as_ref().expect("feasible").p;
-                let (lg, l64, fg) = psd_report(gp, s64.covariance(), n);
-                let (lc, _, fc) = psd_report(s32.covariance(), s64.covariance(), n);
+                let (lg, l64, fg) = psd_report(gp, &s64.covariance(), n);
+                let (lc, _, fc) = psd_report(&s32.covariance(), &s64.covariance(), n);
                 println!("candidate {cand}: λ_min GPU {lg:.3e}, f32 mirror {lc:.3e}, f64 {l64:.3e}; ‖P − P64‖/‖P64‖ GPU {fg:.2e}, f32 mirror {fc:.2e}");
-                assert!(lg > 0.0 && lc > 0.0, "f32 covariance lost positive definiteness");
+                assert!(
+                    lg > 0.0 && lc > 0.0,
+                    "f32 covariance lost positive definiteness"
+                );
                 worst_eig = worst_eig.min(lg.min(lc) / l64);
                 worst_frob = worst_frob.max(fg.max(fc));
                 checked += 1;
@@ -394,5 +576,234 @@ fn long_horizon_matches_and_stays_positive_definite() {
         // Frobenius distance of the f32 covariance to the f64 one: f32 rounding, amplified by
         // the chain of downdates; 1e-3 is the f64 tolerance of the costs.
         assert!(worst_frob <= TOL_F64, "{worst_frob:e}");
+    });
+}
+
+/// On this adapter a loop of `LOOP_BUDGET` iterations runs in full (the budget's premise);
+/// what a loop past llvmpipe's limit does here is printed.
+#[test]
+fn loop_budget_holds_on_this_adapter() {
+    use ceslam::eval::gpu::{probe_loop, LLVMPIPE_LOOP_LIMIT, LOOP_BUDGET};
+    with_gpu("loop_budget_holds_on_this_adapter", |ev| {
+        let budget = LOOP_BUDGET as u32;
+        assert_eq!(probe_loop(ev.context(), budget).unwrap(), budget);
+        let long = 4 * LLVMPIPE_LOOP_LIMIT as u32;
+        let ran = probe_loop(ev.context(), long).unwrap();
+        println!(
+            "a loop of {long} iterations ran {ran} ({})",
+            if ran == long {
+                "no limit"
+            } else {
+                "truncated: the driver's loop limit"
+            }
+        );
+        assert!(
+            ran == long || u64::from(ran) >= LOOP_BUDGET,
+            "the driver stops loops below the budget: {ran}"
+        );
+    });
+}
+
+/// A full CE plan of one sector picks the same profile on the GPU as on the f32 mirror: the
+/// elite sets agree in every iteration, so the candidates drawn agree too.
+#[test]
+fn plan_sector_picks_the_same_profile() {
+    use ceslam::planning::sector::plan_sector;
+    with_gpu("plan_sector_picks_the_same_profile", |ev| {
+        for cost in [CostKind::Tcm, CostKind::Tuo] {
+            let mut c = config(21, 20, 50, cost, RolloutMode::Expected, 1);
+            c.planner.candidates = 96;
+            c.planner.iterations = 4;
+            let p = problem(&c);
+            let gpu = plan_sector(&c, &p, ev, &mut ()).unwrap();
+            let mut cpu_ev = CpuEvaluator::new(Precision::F32, 0).unwrap();
+            let cpu = plan_sector(&c, &p, &mut cpu_ev, &mut ()).unwrap();
+            let mut ref_ev = CpuEvaluator::new(Precision::F64, 0).unwrap();
+            let reference = plan_sector(&c, &p, &mut ref_ev, &mut ()).unwrap();
+            println!(
+                "{}: GPU applied {:?} (CE best {:.6e}, null {:.6e}); f32 {:?} ({:.6e}); f64 {:?} ({:.6e})",
+                label(&p),
+                gpu.applied,
+                gpu.ce.best_cost,
+                gpu.null_cost,
+                cpu.applied,
+                cpu.ce.best_cost,
+                reference.applied,
+                reference.ce.best_cost
+            );
+            assert_eq!(gpu.ce.history.len(), cpu.ce.history.len());
+            for (g, r) in gpu.ce.history.iter().zip(&cpu.ce.history) {
+                assert_eq!(
+                    g.mu, r.mu,
+                    "iteration {}: μ differs (elite sets differ)",
+                    g.iteration
+                );
+                assert_eq!(g.sigma, r.sigma, "iteration {}: σ differs", g.iteration);
+            }
+            assert_eq!(gpu.used_ce, cpu.used_ce);
+            assert_eq!(gpu.applied, cpu.applied);
+            assert!(rel(gpu.ce.best_cost, cpu.ce.best_cost) <= TOL_F32);
+            assert!(rel(gpu.null_cost, cpu.null_cost) <= TOL_F32);
+            assert!(rel(gpu.null_cost, reference.null_cost) <= TOL_F64);
+        }
+    });
+}
+
+/// A batch larger than the buffers allow is split (candidates into batches, rollouts into
+/// state batches that cut through a candidate's samples) with bit-identical costs.
+#[test]
+fn split_batches_give_identical_costs() {
+    with_gpu("split_batches_give_identical_costs", |ev| {
+        let cases = [
+            // TUO expected: 16-byte state slots, 32-byte candidate records; 1 KiB buffers
+            // hold 32 candidates, so 100 candidates take 4 candidate batches.
+            (
+                CostKind::Tuo,
+                RolloutMode::Expected,
+                1u32,
+                1024u64,
+                100usize,
+            ),
+            // Sampled TCM: ~3.8 KB state slots; 64 KiB buffers hold 17 rollouts, so the 4
+            // samples of a candidate straddle state batches.
+            (CostKind::Tcm, RolloutMode::Sampled, 4, 64 * 1024, 24),
+        ];
+        for (cost, mode, samples, cap, count) in cases {
+            let c = config(31, 12, 50, cost, mode, samples);
+            let p = problem(&c);
+            let cands = candidates(&p, &c, count, 5);
+            let mut whole = vec![0.0; count];
+            ev.evaluate(&p, 1, &cands, &mut whole).unwrap();
+            let mut small = GpuEvaluator::new(GpuOptions {
+                allow_software: true,
+                max_buffer_bytes: Some(cap),
+            })
+            .unwrap();
+            let mut split = vec![0.0; count];
+            small.evaluate(&p, 1, &cands, &mut split).unwrap();
+            println!(
+                "{}: {count} candidates with {cap}-byte buffers: identical = {}",
+                label(&p),
+                whole == split
+            );
+            for (a, b) in whole.iter().zip(&split) {
+                assert_eq!(
+                    a.to_bits(),
+                    b.to_bits(),
+                    "{}: split batches changed a cost",
+                    label(&p)
+                );
+            }
+        }
+    });
+}
+
+/// A covariance larger than the workgroup memory gets an error that names the limit.
+#[test]
+fn oversized_covariance_names_the_limit() {
+    use ceslam::eval::gpu::KernelLayout;
+    with_gpu("oversized_covariance_names_the_limit", |ev| {
+        let limit = u64::from(
+            ev.context()
+                .device
+                .limits()
+                .max_compute_workgroup_storage_size,
+        );
+        let landmarks = (1..=1000u32)
+            .find(|&l| {
+                KernelLayout {
+                    n: 5 + 3 * l,
+                    landmarks: l,
+                    cost: CostKind::Tcm,
+                    mode: RolloutMode::Expected,
+                }
+                .workgroup_bytes()
+                    > limit
+            })
+            .expect("some landmark count exceeds the limit");
+        let c = config(3, landmarks, 10, CostKind::Tcm, RolloutMode::Expected, 1);
+        let scenario = Scenario::new(&c).unwrap();
+        let n = 5 + 3 * landmarks as usize;
+        let mut x = vec![0.0, 29.2, 0.0, 0.0, 0.0];
+        for lm in &scenario.landmarks {
+            x.extend(lm);
+        }
+        let mut pc = vec![0.0; n * (n + 1) / 2];
+        for i in 0..n {
+            pc[i * (i + 1) / 2 + i] = 1e-4;
+        }
+        let p = SectorProblem::new(
+            &c,
+            &scenario.params,
+            6,
+            Belief {
+                x: &x,
+                p: &pc,
+                omega: 0.0,
+            },
+        )
+        .unwrap();
+        let mut costs = vec![0.0; 2];
+        let err = ev
+            .evaluate(&p, 0, &[0.0; 10], &mut costs)
+            .unwrap_err()
+            .to_string();
+        println!("{landmarks} landmarks: {err}");
+        assert!(
+            err.contains("max_compute_workgroup_storage_size") && err.contains(&limit.to_string()),
+            "{err}"
+        );
+    });
+}
+
+/// `list_adapters` reports the evaluator's own adapter with the limits it relies on, and the
+/// automatic choice (software refused) either finds a hardware adapter or says why not.
+#[test]
+fn adapters_are_listed_with_their_limits() {
+    use ceslam::eval::gpu::list_adapters;
+    with_gpu("adapters_are_listed_with_their_limits", |ev| {
+        let reports = list_adapters();
+        for r in &reports {
+            println!("{r}");
+        }
+        let info = ev.context().info();
+        let mine = reports
+            .iter()
+            .find(|r| r.name == info.name)
+            .expect("the evaluator's adapter is listed");
+        assert_eq!(
+            mine.max_compute_workgroup_storage_size,
+            ev.context()
+                .adapter
+                .limits()
+                .max_compute_workgroup_storage_size
+        );
+        assert!(mine.unusable.is_none(), "{mine}");
+        let text = mine.to_string();
+        for limit in [
+            "max_compute_workgroup_storage_size",
+            "max_storage_buffer_binding_size",
+            "max_buffer_size",
+            "max_compute_invocations_per_workgroup",
+        ] {
+            assert!(text.contains(limit), "{text}");
+        }
+        match GpuEvaluator::new(GpuOptions {
+            allow_software: false,
+            max_buffer_bytes: None,
+        }) {
+            Ok(hw) => {
+                println!("automatic choice: {}", hw.describe());
+                assert_ne!(hw.context().info().device_type, wgpu::DeviceType::Cpu);
+            }
+            Err(e) => {
+                println!("automatic choice: {e}");
+                assert!(
+                    reports.iter().all(|r| r.software || r.unusable.is_some()),
+                    "{e}"
+                );
+                assert!(e.to_string().contains("software"), "{e}");
+            }
+        }
     });
 }

@@ -43,7 +43,9 @@ use super::Evaluator;
 use crate::config::{CostKind, RolloutMode};
 use crate::error::{Error, Result};
 use crate::model::orbit::POSE;
-use crate::rng::{Stream, MAX_BLOCK, MAX_FIELD, PHILOX_M0, PHILOX_M1, PHILOX_W0, PHILOX_W1, TWO_M24};
+use crate::rng::{
+    Stream, MAX_BLOCK, MAX_FIELD, PHILOX_M0, PHILOX_M1, PHILOX_W0, PHILOX_W1, TWO_M24,
+};
 
 /// The WGSL source of the rollout kernels, without its generated header.
 pub const SHADER_SOURCE: &str = include_str!("../../shaders/rollout.wgsl");
@@ -243,7 +245,12 @@ impl KernelLayout {
     /// The layout of a sector problem.
     pub fn of(problem: &SectorProblem) -> Self {
         let d = &problem.f32;
-        KernelLayout { n: d.n as u32, landmarks: d.landmarks as u32, cost: problem.cost, mode: problem.mode }
+        KernelLayout {
+            n: d.n as u32,
+            landmarks: d.landmarks as u32,
+            cost: problem.cost,
+            mode: problem.mode,
+        }
     }
 
     fn tcm(&self) -> bool {
@@ -302,7 +309,12 @@ impl KernelLayout {
 
     /// Offset of the truth in a state slot.
     pub fn off_truth(&self) -> u32 {
-        self.off_x() + if self.tcm() && self.sampled() { self.n } else { 0 }
+        self.off_x()
+            + if self.tcm() && self.sampled() {
+                self.n
+            } else {
+                0
+            }
     }
 
     /// `f32` entries of one rollout's state slot (a multiple of 4).
@@ -320,7 +332,17 @@ impl KernelLayout {
     /// small arrays (`wh` 24, `wnu` 4, `wg` 4, `wz` 4, `wt` 8), a scalar and `whead` (16 bytes,
     /// with up to 12 of alignment).
     pub fn workgroup_bytes(&self) -> u64 {
-        4 * (u64::from(self.p_wg()) + u64::from(self.b_wg()) + u64::from(self.x_wg()) + 24 + 4 + 4 + 4 + 8 + 1) + 16 + 12
+        4 * (u64::from(self.p_wg())
+            + u64::from(self.b_wg())
+            + u64::from(self.x_wg())
+            + 24
+            + 4
+            + 4
+            + 4
+            + 8
+            + 1)
+            + 16
+            + 12
     }
 
     /// Worst-case loop iterations of one invocation of `kernel` for one unit of each kind,
@@ -329,8 +351,9 @@ impl KernelLayout {
     ///
     /// Counted per loop of `shaders/rollout.wgsl`, each inner loop fully (`W` threads, `⌈n/W⌉`
     /// rows per thread, `⌈n(n+1)/2 / W⌉` packed entries per thread):
-    /// - `tcm` predict unit: the unit loop (1); sampled: two Philox calls (2·10); `predict_b`'s
-    ///   row loop with its 3-column inner loop (`⌈(n−3)/W⌉·4`).
+    /// - `tcm` predict unit: the unit loop (1); sampled: two Philox calls (2·10); thread 0's
+    ///   position block and `Q` loops (6 + 4); the row loop with its 3-column inner loop
+    ///   (`⌈(n−3)/W⌉·4`).
     /// - `tcm` landmark unit: the unit loop (1); sampled: three Philox calls for the noise
     ///   (30) and `linearise`'s component loop (3); `b_c = P h_cᵀ` (`⌈n/W⌉·(1+8)`); five
     ///   `dot8` and the last `s` (`6·8`); the two corrections of `b_1, b_2` (`2⌈n/W⌉`); the
@@ -359,9 +382,13 @@ impl KernelLayout {
             Kernel::Rollout => match (self.cost, self.mode) {
                 (CostKind::Tcm, _) => {
                     let noise = if sampled { 2 * PHILOX_LOOP } else { 0 };
-                    let predict = 1 + noise + div_ceil(n.saturating_sub(3), w) * 4;
+                    let predict = 1 + noise + 10 + div_ceil(n.saturating_sub(3), w) * 4;
                     let measure = if sampled { 3 * PHILOX_LOOP + 3 } else { 0 };
-                    let update = rows_n * 9 + 6 * 8 + 2 * rows_n + div_ceil(np, w) + if sampled { rows_n } else { 0 };
+                    let update = rows_n * 9
+                        + 6 * 8
+                        + 2 * rows_n
+                        + div_ceil(np, w)
+                        + if sampled { rows_n } else { 0 };
                     (predict, 1 + measure + update)
                 }
                 (CostKind::Tuo, RolloutMode::Expected) => (1, 1),
@@ -377,7 +404,12 @@ impl KernelLayout {
         match (kernel, self.cost) {
             (Kernel::Rollout, CostKind::Tcm) => {
                 let n = u64::from(self.n);
-                let io = 2 * div_ceil(u64::from(self.packed()), w) + if self.sampled() { 2 * div_ceil(n, w) } else { 0 };
+                let io = 2 * div_ceil(u64::from(self.packed()), w)
+                    + if self.sampled() {
+                        2 * div_ceil(n, w)
+                    } else {
+                        0
+                    };
                 io + n
             }
             _ => 0,
@@ -531,17 +563,53 @@ pub struct AdapterReport {
 impl fmt::Display for AdapterReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let kind = if self.software { " (software)" } else { "" };
-        writeln!(f, "{} [{}, {}{}]", self.name, self.backend, self.device_type, kind)?;
+        writeln!(
+            f,
+            "{} [{}, {}{}]",
+            self.name, self.backend, self.device_type, kind
+        )?;
         writeln!(f, "  driver: {} {}", self.driver, self.driver_info)?;
-        writeln!(f, "  compute shaders: {}", if self.compute { "yes" } else { "no" })?;
-        writeln!(f, "  max_compute_workgroup_storage_size: {} B (TCM covariance fits up to {} landmarks)", self.max_compute_workgroup_storage_size, self.max_tcm_landmarks)?;
-        writeln!(f, "  max_compute_invocations_per_workgroup: {}", self.max_compute_invocations_per_workgroup)?;
-        writeln!(f, "  max_compute_workgroup_size_x: {}", self.max_compute_workgroup_size_x)?;
-        writeln!(f, "  max_compute_workgroups_per_dimension: {}", self.max_compute_workgroups_per_dimension)?;
-        writeln!(f, "  max_storage_buffer_binding_size: {} B", self.max_storage_buffer_binding_size)?;
+        writeln!(
+            f,
+            "  compute shaders: {}",
+            if self.compute { "yes" } else { "no" }
+        )?;
+        writeln!(
+            f,
+            "  max_compute_workgroup_storage_size: {} B (TCM covariance fits up to {} landmarks)",
+            self.max_compute_workgroup_storage_size, self.max_tcm_landmarks
+        )?;
+        writeln!(
+            f,
+            "  max_compute_invocations_per_workgroup: {}",
+            self.max_compute_invocations_per_workgroup
+        )?;
+        writeln!(
+            f,
+            "  max_compute_workgroup_size_x: {}",
+            self.max_compute_workgroup_size_x
+        )?;
+        writeln!(
+            f,
+            "  max_compute_workgroups_per_dimension: {}",
+            self.max_compute_workgroups_per_dimension
+        )?;
+        writeln!(
+            f,
+            "  max_storage_buffer_binding_size: {} B",
+            self.max_storage_buffer_binding_size
+        )?;
         writeln!(f, "  max_buffer_size: {} B", self.max_buffer_size)?;
-        writeln!(f, "  max_storage_buffers_per_shader_stage: {}", self.max_storage_buffers_per_shader_stage)?;
-        writeln!(f, "  min_uniform_buffer_offset_alignment: {} B", self.min_uniform_buffer_offset_alignment)?;
+        writeln!(
+            f,
+            "  max_storage_buffers_per_shader_stage: {}",
+            self.max_storage_buffers_per_shader_stage
+        )?;
+        writeln!(
+            f,
+            "  min_uniform_buffer_offset_alignment: {} B",
+            self.min_uniform_buffer_offset_alignment
+        )?;
         match &self.unusable {
             None => write!(f, "  usable: yes"),
             Some(why) => write!(f, "  usable: no ({why})"),
@@ -555,18 +623,30 @@ const STORAGE_BINDINGS: u32 = 5;
 /// Why the evaluator cannot use an adapter, if it cannot.
 fn unusable(adapter: &wgpu::Adapter) -> Option<String> {
     let l = adapter.limits();
-    let compute = adapter.get_downlevel_capabilities().flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS);
+    let compute = adapter
+        .get_downlevel_capabilities()
+        .flags
+        .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS);
     if !compute {
         return Some("no compute shaders".into());
     }
     if l.max_compute_invocations_per_workgroup < WORKGROUP_SIZE {
-        return Some(format!("max_compute_invocations_per_workgroup {} < {WORKGROUP_SIZE}", l.max_compute_invocations_per_workgroup));
+        return Some(format!(
+            "max_compute_invocations_per_workgroup {} < {WORKGROUP_SIZE}",
+            l.max_compute_invocations_per_workgroup
+        ));
     }
     if l.max_compute_workgroup_size_x < WORKGROUP_SIZE {
-        return Some(format!("max_compute_workgroup_size_x {} < {WORKGROUP_SIZE}", l.max_compute_workgroup_size_x));
+        return Some(format!(
+            "max_compute_workgroup_size_x {} < {WORKGROUP_SIZE}",
+            l.max_compute_workgroup_size_x
+        ));
     }
     if l.max_storage_buffers_per_shader_stage < STORAGE_BINDINGS {
-        return Some(format!("max_storage_buffers_per_shader_stage {} < {STORAGE_BINDINGS}", l.max_storage_buffers_per_shader_stage));
+        return Some(format!(
+            "max_storage_buffers_per_shader_stage {} < {STORAGE_BINDINGS}",
+            l.max_storage_buffers_per_shader_stage
+        ));
     }
     None
 }
@@ -574,10 +654,18 @@ fn unusable(adapter: &wgpu::Adapter) -> Option<String> {
 fn report(adapter: &wgpu::Adapter) -> AdapterReport {
     let info = adapter.get_info();
     let l = adapter.limits();
-    let compute = adapter.get_downlevel_capabilities().flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS);
+    let compute = adapter
+        .get_downlevel_capabilities()
+        .flags
+        .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS);
     let mut max_tcm_landmarks = 0;
     for landmarks in 0..=1000u32 {
-        let layout = KernelLayout { n: POSE as u32 + 3 * landmarks, landmarks, cost: CostKind::Tcm, mode: RolloutMode::Sampled };
+        let layout = KernelLayout {
+            n: POSE as u32 + 3 * landmarks,
+            landmarks,
+            cost: CostKind::Tcm,
+            mode: RolloutMode::Sampled,
+        };
         if layout.workgroup_bytes() > u64::from(l.max_compute_workgroup_storage_size) {
             break;
         }
@@ -615,7 +703,10 @@ fn instance() -> (wgpu::Instance, wgpu::Backends) {
 /// Every adapter of the backends `WGPU_BACKEND` allows (all when unset), for `ceslam adapters`.
 pub fn list_adapters() -> Vec<AdapterReport> {
     let (instance, backends) = instance();
-    pollster::block_on(instance.enumerate_adapters(backends)).iter().map(report).collect()
+    pollster::block_on(instance.enumerate_adapters(backends))
+        .iter()
+        .map(report)
+        .collect()
 }
 
 fn preference(info: &wgpu::AdapterInfo) -> (u8, u8) {
@@ -646,14 +737,27 @@ fn select_adapter(options: &GpuOptions) -> Result<(wgpu::Instance, wgpu::Adapter
     let adapters = pollster::block_on(instance.enumerate_adapters(backends));
     let found = || adapters.iter().map(one_line).collect::<Vec<_>>().join("; ");
     if adapters.is_empty() {
-        return Err(Error::Gpu(format!("no adapter found on the backends {backends:?} (set WGPU_BACKEND to choose others)")));
+        return Err(Error::Gpu(format!(
+            "no adapter found on the backends {backends:?} (set WGPU_BACKEND to choose others)"
+        )));
     }
-    let wanted = std::env::var("WGPU_ADAPTER_NAME").ok().map(|s| s.to_lowercase());
-    let mut pool: Vec<&wgpu::Adapter> =
-        adapters.iter().filter(|a| wanted.as_ref().is_none_or(|w| a.get_info().name.to_lowercase().contains(w))).collect();
+    let wanted = std::env::var("WGPU_ADAPTER_NAME")
+        .ok()
+        .map(|s| s.to_lowercase());
+    let mut pool: Vec<&wgpu::Adapter> = adapters
+        .iter()
+        .filter(|a| {
+            wanted
+                .as_ref()
+                .is_none_or(|w| a.get_info().name.to_lowercase().contains(w))
+        })
+        .collect();
     if let Some(w) = &wanted {
         if pool.is_empty() {
-            return Err(Error::Gpu(format!("WGPU_ADAPTER_NAME=\"{w}\" matches no adapter; found: {}", found())));
+            return Err(Error::Gpu(format!(
+                "WGPU_ADAPTER_NAME=\"{w}\" matches no adapter; found: {}",
+                found()
+            )));
         }
     }
     if !options.allow_software {
@@ -666,7 +770,10 @@ fn select_adapter(options: &GpuOptions) -> Result<(wgpu::Instance, wgpu::Adapter
             )));
         }
     }
-    let reasons: Vec<String> = pool.iter().filter_map(|a| unusable(a).map(|why| format!("{}: {why}", one_line(a)))).collect();
+    let reasons: Vec<String> = pool
+        .iter()
+        .filter_map(|a| unusable(a).map(|why| format!("{}: {why}", one_line(a))))
+        .collect();
     pool.retain(|a| unusable(a).is_none());
     pool.sort_by_key(|a| preference(&a.get_info()));
     match pool.first() {
@@ -674,7 +781,10 @@ fn select_adapter(options: &GpuOptions) -> Result<(wgpu::Instance, wgpu::Adapter
             let a = (*a).clone();
             Ok((instance, a))
         }
-        None => Err(Error::Gpu(format!("no usable adapter: {}", reasons.join("; ")))),
+        None => Err(Error::Gpu(format!(
+            "no usable adapter: {}",
+            reasons.join("; ")
+        ))),
     }
 }
 
@@ -703,15 +813,26 @@ impl GpuContext {
             memory_hints: wgpu::MemoryHints::Performance,
             ..Default::default()
         };
-        let (device, queue) = pollster::block_on(adapter.request_device(&desc))
-            .map_err(|e| Error::Gpu(format!("cannot open a device on {}: {e}", one_line(&adapter))))?;
+        let (device, queue) = pollster::block_on(adapter.request_device(&desc)).map_err(|e| {
+            Error::Gpu(format!(
+                "cannot open a device on {}: {e}",
+                one_line(&adapter)
+            ))
+        })?;
         let errors = Arc::new(Mutex::new(Vec::new()));
         let sink = errors.clone();
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
             sink.lock().expect("error sink").push(e.to_string());
         }));
         let info = adapter.get_info();
-        Ok(GpuContext { _instance: instance, adapter, device, queue, info, errors })
+        Ok(GpuContext {
+            _instance: instance,
+            adapter,
+            device,
+            queue,
+            info,
+            errors,
+        })
     }
 
     /// The adapter's description.
@@ -722,8 +843,23 @@ impl GpuContext {
     /// One line naming backend, adapter and driver.
     pub fn describe(&self) -> String {
         let i = &self.info;
-        let driver = [i.driver.as_str(), i.driver_info.as_str()].iter().filter(|s| !s.is_empty()).copied().collect::<Vec<_>>().join(" ");
-        format!("{:?}: {} ({:?}{})", i.backend, i.name, i.device_type, if driver.is_empty() { String::new() } else { format!(", {driver}") })
+        let driver = [i.driver.as_str(), i.driver_info.as_str()]
+            .iter()
+            .filter(|s| !s.is_empty())
+            .copied()
+            .collect::<Vec<_>>()
+            .join(" ");
+        format!(
+            "{:?}: {} ({:?}{})",
+            i.backend,
+            i.name,
+            i.device_type,
+            if driver.is_empty() {
+                String::new()
+            } else {
+                format!(", {driver}")
+            }
+        )
     }
 
     fn check(&self, what: &str) -> Result<()> {
@@ -754,7 +890,16 @@ struct Grow {
 
 impl Grow {
     fn new(device: &wgpu::Device, label: &'static str, usage: wgpu::BufferUsages) -> Self {
-        Grow { buffer: device.create_buffer(&wgpu::BufferDescriptor { label: Some(label), size: 256, usage, mapped_at_creation: false }), usage, label }
+        Grow {
+            buffer: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: 256,
+                usage,
+                mapped_at_creation: false,
+            }),
+            usage,
+            label,
+        }
     }
 
     /// Makes room for `bytes`; true if the buffer was replaced.
@@ -763,7 +908,12 @@ impl Grow {
         if self.buffer.size() >= bytes {
             return false;
         }
-        self.buffer = device.create_buffer(&wgpu::BufferDescriptor { label: Some(self.label), size: bytes, usage: self.usage, mapped_at_creation: false });
+        self.buffer = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(self.label),
+            size: bytes,
+            usage: self.usage,
+            mapped_at_creation: false,
+        });
         true
     }
 }
@@ -823,13 +973,20 @@ impl GpuEvaluator {
     /// Builds the evaluator on an existing context.
     pub fn with_context(ctx: GpuContext, options: GpuOptions) -> Result<Self> {
         if let Some(why) = unusable(&ctx.adapter) {
-            return Err(Error::Gpu(format!("{} cannot run the rollout kernels: {why}", ctx.describe())));
+            return Err(Error::Gpu(format!(
+                "{} cannot run the rollout kernels: {why}",
+                ctx.describe()
+            )));
         }
         let device = &ctx.device;
         let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
             binding,
             visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Storage { read_only }, has_dynamic_offset: false, min_binding_size: None },
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
             count: None,
         };
         let bind_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -838,13 +995,21 @@ impl GpuEvaluator {
                 wgpu::BindGroupLayoutEntry {
                     binding: 0,
                     visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: false, min_binding_size: wgpu::BufferSize::new(SECTOR_BYTES) },
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: false,
+                        min_binding_size: wgpu::BufferSize::new(SECTOR_BYTES),
+                    },
                     count: None,
                 },
                 wgpu::BindGroupLayoutEntry {
                     binding: 1,
                     visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: true, min_binding_size: wgpu::BufferSize::new(CHUNK_BYTES) },
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: true,
+                        min_binding_size: wgpu::BufferSize::new(CHUNK_BYTES),
+                    },
                     count: None,
                 },
                 storage(2, true),
@@ -859,22 +1024,33 @@ impl GpuEvaluator {
             bind_group_layouts: &[Some(&bind_layout)],
             immediate_size: 0,
         });
-        let usage_rw = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC;
+        let usage_rw = wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_DST
+            | wgpu::BufferUsages::COPY_SRC;
         let sector_buf = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("sector"),
             size: SECTOR_BYTES,
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let chunk_stride = u64::from(ctx.device.limits().min_uniform_buffer_offset_alignment).max(CHUNK_BYTES);
+        let chunk_stride =
+            u64::from(ctx.device.limits().min_uniform_buffer_offset_alignment).max(CHUNK_BYTES);
         let ev = GpuEvaluator {
-            chunks: Grow::new(device, "chunks", wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST),
+            chunks: Grow::new(
+                device,
+                "chunks",
+                wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            ),
             tables: Grow::new(device, "tables", usage_rw),
             eta: Grow::new(device, "eta", usage_rw),
             cand: Grow::new(device, "cand", usage_rw),
             state: Grow::new(device, "state", usage_rw),
             costs: Grow::new(device, "costs", usage_rw),
-            readback: Grow::new(device, "readback", wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST),
+            readback: Grow::new(
+                device,
+                "readback",
+                wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            ),
             sector_buf,
             bind_layout,
             pipeline_layout,
@@ -897,7 +1073,10 @@ impl GpuEvaluator {
     /// The largest per-candidate or per-rollout buffer the evaluator will allocate, bytes.
     fn buffer_limit(&self) -> u64 {
         let l = self.ctx.device.limits();
-        let mut limit = l.max_storage_buffer_binding_size.min(l.max_buffer_size).min(u64::from(u32::MAX) & !15);
+        let mut limit = l
+            .max_storage_buffer_binding_size
+            .min(l.max_buffer_size)
+            .min(u64::from(u32::MAX) & !15);
         if let Some(cap) = self.options.max_buffer_bytes {
             limit = limit.min(cap);
         }
@@ -907,7 +1086,9 @@ impl GpuEvaluator {
     fn kernels(&mut self, layout: KernelLayout) -> Result<&Kernels> {
         if !self.kernels.contains_key(&layout) {
             let limits = self.ctx.device.limits();
-            if (layout.tcm() || layout.sampled()) && layout.workgroup_bytes() > u64::from(limits.max_compute_workgroup_storage_size) {
+            if (layout.tcm() || layout.sampled())
+                && layout.workgroup_bytes() > u64::from(limits.max_compute_workgroup_storage_size)
+            {
                 return Err(Error::Gpu(format!(
                     "a {} {} rollout of state dimension {} ({} landmarks) keeps {} bytes in workgroup memory; \
                      the adapter's max_compute_workgroup_storage_size is {} bytes",
@@ -936,9 +1117,16 @@ impl GpuEvaluator {
                     cache: None,
                 })
             };
-            let kernels = Kernels { prepare: pipeline("prepare"), init: pipeline("init"), rollout: pipeline(layout.rollout_entry()), finish: pipeline("finish") };
+            let kernels = Kernels {
+                prepare: pipeline("prepare"),
+                init: pipeline("init"),
+                rollout: pipeline(layout.rollout_entry()),
+                finish: pipeline("finish"),
+            };
             if let Some(e) = pollster::block_on(scope.pop()) {
-                return Err(Error::Gpu(format!("building the rollout pipelines for {layout:?}: {e}")));
+                return Err(Error::Gpu(format!(
+                    "building the rollout pipelines for {layout:?}: {e}"
+                )));
             }
             self.kernels.insert(layout, kernels);
         }
@@ -948,7 +1136,11 @@ impl GpuEvaluator {
     /// Uploads the sector's tables unless they are already on the device.
     fn ensure_sector(&mut self, problem: &SectorProblem) -> Result<()> {
         let fingerprint = fingerprint(problem);
-        if self.sector.as_ref().is_some_and(|s| s.fingerprint == fingerprint) {
+        if self
+            .sector
+            .as_ref()
+            .is_some_and(|s| s.fingerprint == fingerprint)
+        {
             return Ok(());
         }
         let layout = KernelLayout::of(problem);
@@ -966,12 +1158,27 @@ impl GpuEvaluator {
         let off_x0 = offset(&mut tables, &d.x0);
         let off_p0 = offset(&mut tables, &d.p0);
         let off_chol = offset(&mut tables, if expected { &[] } else { &d.chol });
-        let g: Vec<f32> = if expected && tcm { d.g.iter().flat_map(|g| [g[0], g[1], g[2], 0.0]).collect() } else { Vec::new() };
+        let g: Vec<f32> = if expected && tcm {
+            d.g.iter().flat_map(|g| [g[0], g[1], g[2], 0.0]).collect()
+        } else {
+            Vec::new()
+        };
         let off_g = offset(&mut tables, &g);
-        let sight: Vec<f32> =
-            if expected { d.bearing.iter().zip(&d.in_range).flat_map(|(&b, &r)| [b, if r { 1.0 } else { 0.0 }]).collect() } else { Vec::new() };
+        let sight: Vec<f32> = if expected {
+            d.bearing
+                .iter()
+                .zip(&d.in_range)
+                .flat_map(|(&b, &r)| [b, if r { 1.0 } else { 0.0 }])
+                .collect()
+        } else {
+            Vec::new()
+        };
         let off_sight = offset(&mut tables, &sight);
-        let h: Vec<f32> = if expected && tcm { d.h.iter().flatten().copied().collect() } else { Vec::new() };
+        let h: Vec<f32> = if expected && tcm {
+            d.h.iter().flatten().copied().collect()
+        } else {
+            Vec::new()
+        };
         let off_h = offset(&mut tables, &h);
         let bytes = 4 * tables.len() as u64;
         let l = self.ctx.device.limits();
@@ -986,11 +1193,15 @@ impl GpuEvaluator {
         if self.tables.ensure(&self.ctx.device, bytes) {
             self.bind_group = None;
         }
-        self.ctx.queue.write_buffer(&self.tables.buffer, 0, bytemuck::cast_slice(&tables));
+        self.ctx
+            .queue
+            .write_buffer(&self.tables.buffer, 0, bytemuck::cast_slice(&tables));
         let p = &d.params;
         let total_units = steps as u64 * u64::from(layout.units_per_step());
         if total_units > u64::from(u32::MAX) {
-            return Err(Error::Gpu(format!("{total_units} work units per rollout exceed the 32-bit unit counter")));
+            return Err(Error::Gpu(format!(
+                "{total_units} work units per rollout exceed the 32-bit unit counter"
+            )));
         }
         let v4 = |a: [f32; 3]| [a[0], a[1], a[2], 0.0];
         let uniform = SectorUniform {
@@ -1032,8 +1243,14 @@ impl GpuEvaluator {
             r: v4(p.r),
             r_sigma: v4(p.r_sigma),
         };
-        self.ctx.queue.write_buffer(&self.sector_buf, 0, bytemuck::bytes_of(&uniform));
-        self.sector = Some(SectorState { fingerprint, layout, uniform });
+        self.ctx
+            .queue
+            .write_buffer(&self.sector_buf, 0, bytemuck::bytes_of(&uniform));
+        self.sector = Some(SectorState {
+            fingerprint,
+            layout,
+            uniform,
+        });
         self.ctx.check("uploading the sector's tables")
     }
 
@@ -1042,22 +1259,47 @@ impl GpuEvaluator {
             fn entire(g: &Grow) -> wgpu::BindingResource<'_> {
                 g.buffer.as_entire_binding()
             }
-            let bg = self.ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
-                label: Some("rollout bind group"),
-                layout: &self.bind_layout,
-                entries: &[
-                    wgpu::BindGroupEntry { binding: 0, resource: self.sector_buf.as_entire_binding() },
-                    wgpu::BindGroupEntry {
-                        binding: 1,
-                        resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding { buffer: &self.chunks.buffer, offset: 0, size: wgpu::BufferSize::new(CHUNK_BYTES) }),
-                    },
-                    wgpu::BindGroupEntry { binding: 2, resource: entire(&self.tables) },
-                    wgpu::BindGroupEntry { binding: 3, resource: entire(&self.eta) },
-                    wgpu::BindGroupEntry { binding: 4, resource: entire(&self.cand) },
-                    wgpu::BindGroupEntry { binding: 5, resource: entire(&self.state) },
-                    wgpu::BindGroupEntry { binding: 6, resource: entire(&self.costs) },
-                ],
-            });
+            let bg = self
+                .ctx
+                .device
+                .create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: Some("rollout bind group"),
+                    layout: &self.bind_layout,
+                    entries: &[
+                        wgpu::BindGroupEntry {
+                            binding: 0,
+                            resource: self.sector_buf.as_entire_binding(),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 1,
+                            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                                buffer: &self.chunks.buffer,
+                                offset: 0,
+                                size: wgpu::BufferSize::new(CHUNK_BYTES),
+                            }),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 2,
+                            resource: entire(&self.tables),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 3,
+                            resource: entire(&self.eta),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 4,
+                            resource: entire(&self.cand),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 5,
+                            resource: entire(&self.state),
+                        },
+                        wgpu::BindGroupEntry {
+                            binding: 6,
+                            resource: entire(&self.costs),
+                        },
+                    ],
+                });
             self.bind_group = Some(bg);
         }
         self.bind_group.as_ref().expect("just built")
@@ -1086,9 +1328,20 @@ impl GpuEvaluator {
 
     /// Scores `candidates`; with `details`, also collects every rollout's result (in candidate,
     /// then sample order; `None` for infeasible candidates).
-    fn run(&mut self, problem: &SectorProblem, iteration: u32, candidates: &[f64], costs: &mut [f64], mut details: Option<&mut Vec<Option<RolloutDetail>>>) -> Result<()> {
+    fn run(
+        &mut self,
+        problem: &SectorProblem,
+        iteration: u32,
+        candidates: &[f64],
+        costs: &mut [f64],
+        mut details: Option<&mut Vec<Option<RolloutDetail>>>,
+    ) -> Result<()> {
         let m = problem.boxes;
-        assert_eq!(candidates.len(), costs.len() * m, "one row of `boxes` entries per cost");
+        assert_eq!(
+            candidates.len(),
+            costs.len() * m,
+            "one row of `boxes` entries per cost"
+        );
         if costs.is_empty() {
             return Ok(());
         }
@@ -1117,26 +1370,69 @@ impl GpuEvaluator {
             fresh |= self.eta.ensure(device, 4 * cn * m as u64);
             fresh |= self.cand.ensure(device, CAND_BYTES * cn);
             fresh |= self.costs.ensure(device, 4 * cn);
-            fresh |= self.state.ensure(device, 4 * u64::from(layout.stride()) * rn_max);
-            self.readback.ensure(device, (4 * cn).max(if details.is_some() { 4 * u64::from(layout.stride()) * rn_max } else { 0 }));
-            let eta: Vec<f32> = candidates[(c0 as usize) * m..((c0 + cn) as usize) * m].iter().map(|&e| e as f32).collect();
-            self.ctx.queue.write_buffer(&self.eta.buffer, 0, bytemuck::cast_slice(&eta));
-            let base = ChunkUniform { iteration, cand_base: c0 as u32, candidates: cn as u32, ..Default::default() };
+            fresh |= self
+                .state
+                .ensure(device, 4 * u64::from(layout.stride()) * rn_max);
+            self.readback.ensure(
+                device,
+                (4 * cn).max(if details.is_some() {
+                    4 * u64::from(layout.stride()) * rn_max
+                } else {
+                    0
+                }),
+            );
+            let eta: Vec<f32> = candidates[(c0 as usize) * m..((c0 + cn) as usize) * m]
+                .iter()
+                .map(|&e| e as f32)
+                .collect();
+            self.ctx
+                .queue
+                .write_buffer(&self.eta.buffer, 0, bytemuck::cast_slice(&eta));
+            let base = ChunkUniform {
+                iteration,
+                cand_base: c0 as u32,
+                candidates: cn as u32,
+                ..Default::default()
+            };
             let single = |items: u64| div_ceil(items, u64::from(SINGLE_WORKGROUP_SIZE)) as u32;
             // Plan: prepare, then per state batch init, rollout chunks, finish chunks.
             let mut ops = Vec::new();
             for &(b, e) in &prepare_chunks {
-                ops.push(Op { kernel: Kernel::Prepare, chunk: ChunkUniform { begin: b, end: e, ..base }, groups: single(cn) });
+                ops.push(Op {
+                    kernel: Kernel::Prepare,
+                    chunk: ChunkUniform {
+                        begin: b,
+                        end: e,
+                        ..base
+                    },
+                    groups: single(cn),
+                });
             }
             let mut batches = Vec::new();
             let mut g0 = 0u64;
             while g0 < rollouts {
                 let rn = (rollouts - g0).min(roll_cap);
-                let batch = ChunkUniform { first_rollout: g0 as u32, rollouts: rn as u32, ..base };
-                let mut batch_ops = vec![Op { kernel: Kernel::Init, chunk: batch, groups: rn as u32 }];
+                let batch = ChunkUniform {
+                    first_rollout: g0 as u32,
+                    rollouts: rn as u32,
+                    ..base
+                };
+                let mut batch_ops = vec![Op {
+                    kernel: Kernel::Init,
+                    chunk: batch,
+                    groups: rn as u32,
+                }];
                 let groups = if layout.tcm() { rn as u32 } else { single(rn) };
                 for &(b, e) in &rollout_chunks {
-                    batch_ops.push(Op { kernel: Kernel::Rollout, chunk: ChunkUniform { begin: b, end: e, ..batch }, groups });
+                    batch_ops.push(Op {
+                        kernel: Kernel::Rollout,
+                        chunk: ChunkUniform {
+                            begin: b,
+                            end: e,
+                            ..batch
+                        },
+                        groups,
+                    });
                 }
                 let mut f = g0;
                 while f < g0 + rn {
@@ -1145,7 +1441,12 @@ impl GpuEvaluator {
                     let last_c = (fe - 1) / k;
                     batch_ops.push(Op {
                         kernel: Kernel::Finish,
-                        chunk: ChunkUniform { begin: f as u32, end: fe as u32, cand_first: first_c as u32, ..batch },
+                        chunk: ChunkUniform {
+                            begin: f as u32,
+                            end: fe as u32,
+                            cand_first: first_c as u32,
+                            ..batch
+                        },
                         groups: single(last_c - first_c + 1),
                     });
                     f = fe;
@@ -1155,7 +1456,10 @@ impl GpuEvaluator {
             }
             // Descriptors: one per dispatch.
             let n_ops = ops.len() + batches.iter().map(|b| b.2.len()).sum::<usize>();
-            if self.chunks.ensure(&self.ctx.device, self.chunk_stride * n_ops as u64) {
+            if self
+                .chunks
+                .ensure(&self.ctx.device, self.chunk_stride * n_ops as u64)
+            {
                 fresh = true;
             }
             if fresh {
@@ -1163,12 +1467,15 @@ impl GpuEvaluator {
             }
             let stride = self.chunk_stride as usize;
             let mut blob = vec![0u8; stride * n_ops];
-            let mut slot = 0usize;
             let mut offsets = Vec::with_capacity(n_ops);
-            for op in ops.iter().chain(batches.iter().flat_map(|b| b.2.iter())) {
-                blob[slot * stride..slot * stride + CHUNK_BYTES as usize].copy_from_slice(bytemuck::bytes_of(&op.chunk));
+            for (slot, op) in ops
+                .iter()
+                .chain(batches.iter().flat_map(|b| b.2.iter()))
+                .enumerate()
+            {
+                blob[slot * stride..slot * stride + CHUNK_BYTES as usize]
+                    .copy_from_slice(bytemuck::bytes_of(&op.chunk));
                 offsets.push((slot * stride) as u32);
-                slot += 1;
             }
             self.ctx.queue.write_buffer(&self.chunks.buffer, 0, &blob);
             self.bind_group();
@@ -1176,11 +1483,19 @@ impl GpuEvaluator {
             // The prepare ops go with the first state batch's submission.
             let mut pending: Vec<&Op> = ops.iter().collect();
             for (g0, rn, batch_ops) in &batches {
-                let mut encoder = self.ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("rollouts") });
+                let mut encoder =
+                    self.ctx
+                        .device
+                        .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                            label: Some("rollouts"),
+                        });
                 {
                     let kernels = &self.kernels[&layout];
                     let bg = self.bind_group.as_ref().expect("bind group");
-                    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("rollouts"), timestamp_writes: None });
+                    let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: Some("rollouts"),
+                        timestamp_writes: None,
+                    });
                     for op in pending.drain(..).chain(batch_ops.iter()) {
                         let pipeline = match op.kernel {
                             Kernel::Prepare => &kernels.prepare,
@@ -1196,7 +1511,13 @@ impl GpuEvaluator {
                 }
                 let detail_bytes = 4 * u64::from(layout.stride()) * rn;
                 if details.is_some() {
-                    encoder.copy_buffer_to_buffer(&self.state.buffer, 0, &self.readback.buffer, 0, detail_bytes);
+                    encoder.copy_buffer_to_buffer(
+                        &self.state.buffer,
+                        0,
+                        &self.readback.buffer,
+                        0,
+                        detail_bytes,
+                    );
                 }
                 self.ctx.queue.submit([encoder.finish()]);
                 if let Some(out) = details.as_deref_mut() {
@@ -1210,12 +1531,27 @@ impl GpuEvaluator {
                             continue;
                         }
                         let slot = &words[r * s..(r + 1) * s];
-                        let p = if layout.tcm() { slot[layout.off_p() as usize..(layout.off_p() + layout.packed()) as usize].to_vec() } else { Vec::new() };
-                        out.push(Some(RolloutDetail { terminal: slot[3], seen: slot[2].to_bits(), p }));
+                        let p = if layout.tcm() {
+                            slot[layout.off_p() as usize
+                                ..(layout.off_p() + layout.packed()) as usize]
+                                .to_vec()
+                        } else {
+                            Vec::new()
+                        };
+                        out.push(Some(RolloutDetail {
+                            terminal: slot[3],
+                            seen: slot[2].to_bits(),
+                            p,
+                        }));
                     }
                 }
             }
-            let mut encoder = self.ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("costs") });
+            let mut encoder =
+                self.ctx
+                    .device
+                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                        label: Some("costs"),
+                    });
             encoder.copy_buffer_to_buffer(&self.costs.buffer, 0, &self.readback.buffer, 0, 4 * cn);
             self.ctx.queue.submit([encoder.finish()]);
             let out: Vec<f32> = self.read_back(4 * cn)?;
@@ -1228,8 +1564,19 @@ impl GpuEvaluator {
     }
 
     fn read_feasible(&self, cn: u64) -> Result<Vec<bool>> {
-        let mut encoder = self.ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("feasible") });
-        encoder.copy_buffer_to_buffer(&self.cand.buffer, 0, &self.readback.buffer, 0, CAND_BYTES * cn);
+        let mut encoder = self
+            .ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("feasible"),
+            });
+        encoder.copy_buffer_to_buffer(
+            &self.cand.buffer,
+            0,
+            &self.readback.buffer,
+            0,
+            CAND_BYTES * cn,
+        );
         self.ctx.queue.submit([encoder.finish()]);
         let words: Vec<CandState> = self.read_back(CAND_BYTES * cn)?;
         Ok(words.iter().map(|c| c.feasible != 0).collect())
@@ -1242,12 +1589,17 @@ impl GpuEvaluator {
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
         });
-        self.ctx.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))?;
+        self.ctx
+            .device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))?;
         rx.recv()
             .map_err(|e| Error::Gpu(format!("readback callback dropped: {e}")))?
             .map_err(|e| Error::Gpu(format!("mapping the readback buffer: {e}")))?;
         let out = {
-            let view = slice.get_mapped_range().map_err(|e| Error::Gpu(format!("reading the readback buffer: {e}")))?;
+            let view = slice
+                .get_mapped_range()
+                .map_err(|e| Error::Gpu(format!("reading the readback buffer: {e}")))?;
             bytemuck::cast_slice::<u8, T>(&view).to_vec()
         };
         self.readback.buffer.unmap();
@@ -1258,7 +1610,13 @@ impl GpuEvaluator {
     /// Every rollout's terminal cost, landmark-steps and final covariance (TCM), in candidate
     /// then sample order, `None` for infeasible candidates; also writes the costs. For tests
     /// and diagnostics: it reads the whole state back after each batch.
-    pub fn rollout_details(&mut self, problem: &SectorProblem, iteration: u32, candidates: &[f64], costs: &mut [f64]) -> Result<Vec<Option<RolloutDetail>>> {
+    pub fn rollout_details(
+        &mut self,
+        problem: &SectorProblem,
+        iteration: u32,
+        candidates: &[f64],
+        costs: &mut [f64],
+    ) -> Result<Vec<Option<RolloutDetail>>> {
         let mut out = Vec::new();
         self.run(problem, iteration, candidates, costs, Some(&mut out))?;
         Ok(out)
@@ -1269,9 +1627,27 @@ impl GpuEvaluator {
 fn fingerprint(problem: &SectorProblem) -> u64 {
     let mut h = std::collections::hash_map::DefaultHasher::new();
     let d = &problem.f32;
-    (problem.seed, problem.sector, problem.cost as u8, problem.mode as u8, problem.samples, problem.boxes).hash(&mut h);
-    (d.n, d.landmarks, d.steps, d.steps_per_box, d.omega0.to_bits(), d.actuation_weight.to_bits()).hash(&mut h);
-    let bits = |v: &[f32], h: &mut std::collections::hash_map::DefaultHasher| v.iter().for_each(|x| x.to_bits().hash(h));
+    (
+        problem.seed,
+        problem.sector,
+        problem.cost as u8,
+        problem.mode as u8,
+        problem.samples,
+        problem.boxes,
+    )
+        .hash(&mut h);
+    (
+        d.n,
+        d.landmarks,
+        d.steps,
+        d.steps_per_box,
+        d.omega0.to_bits(),
+        d.actuation_weight.to_bits(),
+    )
+        .hash(&mut h);
+    let bits = |v: &[f32], h: &mut std::collections::hash_map::DefaultHasher| {
+        v.iter().for_each(|x| x.to_bits().hash(h))
+    };
     bits(&d.x0, &mut h);
     bits(&d.p0, &mut h);
     bits(&d.chol, &mut h);
@@ -1285,10 +1661,102 @@ fn fingerprint(problem: &SectorProblem) -> u64 {
 
 impl Evaluator for GpuEvaluator {
     fn describe(&self) -> String {
-        format!("gpu ({}, f32, {WORKGROUP_SIZE} threads per TCM rollout)", self.ctx.describe())
+        format!(
+            "gpu ({}, f32, {WORKGROUP_SIZE} threads per TCM rollout)",
+            self.ctx.describe()
+        )
     }
 
-    fn evaluate(&mut self, problem: &SectorProblem, iteration: u32, candidates: &[f64], costs: &mut [f64]) -> Result<()> {
+    fn evaluate(
+        &mut self,
+        problem: &SectorProblem,
+        iteration: u32,
+        candidates: &[f64],
+        costs: &mut [f64],
+    ) -> Result<()> {
         self.run(problem, iteration, candidates, costs, None)
     }
+}
+
+/// The WGSL source of the loop probe (`shaders/loop_probe.wgsl`).
+pub const LOOP_PROBE_SOURCE: &str = include_str!("../../shaders/loop_probe.wgsl");
+
+/// Runs a single loop of `iterations` iterations in one invocation on `ctx`'s device and
+/// returns how many it really executed (llvmpipe stops at [`LLVMPIPE_LOOP_LIMIT`]).
+pub fn probe_loop(ctx: &GpuContext, iterations: u32) -> Result<u32> {
+    let device = &ctx.device;
+    let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("loop_probe.wgsl"),
+        source: wgpu::ShaderSource::Wgsl(LOOP_PROBE_SOURCE.into()),
+    });
+    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some("loop probe"),
+        layout: None,
+        module: &module,
+        entry_point: Some("probe"),
+        compilation_options: Default::default(),
+        cache: None,
+    });
+    let data = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("probe data"),
+        size: 16,
+        usage: wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_DST
+            | wgpu::BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    });
+    let read = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("probe read"),
+        size: 16,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    ctx.queue
+        .write_buffer(&data, 0, bytemuck::cast_slice(&[iterations, 0, 0, 0]));
+    let bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("probe"),
+        layout: &pipeline.get_bind_group_layout(0),
+        entries: &[wgpu::BindGroupEntry {
+            binding: 0,
+            resource: data.as_entire_binding(),
+        }],
+    });
+    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+        label: Some("probe"),
+    });
+    {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("probe"),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&pipeline);
+        pass.set_bind_group(0, &bind, &[]);
+        pass.dispatch_workgroups(1, 1, 1);
+    }
+    encoder.copy_buffer_to_buffer(&data, 0, &read, 0, 16);
+    ctx.queue.submit([encoder.finish()]);
+    if let Some(e) = pollster::block_on(scope.pop()) {
+        return Err(Error::Gpu(format!("loop probe: {e}")));
+    }
+    let slice = read.slice(..);
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    device
+        .poll(wgpu::PollType::wait_indefinitely())
+        .map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))?;
+    rx.recv()
+        .map_err(|e| Error::Gpu(format!("probe callback dropped: {e}")))?
+        .map_err(|e| Error::Gpu(format!("mapping the probe buffer: {e}")))?;
+    let executed = {
+        let view = slice
+            .get_mapped_range()
+            .map_err(|e| Error::Gpu(format!("reading the probe buffer: {e}")))?;
+        bytemuck::cast_slice::<u8, u32>(&view)[1]
+    };
+    read.unmap();
+    ctx.check("loop probe")?;
+    Ok(executed)
 }
