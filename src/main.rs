@@ -30,6 +30,15 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    // On a headless machine libwayland, probed while Vulkan drivers start, prints
+    // "XDG_RUNTIME_DIR is invalid or not set" to stderr; an empty runtime folder silences it.
+    // Set before any thread starts.
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        let dir = std::env::temp_dir().join("ceslam-runtime");
+        if std::fs::create_dir_all(&dir).is_ok() {
+            std::env::set_var("XDG_RUNTIME_DIR", &dir);
+        }
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(args) => cli::run::run(args),

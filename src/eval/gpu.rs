@@ -692,15 +692,19 @@ fn report(adapter: &wgpu::Adapter) -> AdapterReport {
     }
 }
 
+/// The wgpu instance over the backends `WGPU_BACKEND` names, or the primary ones (Vulkan, Metal,
+/// DX12) when it is unset: GL only on request, since it is slow here and its EGL start-up
+/// prints warnings on machines without a display.
 fn instance() -> (wgpu::Instance, wgpu::Backends) {
-    let backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::all());
+    let backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY);
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
     desc.backends = backends;
     desc.flags = wgpu::InstanceFlags::from_build_config().with_env();
     (wgpu::Instance::new(desc), backends)
 }
 
-/// Every adapter of the backends `WGPU_BACKEND` allows (all when unset), for `ceslam adapters`.
+/// Every adapter of the backends `WGPU_BACKEND` allows (the primary ones when unset), for
+/// `ceslam adapters`.
 pub fn list_adapters() -> Vec<AdapterReport> {
     let (instance, backends) = instance();
     pollster::block_on(instance.enumerate_adapters(backends))
