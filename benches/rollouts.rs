@@ -1,6 +1,9 @@
 //! Rollout throughput at paper scale (30 landmarks, 50-step sector, expected mode) for TCM and
-//! TUO, on one CPU thread and on all, against this machine's measured f64 multiply-add peak.
-//! `CESLAM_BENCH_QUICK=1` shrinks the batches and the timing for CI.
+//! TUO, on one CPU thread and on all, against this machine's measured f64 multiply-add peak;
+//! and, when an adapter is present, the GPU evaluator by batch size (256 to 65,536), landmarks
+//! (10, 30, 60), cost and mode, in the same run. On a software adapter (lavapipe) the GPU
+//! group shrinks to its smallest point: lavapipe validates the kernels, it does not run them
+//! fast. `CESLAM_BENCH_QUICK=1` shrinks the batches and the timing for CI.
 //!
 //! Criterion reports time per batch; the closing table ("rollout summary") gives rollouts/s,
 //! GFLOP/s by the flop model of `ceslam::eval::flops`, the fraction of the probe's peak, the
@@ -11,6 +14,7 @@ use std::time::{Duration, Instant};
 
 use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::cpu::{CpuEvaluator, Precision};
+use ceslam::eval::gpu::{GpuEvaluator, GpuOptions};
 use ceslam::eval::workload::{f64_fma_peak, Workload};
 use ceslam::eval::Evaluator;
 use criterion::{criterion_group, Criterion, Throughput};
@@ -43,6 +47,57 @@ fn bench_rollouts(c: &mut Criterion) {
                         .unwrap()
                 })
             });
+        }
+    }
+    group.finish();
+}
+
+fn bench_gpu(c: &mut Criterion) {
+    let mut gpu = match GpuEvaluator::new(GpuOptions {
+        allow_software: true,
+        ..GpuOptions::default()
+    }) {
+        Ok(g) => g,
+        Err(e) => {
+            println!("gpu_rollouts: skipped, no GPU adapter ({e})");
+            return;
+        }
+    };
+    let description = gpu.describe();
+    let software = description.contains("Cpu,") || quick();
+    println!("gpu_rollouts on {description}");
+    let (batches, landmarks, modes): (&[usize], &[u32], &[RolloutMode]) = if software {
+        (&[256], &[10], &[RolloutMode::Expected])
+    } else {
+        (
+            &[256, 1024, 4096, 16384, 65536],
+            &[10, 30, 60],
+            &[RolloutMode::Expected, RolloutMode::Sampled],
+        )
+    };
+    let mut group = c.benchmark_group("gpu_rollouts");
+    group.sample_size(10);
+    for &l in landmarks {
+        for cost in [CostKind::Tcm, CostKind::Tuo] {
+            for &mode in modes {
+                for &batch in batches {
+                    let w = Workload::new(cost, mode, l, 4, batch).unwrap();
+                    let mut costs = vec![0.0; w.batch()];
+                    if let Err(e) = gpu.evaluate(&w.problem, 0, &w.candidates, &mut costs) {
+                        println!("gpu_rollouts {cost}/{mode}/{l} landmarks/{batch}: skipped ({e})");
+                        continue;
+                    }
+                    group.throughput(Throughput::Elements(
+                        w.batch() as u64 * w.problem.rollouts_per_candidate(),
+                    ));
+                    group.bench_function(format!("{cost}_{mode}_{l}lm_{batch}"), |b| {
+                        b.iter(|| {
+                            gpu.evaluate(&w.problem, 0, &w.candidates, &mut costs)
+                                .unwrap()
+                        })
+                    });
+                }
+            }
         }
     }
     group.finish();
@@ -118,7 +173,7 @@ fn summary() {
     );
 }
 
-criterion_group!(benches, bench_rollouts);
+criterion_group!(benches, bench_rollouts, bench_gpu);
 
 fn main() {
     benches();
