@@ -10,7 +10,7 @@
 //!   the same order; they differ only where the shader compiler contracts `a·b + c` into an
 //!   `fma` (SPIR-V without `NoContraction` allows it), in the device's `sin`, `cos`, `atan2`,
 //!   `log`, `sqrt` and division (sampled mode), each an ulp-level change per operation. The
-//!   measured worst cases are printed and recorded in `docs/GPU-NOTES.md`; `1e-4` is the
+//!   measured worst cases are printed and recorded in `docs/PERFORMANCE.md`; `1e-4` is the
 //!   requirement of the issue and sits well above them.
 //! - GPU vs CPU `f64`, relative `1e-3`: adds the rounding of `f32` itself over a sector's
 //!   chain of rank-1 downdates (measured and printed likewise).

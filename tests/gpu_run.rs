@@ -2,7 +2,7 @@
 //! run: the same profiles applied in every sector and the same summary.
 //!
 //! The CE decisions depend on the order of the costs only. In expected TUO mode the GPU and the
-//! CPU `f32` mirror give identical costs (GPU-NOTES.md), so the runs must agree exactly; in TCM
+//! CPU `f32` mirror give identical costs (docs/PERFORMANCE.md), so the runs must agree exactly; in TCM
 //! mode costs agree to ~1e-5 relative, so a profile may differ only by a near-tie, and the
 //! summaries are compared within 1e-3 relative.
 

@@ -23,7 +23,7 @@
 //! steps of a sector are cut into units (the predict of a step, or one landmark's update) and
 //! the units into dispatches, such that the worst case (every landmark visible at every step)
 //! runs at most [`LOOP_BUDGET`] loop iterations per invocation per dispatch. The count of each
-//! kernel's loops is [`KernelLayout::unit_cost`]; see `docs/GPU-NOTES.md` for the arithmetic.
+//! kernel's loops is [`KernelLayout::unit_cost`]; see `docs/PERFORMANCE.md` for the arithmetic.
 //!
 //! # Batches
 //! Candidates and rollouts are processed in batches that fit the device's largest storage
