@@ -1,4 +1,4 @@
-//! The run folder: `summary.json`, `sectors.csv`, `ce_history.csv`, `trajectory.csv`,
+//! The run folder: `summary.json`, `sectors.csv`, `ce_history.csv`, `ce_costs.csv`, `trajectory.csv`,
 //! `landmarks.csv`, `measurements.csv`, `config.toml` (all deterministic for a seed and
 //! configuration, whatever the thread count) and `timing.json` (wall time: the one file that
 //! differs between runs). Columns are documented in `README.md`.
@@ -218,6 +218,23 @@ pub fn ce_history_csv(report: &MissionReport) -> String {
 
 const POSE_NAMES: [&str; POSE] = ["x", "y", "z", "phi", "theta"];
 
+/// `ce_costs.csv`: every CE iteration's sorted cost vector (paper Fig. 6), one row per cost.
+pub fn ce_costs_csv(report: &MissionReport) -> String {
+    let mut out = String::from("sector,iteration,rank,cost\n");
+    for r in &report.ce {
+        for (rank, &c) in r.iteration.sorted_costs.iter().enumerate() {
+            let _ = writeln!(
+                out,
+                "{},{},{rank},{}",
+                r.sector,
+                r.iteration.iteration,
+                f(c)
+            );
+        }
+    }
+    out
+}
+
 /// `trajectory.csv`, both twins.
 pub fn trajectory_csv(report: &MissionReport) -> String {
     let mut out = String::new();
@@ -349,6 +366,7 @@ pub fn write_run(dir: &Path, report: &MissionReport, timing: &Timing) -> Result<
         ("summary.json", summary),
         ("sectors.csv", sectors_csv(report)),
         ("ce_history.csv", ce_history_csv(report)),
+        ("ce_costs.csv", ce_costs_csv(report)),
         ("trajectory.csv", trajectory_csv(report)),
         ("landmarks.csv", landmarks_csv(report)),
         ("measurements.csv", measurements_csv(report)),

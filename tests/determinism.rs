@@ -4,10 +4,11 @@
 use std::path::Path;
 use std::process::Command;
 
-const FILES: [&str; 7] = [
+const FILES: [&str; 8] = [
     "summary.json",
     "sectors.csv",
     "ce_history.csv",
+    "ce_costs.csv",
     "trajectory.csv",
     "landmarks.csv",
     "measurements.csv",

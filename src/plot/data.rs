@@ -87,6 +87,8 @@ pub struct CeRow {
     /// The sorted cost vector's order statistics at ranks 0, 10, 25, 50, 75, 90, 100 %
     /// (`min`, `q10` … `q90`, `max`).
     pub ranks: [f64; 7],
+    /// The whole sorted cost vector, from `ce_costs.csv` (`+∞` for infeasible candidates).
+    pub sorted: Vec<f64>,
     /// The sector's null cost.
     pub null_cost: f64,
 }
@@ -181,12 +183,26 @@ impl RunData {
             h.numbers("iteration")?,
             h.numbers("null_cost")?,
         );
+        let costs = Table::read(&dir.join("ce_costs.csv"))?;
+        let mut sorted: std::collections::BTreeMap<(u32, u32), Vec<f64>> = Default::default();
+        for ((s, it), c) in costs
+            .numbers("sector")?
+            .into_iter()
+            .zip(costs.numbers("iteration")?)
+            .zip(costs.numbers("cost")?)
+        {
+            sorted.entry((s as u32, it as u32)).or_default().push(c);
+        }
         let ce = (0..h.rows.len())
-            .map(|i| CeRow {
-                sector: sector[i] as u32,
-                iteration: iteration[i] as u32,
-                ranks: std::array::from_fn(|k| cols[k][i]),
-                null_cost: null[i],
+            .map(|i| {
+                let key = (sector[i] as u32, iteration[i] as u32);
+                CeRow {
+                    sector: key.0,
+                    iteration: key.1,
+                    ranks: std::array::from_fn(|k| cols[k][i]),
+                    sorted: sorted.remove(&key).unwrap_or_default(),
+                    null_cost: null[i],
+                }
             })
             .collect();
         Ok(RunData {

@@ -4,9 +4,9 @@
 //!   the landmarks projected onto it (seen by that twin in the optimisation orbits, and never
 //!   seen) and the sensor's field of view at chosen times; uncontrolled left, controlled right
 //!   with the uncontrolled field of view as a dashed ghost.
-//! - `ce_sorted_costs`: Fig. 6. Per sector, the sorted cost vector of every CE iteration (its
-//!   order statistics at ranks 0, 10, 25, 50, 75, 90 and 100 %, as `ce_history.csv` keeps
-//!   them), one line per iteration, with the null cost.
+//! - `ce_sorted_costs`: Fig. 6. Per sector, the whole sorted cost vector of every CE iteration
+//!   (from `ce_costs.csv`; infeasible candidates left out), one line per iteration, with the
+//!   null cost.
 //! - `ce_min_max`: Fig. 7. Per sector, the minimum and maximum cost of each CE iteration, with
 //!   the null cost.
 //! - `visible`: landmarks measured per step, controlled against uncontrolled.
@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::data::{RunData, TwinData, RANKS};
+use super::data::{RunData, TwinData};
 use super::{figure_dir, panels, save, span, DrawResult, Figure, FONT, PALETTE};
 use crate::error::Result;
 use crate::model::params::dot;
@@ -240,7 +240,11 @@ impl Figure for SortedCosts<'_> {
         )?;
         for ((sector, rows), area) in sectors.iter().zip(&areas) {
             let null = rows[0].null_cost;
-            let (y0, y1) = span(rows.iter().flat_map(|r| r.ranks).chain([null]));
+            let (y0, y1) = span(
+                rows.iter()
+                    .flat_map(|r| r.sorted.iter().copied())
+                    .chain([null]),
+            );
             let y1 = y1 + 0.3 * (y1 - y0); // room for the legend
             let mut chart = ChartBuilder::on(area)
                 .caption(format!("sector {sector}"), (FONT, 18))
@@ -251,7 +255,7 @@ impl Figure for SortedCosts<'_> {
             chart
                 .configure_mesh()
                 .light_line_style(WHITE.mix(0.0))
-                .x_desc("rank in the sorted cost vector, %")
+                .x_desc("rank in the sorted cost vector, % of candidates")
                 .y_desc("cost")
                 .label_style((FONT, 13))
                 .draw()?;
@@ -263,20 +267,21 @@ impl Figure for SortedCosts<'_> {
                     (215.0 - 150.0 * f) as u8,
                     (255.0 - 95.0 * f) as u8,
                 );
-                let pts: Vec<(f64, f64)> = RANKS
+                let n = r.sorted.len().saturating_sub(1).max(1) as f64;
+                let pts: Vec<(f64, f64)> = r
+                    .sorted
                     .iter()
-                    .zip(r.ranks)
+                    .enumerate()
                     .filter(|(_, c)| c.is_finite())
-                    .map(|(&x, c)| (x, c))
+                    .map(|(i, &c)| (100.0 * i as f64 / n, c))
                     .collect();
-                let s = chart.draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))?;
+                let s = chart.draw_series(LineSeries::new(pts, colour.stroke_width(2)))?;
                 if k == 0 || k + 1 == rows.len() {
                     s.label(format!("iteration {}", r.iteration))
                         .legend(move |(x, y)| {
                             PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
                         });
                 }
-                chart.draw_series(pts.iter().map(|&p| Circle::new(p, 2, colour.filled())))?;
             }
             if null.is_finite() {
                 chart
