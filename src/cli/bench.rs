@@ -97,7 +97,7 @@ fn known_gpu_peak(adapter: &str) -> Option<f64> {
 pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     let (mut evaluator, fallback) = make_evaluator(args.backend, Precision::F64, args.threads)?;
     if let Some(why) = fallback {
-        eprintln!("note: no hardware GPU ({why}); benchmarking the CPU path");
+        eprintln!("note: benchmarking the CPU path; {why}");
     }
     let adapter = evaluator.describe();
     let on_cpu = adapter.starts_with("cpu");

@@ -137,7 +137,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let dir = ceslam::output::choose_folder(args.out.as_deref(), &name)?;
     let (mut evaluator, fallback) = make_evaluator(args.backend, args.precision, args.threads)?;
     if let (Some(why), false) = (fallback, args.quiet) {
-        eprintln!("note: no hardware GPU ({why}); using the CPU path");
+        eprintln!("note: using the CPU path; {why}");
     }
     let show = !args.quiet && std::io::stderr().is_terminal();
     let bar = show.then(|| {
