@@ -68,6 +68,16 @@ pub struct RolloutCost<T> {
     pub observed: T,
 }
 
+impl<T: Real> RolloutCost<T> {
+    /// The cost of a candidate whose nominal θ leaves ±θ_max: `+∞`, nothing observed.
+    pub fn infeasible() -> Self {
+        RolloutCost {
+            cost: T::infinity(),
+            observed: T::zero(),
+        }
+    }
+}
+
 /// `½ R Σ_k η_k²` and the feasibility of the nominal θ path.
 fn actuation<T: Real>(d: &SectorData<T>, eta: &[T]) -> Option<T> {
     let dt = d.params.dt;
@@ -95,10 +105,7 @@ pub fn expected<T: Real>(
     s: &mut Scratch<T>,
 ) -> RolloutCost<T> {
     let Some(act) = actuation(d, eta) else {
-        return RolloutCost {
-            cost: T::infinity(),
-            observed: T::zero(),
-        };
+        return RolloutCost::infeasible();
     };
     let tcm = cost == CostKind::Tcm;
     if tcm {
@@ -158,10 +165,7 @@ pub fn sampled<T: Real>(
     s: &mut Scratch<T>,
 ) -> RolloutCost<T> {
     let Some(act) = actuation(d, eta) else {
-        return RolloutCost {
-            cost: T::infinity(),
-            observed: T::zero(),
-        };
+        return RolloutCost::infeasible();
     };
     let mut total = T::zero();
     let mut observed = T::zero();
