@@ -169,6 +169,23 @@ impl Run {
         });
     }
 
+    /// `steps` more steps without control (`η = 0`), numbered on from the last one run.
+    pub fn coast(&mut self, config: &Config, scenario: &Scenario, steps: u32) {
+        let last = self.steps.last().map_or(0, |s| s.step);
+        for step in last + 1..=last + steps {
+            self.advance(config, scenario, step, 0.0);
+        }
+    }
+
+    /// The filter's belief and the sensor rate: what a sector's plan starts from.
+    pub fn belief(&self) -> Belief<'_> {
+        Belief {
+            x: &self.ekf.x,
+            p: &self.ekf.p,
+            omega: self.omega,
+        }
+    }
+
     /// Landmark-steps under observation over global steps `from..=to`.
     pub fn observed(&self, from: u32, to: u32) -> u64 {
         self.steps
@@ -337,15 +354,9 @@ pub fn run_mission(
     let t = &config.timing;
     let steps_per_sector = t.boxes * t.steps_per_box;
     let mut run = Run::new(config, &scenario);
-    let mut step = 0u32;
-    let mut sector = 0u32;
-    for _ in 0..config.mission.recognition_orbits * t.sectors {
-        for _ in 0..steps_per_sector {
-            step += 1;
-            run.advance(config, &scenario, step, 0.0);
-        }
-        sector += 1;
-    }
+    let first_sector = config.mission.recognition_orbits * t.sectors;
+    let mut step = first_sector * steps_per_sector;
+    run.coast(config, &scenario, step);
     let first_optimisation_step = step + 1;
     let mut twin = run.clone();
     let planned = (config.mission.optimisation_orbits * t.sectors) as usize;
@@ -353,17 +364,9 @@ pub fn run_mission(
     let mut ce = Vec::new();
     let mut rollouts = 0u64;
     for index in 0..planned {
+        let sector = first_sector + index as u32;
         observer.sector_started(index, planned);
-        let problem = SectorProblem::new(
-            config,
-            &scenario.params,
-            sector,
-            Belief {
-                x: &run.ekf.x,
-                p: &run.ekf.p,
-                omega: run.omega,
-            },
-        )?;
+        let problem = SectorProblem::new(config, &scenario.params, sector, run.belief())?;
         let plan = plan_sector(config, &problem, evaluator, &mut Forward(observer))?;
         rollouts += plan.rollouts;
         let first = step + 1;
@@ -397,7 +400,6 @@ pub fn run_mission(
             iteration,
         }));
         sectors.push(record);
-        sector += 1;
     }
     Ok(MissionReport {
         config: config.clone(),

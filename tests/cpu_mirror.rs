@@ -8,7 +8,7 @@
 
 use ceslam::config::{Config, CostKind, RolloutMode};
 use ceslam::eval::cpu::{CpuEvaluator, Precision};
-use ceslam::eval::sector::{Belief, SectorProblem};
+use ceslam::eval::sector::SectorProblem;
 use ceslam::eval::Evaluator;
 use ceslam::mission::{Run, Scenario};
 use ceslam::planning::sector::settings;
@@ -21,20 +21,8 @@ fn problem(seed: u64, cost: CostKind, mode: RolloutMode) -> (SectorProblem, Vec<
     config.planner.samples = 4;
     let scenario = Scenario::new(&config).unwrap();
     let mut run = Run::new(&config, &scenario);
-    for step in 1..=300 {
-        run.advance(&config, &scenario, step, 0.0);
-    }
-    let problem = SectorProblem::new(
-        &config,
-        &scenario.params,
-        6,
-        Belief {
-            x: &run.ekf.x,
-            p: &run.ekf.p,
-            omega: 0.0,
-        },
-    )
-    .unwrap();
+    run.coast(&config, &scenario, 300);
+    let problem = SectorProblem::new(&config, &scenario.params, 6, run.belief()).unwrap();
     let mut ce = settings(&config, 6);
     ce.candidates = 64;
     let mut candidates = vec![0.0; 64 * 5];

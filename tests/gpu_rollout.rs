@@ -111,18 +111,12 @@ fn config(
 fn problem(config: &Config) -> SectorProblem {
     let scenario = Scenario::new(config).unwrap();
     let mut run = Run::new(config, &scenario);
-    for step in 1..=300 {
-        run.advance(config, &scenario, step, 0.0);
-    }
+    run.coast(config, &scenario, 300);
     SectorProblem::new(
         config,
         &scenario.params,
         config.timing.sectors,
-        Belief {
-            x: &run.ekf.x,
-            p: &run.ekf.p,
-            omega: run.omega,
-        },
+        run.belief(),
     )
     .unwrap()
 }

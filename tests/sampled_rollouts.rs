@@ -18,7 +18,7 @@
 
 use ceslam::config::{Config, CostKind, RolloutMode};
 use ceslam::eval::rollout::{expected, sample_terminal, sampled, Scratch};
-use ceslam::eval::sector::{Belief, SectorProblem};
+use ceslam::eval::sector::SectorProblem;
 use ceslam::mission::{Run, Scenario};
 
 /// The belief after one recognition orbit, as a sector problem in sampled TCM mode.
@@ -30,26 +30,14 @@ fn problem(wide: bool) -> SectorProblem {
     config.planner.actuation_weight = 0.0;
     let scenario = Scenario::new(&config).unwrap();
     let mut run = Run::new(&config, &scenario);
-    for step in 1..=300 {
-        run.advance(&config, &scenario, step, 0.0);
-    }
+    run.coast(&config, &scenario, 300);
     if wide {
         config.sensor.half_fov_azimuth_deg = 89.0;
         config.sensor.half_fov_elevation_deg = 89.0;
         config.sensor.range = 1000.0;
     }
     let params = ceslam::model::Params::from_config(&config).unwrap();
-    SectorProblem::new(
-        &config,
-        &params,
-        6,
-        Belief {
-            x: &run.ekf.x,
-            p: &run.ekf.p,
-            omega: 0.0,
-        },
-    )
-    .unwrap()
+    SectorProblem::new(&config, &params, 6, run.belief()).unwrap()
 }
 
 /// Relative gap to the expected cost and relative standard error of the mean of the first `k`

@@ -8,7 +8,7 @@
 
 use super::cpu::{CpuEvaluator, Precision};
 use super::flops;
-use super::sector::{Belief, SectorProblem};
+use super::sector::SectorProblem;
 use super::Evaluator;
 use crate::config::{Config, CostKind, RolloutMode};
 use crate::error::Result;
@@ -45,16 +45,10 @@ impl Workload {
         config.planner.samples = samples;
         let scenario = Scenario::new(&config)?;
         let mut run = Run::new(&config, &scenario);
-        let steps = config.timing.sectors * config.timing.boxes * config.timing.steps_per_box;
-        for step in 1..=steps {
-            run.advance(&config, &scenario, step, 0.0);
-        }
+        let t = &config.timing;
+        run.coast(&config, &scenario, t.sectors * t.boxes * t.steps_per_box);
         let sector = config.timing.sectors;
-        let belief = || Belief {
-            x: &run.ekf.x,
-            p: &run.ekf.p,
-            omega: run.omega,
-        };
+        let belief = || run.belief();
         let mut plan_config = config.clone();
         plan_config.planner.cost = CostKind::Tuo;
         plan_config.planner.rollout = RolloutMode::Expected;

@@ -52,6 +52,7 @@ pub const PAD: usize = 8;
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Layout {
     start: Vec<usize>,
+    max_width: usize,
 }
 
 impl Layout {
@@ -59,6 +60,7 @@ impl Layout {
     pub fn canonical(n: usize) -> Self {
         Layout {
             start: (0..=n).map(row).collect(),
+            max_width: n,
         }
     }
 
@@ -68,7 +70,10 @@ impl Layout {
         for i in 0..n {
             start[i + 1] = start[i] + (i + 1).div_ceil(PAD) * PAD;
         }
-        Layout { start }
+        Layout {
+            start,
+            max_width: n.div_ceil(PAD) * PAD,
+        }
     }
 
     /// Matrix dimension.
@@ -100,7 +105,7 @@ impl Layout {
 
     /// The widest row: the length the gain vectors need.
     pub fn max_width(&self) -> usize {
-        (0..self.n()).map(|i| self.width(i)).max().unwrap_or(0)
+        self.max_width
     }
 
     /// Offset of `(i, j)`, either order.

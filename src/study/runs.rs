@@ -4,7 +4,6 @@ use std::time::Instant;
 
 use crate::config::Config;
 use crate::error::Result;
-use crate::eval::sector::Belief;
 use crate::eval::{Evaluator, SectorProblem};
 use crate::mission::{run_mission, Run, Scenario};
 use crate::output::{quantile, Summary, QUANTILES};
@@ -148,19 +147,8 @@ fn sector_metrics(
     let t = &config.timing;
     let global = config.mission.recognition_orbits * t.sectors + sector;
     let mut run = Run::new(config, &scenario);
-    for step in 1..=global * t.boxes * t.steps_per_box {
-        run.advance(config, &scenario, step, 0.0);
-    }
-    let problem = SectorProblem::new(
-        config,
-        &scenario.params,
-        global,
-        Belief {
-            x: &run.ekf.x,
-            p: &run.ekf.p,
-            omega: run.omega,
-        },
-    )?;
+    run.coast(config, &scenario, global * t.boxes * t.steps_per_box);
+    let problem = SectorProblem::new(config, &scenario.params, global, run.belief())?;
     let plan = plan_sector(config, &problem, evaluator, &mut ())?;
     let history = plan
         .ce
