@@ -5,6 +5,7 @@
 //! group shrinks to its smallest point: lavapipe validates the kernels, it does not run them
 //! fast. `CESLAM_BENCH_QUICK=1` shrinks the batches and the timing for CI.
 //!
+//! A third group times one landmark update alone (the kernel under every TCM rollout).
 //! Criterion reports time per batch; the closing table ("rollout summary") gives rollouts/s,
 //! GFLOP/s by the flop model of `ceslam::eval::flops`, the fraction of the probe's peak, the
 //! thread speedup and the TUO/TCM rate ratio. See docs/PERFORMANCE.md.
@@ -14,9 +15,12 @@ use std::time::{Duration, Instant};
 
 use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::cpu::{CpuEvaluator, Precision};
+use ceslam::eval::flops;
 use ceslam::eval::gpu::{GpuEvaluator, GpuOptions};
 use ceslam::eval::workload::{f64_fma_peak, Workload};
 use ceslam::eval::Evaluator;
+use ceslam::model::filter::{landmark_scratch, landmark_update, slot_base, Layout};
+use ceslam::model::kernel::Aligned;
 use criterion::{criterion_group, Criterion, Throughput};
 
 fn quick() -> bool {
@@ -173,7 +177,49 @@ fn summary() {
     );
 }
 
-criterion_group!(benches, bench_rollouts, bench_gpu);
+/// One landmark update at paper scale (n = 95, padded layout, aligned buffers), the inner
+/// loop of every TCM rollout; throughput in flops of the flop model (so "Gelem/s" reads as
+/// GFLOP/s). The landmark slot walks through all 30 so every column block is exercised.
+fn bench_landmark_update(c: &mut Criterion) {
+    let n = 95;
+    let layout = Layout::padded(n);
+    let mut canonical = vec![0.0; n * (n + 1) / 2];
+    for i in 0..n {
+        for j in 0..=i {
+            canonical[i * (i + 1) / 2 + j] = if i == j { 10.0 } else { 0.01 };
+        }
+    }
+    let mut p0 = Aligned::zeroed(layout.len());
+    layout.load(&canonical, &mut p0);
+    let mut p = p0.clone();
+    let mut scratch = Aligned::zeroed(landmark_scratch(&layout));
+    let h: [[f64; 8]; 3] =
+        std::array::from_fn(|c| std::array::from_fn(|k| 0.1 + 0.01 * (8 * c + k) as f64));
+    let var = [1e3; 3];
+    let mut group = c.benchmark_group("cpu_kernel");
+    group.throughput(Throughput::Elements(flops::landmark_update(n as u64)));
+    let mut slot = 0;
+    group.bench_function("landmark_update_n95_f64", |b| {
+        b.iter(|| {
+            slot = (slot + 1) % 30;
+            if slot == 0 {
+                p.copy_from_slice(&p0);
+            }
+            landmark_update(
+                &mut p,
+                &layout,
+                slot_base(slot),
+                &h,
+                &var,
+                &mut scratch,
+                None,
+            );
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench_landmark_update, bench_rollouts, bench_gpu);
 
 fn main() {
     benches();

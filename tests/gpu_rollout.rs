@@ -97,7 +97,7 @@ fn config(
         ..Default::default()
     };
     c.landmarks.count = landmarks;
-    assert!(300 % steps == 0 && steps % 5 == 0);
+    assert!(300 % steps == 0 && steps.is_multiple_of(5));
     c.timing.sectors = 300 / steps;
     c.timing.boxes = 5;
     c.timing.steps_per_box = steps / 5;

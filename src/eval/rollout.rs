@@ -17,18 +17,21 @@ use crate::model::filter::{
     landmark_scratch, landmark_update, predict, predict_cov, slot_base, trace, update_landmark,
     Layout,
 };
+use crate::model::kernel::Aligned;
 use crate::model::orbit::{step_pose, POSE};
 use crate::model::params::Real;
 use crate::model::sensor::{in_azimuth, sight};
 use crate::rng::{NormalRun, Stream, Tuple};
 
 /// Per-thread working memory of rollouts, sized for one sector's state. The covariance is
-/// kept in the padded layout ([`Layout::padded`]): same arithmetic, no scalar loop tails.
+/// kept in the padded layout ([`Layout::padded`]), and it and the landmark update's scratch
+/// start on cache lines ([`Aligned`]): same arithmetic, no scalar loop tails, no vector load
+/// split across two lines.
 #[derive(Clone, Debug)]
-pub struct Scratch<T> {
+pub struct Scratch<T: Real> {
     layout: Layout,
-    p: Vec<T>,
-    b: Vec<T>,
+    p: Aligned<T>,
+    b: Aligned<T>,
     x: Vec<T>,
     truth: Vec<T>,
 }
@@ -38,8 +41,8 @@ impl<T: Real> Scratch<T> {
     pub fn new(n: usize) -> Self {
         let layout = Layout::padded(n);
         Scratch {
-            p: Vec::with_capacity(layout.len()),
-            b: vec![T::zero(); landmark_scratch(&layout)],
+            p: Aligned::zeroed(layout.len()),
+            b: Aligned::zeroed(landmark_scratch(&layout)),
             x: vec![T::zero(); n],
             truth: vec![T::zero(); n],
             layout,

@@ -115,8 +115,14 @@ impl Workload {
 }
 
 /// This core's f64 multiply-add peak, measured by a probe: 12 independent 8-wide accumulators,
-/// so every FMA unit stays busy whatever its latency. Returns flops per second.
+/// so every FMA unit stays busy whatever its latency; the best of 5 runs of `iterations`
+/// (a peak: on a shared or virtual machine a single short run often catches a slice of time
+/// lost to something else). Returns flops per second.
 pub fn f64_fma_peak(iterations: u64) -> f64 {
+    (0..5).map(|_| fma_probe(iterations)).fold(0.0, f64::max)
+}
+
+fn fma_probe(iterations: u64) -> f64 {
     let mut acc = [[1.0f64; 8]; 12];
     let (a, b) = (
         std::hint::black_box(0.999_999_9),

@@ -15,6 +15,7 @@
 //! and `x ← x + Σ_c b_c ν'_c / s_c`. In exact arithmetic this is the joint update with
 //! `S = H P Hᵀ + R`; the fused pass reads and writes `P` once per landmark instead of three times.
 
+use super::kernel::BLOCK_ROWS;
 use super::orbit::{motion_jacobian, step_pose, POSE};
 use super::params::{wrap, Params, Real};
 use super::sensor::{jacobian_of, sight};
@@ -118,12 +119,18 @@ impl Layout {
         }
     }
 
-    /// Copies a canonical triangle into this layout, padding set to zero.
-    pub fn load<T: Real>(&self, canonical: &[T], out: &mut Vec<T>) {
-        out.clear();
-        out.resize(self.len(), T::zero());
+    /// Copies a canonical triangle into `out` (this layout's [`Layout::len`] numbers),
+    /// padding set to zero.
+    pub fn load<T: Real>(&self, canonical: &[T], out: &mut [T]) {
+        assert_eq!(
+            out.len(),
+            self.len(),
+            "covariance buffer of the wrong length"
+        );
         for i in 0..self.n() {
-            out[self.start[i]..=self.start[i] + i].copy_from_slice(&canonical[row(i)..=row(i) + i]);
+            let (r, w) = (self.start[i], self.width(i));
+            out[r..=r + i].copy_from_slice(&canonical[row(i)..=row(i) + i]);
+            out[r + i + 1..r + w].fill(T::zero());
         }
     }
 }
@@ -166,10 +173,11 @@ pub fn predict<T: Real>(params: &Params<T>, x: &mut [T], p: &mut [T], layout: &L
     predict_cov(p, layout, g, &params.q);
 }
 
-/// Scratch length [`landmark_update`] needs for `layout`: 8 gathered columns and 3 gain
-/// vectors as long as the widest row.
+/// Scratch length [`landmark_update`] needs for `layout`: 3 gain vectors and 8 gathered
+/// columns, each as long as the widest row (so that in an [`Aligned`](super::kernel::Aligned)
+/// scratch every one of them starts on a cache line).
 pub fn landmark_scratch(layout: &Layout) -> usize {
-    8 * layout.n() + 3 * layout.max_width()
+    11 * layout.max_width()
 }
 
 /// `Σ_k h_k v[idx_k]` over the 8 entries a landmark's `H` row touches.
@@ -182,9 +190,66 @@ fn dot8<T: Real>(h: &[T; 8], idx: &[usize; 8], v: &[T]) -> T {
     acc
 }
 
+/// Copies the 5 pose columns and the 3 columns of the landmark at `base` of `P` (rows
+/// `0..n`) into `cols`, column `k` at `k·stride`. Row by row: the pose columns of a row are its
+/// first five entries, and a landmark column `c` is row `c` itself above the diagonal and entry
+/// `c` of each row below it.
+fn gather_columns<T: Real>(p: &[T], layout: &Layout, base: usize, cols: &mut [T], stride: usize) {
+    let n = layout.n();
+    assert!(
+        base >= POSE && base + 3 <= n,
+        "landmark columns inside the state"
+    );
+    let mut it = cols[..8 * stride]
+        .chunks_exact_mut(stride)
+        .map(|c| &mut c[..n]);
+    let col: [&mut [T]; 8] = std::array::from_fn(|_| it.next().expect("8 columns"));
+    let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
+    // Above the landmark's rows: copies of its three rows; its own 3 × 3 block by index.
+    for (m, &c) in idx[POSE..].iter().enumerate() {
+        let rc = layout.start[c];
+        col[POSE + m][..base].copy_from_slice(&p[rc..rc + base]);
+        for i in base..base + 3 {
+            col[POSE + m][i] = p[layout.at(i, c)];
+        }
+    }
+    let [c0, c1, c2, c3, c4, l0, l1, l2] = col;
+    for i in 0..POSE {
+        for (k, ck) in [&mut *c0, &mut *c1, &mut *c2, &mut *c3, &mut *c4]
+            .into_iter()
+            .enumerate()
+        {
+            ck[i] = p[layout.at(i, k)];
+        }
+    }
+    let pose_row = |i: usize| -> &[T; POSE] {
+        let r = layout.start[i];
+        p[r..r + POSE]
+            .try_into()
+            .expect("row holds the pose columns")
+    };
+    for i in POSE..n {
+        let v = pose_row(i);
+        (c0[i], c1[i], c2[i], c3[i], c4[i]) = (v[0], v[1], v[2], v[3], v[4]);
+    }
+    // Below the landmark's rows: entries `base..base + 3` of each row.
+    for i in base + 3..n {
+        let r = layout.start[i] + base;
+        let v: &[T; 3] = p[r..r + 3]
+            .try_into()
+            .expect("row holds the landmark columns");
+        (l0[i], l1[i], l2[i]) = (v[0], v[1], v[2]);
+    }
+}
+
 /// One landmark's joint update (see the module docs) with the `H` rows `h` of `(r, a, e)` over
 /// the pose and the landmark slot at `base`. `scratch` has [`landmark_scratch`] entries.
 /// With `mean = Some((x, ν))` the mean moves by the innovations `ν = z − ẑ`.
+///
+/// Per entry the arithmetic is fixed (and mirrored by `shaders/rollout.wgsl`):
+/// `b_c[i] = fma(h_c7, P(i, idx_7), … fma(h_c0, P(i, idx_0), 0))`, then for `l < c`
+/// `b_c[i] = fma(−coef_cl, b_l[i], b_c[i])`, then the rank-3 pass of
+/// [`Kernels`](super::kernel::Kernels). How the loops are blocked does not change a bit.
 pub fn landmark_update<T: Real>(
     p: &mut [T],
     layout: &Layout,
@@ -197,29 +262,19 @@ pub fn landmark_update<T: Real>(
     let n = layout.n();
     let w = layout.max_width();
     let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
-    let (cols, bs) = scratch[..8 * n + 3 * w].split_at_mut(8 * n);
-    // The 8 columns of P the rows touch, gathered once.
-    for (k, &c) in idx.iter().enumerate() {
-        let col = &mut cols[k * n..(k + 1) * n];
-        let rc = layout.row(c);
-        col[..c].copy_from_slice(&p[rc..rc + c]);
-        for (i, v) in col[c..].iter_mut().enumerate() {
-            *v = p[layout.row(c + i) + c];
-        }
-    }
+    let (bs, cols) = scratch[..11 * w].split_at_mut(3 * w);
+    gather_columns(p, layout, base, cols, w);
     let mut nu = mean.as_ref().map_or([T::zero(); 3], |m| m.1);
+    // `P h_cᵀ` for the three rows in one sweep over the gathered columns.
+    T::project(cols, w, n, h, bs, w);
+    for c in 0..3 {
+        bs[c * w + n..(c + 1) * w].fill(T::zero());
+    }
+    // The sequential-scalar corrections: `b_c −= b_l (h_c·b_l)/s_l` for `l < c`.
     let mut s = [T::zero(); 3];
     for c in 0..3 {
         let (done, rest) = bs.split_at_mut(c * w);
-        rest[n..w].fill(T::zero());
         let bc = &mut rest[..n];
-        bc.fill(T::zero());
-        for k in 0..8 {
-            let hk = h[c][k];
-            for (b, &v) in bc.iter_mut().zip(&cols[k * n..(k + 1) * n]) {
-                *b = hk.mul_add(v, *b);
-            }
-        }
         for l in 0..c {
             let bl = &done[l * w..l * w + n];
             let coef = dot8(&h[c], &idx, bl) / s[l];
@@ -233,10 +288,25 @@ pub fn landmark_update<T: Real>(
     let inv = s.map(|v| T::one() / v);
     let (b0, rest) = bs.split_at(w);
     let (b1, b2) = rest.split_at(w);
-    for i in 0..n {
-        let c = [-(b0[i] * inv[0]), -(b1[i] * inv[1]), -(b2[i] * inv[2])];
-        let (r, len) = (layout.row(i), layout.width(i));
-        rank3_row(&mut p[r..r + len], c, [&b0[..len], &b1[..len], &b2[..len]]);
+    let coef = |i: usize| [-(b0[i] * inv[0]), -(b1[i] * inv[1]), -(b2[i] * inv[2])];
+    // The pass, a block of rows of one width at a time (groups of 8 in the padded layout).
+    let mut i = 0;
+    while i < n {
+        let width = layout.width(i);
+        let mut m = 1;
+        while m < BLOCK_ROWS && i + m < n && layout.width(i + m) == width {
+            m += 1;
+        }
+        let c: [[T; 3]; BLOCK_ROWS] =
+            std::array::from_fn(|q| if q < m { coef(i + q) } else { [T::zero(); 3] });
+        let r = layout.row(i);
+        T::rank3_block(
+            &mut p[r..r + m * width],
+            width,
+            &c[..m],
+            [&b0[..width], &b1[..width], &b2[..width]],
+        );
+        i += m;
     }
     if let Some((x, _)) = mean {
         for (c, b) in [&b0[..n], &b1[..n], &b2[..n]].into_iter().enumerate() {
@@ -246,32 +316,6 @@ pub fn landmark_update<T: Real>(
             }
         }
     }
-}
-
-/// `p_j ← c2 u2_j + (c1 u1_j + (c0 u0_j + p_j))` along one row: 8 entries at a time (zipped
-/// chunks, so no bounds checks), then 4, then single ones. Every entry gets the same three
-/// fused multiply-adds in the same order whatever the chunking.
-#[inline(always)]
-fn rank3_row<T: Real>(p: &mut [T], c: [T; 3], u: [&[T]; 3]) {
-    #[inline(always)]
-    fn lanes<T: Real, const W: usize>(p: &mut [T], c: [T; 3], u: [&[T]; 3]) -> usize {
-        let mut done = 0;
-        for (((pc, a), b), d) in p
-            .chunks_exact_mut(W)
-            .zip(u[0].chunks_exact(W))
-            .zip(u[1].chunks_exact(W))
-            .zip(u[2].chunks_exact(W))
-        {
-            for l in 0..W {
-                pc[l] = c[2].mul_add(d[l], c[1].mul_add(b[l], c[0].mul_add(a[l], pc[l])));
-            }
-            done += W;
-        }
-        done
-    }
-    let mut j = lanes::<T, 8>(p, c, u);
-    j += lanes::<T, 4>(&mut p[j..], c, [&u[0][j..], &u[1][j..], &u[2][j..]]);
-    let _ = lanes::<T, 1>(&mut p[j..], c, [&u[0][j..], &u[1][j..], &u[2][j..]]);
 }
 
 /// Updates the filter with measurement `z = (r, a, e)` of the landmark in `slot`, linearised
@@ -375,7 +419,7 @@ mod tests {
             let dense_p = &pm - &k * &s * k.transpose();
             let dense_x = &x0 + &k * DVector::from_column_slice(&nu);
             for layout in [Layout::canonical(n), Layout::padded(n)] {
-                let mut packed = Vec::new();
+                let mut packed = vec![0.0; layout.len()];
                 layout.load(&pack(&pm), &mut packed);
                 let mut x: Vec<f64> = x0.iter().copied().collect();
                 let mut scratch = vec![0.0; landmark_scratch(&layout)];
@@ -395,5 +439,113 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The update as first written (column by column, then row by row, no blocking, no
+    /// vector kernels): the operation order `shaders/rollout.wgsl` mirrors.
+    fn reference_update<T: Real>(
+        p: &mut [T],
+        layout: &Layout,
+        base: usize,
+        h: &[[T; 8]; 3],
+        var: &[T; 3],
+        x: &mut [T],
+        nu: [T; 3],
+    ) {
+        let n = layout.n();
+        let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
+        let cols: Vec<Vec<T>> = idx
+            .iter()
+            .map(|&c| (0..n).map(|i| p[layout.at(i, c)]).collect())
+            .collect();
+        let mut nu = nu;
+        let mut b = vec![vec![T::zero(); n]; 3];
+        let mut s = [T::zero(); 3];
+        for c in 0..3 {
+            let mut bc = vec![T::zero(); n];
+            for k in 0..8 {
+                for i in 0..n {
+                    bc[i] = h[c][k].mul_add(cols[k][i], bc[i]);
+                }
+            }
+            for l in 0..c {
+                let coef = dot8(&h[c], &idx, &b[l]) / s[l];
+                for i in 0..n {
+                    bc[i] = (-coef).mul_add(b[l][i], bc[i]);
+                }
+                nu[c] = (-coef).mul_add(nu[l], nu[c]);
+            }
+            s[c] = dot8(&h[c], &idx, &bc) + var[c];
+            b[c] = bc;
+        }
+        let inv = s.map(|v| T::one() / v);
+        for i in 0..n {
+            let cf = [
+                -(b[0][i] * inv[0]),
+                -(b[1][i] * inv[1]),
+                -(b[2][i] * inv[2]),
+            ];
+            for j in 0..=i {
+                let e = &mut p[layout.at(i, j)];
+                *e = cf[2].mul_add(b[2][j], cf[1].mul_add(b[1][j], cf[0].mul_add(b[0][j], *e)));
+            }
+        }
+        for c in 0..3 {
+            let gain = nu[c] * inv[c];
+            for i in 0..n {
+                x[i] = b[c][i].mul_add(gain, x[i]);
+            }
+        }
+    }
+
+    fn same_bits_as_reference<T: Real>(of: impl Fn(f64) -> T) {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        for n in [8usize, 11, 20, 29, 65, 95] {
+            let pm = random_spd(n, &mut rng);
+            let canonical: Vec<T> = pack(&pm).into_iter().map(&of).collect();
+            let h: [[T; 8]; 3] =
+                std::array::from_fn(|_| std::array::from_fn(|_| of(rng.random_range(-1.0..1.0))));
+            let var = [of(0.3), of(0.2), of(0.5)];
+            let nu = [of(0.7), of(-0.1), of(0.4)];
+            let slots = (n - POSE) / 3;
+            for base in [0, slots / 2, slots - 1].map(slot_base) {
+                for layout in [Layout::canonical(n), Layout::padded(n)] {
+                    let mut fast = crate::model::kernel::Aligned::zeroed(layout.len());
+                    layout.load(&canonical, &mut fast);
+                    let mut slow = fast.to_vec();
+                    let mut x_fast: Vec<T> = (0..n).map(|i| of(i as f64)).collect();
+                    let mut x_slow = x_fast.clone();
+                    let mut scratch = vec![T::zero(); landmark_scratch(&layout)];
+                    landmark_update(
+                        &mut fast,
+                        &layout,
+                        base,
+                        &h,
+                        &var,
+                        &mut scratch,
+                        Some((&mut x_fast, nu)),
+                    );
+                    reference_update(&mut slow, &layout, base, &h, &var, &mut x_slow, nu);
+                    for i in 0..n {
+                        for j in 0..=i {
+                            let (a, b) = (fast[layout.at(i, j)], slow[layout.at(i, j)]);
+                            assert!(
+                                a.f64().to_bits() == b.f64().to_bits(),
+                                "P({i},{j}), n {n}, base {base}"
+                            );
+                        }
+                    }
+                    assert_eq!(x_fast, x_slow, "mean, n {n}, base {base}");
+                }
+            }
+        }
+    }
+
+    /// Blocking and the vector kernels change no bit of the update, in either precision:
+    /// the `f32` instance stays the mirror of the shader.
+    #[test]
+    fn blocked_update_has_the_reference_bits() {
+        same_bits_as_reference::<f64>(|v| v);
+        same_bits_as_reference::<f32>(|v| v as f32);
     }
 }

@@ -5,6 +5,7 @@
 
 pub mod ekf;
 pub mod filter;
+pub mod kernel;
 pub mod orbit;
 pub mod params;
 pub mod sensor;
