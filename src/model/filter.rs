@@ -173,11 +173,11 @@ pub fn predict<T: Real>(params: &Params<T>, x: &mut [T], p: &mut [T], layout: &L
     predict_cov(p, layout, g, &params.q);
 }
 
-/// Scratch length [`landmark_update`] needs for `layout`: 3 gain vectors and 8 gathered
-/// columns, each as long as the widest row (so that in an [`Aligned`](super::kernel::Aligned)
-/// scratch every one of them starts on a cache line).
+/// Scratch length [`landmark_update`] needs for `layout`: 3 gain vectors and the landmark's
+/// 3 gathered columns, each as long as the widest row (so that in an
+/// [`Aligned`](super::kernel::Aligned) scratch every one of them starts on a cache line).
 pub fn landmark_scratch(layout: &Layout) -> usize {
-    11 * layout.max_width()
+    6 * layout.max_width()
 }
 
 /// `Σ_k h_k v[idx_k]` over the 8 entries a landmark's `H` row touches.
@@ -190,55 +190,80 @@ fn dot8<T: Real>(h: &[T; 8], idx: &[usize; 8], v: &[T]) -> T {
     acc
 }
 
-/// Copies the 5 pose columns and the 3 columns of the landmark at `base` of `P` (rows
-/// `0..n`) into `cols`, column `k` at `k·stride`. Row by row: the pose columns of a row are its
-/// first five entries, and a landmark column `c` is row `c` itself above the diagonal and entry
-/// `c` of each row below it.
-fn gather_columns<T: Real>(p: &[T], layout: &Layout, base: usize, cols: &mut [T], stride: usize) {
+/// Copies the 3 columns of the landmark at `base` (rows `0..n`) into `cols`, column `m` at
+/// `m·stride`: above the landmark's rows they are its rows, below them entries
+/// `base..base + 3` of each row.
+fn gather_landmark_columns<T: Real>(
+    p: &[T],
+    layout: &Layout,
+    base: usize,
+    cols: &mut [T],
+    stride: usize,
+) {
     let n = layout.n();
     assert!(
         base >= POSE && base + 3 <= n,
         "landmark columns inside the state"
     );
-    let mut it = cols[..8 * stride]
+    let mut it = cols[..3 * stride]
         .chunks_exact_mut(stride)
         .map(|c| &mut c[..n]);
-    let col: [&mut [T]; 8] = std::array::from_fn(|_| it.next().expect("8 columns"));
-    let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
-    // Above the landmark's rows: copies of its three rows; its own 3 × 3 block by index.
-    for (m, &c) in idx[POSE..].iter().enumerate() {
-        let rc = layout.start[c];
-        col[POSE + m][..base].copy_from_slice(&p[rc..rc + base]);
+    let [l0, l1, l2]: [&mut [T]; 3] = std::array::from_fn(|_| it.next().expect("3 columns"));
+    for (m, col) in [&mut *l0, &mut *l1, &mut *l2].into_iter().enumerate() {
+        let (c, rc) = (base + m, layout.start[base + m]);
+        col[..base].copy_from_slice(&p[rc..rc + base]);
         for i in base..base + 3 {
-            col[POSE + m][i] = p[layout.at(i, c)];
+            col[i] = p[layout.at(i, c)];
         }
     }
-    let [c0, c1, c2, c3, c4, l0, l1, l2] = col;
-    for i in 0..POSE {
-        for (k, ck) in [&mut *c0, &mut *c1, &mut *c2, &mut *c3, &mut *c4]
-            .into_iter()
-            .enumerate()
-        {
-            ck[i] = p[layout.at(i, k)];
-        }
-    }
-    let pose_row = |i: usize| -> &[T; POSE] {
-        let r = layout.start[i];
-        p[r..r + POSE]
-            .try_into()
-            .expect("row holds the pose columns")
-    };
-    for i in POSE..n {
-        let v = pose_row(i);
-        (c0[i], c1[i], c2[i], c3[i], c4[i]) = (v[0], v[1], v[2], v[3], v[4]);
-    }
-    // Below the landmark's rows: entries `base..base + 3` of each row.
     for i in base + 3..n {
         let r = layout.start[i] + base;
         let v: &[T; 3] = p[r..r + 3]
             .try_into()
             .expect("row holds the landmark columns");
         (l0[i], l1[i], l2[i]) = (v[0], v[1], v[2]);
+    }
+}
+
+/// `b_c[i] = Σ_k h_c[k] P(i, idx_k)` for the three rows of `h`, into `bs` (3 vectors at
+/// stride `w`, zero past `n`), a block of up to 8 rows of one width at a time
+/// ([`Kernels::project_block`](super::kernel::Kernels::project_block)); the pose rows, which
+/// do not hold all five pose columns, one entry at a time.
+fn project<T: Real>(
+    p: &[T],
+    layout: &Layout,
+    idx: &[usize; 8],
+    lm: &[T],
+    h: &[[T; 8]; 3],
+    bs: &mut [T],
+) {
+    let (n, w) = (layout.n(), layout.max_width());
+    for i in 0..POSE.min(n) {
+        let v: [T; 8] = std::array::from_fn(|k| p[layout.at(i, idx[k])]);
+        for (c, hc) in h.iter().enumerate() {
+            let mut acc = T::zero();
+            for k in 0..8 {
+                acc = hc[k].mul_add(v[k], acc);
+            }
+            bs[c * w + i] = acc;
+        }
+    }
+    let mut i = POSE;
+    while i < n {
+        let width = layout.width(i);
+        let mut m = 1;
+        while m < BLOCK_ROWS && i + m < n && layout.width(i + m) == width {
+            m += 1;
+        }
+        let cols = [0, 1, 2].map(|k| &lm[k * w + i..k * w + i + m]);
+        let b = T::project_block(p, (layout.row(i), width, m), cols, h);
+        for (c, bc) in b.iter().enumerate() {
+            bs[c * w + i..c * w + i + m].copy_from_slice(&bc[..m]);
+        }
+        i += m;
+    }
+    for c in 0..3 {
+        bs[c * w + n..(c + 1) * w].fill(T::zero());
     }
 }
 
@@ -262,14 +287,10 @@ pub fn landmark_update<T: Real>(
     let n = layout.n();
     let w = layout.max_width();
     let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
-    let (bs, cols) = scratch[..11 * w].split_at_mut(3 * w);
-    gather_columns(p, layout, base, cols, w);
+    let (bs, lm) = scratch[..6 * w].split_at_mut(3 * w);
+    gather_landmark_columns(p, layout, base, lm, w);
+    project(p, layout, &idx, lm, h, bs);
     let mut nu = mean.as_ref().map_or([T::zero(); 3], |m| m.1);
-    // `P h_cᵀ` for the three rows in one sweep over the gathered columns.
-    T::project(cols, w, n, h, bs, w);
-    for c in 0..3 {
-        bs[c * w + n..(c + 1) * w].fill(T::zero());
-    }
     // The sequential-scalar corrections: `b_c −= b_l (h_c·b_l)/s_l` for `l < c`.
     let mut s = [T::zero(); 3];
     for c in 0..3 {

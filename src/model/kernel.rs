@@ -1,21 +1,22 @@
 //! The two inner loops of every TCM rollout, and the cache-line-aligned buffers they run on:
-//! the projection `b_c = P h_cᵀ` of a landmark update from the 8 gathered columns of `P`, and
-//! its rank-3 pass over a block of rows of the covariance (see
-//! [`super::filter::landmark_update`]).
+//! the projection `b_c = P h_cᵀ` of a landmark update (the 8 columns of `P` that `H` touches:
+//! 5 pose columns, 3 of the landmark), and its rank-3 pass over the covariance, both a block
+//! of rows of one width at a time (see [`super::filter::landmark_update`]).
 //!
 //! Per entry the arithmetic is fixed:
-//! - projection: `b_c[i] = fma(h_c7, col_7[i], … fma(h_c0, col_0[i], 0))`;
+//! - projection: `b_c[i] = fma(h_c7, P(i, idx_7), … fma(h_c0, P(i, idx_0), 0))`;
 //! - rank-3 pass: every entry `p` of a row `q` gets `p ← c₂ u₂ + (c₁ u₁ + (c₀ u₀ + p))`, three
 //!   fused multiply-adds in that order, with `c = c[q]` and `u_k` the gain vectors at the
 //!   entry's column.
 //!
-//! The portable versions ([`project_portable`], [`rank3_block_portable`]) and the vector
+//! The portable versions ([`project_block_portable`], [`rank3_block_portable`]) and the vector
 //! versions (8 lanes: AVX-512 for `f64`, AVX2 with FMA for `f32`, chosen at compile time from
 //! the target's features) do the same correctly rounded operations per entry, so they give
 //! identical bits (`tests::vector_kernels_equal_portable_bit_for_bit`); only the order in which
-//! entries are visited differs. The vector rank-3 pass loads each chunk of the gain vectors
-//! once for up to eight rows of the same width (a group of the padded layout), so a row chunk
-//! costs one load and one store of `P` beside its three FMAs.
+//! entries are visited differs. The vector projection reads the pose entries of up to eight
+//! rows (one masked load each) and transposes them in registers; the vector rank-3 pass loads
+//! each chunk of the gain vectors once for up to eight rows of the same width (a group of the
+//! padded layout), so a row chunk costs one load and one store of `P` beside its three FMAs.
 
 use std::ops::{Deref, DerefMut};
 
@@ -26,34 +27,33 @@ pub const BLOCK_ROWS: usize = 8;
 
 /// The inner loops, in the best version this build has for the type.
 pub trait Kernels: Copy {
-    /// `out[c·out_stride + i] = Σ_k h[c][k] cols[k·stride + i]` for `c < 3`, `i < rows`, as
-    /// the chain of fused multiply-adds of the module docs.
-    fn project(
-        cols: &[Self],
-        stride: usize,
-        rows: usize,
+    /// `b[c][q] = Σ_k h[c][k] v_k[q]` for `c < 3` and the `rows` (1 to 8) rows `q` of a
+    /// block `(r0, width, rows)` of rows of one width stored back to back from `p[r0]`, as the chain of
+    /// fused multiply-adds of the module docs: `v_k[q]` is entry `k` of row `q` for the five
+    /// pose columns (`k < 5`; every row of the block holds them) and `lm[k − 5][q]` for the
+    /// landmark's three. Lanes past `rows` are zero.
+    fn project_block(
+        p: &[Self],
+        block: (usize, usize, usize),
+        lm: [&[Self]; 3],
         h: &[[Self; 8]; 3],
-        out: &mut [Self],
-        out_stride: usize,
-    );
+    ) -> [[Self; 8]; 3];
     /// The rank-3 pass over `c.len()` (at most [`BLOCK_ROWS`]) consecutive rows of width
     /// `width` stored back to back in `rows`, against the gain vectors `u` (each at least
     /// `width` long).
     fn rank3_block(rows: &mut [Self], width: usize, c: &[[Self; 3]], u: [&[Self]; 3]);
 }
 
-fn check_project<T>(cols: &[T], stride: usize, rows: usize, out: &[T], out_stride: usize) {
+fn check_project<T>(p: &[T], (r0, width, rows): (usize, usize, usize), lm: &[&[T]; 3]) {
+    assert!((1..=8).contains(&rows), "1 to 8 rows per block");
+    assert!(width >= 5, "rows shorter than the pose columns");
     assert!(
-        rows <= stride && rows <= out_stride,
-        "rows past the column stride"
+        r0 + (rows - 1) * width + 5 <= p.len(),
+        "block past the covariance"
     );
     assert!(
-        cols.len() >= 7 * stride + rows,
-        "8 columns of {rows} at stride {stride}"
-    );
-    assert!(
-        out.len() >= 2 * out_stride + rows,
-        "3 outputs of {rows} at {out_stride}"
+        lm.iter().all(|v| v.len() >= rows),
+        "landmark columns shorter than the block"
     );
 }
 
@@ -71,37 +71,29 @@ fn check_block<T>(rows: &[T], width: usize, c: &[[T; 3]], u: &[&[T]; 3]) {
     );
 }
 
-/// The portable projection over rows `from..rows` (the vector versions finish with it).
-fn project_rows<T: Float>(
-    cols: &[T],
-    stride: usize,
-    (from, rows): (usize, usize),
+/// The portable projection of one block.
+pub fn project_block_portable<T: Float>(
+    p: &[T],
+    (r0, width, rows): (usize, usize, usize),
+    lm: [&[T]; 3],
     h: &[[T; 8]; 3],
-    out: &mut [T],
-    out_stride: usize,
-) {
-    for i in from..rows {
-        for (c, hc) in h.iter().enumerate() {
+) -> [[T; 8]; 3] {
+    check_project(p, (r0, width, rows), &lm);
+    let mut out = [[T::zero(); 8]; 3];
+    for q in 0..rows {
+        let row = &p[r0 + q * width..r0 + q * width + 5];
+        let v = [
+            row[0], row[1], row[2], row[3], row[4], lm[0][q], lm[1][q], lm[2][q],
+        ];
+        for (o, hc) in out.iter_mut().zip(h) {
             let mut acc = T::zero();
-            for (k, &hk) in hc.iter().enumerate() {
-                acc = hk.mul_add(cols[k * stride + i], acc);
+            for (&hk, &vk) in hc.iter().zip(&v) {
+                acc = hk.mul_add(vk, acc);
             }
-            out[c * out_stride + i] = acc;
+            o[q] = acc;
         }
     }
-}
-
-/// The portable projection.
-pub fn project_portable<T: Float>(
-    cols: &[T],
-    stride: usize,
-    rows: usize,
-    h: &[[T; 8]; 3],
-    out: &mut [T],
-    out_stride: usize,
-) {
-    check_project(cols, stride, rows, out, out_stride);
-    project_rows(cols, stride, (0, rows), h, out, out_stride);
+    out
 }
 
 /// The portable pass over columns `from..width` of every row (the vector versions finish
@@ -124,21 +116,19 @@ pub fn rank3_block_portable<T: Float>(rows: &mut [T], width: usize, c: &[[T; 3]]
 /// The 8-lane vector kernels for one precision. `$ok` is whether the build enables the
 /// instructions; without them the type gets the portable kernels.
 macro_rules! vector_kernels {
-    ($t:ty, $ok:meta, $m:ident, $v:ident, $load:ident, $store:ident, $set1:ident, $zero:ident, $fma:ident) => {
+    ($t:ty, $ok:meta, $m:ident, $v:ident, $load:ident, $store:ident, $set1:ident, $fma:ident, $project:ident) => {
         #[cfg($ok)]
         impl Kernels for $t {
-            fn project(
-                cols: &[$t],
-                stride: usize,
-                rows: usize,
+            fn project_block(
+                p: &[$t],
+                block: (usize, usize, usize),
+                lm: [&[$t]; 3],
                 h: &[[$t; 8]; 3],
-                out: &mut [$t],
-                out_stride: usize,
-            ) {
-                check_project(cols, stride, rows, out, out_stride);
-                let full = rows / 8 * 8;
-                $m::project(cols, stride, full, h, out, out_stride);
-                project_rows(cols, stride, (full, rows), h, out, out_stride);
+            ) -> [[$t; 8]; 3] {
+                check_project(p, block, &lm);
+                // SAFETY: the build enables the instructions (cfg above); the check bounds
+                // every read.
+                unsafe { $project(p, block, lm, h) }
             }
 
             fn rank3_block(rows: &mut [$t], width: usize, c: &[[$t; 3]], u: [&[$t]; 3]) {
@@ -158,15 +148,13 @@ macro_rules! vector_kernels {
 
         #[cfg(not($ok))]
         impl Kernels for $t {
-            fn project(
-                cols: &[$t],
-                stride: usize,
-                rows: usize,
+            fn project_block(
+                p: &[$t],
+                block: (usize, usize, usize),
+                lm: [&[$t]; 3],
                 h: &[[$t; 8]; 3],
-                out: &mut [$t],
-                out_stride: usize,
-            ) {
-                project_portable(cols, stride, rows, h, out, out_stride);
+            ) -> [[$t; 8]; 3] {
+                project_block_portable(p, block, lm, h)
             }
 
             fn rank3_block(rows: &mut [$t], width: usize, c: &[[$t; 3]], u: [&[$t]; 3]) {
@@ -177,38 +165,7 @@ macro_rules! vector_kernels {
         #[cfg($ok)]
         mod $m {
             #[cfg(target_arch = "x86_64")]
-            use std::arch::x86_64::{$fma, $load, $set1, $store, $v, $zero};
-
-            /// Rows `0..full` (a multiple of 8; the callers' checks bound every access).
-            #[inline(always)]
-            pub fn project(
-                cols: &[$t],
-                stride: usize,
-                full: usize,
-                h: &[[$t; 8]; 3],
-                out: &mut [$t],
-                out_stride: usize,
-            ) {
-                assert!(full % 8 == 0 && full <= stride && full <= out_stride);
-                assert!(cols.len() >= 7 * stride + full && out.len() >= 2 * out_stride + full);
-                // SAFETY: the build enables the instructions (cfg above).
-                let hv: [[$v; 8]; 3] = std::array::from_fn(|c| h[c].map(|x| unsafe { $set1(x) }));
-                let (src, dst) = (cols.as_ptr(), out.as_mut_ptr());
-                for i in (0..full).step_by(8) {
-                    // SAFETY: k·stride + i + 8 ≤ 7·stride + full ≤ cols.len() and
-                    // c·out_stride + i + 8 ≤ 2·out_stride + full ≤ out.len() (asserted).
-                    unsafe {
-                        let v: [$v; 8] = std::array::from_fn(|k| $load(src.add(k * stride + i)));
-                        for (c, hc) in hv.iter().enumerate() {
-                            let mut acc = $zero();
-                            for (hk, vk) in hc.iter().zip(&v) {
-                                acc = $fma(*hk, *vk, acc);
-                            }
-                            $store(dst.add(c * out_stride + i), acc);
-                        }
-                    }
-                }
-            }
+            use std::arch::x86_64::{$fma, $load, $set1, $store, $v};
 
             /// `M` rows (`c.len() == M`), columns `0..full` (a multiple of 8 not past the
             /// width); `rows.len() == M·width` and `u[k].len() ≥ width`.
@@ -255,8 +212,8 @@ vector_kernels!(
     _mm512_loadu_pd,
     _mm512_storeu_pd,
     _mm512_set1_pd,
-    _mm512_setzero_pd,
-    _mm512_fmadd_pd
+    _mm512_fmadd_pd,
+    project_f64
 );
 
 vector_kernels!(
@@ -271,9 +228,132 @@ vector_kernels!(
     _mm256_loadu_ps,
     _mm256_storeu_ps,
     _mm256_set1_ps,
-    _mm256_setzero_ps,
-    _mm256_fmadd_ps
+    _mm256_fmadd_ps,
+    project_f32
 );
+
+/// The AVX-512 projection of one block (checked by the caller): the pose entries of the
+/// block's rows (masked loads of 5 lanes) transposed in registers into five column vectors.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
+#[inline(always)]
+unsafe fn project_f64(
+    p: &[f64],
+    (r0, width, rows): (usize, usize, usize),
+    lm: [&[f64]; 3],
+    h: &[[f64; 8]; 3],
+) -> [[f64; 8]; 3] {
+    use std::arch::x86_64::*;
+    let ix = |v: [i64; 8]| _mm512_set_epi64(v[7], v[6], v[5], v[4], v[3], v[2], v[1], v[0]);
+    let r: [__m512d; 8] = std::array::from_fn(|q| {
+        if q < rows {
+            _mm512_maskz_loadu_pd(0x1f, p.as_ptr().add(r0 + q * width))
+        } else {
+            _mm512_setzero_pd()
+        }
+    });
+    // Pairs of rows, then quadruples, then all eight (entry k of row q ends in lane q).
+    let a: [__m512d; 4] = std::array::from_fn(|j| _mm512_unpacklo_pd(r[2 * j], r[2 * j + 1]));
+    let b: [__m512d; 4] = std::array::from_fn(|j| _mm512_unpackhi_pd(r[2 * j], r[2 * j + 1]));
+    let (lo, hi) = (
+        ix([0, 1, 8, 9, 4, 5, 12, 13]),
+        ix([2, 3, 10, 11, 6, 7, 14, 15]),
+    );
+    let e = [0, 2].map(|j| _mm512_permutex2var_pd(a[j], lo, a[j + 1])); // k = 0, 4
+    let f = [0, 2].map(|j| _mm512_permutex2var_pd(a[j], hi, a[j + 1])); // k = 2
+    let g = [0, 2].map(|j| _mm512_permutex2var_pd(b[j], lo, b[j + 1])); // k = 1
+    let hh = [0, 2].map(|j| _mm512_permutex2var_pd(b[j], hi, b[j + 1])); // k = 3
+    let (first, second) = (
+        ix([0, 1, 2, 3, 8, 9, 10, 11]),
+        ix([4, 5, 6, 7, 12, 13, 14, 15]),
+    );
+    let live = ((1u32 << rows) - 1) as u8;
+    let v = [
+        _mm512_permutex2var_pd(e[0], first, e[1]),
+        _mm512_permutex2var_pd(g[0], first, g[1]),
+        _mm512_permutex2var_pd(f[0], first, f[1]),
+        _mm512_permutex2var_pd(hh[0], first, hh[1]),
+        _mm512_permutex2var_pd(e[0], second, e[1]),
+        _mm512_maskz_loadu_pd(live, lm[0].as_ptr()),
+        _mm512_maskz_loadu_pd(live, lm[1].as_ptr()),
+        _mm512_maskz_loadu_pd(live, lm[2].as_ptr()),
+    ];
+    let mut out = [[0.0; 8]; 3];
+    for (hc, o) in h.iter().zip(out.iter_mut()) {
+        let mut acc = _mm512_setzero_pd();
+        for (&hk, &vk) in hc.iter().zip(&v) {
+            acc = _mm512_fmadd_pd(_mm512_set1_pd(hk), vk, acc);
+        }
+        _mm512_storeu_pd(o.as_mut_ptr(), acc);
+    }
+    out
+}
+
+/// The AVX2 projection of one block (checked by the caller): the pose entries of the block's
+/// rows (masked loads of 5 lanes) transposed in registers into five column vectors.
+#[cfg(all(
+    target_arch = "x86_64",
+    target_feature = "avx2",
+    target_feature = "fma"
+))]
+#[inline(always)]
+unsafe fn project_f32(
+    p: &[f32],
+    (r0, width, rows): (usize, usize, usize),
+    lm: [&[f32]; 3],
+    h: &[[f32; 8]; 3],
+) -> [[f32; 8]; 3] {
+    use std::arch::x86_64::*;
+    let lanes = |n: usize| {
+        let lane = _mm256_set_epi32(7, 6, 5, 4, 3, 2, 1, 0);
+        _mm256_cmpgt_epi32(_mm256_set1_epi32(n as i32), lane)
+    };
+    let pose = lanes(5);
+    let r: [__m256; 8] = std::array::from_fn(|q| {
+        if q < rows {
+            _mm256_maskload_ps(p.as_ptr().add(r0 + q * width), pose)
+        } else {
+            _mm256_setzero_ps()
+        }
+    });
+    let t: [__m256; 8] = std::array::from_fn(|j| {
+        let (x, y) = (r[2 * (j / 2)], r[2 * (j / 2) + 1]);
+        if j % 2 == 0 {
+            _mm256_unpacklo_ps(x, y)
+        } else {
+            _mm256_unpackhi_ps(x, y)
+        }
+    });
+    // s[4m + k]: entries k (lanes 0-3) and k + 4 (lanes 4-7) of rows 4m..4m + 4.
+    let s: [__m256; 8] = std::array::from_fn(|j| {
+        let (m, k) = (j / 4, j % 4);
+        let (x, y) = (t[4 * m + k / 2], t[4 * m + 2 + k / 2]);
+        if k % 2 == 0 {
+            _mm256_shuffle_ps::<0x44>(x, y)
+        } else {
+            _mm256_shuffle_ps::<0xee>(x, y)
+        }
+    });
+    let live = lanes(rows);
+    let v = [
+        _mm256_permute2f128_ps::<0x20>(s[0], s[4]),
+        _mm256_permute2f128_ps::<0x20>(s[1], s[5]),
+        _mm256_permute2f128_ps::<0x20>(s[2], s[6]),
+        _mm256_permute2f128_ps::<0x20>(s[3], s[7]),
+        _mm256_permute2f128_ps::<0x31>(s[0], s[4]),
+        _mm256_maskload_ps(lm[0].as_ptr(), live),
+        _mm256_maskload_ps(lm[1].as_ptr(), live),
+        _mm256_maskload_ps(lm[2].as_ptr(), live),
+    ];
+    let mut out = [[0.0; 8]; 3];
+    for (hc, o) in h.iter().zip(out.iter_mut()) {
+        let mut acc = _mm256_setzero_ps();
+        for (&hk, &vk) in hc.iter().zip(&v) {
+            acc = _mm256_fmadd_ps(_mm256_set1_ps(hk), vk, acc);
+        }
+        _mm256_storeu_ps(o.as_mut_ptr(), acc);
+    }
+    out
+}
 
 /// Bytes of the alignment [`Aligned`] gives: one cache line, one AVX-512 vector.
 pub const ALIGN: usize = 64;
@@ -344,15 +424,19 @@ mod tests {
                 rank3_block_portable(&mut slow, width, &c, [&u[0], &u[1], &u[2]]);
                 assert_eq!(fast, slow, "rank-3 pass, width {width}, {m} rows");
             }
-            let stride = width + 5;
-            let cols = draw(8 * stride);
-            let flat = draw(24);
-            let h: [[T; 8]; 3] = std::array::from_fn(|c| std::array::from_fn(|k| flat[8 * c + k]));
-            let mut fast = draw(3 * stride);
-            let mut slow = fast.clone();
-            T::project(&cols, stride, width, &h, &mut fast, stride);
-            project_portable(&cols, stride, width, &h, &mut slow, stride);
-            assert_eq!(fast, slow, "projection, {width} rows");
+        }
+        let p = draw(400);
+        for rows in 1..=8 {
+            for (r0, width) in [(0usize, 5usize), (3, 8), (40, 24), (7, 40)] {
+                let lm = [draw(rows), draw(8), draw(rows + 2)];
+                let flat = draw(24);
+                let h: [[T; 8]; 3] =
+                    std::array::from_fn(|c| std::array::from_fn(|k| flat[8 * c + k]));
+                let block = (r0, width, rows);
+                let fast = T::project_block(&p, block, [&lm[0], &lm[1], &lm[2]], &h);
+                let slow = project_block_portable(&p, block, [&lm[0], &lm[1], &lm[2]], &h);
+                assert_eq!(fast, slow, "projection, {rows} rows of {width} from {r0}");
+            }
         }
     }
 
