@@ -107,22 +107,28 @@ fn bench_gpu(c: &mut Criterion) {
     group.finish();
 }
 
-/// Rollouts per second of `w` on `ev`, timed over at least `min_time`.
+/// Rollouts per second of `w` on `ev`: the best of 3 windows of at least `min_time` each (a
+/// throughput, like the peak probe: on a shared 2-core virtual machine a single window often
+/// loses a slice of one core to something else, which hits the 2-thread case hardest).
 fn rate(ev: &mut CpuEvaluator, w: &Workload, min_time: Duration) -> f64 {
     let mut costs = vec![0.0; w.batch()];
-    let start = Instant::now();
-    let mut done = 0usize;
-    while start.elapsed() < min_time || done == 0 {
-        ev.evaluate(&w.problem, 0, &w.candidates, &mut costs)
-            .unwrap();
-        done += w.batch();
+    let mut best = 0.0f64;
+    for _ in 0..3 {
+        let start = Instant::now();
+        let mut done = 0usize;
+        while start.elapsed() < min_time || done == 0 {
+            ev.evaluate(&w.problem, 0, &w.candidates, &mut costs)
+                .unwrap();
+            done += w.batch();
+        }
+        best = best.max(done as f64 / start.elapsed().as_secs_f64());
     }
     black_box(&costs);
-    done as f64 / start.elapsed().as_secs_f64()
+    best
 }
 
 fn summary() {
-    let min_time = Duration::from_millis(if quick() { 200 } else { 3000 });
+    let min_time = Duration::from_millis(if quick() { 200 } else { 2000 });
     let threads = threads();
     let peak = f64_fma_peak(if quick() { 2_000_000 } else { 20_000_000 });
     let tcm = workload(CostKind::Tcm);

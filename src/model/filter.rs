@@ -15,7 +15,7 @@
 //! and `x ← x + Σ_c b_c ν'_c / s_c`. In exact arithmetic this is the joint update with
 //! `S = H P Hᵀ + R`; the fused pass reads and writes `P` once per landmark instead of three times.
 
-use super::kernel::BLOCK_ROWS;
+use super::kernel::{Landmark, BLOCK_ROWS};
 use super::orbit::{motion_jacobian, step_pose, POSE};
 use super::params::{wrap, Params, Real};
 use super::sensor::{jacobian_of, sight};
@@ -173,11 +173,11 @@ pub fn predict<T: Real>(params: &Params<T>, x: &mut [T], p: &mut [T], layout: &L
     predict_cov(p, layout, g, &params.q);
 }
 
-/// Scratch length [`landmark_update`] needs for `layout`: 3 gain vectors and the landmark's
-/// 3 gathered columns, each as long as the widest row (so that in an
-/// [`Aligned`](super::kernel::Aligned) scratch every one of them starts on a cache line).
+/// Scratch length [`landmark_update`] needs for `layout`: 3 gain vectors, each as long as
+/// the widest row (so that in an [`Aligned`](super::kernel::Aligned) scratch every one of
+/// them starts on a cache line).
 pub fn landmark_scratch(layout: &Layout) -> usize {
-    6 * layout.max_width()
+    3 * layout.max_width()
 }
 
 /// `Σ_k h_k v[idx_k]` over the 8 entries a landmark's `H` row touches.
@@ -190,53 +190,13 @@ fn dot8<T: Real>(h: &[T; 8], idx: &[usize; 8], v: &[T]) -> T {
     acc
 }
 
-/// Copies the 3 columns of the landmark at `base` (rows `0..n`) into `cols`, column `m` at
-/// `m·stride`: above the landmark's rows they are its rows, below them entries
-/// `base..base + 3` of each row.
-fn gather_landmark_columns<T: Real>(
-    p: &[T],
-    layout: &Layout,
-    base: usize,
-    cols: &mut [T],
-    stride: usize,
-) {
-    let n = layout.n();
-    assert!(
-        base >= POSE && base + 3 <= n,
-        "landmark columns inside the state"
-    );
-    let mut it = cols[..3 * stride]
-        .chunks_exact_mut(stride)
-        .map(|c| &mut c[..n]);
-    let [l0, l1, l2]: [&mut [T]; 3] = std::array::from_fn(|_| it.next().expect("3 columns"));
-    for (m, col) in [&mut *l0, &mut *l1, &mut *l2].into_iter().enumerate() {
-        let (c, rc) = (base + m, layout.start[base + m]);
-        col[..base].copy_from_slice(&p[rc..rc + base]);
-        for i in base..base + 3 {
-            col[i] = p[layout.at(i, c)];
-        }
-    }
-    for i in base + 3..n {
-        let r = layout.start[i] + base;
-        let v: &[T; 3] = p[r..r + 3]
-            .try_into()
-            .expect("row holds the landmark columns");
-        (l0[i], l1[i], l2[i]) = (v[0], v[1], v[2]);
-    }
-}
-
 /// `b_c[i] = Σ_k h_c[k] P(i, idx_k)` for the three rows of `h`, into `bs` (3 vectors at
 /// stride `w`, zero past `n`), a block of up to 8 rows of one width at a time
 /// ([`Kernels::project_block`](super::kernel::Kernels::project_block)); the pose rows, which
-/// do not hold all five pose columns, one entry at a time.
-fn project<T: Real>(
-    p: &[T],
-    layout: &Layout,
-    idx: &[usize; 8],
-    lm: &[T],
-    h: &[[T; 8]; 3],
-    bs: &mut [T],
-) {
+/// do not hold all five pose columns, one entry at a time. The landmark's columns are read
+/// along its own rows above them, inside each row below them, and entry by entry in a block
+/// that holds them.
+fn project<T: Real>(p: &[T], layout: &Layout, idx: &[usize; 8], h: &[[T; 8]; 3], bs: &mut [T]) {
     let (n, w) = (layout.n(), layout.max_width());
     for i in 0..POSE.min(n) {
         let v: [T; 8] = std::array::from_fn(|k| p[layout.at(i, idx[k])]);
@@ -255,8 +215,21 @@ fn project<T: Real>(
         while m < BLOCK_ROWS && i + m < n && layout.width(i + m) == width {
             m += 1;
         }
-        let cols = [0, 1, 2].map(|k| &lm[k * w + i..k * w + i + m]);
-        let b = T::project_block(p, (layout.row(i), width, m), cols, h);
+        let base = idx[POSE];
+        let mut mixed = [[T::zero(); BLOCK_ROWS]; 3];
+        let lm = if i >= base + 3 {
+            Landmark::InRows(base)
+        } else if i + m <= base {
+            Landmark::Given([0, 1, 2].map(|c| &p[layout.row(base + c) + i..][..m]))
+        } else {
+            for (c, col) in mixed.iter_mut().enumerate() {
+                for (q, v) in col[..m].iter_mut().enumerate() {
+                    *v = p[layout.at(i + q, base + c)];
+                }
+            }
+            Landmark::Given([&mixed[0][..], &mixed[1][..], &mixed[2][..]])
+        };
+        let b = T::project_block(p, (layout.row(i), width, m), lm, h);
         for (c, bc) in b.iter().enumerate() {
             bs[c * w + i..c * w + i + m].copy_from_slice(&bc[..m]);
         }
@@ -287,9 +260,8 @@ pub fn landmark_update<T: Real>(
     let n = layout.n();
     let w = layout.max_width();
     let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
-    let (bs, lm) = scratch[..6 * w].split_at_mut(3 * w);
-    gather_landmark_columns(p, layout, base, lm, w);
-    project(p, layout, &idx, lm, h, bs);
+    let bs = &mut scratch[..3 * w];
+    project(p, layout, &idx, h, bs);
     let mut nu = mean.as_ref().map_or([T::zero(); 3], |m| m.1);
     // The sequential-scalar corrections: `b_c −= b_l (h_c·b_l)/s_l` for `l < c`.
     let mut s = [T::zero(); 3];

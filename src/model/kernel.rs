@@ -30,12 +30,12 @@ pub trait Kernels: Copy {
     /// `b[c][q] = Σ_k h[c][k] v_k[q]` for `c < 3` and the `rows` (1 to 8) rows `q` of a
     /// block `(r0, width, rows)` of rows of one width stored back to back from `p[r0]`, as the chain of
     /// fused multiply-adds of the module docs: `v_k[q]` is entry `k` of row `q` for the five
-    /// pose columns (`k < 5`; every row of the block holds them) and `lm[k − 5][q]` for the
-    /// landmark's three. Lanes past `rows` are zero.
+    /// pose columns (`k < 5`; every row of the block holds them) and, for the landmark's three,
+    /// what `lm` says. Lanes past `rows` are zero.
     fn project_block(
         p: &[Self],
         block: (usize, usize, usize),
-        lm: [&[Self]; 3],
+        lm: Landmark<'_, Self>,
         h: &[[Self; 8]; 3],
     ) -> [[Self; 8]; 3];
     /// The rank-3 pass over `c.len()` (at most [`BLOCK_ROWS`]) consecutive rows of width
@@ -44,17 +44,28 @@ pub trait Kernels: Copy {
     fn rank3_block(rows: &mut [Self], width: usize, c: &[[Self; 3]], u: [&[Self]; 3]);
 }
 
-fn check_project<T>(p: &[T], (r0, width, rows): (usize, usize, usize), lm: &[&[T]; 3]) {
+/// Where a block of [`Kernels::project_block`] finds the landmark's three columns.
+#[derive(Clone, Copy, Debug)]
+pub enum Landmark<'a, T> {
+    /// Entries `base..base + 3` of each row of the block (a block below the landmark's rows).
+    InRows(usize),
+    /// Given, lane by lane (each slice at least as long as the block).
+    Given([&'a [T]; 3]),
+}
+
+fn check_project<T>(p: &[T], (r0, width, rows): (usize, usize, usize), lm: &Landmark<T>) {
     assert!((1..=8).contains(&rows), "1 to 8 rows per block");
-    assert!(width >= 5, "rows shorter than the pose columns");
-    assert!(
-        r0 + (rows - 1) * width + 5 <= p.len(),
-        "block past the covariance"
-    );
-    assert!(
-        lm.iter().all(|v| v.len() >= rows),
-        "landmark columns shorter than the block"
-    );
+    let used = match lm {
+        Landmark::InRows(base) => (base + 3).max(5),
+        Landmark::Given(cols) => {
+            let long = cols.iter().all(|v| v.len() >= rows);
+            assert!(long, "landmark columns shorter than the block");
+            5
+        }
+    };
+    assert!(width >= used, "rows shorter than the columns read");
+    let end = r0 + (rows - 1) * width + used;
+    assert!(end <= p.len(), "block past the covariance");
 }
 
 fn check_block<T>(rows: &[T], width: usize, c: &[[T; 3]], u: &[&[T]; 3]) {
@@ -75,16 +86,18 @@ fn check_block<T>(rows: &[T], width: usize, c: &[[T; 3]], u: &[&[T]; 3]) {
 pub fn project_block_portable<T: Float>(
     p: &[T],
     (r0, width, rows): (usize, usize, usize),
-    lm: [&[T]; 3],
+    lm: Landmark<'_, T>,
     h: &[[T; 8]; 3],
 ) -> [[T; 8]; 3] {
     check_project(p, (r0, width, rows), &lm);
     let mut out = [[T::zero(); 8]; 3];
     for q in 0..rows {
-        let row = &p[r0 + q * width..r0 + q * width + 5];
-        let v = [
-            row[0], row[1], row[2], row[3], row[4], lm[0][q], lm[1][q], lm[2][q],
-        ];
+        let row = &p[r0 + q * width..];
+        let l = match lm {
+            Landmark::InRows(base) => [row[base], row[base + 1], row[base + 2]],
+            Landmark::Given(cols) => [cols[0][q], cols[1][q], cols[2][q]],
+        };
+        let v = [row[0], row[1], row[2], row[3], row[4], l[0], l[1], l[2]];
         for (o, hc) in out.iter_mut().zip(h) {
             let mut acc = T::zero();
             for (&hk, &vk) in hc.iter().zip(&v) {
@@ -122,7 +135,7 @@ macro_rules! vector_kernels {
             fn project_block(
                 p: &[$t],
                 block: (usize, usize, usize),
-                lm: [&[$t]; 3],
+                lm: Landmark<'_, $t>,
                 h: &[[$t; 8]; 3],
             ) -> [[$t; 8]; 3] {
                 check_project(p, block, &lm);
@@ -151,7 +164,7 @@ macro_rules! vector_kernels {
             fn project_block(
                 p: &[$t],
                 block: (usize, usize, usize),
-                lm: [&[$t]; 3],
+                lm: Landmark<'_, $t>,
                 h: &[[$t; 8]; 3],
             ) -> [[$t; 8]; 3] {
                 project_block_portable(p, block, lm, h)
@@ -233,49 +246,71 @@ vector_kernels!(
 );
 
 /// The AVX-512 projection of one block (checked by the caller): the pose entries of the
-/// block's rows (masked loads of 5 lanes) transposed in registers into five column vectors.
+/// block's rows (masked loads of 5 lanes) transposed in registers into five column vectors,
+/// and the landmark's entries the same way when they lie in the rows.
 #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
 #[inline(always)]
 unsafe fn project_f64(
     p: &[f64],
     (r0, width, rows): (usize, usize, usize),
-    lm: [&[f64]; 3],
+    lm: Landmark<'_, f64>,
     h: &[[f64; 8]; 3],
 ) -> [[f64; 8]; 3] {
     use std::arch::x86_64::*;
-    let ix = |v: [i64; 8]| _mm512_set_epi64(v[7], v[6], v[5], v[4], v[3], v[2], v[1], v[0]);
-    let r: [__m512d; 8] = std::array::from_fn(|q| {
-        if q < rows {
-            _mm512_maskz_loadu_pd(0x1f, p.as_ptr().add(r0 + q * width))
-        } else {
-            _mm512_setzero_pd()
+    // Lanes `0..lanes` of the block's rows from entry `at` on, transposed: vector `k` holds
+    // entry `at + k` of row `q` in lane `q`.
+    let columns = |at: usize, lanes: u8| -> [__m512d; 5] {
+        let ix = |v: [i64; 8]| _mm512_set_epi64(v[7], v[6], v[5], v[4], v[3], v[2], v[1], v[0]);
+        let r: [__m512d; 8] = std::array::from_fn(|q| {
+            if q < rows {
+                _mm512_maskz_loadu_pd(lanes, p.as_ptr().add(r0 + q * width + at))
+            } else {
+                _mm512_setzero_pd()
+            }
+        });
+        // Pairs of rows, then quadruples, then all eight.
+        let a: [__m512d; 4] = std::array::from_fn(|j| _mm512_unpacklo_pd(r[2 * j], r[2 * j + 1]));
+        let b: [__m512d; 4] = std::array::from_fn(|j| _mm512_unpackhi_pd(r[2 * j], r[2 * j + 1]));
+        let (lo, hi) = (
+            ix([0, 1, 8, 9, 4, 5, 12, 13]),
+            ix([2, 3, 10, 11, 6, 7, 14, 15]),
+        );
+        let e = [0, 2].map(|j| _mm512_permutex2var_pd(a[j], lo, a[j + 1])); // k = 0, 4
+        let f = [0, 2].map(|j| _mm512_permutex2var_pd(a[j], hi, a[j + 1])); // k = 2
+        let g = [0, 2].map(|j| _mm512_permutex2var_pd(b[j], lo, b[j + 1])); // k = 1
+        let hh = [0, 2].map(|j| _mm512_permutex2var_pd(b[j], hi, b[j + 1])); // k = 3
+        let (first, second) = (
+            ix([0, 1, 2, 3, 8, 9, 10, 11]),
+            ix([4, 5, 6, 7, 12, 13, 14, 15]),
+        );
+        [
+            _mm512_permutex2var_pd(e[0], first, e[1]),
+            _mm512_permutex2var_pd(g[0], first, g[1]),
+            _mm512_permutex2var_pd(f[0], first, f[1]),
+            _mm512_permutex2var_pd(hh[0], first, hh[1]),
+            _mm512_permutex2var_pd(e[0], second, e[1]),
+        ]
+    };
+    let pose = columns(0, 0x1f);
+    let landmark = match lm {
+        Landmark::InRows(base) => {
+            let c = columns(base, 0x07);
+            [c[0], c[1], c[2]]
         }
-    });
-    // Pairs of rows, then quadruples, then all eight (entry k of row q ends in lane q).
-    let a: [__m512d; 4] = std::array::from_fn(|j| _mm512_unpacklo_pd(r[2 * j], r[2 * j + 1]));
-    let b: [__m512d; 4] = std::array::from_fn(|j| _mm512_unpackhi_pd(r[2 * j], r[2 * j + 1]));
-    let (lo, hi) = (
-        ix([0, 1, 8, 9, 4, 5, 12, 13]),
-        ix([2, 3, 10, 11, 6, 7, 14, 15]),
-    );
-    let e = [0, 2].map(|j| _mm512_permutex2var_pd(a[j], lo, a[j + 1])); // k = 0, 4
-    let f = [0, 2].map(|j| _mm512_permutex2var_pd(a[j], hi, a[j + 1])); // k = 2
-    let g = [0, 2].map(|j| _mm512_permutex2var_pd(b[j], lo, b[j + 1])); // k = 1
-    let hh = [0, 2].map(|j| _mm512_permutex2var_pd(b[j], hi, b[j + 1])); // k = 3
-    let (first, second) = (
-        ix([0, 1, 2, 3, 8, 9, 10, 11]),
-        ix([4, 5, 6, 7, 12, 13, 14, 15]),
-    );
-    let live = ((1u32 << rows) - 1) as u8;
+        Landmark::Given(cols) => {
+            let live = ((1u32 << rows) - 1) as u8;
+            cols.map(|c| _mm512_maskz_loadu_pd(live, c.as_ptr()))
+        }
+    };
     let v = [
-        _mm512_permutex2var_pd(e[0], first, e[1]),
-        _mm512_permutex2var_pd(g[0], first, g[1]),
-        _mm512_permutex2var_pd(f[0], first, f[1]),
-        _mm512_permutex2var_pd(hh[0], first, hh[1]),
-        _mm512_permutex2var_pd(e[0], second, e[1]),
-        _mm512_maskz_loadu_pd(live, lm[0].as_ptr()),
-        _mm512_maskz_loadu_pd(live, lm[1].as_ptr()),
-        _mm512_maskz_loadu_pd(live, lm[2].as_ptr()),
+        pose[0],
+        pose[1],
+        pose[2],
+        pose[3],
+        pose[4],
+        landmark[0],
+        landmark[1],
+        landmark[2],
     ];
     let mut out = [[0.0; 8]; 3];
     for (hc, o) in h.iter().zip(out.iter_mut()) {
@@ -289,7 +324,8 @@ unsafe fn project_f64(
 }
 
 /// The AVX2 projection of one block (checked by the caller): the pose entries of the block's
-/// rows (masked loads of 5 lanes) transposed in registers into five column vectors.
+/// rows (masked loads of 5 lanes) transposed in registers into five column vectors, and the
+/// landmark's entries the same way when they lie in the rows.
 #[cfg(all(
     target_arch = "x86_64",
     target_feature = "avx2",
@@ -299,7 +335,7 @@ unsafe fn project_f64(
 unsafe fn project_f32(
     p: &[f32],
     (r0, width, rows): (usize, usize, usize),
-    lm: [&[f32]; 3],
+    lm: Landmark<'_, f32>,
     h: &[[f32; 8]; 3],
 ) -> [[f32; 8]; 3] {
     use std::arch::x86_64::*;
@@ -307,42 +343,63 @@ unsafe fn project_f32(
         let lane = _mm256_set_epi32(7, 6, 5, 4, 3, 2, 1, 0);
         _mm256_cmpgt_epi32(_mm256_set1_epi32(n as i32), lane)
     };
-    let pose = lanes(5);
-    let r: [__m256; 8] = std::array::from_fn(|q| {
-        if q < rows {
-            _mm256_maskload_ps(p.as_ptr().add(r0 + q * width), pose)
-        } else {
-            _mm256_setzero_ps()
+    // Lanes `0..n` of the block's rows from entry `at` on, transposed: vector `k` holds entry
+    // `at + k` of row `q` in lane `q`.
+    let columns = |at: usize, n: usize| -> [__m256; 5] {
+        let mask = lanes(n);
+        let r: [__m256; 8] = std::array::from_fn(|q| {
+            if q < rows {
+                _mm256_maskload_ps(p.as_ptr().add(r0 + q * width + at), mask)
+            } else {
+                _mm256_setzero_ps()
+            }
+        });
+        let t: [__m256; 8] = std::array::from_fn(|j| {
+            let (x, y) = (r[2 * (j / 2)], r[2 * (j / 2) + 1]);
+            if j % 2 == 0 {
+                _mm256_unpacklo_ps(x, y)
+            } else {
+                _mm256_unpackhi_ps(x, y)
+            }
+        });
+        // s[4m + k]: entries k (lanes 0-3) and k + 4 (lanes 4-7) of rows 4m..4m + 4.
+        let s: [__m256; 8] = std::array::from_fn(|j| {
+            let (m, k) = (j / 4, j % 4);
+            let (x, y) = (t[4 * m + k / 2], t[4 * m + 2 + k / 2]);
+            if k % 2 == 0 {
+                _mm256_shuffle_ps::<0x44>(x, y)
+            } else {
+                _mm256_shuffle_ps::<0xee>(x, y)
+            }
+        });
+        [
+            _mm256_permute2f128_ps::<0x20>(s[0], s[4]),
+            _mm256_permute2f128_ps::<0x20>(s[1], s[5]),
+            _mm256_permute2f128_ps::<0x20>(s[2], s[6]),
+            _mm256_permute2f128_ps::<0x20>(s[3], s[7]),
+            _mm256_permute2f128_ps::<0x31>(s[0], s[4]),
+        ]
+    };
+    let pose = columns(0, 5);
+    let landmark = match lm {
+        Landmark::InRows(base) => {
+            let c = columns(base, 3);
+            [c[0], c[1], c[2]]
         }
-    });
-    let t: [__m256; 8] = std::array::from_fn(|j| {
-        let (x, y) = (r[2 * (j / 2)], r[2 * (j / 2) + 1]);
-        if j % 2 == 0 {
-            _mm256_unpacklo_ps(x, y)
-        } else {
-            _mm256_unpackhi_ps(x, y)
+        Landmark::Given(cols) => {
+            let live = lanes(rows);
+            cols.map(|c| _mm256_maskload_ps(c.as_ptr(), live))
         }
-    });
-    // s[4m + k]: entries k (lanes 0-3) and k + 4 (lanes 4-7) of rows 4m..4m + 4.
-    let s: [__m256; 8] = std::array::from_fn(|j| {
-        let (m, k) = (j / 4, j % 4);
-        let (x, y) = (t[4 * m + k / 2], t[4 * m + 2 + k / 2]);
-        if k % 2 == 0 {
-            _mm256_shuffle_ps::<0x44>(x, y)
-        } else {
-            _mm256_shuffle_ps::<0xee>(x, y)
-        }
-    });
-    let live = lanes(rows);
+    };
     let v = [
-        _mm256_permute2f128_ps::<0x20>(s[0], s[4]),
-        _mm256_permute2f128_ps::<0x20>(s[1], s[5]),
-        _mm256_permute2f128_ps::<0x20>(s[2], s[6]),
-        _mm256_permute2f128_ps::<0x20>(s[3], s[7]),
-        _mm256_permute2f128_ps::<0x31>(s[0], s[4]),
-        _mm256_maskload_ps(lm[0].as_ptr(), live),
-        _mm256_maskload_ps(lm[1].as_ptr(), live),
-        _mm256_maskload_ps(lm[2].as_ptr(), live),
+        pose[0],
+        pose[1],
+        pose[2],
+        pose[3],
+        pose[4],
+        landmark[0],
+        landmark[1],
+        landmark[2],
     ];
     let mut out = [[0.0; 8]; 3];
     for (hc, o) in h.iter().zip(out.iter_mut()) {
@@ -427,15 +484,28 @@ mod tests {
         }
         let p = draw(400);
         for rows in 1..=8 {
-            for (r0, width) in [(0usize, 5usize), (3, 8), (40, 24), (7, 40)] {
+            for (r0, width, base) in [
+                (0usize, 5usize, 2usize),
+                (3, 8, 5),
+                (40, 24, 17),
+                (7, 40, 36),
+            ] {
                 let lm = [draw(rows), draw(8), draw(rows + 2)];
                 let flat = draw(24);
                 let h: [[T; 8]; 3] =
                     std::array::from_fn(|c| std::array::from_fn(|k| flat[8 * c + k]));
                 let block = (r0, width, rows);
-                let fast = T::project_block(&p, block, [&lm[0], &lm[1], &lm[2]], &h);
-                let slow = project_block_portable(&p, block, [&lm[0], &lm[1], &lm[2]], &h);
-                assert_eq!(fast, slow, "projection, {rows} rows of {width} from {r0}");
+                for l in [
+                    Landmark::Given([&lm[0], &lm[1], &lm[2]]),
+                    Landmark::InRows(base),
+                ] {
+                    let fast = T::project_block(&p, block, l, &h);
+                    let slow = project_block_portable(&p, block, l, &h);
+                    assert_eq!(
+                        fast, slow,
+                        "projection, {rows} rows of {width} from {r0}, {l:?}"
+                    );
+                }
             }
         }
     }
