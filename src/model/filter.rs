@@ -258,6 +258,10 @@ pub fn landmark_update<T: Real>(
     mean: Option<(&mut [T], [T; 3])>,
 ) {
     let n = layout.n();
+    assert!(
+        base >= POSE && base + 3 <= n,
+        "landmark slot inside the state"
+    );
     let w = layout.max_width();
     let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
     let bs = &mut scratch[..3 * w];

@@ -27,10 +27,10 @@ pub const BLOCK_ROWS: usize = 8;
 
 /// The inner loops, in the best version this build has for the type.
 pub trait Kernels: Copy {
-    /// `b[c][q] = Σ_k h[c][k] v_k[q]` for `c < 3` and the `rows` (1 to 8) rows `q` of a
-    /// block `(r0, width, rows)` of rows of one width stored back to back from `p[r0]`, as the chain of
-    /// fused multiply-adds of the module docs: `v_k[q]` is entry `k` of row `q` for the five
-    /// pose columns (`k < 5`; every row of the block holds them) and, for the landmark's three,
+    /// `b[c][q] = Σ_k h[c][k] v_k[q]` for `c < 3` and the rows `q` of the block `(r0, width,
+    /// rows)`: 1 to 8 rows of one width stored back to back from `p[r0]`. The chain of fused
+    /// multiply-adds of the module docs, with `v_k[q]` entry `k` of row `q` for the five pose
+    /// columns (`k < 5`; every row of the block holds them) and, for the landmark's three,
     /// what `lm` says. Lanes past `rows` are zero.
     fn project_block(
         p: &[Self],
