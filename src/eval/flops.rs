@@ -2,9 +2,9 @@
 //!
 //! A multiply-add counts as two flops. For a state of dimension `n`:
 //! - one landmark update (three scalar components, fused): `b_c = P h_cᵀ` over the 8 columns
-//!   that `H` touches (`3·16n`), the recurrence over the 3 earlier pairs (`3·(2n + 16)`), `s_c` (`3·17`),
-//!   `1/s_c` (3), the gains `b_ci / s_c` (`3n`), and the fused rank-3 pass over the packed
-//!   triangle (`3·n(n+1)` for `n(n+1)/2` entries);
+//!   that `H` touches (`3·16n`), the recurrence over the 3 earlier pairs (`3·(2n + 16)`),
+//!   `s_c` (`3·17`), `1/s_c` (3), the gains `b_ci / s_c` (`3n`), and the fused rank-3 pass over
+//!   the packed triangle (`3·n(n+1)` for `n(n+1)/2` entries);
 //! - one predict: the 3×3 position block (6 entries × 6), the position columns of the other
 //!   rows (`(n − 3)·3·2`) and `Q` (5).
 

@@ -129,7 +129,10 @@ pub fn rank3_block_portable<T: Float>(rows: &mut [T], width: usize, c: &[[T; 3]]
 /// The 8-lane vector kernels for one precision. `$ok` is whether the build enables the
 /// instructions; without them the type gets the portable kernels.
 macro_rules! vector_kernels {
-    ($t:ty, $ok:meta, $m:ident, $v:ident, $load:ident, $store:ident, $set1:ident, $fma:ident, $project:ident) => {
+    (
+        $t:ty, $ok:meta, $m:ident, $v:ident,
+        $load:ident, $store:ident, $set1:ident, $fma:ident, $project:ident
+    ) => {
         #[cfg($ok)]
         impl Kernels for $t {
             fn project_block(
