@@ -104,6 +104,17 @@ impl Layout {
         self.start[i + 1] - self.start[i]
     }
 
+    /// Rows from `i` on that share row `i`'s width, at most [`BLOCK_ROWS`]: the block the
+    /// kernels take at once (a group of 8 in the padded layout, one row in the canonical).
+    pub fn block(&self, i: usize) -> usize {
+        let width = self.width(i);
+        let mut m = 1;
+        while m < BLOCK_ROWS && i + m < self.n() && self.width(i + m) == width {
+            m += 1;
+        }
+        m
+    }
+
     /// The widest row: the length the gain vectors need.
     pub fn max_width(&self) -> usize {
         self.max_width
@@ -208,14 +219,10 @@ fn project<T: Real>(p: &[T], layout: &Layout, idx: &[usize; 8], h: &[[T; 8]; 3],
             bs[c * w + i] = acc;
         }
     }
+    let base = idx[POSE];
     let mut i = POSE;
     while i < n {
-        let width = layout.width(i);
-        let mut m = 1;
-        while m < BLOCK_ROWS && i + m < n && layout.width(i + m) == width {
-            m += 1;
-        }
-        let base = idx[POSE];
+        let (width, m) = (layout.width(i), layout.block(i));
         let mut mixed = [[T::zero(); BLOCK_ROWS]; 3];
         let lm = if i >= base + 3 {
             Landmark::InRows(base)
@@ -289,11 +296,7 @@ pub fn landmark_update<T: Real>(
     // The pass, a block of rows of one width at a time (groups of 8 in the padded layout).
     let mut i = 0;
     while i < n {
-        let width = layout.width(i);
-        let mut m = 1;
-        while m < BLOCK_ROWS && i + m < n && layout.width(i + m) == width {
-            m += 1;
-        }
+        let (width, m) = (layout.width(i), layout.block(i));
         let c: [[T; 3]; BLOCK_ROWS] =
             std::array::from_fn(|q| if q < m { coef(i + q) } else { [T::zero(); 3] });
         let r = layout.row(i);

@@ -131,7 +131,7 @@ pub fn rank3_block_portable<T: Float>(rows: &mut [T], width: usize, c: &[[T; 3]]
 macro_rules! vector_kernels {
     (
         $t:ty, $ok:meta, $m:ident, $v:ident,
-        $load:ident, $store:ident, $set1:ident, $fma:ident, $project:ident
+        $load:ident, $store:ident, $set1:ident, $zero:ident, $fma:ident, $columns:ident
     ) => {
         #[cfg($ok)]
         impl Kernels for $t {
@@ -142,9 +142,7 @@ macro_rules! vector_kernels {
                 h: &[[$t; 8]; 3],
             ) -> [[$t; 8]; 3] {
                 check_project(p, block, &lm);
-                // SAFETY: the build enables the instructions (cfg above); the check bounds
-                // every read.
-                unsafe { $project(p, block, lm, h) }
+                $m::project(p, block, lm, h)
             }
 
             fn rank3_block(rows: &mut [$t], width: usize, c: &[[$t; 3]], u: [&[$t]; 3]) {
@@ -181,7 +179,31 @@ macro_rules! vector_kernels {
         #[cfg($ok)]
         mod $m {
             #[cfg(target_arch = "x86_64")]
-            use std::arch::x86_64::{$fma, $load, $set1, $store, $v};
+            use std::arch::x86_64::{$fma, $load, $set1, $store, $v, $zero};
+
+            /// One block, checked by the caller: the 8 column vectors, then the three chains.
+            #[inline(always)]
+            pub fn project(
+                p: &[$t],
+                block: (usize, usize, usize),
+                lm: super::Landmark<'_, $t>,
+                h: &[[$t; 8]; 3],
+            ) -> [[$t; 8]; 3] {
+                let mut out = [[0.0; 8]; 3];
+                // SAFETY: the build enables the instructions (cfg above); the caller's check
+                // bounds every read of `$columns`.
+                unsafe {
+                    let v = super::$columns(p, block, lm);
+                    for (hc, o) in h.iter().zip(out.iter_mut()) {
+                        let mut acc = $zero();
+                        for (&hk, &vk) in hc.iter().zip(&v) {
+                            acc = $fma($set1(hk), vk, acc);
+                        }
+                        $store(o.as_mut_ptr(), acc);
+                    }
+                }
+                out
+            }
 
             /// `M` rows (`c.len() == M`), columns `0..full` (a multiple of 8 not past the
             /// width); `rows.len() == M·width` and `u[k].len() ≥ width`.
@@ -228,8 +250,9 @@ vector_kernels!(
     _mm512_loadu_pd,
     _mm512_storeu_pd,
     _mm512_set1_pd,
+    _mm512_setzero_pd,
     _mm512_fmadd_pd,
-    project_f64
+    columns_f64
 );
 
 vector_kernels!(
@@ -244,21 +267,21 @@ vector_kernels!(
     _mm256_loadu_ps,
     _mm256_storeu_ps,
     _mm256_set1_ps,
+    _mm256_setzero_ps,
     _mm256_fmadd_ps,
-    project_f32
+    columns_f32
 );
 
-/// The AVX-512 projection of one block (checked by the caller): the pose entries of the
-/// block's rows (masked loads of 5 lanes) transposed in registers into five column vectors,
-/// and the landmark's entries the same way when they lie in the rows.
+/// The 8 column vectors of one AVX-512 projection block (checked by the caller): the pose
+/// entries of the block's rows (masked loads of 5 lanes) transposed in registers, and the
+/// landmark's entries the same way when they lie in the rows.
 #[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
 #[inline(always)]
-unsafe fn project_f64(
+unsafe fn columns_f64(
     p: &[f64],
     (r0, width, rows): (usize, usize, usize),
     lm: Landmark<'_, f64>,
-    h: &[[f64; 8]; 3],
-) -> [[f64; 8]; 3] {
+) -> [std::arch::x86_64::__m512d; 8] {
     use std::arch::x86_64::*;
     // Lanes `0..lanes` of the block's rows from entry `at` on, transposed: vector `k` holds
     // entry `at + k` of row `q` in lane `q`.
@@ -305,7 +328,7 @@ unsafe fn project_f64(
             cols.map(|c| _mm512_maskz_loadu_pd(live, c.as_ptr()))
         }
     };
-    let v = [
+    [
         pose[0],
         pose[1],
         pose[2],
@@ -314,20 +337,11 @@ unsafe fn project_f64(
         landmark[0],
         landmark[1],
         landmark[2],
-    ];
-    let mut out = [[0.0; 8]; 3];
-    for (hc, o) in h.iter().zip(out.iter_mut()) {
-        let mut acc = _mm512_setzero_pd();
-        for (&hk, &vk) in hc.iter().zip(&v) {
-            acc = _mm512_fmadd_pd(_mm512_set1_pd(hk), vk, acc);
-        }
-        _mm512_storeu_pd(o.as_mut_ptr(), acc);
-    }
-    out
+    ]
 }
 
-/// The AVX2 projection of one block (checked by the caller): the pose entries of the block's
-/// rows (masked loads of 5 lanes) transposed in registers into five column vectors, and the
+/// The 8 column vectors of one AVX2 projection block (checked by the caller): the pose
+/// entries of the block's rows (masked loads of 5 lanes) transposed in registers, and the
 /// landmark's entries the same way when they lie in the rows.
 #[cfg(all(
     target_arch = "x86_64",
@@ -335,12 +349,11 @@ unsafe fn project_f64(
     target_feature = "fma"
 ))]
 #[inline(always)]
-unsafe fn project_f32(
+unsafe fn columns_f32(
     p: &[f32],
     (r0, width, rows): (usize, usize, usize),
     lm: Landmark<'_, f32>,
-    h: &[[f32; 8]; 3],
-) -> [[f32; 8]; 3] {
+) -> [std::arch::x86_64::__m256; 8] {
     use std::arch::x86_64::*;
     let lanes = |n: usize| {
         let lane = _mm256_set_epi32(7, 6, 5, 4, 3, 2, 1, 0);
@@ -394,7 +407,7 @@ unsafe fn project_f32(
             cols.map(|c| _mm256_maskload_ps(c.as_ptr(), live))
         }
     };
-    let v = [
+    [
         pose[0],
         pose[1],
         pose[2],
@@ -403,16 +416,7 @@ unsafe fn project_f32(
         landmark[0],
         landmark[1],
         landmark[2],
-    ];
-    let mut out = [[0.0; 8]; 3];
-    for (hc, o) in h.iter().zip(out.iter_mut()) {
-        let mut acc = _mm256_setzero_ps();
-        for (&hk, &vk) in hc.iter().zip(&v) {
-            acc = _mm256_fmadd_ps(_mm256_set1_ps(hk), vk, acc);
-        }
-        _mm256_storeu_ps(o.as_mut_ptr(), acc);
-    }
-    out
+    ]
 }
 
 /// Bytes of the alignment [`Aligned`] gives: one cache line, one AVX-512 vector.
