@@ -139,6 +139,34 @@ var<workgroup> wnu: array<f32, 4>;
 var<workgroup> wflag: u32;
 var<workgroup> whead: vec4<f32>;
 
+// Where the covariance of the current rollout lives: `wp` (TCM kernel variant "workgroup"),
+// or, with P_GLOBAL (variant "global", any state dimension), the rollout's state slot from
+// `pbase` on, shared by the workgroup through device memory.
+var<private> pbase: u32;
+
+fn pget(e: u32) -> f32 {
+    if (P_GLOBAL) {
+        return state[pbase + e];
+    }
+    return wp[e];
+}
+
+fn pset(e: u32, v: f32) {
+    if (P_GLOBAL) {
+        state[pbase + e] = v;
+    } else {
+        wp[e] = v;
+    }
+}
+
+// A barrier after writes to P: with P_GLOBAL also over device memory.
+fn pbarrier() {
+    if (P_GLOBAL) {
+        storageBarrier();
+    }
+    workgroupBarrier();
+}
+
 // ---------------------------------------------------------------------------------------------
 // Indexing, angles and the model's pieces (src/model/{filter,params,orbit,sensor}.rs).
 
@@ -340,30 +368,30 @@ fn hval(c: u32, k: u32, hb: u32) -> f32 {
 // entries. Q of rows 0-3 is added by thread 0, of row 4 by the thread of that row.
 fn predict_cov(t: u32, k: u32) {
     if (t == 0u) {
-        let p33 = wp[row(3u) + 3u];
+        let p33 = pget(row(3u) + 3u);
         for (var e = 0u; e < 6u; e = e + 1u) {
             let i = row_of(e);
             let j = e - row(i);
             let gi = gcol(i, k);
             let gj = gcol(j, k);
-            let upd = gi * wp[at(3u, j)] + gj * wp[at(i, 3u)] + gi * gj * p33;
-            wp[row(i) + j] = wp[row(i) + j] + upd;
+            let upd = gi * pget(at(3u, j)) + gj * pget(at(i, 3u)) + gi * gj * p33;
+            pset(row(i) + j, pget(row(i) + j) + upd);
         }
     }
     for (var i = 3u + t; i < N; i = i + WG) {
         let ri = row(i);
-        let pi3 = wp[ri + 3u];
+        let pi3 = pget(ri + 3u);
         for (var j = 0u; j < 3u; j = j + 1u) {
-            wp[ri + j] = wp[ri + j] + gcol(j, k) * pi3;
+            pset(ri + j, pget(ri + j) + gcol(j, k) * pi3);
         }
     }
     if (t == 0u) {
         for (var j = 0u; j < 4u; j = j + 1u) {
-            wp[row(j) + j] = wp[row(j) + j] + q_of(j);
+            pset(row(j) + j, pget(row(j) + j) + q_of(j));
         }
     }
     if (4u < N && t == (4u - 3u) % WG) {
-        wp[row(4u) + 4u] = wp[row(4u) + 4u] + q_of(4u);
+        pset(row(4u) + 4u, pget(row(4u) + 4u) + q_of(4u));
     }
 }
 
@@ -387,7 +415,7 @@ fn landmark_update(t: u32, base: u32, hb: u32, mean: bool) {
         var b1 = 0.0;
         var b2 = 0.0;
         for (var k = 0u; k < 8u; k = k + 1u) {
-            let v = wp[at(i, hcol(k, base))];
+            let v = pget(at(i, hcol(k, base)));
             b0 = fma(hval(0u, k, hb), v, b0);
             b1 = fma(hval(1u, k, hb), v, b1);
             b2 = fma(hval(2u, k, hb), v, b2);
@@ -396,7 +424,7 @@ fn landmark_update(t: u32, base: u32, hb: u32, mean: bool) {
         wb[N + i] = b1;
         wb[2u * N + i] = b2;
     }
-    workgroupBarrier();
+    pbarrier();
     let s0 = dot8(0u, 0u, base, hb) + sec.r.x;
     let coef10 = dot8(1u, 0u, base, hb) / s0;
     let coef20 = dot8(2u, 0u, base, hb) / s0;
@@ -405,13 +433,13 @@ fn landmark_update(t: u32, base: u32, hb: u32, mean: bool) {
         wb[N + i] = fma(-coef10, b0, wb[N + i]);
         wb[2u * N + i] = fma(-coef20, b0, wb[2u * N + i]);
     }
-    workgroupBarrier();
+    pbarrier();
     let s1 = dot8(1u, 1u, base, hb) + sec.r.y;
     let coef21 = dot8(2u, 1u, base, hb) / s1;
     for (var i = t; i < N; i = i + WG) {
         wb[2u * N + i] = fma(-coef21, wb[N + i], wb[2u * N + i]);
     }
-    workgroupBarrier();
+    pbarrier();
     let s2 = dot8(2u, 2u, base, hb) + sec.r.z;
     let inv0 = 1.0 / s0;
     let inv1 = 1.0 / s1;
@@ -422,7 +450,7 @@ fn landmark_update(t: u32, base: u32, hb: u32, mean: bool) {
         let c0 = -(wb[i] * inv0);
         let c1 = -(wb[N + i] * inv1);
         let c2 = -(wb[2u * N + i] * inv2);
-        wp[e] = fma(c2, wb[2u * N + j], fma(c1, wb[N + j], fma(c0, wb[j], wp[e])));
+        pset(e, fma(c2, wb[2u * N + j], fma(c1, wb[N + j], fma(c0, wb[j], pget(e)))));
     }
     if (mean) {
         let nu0 = wnu[0];
@@ -435,13 +463,13 @@ fn landmark_update(t: u32, base: u32, hb: u32, mean: bool) {
             wx[i] = fma(wb[2u * N + i], g2, fma(wb[N + i], g1, fma(wb[i], g0, wx[i])));
         }
     }
-    workgroupBarrier();
+    pbarrier();
 }
 
 fn trace_wp() -> f32 {
     var tr = 0.0;
     for (var i = 0u; i < N; i = i + 1u) {
-        tr = tr + wp[row(i) + i];
+        tr = tr + pget(row(i) + i);
     }
     return tr;
 }
@@ -587,8 +615,11 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
         return;
     }
     let base = r * STRIDE;
-    for (var e = t; e < PACKED; e = e + WG) {
-        wp[e] = state[base + OFF_P + e];
+    pbase = base + OFF_P;
+    if (!P_GLOBAL) {
+        for (var e = t; e < PACKED; e = e + WG) {
+            wp[e] = state[base + OFF_P + e];
+        }
     }
     if (SAMPLED) {
         for (var i = t; i < N; i = i + WG) {
@@ -646,7 +677,7 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
                 theta = fma(omega, sec.dt, theta);
             }
             predict_cov(t, k);
-            workgroupBarrier();
+            pbarrier();
         } else {
             let lm = i - 1u;
             let slot = POSE + 3u * lm;
@@ -679,9 +710,11 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
             }
         }
     }
-    workgroupBarrier();
-    for (var e = t; e < PACKED; e = e + WG) {
-        state[base + OFF_P + e] = wp[e];
+    pbarrier();
+    if (!P_GLOBAL) {
+        for (var e = t; e < PACKED; e = e + WG) {
+            state[base + OFF_P + e] = wp[e];
+        }
     }
     if (SAMPLED) {
         for (var i = t; i < N; i = i + WG) {

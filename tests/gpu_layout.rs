@@ -5,19 +5,27 @@
 use std::mem::{offset_of, size_of};
 
 use ceslam::config::{CostKind, RolloutMode};
-use ceslam::eval::gpu::{CandState, ChunkUniform, KernelLayout, SectorUniform, LOOP_BUDGET};
+use ceslam::eval::gpu::{
+    CandState, ChunkUniform, KernelLayout, SectorUniform, TcmVariant, LOOP_BUDGET,
+};
 
 fn layouts() -> Vec<KernelLayout> {
     let mut out = Vec::new();
     for landmarks in [0u32, 1, 5, 30] {
         for cost in [CostKind::Tcm, CostKind::Tuo] {
             for mode in [RolloutMode::Expected, RolloutMode::Sampled] {
-                out.push(KernelLayout {
-                    n: 5 + 3 * landmarks,
-                    landmarks,
-                    cost,
-                    mode,
-                });
+                for variant in TcmVariant::ALL {
+                    let layout = KernelLayout {
+                        n: 5 + 3 * landmarks,
+                        landmarks,
+                        cost,
+                        mode,
+                        variant,
+                    };
+                    if layout.with_variant(variant) == layout {
+                        out.push(layout);
+                    }
+                }
             }
         }
     }
@@ -60,6 +68,11 @@ fn shader_validates_for_every_kernel_shape() {
                 "{layout:?}: entry point {entry} missing in {names:?}"
             );
         }
+        assert!(
+            names.contains(&layout.rollout_entry()),
+            "{layout:?}: rollout entry point {} missing in {names:?}",
+            layout.rollout_entry()
+        );
     }
 }
 
@@ -95,6 +108,7 @@ fn host_structs_match_wgsl_declarations() {
         landmarks: 30,
         cost: CostKind::Tcm,
         mode: RolloutMode::Sampled,
+        variant: TcmVariant::Tiles,
     });
     let sector = host_offsets!(
         SectorUniform,
@@ -171,6 +185,7 @@ fn chunks_cover_the_units_within_the_budget() {
         landmarks: 30,
         cost: CostKind::Tcm,
         mode: RolloutMode::Sampled,
+        variant: TcmVariant::Tiles,
     }]) {
         let total = 300 * u64::from(layout.units_per_step());
         let chunks = layout.chunks(Kernel::Rollout, total).unwrap();
@@ -203,6 +218,7 @@ fn float_constants_keep_their_bits() {
         landmarks: 5,
         cost: CostKind::Tcm,
         mode: RolloutMode::Expected,
+        variant: TcmVariant::Global,
     });
     let pi = std::f32::consts::PI;
     let want = [

@@ -25,7 +25,7 @@ use ceslam::config::{Config, CostKind, RolloutMode};
 use ceslam::eval::cpu::{score, CpuEvaluator, Precision};
 use ceslam::eval::gpu::{GpuEvaluator, GpuOptions, RolloutDetail};
 use ceslam::eval::rollout::{sample_terminal, Scratch};
-use ceslam::eval::sector::{Belief, SectorData, SectorProblem};
+use ceslam::eval::sector::{SectorData, SectorProblem};
 use ceslam::eval::Evaluator;
 use ceslam::mission::{Run, Scenario};
 use ceslam::model::params::Real;
@@ -52,7 +52,7 @@ fn with_gpu(test: &str, f: impl FnOnce(&mut GpuEvaluator)) {
         Mutex::new(
             match GpuEvaluator::new(GpuOptions {
                 allow_software: true,
-                max_buffer_bytes: None,
+                ..GpuOptions::default()
             }) {
                 Ok(ev) => Some(ev),
                 Err(e) => {
@@ -671,6 +671,7 @@ fn split_batches_give_identical_costs() {
             let mut small = GpuEvaluator::new(GpuOptions {
                 allow_software: true,
                 max_buffer_bytes: Some(cap),
+                ..GpuOptions::default()
             })
             .unwrap();
             let mut split = vec![0.0; count];
@@ -692,59 +693,101 @@ fn split_batches_give_identical_costs() {
     });
 }
 
-/// A covariance larger than the workgroup memory gets an error that names the limit.
+/// The three TCM kernels (covariance in registers, in workgroup memory, in device memory)
+/// and trusted against checked modules give the same bits: same operations in the same order,
+/// only the distribution of the work differs. Expected and sampled mode, 1-30 landmarks.
 #[test]
-fn oversized_covariance_names_the_limit() {
-    use ceslam::eval::gpu::KernelLayout;
-    with_gpu("oversized_covariance_names_the_limit", |ev| {
+fn tcm_variants_agree_bit_for_bit() {
+    use ceslam::eval::gpu::TcmVariant;
+    with_gpu("tcm_variants_agree_bit_for_bit", |ev| {
+        let cases = [
+            (1u32, RolloutMode::Expected, 1u32),
+            (5, RolloutMode::Expected, 1),
+            (30, RolloutMode::Expected, 1),
+            (3, RolloutMode::Sampled, 2),
+            (12, RolloutMode::Sampled, 2),
+        ];
+        let runs = [
+            (Some(TcmVariant::Workgroup), true),
+            (Some(TcmVariant::Tiles), true),
+            (Some(TcmVariant::Tiles), false),
+            (Some(TcmVariant::Global), false),
+        ];
+        for (landmarks, mode, samples) in cases {
+            let c = config(41, landmarks, 10, CostKind::Tcm, mode, samples);
+            let p = problem(&c);
+            let cands = candidates(&p, &c, 12, 3);
+            let mut reference: Option<(Vec<f64>, Vec<Option<RolloutDetail>>)> = None;
+            for (tcm, checked) in runs {
+                ev.set_kernel_options(tcm, checked);
+                let mut costs = vec![0.0; 12];
+                let details = ev.rollout_details(&p, 2, &cands, &mut costs).unwrap();
+                let what = format!("{} {tcm:?} checked {checked}", label(&p));
+                match &reference {
+                    None => reference = Some((costs, details)),
+                    Some((rc, rd)) => {
+                        for (a, b) in rc.iter().zip(&costs) {
+                            assert_eq!(a.to_bits(), b.to_bits(), "{what}: cost {a} vs {b}");
+                        }
+                        assert_eq!(rd, &details, "{what}: rollout details differ");
+                    }
+                }
+            }
+            println!("{}: 4 kernel builds agree bit for bit", label(&p));
+        }
+        ev.set_kernel_options(None, false);
+    });
+}
+
+/// A map too large for the register tiles and the workgroup memory (100 landmarks, state
+/// dimension 305) runs on the device-memory kernel and matches the CPU f32 mirror; forcing
+/// the workgroup-memory kernel fails with an error that names the limit and the largest map
+/// that fits.
+#[test]
+fn large_maps_run_on_the_device_memory_kernel() {
+    use ceslam::eval::gpu::{KernelLayout, TcmVariant};
+    with_gpu("large_maps_run_on_the_device_memory_kernel", |ev| {
+        let c = config(3, 100, 10, CostKind::Tcm, RolloutMode::Expected, 1);
+        let p = problem(&c);
+        ev.set_kernel_options(None, false);
+        let layout = ev.layout(&p).unwrap();
+        println!("100 landmarks: {} kernel", layout.variant);
+        assert_eq!(layout.variant, TcmVariant::Global);
+        let cands = candidates(&p, &c, 6, 9);
+        let (m, _, _) = compare_expected(ev, &p, &cands, 0);
+        println!("100 landmarks, device-memory kernel: vs f32 {:.2e}", m.e32);
+        ev.set_kernel_options(Some(TcmVariant::Workgroup), false);
         let limit = u64::from(
             ev.context()
                 .device
                 .limits()
                 .max_compute_workgroup_storage_size,
         );
-        let landmarks = (1..=1000u32)
+        let fits = (1..=100u32)
+            .rev()
             .find(|&l| {
                 KernelLayout {
                     n: 5 + 3 * l,
                     landmarks: l,
                     cost: CostKind::Tcm,
                     mode: RolloutMode::Expected,
+                    variant: TcmVariant::Workgroup,
                 }
                 .workgroup_bytes()
-                    > limit
+                    <= limit
             })
-            .expect("some landmark count exceeds the limit");
-        let c = config(3, landmarks, 10, CostKind::Tcm, RolloutMode::Expected, 1);
-        let scenario = Scenario::new(&c).unwrap();
-        let n = 5 + 3 * landmarks as usize;
-        let mut x = vec![0.0, 29.2, 0.0, 0.0, 0.0];
-        for lm in &scenario.landmarks {
-            x.extend(lm);
-        }
-        let mut pc = vec![0.0; n * (n + 1) / 2];
-        for i in 0..n {
-            pc[i * (i + 1) / 2 + i] = 1e-4;
-        }
-        let p = SectorProblem::new(
-            &c,
-            &scenario.params,
-            6,
-            Belief {
-                x: &x,
-                p: &pc,
-                omega: 0.0,
-            },
-        )
-        .unwrap();
+            .unwrap();
         let mut costs = vec![0.0; 2];
         let err = ev
             .evaluate(&p, 0, &[0.0; 10], &mut costs)
             .unwrap_err()
             .to_string();
-        println!("{landmarks} landmarks: {err}");
+        ev.set_kernel_options(None, false);
+        println!("forced workgroup kernel: {err}");
         assert!(
-            err.contains("max_compute_workgroup_storage_size") && err.contains(&limit.to_string()),
+            err.contains("max_compute_workgroup_storage_size")
+                && err.contains(&limit.to_string())
+                && err.contains(&format!("the largest that fits has {fits} landmarks")),
             "{err}"
         );
     });
@@ -784,7 +827,7 @@ fn adapters_are_listed_with_their_limits() {
         }
         match GpuEvaluator::new(GpuOptions {
             allow_software: false,
-            max_buffer_bytes: None,
+            ..GpuOptions::default()
         }) {
             Ok(hw) => {
                 println!("automatic choice: {}", hw.describe());

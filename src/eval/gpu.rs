@@ -50,6 +50,15 @@ use crate::rng::{
 /// The WGSL source of the rollout kernels, without its generated header.
 pub const SHADER_SOURCE: &str = include_str!("../../shaders/rollout.wgsl");
 
+/// The WGSL source of the register-tiled TCM kernel, joined after [`SHADER_SOURCE`] and the
+/// generated tile code ([`super::gpu_tiles::source`]).
+pub const TILES_SOURCE: &str = include_str!("../../shaders/tcm_tiles.wgsl");
+
+/// The most threads the register-tiled TCM kernel may use per rollout: each holds a 6 × 6
+/// tile (36 registers) and its working values (about 90 registers in all), so 512 threads
+/// stay within a 64 K-register multiprocessor.
+pub const MAX_TILE_THREADS: u32 = 512;
+
 /// Threads of a cooperative kernel: one workgroup scores one rollout (`init`, `tcm`).
 pub const WORKGROUP_SIZE: u32 = 128;
 
@@ -208,6 +217,51 @@ fn div_ceil(a: u64, b: u64) -> u64 {
     a.div_ceil(b)
 }
 
+/// Where a TCM rollout keeps its covariance during a dispatch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum TcmVariant {
+    /// In registers, one 6 × 6 tile per thread (`shaders/tcm_tiles.wgsl`): the fast kernel,
+    /// up to [`MAX_TILE_THREADS`] tiles.
+    Tiles,
+    /// In workgroup memory (`tcm` in `shaders/rollout.wgsl`): the first kernel, kept for
+    /// comparison; up to the adapter's workgroup storage.
+    Workgroup,
+    /// In the rollout's state slot in device memory, shared through storage barriers: any
+    /// state dimension.
+    Global,
+}
+
+impl TcmVariant {
+    /// Every variant, fastest first.
+    pub const ALL: [TcmVariant; 3] = [TcmVariant::Tiles, TcmVariant::Workgroup, TcmVariant::Global];
+
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            TcmVariant::Tiles => "tiles",
+            TcmVariant::Workgroup => "workgroup",
+            TcmVariant::Global => "global",
+        }
+    }
+}
+
+impl fmt::Display for TcmVariant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for TcmVariant {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        TcmVariant::ALL
+            .into_iter()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| format!("unknown TCM kernel `{s}`; allowed: tiles, workgroup, global"))
+    }
+}
+
 /// The shape a set of pipelines is compiled for: the generated WGSL header's constants and the
 /// per-rollout state layout derive from it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -220,11 +274,20 @@ pub struct KernelLayout {
     pub cost: CostKind,
     /// Rollout mode.
     pub mode: RolloutMode,
+    /// Where a TCM rollout keeps its covariance (TUO: unused, [`TcmVariant::Workgroup`]).
+    pub variant: TcmVariant,
 }
 
 impl Hash for KernelLayout {
     fn hash<H: Hasher>(&self, h: &mut H) {
-        (self.n, self.landmarks, self.cost as u8, self.mode as u8).hash(h);
+        (
+            self.n,
+            self.landmarks,
+            self.cost as u8,
+            self.mode as u8,
+            self.variant,
+        )
+            .hash(h);
     }
 }
 
@@ -242,7 +305,8 @@ pub enum Kernel {
 }
 
 impl KernelLayout {
-    /// The layout of a sector problem.
+    /// The layout of a sector problem, with the TCM covariance in workgroup memory (see
+    /// [`KernelLayout::with_variant`]).
     pub fn of(problem: &SectorProblem) -> Self {
         let d = &problem.f32;
         KernelLayout {
@@ -250,6 +314,60 @@ impl KernelLayout {
             landmarks: d.landmarks as u32,
             cost: problem.cost,
             mode: problem.mode,
+            variant: TcmVariant::Workgroup,
+        }
+    }
+
+    /// The same layout with the TCM covariance kept as `variant` says (TUO layouts keep
+    /// [`TcmVariant::Workgroup`]: they have no covariance).
+    pub fn with_variant(self, variant: TcmVariant) -> Self {
+        KernelLayout {
+            variant: if self.tcm() {
+                variant
+            } else {
+                TcmVariant::Workgroup
+            },
+            ..self
+        }
+    }
+
+    fn tiles(&self) -> bool {
+        self.tcm() && self.variant == TcmVariant::Tiles
+    }
+
+    /// Tiles per side `S` of the padded covariance (register-tiled kernel): `6S ≥ n + 1`.
+    pub fn tiles_per_side(&self) -> u32 {
+        (self.n + 1).div_ceil(super::gpu_tiles::TILE)
+    }
+
+    /// Padded state dimension `NP = 6S` of the register-tiled kernel.
+    pub fn padded(&self) -> u32 {
+        super::gpu_tiles::TILE * self.tiles_per_side()
+    }
+
+    /// Tiles of the padded lower triangle, `S(S+1)/2`: one per thread.
+    pub fn tile_count(&self) -> u32 {
+        let s = self.tiles_per_side();
+        s * (s + 1) / 2
+    }
+
+    /// Threads per rollout of the rollout kernel: the tiles or the padded rows, whichever is
+    /// more, in whole warps of 32 (register-tiled), else [`WORKGROUP_SIZE`].
+    pub fn rollout_threads(&self) -> u32 {
+        if self.tiles() {
+            self.tile_count().max(self.padded()).div_ceil(32) * 32
+        } else {
+            WORKGROUP_SIZE
+        }
+    }
+
+    /// The thread of the register-tiled kernel that runs the scalar chain of each update: the
+    /// first that forms no gain row when there is one, else thread 0.
+    pub fn chain_thread(&self) -> u32 {
+        if self.rollout_threads() > self.padded() {
+            self.padded()
+        } else {
+            0
         }
     }
 
@@ -268,7 +386,7 @@ impl KernelLayout {
 
     /// Entries of the workgroup covariance `wp` (1 when unused).
     pub fn p_wg(&self) -> u32 {
-        if self.tcm() {
+        if self.tcm() && self.variant == TcmVariant::Workgroup {
             self.packed()
         } else {
             1
@@ -278,7 +396,7 @@ impl KernelLayout {
     /// Entries of the workgroup gain directions `wb`: `b_0, b_1, b_2` (TCM), or the init's
     /// normals (sampled TUO); 1 when unused.
     pub fn b_wg(&self) -> u32 {
-        if self.tcm() {
+        if self.tcm() && !self.tiles() {
             3 * self.n
         } else if self.sampled() {
             self.n
@@ -332,17 +450,37 @@ impl KernelLayout {
     /// small arrays (`wh` 24, `wnu` 4, `wg` 4, `wz` 4, `wt` 8), a scalar and `whead` (16 bytes,
     /// with up to 12 of alignment).
     pub fn workgroup_bytes(&self) -> u64 {
-        4 * (u64::from(self.p_wg())
-            + u64::from(self.b_wg())
-            + u64::from(self.x_wg())
-            + 24
-            + 4
-            + 4
-            + 4
-            + 8
-            + 1)
+        self.tile_workgroup_bytes()
+            + 4 * (u64::from(self.p_wg())
+                + u64::from(self.b_wg())
+                + u64::from(self.x_wg())
+                + 24
+                + 4
+                + 4
+                + 4
+                + 8
+                + 1)
             + 16
             + 12
+    }
+
+    /// Workgroup memory of the register-tiled kernel's own arrays (0 for the other variants):
+    /// `wcol` (8 columns of `NP`), `wbt` (`NP` × vec4) and `wcoef` (8).
+    pub fn tile_workgroup_bytes(&self) -> u64 {
+        if self.tiles() {
+            4 * u64::from(self.wcol_wg()) + 16 * u64::from(self.padded()) + 4 * 8
+        } else {
+            0
+        }
+    }
+
+    /// Entries of the register-tiled kernel's column array `wcol` (1 when unused).
+    pub fn wcol_wg(&self) -> u32 {
+        if self.tiles() {
+            8 * self.padded()
+        } else {
+            1
+        }
     }
 
     /// Worst-case loop iterations of one invocation of `kernel` for one unit of each kind,
@@ -380,6 +518,13 @@ impl KernelLayout {
                 (c, 0)
             }
             Kernel::Rollout => match (self.cost, self.mode) {
+                (CostKind::Tcm, _) if self.tiles() => {
+                    // Straight-line tile code; the gain loop (8) on every gain thread, and the
+                    // chain thread's 8 more gain loops (64).
+                    let noise = if sampled { 2 * PHILOX_LOOP } else { 0 };
+                    let measure = if sampled { 3 * PHILOX_LOOP + 3 } else { 0 };
+                    (1 + noise, 1 + measure + 8 + 64)
+                }
                 (CostKind::Tcm, _) => {
                     let noise = if sampled { 2 * PHILOX_LOOP } else { 0 };
                     let predict = 1 + noise + 10 + div_ceil(n.saturating_sub(3), w) * 4;
@@ -402,6 +547,26 @@ impl KernelLayout {
     pub fn fixed_cost(&self, kernel: Kernel) -> u64 {
         let w = u64::from(WORKGROUP_SIZE);
         match (kernel, self.cost) {
+            (Kernel::Rollout, CostKind::Tcm) if self.tiles() => {
+                // The tile-assignment loop, the mean's copies (sampled) and the trace.
+                let n = u64::from(self.n);
+                let w = u64::from(self.rollout_threads());
+                u64::from(self.tiles_per_side())
+                    + if self.sampled() {
+                        2 * div_ceil(n, w)
+                    } else {
+                        0
+                    }
+                    + n
+            }
+            (Kernel::Rollout, CostKind::Tcm) if self.variant == TcmVariant::Global => {
+                let n = u64::from(self.n);
+                (if self.sampled() {
+                    2 * div_ceil(n, w)
+                } else {
+                    0
+                }) + n
+            }
             (Kernel::Rollout, CostKind::Tcm) => {
                 let n = u64::from(self.n);
                 let io = 2 * div_ceil(u64::from(self.packed()), w)
@@ -468,6 +633,17 @@ impl KernelLayout {
             ("UNITS", format!("{}u", self.units_per_step())),
             ("TCM", format!("{}", self.tcm())),
             ("SAMPLED", format!("{}", self.sampled())),
+            (
+                "P_GLOBAL",
+                format!("{}", self.tcm() && self.variant == TcmVariant::Global),
+            ),
+            ("TILE", format!("{}u", super::gpu_tiles::TILE)),
+            ("TS", format!("{}u", self.tiles_per_side())),
+            ("NP", format!("{}u", self.padded())),
+            ("TILES", format!("{}u", self.tile_count())),
+            ("WGT", format!("{}u", self.rollout_threads())),
+            ("CHAIN_T", format!("{}u", self.chain_thread())),
+            ("WCOL_WG", format!("{}u", self.wcol_wg())),
             ("MAX_FIELD", format!("{MAX_FIELD}u")),
             ("MAX_BLOCK", format!("{MAX_BLOCK}u")),
             ("STREAM_STEP", format!("{}u", Stream::RolloutStep as u32)),
@@ -488,14 +664,24 @@ impl KernelLayout {
         s
     }
 
-    /// The complete WGSL module: header and [`SHADER_SOURCE`].
+    /// The complete WGSL module: header and [`SHADER_SOURCE`], and for the register-tiled
+    /// kernel the generated tile code and [`TILES_SOURCE`].
     pub fn source(&self) -> String {
-        format!("{}\n{SHADER_SOURCE}", self.header())
+        if self.tiles() {
+            format!(
+                "{}\n{SHADER_SOURCE}\n{}\n{TILES_SOURCE}",
+                self.header(),
+                super::gpu_tiles::source()
+            )
+        } else {
+            format!("{}\n{SHADER_SOURCE}", self.header())
+        }
     }
 
     /// Name of the rollout entry point of this layout.
     pub fn rollout_entry(&self) -> &'static str {
         match (self.cost, self.mode) {
+            (CostKind::Tcm, _) if self.tiles() => "tcm_tiles",
             (CostKind::Tcm, _) => "tcm",
             (CostKind::Tuo, RolloutMode::Expected) => "tuo_expected",
             (CostKind::Tuo, RolloutMode::Sampled) => "tuo_sampled",
@@ -519,6 +705,13 @@ pub struct GpuOptions {
     /// An upper bound, in bytes, on each per-candidate and per-rollout buffer, below the
     /// device's own limits. Smaller values force more batches (tests use it).
     pub max_buffer_bytes: Option<u64>,
+    /// The TCM kernel variant; `None` picks the register-tiled kernel where it fits the
+    /// adapter and the device-memory one elsewhere ([`GpuEvaluator::layout`]).
+    pub tcm: Option<TcmVariant>,
+    /// Create shader modules with wgpu's runtime checks (index clamps, loop counters) also
+    /// where they are provably unnecessary. Off, modules are created trusted except on GL,
+    /// where unchecked modules gave wrong numbers.
+    pub checked: bool,
 }
 
 /// One adapter as `ceslam adapters` lists it, with the limits this evaluator relies on.
@@ -554,7 +747,8 @@ pub struct AdapterReport {
     pub max_storage_buffers_per_shader_stage: u32,
     /// `min_uniform_buffer_offset_alignment`: the stride of the per-dispatch descriptors.
     pub min_uniform_buffer_offset_alignment: u32,
-    /// The largest landmark count whose TCM covariance fits the workgroup memory.
+    /// The largest landmark count the register-tiled TCM kernel takes (threads per
+    /// workgroup and workgroup memory); larger maps run on the device-memory kernel.
     pub max_tcm_landmarks: u32,
     /// `None` if the evaluator can use it; else why not.
     pub unusable: Option<String>,
@@ -576,7 +770,7 @@ impl fmt::Display for AdapterReport {
         )?;
         writeln!(
             f,
-            "  max_compute_workgroup_storage_size: {} B (TCM covariance fits up to {} landmarks)",
+            "  max_compute_workgroup_storage_size: {} B (register-tiled TCM kernel up to {} landmarks, device-memory kernel beyond)",
             self.max_compute_workgroup_storage_size, self.max_tcm_landmarks
         )?;
         writeln!(
@@ -665,7 +859,15 @@ fn report(adapter: &wgpu::Adapter) -> AdapterReport {
             landmarks,
             cost: CostKind::Tcm,
             mode: RolloutMode::Sampled,
+            variant: TcmVariant::Tiles,
         };
+        let most = l
+            .max_compute_invocations_per_workgroup
+            .min(l.max_compute_workgroup_size_x)
+            .min(MAX_TILE_THREADS);
+        if layout.rollout_threads() > most {
+            break;
+        }
         if layout.workgroup_bytes() > u64::from(l.max_compute_workgroup_storage_size) {
             break;
         }
@@ -1074,6 +1276,18 @@ impl GpuEvaluator {
         &self.ctx
     }
 
+    /// Changes the TCM kernel variant and the runtime checks of the modules built from now on
+    /// (tests and benchmarks compare them on one device); the next evaluation re-uploads its
+    /// sector.
+    pub fn set_kernel_options(&mut self, tcm: Option<TcmVariant>, checked: bool) {
+        if self.options.checked != checked {
+            self.kernels.clear();
+        }
+        self.options.tcm = tcm;
+        self.options.checked = checked;
+        self.sector = None;
+    }
+
     /// The largest per-candidate or per-rollout buffer the evaluator will allocate, bytes.
     fn buffer_limit(&self) -> u64 {
         let l = self.ctx.device.limits();
@@ -1087,30 +1301,129 @@ impl GpuEvaluator {
         limit
     }
 
+    /// Why `layout` cannot run on this device, if it cannot: threads per workgroup,
+    /// workgroup memory, the loop budget or the buffer limit.
+    fn misfit(&self, layout: &KernelLayout) -> Option<String> {
+        let l = self.ctx.device.limits();
+        let threads = layout.rollout_threads();
+        let most = l
+            .max_compute_invocations_per_workgroup
+            .min(l.max_compute_workgroup_size_x);
+        if layout.tiles() && threads > MAX_TILE_THREADS.min(most) {
+            return Some(format!(
+                "{threads} threads per rollout ({} tiles), more than {} (max_compute_invocations_per_workgroup {}, \
+                 max_compute_workgroup_size_x {}, register budget {MAX_TILE_THREADS})",
+                layout.tile_count(),
+                MAX_TILE_THREADS.min(most),
+                l.max_compute_invocations_per_workgroup,
+                l.max_compute_workgroup_size_x
+            ));
+        }
+        if (layout.tcm() || layout.sampled())
+            && layout.workgroup_bytes() > u64::from(l.max_compute_workgroup_storage_size)
+        {
+            return Some(format!(
+                "{} bytes of workgroup memory, more than max_compute_workgroup_storage_size {}",
+                layout.workgroup_bytes(),
+                l.max_compute_workgroup_storage_size
+            ));
+        }
+        if let Err(e) = layout.chunks(Kernel::Rollout, 1) {
+            return Some(e.to_string());
+        }
+        let init = layout.unit_cost(Kernel::Init).0;
+        if init > LOOP_BUDGET {
+            return Some(format!(
+                "the init kernel needs {init} loop iterations, over the per-dispatch budget of {LOOP_BUDGET}"
+            ));
+        }
+        let slot = 4 * u64::from(layout.stride());
+        if slot > self.buffer_limit() {
+            return Some(format!(
+                "one rollout's state needs {slot} bytes, more than the buffer limit of {} bytes (max_storage_buffer_binding_size {})",
+                self.buffer_limit(),
+                l.max_storage_buffer_binding_size
+            ));
+        }
+        None
+    }
+
+    /// The layout `problem` runs with on this device: the TCM variant of the options or, by
+    /// default, the register-tiled kernel where it fits and the device-memory kernel
+    /// elsewhere. Fails, naming the limit and the largest map that fits, when none does.
+    pub fn layout(&self, problem: &SectorProblem) -> Result<KernelLayout> {
+        let base = KernelLayout::of(problem);
+        let candidates: Vec<TcmVariant> = match (base.tcm(), self.options.tcm) {
+            (false, _) => vec![TcmVariant::Workgroup],
+            (true, Some(v)) => vec![v],
+            (true, None) => vec![TcmVariant::Tiles, TcmVariant::Global],
+        };
+        let mut why = Vec::new();
+        for &v in &candidates {
+            let layout = base.with_variant(v);
+            match self.misfit(&layout) {
+                None => return Ok(layout),
+                Some(w) => why.push(if base.tcm() {
+                    format!("{v} kernel: {w}")
+                } else {
+                    w
+                }),
+            }
+        }
+        let largest = (0..base.landmarks).rev().find(|&l| {
+            let smaller = KernelLayout {
+                n: POSE as u32 + 3 * l,
+                landmarks: l,
+                ..base
+            };
+            candidates
+                .iter()
+                .any(|&v| self.misfit(&smaller.with_variant(v)).is_none())
+        });
+        Err(Error::Gpu(format!(
+            "a {} {} rollout of state dimension {} ({} landmarks) does not fit {}: {}; the largest that fits has {} landmarks",
+            base.mode,
+            base.cost,
+            base.n,
+            base.landmarks,
+            self.ctx.describe(),
+            why.join("; "),
+            largest.map_or("no".to_string(), |l| l.to_string())
+        )))
+    }
+
     fn kernels(&mut self, layout: KernelLayout) -> Result<&Kernels> {
         if !self.kernels.contains_key(&layout) {
-            let limits = self.ctx.device.limits();
-            if (layout.tcm() || layout.sampled())
-                && layout.workgroup_bytes() > u64::from(limits.max_compute_workgroup_storage_size)
-            {
+            if let Some(why) = self.misfit(&layout) {
                 return Err(Error::Gpu(format!(
-                    "a {} {} rollout of state dimension {} ({} landmarks) keeps {} bytes in workgroup memory; \
-                     the adapter's max_compute_workgroup_storage_size is {} bytes",
+                    "a {} {} rollout of state dimension {} ({} landmarks) does not fit {}: {why}",
                     layout.mode,
                     layout.cost,
                     layout.n,
                     layout.landmarks,
-                    layout.workgroup_bytes(),
-                    limits.max_compute_workgroup_storage_size
+                    self.ctx.describe()
                 )));
             }
             let device = &self.ctx.device;
             let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
             let source = layout.source();
-            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            let desc = wgpu::ShaderModuleDescriptor {
                 label: Some("rollout.wgsl"),
                 source: wgpu::ShaderSource::Wgsl(source.into()),
-            });
+            };
+            let module = if self.options.checked || self.ctx.info.backend == wgpu::Backend::Gl {
+                device.create_shader_module(desc)
+            } else {
+                // SAFETY: every index of the kernels is in range by construction (each
+                // shader's header comment and `docs/PERFORMANCE.md` give the argument;
+                // `tests/gpu_rollout.rs` compares checked and trusted modules bit for bit),
+                // every loop is bounded by a constant or a uniform, and every divisor is a
+                // validated non-zero count.
+                unsafe {
+                    device
+                        .create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked())
+                }
+            };
             let pipeline = |entry: &str| {
                 device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                     label: Some(entry),
@@ -1147,7 +1460,7 @@ impl GpuEvaluator {
         {
             return Ok(());
         }
-        let layout = KernelLayout::of(problem);
+        let layout = self.layout(problem)?;
         self.kernels(layout)?;
         let d = &problem.f32;
         let (n, nl, steps) = (d.n, d.landmarks, d.steps);
@@ -1665,10 +1978,11 @@ fn fingerprint(problem: &SectorProblem) -> u64 {
 
 impl Evaluator for GpuEvaluator {
     fn describe(&self) -> String {
-        format!(
-            "gpu ({}, f32, {WORKGROUP_SIZE} threads per TCM rollout)",
-            self.ctx.describe()
-        )
+        let tcm = match self.options.tcm {
+            Some(v) => format!("TCM kernel {v}"),
+            None => "TCM kernel tiles, global beyond".to_string(),
+        };
+        format!("gpu ({}, f32, {tcm})", self.ctx.describe())
     }
 
     fn evaluate(

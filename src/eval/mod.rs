@@ -9,6 +9,7 @@ pub mod backend;
 pub mod cpu;
 pub mod flops;
 pub mod gpu;
+pub mod gpu_tiles;
 pub mod rollout;
 pub mod sector;
 pub mod workload;

@@ -1,0 +1,330 @@
+// tcm_tiles.wgsl: the TCM rollouts with the covariance in registers (MODEL.md §8-9), the same
+// arithmetic as the `tcm` entry point of rollout.wgsl (and so as the CPU f32 mirror,
+// `src/eval/rollout.rs`) with a different distribution of the work. Joined after rollout.wgsl
+// (its helpers, bindings and small workgroup arrays) and the generated tile code
+// (`src/eval/gpu_tiles.rs`: the registers `pAB` and `tile_load`, `tile_store`, `tile_publish`,
+// `tile_rank3`, `tile_predict`, `tile_diagonal`). Host side: `src/eval/gpu.rs`
+// (`TcmVariant::Tiles`); equivalence test: `tests/gpu_rollout.rs`.
+//
+// # Work distribution (one workgroup of WGT threads per rollout)
+// - Thread t < TILES holds tile t of the padded covariance (see gpu_tiles.rs); the predict is
+//   local to tile column 0 (F changes only the position rows, and column φ lies in the same
+//   tile) and needs no barrier.
+// - A landmark update: the tiles that hold the 8 columns H touches publish them to `wcol`
+//   (barrier 1); threads q < NP form the raw gains b_c(q) = Σ_k h_c,k P(q, col_k) into `wbt`
+//   while thread CHAIN_T alone forms the same gains at the 8 H columns, the scalar chain
+//   (s_c, the corrections, 1/s_c) and publishes its six coefficients to `wcoef` (barrier 2);
+//   every tile then applies its rank-3 update (no barrier: the next update's writes to `wcol`,
+//   `wbt` and `wcoef` all follow its barrier 1). Sampled mode updates the mean (threads
+//   i < N) and ends with a barrier, since thread 0 linearises the next landmark on it.
+//
+// # Memory
+// Workgroup: `wcol` 8·NP, `wbt` NP × vec4, `wcoef` 8, and the small arrays of rollout.wgsl.
+// All indices are in range by construction: r0, q0 < NP for owners (t < TILES), pb + 2 < NP
+// for every landmark slot, q < NP in the gain step; the host may create this module without
+// runtime bounds checks (`docs/PERFORMANCE.md`).
+
+var<workgroup> wcol: array<f32, WCOL_WG>;
+var<workgroup> wbt: array<vec4<f32>, NP>;
+var<workgroup> wcoef: array<f32, 8>;
+
+var<private> ti: u32;
+var<private> tj: u32;
+var<private> r0: u32;
+var<private> q0: u32;
+var<private> diag: bool;
+
+// State index of padded index q (the pose 0-4, pad 5, then landmarks), or N for a pad.
+fn unpad(q: u32) -> u32 {
+    if (q < POSE) {
+        return q;
+    }
+    if (q == POSE) {
+        return N;
+    }
+    return min(q - 1u, N);
+}
+
+// Padded index of state index i.
+fn pad(i: u32) -> u32 {
+    return select(i + 1u, i, i < POSE);
+}
+
+fn load_padded(base: u32, qi: u32, qj: u32) -> f32 {
+    let i = unpad(qi);
+    let j = unpad(qj);
+    if (i >= N || j >= N) {
+        return 0.0;
+    }
+    return state[base + at(i, j)];
+}
+
+// Σ_k h_c,k · b[k] over the 8 entries of H row c, in `dot8`'s order (k = 0..7).
+fn hdot(c: u32, hb: u32, b0: f32, b1: f32, b2: f32, b3: f32, b4: f32, b5: f32, b6: f32, b7: f32) -> f32 {
+    var acc = fma(hval(c, 0u, hb), b0, 0.0);
+    acc = fma(hval(c, 1u, hb), b1, acc);
+    acc = fma(hval(c, 2u, hb), b2, acc);
+    acc = fma(hval(c, 3u, hb), b3, acc);
+    acc = fma(hval(c, 4u, hb), b4, acc);
+    acc = fma(hval(c, 5u, hb), b5, acc);
+    acc = fma(hval(c, 6u, hb), b6, acc);
+    acc = fma(hval(c, 7u, hb), b7, acc);
+    return acc;
+}
+
+// The three raw gains at padded row q: b_c(q) = Σ_k h_c,k P(q, col_k) (the first loop of
+// `landmark_update`, k = 0..7).
+fn gains_at(q: u32, hb: u32) -> vec4<f32> {
+    var b0 = 0.0;
+    var b1 = 0.0;
+    var b2 = 0.0;
+    for (var k = 0u; k < 8u; k = k + 1u) {
+        let v = wcol[k * NP + q];
+        b0 = fma(hval(0u, k, hb), v, b0);
+        b1 = fma(hval(1u, k, hb), v, b1);
+        b2 = fma(hval(2u, k, hb), v, b2);
+    }
+    return vec4<f32>(b0, b1, b2, 0.0);
+}
+
+// The scalar chain of `landmark_update` from the raw gains at the H columns (pose 0-4 and
+// the landmark's pb..pb+2), published to `wcoef`: coef10, coef20, coef21, 1/s0, 1/s1, 1/s2.
+fn scalar_chain(pb: u32, hb: u32) {
+    let g0 = gains_at(0u, hb);
+    let g1 = gains_at(1u, hb);
+    let g2 = gains_at(2u, hb);
+    let g3 = gains_at(3u, hb);
+    let g4 = gains_at(4u, hb);
+    let g5 = gains_at(pb, hb);
+    let g6 = gains_at(pb + 1u, hb);
+    let g7 = gains_at(pb + 2u, hb);
+    let s0 = hdot(0u, hb, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) + sec.r.x;
+    let coef10 = hdot(1u, hb, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) / s0;
+    let coef20 = hdot(2u, hb, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) / s0;
+    let e0 = fma(-coef10, g0.x, g0.y);
+    let e1 = fma(-coef10, g1.x, g1.y);
+    let e2 = fma(-coef10, g2.x, g2.y);
+    let e3 = fma(-coef10, g3.x, g3.y);
+    let e4 = fma(-coef10, g4.x, g4.y);
+    let e5 = fma(-coef10, g5.x, g5.y);
+    let e6 = fma(-coef10, g6.x, g6.y);
+    let e7 = fma(-coef10, g7.x, g7.y);
+    let s1 = hdot(1u, hb, e0, e1, e2, e3, e4, e5, e6, e7) + sec.r.y;
+    let coef21 = hdot(2u, hb, e0, e1, e2, e3, e4, e5, e6, e7) / s1;
+    let f0 = fma(-coef21, e0, fma(-coef20, g0.x, g0.z));
+    let f1 = fma(-coef21, e1, fma(-coef20, g1.x, g1.z));
+    let f2 = fma(-coef21, e2, fma(-coef20, g2.x, g2.z));
+    let f3 = fma(-coef21, e3, fma(-coef20, g3.x, g3.z));
+    let f4 = fma(-coef21, e4, fma(-coef20, g4.x, g4.z));
+    let f5 = fma(-coef21, e5, fma(-coef20, g5.x, g5.z));
+    let f6 = fma(-coef21, e6, fma(-coef20, g6.x, g6.z));
+    let f7 = fma(-coef21, e7, fma(-coef20, g7.x, g7.z));
+    let s2 = hdot(2u, hb, f0, f1, f2, f3, f4, f5, f6, f7) + sec.r.z;
+    wcoef[0] = coef10;
+    wcoef[1] = coef20;
+    wcoef[2] = coef21;
+    wcoef[3] = 1.0 / s0;
+    wcoef[4] = 1.0 / s1;
+    wcoef[5] = 1.0 / s2;
+}
+
+// One landmark's joint update (`landmark_update` of rollout.wgsl) on the tiles; `base` is the
+// landmark's state slot, `hb` its H rows in the tables (expected) or `wh` (sampled).
+fn tiles_update(t: u32, base: u32, hb: u32, mean: bool) {
+    let pb = base + 1u;
+    if (t < TILES) {
+        tile_publish(pb);
+    }
+    workgroupBarrier();
+    if (t < NP) {
+        wbt[t] = gains_at(t, hb);
+    }
+    if (t == CHAIN_T) {
+        scalar_chain(pb, hb);
+    }
+    workgroupBarrier();
+    let coef10 = wcoef[0];
+    let coef20 = wcoef[1];
+    let coef21 = wcoef[2];
+    let inv0 = wcoef[3];
+    let inv1 = wcoef[4];
+    let inv2 = wcoef[5];
+    if (t < TILES) {
+        tile_rank3(coef10, coef20, coef21, inv0, inv1, inv2);
+    }
+    if (mean) {
+        if (t < N) {
+            let nu0 = wnu[0];
+            let nu1 = fma(-coef10, nu0, wnu[1]);
+            let nu2 = fma(-coef21, nu1, fma(-coef20, nu0, wnu[2]));
+            let g0 = nu0 * inv0;
+            let g1 = nu1 * inv1;
+            let g2 = nu2 * inv2;
+            let b = wbt[pad(t)];
+            let b1 = fma(-coef10, b.x, b.y);
+            let b2 = fma(-coef21, b1, fma(-coef20, b.x, b.z));
+            wx[t] = fma(b2, g2, fma(b1, g1, fma(b.x, g0, wx[t])));
+        }
+        workgroupBarrier();
+    }
+}
+
+// TCM rollouts, expected or sampled, units [begin, end) of each rollout of the batch; the
+// twin of `tcm` in rollout.wgsl.
+@compute @workgroup_size(WGT)
+fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {
+    let r = wid.x;
+    if (r >= chunk.rollouts) {
+        return;
+    }
+    let g = chunk.first_rollout + r;
+    let lc = g / sec.samples;
+    let sample = g % sec.samples;
+    if (t == 0u) {
+        wflag = cand[lc].feasible;
+    }
+    if (workgroupUniformLoad(&wflag) == 0u) {
+        return;
+    }
+    // Tile t, column by column: tile column c holds the TS − c tiles of rows c..TS−1.
+    var col = 0u;
+    var first = 0u;
+    for (var c = 0u; c < TS; c = c + 1u) {
+        if (col == c && t >= first + TS - c) {
+            first = first + TS - c;
+            col = c + 1u;
+        }
+    }
+    tj = col;
+    ti = col + t - first;
+    r0 = TILE * ti;
+    q0 = TILE * tj;
+    diag = ti == tj;
+    let base = r * STRIDE;
+    if (t < TILES) {
+        tile_load(base + OFF_P);
+    }
+    if (SAMPLED) {
+        for (var i = t; i < N; i = i + WGT) {
+            wx[i] = state[base + OFF_X + i];
+        }
+        if (t < POSE) {
+            wt[t] = state[base + OFF_TRUTH + t];
+        }
+    }
+    if (t == 0u) {
+        whead = vec4<f32>(state[base], state[base + 1u], state[base + 2u], state[base + 3u]);
+    }
+    let head = workgroupUniformLoad(&whead);
+    var omega = head.x;
+    var theta = head.y;
+    var seen = bitcast<u32>(head.z);
+    let c0 = chunk.cand_base + lc;
+    let c1 = word_c1();
+    let ndt = sec.mean_motion * sec.dt;
+    for (var u = chunk.begin; u < chunk.end; u = u + 1u) {
+        let k = u / UNITS;
+        let i = u % UNITS;
+        if (i == 0u) {
+            let e = eta[lc * sec.boxes + k / sec.steps_per_box];
+            omega = fma(e, sec.dt, omega);
+            if (SAMPLED) {
+                if (t == 0u) {
+                    let c2 = word_c2(sample, k + 1u);
+                    let n0 = normals4(c0, c1, c2, STREAM_STEP, 0u);
+                    let n1 = normals4(c0, c1, c2, STREAM_STEP, 1u);
+                    let tp = step_xyz(wt_pose(), ndt);
+                    let t4 = wt[4] + omega * sec.dt;
+                    wt[0] = fma(sec.q_sigma_lo.x, n0.x, tp.x);
+                    wt[1] = fma(sec.q_sigma_lo.y, n0.y, tp.y);
+                    wt[2] = fma(sec.q_sigma_lo.z, n0.z, tp.z);
+                    wt[3] = fma(sec.q_sigma_lo.w, n0.w, tp.w);
+                    wt[4] = fma(sec.q_sigma_hi.x, n1.x, t4);
+                    let phi = wx[3];
+                    let s = sin(phi);
+                    let c = cos(phi);
+                    wg[0] = -(sec.alpha * s * ndt);
+                    wg[1] = -((sec.alpha + sec.alpha) * c * ndt);
+                    wg[2] = -(sec.beta * s * ndt);
+                    let xp = step_xyz(wx_pose(), ndt);
+                    wx[0] = xp.x;
+                    wx[1] = xp.y;
+                    wx[2] = xp.z;
+                    wx[3] = xp.w;
+                    wx[4] = wx[4] + omega * sec.dt;
+                }
+                workgroupBarrier();
+            } else {
+                theta = fma(omega, sec.dt, theta);
+            }
+            if (t < TILES) {
+                tile_predict(gcol(0u, k), gcol(1u, k), gcol(2u, k));
+            }
+            if (SAMPLED) {
+                // The next step's thread 0 overwrites `wg`, which the tiles have just read.
+                workgroupBarrier();
+            }
+        } else {
+            let lm = i - 1u;
+            let slot = POSE + 3u * lm;
+            let j = k * NL + lm;
+            var visible = false;
+            if (SAMPLED) {
+                if (t == 0u) {
+                    let tb = base + OFF_TRUTH + slot;
+                    let s = sight(wt_pose(), vec3<f32>(state[tb], state[tb + 1u], state[tb + 2u]));
+                    var vis = 0u;
+                    if (in_range(s) && in_azimuth(s.bearing, wt[4])) {
+                        vis = 1u;
+                        let c2 = word_c2(sample, k + 1u);
+                        let nz = POSE + 3u * lm;
+                        wz[0] = fma(sec.r_sigma.x, normal(c0, c1, c2, STREAM_STEP, nz), s.r);
+                        wz[1] = fma(sec.r_sigma.y, normal(c0, c1, c2, STREAM_STEP, nz + 1u), wrap(s.bearing - wt[4]));
+                        wz[2] = fma(sec.r_sigma.z, normal(c0, c1, c2, STREAM_STEP, nz + 2u), s.e);
+                        linearise(slot);
+                    }
+                    wflag = vis;
+                }
+                visible = workgroupUniformLoad(&wflag) != 0u;
+            } else {
+                visible = tables[sec.off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sec.off_sight + 2u * j], theta);
+            }
+            if (visible) {
+                seen = seen + 1u;
+                tiles_update(t, slot, sec.off_h + 24u * j, SAMPLED);
+            }
+        }
+    }
+    if (t < TILES) {
+        tile_store(base + OFF_P);
+    }
+    if (SAMPLED) {
+        for (var i = t; i < N; i = i + WGT) {
+            state[base + OFF_X + i] = wx[i];
+        }
+        if (t < POSE) {
+            state[base + OFF_TRUTH + t] = wt[t];
+        }
+    }
+    let last = chunk.end == sec.total_units;
+    if (last) {
+        // `wcol` is free once every thread is past its last update.
+        workgroupBarrier();
+        if (t < TILES) {
+            tile_diagonal();
+        }
+        workgroupBarrier();
+    }
+    if (t == 0u) {
+        state[base] = omega;
+        state[base + 1u] = theta;
+        state[base + 2u] = bitcast<f32>(seen);
+        if (last) {
+            var tr = 0.0;
+            for (var i = 0u; i < N; i = i + 1u) {
+                tr = tr + wcol[pad(i)];
+            }
+            state[base + 3u] = tr;
+        }
+    }
+}
