@@ -2,7 +2,7 @@
 // arithmetic as the `tcm` entry point of rollout.wgsl (and so as the CPU f32 mirror,
 // `src/eval/rollout.rs`) with a different distribution of the work. Joined after rollout.wgsl
 // (its helpers, bindings and small workgroup arrays) and the generated tile code
-// (`src/eval/gpu_tiles.rs`: the registers `pAB` and `tile_load`, `tile_store`, `tile_publish`,
+// (`src/eval/gpu_tiles.rs`: the registers `pAB` and `tile_load`, `tile_store`, `tile_publish_*`,
 // `tile_rank3`, `tile_predict`, `tile_diagonal`). Host side: `src/eval/gpu.rs`
 // (`TcmVariant::Tiles`); equivalence test: `tests/gpu_rollout.rs`.
 //
@@ -59,48 +59,75 @@ fn load_padded(base: u32, qi: u32, qj: u32) -> f32 {
     return state[base + at(i, j)];
 }
 
-// Σ_k h_c,k · b[k] over the 8 entries of H row c, in `dot8`'s order (k = 0..7).
-fn hdot(c: u32, hb: u32, b0: f32, b1: f32, b2: f32, b3: f32, b4: f32, b5: f32, b6: f32, b7: f32) -> f32 {
-    var acc = fma(hval(c, 0u, hb), b0, 0.0);
-    acc = fma(hval(c, 1u, hb), b1, acc);
-    acc = fma(hval(c, 2u, hb), b2, acc);
-    acc = fma(hval(c, 3u, hb), b3, acc);
-    acc = fma(hval(c, 4u, hb), b4, acc);
-    acc = fma(hval(c, 5u, hb), b5, acc);
-    acc = fma(hval(c, 6u, hb), b6, acc);
-    acc = fma(hval(c, 7u, hb), b7, acc);
+// The landmark's three H rows (8 entries each), loaded once per update.
+struct Hrows {
+    c0a: vec4<f32>,
+    c0b: vec4<f32>,
+    c1a: vec4<f32>,
+    c1b: vec4<f32>,
+    c2a: vec4<f32>,
+    c2b: vec4<f32>,
+}
+
+fn hrow(c: u32, k: u32, hb: u32) -> vec4<f32> {
+    if (SAMPLED) {
+        let w = 8u * c + k;
+        return vec4<f32>(wh[w], wh[w + 1u], wh[w + 2u], wh[w + 3u]);
+    }
+    let e = hb + 8u * c + k;
+    return vec4<f32>(tables[e], tables[e + 1u], tables[e + 2u], tables[e + 3u]);
+}
+
+fn load_h(hb: u32) -> Hrows {
+    return Hrows(hrow(0u, 0u, hb), hrow(0u, 4u, hb), hrow(1u, 0u, hb), hrow(1u, 4u, hb), hrow(2u, 0u, hb), hrow(2u, 4u, hb));
+}
+
+// Σ_k h_k · b_k over one H row (`dot8`'s order, k = 0..7).
+fn hdot(a: vec4<f32>, b: vec4<f32>, b0: f32, b1: f32, b2: f32, b3: f32, b4: f32, b5: f32, b6: f32, b7: f32) -> f32 {
+    var acc = fma(a.x, b0, 0.0);
+    acc = fma(a.y, b1, acc);
+    acc = fma(a.z, b2, acc);
+    acc = fma(a.w, b3, acc);
+    acc = fma(b.x, b4, acc);
+    acc = fma(b.y, b5, acc);
+    acc = fma(b.z, b6, acc);
+    acc = fma(b.w, b7, acc);
     return acc;
 }
 
 // The three raw gains at padded row q: b_c(q) = Σ_k h_c,k P(q, col_k) (the first loop of
-// `landmark_update`, k = 0..7).
-fn gains_at(q: u32, hb: u32) -> vec4<f32> {
-    var b0 = 0.0;
-    var b1 = 0.0;
-    var b2 = 0.0;
-    for (var k = 0u; k < 8u; k = k + 1u) {
-        let v = wcol[k * NP + q];
-        b0 = fma(hval(0u, k, hb), v, b0);
-        b1 = fma(hval(1u, k, hb), v, b1);
-        b2 = fma(hval(2u, k, hb), v, b2);
-    }
-    return vec4<f32>(b0, b1, b2, 0.0);
+// `landmark_update`, k = 0..7, the three rows interleaved as there).
+fn gains_at(q: u32, h: Hrows) -> vec4<f32> {
+    let v0 = wcol[q];
+    let v1 = wcol[NP + q];
+    let v2 = wcol[2u * NP + q];
+    let v3 = wcol[3u * NP + q];
+    let v4 = wcol[4u * NP + q];
+    let v5 = wcol[5u * NP + q];
+    let v6 = wcol[6u * NP + q];
+    let v7 = wcol[7u * NP + q];
+    return vec4<f32>(
+        hdot(h.c0a, h.c0b, v0, v1, v2, v3, v4, v5, v6, v7),
+        hdot(h.c1a, h.c1b, v0, v1, v2, v3, v4, v5, v6, v7),
+        hdot(h.c2a, h.c2b, v0, v1, v2, v3, v4, v5, v6, v7),
+        0.0,
+    );
 }
 
 // The scalar chain of `landmark_update` from the raw gains at the H columns (pose 0-4 and
 // the landmark's pb..pb+2), published to `wcoef`: coef10, coef20, coef21, 1/s0, 1/s1, 1/s2.
-fn scalar_chain(pb: u32, hb: u32) {
-    let g0 = gains_at(0u, hb);
-    let g1 = gains_at(1u, hb);
-    let g2 = gains_at(2u, hb);
-    let g3 = gains_at(3u, hb);
-    let g4 = gains_at(4u, hb);
-    let g5 = gains_at(pb, hb);
-    let g6 = gains_at(pb + 1u, hb);
-    let g7 = gains_at(pb + 2u, hb);
-    let s0 = hdot(0u, hb, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) + sec.r.x;
-    let coef10 = hdot(1u, hb, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) / s0;
-    let coef20 = hdot(2u, hb, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) / s0;
+fn scalar_chain(pb: u32, h: Hrows) {
+    let g0 = gains_at(0u, h);
+    let g1 = gains_at(1u, h);
+    let g2 = gains_at(2u, h);
+    let g3 = gains_at(3u, h);
+    let g4 = gains_at(4u, h);
+    let g5 = gains_at(pb, h);
+    let g6 = gains_at(pb + 1u, h);
+    let g7 = gains_at(pb + 2u, h);
+    let s0 = hdot(h.c0a, h.c0b, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) + sec.r.x;
+    let coef10 = hdot(h.c1a, h.c1b, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) / s0;
+    let coef20 = hdot(h.c2a, h.c2b, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) / s0;
     let e0 = fma(-coef10, g0.x, g0.y);
     let e1 = fma(-coef10, g1.x, g1.y);
     let e2 = fma(-coef10, g2.x, g2.y);
@@ -109,8 +136,8 @@ fn scalar_chain(pb: u32, hb: u32) {
     let e5 = fma(-coef10, g5.x, g5.y);
     let e6 = fma(-coef10, g6.x, g6.y);
     let e7 = fma(-coef10, g7.x, g7.y);
-    let s1 = hdot(1u, hb, e0, e1, e2, e3, e4, e5, e6, e7) + sec.r.y;
-    let coef21 = hdot(2u, hb, e0, e1, e2, e3, e4, e5, e6, e7) / s1;
+    let s1 = hdot(h.c1a, h.c1b, e0, e1, e2, e3, e4, e5, e6, e7) + sec.r.y;
+    let coef21 = hdot(h.c2a, h.c2b, e0, e1, e2, e3, e4, e5, e6, e7) / s1;
     let f0 = fma(-coef21, e0, fma(-coef20, g0.x, g0.z));
     let f1 = fma(-coef21, e1, fma(-coef20, g1.x, g1.z));
     let f2 = fma(-coef21, e2, fma(-coef20, g2.x, g2.z));
@@ -119,7 +146,7 @@ fn scalar_chain(pb: u32, hb: u32) {
     let f5 = fma(-coef21, e5, fma(-coef20, g5.x, g5.z));
     let f6 = fma(-coef21, e6, fma(-coef20, g6.x, g6.z));
     let f7 = fma(-coef21, e7, fma(-coef20, g7.x, g7.z));
-    let s2 = hdot(2u, hb, f0, f1, f2, f3, f4, f5, f6, f7) + sec.r.z;
+    let s2 = hdot(h.c2a, h.c2b, f0, f1, f2, f3, f4, f5, f6, f7) + sec.r.z;
     wcoef[0] = coef10;
     wcoef[1] = coef20;
     wcoef[2] = coef21;
@@ -129,18 +156,28 @@ fn scalar_chain(pb: u32, hb: u32) {
 }
 
 // One landmark's joint update (`landmark_update` of rollout.wgsl) on the tiles; `base` is the
-// landmark's state slot, `hb` its H rows in the tables (expected) or `wh` (sampled).
-fn tiles_update(t: u32, base: u32, hb: u32, mean: bool) {
+// landmark's state slot, `hb` its H rows in the tables (expected; sampled: `wh`).
+fn tiles_update(t: u32, base: u32, hb: u32) {
     let pb = base + 1u;
+    let jc = pb / TILE;
     if (t < TILES) {
-        tile_publish(pb);
+        if (tj == 0u) {
+            tile_publish_pose();
+        }
+        if (tj == jc) {
+            tile_publish_lower(pb);
+        }
+        if (ti == jc) {
+            tile_publish_upper(pb);
+        }
     }
     workgroupBarrier();
+    let h = load_h(hb);
     if (t < NP) {
-        wbt[t] = gains_at(t, hb);
+        wbt[t] = gains_at(t, h);
     }
     if (t == CHAIN_T) {
-        scalar_chain(pb, hb);
+        scalar_chain(pb, h);
     }
     workgroupBarrier();
     let coef10 = wcoef[0];
@@ -152,7 +189,7 @@ fn tiles_update(t: u32, base: u32, hb: u32, mean: bool) {
     if (t < TILES) {
         tile_rank3(coef10, coef20, coef21, inv0, inv1, inv2);
     }
-    if (mean) {
+    if (SAMPLED) {
         if (t < N) {
             let nu0 = wnu[0];
             let nu1 = fma(-coef10, nu0, wnu[1]);
@@ -291,7 +328,7 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
             }
             if (visible) {
                 seen = seen + 1u;
-                tiles_update(t, slot, sec.off_h + 24u * j, SAMPLED);
+                tiles_update(t, slot, sec.off_h + 24u * j);
             }
         }
     }

@@ -7,8 +7,9 @@ use clap::Args;
 use serde::Serialize;
 
 use ceslam::config::{CostKind, RolloutMode};
-use ceslam::eval::backend::{make_evaluator, Backend};
+use ceslam::eval::backend::{make_evaluator_with, Backend};
 use ceslam::eval::cpu::Precision;
+use ceslam::eval::gpu::{GpuOptions, TcmVariant};
 use ceslam::eval::workload::{f64_fma_peak, Workload};
 use ceslam::planning::ce::{minimise, BatchCost};
 use ceslam::planning::sector::settings;
@@ -47,6 +48,15 @@ pub struct BenchArgs {
     /// Print JSON instead of the table.
     #[arg(long)]
     json: bool,
+    /// TCM kernel of the GPU path: tiles (covariance in registers), workgroup (in workgroup
+    /// memory), global (in device memory); default: tiles where it fits, else global.
+    #[arg(long)]
+    tcm_kernel: Option<TcmVariant>,
+    /// Print the shader report instead (no device needed): per TCM kernel and landmark
+    /// count, the warp instructions, barriers and memory of one landmark update estimated
+    /// from naga's SPIR-V, and the issue-bound fraction of the f32 FMA peak.
+    #[arg(long)]
+    shader_report: bool,
 }
 
 /// One row of the table.
@@ -95,7 +105,15 @@ fn known_gpu_peak(adapter: &str) -> Option<f64> {
 }
 
 pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
-    let (mut evaluator, fallback) = make_evaluator(args.backend, Precision::F64, args.threads)?;
+    if args.shader_report {
+        return super::shader_report::print(&args.landmarks, args.json);
+    }
+    let gpu = GpuOptions {
+        tcm: args.tcm_kernel,
+        ..GpuOptions::default()
+    };
+    let (mut evaluator, fallback) =
+        make_evaluator_with(args.backend, Precision::F64, args.threads, gpu)?;
     if let Some(why) = fallback {
         eprintln!("note: benchmarking the CPU path; {why}");
     }

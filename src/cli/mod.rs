@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod plot;
 pub mod run;
+pub mod shader_report;
 pub mod study;
 
 /// `ceslam adapters`: every adapter wgpu finds, as the GPU evaluator sees it.

@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use super::cpu::{CpuEvaluator, Precision};
 use super::gpu::{GpuEvaluator, GpuOptions};
-use super::Evaluator;
+use super::{Evaluator, SectorProblem};
 use crate::error::Result;
 
 /// Which evaluator scores the rollouts.
@@ -38,21 +38,85 @@ pub fn make_evaluator(
     precision: Precision,
     threads: usize,
 ) -> Result<(Box<dyn Evaluator>, Option<String>)> {
+    make_evaluator_with(backend, precision, threads, GpuOptions::default())
+}
+
+/// [`make_evaluator`] with the GPU options given (`allow_software` is set by `backend`).
+pub fn make_evaluator_with(
+    backend: Backend,
+    precision: Precision,
+    threads: usize,
+    gpu: GpuOptions,
+) -> Result<(Box<dyn Evaluator>, Option<String>)> {
     match backend {
         Backend::Cpu => Ok((Box::new(CpuEvaluator::new(precision, threads)?), None)),
         Backend::Gpu => Ok((
             Box::new(GpuEvaluator::new(GpuOptions {
                 allow_software: true,
-                ..GpuOptions::default()
+                ..gpu
             })?),
             None,
         )),
-        Backend::Auto => match GpuEvaluator::new(GpuOptions::default()) {
-            Ok(gpu) => Ok((Box::new(gpu), None)),
+        Backend::Auto => match GpuEvaluator::new(GpuOptions {
+            allow_software: false,
+            ..gpu
+        }) {
+            Ok(gpu) => Ok((
+                Box::new(AutoEvaluator {
+                    gpu,
+                    cpu: None,
+                    precision,
+                    threads,
+                    said: Vec::new(),
+                }),
+                None,
+            )),
             Err(e) => Ok((
                 Box::new(CpuEvaluator::new(precision, threads)?),
                 Some(e.to_string()),
             )),
         },
+    }
+}
+
+/// `--backend auto` on a machine with a GPU: the GPU path for every problem it can take,
+/// the CPU path for the others, with one line on stderr per reason.
+struct AutoEvaluator {
+    gpu: GpuEvaluator,
+    cpu: Option<CpuEvaluator>,
+    precision: Precision,
+    threads: usize,
+    said: Vec<String>,
+}
+
+impl Evaluator for AutoEvaluator {
+    fn describe(&self) -> String {
+        format!("{} (CPU path where it cannot)", self.gpu.describe())
+    }
+
+    fn evaluate(
+        &mut self,
+        problem: &SectorProblem,
+        iteration: u32,
+        candidates: &[f64],
+        costs: &mut [f64],
+    ) -> Result<()> {
+        match self.gpu.layout(problem) {
+            Ok(_) => self.gpu.evaluate(problem, iteration, candidates, costs),
+            Err(why) => {
+                let why = why.to_string();
+                if !self.said.contains(&why) {
+                    eprintln!("note: this sector runs on the CPU path; {why}");
+                    self.said.push(why);
+                }
+                if self.cpu.is_none() {
+                    self.cpu = Some(CpuEvaluator::new(self.precision, self.threads)?);
+                }
+                self.cpu
+                    .as_mut()
+                    .expect("just made")
+                    .evaluate(problem, iteration, candidates, costs)
+            }
+        }
     }
 }

@@ -12,6 +12,7 @@ pub mod gpu;
 pub mod gpu_tiles;
 pub mod rollout;
 pub mod sector;
+pub mod shader_report;
 pub mod workload;
 
 pub use sector::SectorProblem;

@@ -1,0 +1,42 @@
+//! `ceslam bench --shader-report`: the TCM kernels' cost per landmark update, from naga's
+//! SPIR-V, as a table or JSON (method: `docs/PERFORMANCE.md`).
+
+use ceslam::eval::shader_report::report;
+
+pub fn print(landmarks: &[u32], json: bool) -> anyhow::Result<()> {
+    let rows = report(landmarks)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+        return Ok(());
+    }
+    println!(
+        "per landmark update (issue-bound estimate; both sides of every branch counted)\n\
+         kernel     mode      checks   landmarks     n  threads  warp instr  useful warp FMA  barriers  workgroup B  P registers  FMA peak"
+    );
+    for r in &rows {
+        println!(
+            "{:<10} {:<9} {:<8} {:>9} {:>5} {:>8} {:>11.0} {:>16.0} {:>9.0} {:>12} {:>12} {:>8.1}%",
+            r.kernel,
+            r.mode,
+            if r.checked { "checked" } else { "trusted" },
+            r.landmarks,
+            r.n,
+            r.threads,
+            r.warp_instructions,
+            r.useful_warp_fmas,
+            r.barriers,
+            r.workgroup_bytes,
+            r.p_registers,
+            100.0 * r.fma_fraction
+        );
+        if r.parts.len() > 1 {
+            let parts: Vec<String> = r
+                .parts
+                .iter()
+                .map(|(name, n)| format!("{name} {n:.0}"))
+                .collect();
+            println!("           parts: {}", parts.join(", "));
+        }
+    }
+    Ok(())
+}
