@@ -115,8 +115,10 @@ fn gains_at(q: u32, h: Hrows) -> vec4<f32> {
 }
 
 // The scalar chain of `landmark_update` from the raw gains at the H columns (pose 0-4 and
-// the landmark's pb..pb+2), published to `wcoef`: coef10, coef20, coef21, 1/s0, 1/s1, 1/s2.
-fn scalar_chain(pb: u32, h: Hrows) {
+// the landmark's pb..pb+2), published negated to `wcoef`: −coef10, −coef20, −coef21, −1/s0,
+// −1/s1, −1/s2.
+fn scalar_chain(pb: u32, hb: u32) {
+    let h = load_h(hb);
     let g0 = gains_at(0u, h);
     let g1 = gains_at(1u, h);
     let g2 = gains_at(2u, h);
@@ -147,12 +149,33 @@ fn scalar_chain(pb: u32, h: Hrows) {
     let f6 = fma(-coef21, e6, fma(-coef20, g6.x, g6.z));
     let f7 = fma(-coef21, e7, fma(-coef20, g7.x, g7.z));
     let s2 = hdot(h.c2a, h.c2b, f0, f1, f2, f3, f4, f5, f6, f7) + sec.r.z;
-    wcoef[0] = coef10;
-    wcoef[1] = coef20;
-    wcoef[2] = coef21;
-    wcoef[3] = 1.0 / s0;
-    wcoef[4] = 1.0 / s1;
-    wcoef[5] = 1.0 / s2;
+    wcoef[0] = -coef10;
+    wcoef[1] = -coef20;
+    wcoef[2] = -coef21;
+    wcoef[3] = -(1.0 / s0);
+    wcoef[4] = -(1.0 / s1);
+    wcoef[5] = -(1.0 / s2);
+}
+
+// Thread q's raw gains into `wbt[q]`.
+fn gain_row(q: u32, hb: u32) {
+    wbt[q] = gains_at(q, load_h(hb));
+}
+
+// The EKF mean's entry i (sampled): x_i ← x_i + Σ_c b_c(i) ν'_c / s_c, with the corrected
+// innovations and gains of `landmark_update`, from the negated coefficients.
+fn mean_row(i: u32, n10: f32, n20: f32, n21: f32, ninv0: f32, ninv1: f32, ninv2: f32) {
+    let nu0 = wnu[0];
+    let nu1 = fma(n10, nu0, wnu[1]);
+    let nu2 = fma(n21, nu1, fma(n20, nu0, wnu[2]));
+    // −(ν · (−1/s)) is ν · (1/s) exactly.
+    let g0 = -(nu0 * ninv0);
+    let g1 = -(nu1 * ninv1);
+    let g2 = -(nu2 * ninv2);
+    let b = wbt[pad(i)];
+    let b1 = fma(n10, b.x, b.y);
+    let b2 = fma(n21, b1, fma(n20, b.x, b.z));
+    wx[i] = fma(b2, g2, fma(b1, g1, fma(b.x, g0, wx[i])));
 }
 
 // One landmark's joint update (`landmark_update` of rollout.wgsl) on the tiles; `base` is the
@@ -164,43 +187,35 @@ fn tiles_update(t: u32, base: u32, hb: u32) {
         if (tj == 0u) {
             tile_publish_pose();
         }
-        if (tj == jc) {
+        if (ti == jc && tj == jc) {
+            tile_publish_diag(pb);
+        } else if (tj == jc) {
             tile_publish_lower(pb);
-        }
-        if (ti == jc) {
+        } else if (ti == jc) {
             tile_publish_upper(pb);
         }
     }
     workgroupBarrier();
-    let h = load_h(hb);
     if (t < NP) {
-        wbt[t] = gains_at(t, h);
+        gain_row(t, hb);
     }
     if (t == CHAIN_T) {
-        scalar_chain(pb, h);
+        scalar_chain(pb, hb);
     }
     workgroupBarrier();
-    let coef10 = wcoef[0];
-    let coef20 = wcoef[1];
-    let coef21 = wcoef[2];
-    let inv0 = wcoef[3];
-    let inv1 = wcoef[4];
-    let inv2 = wcoef[5];
+    // The coefficients negated (exact): fma(n10, x, y) is fma(-coef10, x, y).
+    let n10 = wcoef[0];
+    let n20 = wcoef[1];
+    let n21 = wcoef[2];
+    let ninv0 = wcoef[3];
+    let ninv1 = wcoef[4];
+    let ninv2 = wcoef[5];
     if (t < TILES) {
-        tile_rank3(coef10, coef20, coef21, inv0, inv1, inv2);
+        tile_rank3(n10, n20, n21, ninv0, ninv1, ninv2);
     }
     if (SAMPLED) {
         if (t < N) {
-            let nu0 = wnu[0];
-            let nu1 = fma(-coef10, nu0, wnu[1]);
-            let nu2 = fma(-coef21, nu1, fma(-coef20, nu0, wnu[2]));
-            let g0 = nu0 * inv0;
-            let g1 = nu1 * inv1;
-            let g2 = nu2 * inv2;
-            let b = wbt[pad(t)];
-            let b1 = fma(-coef10, b.x, b.y);
-            let b2 = fma(-coef21, b1, fma(-coef20, b.x, b.z));
-            wx[t] = fma(b2, g2, fma(b1, g1, fma(b.x, g0, wx[t])));
+            mean_row(t, n10, n20, n21, ninv0, ninv1, ninv2);
         }
         workgroupBarrier();
     }

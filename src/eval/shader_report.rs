@@ -373,9 +373,11 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
                 "tile_publish_pose",
                 "tile_publish_lower",
                 "tile_publish_upper",
-                "gains_at",
+                "tile_publish_diag",
+                "gain_row",
                 "scalar_chain",
                 "tile_rank3",
+                "mean_row",
             ];
             let w_all = f64::from(layout.rollout_threads() / 32);
             let mut total = Count::default();
@@ -390,12 +392,13 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
             let s = layout.tiles_per_side();
             let first = |c: u32| (0..c).map(|k| s - k).sum::<u32>();
             // Average over the landmarks' tile columns.
+            // The diagonal tile (jc, jc) is first in its tile column.
             let mut lower = 0.0;
             let mut upper = 0.0;
             for l in 0..layout.landmarks {
                 let jc = (5 + 3 * l + 1) / 6;
-                lower += warps(first(jc)..first(jc) + s - jc);
-                upper += warps((0..=jc).map(|c| first(c) + jc - c));
+                lower += warps(first(jc) + 1..first(jc) + s - jc);
+                upper += warps((0..jc).map(|c| first(c) + jc - c));
             }
             let nl = f64::from(layout.landmarks.max(1));
             add(
@@ -411,9 +414,19 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
                 m.count("tile_publish_upper", &trips, &[])? * (upper / nl),
             );
             add(
-                "gains_at",
-                m.count("gains_at", &trips, &[])? * warps(0..layout.padded()),
+                "tile_publish_diag",
+                m.count("tile_publish_diag", &trips, &[])?,
             );
+            add(
+                "gain_row",
+                m.count("gain_row", &trips, &[])? * warps(0..layout.padded()),
+            );
+            if sampled {
+                add(
+                    "mean_row",
+                    m.count("mean_row", &trips, &[])? * warps(0..layout.n),
+                );
+            }
             add("scalar_chain", m.count("scalar_chain", &trips, &[])?);
             add(
                 "tile_rank3",
@@ -511,7 +524,7 @@ mod tests {
         let one = |_: &str, _: usize| 1.0;
         let rank3 = m.count("tile_rank3", &one, &[]).unwrap();
         assert_eq!(rank3.fmas, 36.0 * 3.0 + 12.0 * 3.0);
-        assert_eq!(m.count("gains_at", &one, &[]).unwrap().fmas, 24.0);
+        assert_eq!(m.count("gain_row", &one, &[]).unwrap().fmas, 24.0);
         // The chain: 8 gain rows, 6 dot products of 8, 16 + 16 corrections.
         let chain = m.count("scalar_chain", &one, &[]).unwrap();
         assert_eq!(chain.fmas, 8.0 * 24.0 + 6.0 * 8.0 + 8.0 + 16.0);
