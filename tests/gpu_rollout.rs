@@ -14,6 +14,10 @@
 //!   requirement of the issue and sits well above them.
 //! - GPU vs CPU `f64`, relative `1e-3`: adds the rounding of `f32` itself over a sector's
 //!   chain of rank-1 downdates (measured and printed likewise).
+//! - Adapters that may contract `a·b + c` into an fma (hardware drivers; see [`exact`]): the
+//!   checks of exact agreement (no flip in expected mode, identical elites and bits across
+//!   kernel variants) hold only on lavapipe; elsewhere a documented 1 % of edge flips and the
+//!   tolerances above apply.
 //! - Sampled mode: visibility is a discrete decision on a sampled truth; a landmark within an
 //!   ulp-level distance of the field-of-view edge can be seen on one path and not the other.
 //!   Such *flips* are detected per rollout (the landmark-steps seen differ), counted, printed
@@ -44,6 +48,29 @@ static GPU: OnceLock<Mutex<Option<GpuEvaluator>>> = OnceLock::new();
 fn visible(line: &str) {
     use std::io::Write;
     let _ = writeln!(std::io::stderr().lock(), "{line}");
+}
+
+/// Whether the adapter is known to compile `a·b + c` as written (no contraction into an fma):
+/// Mesa's llvmpipe (lavapipe) is; a hardware driver may contract (SPIR-V from naga carries no
+/// `NoContraction`, and naga writes `fma()` as HLSL `mad()` on DX12). Exact agreement with the
+/// CPU `f32` mirror (no visibility flip, identical bits between kernel variants) is asserted
+/// only on such adapters; elsewhere up to [`EDGE_FLIPS`] of the candidates may see a landmark on
+/// the field-of-view edge differently, and bits agree within [`TOL_F32`].
+fn exact(ev: &GpuEvaluator) -> bool {
+    let info = ev.context().info();
+    info.device_type == wgpu::DeviceType::Cpu && info.name.contains("llvmpipe")
+}
+
+/// The fraction of candidates (or rollouts) allowed a field-of-view edge flip between the GPU
+/// and the CPU `f32` mirror on an adapter that may contract: 1 %, at least one.
+const EDGE_FLIPS: f64 = 0.01;
+
+fn flips_allowed(ev: &GpuEvaluator, items: usize) -> usize {
+    if exact(ev) {
+        0
+    } else {
+        ((EDGE_FLIPS * items as f64).ceil() as usize).max(1)
+    }
 }
 
 /// Runs `f` on the shared evaluator, or reports the skip (a failure with `CESLAM_REQUIRE_GPU=1`).
@@ -287,9 +314,12 @@ fn compare_expected(
         feasible * 2 > count,
         "{what}: too few feasible candidates ({feasible}) to test anything"
     );
-    assert_eq!(
-        m.flips_gpu_f32, 0,
-        "{what}: the GPU saw other landmarks than the f32 mirror"
+    // Same tables, same θ: no flip on an adapter that does not contract (lavapipe).
+    let allowed = flips_allowed(ev, count);
+    assert!(
+        m.flips_gpu_f32 <= allowed,
+        "{what}: the GPU saw other landmarks than the f32 mirror in {} candidates (allowed {allowed})",
+        m.flips_gpu_f32
     );
     assert!(
         m.e32 <= TOL_F32,
@@ -595,6 +625,12 @@ fn loop_budget_holds_on_this_adapter() {
             ran == long || u64::from(ran) >= LOOP_BUDGET,
             "the driver stops loops below the budget: {ran}"
         );
+        // The evaluator cuts dispatches by the budget exactly where the driver needs it.
+        assert_eq!(
+            ev.loop_budget(),
+            (ran < long).then_some(LOOP_BUDGET),
+            "the evaluator's loop budget does not follow the probe"
+        );
     });
 }
 
@@ -625,6 +661,13 @@ fn plan_sector_picks_the_same_profile() {
                 reference.applied,
                 reference.ce.best_cost
             );
+            if !exact(ev) {
+                // A near-tie at the elite boundary may order differently on an adapter that
+                // contracts; the plans must still be equally good.
+                assert!(rel(gpu.ce.best_cost, cpu.ce.best_cost) <= 1e-3);
+                assert!(rel(gpu.null_cost, cpu.null_cost) <= TOL_F32);
+                continue;
+            }
             assert_eq!(gpu.ce.history.len(), cpu.ce.history.len());
             for (g, r) in gpu.ce.history.iter().zip(&cpu.ce.history) {
                 assert_eq!(
@@ -725,11 +768,17 @@ fn tcm_variants_agree_bit_for_bit() {
                 let what = format!("{} {tcm:?} checked {checked}", label(&p));
                 match &reference {
                     None => reference = Some((costs, details)),
-                    Some((rc, rd)) => {
+                    Some((rc, rd)) if exact(ev) => {
                         for (a, b) in rc.iter().zip(&costs) {
                             assert_eq!(a.to_bits(), b.to_bits(), "{what}: cost {a} vs {b}");
                         }
                         assert_eq!(rd, &details, "{what}: rollout details differ");
+                    }
+                    Some((rc, _)) => {
+                        // Kernels compiled apart may contract differently.
+                        for (a, b) in rc.iter().zip(&costs) {
+                            assert!(a == b || rel(*a, *b) <= TOL_F32, "{what}: cost {a} vs {b}");
+                        }
                     }
                 }
             }

@@ -93,6 +93,13 @@ fn gpu_run_reproduces_the_cpu_run_tuo() {
         timing["evaluator"].as_str().unwrap().starts_with("gpu"),
         "{timing}"
     );
+    let info = timing["evaluator"].as_str().unwrap().to_string();
+    if !info.contains("llvmpipe") {
+        // A driver that contracts `a·b + c` may see a landmark on the field-of-view edge
+        // differently (tests/gpu_rollout.rs, `exact`): the summaries agree within 1e-3.
+        assert_close(&summary(&gpu), &summary(&cpu), 1e-3, "summary");
+        return;
+    }
     for file in [
         "sectors.csv",
         "ce_history.csv",

@@ -22,7 +22,9 @@
 //! *every* loop of that invocation once 65,535 iterations have run in total, silently. So the
 //! steps of a sector are cut into units (the predict of a step, or one landmark's update) and
 //! the units into dispatches, such that the worst case (every landmark visible at every step)
-//! runs at most [`LOOP_BUDGET`] loop iterations per invocation per dispatch. The count of each
+//! runs at most [`LOOP_BUDGET`] loop iterations per invocation per dispatch, on the adapters whose
+//! driver cuts loops (detected at start-up with [`probe_loop`]; elsewhere a sector is one
+//! dispatch). The count of each
 //! kernel's loops is [`KernelLayout::unit_cost`]; see `docs/PERFORMANCE.md` for the arithmetic.
 //!
 //! # Batches
@@ -72,6 +74,10 @@ pub const SINGLE_WORKGROUP_SIZE: u32 = 64;
 /// for the loops written in the shader, and the factor of four covers loops a compiler might
 /// add (for instance by not unrolling a fixed-length loop that the count treats as one).
 pub const LOOP_BUDGET: u64 = 16_384;
+
+/// The budget on adapters that run loops to the end: large enough that a sector is one
+/// dispatch, small enough that unit counts stay 32-bit.
+const UNLIMITED_BUDGET: u64 = 1 << 31;
 
 /// The total loop iterations after which llvmpipe (Mesa 22.x) silently ends every loop of an
 /// invocation (`LP_MAX_TGSI_LOOP_ITERATIONS`).
@@ -584,7 +590,17 @@ impl KernelLayout {
     /// Cuts `total` units of `kernel` into dispatches `[begin, end)` within [`LOOP_BUDGET`].
     /// Rollout units are cut at step boundaries when a whole step fits the budget.
     pub fn chunks(&self, kernel: Kernel, total: u64) -> Result<Vec<(u32, u32)>> {
-        let room = LOOP_BUDGET.saturating_sub(self.fixed_cost(kernel));
+        self.chunks_within(kernel, total, LOOP_BUDGET)
+    }
+
+    /// [`KernelLayout::chunks`] within `budget` loop iterations per invocation and dispatch.
+    pub fn chunks_within(
+        &self,
+        kernel: Kernel,
+        total: u64,
+        budget: u64,
+    ) -> Result<Vec<(u32, u32)>> {
+        let room = budget.saturating_sub(self.fixed_cost(kernel));
         let (predict, landmark) = self.unit_cost(kernel);
         let ups = u64::from(self.units_per_step());
         let step = predict + landmark * u64::from(self.landmarks);
@@ -595,7 +611,7 @@ impl KernelLayout {
         };
         if per_chunk == 0 {
             return Err(Error::Gpu(format!(
-                "one work unit of the {:?} kernel needs {} loop iterations, more than the per-dispatch loop budget of {LOOP_BUDGET} \
+                "one work unit of the {:?} kernel needs {} loop iterations, more than the per-dispatch loop budget of {budget} \
                  (state dimension {}): the covariance is too large for this evaluator",
                 kernel,
                 predict.max(landmark) + self.fixed_cost(kernel),
@@ -1167,6 +1183,7 @@ pub struct GpuEvaluator {
     readback: Grow,
     bind_group: Option<wgpu::BindGroup>,
     chunk_stride: u64,
+    loop_budget: u64,
 }
 
 impl GpuEvaluator {
@@ -1241,6 +1258,14 @@ impl GpuEvaluator {
         });
         let chunk_stride =
             u64::from(ctx.device.limits().min_uniform_buffer_offset_alignment).max(CHUNK_BYTES);
+        // The loop budget only where the driver cuts long loops (llvmpipe): detected by
+        // running a loop past the known limit, not by the adapter's name.
+        let probe = 2 * LLVMPIPE_LOOP_LIMIT as u32;
+        let loop_budget = if probe_loop(&ctx, probe)? < probe {
+            LOOP_BUDGET
+        } else {
+            UNLIMITED_BUDGET
+        };
         let ev = GpuEvaluator {
             chunks: Grow::new(
                 device,
@@ -1264,6 +1289,7 @@ impl GpuEvaluator {
             sector: None,
             bind_group: None,
             chunk_stride,
+            loop_budget,
             options,
             ctx,
         };
@@ -1274,6 +1300,13 @@ impl GpuEvaluator {
     /// The device context.
     pub fn context(&self) -> &GpuContext {
         &self.ctx
+    }
+
+    /// The per-dispatch loop budget in use: [`LOOP_BUDGET`] where the driver cuts long loops
+    /// (detected at start-up with [`probe_loop`]), `None` where it does not (a sector's units
+    /// then run in one dispatch).
+    pub fn loop_budget(&self) -> Option<u64> {
+        (self.loop_budget != UNLIMITED_BUDGET).then_some(self.loop_budget)
     }
 
     /// Changes the TCM kernel variant and the runtime checks of the modules built from now on
@@ -1328,13 +1361,14 @@ impl GpuEvaluator {
                 l.max_compute_workgroup_storage_size
             ));
         }
-        if let Err(e) = layout.chunks(Kernel::Rollout, 1) {
+        if let Err(e) = layout.chunks_within(Kernel::Rollout, 1, self.loop_budget) {
             return Some(e.to_string());
         }
         let init = layout.unit_cost(Kernel::Init).0;
-        if init > LOOP_BUDGET {
+        if init > self.loop_budget {
             return Some(format!(
-                "the init kernel needs {init} loop iterations, over the per-dispatch budget of {LOOP_BUDGET}"
+                "the init kernel needs {init} loop iterations, over the per-dispatch budget of {}",
+                self.loop_budget
             ));
         }
         let slot = 4 * u64::from(layout.stride());
@@ -1669,13 +1703,24 @@ impl GpuEvaluator {
         let total_units = u64::from(sector.uniform.total_units);
         let k = problem.rollouts_per_candidate();
         let (cand_cap, roll_cap) = self.batch_sizes(layout, m)?;
-        let prepare_chunks = layout.chunks(Kernel::Prepare, steps)?;
-        let rollout_chunks = layout.chunks(Kernel::Rollout, total_units)?;
+        let budget = self.loop_budget;
+        let prepare_chunks = layout.chunks_within(Kernel::Prepare, steps, budget)?;
+        let rollout_chunks = layout.chunks_within(Kernel::Rollout, total_units, budget)?;
         let init_cost = layout.unit_cost(Kernel::Init).0;
-        if init_cost > LOOP_BUDGET {
-            return Err(Error::Gpu(format!("the init kernel needs {init_cost} loop iterations for state dimension {}, over the budget of {LOOP_BUDGET}", layout.n)));
+        if init_cost > budget {
+            return Err(Error::Gpu(format!("the init kernel needs {init_cost} loop iterations for state dimension {}, over the budget of {budget}", layout.n)));
         }
         let total = costs.len() as u64;
+        // Candidate and rollout indices are 32-bit on the device (and key the random numbers):
+        // a batch never holds more than 2³² − 1 rollouts, and the candidates of one
+        // evaluation are numbered below 2³².
+        if total > u64::from(u32::MAX) {
+            return Err(Error::Gpu(format!(
+                "{total} candidates in one evaluation; the GPU path numbers candidates in 32 bits: at most {}",
+                u32::MAX
+            )));
+        }
+        let cand_cap = cand_cap.min(u64::from(u32::MAX) / k as u64).max(1);
         let mut c0 = 0u64;
         while c0 < total {
             let cn = (total - c0).min(cand_cap);
@@ -1753,7 +1798,7 @@ impl GpuEvaluator {
                 }
                 let mut f = g0;
                 while f < g0 + rn {
-                    let fe = (f + LOOP_BUDGET).min(g0 + rn);
+                    let fe = (f + budget).min(g0 + rn);
                     let first_c = f / k;
                     let last_c = (fe - 1) / k;
                     batch_ops.push(Op {
