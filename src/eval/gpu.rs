@@ -1720,7 +1720,7 @@ impl GpuEvaluator {
                 u32::MAX
             )));
         }
-        let cand_cap = cand_cap.min(u64::from(u32::MAX) / k as u64).max(1);
+        let cand_cap = cand_cap.min(u64::from(u32::MAX) / k).max(1);
         let mut c0 = 0u64;
         while c0 < total {
             let cn = (total - c0).min(cand_cap);
