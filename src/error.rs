@@ -24,13 +24,23 @@ pub enum Error {
         message: String,
     },
     /// A file or folder could not be read or written.
-    #[error("{context}: {source}")]
+    /// (The OS error is a field, not a `source`, so that error chains print it once.)
+    #[error("{context}: {error}")]
     Io {
         /// What was being done, with the path.
         context: String,
         /// The operating system's error.
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
+    },
+    /// A folder or store another live process is writing (its lock file names it).
+    #[error("{what} is in use by {holder} (lock file {path}); if that process no longer runs, remove the lock file")]
+    Locked {
+        /// What is locked, e.g. `the study store S`.
+        what: String,
+        /// The holder, e.g. `pid 123 on host h`.
+        holder: String,
+        /// The lock file.
+        path: PathBuf,
     },
     /// A numerical failure, e.g. a covariance that is not positive definite.
     #[error("numerical failure: {0}")]
@@ -74,7 +84,7 @@ impl Error {
     pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
         Error::Io {
             context: context.into(),
-            source,
+            error: source,
         }
     }
 }

@@ -5,11 +5,12 @@
 //!
 //! Layout: [`model`] (orbit, sensor, filter), [`planning`] (CE), [`eval`] (rollouts and the
 //! batch evaluators), [`mission`] (recognition and optimisation orbits), [`output`] (run
-//! folder files), [`config`], [`rng`].
+//! folder files), [`fsio`] (atomic writes and lock files), [`config`], [`rng`].
 
 pub mod config;
 pub mod error;
 pub mod eval;
+pub mod fsio;
 pub mod mission;
 pub mod model;
 pub mod output;

@@ -3,8 +3,10 @@
 //! configuration, whatever the thread count) and `timing.json` (wall time: the one file that
 //! differs between runs). Columns are documented in `README.md`.
 //!
-//! Files are written into `<out>.partial` and the folder is renamed to `<out>` at the end, so
-//! an interrupted run never leaves a folder that looks complete.
+//! The folder is claimed before the work ([`claim_folder`]: the lock `<out>.lock` and
+//! `<out>.partial`); files are written into `<out>.partial`, `fsync`ed, and the folder is
+//! renamed to `<out>` at the end, so an interrupted run never leaves a folder that looks
+//! complete, and two runs never write the same folder.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -12,6 +14,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
+use crate::fsio::{self, Lock};
 use crate::mission::{MissionReport, Run, RunSummary};
 use crate::model::orbit::POSE;
 
@@ -324,41 +327,147 @@ pub fn measurements_csv(report: &MissionReport) -> String {
     out
 }
 
-/// Picks a fresh run folder: `out` itself if given (it must not exist or be empty), else
-/// `runs/seed-<seed>-<cost>-<rollout>` with `-2`, `-3`, … appended until unused.
-pub fn choose_folder(out: Option<&Path>, report_name: &str) -> Result<PathBuf> {
-    if let Some(dir) = out {
-        let busy = dir.exists()
-            && std::fs::read_dir(dir)
-                .map(|mut d| d.next().is_some())
-                .unwrap_or(true);
-        if busy {
-            return Err(Error::invalid(
-                "--out",
-                dir.display(),
-                "a folder that does not exist yet or is empty (nothing is overwritten)",
-            ));
-        }
-        return Ok(dir.to_path_buf());
-    }
-    let base = PathBuf::from("runs").join(report_name);
-    let mut candidate = base.clone();
-    let mut k = 2;
-    while candidate.exists() {
-        candidate = PathBuf::from(format!("{}-{k}", base.display()));
-        k += 1;
-    }
-    Ok(candidate)
+/// A run folder claimed before the work: its lock `<dir>.lock` (pid and host) is held and
+/// `<dir>.partial` is made, so a target that cannot be written fails before any computing and
+/// two runs never write the same folder. Dropped unfinished (a failed run or write), it removes
+/// `<dir>.partial` and releases the lock, so the same `--out` works again.
+#[derive(Debug)]
+pub struct RunFolder {
+    dir: PathBuf,
+    partial: PathBuf,
+    finished: bool,
+    _lock: Lock,
 }
 
-/// Writes every file of the run folder `dir` (see the module docs).
-pub fn write_run(dir: &Path, report: &MissionReport, timing: &Timing) -> Result<()> {
-    let partial = PathBuf::from(format!("{}.partial", dir.display()));
-    let io = |what: &str, p: &Path, e| Error::io(format!("cannot {what} {}", p.display()), e);
-    if partial.exists() {
-        std::fs::remove_dir_all(&partial).map_err(|e| io("clear", &partial, e))?;
+impl RunFolder {
+    /// The folder the run ends in.
+    pub fn dir(&self) -> &Path {
+        &self.dir
     }
-    std::fs::create_dir_all(&partial).map_err(|e| io("create", &partial, e))?;
+}
+
+impl Drop for RunFolder {
+    fn drop(&mut self) {
+        if !self.finished {
+            let _ = std::fs::remove_dir_all(&self.partial);
+        }
+    }
+}
+
+fn io_at(what: &str, p: &Path, e: std::io::Error) -> Error {
+    Error::io(format!("cannot {what} {}", p.display()), e)
+}
+
+fn bad_out(dir: &Path, allowed: &str) -> Error {
+    Error::invalid("--out", dir.display(), allowed)
+}
+
+/// `<parent>/<name><suffix>`.
+fn sibling(dir: &Path, suffix: &str) -> PathBuf {
+    let name = dir.file_name().expect("checked by the caller").to_string_lossy();
+    fsio::parent_of(dir).join(format!("{name}{suffix}"))
+}
+
+/// Whether `dir` is free for a run folder: absent, or (with `empty_ok`) an empty folder.
+fn free(dir: &Path, empty_ok: bool) -> Result<bool> {
+    match std::fs::symlink_metadata(dir) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(true),
+        Err(e) => Err(io_at("inspect", dir, e)),
+        Ok(m) if m.is_dir() && empty_ok => Ok(std::fs::read_dir(dir)
+            .map_err(|e| io_at("list", dir, e))?
+            .next()
+            .is_none()),
+        Ok(_) => Ok(false),
+    }
+}
+
+/// Takes the lock of `dir` and makes `<dir>.partial` (a `.partial` left by a killed run is
+/// removed first: its lock was stale). `Ok(None)`: `dir` is taken (locked by a live run, or
+/// present and not allowed).
+fn try_claim(dir: &Path, empty_ok: bool) -> Result<Option<RunFolder>> {
+    let parent = fsio::parent_of(dir);
+    std::fs::create_dir_all(parent).map_err(|e| io_at("create the folder", parent, e))?;
+    let lock = match Lock::acquire(
+        &sibling(dir, ".lock"),
+        &format!("the run folder {}", dir.display()),
+    ) {
+        Ok(l) => l,
+        Err(e @ Error::Locked { .. }) => return if empty_ok { Err(e) } else { Ok(None) },
+        Err(e) => return Err(e),
+    };
+    if !free(dir, empty_ok)? {
+        return Ok(None);
+    }
+    let partial = sibling(dir, ".partial");
+    if std::fs::symlink_metadata(&partial).is_ok() {
+        std::fs::remove_dir_all(&partial).map_err(|e| io_at("clear", &partial, e))?;
+    }
+    std::fs::create_dir(&partial).map_err(|e| io_at("create", &partial, e))?;
+    fsio::sync_dir(parent)?;
+    Ok(Some(RunFolder {
+        dir: dir.to_path_buf(),
+        partial,
+        finished: false,
+        _lock: lock,
+    }))
+}
+
+/// Claims a fresh run folder before the work: `out` itself if given (it must not exist or be
+/// an empty folder; not a symbolic link; a trailing `/` is ignored), else
+/// `runs/seed-<seed>-<cost>-<rollout>` with `-2`, `-3`, … appended until one is free. A
+/// folder another live run is writing is never shared: `out` is refused naming its holder, a
+/// default name is skipped.
+pub fn claim_folder(out: Option<&Path>, report_name: &str) -> Result<RunFolder> {
+    if let Some(given) = out {
+        let Some(name) = given.file_name() else {
+            return Err(bad_out(given, "a folder path ending in a name (not `.`, `..` or `/`)"));
+        };
+        let dir = given.parent().map_or(PathBuf::from(name), |p| p.join(name));
+        if std::fs::symlink_metadata(&dir).is_ok_and(|m| m.file_type().is_symlink()) {
+            let state = if dir.exists() { "" } else { "dangling " };
+            return Err(bad_out(
+                &dir,
+                &format!(
+                    "a new folder, not a symbolic link (this is a {state}link to {})",
+                    std::fs::read_link(&dir).map_or("?".into(), |t| t.display().to_string())
+                ),
+            ));
+        }
+        let busy = || {
+            bad_out(
+                &dir,
+                "a folder that does not exist yet or is empty (nothing is overwritten)",
+            )
+        };
+        if !free(&dir, true)? {
+            return Err(busy());
+        }
+        return try_claim(&dir, true)?.ok_or_else(busy);
+    }
+    let base = PathBuf::from("runs").join(report_name);
+    for k in 1..=100_000u32 {
+        let candidate = if k == 1 {
+            base.clone()
+        } else {
+            PathBuf::from(format!("{}-{k}", base.display()))
+        };
+        if !free(&candidate, false)? {
+            continue;
+        }
+        if let Some(folder) = try_claim(&candidate, false)? {
+            return Ok(folder);
+        }
+    }
+    Err(bad_out(
+        &base,
+        "a free default name (100000 are taken; give --out)",
+    ))
+}
+
+/// Writes every file of the run folder (see the module docs) into `<dir>.partial`, `fsync`s
+/// each file and the folder, then renames it to `<dir>` and `fsync`s the parent. On failure
+/// `<dir>.partial` is removed. Returns the folder.
+pub fn write_run(mut folder: RunFolder, report: &MissionReport, timing: &Timing) -> Result<PathBuf> {
     let summary =
         serde_json::to_string_pretty(&Summary::of(report)).expect("summary serialises") + "\n";
     let timing = serde_json::to_string_pretty(timing).expect("timing serialises") + "\n";
@@ -373,15 +482,19 @@ pub fn write_run(dir: &Path, report: &MissionReport, timing: &Timing) -> Result<
         ("config.toml", report.config.to_toml()),
         ("timing.json", timing),
     ];
+    let (dir, partial) = (folder.dir.clone(), folder.partial.clone());
     for (name, text) in files {
-        let path = partial.join(name);
-        std::fs::write(&path, text).map_err(|e| io("write", &path, e))?;
+        fsio::write_synced(&partial.join(name), text.as_bytes())?;
     }
-    if dir.exists() {
+    fsio::sync_dir(&partial)?;
+    if dir.is_dir() {
         // An empty folder given with --out.
-        std::fs::remove_dir(dir).map_err(|e| io("replace", dir, e))?;
+        std::fs::remove_dir(&dir).map_err(|e| io_at("replace", &dir, e))?;
     }
-    std::fs::rename(&partial, dir).map_err(|e| io("finish", dir, e))
+    std::fs::rename(&partial, &dir).map_err(|e| io_at("finish", &dir, e))?;
+    folder.finished = true;
+    fsio::sync_dir(fsio::parent_of(&dir))?;
+    Ok(dir)
 }
 
 /// The summary table printed after a run.

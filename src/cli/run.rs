@@ -134,7 +134,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         "seed-{}-{}-{}",
         config.seed, config.planner.cost, config.planner.rollout
     );
-    let dir = ceslam::output::choose_folder(args.out.as_deref(), &name)?;
+    // Claimed before the work: a target that cannot be written fails now, not after the run.
+    let folder = ceslam::output::claim_folder(args.out.as_deref(), &name).with_context(|| {
+        match &args.out {
+            Some(out) => format!("--out {}: the run folder cannot be made", out.display()),
+            None => "the run folder cannot be made".to_string(),
+        }
+    })?;
     let (mut evaluator, fallback) = make_evaluator(args.backend, args.precision, args.threads)?;
     if let (Some(why), false) = (fallback, args.quiet) {
         eprintln!("note: using the CPU path; {why}");
@@ -162,8 +168,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         rollouts: report.rollouts,
         rollouts_per_s: report.rollouts as f64 / wall_s,
     };
-    ceslam::output::write_run(&dir, &report, &timing)
-        .with_context(|| format!("writing the run folder {}", dir.display()))?;
+    let shown = folder.dir().display().to_string();
+    let dir = ceslam::output::write_run(folder, &report, &timing)
+        .with_context(|| format!("writing the run folder {shown}"))?;
     if !args.quiet {
         print!("{}", ceslam::output::summary_table(&report, &timing));
         println!("run folder: {}", dir.display());

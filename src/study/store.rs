@@ -23,6 +23,7 @@ use super::runs::{metric_names, RunResult, HISTORY_COLUMNS};
 use super::spec::{StudyKind, StudySpec, FORMAT};
 use super::stats::Stats;
 use crate::error::{Error, Result};
+use crate::fsio::{self, write_atomic, Lock, LOCK_NAME};
 
 /// `--shard i/n`: the runs with `id % n == i`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -295,22 +296,6 @@ fn io_err(what: &str, p: &Path, e: std::io::Error) -> Error {
     Error::io(format!("cannot {what} {}", p.display()), e)
 }
 
-/// Writes `path` whole: into `path.tmp`, `fsync`, rename, `fsync` the folder.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = PathBuf::from(format!("{}.tmp", path.display()));
-    let mut f = File::create(&tmp).map_err(|e| io_err("create", &tmp, e))?;
-    f.write_all(bytes).map_err(|e| io_err("write", &tmp, e))?;
-    f.sync_all().map_err(|e| io_err("sync", &tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| io_err("rename", path, e))?;
-    sync_dir(path.parent().unwrap_or(Path::new(".")))
-}
-
-fn sync_dir(dir: &Path) -> Result<()> {
-    File::open(dir)
-        .and_then(|d| d.sync_all())
-        .map_err(|e| io_err("sync", dir, e))
-}
-
 fn table(header: &[String], rows: &[Vec<String>]) -> Vec<u8> {
     let mut out = csv_line(header);
     for r in rows {
@@ -326,6 +311,45 @@ pub struct Store {
     done: BTreeSet<u64>,
     runs: File,
     history: Option<File>,
+    /// Held while the store is open: a second process on the same store is refused.
+    _lock: Lock,
+}
+
+/// Refuses a store folder that is not a folder, or (without a `study.json`) holds anything but
+/// the leftovers of an interrupted creation; refuses an existing store without `resume`.
+fn check_target(dir: &Path, resume: bool) -> Result<()> {
+    if dir.join("study.json").exists() {
+        return if resume {
+            Ok(())
+        } else {
+            Err(store_err(
+                dir,
+                "a store is already there; pass --resume to continue it, or choose another --out",
+            ))
+        };
+    }
+    if std::fs::symlink_metadata(dir).is_ok_and(|m| !m.is_dir()) && !dir.is_dir() {
+        return Err(store_err(dir, "exists and is not a folder"));
+    }
+    if !fsio::is_vacant(dir)? {
+        return Err(store_err(
+            dir,
+            "the folder is not empty and holds no study.json; nothing is overwritten",
+        ));
+    }
+    Ok(())
+}
+
+/// Makes the folder `dir` if needed and takes its lock.
+fn lock_store(dir: &Path) -> Result<Lock> {
+    if !dir.is_dir() {
+        std::fs::create_dir_all(dir).map_err(|e| io_err("create", dir, e))?;
+        fsio::sync_dir(fsio::parent_of(dir))?;
+    }
+    Lock::acquire(
+        &dir.join(LOCK_NAME),
+        &format!("the study store {}", dir.display()),
+    )
 }
 
 /// Opens `path` for appending after cutting it to `len` bytes; writes `header` if empty.
@@ -355,28 +379,27 @@ impl Store {
     /// the one there: it must come from the same spec and shard, else it is refused.
     pub fn open(dir: &Path, spec: &StudySpec, shard: Option<Shard>, resume: bool) -> Result<Store> {
         let info = StoreInfo::new(spec, shard);
-        let exists = dir.join("study.json").exists();
-        if exists && !resume {
-            return Err(store_err(
+        let refuse_existing = || {
+            store_err(
                 dir,
                 "a store is already there; pass --resume to continue it, or choose another --out",
-            ));
-        }
+            )
+        };
+        // Checked before anything is made (nothing is created in a folder that is refused),
+        // and again under the lock.
+        check_target(dir, resume)?;
+        let lock = lock_store(dir)?;
+        let exists = dir.join("study.json").exists();
         if !exists {
-            let busy = dir.exists()
-                && std::fs::read_dir(dir)
-                    .map(|mut d| d.next().is_some())
-                    .unwrap_or(true);
-            if busy {
-                return Err(store_err(
-                    dir,
-                    "the folder is not empty and holds no study.json; nothing is overwritten",
-                ));
-            }
-            std::fs::create_dir_all(dir).map_err(|e| io_err("create", dir, e))?;
+            check_target(dir, resume)?;
+            // A kill while the store was made leaves only `study.json.tmp`: a new store.
+            fsio::clear_leftovers(dir)?;
             let json = serde_json::to_string_pretty(&info).expect("info serialises") + "\n";
             write_atomic(&dir.join("study.json"), json.as_bytes())?;
         } else {
+            if !resume {
+                return Err(refuse_existing());
+            }
             let found = read_info(dir)?;
             refuse_foreign(dir, &found, &info)?;
             if found.shard != shard {
@@ -416,6 +439,7 @@ impl Store {
             done,
             runs,
             history,
+            _lock: lock,
         })
     }
 
@@ -618,17 +642,20 @@ pub fn merge(out: &Path, inputs: &[PathBuf]) -> Result<MergeReport> {
         }
         history.extend(s.history.iter().cloned());
     }
-    let busy = out.exists()
-        && std::fs::read_dir(out)
-            .map(|mut d| d.next().is_some())
-            .unwrap_or(true);
-    if busy {
+    if !fsio::is_vacant(out)? || out.join("study.json").exists() {
         return Err(store_err(
             out,
             "the merge target must not exist or be empty",
         ));
     }
-    std::fs::create_dir_all(out).map_err(|e| io_err("create", out, e))?;
+    let _lock = lock_store(out)?;
+    if !fsio::is_vacant(out)? {
+        return Err(store_err(
+            out,
+            "the merge target must not exist or be empty",
+        ));
+    }
+    fsio::clear_leftovers(out)?;
     let mut info = base.clone();
     info.shard = None;
     let data = StoreData {

@@ -1,0 +1,343 @@
+//! Crash- and race-safe file system steps shared by the run folder ([`crate::output`]) and the
+//! study store ([`crate::study::store`]).
+//!
+//! - [`write_atomic`]: a file written whole into `<path>.tmp`, `fsync`ed, renamed, and its folder
+//!   `fsync`ed, so after a crash or a power loss the file is either absent or complete.
+//! - [`Lock`]: a lock file naming its holder (`pid` and `host`) and held with an advisory
+//!   `flock` for the holder's lifetime. The kernel drops the `flock` when the holder dies, so a
+//!   lock file left by a killed process is stale: the next process takes it over. Where the file
+//!   system has no `flock`, a lock is stale when it names this host and a pid that no longer
+//!   runs.
+//! - [`is_vacant`]: a folder that does not exist, is empty, or holds only leftovers of an
+//!   interrupted write (`*.tmp` files, a lock file) counts as new.
+
+use std::fs::{File, OpenOptions, TryLockError};
+use std::io::{Read as _, Write as _};
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// File name of a store's lock file.
+pub const LOCK_NAME: &str = ".lock";
+
+fn io_err(what: &str, p: &Path, e: std::io::Error) -> Error {
+    Error::io(format!("cannot {what} {}", p.display()), e)
+}
+
+/// `fsync`s a folder, so that a rename or a new entry in it survives a power loss.
+pub fn sync_dir(dir: &Path) -> Result<()> {
+    let dir = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
+    File::open(dir)
+        .and_then(|d| d.sync_all())
+        .map_err(|e| io_err("sync", dir, e))
+}
+
+/// The folder `path` is in (`.` for a bare name).
+pub fn parent_of(path: &Path) -> &Path {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    }
+}
+
+/// Writes `bytes` to a new file `path` and `fsync`s it (not atomic: for files inside a folder
+/// that is renamed into place as a whole).
+pub fn write_synced(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut f = File::create(path).map_err(|e| io_err("create", path, e))?;
+    f.write_all(bytes).map_err(|e| io_err("write", path, e))?;
+    f.sync_all().map_err(|e| io_err("sync", path, e))
+}
+
+/// Writes `path` whole: into `path.tmp`, `fsync`, rename, `fsync` the folder. A failed write
+/// removes its `.tmp` file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = PathBuf::from(format!("{}.tmp", path.display()));
+    let result = write_synced(&tmp, bytes)
+        .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| io_err("rename", path, e)));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result?;
+    sync_dir(parent_of(path))
+}
+
+/// Whether `name` is left over by an interrupted write of this tool: a `*.tmp` file or a lock.
+fn leftover(name: &std::ffi::OsStr) -> bool {
+    let name = name.to_string_lossy();
+    name.ends_with(".tmp") || name == LOCK_NAME
+}
+
+/// Whether `dir` can be taken as a new folder: it does not exist, is empty, or holds only
+/// leftovers of an interrupted write (`*.tmp` files, a lock file). A path that exists and is
+/// not a folder is not vacant.
+pub fn is_vacant(dir: &Path) -> Result<bool> {
+    match std::fs::metadata(dir) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            // Absent, or a dangling symbolic link (not vacant: nothing can be made there).
+            return Ok(std::fs::symlink_metadata(dir).is_err());
+        }
+        Err(e) => return Err(io_err("inspect", dir, e)),
+        Ok(m) if !m.is_dir() => return Ok(false),
+        Ok(_) => {}
+    }
+    let entries = std::fs::read_dir(dir).map_err(|e| io_err("list", dir, e))?;
+    for entry in entries {
+        let entry = entry.map_err(|e| io_err("list", dir, e))?;
+        let regular = entry.file_type().is_ok_and(|t| t.is_file());
+        if !(regular && leftover(&entry.file_name())) {
+            return Ok(false);
+        }
+    }
+    Ok(true)
+}
+
+/// Removes the `*.tmp` leftovers of an interrupted write from `dir`.
+pub fn clear_leftovers(dir: &Path) -> Result<()> {
+    let entries = std::fs::read_dir(dir).map_err(|e| io_err("list", dir, e))?;
+    for entry in entries {
+        let entry = entry.map_err(|e| io_err("list", dir, e))?;
+        let name = entry.file_name();
+        if name.to_string_lossy().ends_with(".tmp") && entry.file_type().is_ok_and(|t| t.is_file())
+        {
+            std::fs::remove_file(entry.path()).map_err(|e| io_err("remove", &entry.path(), e))?;
+        }
+    }
+    Ok(())
+}
+
+/// This machine's host name (`/proc/sys/kernel/hostname`, else `$HOSTNAME`, else `unknown`).
+pub fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+        .or_else(|| std::env::var("HOSTNAME").ok().filter(|s| !s.is_empty()))
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// Whether process `pid` runs on this machine; `true` where this cannot be told (no `/proc`).
+fn pid_alive(pid: u32) -> bool {
+    if !Path::new("/proc/self").exists() {
+        return true;
+    }
+    Path::new(&format!("/proc/{pid}")).exists()
+}
+
+/// The holder a lock file names.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Holder {
+    /// Process id.
+    pub pid: u32,
+    /// Host name.
+    pub host: String,
+}
+
+impl Holder {
+    fn me() -> Holder {
+        Holder {
+            pid: std::process::id(),
+            host: host_name(),
+        }
+    }
+
+    fn text(&self) -> String {
+        format!("pid {}\nhost {}\n", self.pid, self.host)
+    }
+
+    fn parse(text: &str) -> Option<Holder> {
+        let mut pid = None;
+        let mut host = None;
+        for line in text.lines() {
+            match line.split_once(' ') {
+                Some(("pid", v)) => pid = v.trim().parse().ok(),
+                Some(("host", v)) => host = Some(v.trim().to_string()),
+                _ => {}
+            }
+        }
+        Some(Holder {
+            pid: pid?,
+            host: host?,
+        })
+    }
+}
+
+/// An exclusive lock on a folder's contents: the lock file, held until dropped (then removed).
+#[derive(Debug)]
+pub struct Lock {
+    path: PathBuf,
+    file: Option<File>,
+}
+
+fn same_file(a: &File, path: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt as _;
+    match (a.metadata(), std::fs::metadata(path)) {
+        (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
+        _ => false,
+    }
+}
+
+impl Lock {
+    /// Takes the lock file `path` for `what` (named in the error): refused with an error naming
+    /// the holder's pid and host while a live process holds it; a stale lock is taken over.
+    pub fn acquire(path: &Path, what: &str) -> Result<Lock> {
+        for _ in 0..8 {
+            let mut file = OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(path)
+                .map_err(|e| io_err("create the lock file", path, e))?;
+            let held = match file.try_lock() {
+                Ok(()) => false,
+                Err(TryLockError::WouldBlock) => true,
+                Err(TryLockError::Error(_)) => {
+                    // No flock on this file system: the pid and host decide.
+                    let mut text = String::new();
+                    let _ = file.read_to_string(&mut text);
+                    match Holder::parse(&text) {
+                        Some(h) if h == Holder::me() => false,
+                        Some(h) => h.host != host_name() || pid_alive(h.pid),
+                        None => false,
+                    }
+                }
+            };
+            if held {
+                let mut text = String::new();
+                let _ = file.read_to_string(&mut text);
+                let holder = Holder::parse(&text).map_or_else(
+                    || "another process (it has not written its pid yet)".to_string(),
+                    |h| format!("pid {} on host {}", h.pid, h.host),
+                );
+                return Err(Error::Locked {
+                    what: what.to_string(),
+                    holder,
+                    path: path.to_path_buf(),
+                });
+            }
+            // The holder before us may have removed the file after we opened it: the lock
+            // must be on the file the path names now.
+            if !same_file(&file, path) {
+                continue;
+            }
+            file.set_len(0)
+                .and_then(|()| file.write_all(Holder::me().text().as_bytes()))
+                .and_then(|()| file.sync_all())
+                .map_err(|e| io_err("write the lock file", path, e))?;
+            return Ok(Lock {
+                path: path.to_path_buf(),
+                file: Some(file),
+            });
+        }
+        Err(Error::Locked {
+            what: what.to_string(),
+            holder: "other processes taking and releasing it in turn".into(),
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// The lock file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Drop for Lock {
+    fn drop(&mut self) {
+        // Remove while still holding the flock, then release.
+        let _ = std::fs::remove_file(&self.path);
+        drop(self.file.take());
+    }
+}
+
+/// Reads a text file of at most `limit` bytes; a larger one (or an endless one such as
+/// `/dev/zero`) is refused without reading more than `limit + 1` bytes.
+pub fn read_text_limited(path: &Path, what: &str, limit: u64) -> Result<String> {
+    let file = File::open(path).map_err(|e| io_err(&format!("read {what}"), path, e))?;
+    let mut bytes = Vec::new();
+    file.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| io_err(&format!("read {what}"), path, e))?;
+    if bytes.len() as u64 > limit {
+        return Err(Error::invalid(
+            what,
+            format!("{} (more than {limit} bytes)", path.display()),
+            &format!("a file of at most {limit} bytes"),
+        ));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        Error::invalid(
+            what,
+            path.display(),
+            &format!("UTF-8 text (byte {} is not)", e.utf8_error().valid_up_to()),
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("ceslam-fsio-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn a_held_lock_is_refused_with_its_holder_and_released_on_drop() {
+        let d = scratch("lock");
+        let path = d.join(LOCK_NAME);
+        let a = Lock::acquire(&path, "the store").unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(Holder::parse(&text), Some(Holder::me()));
+        let e = Lock::acquire(&path, "the store").unwrap_err().to_string();
+        assert!(
+            e.contains("the store") && e.contains(&format!("pid {}", std::process::id())),
+            "{e}"
+        );
+        drop(a);
+        assert!(!path.exists());
+        let _b = Lock::acquire(&path, "the store").unwrap();
+    }
+
+    #[test]
+    fn a_lock_file_without_a_live_flock_is_stale() {
+        let d = scratch("stale");
+        let path = d.join(LOCK_NAME);
+        std::fs::write(&path, "pid 4000000\nhost elsewhere\n").unwrap();
+        let _a = Lock::acquire(&path, "x").unwrap();
+        assert_eq!(
+            Holder::parse(&std::fs::read_to_string(&path).unwrap()),
+            Some(Holder::me())
+        );
+    }
+
+    #[test]
+    fn leftovers_count_as_vacant_anything_else_not() {
+        let d = scratch("vacant");
+        assert!(is_vacant(&d.join("missing")).unwrap());
+        assert!(is_vacant(&d).unwrap());
+        std::fs::write(d.join("study.json.tmp"), "{").unwrap();
+        std::fs::write(d.join(LOCK_NAME), "").unwrap();
+        assert!(is_vacant(&d).unwrap());
+        clear_leftovers(&d).unwrap();
+        assert!(!d.join("study.json.tmp").exists());
+        std::fs::write(d.join("notes.txt"), "keep").unwrap();
+        assert!(!is_vacant(&d).unwrap());
+        assert!(!is_vacant(&d.join("notes.txt")).unwrap());
+    }
+
+    #[test]
+    fn endless_files_are_cut_off_at_the_limit() {
+        let e = read_text_limited(Path::new("/dev/zero"), "--config", 1024)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--config") && e.contains("at most 1024 bytes"), "{e}");
+    }
+}
