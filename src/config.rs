@@ -130,8 +130,10 @@ pub struct LandmarkConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct TruthConfig {
     /// Process noise σ per step on `[x, y, z, φ, θ]`.
+    #[serde(deserialize_with = "exact")]
     pub process_sigma: [f64; 5],
     /// Measurement noise σ on `[r, a, e]`.
+    #[serde(deserialize_with = "exact")]
     pub measurement_sigma: [f64; 3],
 }
 
@@ -140,10 +142,13 @@ pub struct TruthConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct FilterConfig {
     /// Process noise σ per step on `[x, y, z, φ, θ]` (`Q = diag(σ²)`).
+    #[serde(deserialize_with = "exact")]
     pub process_sigma: [f64; 5],
     /// Measurement noise σ on `[r, a, e]`.
+    #[serde(deserialize_with = "exact")]
     pub measurement_sigma: [f64; 3],
     /// Initial pose σ on `[x, y, z, φ, θ]`.
+    #[serde(deserialize_with = "exact")]
     pub initial_sigma: [f64; 5],
 }
 
@@ -320,7 +325,7 @@ fn keys(c: &Config) -> Vec<Key> {
             "",
             "seed",
             toml_value(&c.seed),
-            "Seed of every random number of the run (any u64).",
+            "Seed of every random number of the run, 0 to 9223372036854775807 (2^63 − 1).",
         ),
         k(
             "orbit",
@@ -516,11 +521,75 @@ pub fn default_toml() -> String {
     out
 }
 
+/// Largest seed: TOML integers are signed 64-bit, and a run's `config.toml` must hold its seed.
+pub const MAX_SEED: u64 = i64::MAX as u64;
+
+/// Largest configuration file read, in bytes (`--config /dev/zero` stops here).
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// Largest number of filter steps of a run (each twin keeps every step's record in memory).
+pub const MAX_STEPS: u64 = 1_000_000;
+
+/// Largest filter steps × landmarks of a run (bounds the measurement records kept in memory).
+pub const MAX_LANDMARK_STEPS: u64 = 50_000_000;
+
+/// An array of exactly `N` numbers: more or fewer elements, or elements of another type, are
+/// refused (serde's fixed-size arrays would silently drop extra elements).
+fn exact<'de, D, const N: usize>(d: D) -> std::result::Result<[f64; N], D::Error>
+where
+    D: serde::Deserializer<'de>,
+{
+    let v = Vec::<f64>::deserialize(d)?;
+    let n = v.len();
+    v.try_into().map_err(|_| {
+        serde::de::Error::invalid_length(n, &format!("an array of exactly {N} numbers").as_str())
+    })
+}
+
+/// The dotted key (`section.key`) on the line of byte `offset` of a TOML text, found from the
+/// line's `key =` and the last `[section]` header above it.
+pub fn key_at(text: &str, offset: usize) -> Option<String> {
+    let offset = offset.min(text.len());
+    let start = text[..offset].rfind('\n').map_or(0, |i| i + 1);
+    let line = text[start..].lines().next().unwrap_or("").trim();
+    let header = |l: &str| {
+        let l = l.trim();
+        l.starts_with('[').then(|| {
+            l.trim_start_matches('[')
+                .split(']')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_string()
+        })
+    };
+    if let Some(h) = header(line) {
+        return Some(h);
+    }
+    let key = line.split('=').next()?.trim().trim_matches('"');
+    if key.is_empty() {
+        return None;
+    }
+    let section = text[..start].lines().rev().find_map(header);
+    Some(match section {
+        Some(sec) if !sec.is_empty() => format!("{sec}.{key}"),
+        _ => key.to_string(),
+    })
+}
+
+/// A TOML error's message, led by the dotted key it is about where the span shows it.
+pub fn toml_message(text: &str, e: &toml::de::Error) -> String {
+    let message = e.to_string().trim().to_string();
+    match e.span().and_then(|s| key_at(text, s.start)) {
+        Some(key) => format!("key `{key}`: {message}"),
+        None => message,
+    }
+}
+
 impl Config {
-    /// Reads and validates a configuration file.
+    /// Reads and validates a configuration file (at most [`MAX_CONFIG_BYTES`]).
     pub fn from_file(path: &Path) -> Result<Config> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| Error::io(format!("cannot read configuration {}", path.display()), e))?;
+        let text = crate::fsio::read_text_limited(path, "configuration file", MAX_CONFIG_BYTES)?;
         Config::from_toml(&text, path)
     }
 
@@ -528,7 +597,7 @@ impl Config {
     pub fn from_toml(text: &str, path: &Path) -> Result<Config> {
         let config: Config = toml::from_str(text).map_err(|e| Error::ConfigParse {
             path: path.to_path_buf(),
-            message: e.to_string().trim().to_string(),
+            message: toml_message(text, &e),
         })?;
         config.validate()?;
         Ok(config)
@@ -544,6 +613,13 @@ impl Config {
             &self.planner,
             &self.mission,
         );
+        if self.seed > MAX_SEED {
+            return Err(Error::invalid(
+                "seed",
+                self.seed,
+                &format!("an integer from 0 to {MAX_SEED} (2^63 − 1, the largest TOML integer)"),
+            ));
+        }
         positive("orbit.mean_motion", o.mean_motion)?;
         positive("orbit.d_max", o.d_max)?;
         positive("orbit.d_min", o.d_min)?;
@@ -647,13 +723,30 @@ impl Config {
             0,
             1000,
         )?;
-        let total_sectors =
-            u64::from(m.recognition_orbits + m.optimisation_orbits) * u64::from(t.sectors);
+        let (r, o, s) = (m.recognition_orbits, m.optimisation_orbits, t.sectors);
+        let total_sectors = u64::from(r + o) * u64::from(s);
         if total_sectors > u64::from(MAX_FIELD) {
             return Err(Error::invalid(
-                "mission.optimisation_orbits",
-                m.optimisation_orbits,
-                &format!("(recognition_orbits + optimisation_orbits) × sectors <= {MAX_FIELD}"),
+                "timing.sectors × (mission.recognition_orbits + mission.optimisation_orbits)",
+                format!("{s} × ({r} + {o}) = {total_sectors}"),
+                &format!("at most {MAX_FIELD} sectors in a mission (the sector counter is 16 bits)"),
+            ));
+        }
+        let steps = total_sectors * per_sector;
+        let product = "(mission.recognition_orbits + mission.optimisation_orbits) × timing.sectors × timing.boxes × timing.steps_per_box";
+        let shown = format!("({r} + {o}) × {s} × {} × {} = {steps}", t.boxes, t.steps_per_box);
+        if steps > MAX_STEPS {
+            return Err(Error::invalid(
+                &format!("filter steps {product}"),
+                shown,
+                &format!("at most {MAX_STEPS} steps in a run (every step is kept in memory)"),
+            ));
+        }
+        if steps * u64::from(l.count) > MAX_LANDMARK_STEPS {
+            return Err(Error::invalid(
+                &format!("filter steps × landmarks.count, {product} × landmarks.count"),
+                format!("{shown} × {} = {}", l.count, steps * u64::from(l.count)),
+                &format!("at most {MAX_LANDMARK_STEPS} (the measurements are kept in memory)"),
             ));
         }
         Ok(())

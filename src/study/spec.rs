@@ -19,6 +19,21 @@ use crate::eval::cpu::Precision;
 /// Version of the store layout written into `study.json`.
 pub const FORMAT: u32 = 1;
 
+/// Largest spec file read, in bytes.
+pub const MAX_SPEC_BYTES: u64 = 4 << 20;
+
+/// Largest number of values of one sweep axis.
+pub const MAX_AXIS_VALUES: u64 = 100_000;
+
+/// Largest number of grid points (each is validated before anything runs).
+pub const MAX_GRID_POINTS: u64 = 100_000;
+
+/// Largest `seeds`.
+pub const MAX_SEEDS: u32 = 1_000_000;
+
+/// Largest number of runs of a study (grid points × seeds; the store keeps a set of run ids).
+pub const MAX_RUNS: u64 = 10_000_000;
+
 /// What each run of a study is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -134,8 +149,7 @@ struct Identity<'a> {
 impl StudySpec {
     /// Reads a spec file.
     pub fn from_file(path: &Path) -> Result<StudySpec> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| Error::io(format!("cannot read study spec {}", path.display()), e))?;
+        let text = crate::fsio::read_text_limited(path, "study spec", MAX_SPEC_BYTES)?;
         StudySpec::parse(&text, path)
     }
 
@@ -146,9 +160,12 @@ impl StudySpec {
             message,
         };
         let raw: RawSpec =
-            toml::from_str(text).map_err(|e| err(e.to_string().trim().to_string()))?;
-        if raw.seeds == 0 {
-            return Err(err("`seeds` = 0; allowed: an integer >= 1".into()));
+            toml::from_str(text).map_err(|e| err(crate::config::toml_message(text, &e)))?;
+        if !(1..=MAX_SEEDS).contains(&raw.seeds) {
+            return Err(err(format!(
+                "`seeds` = {}; allowed: an integer from 1 to {MAX_SEEDS}",
+                raw.seeds
+            )));
         }
         let precision = match raw.precision.as_str() {
             "f64" => Precision::F64,
@@ -167,8 +184,13 @@ impl StudySpec {
         }
         merge_tables(&mut base, &toml::Value::Table(raw.config.clone()));
         let base_config = config_of(&base, &format!("{} [config]", path.display()))?;
-        if raw.seeds as u64 > u64::MAX - raw.first_seed {
-            return Err(err("`first_seed` + `seeds` overflows u64".into()));
+        let last_seed = raw.first_seed.checked_add(u64::from(raw.seeds) - 1);
+        if last_seed.is_none_or(|s| s > crate::config::MAX_SEED) {
+            return Err(err(format!(
+                "`first_seed` = {}; allowed: first_seed + seeds − 1 <= {} (2^63 − 1, the largest seed)",
+                raw.first_seed,
+                crate::config::MAX_SEED
+            )));
         }
         let mut axes = Vec::new();
         for a in &raw.sweep {
@@ -192,6 +214,28 @@ impl StudySpec {
                 key: a.key.clone(),
                 values,
             });
+        }
+        let grid = axes
+            .iter()
+            .try_fold(1u64, |g, a| g.checked_mul(a.values.len() as u64));
+        let grid_text = axes
+            .iter()
+            .map(|a| a.values.len().to_string())
+            .collect::<Vec<_>>()
+            .join(" × ");
+        if grid.is_none_or(|g| g > MAX_GRID_POINTS) {
+            return Err(err(format!(
+                "the sweep has {grid_text} = {} grid points; allowed: at most {MAX_GRID_POINTS}",
+                grid.map_or("more than 2^64".into(), |g| g.to_string())
+            )));
+        }
+        let runs = grid.unwrap_or(0) * u64::from(raw.seeds);
+        if runs > MAX_RUNS {
+            return Err(err(format!(
+                "{} grid points × `seeds` = {} gives {runs} runs; allowed: at most {MAX_RUNS}",
+                grid.unwrap_or(0),
+                raw.seeds
+            )));
         }
         let spec = StudySpec {
             path: path.to_path_buf(),
@@ -459,12 +503,14 @@ fn axis_values(a: &RawAxis) -> std::result::Result<Vec<toml::Value>, String> {
                 "sweep `{key}`: range {{ from = {from}, to = {to}, step = {step} }}; allowed: step > 0, to >= from"
             ));
         }
-        let n = ((to - from) / step + 1e-9).floor() as u64 + 1;
-        if n > 100_000 {
+        // Counted in floating point first: a tiny step must not overflow the count.
+        let count = ((to - from) / step + 1e-9).floor() + 1.0;
+        if count.is_nan() || count > MAX_AXIS_VALUES as f64 {
             return Err(format!(
-                "sweep `{key}`: range has {n} values; allowed: at most 100000"
+                "sweep `{key}`: range {{ from = {from}, to = {to}, step = {step} }} has too many values ({count:e}); allowed: at most {MAX_AXIS_VALUES}"
             ));
         }
+        let n = count as u64;
         (0..n)
             .map(|i| {
                 if ints {
@@ -480,9 +526,9 @@ fn axis_values(a: &RawAxis) -> std::result::Result<Vec<toml::Value>, String> {
             .collect()
     } else {
         let (lo, hi, n) = a.linspace.expect("one was given");
-        if !(2..=100_000).contains(&n) || !lo.is_finite() || !hi.is_finite() {
+        if !(2..=MAX_AXIS_VALUES).contains(&u64::from(n)) || !lo.is_finite() || !hi.is_finite() {
             return Err(format!(
-                "sweep `{key}`: linspace [{lo}, {hi}, {n}]; allowed: finite ends, 2 <= n <= 100000"
+                "sweep `{key}`: linspace [{lo}, {hi}, {n}]; allowed: finite ends, 2 <= n <= {MAX_AXIS_VALUES}"
             ));
         }
         let xs: Vec<f64> = (0..n)
