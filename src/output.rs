@@ -29,22 +29,38 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[((q * (sorted.len() - 1) as f64).round() as usize).min(sorted.len() - 1)]
 }
 
+/// A number in `summary.json` and `timing.json`: finite numbers as JSON numbers; `+∞`, `−∞`
+/// and NaN, which JSON cannot hold, as the strings `"inf"`, `"-inf"` and `"NaN"` (the spellings
+/// of the CSV files). Use it on every `f64` field of these files.
+pub fn json_number<S: serde::Serializer>(x: &f64, s: S) -> std::result::Result<S::Ok, S::Error> {
+    if x.is_finite() {
+        s.serialize_f64(*x)
+    } else {
+        s.serialize_str(&format!("{x}"))
+    }
+}
+
 /// Totals of one twin over the optimisation orbits.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct TwinTotals {
     /// Landmark-steps under observation in the optimisation orbits.
     pub observed: u64,
     /// The same times δt: time under observation, landmark·time units.
+    #[serde(serialize_with = "json_number")]
     pub time_under_observation: f64,
     /// End-of-run statistics.
     pub landmarks_mapped: usize,
     /// Trace of the landmark covariance at the end.
+    #[serde(serialize_with = "json_number")]
     pub landmark_trace: f64,
     /// RMSE of the landmark estimates at the end.
+    #[serde(serialize_with = "json_number")]
     pub landmark_rmse: f64,
     /// Pose NEES at the end (5 dof).
+    #[serde(serialize_with = "json_number")]
     pub pose_nees: f64,
     /// Joint landmark NEES at the end (3·mapped dof).
+    #[serde(serialize_with = "json_number")]
     pub landmark_nees: f64,
 }
 
@@ -64,6 +80,7 @@ pub struct Summary {
     /// Uncontrolled twin.
     pub uncontrolled: TwinTotals,
     /// Controlled over uncontrolled time under observation in the optimisation orbits.
+    #[serde(serialize_with = "json_number")]
     pub observation_ratio: f64,
     /// Sectors where the CE profile beat the null cost.
     pub sectors_applied: usize,
@@ -120,10 +137,12 @@ pub struct Timing {
     /// The evaluator.
     pub evaluator: String,
     /// Whole run, seconds.
+    #[serde(serialize_with = "json_number")]
     pub wall_s: f64,
     /// Rollouts run.
     pub rollouts: u64,
     /// Rollouts per second of wall time.
+    #[serde(serialize_with = "json_number")]
     pub rollouts_per_s: f64,
 }
 

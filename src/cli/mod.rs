@@ -5,6 +5,87 @@ pub mod plot;
 pub mod run;
 pub mod study;
 
+/// Largest `--threads` (and `--jobs`, and `--jobs` × `--threads`): more threads than this only
+/// cost start-up time and memory.
+pub const MAX_THREADS: u64 = 1024;
+
+/// A clap parser for an integer flag taking `lo..=hi`: a negative value or one out of range gets
+/// a message naming the rule (clap's own would read `-1` as an unknown flag).
+pub fn integer<T>(lo: u64, hi: u64) -> impl Fn(&str) -> Result<T, String> + Clone + Send + Sync
+where
+    T: TryFrom<u64>,
+{
+    move |s: &str| {
+        let rule = format!("allowed: an integer from {lo} to {hi}");
+        let t = s.trim();
+        if t.starts_with('-') && t[1..].chars().all(|c| c.is_ascii_digit()) && t.len() > 1 {
+            return Err(format!("a negative number; {rule}"));
+        }
+        let v: u64 = t.parse().map_err(|_| format!("not an integer; {rule}"))?;
+        if !(lo..=hi).contains(&v) {
+            return Err(format!("out of range; {rule}"));
+        }
+        T::try_from(v).map_err(|_| format!("out of range; {rule}"))
+    }
+}
+
+/// Prints a time estimate of long work to standard error (also with `--quiet`): after the first
+/// unit of work when the rest should take more than 20 s, and then at most every 20 s.
+pub struct Estimate {
+    start: std::time::Instant,
+    last: Option<std::time::Instant>,
+    /// What a unit of work is called (`sector`, `run`).
+    pub unit: &'static str,
+}
+
+impl Estimate {
+    /// Starts the clock.
+    pub fn new(unit: &'static str) -> Estimate {
+        Estimate {
+            start: std::time::Instant::now(),
+            last: None,
+            unit,
+        }
+    }
+
+    /// `done` of `total` units finished; the line to print, if one is due (the rate so far,
+    /// parallel workers included, times the units left).
+    pub fn line(&mut self, done: usize, total: usize) -> Option<String> {
+        let elapsed = self.start.elapsed().as_secs_f64();
+        if done == 0 || done >= total {
+            return None;
+        }
+        let left = elapsed / done as f64 * (total - done) as f64;
+        let due = match self.last {
+            None => left > 20.0,
+            Some(t) => t.elapsed().as_secs_f64() >= 20.0,
+        };
+        if !due {
+            return None;
+        }
+        self.last = Some(std::time::Instant::now());
+        Some(format!(
+            "estimate: {done} of {total} {}s done in {}; about {} to go",
+            self.unit,
+            duration(elapsed),
+            duration(left)
+        ))
+    }
+}
+
+/// `42 s`, `3.5 min`, `2.1 h`, `4.0 days`.
+pub fn duration(s: f64) -> String {
+    if s < 120.0 {
+        format!("{s:.0} s")
+    } else if s < 7200.0 {
+        format!("{:.1} min", s / 60.0)
+    } else if s < 172_800.0 {
+        format!("{:.1} h", s / 3600.0)
+    } else {
+        format!("{:.1} days", s / 86_400.0)
+    }
+}
+
 /// `ceslam adapters`: every adapter wgpu finds, as the GPU evaluator sees it.
 pub fn adapters() {
     let list = ceslam::eval::gpu::list_adapters();

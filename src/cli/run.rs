@@ -13,15 +13,18 @@ use ceslam::eval::backend::{make_evaluator, Backend};
 use ceslam::eval::cpu::Precision;
 use ceslam::mission::{run_mission, MissionObserver, SectorRecord};
 use ceslam::planning::ce::CeIteration;
+use ceslam::config::MAX_SEED;
 use ceslam::Config;
+
+use super::{integer, Estimate, MAX_THREADS};
 
 #[derive(Args)]
 pub struct RunArgs {
     /// Configuration file (TOML); flags below override its values.
     #[arg(long, short)]
     config: Option<PathBuf>,
-    /// Seed (`seed`).
-    #[arg(long)]
+    /// Seed (`seed`), 0 to 2^63 − 1.
+    #[arg(long, allow_negative_numbers = true, value_parser = integer::<u64>(0, MAX_SEED))]
     seed: Option<u64>,
     /// Cost function (`planner.cost`).
     #[arg(long, value_enum)]
@@ -30,22 +33,22 @@ pub struct RunArgs {
     #[arg(long, value_enum)]
     rollout: Option<RolloutMode>,
     /// Monte Carlo samples per candidate (`planner.samples`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
     samples: Option<u32>,
     /// Candidates per CE iteration (`planner.candidates`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
     candidates: Option<u32>,
     /// Largest number of CE iterations (`planner.iterations`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
     ce_iterations: Option<u32>,
     /// Elite fraction ρ (`planner.elite_fraction`).
     #[arg(long, allow_negative_numbers = true)]
     elite_fraction: Option<f64>,
     /// Optimisation orbits (`mission.optimisation_orbits`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
     orbits: Option<u32>,
-    /// CPU threads (0: one per core).
-    #[arg(long, default_value_t = 0)]
+    /// CPU threads (0: one per core), at most 1024.
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = integer::<usize>(0, MAX_THREADS))]
     threads: usize,
     /// Evaluator: a hardware GPU if there is one (`auto`), the GPU path on any adapter
     /// including software ones (`gpu`), or the CPU path (`cpu`).
@@ -106,10 +109,14 @@ struct Progress {
     bar: Option<ProgressBar>,
     iterations: u64,
     done: u64,
+    estimate: Estimate,
+    index: usize,
+    total: usize,
 }
 
 impl MissionObserver for Progress {
     fn sector_started(&mut self, index: usize, total: usize) {
+        (self.index, self.total) = (index, total);
         if let Some(bar) = &self.bar {
             bar.set_length(total as u64 * self.iterations);
             bar.set_message(format!("sector {}/{total}", index + 1));
@@ -122,10 +129,53 @@ impl MissionObserver for Progress {
     }
     fn sector_done(&mut self, _record: &SectorRecord) {
         self.done += self.iterations;
-        if let Some(bar) = &self.bar {
-            bar.set_position(self.done);
+        match &self.bar {
+            Some(bar) => bar.set_position(self.done),
+            None => {
+                if let Some(line) = self.estimate.line(self.index + 1, self.total) {
+                    eprintln!("{line}");
+                }
+            }
         }
     }
+}
+
+/// Upper bounds of a run's work: filter steps per twin, rollouts, steps per rollout.
+fn work(c: &Config) -> (u64, u64, u64) {
+    let (t, m, p) = (&c.timing, &c.mission, &c.planner);
+    let per_sector = u64::from(t.boxes) * u64::from(t.steps_per_box);
+    let orbits = u64::from(m.recognition_orbits) + u64::from(m.optimisation_orbits);
+    let samples = match p.rollout {
+        RolloutMode::Sampled => u64::from(p.samples),
+        RolloutMode::Expected => 1,
+    };
+    let rollouts = u64::from(m.optimisation_orbits)
+        * u64::from(t.sectors)
+        * u64::from(p.iterations)
+        * u64::from(p.candidates)
+        * samples;
+    (orbits * u64::from(t.sectors) * per_sector, rollouts, per_sector)
+}
+
+/// Whether to say up front how large the run is: no progress bar shows it, and the work is
+/// large (the rollouts' steps, weighted by the state size for TCM, or the filter's steps by
+/// the landmarks).
+fn progress_bar_absent_and_large(c: &Config, no_bar: bool) -> bool {
+    let (steps, rollouts, per) = work(c);
+    let n = 5 + 3 * u64::from(c.landmarks.count);
+    let weight = match c.planner.cost {
+        CostKind::Tcm => n / 10,
+        CostKind::Tuo => 1,
+    };
+    no_bar && (rollouts * per * weight.max(1) >= 10_000_000 || steps * n >= 10_000_000)
+}
+
+fn work_note(c: &Config) -> String {
+    let (steps, rollouts, per) = work(c);
+    format!(
+        "note: a large run: {steps} filter steps per twin with {} landmarks, up to {rollouts} rollouts of {per} steps ({} cost); an estimate of the time left follows the first sector",
+        c.landmarks.count, c.planner.cost
+    )
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
@@ -151,10 +201,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} CE iterations, {msg}, eta {eta}").expect("template"));
         bar
     });
+    if progress_bar_absent_and_large(&config, bar.is_none()) {
+        eprintln!("{}", work_note(&config));
+    }
     let mut progress = Progress {
         bar,
         iterations: u64::from(config.planner.iterations),
         done: 0,
+        estimate: Estimate::new("sector"),
+        index: 0,
+        total: 0,
     };
     let start = Instant::now();
     let report = run_mission(&config, evaluator.as_mut(), &mut progress)?;

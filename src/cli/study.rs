@@ -9,6 +9,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use ceslam::study::runs::RunResult;
 use ceslam::study::{run_study, Shard, StudyObserver, StudyOptions, StudySpec};
 
+use super::{integer, Estimate, MAX_THREADS};
+
 #[derive(Args)]
 #[command(args_conflicts_with_subcommands = true)]
 pub struct StudyArgs {
@@ -25,11 +27,11 @@ pub struct StudyArgs {
     /// Run only part `i` of `n` of the grid: the runs with `id % n == i` (0 <= i < n).
     #[arg(long)]
     shard: Option<Shard>,
-    /// Runs at a time (0: one per core with the CPU backend, 1 otherwise).
-    #[arg(long, default_value_t = 0)]
+    /// Runs at a time (0: one per core with the CPU backend, 1 otherwise), at most 1024.
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = integer::<usize>(0, MAX_THREADS))]
     jobs: usize,
-    /// CPU threads per run (0: cores / jobs).
-    #[arg(long, default_value_t = 0)]
+    /// CPU threads per run (0: cores / jobs); jobs × threads at most 1024.
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = integer::<usize>(0, MAX_THREADS))]
     threads: usize,
     /// No progress bar and no closing lines.
     #[arg(long, short)]
@@ -52,6 +54,9 @@ enum StudyCommand {
 struct Progress {
     bar: Option<ProgressBar>,
     quiet: bool,
+    estimate: Estimate,
+    ran: usize,
+    pending: usize,
 }
 
 impl StudyObserver for Progress {
@@ -62,10 +67,18 @@ impl StudyObserver for Progress {
         if let Some(bar) = &self.bar {
             bar.set_length(pending as u64);
         }
+        self.pending = pending;
+        self.estimate = Estimate::new("run");
     }
     fn run_done(&mut self, _result: &RunResult) {
-        if let Some(bar) = &self.bar {
-            bar.inc(1);
+        self.ran += 1;
+        match &self.bar {
+            Some(bar) => bar.inc(1),
+            None => {
+                if let Some(line) = self.estimate.line(self.ran, self.pending) {
+                    eprintln!("{line}");
+                }
+            }
         }
     }
     fn note(&mut self, message: &str) {
@@ -114,6 +127,14 @@ pub fn run(args: StudyArgs) -> anyhow::Result<()> {
     let Some(spec_path) = args.spec else {
         anyhow::bail!("give a study spec (ceslam study SPEC.toml) or `ceslam study merge`");
     };
+    if (args.jobs.max(1) as u64) * (args.threads.max(1) as u64) > MAX_THREADS {
+        anyhow::bail!(
+            "--jobs {} × --threads {} = {} threads; allowed: jobs × threads <= {MAX_THREADS}",
+            args.jobs,
+            args.threads,
+            args.jobs * args.threads
+        );
+    }
     let spec = StudySpec::from_file(&spec_path)?;
     let out = args
         .out
@@ -133,6 +154,9 @@ pub fn run(args: StudyArgs) -> anyhow::Result<()> {
     let mut progress = Progress {
         bar,
         quiet: args.quiet,
+        estimate: Estimate::new("run"),
+        ran: 0,
+        pending: 0,
     };
     let options = StudyOptions {
         shard: args.shard,

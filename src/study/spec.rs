@@ -368,6 +368,13 @@ impl StudySpec {
 }
 
 fn config_of(v: &toml::Value, name: &str) -> Result<Config> {
+    // Fast path (no text round trip: a spec may have 100000 grid points to check); a value it
+    // refuses goes through the text path below, whose errors name the key and its line.
+    if let Ok(c) = v.clone().try_into::<Config>() {
+        if c.validate().is_ok() {
+            return Ok(c);
+        }
+    }
     let text = toml::to_string(v).map_err(|e| Error::ConfigParse {
         path: PathBuf::from(name),
         message: e.to_string(),
@@ -507,7 +514,7 @@ fn axis_values(a: &RawAxis) -> std::result::Result<Vec<toml::Value>, String> {
         let count = ((to - from) / step + 1e-9).floor() + 1.0;
         if count.is_nan() || count > MAX_AXIS_VALUES as f64 {
             return Err(format!(
-                "sweep `{key}`: range {{ from = {from}, to = {to}, step = {step} }} has too many values ({count:e}); allowed: at most {MAX_AXIS_VALUES}"
+                "sweep `{key}`: range {{ from = {from:?}, to = {to:?}, step = {step:?} }} has too many values ({count:e}); allowed: at most {MAX_AXIS_VALUES}"
             ));
         }
         let n = count as u64;
