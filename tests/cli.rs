@@ -148,6 +148,25 @@ const CASES: &[(&str, &[&str])] = &[
         "[mission]\noptimisation_orbits = 20000\n",
         &["mission.optimisation_orbits", "20000"],
     ),
+    // The joint sector limit names the key that broke it.
+    (
+        "[timing]\nsectors = 65535\n",
+        &["timing.sectors", "65535 × (1 + 1) = 131070", "at most 65535"],
+    ),
+    // The run's filter steps are bounded (every step is kept in memory).
+    (
+        "[timing]\nsteps_per_box = 6000\n[mission]\noptimisation_orbits = 100\n",
+        &["timing.steps_per_box", "18180000", "at most 1000000 steps"],
+    ),
+    (
+        "[landmarks]\ncount = 1000\n[timing]\nsteps_per_box = 1000\n[mission]\noptimisation_orbits = 9\n",
+        &["landmarks.count", "at most 50000000"],
+    ),
+    // TOML errors name the key with its section.
+    (
+        "[planner]\nsamples = 1.5\n",
+        &["planner.samples", "expected u32"],
+    ),
 ];
 
 #[test]
@@ -238,4 +257,315 @@ fn an_existing_run_folder_is_never_overwritten() {
         "precious"
     );
     assert_eq!(std::fs::read_dir(&busy).unwrap().count(), 1);
+}
+
+/// A fresh folder whose runs are short.
+const FAST: &[&str] = &["--candidates", "10", "--ce-iterations", "1", "--backend", "cpu"];
+
+fn run_args<'a>(extra: &[&'a str]) -> Vec<&'a str> {
+    let mut args = vec!["run", "--quiet"];
+    args.extend_from_slice(FAST);
+    args.extend_from_slice(extra);
+    args
+}
+
+const RUN_FILES: [&str; 9] = [
+    "ce_costs.csv",
+    "ce_history.csv",
+    "config.toml",
+    "landmarks.csv",
+    "measurements.csv",
+    "sectors.csv",
+    "summary.json",
+    "timing.json",
+    "trajectory.csv",
+];
+
+fn files_of(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    names.sort();
+    names
+}
+
+fn assert_complete_run(dir: &Path) {
+    assert_eq!(files_of(dir), RUN_FILES, "{}", dir.display());
+}
+
+#[test]
+fn seeds_above_2_pow_63_are_refused_before_the_work_and_the_largest_runs() {
+    let dir = temp_dir("seed");
+    let out = ceslam(&dir, &run_args(&["--seed", "9223372036854775808", "--out", "X"]));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--seed") && err.contains("9223372036854775807"),
+        "{err}"
+    );
+    assert_eq!(files_of(&dir), Vec::<String>::new(), "a refused run left files");
+    // The largest seed runs and its config.toml holds it.
+    let out = ceslam(&dir, &run_args(&["--seed", "9223372036854775807", "--out", "X"]));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_complete_run(&dir.join("X"));
+    let config = std::fs::read_to_string(dir.join("X/config.toml")).unwrap();
+    assert!(config.contains("seed = 9223372036854775807"), "{config}");
+    // In a file, a seed above the limit is a TOML error naming the key.
+    std::fs::write(dir.join("big.toml"), "seed = 9223372036854775808\n").unwrap();
+    let out = ceslam(&dir, &run_args(&["--config", "big.toml", "--out", "Y"]));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("`seed`"), "{err}");
+    assert!(!dir.join("Y").exists());
+}
+
+#[test]
+fn concurrent_runs_with_one_default_folder_each_get_their_own_complete_folder() {
+    let dir = temp_dir("concurrent");
+    for round in 0..3 {
+        let children: Vec<_> = (0..3)
+            .map(|i| {
+                let candidates = (10 + i).to_string();
+                Command::new(env!("CARGO_BIN_EXE_ceslam"))
+                    .args([
+                        "run",
+                        "--quiet",
+                        "--backend",
+                        "cpu",
+                        "--ce-iterations",
+                        "1",
+                        "--candidates",
+                        &candidates,
+                    ])
+                    .current_dir(&dir)
+                    .stderr(std::process::Stdio::piped())
+                    .spawn()
+                    .unwrap()
+            })
+            .collect();
+        for c in children {
+            let out = c.wait_with_output().unwrap();
+            assert!(
+                out.status.success(),
+                "round {round}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+    }
+    let runs = dir.join("runs");
+    let mut expected: Vec<String> = (1..=9)
+        .map(|k| match k {
+            1 => "seed-1-tuo-expected".to_string(),
+            k => format!("seed-1-tuo-expected-{k}"),
+        })
+        .collect();
+    expected.sort();
+    assert_eq!(files_of(&runs), expected, "no .partial or .lock is left");
+    let mut seen = Vec::new();
+    for name in &expected {
+        let folder = runs.join(name);
+        assert_complete_run(&folder);
+        // Every file of a folder comes from one run: the candidates of its configuration are
+        // the candidates of its CE history.
+        let config: ceslam::Config =
+            toml::from_str(&std::fs::read_to_string(folder.join("config.toml")).unwrap()).unwrap();
+        let history = std::fs::read_to_string(folder.join("ce_history.csv")).unwrap();
+        for line in history.lines().skip(1) {
+            let candidates: u32 = line.split(',').nth(2).unwrap().parse().unwrap();
+            assert_eq!(candidates, config.planner.candidates, "{name} mixes two runs");
+        }
+        seen.push(config.planner.candidates);
+    }
+    seen.sort();
+    assert_eq!(seen, [10, 10, 10, 11, 11, 11, 12, 12, 12]);
+}
+
+/// A pid that no process has now (a child that ran and was reaped).
+fn dead_pid() -> u32 {
+    let mut child = Command::new("true").spawn().unwrap();
+    let pid = child.id();
+    child.wait().unwrap();
+    pid
+}
+
+#[test]
+fn a_killed_runs_leftovers_are_reclaimed_and_a_live_runs_folder_refused() {
+    let dir = temp_dir("reclaim");
+    // What `kill -9` leaves: the lock naming a dead pid and a half-written `.partial`.
+    std::fs::create_dir_all(dir.join("X.partial")).unwrap();
+    std::fs::write(dir.join("X.partial/summary.json"), "{").unwrap();
+    let host = ceslam::fsio::host_name();
+    std::fs::write(
+        dir.join("X.lock"),
+        format!("pid {}\nhost {host}\n", dead_pid()),
+    )
+    .unwrap();
+    let out = ceslam(&dir, &run_args(&["--out", "X"]));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_complete_run(&dir.join("X"));
+    assert_eq!(files_of(&dir), ["X"]);
+    // A folder a live process holds is refused, naming the holder; nothing of it is touched.
+    let lock = ceslam::fsio::Lock::acquire(&dir.join("Y.lock"), "test").unwrap();
+    let out = ceslam(&dir, &run_args(&["--out", "Y"]));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("pid {} on host {host}", std::process::id())),
+        "{err}"
+    );
+    assert!(!dir.join("Y").exists() && !dir.join("Y.partial").exists());
+    drop(lock);
+    let out = ceslam(&dir, &run_args(&["--out", "Y"]));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(files_of(&dir), ["X", "Y"]);
+}
+
+#[test]
+fn output_targets_are_checked_before_the_work() {
+    let dir = temp_dir("targets");
+    // A target that cannot be written fails at once, not after the run: this run (TCM over
+    // 1000 candidates) would take minutes.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ceslam"))
+        .args(["run", "-q", "--cost", "tcm", "--backend", "cpu", "--out", "/proc/ceslam-x"])
+        .current_dir(&dir)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > std::time::Duration::from_secs(60) {
+            let _ = child.kill();
+            panic!("--out /proc/ceslam-x was not refused before the work");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("/proc/ceslam-x"), "{err}");
+    // A trailing slash names the folder itself.
+    let out = ceslam(&dir, &run_args(&["--out", "newdir/"]));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_complete_run(&dir.join("newdir"));
+    // The same target again is refused (it is not empty), and nothing is left beside it.
+    let out = ceslam(&dir, &run_args(&["--out", "newdir/"]));
+    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(files_of(&dir), ["newdir"]);
+    // A dangling symbolic link is refused before the work and nothing is left.
+    std::os::unix::fs::symlink("nowhere", dir.join("link")).unwrap();
+    let out = ceslam(&dir, &run_args(&["--out", "link"]));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("symbolic link"), "{err}");
+    assert_eq!(files_of(&dir), ["link", "newdir"]);
+}
+
+#[test]
+fn a_failed_write_removes_its_partial_folder_so_the_same_out_works_after() {
+    use ceslam::eval::backend::{make_evaluator, Backend};
+    use ceslam::eval::cpu::Precision;
+    let dir = temp_dir("failed-write");
+    let mut config = ceslam::Config::default();
+    config.planner.candidates = 10;
+    config.planner.iterations = 1;
+    let (mut evaluator, _) = make_evaluator(Backend::Cpu, Precision::F64, 1).unwrap();
+    let report = ceslam::mission::run_mission(&config, evaluator.as_mut(), &mut ()).unwrap();
+    let timing = ceslam::output::Timing {
+        evaluator: "cpu".into(),
+        wall_s: 0.0,
+        rollouts: 0,
+        rollouts_per_s: f64::INFINITY,
+    };
+    let out = dir.join("X");
+    let folder = ceslam::output::claim_folder(Some(&out), "unused").unwrap();
+    // Sabotage: a folder where a file must go makes the write fail.
+    std::fs::create_dir(dir.join("X.partial/trajectory.csv")).unwrap();
+    let e = ceslam::output::write_run(folder, &report, &timing).unwrap_err();
+    assert!(e.to_string().contains("trajectory.csv"), "{e}");
+    assert_eq!(files_of(&dir), Vec::<String>::new(), "the failed write left files");
+    let folder = ceslam::output::claim_folder(Some(&out), "unused").unwrap();
+    ceslam::output::write_run(folder, &report, &timing).unwrap();
+    assert_complete_run(&out);
+    assert_eq!(files_of(&dir), ["X"]);
+    let timing: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("timing.json")).unwrap()).unwrap();
+    assert_eq!(timing["rollouts_per_s"], "inf");
+}
+
+#[test]
+fn arrays_of_the_wrong_length_or_type_are_refused_for_every_array_key() {
+    let dir = temp_dir("arrays");
+    let keys = [
+        ("truth", "process_sigma", 5),
+        ("truth", "measurement_sigma", 3),
+        ("filter", "process_sigma", 5),
+        ("filter", "measurement_sigma", 3),
+        ("filter", "initial_sigma", 5),
+    ];
+    for (section, key, n) in keys {
+        let good = vec!["0.005"; n];
+        let long = [good.clone(), vec!["99"]].concat().join(", ");
+        let typed = [good.clone(), vec!["99", "\"x\"", "[1]"]].concat().join(", ");
+        let short = good[1..].join(", ");
+        for (value, needle) in [
+            (long, format!("invalid length {}", n + 1)),
+            (typed, "invalid type".to_string()),
+            (short, format!("invalid length {}", n - 1)),
+        ] {
+            let file = dir.join("a.toml");
+            std::fs::write(&file, format!("[{section}]\n{key} = [{value}]\n")).unwrap();
+            let out = ceslam(&dir, &["run", "-q", "--config", "a.toml"]);
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{section}.{key} = [{value}]: {err}");
+            assert!(
+                err.contains(&format!("`{section}.{key}`")) && err.contains(&needle),
+                "{section}.{key} = [{value}]: {err}"
+            );
+        }
+    }
+    assert!(!dir.join("runs").exists());
+}
+
+#[test]
+fn limits_and_flag_values_are_named_in_the_error() {
+    let dir = temp_dir("limits");
+    let cases: &[(&[&str], &[&str])] = &[
+        (&["--config", "/dev/zero"], &["/dev/zero", "at most 1048576 bytes"]),
+        (&["--threads", "5000"], &["--threads", "5000", "0 to 1024"]),
+        (&["--candidates", "-1"], &["--candidates", "-1", "negative"]),
+        (&["--seed", "-3"], &["--seed", "-3", "negative"]),
+        (&["--threads", "-2"], &["--threads", "negative"]),
+    ];
+    for (flags, needles) in cases {
+        let mut args = vec!["run", "--quiet"];
+        args.extend_from_slice(flags);
+        let out = ceslam(&dir, &args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{flags:?}: {err}");
+        for needle in *needles {
+            assert!(err.contains(needle), "{flags:?}: {err:?} lacks {needle:?}");
+        }
+    }
+    let out = ceslam(&dir, &["study", "x.toml", "--jobs", "64", "--threads", "64"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("jobs × threads <= 1024"), "{err}");
+    // An I/O error prints the OS error once.
+    let out = ceslam(&dir, &["run", "-q", "--config", "missing.toml"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.matches("No such file or directory").count(), 1, "{err}");
+    assert_eq!(files_of(&dir), Vec::<String>::new());
+}
+
+#[test]
+fn summary_json_tells_nan_from_infinity() {
+    let dir = temp_dir("nan");
+    // No optimisation orbit: the observation ratio is 0/0.
+    let out = ceslam(&dir, &run_args(&["--orbits", "0", "--out", "X"]));
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("X/summary.json")).unwrap()).unwrap();
+    assert_eq!(s["observation_ratio"], "NaN");
+    assert!(s["controlled"]["landmark_rmse"].is_number());
 }

@@ -352,3 +352,115 @@ fn a_sector_study_records_the_cost_history_of_every_run() {
         }
     }
 }
+
+#[test]
+fn a_second_process_on_a_store_is_refused_and_a_killed_holders_lock_is_stale() {
+    let dir = scratch("lock");
+    // 3 × 2 grid × 8 seeds = 48 runs, one at a time: the first process is still running when
+    // the second starts.
+    let spec = write_spec(
+        &dir,
+        &SPEC
+            .replace("seeds = 2", "seeds = 8")
+            .replace("values = [0.1, 0.2]", "values = [0.1, 0.2, 0.3]"),
+    );
+    let store = dir.join("store");
+    let mut first = Command::new(BIN)
+        .args(["study", spec.to_str().unwrap(), "--out", store.to_str().unwrap()])
+        .args(["-q", "--jobs", "1", "--threads", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while std::fs::read_to_string(store.join("runs.csv")).map_or(0, |t| t.lines().count()) < 2 {
+        assert!(start.elapsed() < Duration::from_secs(120), "no rows appeared");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let second = study(&spec, &store, &["--resume"]);
+    let still_running = first.try_wait().unwrap().is_none();
+    first.kill().unwrap();
+    first.wait().unwrap();
+    assert!(still_running, "the first study ended before the second started");
+    refused(
+        &second,
+        &[
+            "in use by pid",
+            &format!("pid {}", first.id()),
+            &ceslam::fsio::host_name(),
+        ],
+    );
+    // The killed holder's lock is stale: the next --resume takes it over and finishes the
+    // store, every run once.
+    assert!(store.join(".lock").exists());
+    ok(&study(&spec, &store, &["--resume"]));
+    assert_complete(&rows(&store.join("runs.csv")), 48);
+    assert!(!store.join(".lock").exists());
+    // plot and merge read the store.
+    ok(&ceslam(&[
+        "study",
+        "merge",
+        "--out",
+        dir.join("merged").to_str().unwrap(),
+        store.to_str().unwrap(),
+    ]));
+}
+
+#[test]
+fn a_store_killed_while_being_made_is_made_again() {
+    let dir = scratch("made");
+    let spec = write_spec(&dir, SPEC);
+    // What a kill during the creation of the store leaves: only study.json.tmp (and a lock).
+    for (name, resume) in [("resumed", true), ("fresh", false)] {
+        let store = dir.join(name);
+        std::fs::create_dir_all(&store).unwrap();
+        std::fs::write(store.join("study.json.tmp"), "{").unwrap();
+        let extra: &[&str] = if resume { &["--resume"] } else { &[] };
+        ok(&study(&spec, &store, extra));
+        assert_complete(&rows(&store.join("runs.csv")), 8);
+        assert!(!store.join("study.json.tmp").exists());
+    }
+    // Anything else in the folder is still refused.
+    let other = dir.join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), "keep").unwrap();
+    refused(&study(&spec, &other, &["--resume"]), &["not empty"]);
+    assert_eq!(std::fs::read_dir(&other).unwrap().count(), 1);
+}
+
+#[test]
+fn grid_seed_and_range_limits_are_refused_up_front_without_a_store() {
+    let dir = scratch("limits");
+    let cases: &[(&str, &[&str])] = &[
+        (
+            "kind = \"mission\"\nseeds = 1\n[[sweep]]\nkey = \"planner.tolerance\"\nlinspace = [0.0, 1.0, 100000]\n[[sweep]]\nkey = \"planner.actuation_weight\"\nlinspace = [0.0, 1.0, 100000]\n",
+            &["100000 × 100000 = 10000000000 grid points", "at most 100000"],
+        ),
+        (
+            "kind = \"mission\"\nseeds = 4294967295\n",
+            &["`seeds` = 4294967295", "1 to 1000000"],
+        ),
+        (
+            "kind = \"mission\"\nseeds = 1000\n[[sweep]]\nkey = \"planner.tolerance\"\nlinspace = [0.0, 1.0, 20000]\n",
+            &["20000000 runs", "at most 10000000"],
+        ),
+        (
+            "kind = \"mission\"\nseeds = 1\n[[sweep]]\nkey = \"planner.tolerance\"\nrange = { from = 0.0, to = 1.0, step = 1e-300 }\n",
+            &["planner.tolerance", "too many values", "1e-300"],
+        ),
+        (
+            "kind = \"mission\"\nseeds = 2\nfirst_seed = 9223372036854775807\n",
+            &["`first_seed` = 9223372036854775807", "2^63"],
+        ),
+        (
+            "kind = \"mission\"\nseeds = 1\n[config]\nplanner.candidates = \"x\"\n",
+            &["planner.candidates", "expected u32"],
+        ),
+    ];
+    for (text, needles) in cases {
+        let spec = write_spec(&dir, text);
+        let store = dir.join("store");
+        refused(&study(&spec, &store, &[]), needles);
+        assert!(!store.exists(), "a refused spec left a store");
+    }
+}
