@@ -729,12 +729,17 @@ impl Config {
             return Err(Error::invalid(
                 "timing.sectors × (mission.recognition_orbits + mission.optimisation_orbits)",
                 format!("{s} × ({r} + {o}) = {total_sectors}"),
-                &format!("at most {MAX_FIELD} sectors in a mission (the sector counter is 16 bits)"),
+                &format!(
+                    "at most {MAX_FIELD} sectors in a mission (the sector counter is 16 bits)"
+                ),
             ));
         }
         let steps = total_sectors * per_sector;
         let product = "(mission.recognition_orbits + mission.optimisation_orbits) × timing.sectors × timing.boxes × timing.steps_per_box";
-        let shown = format!("({r} + {o}) × {s} × {} × {} = {steps}", t.boxes, t.steps_per_box);
+        let shown = format!(
+            "({r} + {o}) × {s} × {} × {} = {steps}",
+            t.boxes, t.steps_per_box
+        );
         if steps > MAX_STEPS {
             return Err(Error::invalid(
                 &format!("filter steps {product}"),

@@ -338,6 +338,9 @@ mod tests {
         let e = read_text_limited(Path::new("/dev/zero"), "--config", 1024)
             .unwrap_err()
             .to_string();
-        assert!(e.contains("--config") && e.contains("at most 1024 bytes"), "{e}");
+        assert!(
+            e.contains("--config") && e.contains("at most 1024 bytes"),
+            "{e}"
+        );
     }
 }

@@ -383,7 +383,10 @@ fn bad_out(dir: &Path, allowed: &str) -> Error {
 
 /// `<parent>/<name><suffix>`.
 fn sibling(dir: &Path, suffix: &str) -> PathBuf {
-    let name = dir.file_name().expect("checked by the caller").to_string_lossy();
+    let name = dir
+        .file_name()
+        .expect("checked by the caller")
+        .to_string_lossy();
     fsio::parent_of(dir).join(format!("{name}{suffix}"))
 }
 
@@ -439,7 +442,10 @@ fn try_claim(dir: &Path, empty_ok: bool) -> Result<Option<RunFolder>> {
 pub fn claim_folder(out: Option<&Path>, report_name: &str) -> Result<RunFolder> {
     if let Some(given) = out {
         let Some(name) = given.file_name() else {
-            return Err(bad_out(given, "a folder path ending in a name (not `.`, `..` or `/`)"));
+            return Err(bad_out(
+                given,
+                "a folder path ending in a name (not `.`, `..` or `/`)",
+            ));
         };
         let dir = given.parent().map_or(PathBuf::from(name), |p| p.join(name));
         if std::fs::symlink_metadata(&dir).is_ok_and(|m| m.file_type().is_symlink()) {
@@ -486,7 +492,11 @@ pub fn claim_folder(out: Option<&Path>, report_name: &str) -> Result<RunFolder> 
 /// Writes every file of the run folder (see the module docs) into `<dir>.partial`, `fsync`s
 /// each file and the folder, then renames it to `<dir>` and `fsync`s the parent. On failure
 /// `<dir>.partial` is removed. Returns the folder.
-pub fn write_run(mut folder: RunFolder, report: &MissionReport, timing: &Timing) -> Result<PathBuf> {
+pub fn write_run(
+    mut folder: RunFolder,
+    report: &MissionReport,
+    timing: &Timing,
+) -> Result<PathBuf> {
     let summary =
         serde_json::to_string_pretty(&Summary::of(report)).expect("summary serialises") + "\n";
     let timing = serde_json::to_string_pretty(timing).expect("timing serialises") + "\n";

@@ -260,7 +260,14 @@ fn an_existing_run_folder_is_never_overwritten() {
 }
 
 /// A fresh folder whose runs are short.
-const FAST: &[&str] = &["--candidates", "10", "--ce-iterations", "1", "--backend", "cpu"];
+const FAST: &[&str] = &[
+    "--candidates",
+    "10",
+    "--ce-iterations",
+    "1",
+    "--backend",
+    "cpu",
+];
 
 fn run_args<'a>(extra: &[&'a str]) -> Vec<&'a str> {
     let mut args = vec!["run", "--quiet"];
@@ -297,17 +304,31 @@ fn assert_complete_run(dir: &Path) {
 #[test]
 fn seeds_above_2_pow_63_are_refused_before_the_work_and_the_largest_runs() {
     let dir = temp_dir("seed");
-    let out = ceslam(&dir, &run_args(&["--seed", "9223372036854775808", "--out", "X"]));
+    let out = ceslam(
+        &dir,
+        &run_args(&["--seed", "9223372036854775808", "--out", "X"]),
+    );
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(
         err.contains("--seed") && err.contains("9223372036854775807"),
         "{err}"
     );
-    assert_eq!(files_of(&dir), Vec::<String>::new(), "a refused run left files");
+    assert_eq!(
+        files_of(&dir),
+        Vec::<String>::new(),
+        "a refused run left files"
+    );
     // The largest seed runs and its config.toml holds it.
-    let out = ceslam(&dir, &run_args(&["--seed", "9223372036854775807", "--out", "X"]));
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = ceslam(
+        &dir,
+        &run_args(&["--seed", "9223372036854775807", "--out", "X"]),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_complete_run(&dir.join("X"));
     let config = std::fs::read_to_string(dir.join("X/config.toml")).unwrap();
     assert!(config.contains("seed = 9223372036854775807"), "{config}");
@@ -373,7 +394,10 @@ fn concurrent_runs_with_one_default_folder_each_get_their_own_complete_folder() 
         let history = std::fs::read_to_string(folder.join("ce_history.csv")).unwrap();
         for line in history.lines().skip(1) {
             let candidates: u32 = line.split(',').nth(2).unwrap().parse().unwrap();
-            assert_eq!(candidates, config.planner.candidates, "{name} mixes two runs");
+            assert_eq!(
+                candidates, config.planner.candidates,
+                "{name} mixes two runs"
+            );
         }
         seen.push(config.planner.candidates);
     }
@@ -402,7 +426,11 @@ fn a_killed_runs_leftovers_are_reclaimed_and_a_live_runs_folder_refused() {
     )
     .unwrap();
     let out = ceslam(&dir, &run_args(&["--out", "X"]));
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_complete_run(&dir.join("X"));
     assert_eq!(files_of(&dir), ["X"]);
     // A folder a live process holds is refused, naming the holder; nothing of it is touched.
@@ -417,7 +445,11 @@ fn a_killed_runs_leftovers_are_reclaimed_and_a_live_runs_folder_refused() {
     assert!(!dir.join("Y").exists() && !dir.join("Y.partial").exists());
     drop(lock);
     let out = ceslam(&dir, &run_args(&["--out", "Y"]));
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_eq!(files_of(&dir), ["X", "Y"]);
 }
 
@@ -427,7 +459,16 @@ fn output_targets_are_checked_before_the_work() {
     // A target that cannot be written fails at once, not after the run: this run (TCM over
     // 1000 candidates) would take minutes.
     let mut child = Command::new(env!("CARGO_BIN_EXE_ceslam"))
-        .args(["run", "-q", "--cost", "tcm", "--backend", "cpu", "--out", "/proc/ceslam-x"])
+        .args([
+            "run",
+            "-q",
+            "--cost",
+            "tcm",
+            "--backend",
+            "cpu",
+            "--out",
+            "/proc/ceslam-x",
+        ])
         .current_dir(&dir)
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -446,7 +487,11 @@ fn output_targets_are_checked_before_the_work() {
     assert!(err.contains("/proc/ceslam-x"), "{err}");
     // A trailing slash names the folder itself.
     let out = ceslam(&dir, &run_args(&["--out", "newdir/"]));
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_complete_run(&dir.join("newdir"));
     // The same target again is refused (it is not empty), and nothing is left beside it.
     let out = ceslam(&dir, &run_args(&["--out", "newdir/"]));
@@ -483,7 +528,11 @@ fn a_failed_write_removes_its_partial_folder_so_the_same_out_works_after() {
     std::fs::create_dir(dir.join("X.partial/trajectory.csv")).unwrap();
     let e = ceslam::output::write_run(folder, &report, &timing).unwrap_err();
     assert!(e.to_string().contains("trajectory.csv"), "{e}");
-    assert_eq!(files_of(&dir), Vec::<String>::new(), "the failed write left files");
+    assert_eq!(
+        files_of(&dir),
+        Vec::<String>::new(),
+        "the failed write left files"
+    );
     let folder = ceslam::output::claim_folder(Some(&out), "unused").unwrap();
     ceslam::output::write_run(folder, &report, &timing).unwrap();
     assert_complete_run(&out);
@@ -506,7 +555,9 @@ fn arrays_of_the_wrong_length_or_type_are_refused_for_every_array_key() {
     for (section, key, n) in keys {
         let good = vec!["0.005"; n];
         let long = [good.clone(), vec!["99"]].concat().join(", ");
-        let typed = [good.clone(), vec!["99", "\"x\"", "[1]"]].concat().join(", ");
+        let typed = [good.clone(), vec!["99", "\"x\"", "[1]"]]
+            .concat()
+            .join(", ");
         let short = good[1..].join(", ");
         for (value, needle) in [
             (long, format!("invalid length {}", n + 1)),
@@ -517,7 +568,11 @@ fn arrays_of_the_wrong_length_or_type_are_refused_for_every_array_key() {
             std::fs::write(&file, format!("[{section}]\n{key} = [{value}]\n")).unwrap();
             let out = ceslam(&dir, &["run", "-q", "--config", "a.toml"]);
             let err = String::from_utf8_lossy(&out.stderr);
-            assert_eq!(out.status.code(), Some(2), "{section}.{key} = [{value}]: {err}");
+            assert_eq!(
+                out.status.code(),
+                Some(2),
+                "{section}.{key} = [{value}]: {err}"
+            );
             assert!(
                 err.contains(&format!("`{section}.{key}`")) && err.contains(&needle),
                 "{section}.{key} = [{value}]: {err}"
@@ -531,7 +586,10 @@ fn arrays_of_the_wrong_length_or_type_are_refused_for_every_array_key() {
 fn limits_and_flag_values_are_named_in_the_error() {
     let dir = temp_dir("limits");
     let cases: &[(&[&str], &[&str])] = &[
-        (&["--config", "/dev/zero"], &["/dev/zero", "at most 1048576 bytes"]),
+        (
+            &["--config", "/dev/zero"],
+            &["/dev/zero", "at most 1048576 bytes"],
+        ),
         (&["--threads", "5000"], &["--threads", "5000", "0 to 1024"]),
         (&["--candidates", "-1"], &["--candidates", "-1", "negative"]),
         (&["--seed", "-3"], &["--seed", "-3", "negative"]),
@@ -547,7 +605,10 @@ fn limits_and_flag_values_are_named_in_the_error() {
             assert!(err.contains(needle), "{flags:?}: {err:?} lacks {needle:?}");
         }
     }
-    let out = ceslam(&dir, &["study", "x.toml", "--jobs", "64", "--threads", "64"]);
+    let out = ceslam(
+        &dir,
+        &["study", "x.toml", "--jobs", "64", "--threads", "64"],
+    );
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("jobs × threads <= 1024"), "{err}");
@@ -563,9 +624,14 @@ fn summary_json_tells_nan_from_infinity() {
     let dir = temp_dir("nan");
     // No optimisation orbit: the observation ratio is 0/0.
     let out = ceslam(&dir, &run_args(&["--orbits", "0", "--out", "X"]));
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("X/summary.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(dir.join("X/summary.json")).unwrap())
+            .unwrap();
     assert_eq!(s["observation_ratio"], "NaN");
     assert!(s["controlled"]["landmark_rmse"].is_number());
 }

@@ -366,7 +366,12 @@ fn a_second_process_on_a_store_is_refused_and_a_killed_holders_lock_is_stale() {
     );
     let store = dir.join("store");
     let mut first = Command::new(BIN)
-        .args(["study", spec.to_str().unwrap(), "--out", store.to_str().unwrap()])
+        .args([
+            "study",
+            spec.to_str().unwrap(),
+            "--out",
+            store.to_str().unwrap(),
+        ])
         .args(["-q", "--jobs", "1", "--threads", "1"])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -374,14 +379,20 @@ fn a_second_process_on_a_store_is_refused_and_a_killed_holders_lock_is_stale() {
         .unwrap();
     let start = Instant::now();
     while std::fs::read_to_string(store.join("runs.csv")).map_or(0, |t| t.lines().count()) < 2 {
-        assert!(start.elapsed() < Duration::from_secs(120), "no rows appeared");
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "no rows appeared"
+        );
         std::thread::sleep(Duration::from_millis(5));
     }
     let second = study(&spec, &store, &["--resume"]);
     let still_running = first.try_wait().unwrap().is_none();
     first.kill().unwrap();
     first.wait().unwrap();
-    assert!(still_running, "the first study ended before the second started");
+    assert!(
+        still_running,
+        "the first study ended before the second started"
+    );
     refused(
         &second,
         &[

@@ -8,12 +8,12 @@ use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use ceslam::config::MAX_SEED;
 use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::backend::{make_evaluator, Backend};
 use ceslam::eval::cpu::Precision;
 use ceslam::mission::{run_mission, MissionObserver, SectorRecord};
 use ceslam::planning::ce::CeIteration;
-use ceslam::config::MAX_SEED;
 use ceslam::Config;
 
 use super::{integer, Estimate, MAX_THREADS};
@@ -154,7 +154,11 @@ fn work(c: &Config) -> (u64, u64, u64) {
         * u64::from(p.iterations)
         * u64::from(p.candidates)
         * samples;
-    (orbits * u64::from(t.sectors) * per_sector, rollouts, per_sector)
+    (
+        orbits * u64::from(t.sectors) * per_sector,
+        rollouts,
+        per_sector,
+    )
 }
 
 /// Whether to say up front how large the run is: no progress bar shows it, and the work is

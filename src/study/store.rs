@@ -370,6 +370,8 @@ fn open_append(path: &Path, len: u64, header: &[String]) -> Result<File> {
         f.write_all(&csv_line(header))
             .and_then(|()| f.sync_data())
             .map_err(|e| io_err("write", path, e))?;
+        // The new file's entry in its folder survives a power loss too.
+        fsio::sync_dir(fsio::parent_of(path))?;
     }
     Ok(f)
 }
