@@ -475,3 +475,47 @@ fn grid_seed_and_range_limits_are_refused_up_front_without_a_store() {
         assert!(!store.exists(), "a refused spec left a store");
     }
 }
+
+#[test]
+fn repeated_rows_left_by_two_unlocked_processes_are_repaired_by_resume() {
+    let dir = scratch("repeats");
+    let spec = write_spec(&dir, SPEC);
+    let store = dir.join("store");
+    ok(&study(&spec, &store, &[]));
+    let runs_csv = store.join("runs.csv");
+    let reference = std::fs::read_to_string(&runs_csv).unwrap();
+    // What two concurrent --resume left before the lock: run 2 twice, the wall time aside.
+    let row2 = reference.lines().nth(3).unwrap();
+    assert!(row2.starts_with("2,"), "{row2}");
+    let (body, _) = row2.rsplit_once(',').unwrap();
+    std::fs::write(&runs_csv, format!("{reference}{body},99.5\n")).unwrap();
+    let merged = dir.join("merged");
+    refused(
+        &ceslam(&[
+            "study",
+            "merge",
+            "--out",
+            merged.to_str().unwrap(),
+            store.to_str().unwrap(),
+        ]),
+        &["run_id 2 appears twice", "--resume"],
+    );
+    ok(&study(&spec, &store, &["--resume"]));
+    assert_eq!(std::fs::read_to_string(&runs_csv).unwrap(), reference);
+    ok(&ceslam(&[
+        "study",
+        "merge",
+        "--out",
+        merged.to_str().unwrap(),
+        store.to_str().unwrap(),
+    ]));
+    // Rows of one run that differ are refused, and the store is left as it is.
+    let (head, _) = body.rsplit_once(',').unwrap();
+    let changed = format!("{reference}{head},123,0.5\n");
+    std::fs::write(&runs_csv, &changed).unwrap();
+    refused(
+        &study(&spec, &store, &["--resume"]),
+        &["run_id 2 appears twice with different results"],
+    );
+    assert_eq!(std::fs::read_to_string(&runs_csv).unwrap(), changed);
+}

@@ -258,6 +258,34 @@ fn read_rows(dir: &Path, name: &str, header: &[String]) -> Result<(u64, Vec<Vec<
     Ok((complete as u64, rows))
 }
 
+/// Drops repeated rows of one run that agree in everything but `wall_s` (what two processes
+/// running one store at once, before stores were locked, left); keeps the first. Rows of one
+/// run that differ are refused.
+fn drop_repeats(dir: &Path, rows: &[Vec<String>]) -> Result<Vec<Vec<String>>> {
+    let mut first: BTreeMap<&str, &[String]> = BTreeMap::new();
+    let mut kept = Vec::with_capacity(rows.len());
+    for r in rows {
+        let body = &r[..r.len().saturating_sub(1)];
+        match first.get(r[0].as_str()) {
+            None => {
+                first.insert(&r[0], body);
+                kept.push(r.clone());
+            }
+            Some(b) if *b == body => {}
+            Some(_) => {
+                return Err(store_err(
+                    dir,
+                    format!(
+                        "runs.csv: run_id {} appears twice with different results; remove one of its rows",
+                        r[0]
+                    ),
+                ))
+            }
+        }
+    }
+    Ok(kept)
+}
+
 fn check_ids(dir: &Path, info: &StoreInfo, rows: &[Vec<String>]) -> Result<BTreeSet<u64>> {
     let mut seen = BTreeSet::new();
     for r in rows {
@@ -276,7 +304,10 @@ fn check_ids(dir: &Path, info: &StoreInfo, rows: &[Vec<String>]) -> Result<BTree
         if !seen.insert(id) {
             return Err(store_err(
                 dir,
-                format!("runs.csv: run_id {id} appears twice"),
+                format!(
+                    "runs.csv: run_id {id} appears twice (`ceslam study SPEC --out {} --resume` drops repeats that agree)",
+                    dir.display()
+                ),
             ));
         }
     }
@@ -413,15 +444,25 @@ impl Store {
                 ));
             }
         }
-        let (len, rows) = read_rows(dir, "runs.csv", &info.runs_header())?;
+        let (mut len, mut rows) = read_rows(dir, "runs.csv", &info.runs_header())?;
+        let repaired = drop_repeats(dir, &rows)?;
+        if repaired.len() != rows.len() {
+            let bytes = table(&info.runs_header(), &repaired);
+            write_atomic(&dir.join("runs.csv"), &bytes)?;
+            (len, rows) = (bytes.len() as u64, repaired);
+        }
         let done = check_ids(dir, &info, &rows)?;
         let runs = open_append(&dir.join("runs.csv"), len, &info.runs_header())?;
         let history = if info.kind == StudyKind::Sector {
             let path = dir.join("history.csv");
             let (hlen, hrows) = read_rows(dir, "history.csv", &history_header())?;
+            // Rows of committed runs, each once (a store written by two processes before the
+            // lock existed may hold a run's history twice).
+            let mut seen = BTreeSet::new();
             let kept: Vec<Vec<String>> = hrows
                 .iter()
                 .filter(|r| r[0].parse().is_ok_and(|id| done.contains(&id)))
+                .filter(|r| seen.insert(r.to_vec()))
                 .cloned()
                 .collect();
             let len = if kept.len() == hrows.len() {
