@@ -110,32 +110,39 @@ struct Progress {
     iterations: u64,
     done: u64,
     estimate: Estimate,
-    index: usize,
+    /// CE iterations run in the current sector.
+    in_sector: u64,
     total: usize,
 }
 
 impl MissionObserver for Progress {
     fn sector_started(&mut self, index: usize, total: usize) {
-        (self.index, self.total) = (index, total);
+        (self.in_sector, self.total) = (0, total);
         if let Some(bar) = &self.bar {
             bar.set_length(total as u64 * self.iterations);
             bar.set_message(format!("sector {}/{total}", index + 1));
         }
     }
     fn ce_iteration(&mut self, _record: &CeIteration) {
-        if let Some(bar) = &self.bar {
-            bar.inc(1);
+        self.in_sector += 1;
+        match &self.bar {
+            Some(bar) => bar.inc(1),
+            None => {
+                // Counted against the most iterations the sectors can take (CE may stop early,
+                // so the estimate is an upper bound).
+                let total = self.total as u64 * self.iterations;
+                let done = self.done + self.in_sector.min(self.iterations);
+                if let Some(line) = self.estimate.line(done as usize, total as usize) {
+                    eprintln!("{line} at most");
+                }
+            }
         }
     }
     fn sector_done(&mut self, _record: &SectorRecord) {
         self.done += self.iterations;
-        match &self.bar {
-            Some(bar) => bar.set_position(self.done),
-            None => {
-                if let Some(line) = self.estimate.line(self.index + 1, self.total) {
-                    eprintln!("{line}");
-                }
-            }
+        self.in_sector = 0;
+        if let Some(bar) = &self.bar {
+            bar.set_position(self.done);
         }
     }
 }
@@ -177,7 +184,7 @@ fn progress_bar_absent_and_large(c: &Config, no_bar: bool) -> bool {
 fn work_note(c: &Config) -> String {
     let (steps, rollouts, per) = work(c);
     format!(
-        "note: a large run: {steps} filter steps per twin with {} landmarks, up to {rollouts} rollouts of {per} steps ({} cost); an estimate of the time left follows the first sector",
+        "note: a large run: {steps} filter steps per twin with {} landmarks, up to {rollouts} rollouts of {per} steps ({} cost); an estimate of the time left follows the first CE iteration",
         c.landmarks.count, c.planner.cost
     )
 }
@@ -212,8 +219,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         bar,
         iterations: u64::from(config.planner.iterations),
         done: 0,
-        estimate: Estimate::new("sector"),
-        index: 0,
+        estimate: Estimate::new("CE iteration"),
+        in_sector: 0,
         total: 0,
     };
     let start = Instant::now();
