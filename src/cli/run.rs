@@ -8,6 +8,7 @@ use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use ceslam::config::MAX_SEED;
 use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::backend::{make_evaluator, Backend};
 use ceslam::eval::cpu::Precision;
@@ -15,13 +16,15 @@ use ceslam::mission::{run_mission, MissionObserver, SectorRecord};
 use ceslam::planning::ce::CeIteration;
 use ceslam::Config;
 
+use super::{integer, Estimate, MAX_THREADS};
+
 #[derive(Args)]
 pub struct RunArgs {
     /// Configuration file (TOML); flags below override its values.
     #[arg(long, short)]
     config: Option<PathBuf>,
-    /// Seed (`seed`).
-    #[arg(long)]
+    /// Seed (`seed`), 0 to 2^63 − 1.
+    #[arg(long, allow_negative_numbers = true, value_parser = integer::<u64>(0, MAX_SEED))]
     seed: Option<u64>,
     /// Cost function (`planner.cost`).
     #[arg(long, value_enum)]
@@ -30,22 +33,22 @@ pub struct RunArgs {
     #[arg(long, value_enum)]
     rollout: Option<RolloutMode>,
     /// Monte Carlo samples per candidate (`planner.samples`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
     samples: Option<u32>,
     /// Candidates per CE iteration (`planner.candidates`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
     candidates: Option<u32>,
     /// Largest number of CE iterations (`planner.iterations`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
     ce_iterations: Option<u32>,
     /// Elite fraction ρ (`planner.elite_fraction`).
     #[arg(long, allow_negative_numbers = true)]
     elite_fraction: Option<f64>,
     /// Optimisation orbits (`mission.optimisation_orbits`).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
     orbits: Option<u32>,
-    /// CPU threads (0: one per core).
-    #[arg(long, default_value_t = 0)]
+    /// CPU threads (0: one per core), at most 1024.
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = integer::<usize>(0, MAX_THREADS))]
     threads: usize,
     /// Evaluator: a hardware GPU if there is one (`auto`), the GPU path on any adapter
     /// including software ones (`gpu`), or the CPU path (`cpu`).
@@ -106,26 +109,84 @@ struct Progress {
     bar: Option<ProgressBar>,
     iterations: u64,
     done: u64,
+    estimate: Estimate,
+    /// CE iterations run in the current sector.
+    in_sector: u64,
+    total: usize,
 }
 
 impl MissionObserver for Progress {
     fn sector_started(&mut self, index: usize, total: usize) {
+        (self.in_sector, self.total) = (0, total);
         if let Some(bar) = &self.bar {
             bar.set_length(total as u64 * self.iterations);
             bar.set_message(format!("sector {}/{total}", index + 1));
         }
     }
     fn ce_iteration(&mut self, _record: &CeIteration) {
-        if let Some(bar) = &self.bar {
-            bar.inc(1);
+        self.in_sector += 1;
+        match &self.bar {
+            Some(bar) => bar.inc(1),
+            None => {
+                // Counted against the most iterations the sectors can take (CE may stop early,
+                // so the estimate is an upper bound).
+                let total = self.total as u64 * self.iterations;
+                let done = self.done + self.in_sector.min(self.iterations);
+                if let Some(line) = self.estimate.line(done as usize, total as usize) {
+                    eprintln!("{line} at most");
+                }
+            }
         }
     }
     fn sector_done(&mut self, _record: &SectorRecord) {
         self.done += self.iterations;
+        self.in_sector = 0;
         if let Some(bar) = &self.bar {
             bar.set_position(self.done);
         }
     }
+}
+
+/// Upper bounds of a run's work: filter steps per twin, rollouts, steps per rollout.
+fn work(c: &Config) -> (u64, u64, u64) {
+    let (t, m, p) = (&c.timing, &c.mission, &c.planner);
+    let per_sector = u64::from(t.boxes) * u64::from(t.steps_per_box);
+    let orbits = u64::from(m.recognition_orbits) + u64::from(m.optimisation_orbits);
+    let samples = match p.rollout {
+        RolloutMode::Sampled => u64::from(p.samples),
+        RolloutMode::Expected => 1,
+    };
+    let rollouts = u64::from(m.optimisation_orbits)
+        * u64::from(t.sectors)
+        * u64::from(p.iterations)
+        * u64::from(p.candidates)
+        * samples;
+    (
+        orbits * u64::from(t.sectors) * per_sector,
+        rollouts,
+        per_sector,
+    )
+}
+
+/// Whether to say up front how large the run is: no progress bar shows it, and the work is
+/// large (the rollouts' steps, weighted by the state size for TCM, or the filter's steps by
+/// the landmarks).
+fn progress_bar_absent_and_large(c: &Config, no_bar: bool) -> bool {
+    let (steps, rollouts, per) = work(c);
+    let n = 5 + 3 * u64::from(c.landmarks.count);
+    let weight = match c.planner.cost {
+        CostKind::Tcm => n / 10,
+        CostKind::Tuo => 1,
+    };
+    no_bar && (rollouts * per * weight.max(1) >= 10_000_000 || steps * n >= 10_000_000)
+}
+
+fn work_note(c: &Config) -> String {
+    let (steps, rollouts, per) = work(c);
+    format!(
+        "note: a large run: {steps} filter steps per twin with {} landmarks, up to {rollouts} rollouts of {per} steps ({} cost); an estimate of the time left follows the first CE iteration",
+        c.landmarks.count, c.planner.cost
+    )
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
@@ -134,7 +195,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         "seed-{}-{}-{}",
         config.seed, config.planner.cost, config.planner.rollout
     );
-    let dir = ceslam::output::choose_folder(args.out.as_deref(), &name)?;
+    // Claimed before the work: a target that cannot be written fails now, not after the run.
+    let folder = ceslam::output::claim_folder(args.out.as_deref(), &name).with_context(|| {
+        match &args.out {
+            Some(out) => format!("--out {}: the run folder cannot be made", out.display()),
+            None => "the run folder cannot be made".to_string(),
+        }
+    })?;
     let (mut evaluator, fallback) = make_evaluator(args.backend, args.precision, args.threads)?;
     if let (Some(why), false) = (fallback, args.quiet) {
         eprintln!("note: using the CPU path; {why}");
@@ -145,10 +212,16 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         bar.set_style(ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} CE iterations, {msg}, eta {eta}").expect("template"));
         bar
     });
+    if progress_bar_absent_and_large(&config, bar.is_none()) {
+        eprintln!("{}", work_note(&config));
+    }
     let mut progress = Progress {
         bar,
         iterations: u64::from(config.planner.iterations),
         done: 0,
+        estimate: Estimate::new("CE iteration"),
+        in_sector: 0,
+        total: 0,
     };
     let start = Instant::now();
     let report = run_mission(&config, evaluator.as_mut(), &mut progress)?;
@@ -162,8 +235,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         rollouts: report.rollouts,
         rollouts_per_s: report.rollouts as f64 / wall_s,
     };
-    ceslam::output::write_run(&dir, &report, &timing)
-        .with_context(|| format!("writing the run folder {}", dir.display()))?;
+    let shown = folder.dir().display().to_string();
+    let dir = ceslam::output::write_run(folder, &report, &timing)
+        .with_context(|| format!("writing the run folder {shown}"))?;
     if !args.quiet {
         print!("{}", ceslam::output::summary_table(&report, &timing));
         println!("run folder: {}", dir.display());
