@@ -410,31 +410,31 @@ fn keys(c: &Config) -> Vec<Key> {
             "truth",
             "process_sigma",
             toml_value(&tr.process_sigma),
-            "Truth process noise σ per step on [x, y, z, φ, θ] (>= 0; all 0 for a noise-free run).",
+            "Truth process noise σ per step on [x, y, z, φ, θ]: 0, or lengths 1e-6·d_max to d_max, angles 1e-6 to 1 rad (all 0 for a noise-free run).",
         ),
         k(
             "truth",
             "measurement_sigma",
             toml_value(&tr.measurement_sigma),
-            "Truth measurement noise σ on [r, a, e] (>= 0).",
+            "Truth measurement noise σ on [r, a, e]: 0, or r 1e-6·d_max to d_max, a and e 1e-6 to 1 rad.",
         ),
         k(
             "filter",
             "process_sigma",
             toml_value(&f.process_sigma),
-            "Filter process noise σ per step on [x, y, z, φ, θ] (>= 0): Q = diag(σ²).",
+            "Filter process noise σ per step on [x, y, z, φ, θ], lengths 1e-6·d_max to d_max, angles 1e-6 to 1 rad: Q = diag(σ²).",
         ),
         k(
             "filter",
             "measurement_sigma",
             toml_value(&f.measurement_sigma),
-            "Filter measurement noise σ on [r, a, e] (> 0): R_v = diag(σ²).",
+            "Filter measurement noise σ on [r, a, e], r 1e-6·d_max to d_max, a and e 1e-6 to 1 rad: R_v = diag(σ²).",
         ),
         k(
             "filter",
             "initial_sigma",
             toml_value(&f.initial_sigma),
-            "Initial pose σ on [x, y, z, φ, θ] (>= 0).",
+            "Initial pose σ on [x, y, z, φ, θ]: 0, or lengths 1e-6·d_max to d_max, angles 1e-6 to 1 rad.",
         ),
         k(
             "planner",
@@ -614,19 +614,7 @@ impl Config {
                 "0 < cube_fraction <= 1",
             ));
         }
-        sigmas("truth.process_sigma", &self.truth.process_sigma, false)?;
-        sigmas(
-            "truth.measurement_sigma",
-            &self.truth.measurement_sigma,
-            false,
-        )?;
-        sigmas("filter.process_sigma", &self.filter.process_sigma, false)?;
-        sigmas(
-            "filter.measurement_sigma",
-            &self.filter.measurement_sigma,
-            true,
-        )?;
-        sigmas("filter.initial_sigma", &self.filter.initial_sigma, false)?;
+        self.validate_noise()?;
         int_range("planner.samples", p.samples, 1, MAX_FIELD)?;
         int_range("planner.candidates", p.candidates, 2, 1 << 24)?;
         int_range("planner.iterations", p.iterations, 1, MAX_FIELD - 1)?;
@@ -709,16 +697,85 @@ fn int_range(field: &str, v: u32, lo: u32, hi: u32) -> Result<()> {
     }
 }
 
-fn sigmas(field: &str, v: &[f64], strictly_positive: bool) -> Result<()> {
-    for (i, &s) in v.iter().enumerate() {
-        let ok = s.is_finite() && if strictly_positive { s > 0.0 } else { s >= 0.0 };
+/// `v` in exponent form when plain decimals would run long (`1e-300`, not 300 zeros).
+fn readable(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
+/// Smallest non-zero noise σ of a length, as a fraction of `orbit.d_max`.
+pub const SIGMA_LENGTH_MIN: f64 = 1e-6;
+/// Smallest non-zero noise σ of an angle, radians.
+pub const SIGMA_ANGLE_MIN: f64 = 1e-6;
+/// Largest noise σ of an angle, radians.
+pub const SIGMA_ANGLE_MAX: f64 = 1.0;
+
+/// What a σ entry measures: a length (its range scales with `orbit.d_max`) or an angle.
+#[derive(Clone, Copy)]
+enum Unit {
+    Length,
+    Angle,
+}
+
+use Unit::{Angle, Length};
+
+/// Units of `[x, y, z, φ, θ]` and of `[r, a, e]`.
+const POSE_UNITS: [Unit; 5] = [Length, Length, Length, Angle, Angle];
+const MEASUREMENT_UNITS: [Unit; 3] = [Length, Angle, Angle];
+
+impl Config {
+    /// The noise keys of `[truth]` and `[filter]` (MODEL-DECISIONS.md, "Noise ranges"): a
+    /// non-zero σ of a length lies in `[1e-6·d_max, d_max]`, of an angle in `[1e-6, 1]` rad;
+    /// 0 is allowed for the truth's noise and the initial σ, not for the filter's `Q` and
+    /// `R_v` (they keep the covariance positive definite).
+    fn validate_noise(&self) -> Result<()> {
+        let d = self.orbit.d_max;
+        let (tr, f) = (&self.truth, &self.filter);
+        sigmas("truth.process_sigma", &tr.process_sigma, &POSE_UNITS, true, d)?;
+        sigmas(
+            "truth.measurement_sigma",
+            &tr.measurement_sigma,
+            &MEASUREMENT_UNITS,
+            true,
+            d,
+        )?;
+        sigmas("filter.process_sigma", &f.process_sigma, &POSE_UNITS, false, d)?;
+        sigmas(
+            "filter.measurement_sigma",
+            &f.measurement_sigma,
+            &MEASUREMENT_UNITS,
+            false,
+            d,
+        )?;
+        sigmas("filter.initial_sigma", &f.initial_sigma, &POSE_UNITS, true, d)?;
+        Ok(())
+    }
+}
+
+fn sigmas(field: &str, v: &[f64], units: &[Unit], zero_ok: bool, d_max: f64) -> Result<()> {
+    for (i, (&s, &unit)) in v.iter().zip(units).enumerate() {
+        let (lo, hi, what) = match unit {
+            Length => (
+                SIGMA_LENGTH_MIN * d_max,
+                d_max,
+                "a length: 1e-6·d_max to d_max",
+            ),
+            Angle => (SIGMA_ANGLE_MIN, SIGMA_ANGLE_MAX, "an angle: 1e-6 to 1 rad"),
+        };
+        let ok = s.is_finite() && ((lo..=hi).contains(&s) || (zero_ok && s == 0.0));
         if !ok {
-            let rule = if strictly_positive {
-                "each a finite number > 0"
+            // Six significant digits: `1e-6 · 29.2` reads 0.0000292, not 0.000029199999999999998.
+            let round = |x: f64| format!("{x:.5e}").parse::<f64>().unwrap_or(x);
+            let (lo, hi) = (round(lo), round(hi));
+            let rule = if zero_ok {
+                format!("value >= 0: 0 (no noise) or from {lo} to {hi} ({what})")
             } else {
-                "each a finite number >= 0"
+                format!("value > 0, from {lo} to {hi} ({what})")
             };
-            return Err(Error::invalid(&format!("{field}[{i}]"), s, rule));
+            return Err(Error::invalid(&format!("{field}[{i}]"), readable(s), &rule));
         }
     }
     Ok(())

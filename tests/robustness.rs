@@ -1,0 +1,181 @@
+//! Degenerate numbers, the sensor's recovery and the filter's consistency, through the binary
+//! (issue 8, items 8-10): every noise key refuses values outside its documented range with the
+//! key, the value and the range (exit 2, nothing written), the extremes it allows give no NaN.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn ceslam(dir: &Path, args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ceslam"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap()
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ceslam-robust-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn text(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// Runs `toml` with a small planner; returns the output and the parsed `summary.json`.
+fn run_toml(dir: &Path, name: &str, toml: &str, extra: &[&str]) -> (Output, serde_json::Value) {
+    let cfg = dir.join(format!("{name}.toml"));
+    std::fs::write(&cfg, toml).unwrap();
+    let out_dir = dir.join(name);
+    let mut args = vec![
+        "run",
+        "-q",
+        "-c",
+        cfg.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let out = ceslam(dir, &args);
+    assert!(out.status.success(), "{name}: {}", text(&out));
+    let summary = std::fs::read_to_string(out_dir.join("summary.json")).unwrap();
+    (out, serde_json::from_str(&summary).unwrap())
+}
+
+/// Every number in a JSON value (`null` stands for a NaN or an infinity).
+fn nulls(v: &serde_json::Value, path: &str, out: &mut Vec<String>) {
+    match v {
+        serde_json::Value::Null => out.push(path.to_string()),
+        serde_json::Value::Object(m) => {
+            for (k, x) in m {
+                nulls(x, &format!("{path}.{k}"), out);
+            }
+        }
+        serde_json::Value::Array(a) => {
+            for (i, x) in a.iter().enumerate() {
+                nulls(x, &format!("{path}[{i}]"), out);
+            }
+        }
+        _ => {}
+    }
+}
+
+/// (TOML, what the error must name): the issue's cases and each end of each range.
+const REFUSED: &[(&str, &[&str])] = &[
+    (
+        "[filter]\nmeasurement_sigma = [0.005, 1e-300, 0.005]\n",
+        &["filter.measurement_sigma[1]", "1e-300", "1e-6 to 1 rad"],
+    ),
+    (
+        "[filter]\nmeasurement_sigma = [1e300, 0.005, 0.005]\n",
+        &["filter.measurement_sigma[0]", "1e300", "to 29.2"],
+    ),
+    (
+        "[filter]\nprocess_sigma = [0.005, 0.005, 0.005, 0.005, 1e300]\n",
+        &["filter.process_sigma[4]", "1e300", "1 rad"],
+    ),
+    (
+        "[filter]\nprocess_sigma = [0.0, 0.005, 0.005, 0.005, 0.005]\n",
+        &["filter.process_sigma[0]", "0", "value > 0"],
+    ),
+    (
+        "[filter]\ninitial_sigma = [0.01, 0.01, 30.0, 0.001, 0.001]\n",
+        &["filter.initial_sigma[2]", "30", "0.0000292 to 29.2"],
+    ),
+    (
+        "[filter]\ninitial_sigma = [0.01, 0.01, 0.01, 1e-7, 0.001]\n",
+        &["filter.initial_sigma[3]", "1e-7", "0 (no noise)"],
+    ),
+    (
+        "[truth]\nmeasurement_sigma = [0.005, 0.005, 1.5]\n",
+        &["truth.measurement_sigma[2]", "1.5", "1 rad"],
+    ),
+    (
+        "[truth]\nprocess_sigma = [1e300, 0.005, 0.005, 0.005, 0.005]\n",
+        &["truth.process_sigma[0]", "1e300", "d_max"],
+    ),
+    (
+        "[truth]\nprocess_sigma = [1e-9, 0.005, 0.005, 0.005, 0.005]\n",
+        &["truth.process_sigma[0]", "1e-9", "0.0000292"],
+    ),
+    (
+        "[orbit]\nd_max = 10.0\nd_min = 8.0\n[filter]\nmeasurement_sigma = [11.0, 0.005, 0.005]\n",
+        &["filter.measurement_sigma[0]", "11", "to 10"],
+    ),
+];
+
+#[test]
+fn noise_keys_outside_their_range_are_refused() {
+    let dir = temp_dir("refused");
+    for (i, (toml, needles)) in REFUSED.iter().enumerate() {
+        let cfg = dir.join(format!("c{i}.toml"));
+        std::fs::write(&cfg, toml).unwrap();
+        let out_dir = dir.join(format!("out{i}"));
+        let out = ceslam(
+            &dir,
+            &[
+                "run",
+                "-q",
+                "-c",
+                cfg.to_str().unwrap(),
+                "--out",
+                out_dir.to_str().unwrap(),
+            ],
+        );
+        let err = text(&out);
+        assert_eq!(out.status.code(), Some(2), "{toml}: {err}");
+        for n in *needles {
+            assert!(err.contains(n), "{toml}: {err} lacks {n}");
+        }
+        assert!(!out_dir.exists(), "{toml} left a folder");
+    }
+}
+
+/// The extremes the ranges allow run to the end with every summary number finite.
+#[test]
+fn allowed_extremes_give_no_nan() {
+    let dir = temp_dir("extremes");
+    let lo = 29.2e-6;
+    let cases = [
+        (
+            "filter_min",
+            format!(
+                "[filter]\nprocess_sigma = [{lo}, {lo}, {lo}, 1e-6, 1e-6]\n\
+                 measurement_sigma = [{lo}, 1e-6, 1e-6]\ninitial_sigma = [0.0, 0.0, 0.0, 0.0, 0.0]\n"
+            ),
+        ),
+        (
+            "filter_max",
+            "[filter]\nprocess_sigma = [29.2, 29.2, 29.2, 1.0, 1.0]\n\
+             measurement_sigma = [29.2, 1.0, 1.0]\ninitial_sigma = [29.2, 29.2, 29.2, 1.0, 1.0]\n"
+                .to_string(),
+        ),
+        (
+            "truth_zero",
+            "[truth]\nprocess_sigma = [0.0, 0.0, 0.0, 0.0, 0.0]\nmeasurement_sigma = [0.0, 0.0, 0.0]\n"
+                .to_string(),
+        ),
+        (
+            "truth_large",
+            "[truth]\nprocess_sigma = [0.02, 0.02, 0.02, 0.02, 0.02]\nmeasurement_sigma = [0.5, 0.05, 0.05]\n\
+             [filter]\nprocess_sigma = [0.02, 0.02, 0.02, 0.02, 0.02]\nmeasurement_sigma = [0.5, 0.05, 0.05]\n"
+                .to_string(),
+        ),
+    ];
+    for (name, toml) in cases {
+        for precision in ["f64", "f32"] {
+            let tag = format!("{name}-{precision}");
+            let (_, summary) = run_toml(
+                &dir,
+                &tag,
+                &toml,
+                &["--candidates", "20", "--ce-iterations", "2", "--precision", precision],
+            );
+            let mut found = Vec::new();
+            nulls(&summary, "", &mut found);
+            assert!(found.is_empty(), "{tag}: NaN or ∞ at {found:?}\n{summary}");
+        }
+    }
+}
