@@ -66,6 +66,9 @@ pub struct Summary {
     pub sectors_applied: usize,
     /// Sectors planned.
     pub sectors_planned: usize,
+    /// Sectors where the null profile and every CE candidate were infeasible and the
+    /// recovery profile was applied.
+    pub sectors_recovery: usize,
     /// Rollouts run.
     pub rollouts: u64,
 }
@@ -106,6 +109,7 @@ impl Summary {
             uncontrolled,
             sectors_applied: report.sectors.iter().filter(|s| s.applied).count(),
             sectors_planned: report.sectors.len(),
+            sectors_recovery: report.sectors.iter().filter(|s| s.recovery).count(),
             rollouts: report.rollouts,
         }
     }
@@ -143,6 +147,7 @@ pub fn sectors_csv(report: &MissionReport) -> String {
         "null_cost",
         "ce_best",
         "applied",
+        "recovery",
         "ce_iterations",
         "converged",
         "observed_controlled",
@@ -160,6 +165,7 @@ pub fn sectors_csv(report: &MissionReport) -> String {
             f(s.null_cost),
             f(s.ce_best),
             s.applied.to_string(),
+            s.recovery.to_string(),
             s.ce_iterations.to_string(),
             s.converged.to_string(),
             s.observed_controlled.to_string(),
@@ -406,7 +412,11 @@ pub fn summary_table(report: &MissionReport, timing: &Timing) -> String {
             r.sector,
             r.null_cost,
             r.ce_best,
-            if r.applied { "yes" } else { "no" },
+            match (r.applied, r.recovery) {
+                (true, _) => "yes",
+                (false, true) => "recover",
+                (false, false) => "no",
+            },
             r.ce_iterations,
             r.observed_controlled,
             r.observed_uncontrolled
@@ -423,6 +433,13 @@ pub fn summary_table(report: &MissionReport, timing: &Timing) -> String {
         s.controlled.observed,
         s.uncontrolled.observed
     );
+    if s.sectors_recovery > 0 {
+        let _ = writeln!(
+            t,
+            "recovery: {} of {} sectors had no feasible profile (null and every CE candidate leave ±θ_max); the recovery profile steered θ back",
+            s.sectors_recovery, s.sectors_planned
+        );
+    }
     let _ = writeln!(t);
     let _ = writeln!(t, "time under observation (optimisation orbits, landmark-steps): controlled {} / uncontrolled {} = {:.3}", s.controlled.observed, s.uncontrolled.observed, s.observation_ratio);
     let _ = writeln!(

@@ -171,11 +171,98 @@ fn allowed_extremes_give_no_nan() {
                 &dir,
                 &tag,
                 &toml,
-                &["--candidates", "20", "--ce-iterations", "2", "--precision", precision],
+                &[
+                    "--candidates",
+                    "20",
+                    "--ce-iterations",
+                    "2",
+                    "--precision",
+                    precision,
+                ],
             );
             let mut found = Vec::new();
             nulls(&summary, "", &mut found);
             assert!(found.is_empty(), "{tag}: NaN or ∞ at {found:?}\n{summary}");
         }
     }
+}
+
+/// θ outside ±θ_max at each step of the controlled run's optimisation orbits, truth and
+/// estimate, from `trajectory.csv`.
+fn theta_outside(dir: &Path, theta_max: f64) -> Vec<(u32, bool, bool)> {
+    let text = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+    let (run, step, phase, truth, est) = (
+        col("run"),
+        col("step"),
+        col("phase"),
+        col("true_theta"),
+        col("est_theta"),
+    );
+    lines
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|f| f[run] == "controlled" && f[phase] == "optimisation")
+        .map(|f| {
+            let v = |i: usize| f[i].parse::<f64>().unwrap().abs() > theta_max;
+            (f[step].parse().unwrap(), v(truth), v(est))
+        })
+        .collect()
+}
+
+/// The scenario (8 candidates × 3 iterations, 10 orbits, seed 1), in which θ left
+/// ±θ_max for good (|θ| 129 rad at the end): sectors with nothing feasible get the recovery
+/// profile, are counted in `summary.json` and in the table, and θ comes back inside within a
+/// sector each time and ends inside.
+#[test]
+fn the_sensor_comes_back_inside_its_bound() {
+    let dir = temp_dir("recovery");
+    let out_dir = dir.join("run");
+    let out = ceslam(
+        &dir,
+        &[
+            "run",
+            "--backend",
+            "cpu",
+            "--candidates",
+            "8",
+            "--ce-iterations",
+            "3",
+            "--orbits",
+            "10",
+            "--out",
+            out_dir.to_str().unwrap(),
+        ],
+    );
+    assert!(out.status.success(), "{}", text(&out));
+    let table = String::from_utf8_lossy(&out.stdout);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
+            .unwrap();
+    let recovered = summary["sectors_recovery"].as_u64().unwrap();
+    assert!(recovered >= 1, "{summary}");
+    assert_eq!(
+        table.matches(" recover ").count() as u64,
+        recovered,
+        "{table}"
+    );
+    assert!(
+        table.contains(&format!("recovery: {recovered} of 60 sectors")),
+        "{table}"
+    );
+    let theta_max = 60f64.to_radians();
+    let steps = theta_outside(&out_dir, theta_max);
+    assert_eq!(steps.len(), 3000);
+    // Every excursion (truth or estimate) ends within one sector (50 steps).
+    for pick in [|s: &(u32, bool, bool)| s.1, |s: &(u32, bool, bool)| s.2] {
+        let mut run = 0;
+        for s in &steps {
+            run = if pick(s) { run + 1 } else { 0 };
+            assert!(run <= 50, "θ outside for {run} steps at step {}", s.0);
+        }
+        assert!(!pick(steps.last().unwrap()), "θ ends outside");
+    }
+    let outside = steps.iter().filter(|s| s.1).count();
+    println!("{recovered} recovery sectors, {outside} of 3000 steps with |θ| > θ_max");
 }
