@@ -145,6 +145,9 @@ pub struct FilterConfig {
     pub measurement_sigma: [f64; 3],
     /// Initial pose σ on `[x, y, z, φ, θ]`.
     pub initial_sigma: [f64; 5],
+    /// Innovation gate of the mission's filter: a measurement whose `νᵀ S⁻¹ ν` exceeds the
+    /// `gate_probability` quantile of χ²(3) is not used; 1 turns the gate off.
+    pub gate_probability: f64,
 }
 
 /// The planner.
@@ -252,6 +255,7 @@ impl Default for FilterConfig {
             process_sigma: [0.005; 5],
             measurement_sigma: [0.005; 3],
             initial_sigma: [0.01, 0.01, 0.01, 0.001, 0.001],
+            gate_probability: DEFAULT_GATE_PROBABILITY,
         }
     }
 }
@@ -435,6 +439,12 @@ fn keys(c: &Config) -> Vec<Key> {
             "initial_sigma",
             toml_value(&f.initial_sigma),
             "Initial pose σ on [x, y, z, φ, θ]: 0, or lengths 1e-6·d_max to d_max, angles 1e-6 to 1 rad.",
+        ),
+        k(
+            "filter",
+            "gate_probability",
+            toml_value(&f.gate_probability),
+            "Innovation gate of the mission's filter, 0.9 to 1: a measurement whose NIS exceeds this quantile of χ²(3) is rejected (1: no gate). The rollouts never gate.",
         ),
         k(
             "planner",
@@ -706,6 +716,22 @@ fn readable(v: f64) -> String {
     }
 }
 
+/// Default `filter.gate_probability` (MODEL-DECISIONS.md, "Innovation gate").
+pub const DEFAULT_GATE_PROBABILITY: f64 = 0.999_999;
+/// Smallest `filter.gate_probability`: below, more than one good measurement in ten is lost.
+pub const GATE_PROBABILITY_MIN: f64 = 0.9;
+
+impl FilterConfig {
+    /// The gate's NIS threshold: the `gate_probability` quantile of χ²(3), `+∞` for 1.
+    pub fn gate_threshold(&self) -> f64 {
+        if self.gate_probability >= 1.0 {
+            f64::INFINITY
+        } else {
+            crate::model::chi2::quantile(self.gate_probability, 3.0)
+        }
+    }
+}
+
 /// Smallest non-zero noise σ of a length, as a fraction of `orbit.d_max`.
 pub const SIGMA_LENGTH_MIN: f64 = 1e-6;
 /// Smallest non-zero noise σ of an angle, radians.
@@ -727,14 +753,20 @@ const POSE_UNITS: [Unit; 5] = [Length, Length, Length, Angle, Angle];
 const MEASUREMENT_UNITS: [Unit; 3] = [Length, Angle, Angle];
 
 impl Config {
-    /// The noise keys of `[truth]` and `[filter]` (MODEL-DECISIONS.md, "Noise ranges"): a
+    /// The noise keys of `[truth]` and `[filter]` and the gate's probability (MODEL-DECISIONS.md, "Noise ranges"): a
     /// non-zero σ of a length lies in `[1e-6·d_max, d_max]`, of an angle in `[1e-6, 1]` rad;
     /// 0 is allowed for the truth's noise and the initial σ, not for the filter's `Q` and
     /// `R_v` (they keep the covariance positive definite).
     fn validate_noise(&self) -> Result<()> {
         let d = self.orbit.d_max;
         let (tr, f) = (&self.truth, &self.filter);
-        sigmas("truth.process_sigma", &tr.process_sigma, &POSE_UNITS, true, d)?;
+        sigmas(
+            "truth.process_sigma",
+            &tr.process_sigma,
+            &POSE_UNITS,
+            true,
+            d,
+        )?;
         sigmas(
             "truth.measurement_sigma",
             &tr.measurement_sigma,
@@ -742,7 +774,13 @@ impl Config {
             true,
             d,
         )?;
-        sigmas("filter.process_sigma", &f.process_sigma, &POSE_UNITS, false, d)?;
+        sigmas(
+            "filter.process_sigma",
+            &f.process_sigma,
+            &POSE_UNITS,
+            false,
+            d,
+        )?;
         sigmas(
             "filter.measurement_sigma",
             &f.measurement_sigma,
@@ -750,7 +788,21 @@ impl Config {
             false,
             d,
         )?;
-        sigmas("filter.initial_sigma", &f.initial_sigma, &POSE_UNITS, true, d)?;
+        sigmas(
+            "filter.initial_sigma",
+            &f.initial_sigma,
+            &POSE_UNITS,
+            true,
+            d,
+        )?;
+        let g = f.gate_probability;
+        if !(g.is_finite() && (GATE_PROBABILITY_MIN..=1.0).contains(&g)) {
+            return Err(Error::invalid(
+                "filter.gate_probability",
+                readable(g),
+                &format!("{GATE_PROBABILITY_MIN} <= gate_probability <= 1 (1: no gate)"),
+            ));
+        }
         Ok(())
     }
 }

@@ -92,6 +92,12 @@ pub struct Run {
     pub measurements: Vec<Measurement>,
     /// Global step at which each landmark was first mapped.
     pub first_seen: Vec<Option<u32>>,
+    /// NIS threshold of the innovation gate (`+∞`: no gate).
+    pub gate: f64,
+    /// Measurements of mapped landmarks the gate rejected.
+    pub rejected: u64,
+    /// Measurements of mapped landmarks used in updates.
+    pub updates: u64,
 }
 
 impl Run {
@@ -106,6 +112,9 @@ impl Run {
             steps: Vec::new(),
             measurements: Vec::new(),
             first_seen: vec![None; n],
+            gate: config.filter.gate_threshold(),
+            rejected: 0,
+            updates: 0,
         }
     }
 
@@ -147,7 +156,11 @@ impl Run {
             .collect();
         by_slot.sort_by_key(|&(s, _)| s);
         for (slot, z) in by_slot {
-            self.ekf.update(p, slot, z);
+            if self.ekf.update_gated(p, slot, z, self.gate) {
+                self.updates += 1;
+            } else {
+                self.rejected += 1;
+            }
         }
         for &(id, z) in &seen {
             if self.ekf.slot_of[id].is_none() {

@@ -43,6 +43,99 @@ pub struct TwinTotals {
     pub pose_nees: f64,
     /// Joint landmark NEES at the end (3·mapped dof).
     pub landmark_nees: f64,
+    /// Measurements of mapped landmarks used in filter updates, whole run.
+    pub updates: u64,
+    /// Measurements of mapped landmarks the innovation gate rejected, whole run.
+    pub gate_rejected: u64,
+    /// The end-of-run NEES against their two-sided 95% χ² intervals.
+    pub consistency: Consistency,
+}
+
+/// The end-of-run NEES of one twin against their two-sided 95% χ² intervals (a consistent
+/// filter falls outside one of them in about 1 run in 10 by chance).
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Consistency {
+    /// 2.5% and 97.5% quantiles of χ²(5).
+    pub pose_nees_interval: [f64; 2],
+    /// Whether the pose NEES lies inside its interval.
+    pub pose_inside: bool,
+    /// Degrees of freedom of the landmark NEES, `3 · mapped`.
+    pub landmark_dof: usize,
+    /// 2.5% and 97.5% quantiles of χ²(3·mapped) (`null` with nothing mapped).
+    pub landmark_nees_interval: [f64; 2],
+    /// Whether the landmark NEES lies inside its interval (false with nothing mapped).
+    pub landmark_inside: bool,
+}
+
+impl Consistency {
+    /// The intervals for `mapped` landmarks and where the two NEES fall.
+    pub fn of(pose_nees: f64, landmark_nees: f64, mapped: usize) -> Consistency {
+        use crate::model::chi2::interval95;
+        let (plo, phi) = interval95(POSE as f64);
+        let dof = 3 * mapped;
+        let (llo, lhi) = if dof > 0 {
+            interval95(dof as f64)
+        } else {
+            (f64::NAN, f64::NAN)
+        };
+        Consistency {
+            pose_nees_interval: [plo, phi],
+            pose_inside: pose_nees >= plo && pose_nees <= phi,
+            landmark_dof: dof,
+            landmark_nees_interval: [llo, lhi],
+            landmark_inside: landmark_nees >= llo && landmark_nees <= lhi,
+        }
+    }
+}
+
+/// One stderr line per twin and NEES outside its 95% interval, or per twin whose gate rejected
+/// measurements; empty for a consistent run.
+pub fn consistency_warnings(report: &MissionReport) -> Vec<String> {
+    let s = Summary::of(report);
+    let mut out = Vec::new();
+    for (name, tw) in [
+        ("controlled", &s.controlled),
+        ("uncontrolled", &s.uncontrolled),
+    ] {
+        let c = &tw.consistency;
+        let mut outside = Vec::new();
+        if !c.pose_inside {
+            outside.push(format!(
+                "pose NEES {:.4} outside [{:.3}, {:.3}] (5 dof)",
+                tw.pose_nees, c.pose_nees_interval[0], c.pose_nees_interval[1]
+            ));
+        }
+        if !c.landmark_inside && c.landmark_dof > 0 {
+            outside.push(format!(
+                "landmark NEES {:.4} outside [{:.3}, {:.3}] ({} dof)",
+                tw.landmark_nees,
+                c.landmark_nees_interval[0],
+                c.landmark_nees_interval[1],
+                c.landmark_dof
+            ));
+        }
+        if !outside.is_empty() {
+            let why = if tw.pose_nees > c.pose_nees_interval[1]
+                || tw.landmark_nees > c.landmark_nees_interval[1]
+            {
+                "the filter is overconfident (errors larger than its covariance says)"
+            } else {
+                "the filter is pessimistic (errors smaller than its covariance says)"
+            };
+            out.push(format!(
+                "the {name} filter is not consistent at the end of the run: {}; {why}",
+                outside.join(", ")
+            ));
+        }
+        if tw.gate_rejected > 0 {
+            out.push(format!(
+                "the {name} filter's innovation gate rejected {} of {} measurements of mapped landmarks",
+                tw.gate_rejected,
+                tw.gate_rejected + tw.updates
+            ));
+        }
+    }
+    out
 }
 
 /// The run's summary, as written to `summary.json`.
@@ -87,6 +180,7 @@ impl Summary {
                 landmark_nees,
             } = run.summary(&report.scenario);
             let observed = run.observed(s0, u32::MAX);
+            let consistency = Consistency::of(pose_nees, landmark_nees, mapped);
             TwinTotals {
                 observed,
                 time_under_observation: observed as f64 * dt,
@@ -95,6 +189,9 @@ impl Summary {
                 landmark_rmse: rmse,
                 pose_nees,
                 landmark_nees,
+                updates: run.updates,
+                gate_rejected: run.rejected,
+                consistency,
             }
         };
         let controlled = totals(&report.controlled);

@@ -266,3 +266,166 @@ fn the_sensor_comes_back_inside_its_bound() {
     let outside = steps.iter().filter(|s| s.1).count();
     println!("{recovered} recovery sectors, {outside} of 3000 steps with |θ| > θ_max");
 }
+
+#[test]
+fn gate_probability_outside_its_range_is_refused() {
+    let dir = temp_dir("gate-refused");
+    for (value, shown) in [
+        ("0.5", "0.5"),
+        ("1.5", "1.5"),
+        ("nan", "NaN"),
+        ("-inf", "-inf"),
+    ] {
+        let cfg = dir.join("g.toml");
+        std::fs::write(&cfg, format!("[filter]\ngate_probability = {value}\n")).unwrap();
+        let out = ceslam(&dir, &["run", "-q", "-c", cfg.to_str().unwrap()]);
+        let err = text(&out);
+        assert_eq!(out.status.code(), Some(2), "{value}: {err}");
+        for n in [
+            "filter.gate_probability",
+            shown,
+            "0.9 <= gate_probability <= 1",
+        ] {
+            assert!(err.contains(n), "{value}: {err} lacks {n}");
+        }
+    }
+    assert!(!dir.join("runs").exists());
+}
+
+/// The default run's gate (probability 1 − 1e-6) rejects nothing: every output file but
+/// `config.toml` (which names the key) and `timing.json` is byte-identical to the run without
+/// a gate, and no warning is printed.
+#[test]
+fn the_default_run_is_unchanged_by_the_gate() {
+    let dir = temp_dir("gate-default");
+    let (on, s_on) = run_toml(&dir, "on", "", &["--backend", "cpu"]);
+    let (off, _) = run_toml(
+        &dir,
+        "off",
+        "[filter]\ngate_probability = 1.0\n",
+        &["--backend", "cpu"],
+    );
+    for tw in ["controlled", "uncontrolled"] {
+        assert_eq!(s_on[tw]["gate_rejected"], 0, "{s_on}");
+        assert_eq!(s_on[tw]["consistency"]["pose_inside"], true, "{s_on}");
+        assert_eq!(s_on[tw]["consistency"]["landmark_inside"], true, "{s_on}");
+    }
+    for file in [
+        "summary.json",
+        "sectors.csv",
+        "ce_history.csv",
+        "ce_costs.csv",
+        "trajectory.csv",
+        "landmarks.csv",
+        "measurements.csv",
+    ] {
+        let a = std::fs::read(dir.join("on").join(file)).unwrap();
+        let b = std::fs::read(dir.join("off").join(file)).unwrap();
+        assert!(a == b, "{file} differs with the gate on");
+    }
+    for out in [on, off] {
+        assert!(!text(&out).contains("warning"), "{}", text(&out));
+    }
+}
+
+fn twin_warnings(err: &str, twin: &str) -> Vec<String> {
+    err.lines()
+        .filter(|l| l.starts_with(&format!("warning: the {twin} filter")))
+        .map(String::from)
+        .collect()
+}
+
+/// The long-sector scenario (`steps_per_box = 100`: 500-step sectors, σ_θ after the
+/// recognition orbit 0.24 rad, wider than the ±10° field of view), cut to one optimisation
+/// orbit and a small planner to fit CI, seed 1. Without the gate the controlled filter takes a
+/// 0.7 rad θ step on one update at the field of view's edge and ends with pose NEES ~1e5; the
+/// summary and stderr say so. With the default gate the jump and the NEES shrink by orders of
+/// magnitude, the rejections are counted and reported, and every flag agrees with its NEES and
+/// its χ² interval.
+#[test]
+fn long_sector_mission_reports_its_consistency() {
+    let dir = temp_dir("long");
+    let base = "[timing]\nsteps_per_box = 100\n";
+    let small = [
+        "--backend",
+        "cpu",
+        "--candidates",
+        "20",
+        "--ce-iterations",
+        "2",
+    ];
+    let (off, s_off) = run_toml(
+        &dir,
+        "off",
+        &format!("{base}[filter]\ngate_probability = 1.0\n"),
+        &small,
+    );
+    let (on, s_on) = run_toml(&dir, "on", base, &small);
+    for (out, s) in [(&off, &s_off), (&on, &s_on)] {
+        let err = text(out);
+        for tw in ["controlled", "uncontrolled"] {
+            let t = &s[tw];
+            let c = &t["consistency"];
+            let [plo, phi] = [0, 1].map(|i| c["pose_nees_interval"][i].as_f64().unwrap());
+            assert!(
+                (plo - 0.8312).abs() < 1e-3 && (phi - 12.8325).abs() < 1e-3,
+                "{c}"
+            );
+            let [llo, lhi] = [0, 1].map(|i| c["landmark_nees_interval"][i].as_f64().unwrap());
+            let pose = t["pose_nees"].as_f64().unwrap();
+            let lm = t["landmark_nees"].as_f64().unwrap();
+            assert_eq!(c["pose_inside"], pose >= plo && pose <= phi, "{t}");
+            assert_eq!(c["landmark_inside"], lm >= llo && lm <= lhi, "{t}");
+            let lines = twin_warnings(&err, tw);
+            let inconsistent: Vec<&String> = lines
+                .iter()
+                .filter(|l| l.contains("not consistent"))
+                .collect();
+            let outside = c["pose_inside"] == false || c["landmark_inside"] == false;
+            assert_eq!(inconsistent.len(), usize::from(outside), "{tw}: {err}");
+            if let Some(l) = inconsistent.first() {
+                assert_eq!(l.contains("pose NEES"), c["pose_inside"] == false, "{l}");
+                assert_eq!(
+                    l.contains("landmark NEES"),
+                    c["landmark_inside"] == false,
+                    "{l}"
+                );
+            }
+            let rejected = t["gate_rejected"].as_u64().unwrap();
+            let gate_line = lines.iter().any(|l| l.contains("innovation gate rejected"));
+            assert_eq!(gate_line, rejected > 0, "{tw}: {err}");
+        }
+    }
+    let nees = |s: &serde_json::Value| s["controlled"]["pose_nees"].as_f64().unwrap();
+    println!(
+        "controlled pose NEES without gate {:.1}, with {:.1}; rejected {}",
+        nees(&s_off),
+        nees(&s_on),
+        s_on["controlled"]["gate_rejected"]
+    );
+    assert!(nees(&s_off) > 1e3, "{s_off}");
+    assert!(nees(&s_on) < nees(&s_off) / 100.0, "{s_on}");
+    assert!(s_on["controlled"]["gate_rejected"].as_u64().unwrap() > 0);
+    assert_eq!(s_off["controlled"]["gate_rejected"], 0);
+    let jump = |name: &str| {
+        let text = std::fs::read_to_string(dir.join(name).join("trajectory.csv")).unwrap();
+        let mut lines = text.lines();
+        let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let col = |n: &str| head.iter().position(|h| *h == n).unwrap();
+        let (run, est, omega) = (col("run"), col("est_theta"), col("omega"));
+        let rows: Vec<Vec<&str>> = lines
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .filter(|f| f[run] == "controlled")
+            .collect();
+        let dt = 2.0 * std::f64::consts::PI / 0.38 / 3000.0;
+        rows.windows(2)
+            .map(|w| {
+                let v = |f: &[&str], i: usize| f[i].parse::<f64>().unwrap();
+                (v(&w[1], est) - v(&w[0], est) - v(&w[1], omega) * dt).abs()
+            })
+            .fold(0.0, f64::max)
+    };
+    let (j_off, j_on) = (jump("off"), jump("on"));
+    println!("largest one-step θ correction: without gate {j_off:.3} rad, with {j_on:.3} rad");
+    assert!(j_off > 0.5 && j_on < 0.4, "{j_off} {j_on}");
+}

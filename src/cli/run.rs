@@ -164,6 +164,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     };
     ceslam::output::write_run(&dir, &report, &timing)
         .with_context(|| format!("writing the run folder {}", dir.display()))?;
+    for warning in ceslam::output::consistency_warnings(&report) {
+        eprintln!("warning: {warning}");
+    }
     if !args.quiet {
         print!("{}", ceslam::output::summary_table(&report, &timing));
         println!("run folder: {}", dir.display());

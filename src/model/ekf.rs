@@ -5,8 +5,9 @@ use super::filter::{
     landmark_scratch, packed_len, predict, row, slot_base, update_landmark, Layout,
 };
 use super::orbit::POSE;
+use super::params::wrap;
 use super::params::Params;
-use super::sensor::inverse;
+use super::sensor::{inverse, jacobian_of, sight};
 
 /// Belief over `[pose, mapped landmarks]`, with the landmark identity of each slot.
 #[derive(Clone, Debug)]
@@ -63,6 +64,56 @@ impl Ekf {
             z,
             &mut self.scratch,
         );
+    }
+
+    /// The normalised innovation squared `νᵀ S⁻¹ ν`, `S = H P Hᵀ + R`, of measurement `z` of
+    /// the landmark in `slot`, linearised where [`Ekf::update`] linearises (read only: the
+    /// update's arithmetic is not touched). `+∞` when `S` is not positive definite.
+    pub fn nis(&self, params: &Params<f64>, slot: usize, z: [f64; 3]) -> f64 {
+        let base = slot_base(slot);
+        let x = &self.x;
+        let s = sight(params, x, [x[base], x[base + 1], x[base + 2]]);
+        let h = jacobian_of(params, &s);
+        let zhat = s.z(x[4]);
+        let nu = [z[0] - zhat[0], wrap(z[1] - zhat[1]), z[2] - zhat[2]];
+        let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
+        let p = |a: usize, b: usize| self.p[super::filter::at(idx[a], idx[b])];
+        let mut sm = nalgebra::Matrix3::<f64>::zeros();
+        for c in 0..3 {
+            for d in 0..3 {
+                let mut v = 0.0;
+                for a in 0..8 {
+                    for b in 0..8 {
+                        v += h[c][a] * p(a, b) * h[d][b];
+                    }
+                }
+                sm[(c, d)] = v;
+            }
+            sm[(c, c)] += params.r[c];
+        }
+        let nu = nalgebra::Vector3::from(nu);
+        match sm.cholesky() {
+            Some(ch) => nu.dot(&ch.solve(&nu)),
+            None => f64::INFINITY,
+        }
+    }
+
+    /// [`Ekf::update`] behind the innovation gate: the update runs only if the measurement's
+    /// [`Ekf::nis`] is at most `threshold` (`+∞`: no gate, and no NIS computed). Returns
+    /// whether it ran.
+    pub fn update_gated(
+        &mut self,
+        params: &Params<f64>,
+        slot: usize,
+        z: [f64; 3],
+        threshold: f64,
+    ) -> bool {
+        // `!(nis <= threshold)`: a NaN NIS is rejected too.
+        if threshold.is_finite() && !(self.nis(params, slot, z) <= threshold) {
+            return false;
+        }
+        self.update(params, slot, z);
+        true
     }
 
     /// Maps landmark `id` from its first measurement `z` by the inverse model at the current
@@ -124,6 +175,49 @@ mod tests {
     use super::*;
     use crate::config::Config;
     use crate::model::filter::unpack;
+
+    /// The gate's NIS equals the dense `νᵀ (H P Hᵀ + R)⁻¹ ν` with `H` by central differences
+    /// of the measurement over the whole state; an update the gate passes is bit-identical to
+    /// the ungated one, and one it rejects leaves the belief untouched.
+    #[test]
+    fn nis_equals_dense_and_gate_passes_or_leaves_untouched() {
+        use crate::model::sensor::measure;
+        let params = Params::from_config(&Config::default()).unwrap();
+        let mut ekf = Ekf::new([0.0, 29.2, 0.0, 0.0, 0.0], [0.1, 0.2, 0.3, 0.01, 0.02], 2);
+        ekf.augment(&params, 0, [28.0, 0.01, -0.02]);
+        ekf.augment(&params, 1, [27.5, -0.03, 0.05]);
+        let n = ekf.dim();
+        let slot = 1;
+        let b = slot_base(slot);
+        let h_of = |x: &[f64]| measure(&params, x, [x[b], x[b + 1], x[b + 2]]);
+        let mut hm = nalgebra::DMatrix::zeros(3, n);
+        for j in 0..n {
+            let (mut up, mut dn) = (ekf.x.clone(), ekf.x.clone());
+            up[j] += 1e-6;
+            dn[j] -= 1e-6;
+            let (zu, zd) = (h_of(&up), h_of(&dn));
+            for c in 0..3 {
+                hm[(c, j)] = (zu[c] - zd[c]) / 2e-6;
+            }
+        }
+        let pm = unpack(&ekf.p, n);
+        let sm = &hm * pm * hm.transpose()
+            + nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(&params.r));
+        let zhat = h_of(&ekf.x);
+        let z = [zhat[0] + 0.02, zhat[1] - 0.01, zhat[2] + 0.015];
+        let nu = nalgebra::DVector::from_vec(vec![z[0] - zhat[0], z[1] - zhat[1], z[2] - zhat[2]]);
+        let dense = (nu.transpose() * sm.try_inverse().unwrap() * &nu)[(0, 0)];
+        let got = ekf.nis(&params, slot, z);
+        assert!((got - dense).abs() < 1e-6 * dense, "{got} {dense}");
+        let mut plain = ekf.clone();
+        plain.update(&params, slot, z);
+        let mut gated = ekf.clone();
+        assert!(gated.update_gated(&params, slot, z, got * 1.001));
+        assert_eq!((&gated.x, &gated.p), (&plain.x, &plain.p));
+        let mut rejected = ekf.clone();
+        assert!(!rejected.update_gated(&params, slot, z, got * 0.999));
+        assert_eq!((&rejected.x, &rejected.p), (&ekf.x, &ekf.p));
+    }
 
     /// Augmentation equals the dense `J P Jᵀ` with `J = [I; G_x 0] ` plus `G_z R G_zᵀ`.
     #[test]
