@@ -108,9 +108,12 @@ impl Ekf {
         z: [f64; 3],
         threshold: f64,
     ) -> bool {
-        // `!(nis <= threshold)`: a NaN NIS is rejected too.
-        if threshold.is_finite() && !(self.nis(params, slot, z) <= threshold) {
-            return false;
+        if threshold.is_finite() {
+            let nis = self.nis(params, slot, z);
+            // A NaN NIS is rejected too.
+            if nis.is_nan() || nis > threshold {
+                return false;
+            }
         }
         self.update(params, slot, z);
         true
