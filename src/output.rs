@@ -40,6 +40,21 @@ pub fn json_number<S: serde::Serializer>(x: &f64, s: S) -> std::result::Result<S
     }
 }
 
+/// [`json_number`] for a pair (an interval).
+pub fn json_pair<S: serde::Serializer>(x: &[f64; 2], s: S) -> std::result::Result<S::Ok, S::Error> {
+    use serde::ser::SerializeTuple;
+    struct N(f64);
+    impl Serialize for N {
+        fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+            json_number(&self.0, s)
+        }
+    }
+    let mut t = s.serialize_tuple(2)?;
+    t.serialize_element(&N(x[0]))?;
+    t.serialize_element(&N(x[1]))?;
+    t.end()
+}
+
 /// Totals of one twin over the optimisation orbits.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct TwinTotals {
@@ -62,6 +77,101 @@ pub struct TwinTotals {
     /// Joint landmark NEES at the end (3·mapped dof).
     #[serde(serialize_with = "json_number")]
     pub landmark_nees: f64,
+    /// Measurements of mapped landmarks used in filter updates, whole run.
+    pub updates: u64,
+    /// Measurements of mapped landmarks the innovation gate rejected, whole run.
+    pub gate_rejected: u64,
+    /// The end-of-run NEES against their two-sided 95% χ² intervals.
+    pub consistency: Consistency,
+}
+
+/// The end-of-run NEES of one twin against their two-sided 95% χ² intervals (a consistent
+/// filter falls outside one of them in about 1 run in 10 by chance).
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Consistency {
+    /// 2.5% and 97.5% quantiles of χ²(5).
+    #[serde(serialize_with = "json_pair")]
+    pub pose_nees_interval: [f64; 2],
+    /// Whether the pose NEES lies inside its interval.
+    pub pose_inside: bool,
+    /// Degrees of freedom of the landmark NEES, `3 · mapped`.
+    pub landmark_dof: usize,
+    /// 2.5% and 97.5% quantiles of χ²(3·mapped) (`"NaN"` with nothing mapped).
+    #[serde(serialize_with = "json_pair")]
+    pub landmark_nees_interval: [f64; 2],
+    /// Whether the landmark NEES lies inside its interval (false with nothing mapped).
+    pub landmark_inside: bool,
+}
+
+impl Consistency {
+    /// The intervals for `mapped` landmarks and where the two NEES fall.
+    pub fn of(pose_nees: f64, landmark_nees: f64, mapped: usize) -> Consistency {
+        use crate::model::chi2::interval95;
+        let (plo, phi) = interval95(POSE as f64);
+        let dof = 3 * mapped;
+        let (llo, lhi) = if dof > 0 {
+            interval95(dof as f64)
+        } else {
+            (f64::NAN, f64::NAN)
+        };
+        Consistency {
+            pose_nees_interval: [plo, phi],
+            pose_inside: pose_nees >= plo && pose_nees <= phi,
+            landmark_dof: dof,
+            landmark_nees_interval: [llo, lhi],
+            landmark_inside: landmark_nees >= llo && landmark_nees <= lhi,
+        }
+    }
+}
+
+/// One stderr line per twin and NEES outside its 95% interval, or per twin whose gate rejected
+/// measurements; empty for a consistent run.
+pub fn consistency_warnings(report: &MissionReport) -> Vec<String> {
+    let s = Summary::of(report);
+    let mut out = Vec::new();
+    for (name, tw) in [
+        ("controlled", &s.controlled),
+        ("uncontrolled", &s.uncontrolled),
+    ] {
+        let c = &tw.consistency;
+        let mut outside = Vec::new();
+        if !c.pose_inside {
+            outside.push(format!(
+                "pose NEES {:.4} outside [{:.3}, {:.3}] (5 dof)",
+                tw.pose_nees, c.pose_nees_interval[0], c.pose_nees_interval[1]
+            ));
+        }
+        if !c.landmark_inside && c.landmark_dof > 0 {
+            outside.push(format!(
+                "landmark NEES {:.4} outside [{:.3}, {:.3}] ({} dof)",
+                tw.landmark_nees,
+                c.landmark_nees_interval[0],
+                c.landmark_nees_interval[1],
+                c.landmark_dof
+            ));
+        }
+        if !outside.is_empty() {
+            let why = if tw.pose_nees > c.pose_nees_interval[1]
+                || tw.landmark_nees > c.landmark_nees_interval[1]
+            {
+                "the filter is overconfident (errors larger than its covariance says)"
+            } else {
+                "the filter is pessimistic (errors smaller than its covariance says)"
+            };
+            out.push(format!(
+                "the {name} filter is not consistent at the end of the run: {}; {why}",
+                outside.join(", ")
+            ));
+        }
+        if tw.gate_rejected > 0 {
+            out.push(format!(
+                "the {name} filter's innovation gate rejected {} of {} measurements of mapped landmarks",
+                tw.gate_rejected,
+                tw.gate_rejected + tw.updates
+            ));
+        }
+    }
+    out
 }
 
 /// The run's summary, as written to `summary.json`.
@@ -86,6 +196,9 @@ pub struct Summary {
     pub sectors_applied: usize,
     /// Sectors planned.
     pub sectors_planned: usize,
+    /// Sectors where the null profile and every CE candidate were infeasible and the
+    /// recovery profile was applied.
+    pub sectors_recovery: usize,
     /// Rollouts run.
     pub rollouts: u64,
 }
@@ -104,6 +217,7 @@ impl Summary {
                 landmark_nees,
             } = run.summary(&report.scenario);
             let observed = run.observed(s0, u32::MAX);
+            let consistency = Consistency::of(pose_nees, landmark_nees, mapped);
             TwinTotals {
                 observed,
                 time_under_observation: observed as f64 * dt,
@@ -112,6 +226,9 @@ impl Summary {
                 landmark_rmse: rmse,
                 pose_nees,
                 landmark_nees,
+                updates: run.updates,
+                gate_rejected: run.rejected,
+                consistency,
             }
         };
         let controlled = totals(&report.controlled);
@@ -126,6 +243,7 @@ impl Summary {
             uncontrolled,
             sectors_applied: report.sectors.iter().filter(|s| s.applied).count(),
             sectors_planned: report.sectors.len(),
+            sectors_recovery: report.sectors.iter().filter(|s| s.recovery).count(),
             rollouts: report.rollouts,
         }
     }
@@ -165,6 +283,7 @@ pub fn sectors_csv(report: &MissionReport) -> String {
         "null_cost",
         "ce_best",
         "applied",
+        "recovery",
         "ce_iterations",
         "converged",
         "observed_controlled",
@@ -182,6 +301,7 @@ pub fn sectors_csv(report: &MissionReport) -> String {
             f(s.null_cost),
             f(s.ce_best),
             s.applied.to_string(),
+            s.recovery.to_string(),
             s.ce_iterations.to_string(),
             s.converged.to_string(),
             s.observed_controlled.to_string(),
@@ -548,7 +668,11 @@ pub fn summary_table(report: &MissionReport, timing: &Timing) -> String {
             r.sector,
             r.null_cost,
             r.ce_best,
-            if r.applied { "yes" } else { "no" },
+            match (r.applied, r.recovery) {
+                (true, _) => "yes",
+                (false, true) => "recover",
+                (false, false) => "no",
+            },
             r.ce_iterations,
             r.observed_controlled,
             r.observed_uncontrolled
@@ -565,6 +689,13 @@ pub fn summary_table(report: &MissionReport, timing: &Timing) -> String {
         s.controlled.observed,
         s.uncontrolled.observed
     );
+    if s.sectors_recovery > 0 {
+        let _ = writeln!(
+            t,
+            "recovery: {} of {} sectors had no feasible profile (null and every CE candidate leave ±θ_max); the recovery profile steered θ back",
+            s.sectors_recovery, s.sectors_planned
+        );
+    }
     let _ = writeln!(t);
     let _ = writeln!(t, "time under observation (optimisation orbits, landmark-steps): controlled {} / uncontrolled {} = {:.3}", s.controlled.observed, s.uncontrolled.observed, s.observation_ratio);
     let _ = writeln!(

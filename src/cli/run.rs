@@ -238,6 +238,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let shown = folder.dir().display().to_string();
     let dir = ceslam::output::write_run(folder, &report, &timing)
         .with_context(|| format!("writing the run folder {shown}"))?;
+    for warning in ceslam::output::consistency_warnings(&report) {
+        eprintln!("warning: {warning}");
+    }
     if !args.quiet {
         print!("{}", ceslam::output::summary_table(&report, &timing));
         println!("run folder: {}", dir.display());
