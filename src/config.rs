@@ -31,6 +31,30 @@ pub enum RolloutMode {
     Sampled,
 }
 
+/// How a candidate's sampled terminal costs are folded into its cost (MODEL-DECISIONS.md,
+/// "Risk-aware costs"). The actuation term is added after the fold.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum RiskForm {
+    /// The mean over the K samples.
+    Mean,
+    /// The mean of the worst `⌈αK⌉` samples (`α = planner.cvar_alpha`).
+    Cvar,
+    /// TUO only: minus the fraction of the K samples that see at least
+    /// `planner.chance_threshold` landmark-steps in the sector.
+    Chance,
+}
+
+impl std::fmt::Display for RiskForm {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            RiskForm::Mean => "mean",
+            RiskForm::Cvar => "cvar",
+            RiskForm::Chance => "chance",
+        })
+    }
+}
+
 impl std::fmt::Display for CostKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
@@ -157,6 +181,12 @@ pub struct PlannerConfig {
     pub rollout: RolloutMode,
     /// Monte Carlo samples per candidate (sampled mode).
     pub samples: u32,
+    /// How the samples' terminal costs make a candidate's cost (sampled mode).
+    pub risk: RiskForm,
+    /// CVaR level α: the worst `⌈αK⌉` of the K samples are averaged.
+    pub cvar_alpha: f64,
+    /// Chance form: landmark-steps a sample must see in the sector to count as a success.
+    pub chance_threshold: u32,
     /// Candidates per CE iteration `N_traj`.
     pub candidates: u32,
     /// Largest number of CE iterations `N_CE`.
@@ -262,6 +292,9 @@ impl Default for PlannerConfig {
             cost: CostKind::Tuo,
             rollout: RolloutMode::Expected,
             samples: 16,
+            risk: RiskForm::Mean,
+            cvar_alpha: 0.2,
+            chance_threshold: 150,
             candidates: 1000,
             iterations: 10,
             elite_fraction: 0.1,
@@ -456,6 +489,24 @@ fn keys(c: &Config) -> Vec<Key> {
         ),
         k(
             "planner",
+            "risk",
+            toml_value(&p.risk),
+            "Sampled mode: \"mean\" of the K terminal costs, \"cvar\" (mean of the worst ⌈αK⌉) or \"chance\" (TUO: minus the fraction of samples seeing >= chance_threshold landmark-steps).",
+        ),
+        k(
+            "planner",
+            "cvar_alpha",
+            toml_value(&p.cvar_alpha),
+            "CVaR level α in (0, 1]: the worst ⌈αK⌉ samples are averaged (1 = the mean).",
+        ),
+        k(
+            "planner",
+            "chance_threshold",
+            toml_value(&p.chance_threshold),
+            "Chance form: landmark-steps per sector a sample must see, 0 to boxes × steps_per_box × landmarks.count.",
+        ),
+        k(
+            "planner",
             "candidates",
             toml_value(&p.candidates),
             "Candidates per CE iteration N_traj, 2 to 16777216.",
@@ -628,6 +679,38 @@ impl Config {
         )?;
         sigmas("filter.initial_sigma", &self.filter.initial_sigma, false)?;
         int_range("planner.samples", p.samples, 1, MAX_FIELD)?;
+        finite("planner.cvar_alpha", p.cvar_alpha)?;
+        if !(p.cvar_alpha > 0.0 && p.cvar_alpha <= 1.0) {
+            return Err(Error::invalid(
+                "planner.cvar_alpha",
+                p.cvar_alpha,
+                "0 < cvar_alpha <= 1",
+            ));
+        }
+        let most_seen = u64::from(t.boxes) * u64::from(t.steps_per_box) * u64::from(l.count);
+        if u64::from(p.chance_threshold) > most_seen {
+            return Err(Error::invalid(
+                "planner.chance_threshold",
+                p.chance_threshold,
+                &format!(
+                    "an integer from 0 to boxes × steps_per_box × landmarks.count = {most_seen}"
+                ),
+            ));
+        }
+        if p.risk != RiskForm::Mean && p.rollout != RolloutMode::Sampled {
+            return Err(Error::invalid(
+                "planner.risk",
+                p.risk,
+                "\"mean\" unless planner.rollout = \"sampled\" (the risk forms fold samples)",
+            ));
+        }
+        if p.risk == RiskForm::Chance && p.cost != CostKind::Tuo {
+            return Err(Error::invalid(
+                "planner.risk",
+                p.risk,
+                "\"mean\" or \"cvar\" when planner.cost = \"tcm\" (the chance form counts landmark-steps)",
+            ));
+        }
         int_range("planner.candidates", p.candidates, 2, 1 << 24)?;
         int_range("planner.iterations", p.iterations, 1, MAX_FIELD - 1)?;
         finite("planner.elite_fraction", p.elite_fraction)?;

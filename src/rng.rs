@@ -64,6 +64,53 @@ pub fn philox4x32_10(ctr: [u32; 4], key: [u32; 2]) -> [u32; 4] {
     c
 }
 
+/// Counters [`philox_many`] runs side by side.
+pub const LANES: usize = 8;
+
+/// [`philox4x32_10`] of [`LANES`] counters under one key, as a structure of arrays (`c[w][l]`
+/// is word `w` of lane `l`): the same integer operations lane by lane, in loops over the lanes
+/// that the compiler keeps in vector registers (32×32→64-bit multiplies, xors).
+#[inline]
+pub fn philox4x32_10_lanes(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANES]; 4] {
+    let mut c = ctr;
+    let mut k = key;
+    for round in 0..10 {
+        if round > 0 {
+            k[0] = k[0].wrapping_add(W0);
+            k[1] = k[1].wrapping_add(W1);
+        }
+        let mut next = [[0u32; LANES]; 4];
+        for l in 0..LANES {
+            let p0 = u64::from(M0) * u64::from(c[0][l]);
+            let p1 = u64::from(M1) * u64::from(c[2][l]);
+            next[0][l] = ((p1 >> 32) as u32) ^ c[1][l] ^ k[0];
+            next[1][l] = p1 as u32;
+            next[2][l] = ((p0 >> 32) as u32) ^ c[3][l] ^ k[1];
+            next[3][l] = p0 as u32;
+        }
+        c = next;
+    }
+    c
+}
+
+/// The four words of every counter of `ctr` under `key` into `out` (as long as `ctr`),
+/// [`LANES`] counters at a time; bit for bit [`philox4x32_10`] of each.
+pub fn philox_many(key: [u32; 2], ctr: &[[u32; 4]], out: &mut [[u32; 4]]) {
+    assert_eq!(ctr.len(), out.len(), "one output block per counter");
+    for (cs, os) in ctr.chunks(LANES).zip(out.chunks_mut(LANES)) {
+        let mut soa = [[0u32; LANES]; 4];
+        for (l, c) in cs.iter().enumerate() {
+            for w in 0..4 {
+                soa[w][l] = c[w];
+            }
+        }
+        let r = philox4x32_10_lanes(soa, key);
+        for (l, o) in os.iter_mut().enumerate() {
+            *o = [r[0][l], r[1][l], r[2][l], r[3][l]];
+        }
+    }
+}
+
 /// What a block of random numbers is for; the stream id sits in the top byte of `c3`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(u32)]
@@ -124,18 +171,20 @@ impl Tuple {
         }
     }
 
+    /// The Philox counter of `block` in `stream` (what [`Tuple::block`] runs).
+    pub fn counter(&self, stream: Stream, block: u32) -> [u32; 4] {
+        debug_assert!(block <= MAX_BLOCK);
+        [
+            self.c0,
+            self.c1,
+            self.c2,
+            (stream as u32) << 24 | (block & MAX_BLOCK),
+        ]
+    }
+
     /// The four raw words of `block` in `stream`.
     pub fn block(&self, stream: Stream, block: u32) -> [u32; 4] {
-        debug_assert!(block <= MAX_BLOCK);
-        philox4x32_10(
-            [
-                self.c0,
-                self.c1,
-                self.c2,
-                (stream as u32) << 24 | (block & MAX_BLOCK),
-            ],
-            self.key,
-        )
+        philox4x32_10(self.counter(stream, block), self.key)
     }
 
     /// The four normals of `block` in `stream`.
@@ -172,6 +221,14 @@ pub fn box_muller(w: [u32; 4]) -> [f32; 4] {
     let (n0, n1) = pair(w[0], w[1]);
     let (n2, n3) = pair(w[2], w[3]);
     [n0, n1, n2, n3]
+}
+
+/// The first normal of [`box_muller`] alone (`n0`, from the words `w0, w1`), with the same
+/// operations: for a block of which only lane 0 is used.
+pub fn box_muller_first(w0: u32, w1: u32) -> f32 {
+    let rho = (-2.0f32 * uniform_oc(w0).ln()).sqrt();
+    let ang = std::f32::consts::TAU * uniform_co(w1);
+    rho * ang.cos()
 }
 
 /// A lazily filled run of normals of one tuple and stream: normal `j` is lane `j % 4` of block
@@ -269,6 +326,27 @@ mod tests {
             (p - 0.05).abs() < 5.0 * (0.05 * 0.95 / n).sqrt(),
             "tail fraction {p}"
         );
+    }
+
+    /// The lane-parallel generator and the first-normal shortcut give the scalar bits, for
+    /// counter runs that are not a multiple of the lane count.
+    #[test]
+    fn batched_philox_equals_scalar() {
+        let t = Tuple::new(0x1234_5678_9abc, 7, 3, 911, 5, 42);
+        for count in [1usize, 7, 8, 9, 24, 101] {
+            let ctr: Vec<[u32; 4]> = (0..count as u32)
+                .map(|b| t.counter(Stream::RolloutInit, b * 3 + 1))
+                .collect();
+            let mut out = vec![[0u32; 4]; count];
+            philox_many(t.key, &ctr, &mut out);
+            for (c, o) in ctr.iter().zip(&out) {
+                assert_eq!(*o, philox4x32_10(*c, t.key));
+                assert_eq!(
+                    box_muller_first(o[0], o[1]).to_bits(),
+                    box_muller(*o)[0].to_bits()
+                );
+            }
+        }
     }
 
     #[test]

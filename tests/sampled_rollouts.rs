@@ -17,15 +17,25 @@
 )]
 
 use ceslam::config::{Config, CostKind, RolloutMode};
-use ceslam::eval::rollout::{expected, sample_terminal, sampled, Scratch};
-use ceslam::eval::sector::SectorProblem;
+use ceslam::eval::rollout::{
+    expected, sample_terminal, sample_terminal_reference, sampled, sampled_with, Scratch,
+};
+use ceslam::eval::sampled::Draws;
+use ceslam::eval::sector::{SectorData, SectorProblem};
 use ceslam::mission::{Run, Scenario};
+use ceslam::model::params::Real;
+use rand::{Rng, SeedableRng};
 
 /// The belief after one recognition orbit, as a sector problem in sampled TCM mode.
 fn problem(wide: bool) -> SectorProblem {
+    problem_for(wide, CostKind::Tcm)
+}
+
+/// The belief after one recognition orbit, as a sector problem in sampled mode.
+fn problem_for(wide: bool, cost: CostKind) -> SectorProblem {
     let mut config = Config::default();
     config.seed = 5;
-    config.planner.cost = CostKind::Tcm;
+    config.planner.cost = cost;
     config.planner.rollout = RolloutMode::Sampled;
     config.planner.actuation_weight = 0.0;
     let scenario = Scenario::new(&config).unwrap();
@@ -95,4 +105,59 @@ fn with_the_papers_field_of_view_the_gap_is_the_visibility_bias() {
         ],
         0.07,
     );
+}
+
+/// Random profiles of `boxes` accelerations in ±`scale`, from a fixed seed.
+fn profiles(seed: u64, count: usize, boxes: usize, scale: f64) -> Vec<Vec<f64>> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    (0..count)
+        .map(|_| {
+            (0..boxes)
+                .map(|_| rng.random_range(-scale..scale))
+                .collect()
+        })
+        .collect()
+}
+
+/// The fast TUO path (batched Philox, column-major `L z`, the certified visibility screen)
+/// against the scalar reference, sample by sample, bit for bit, in `T`.
+fn fast_tuo_matches<T: Real>(p: &SectorProblem, d: &SectorData<T>, tag: &str) -> u32 {
+    let mut s = Scratch::<T>::new(d.n);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(99);
+    let mut seen_total = 0u32;
+    for (c, eta) in profiles(17, 24, p.boxes, 0.6).iter().enumerate() {
+        let eta: Vec<T> = eta.iter().map(|&e| T::of(e)).collect();
+        let key = (p.seed, p.sector, rng.random_range(0..10), c as u32);
+        for sample in 0..8 {
+            let fast = sample_terminal(d, CostKind::Tuo, key, sample, &eta, &mut s);
+            let slow = sample_terminal_reference(
+                d,
+                CostKind::Tuo,
+                key,
+                sample,
+                &eta,
+                &mut s,
+                Draws::Philox,
+            );
+            assert_eq!(
+                (fast.cost.f64().to_bits(), fast.observed.f64().to_bits()),
+                (slow.cost.f64().to_bits(), slow.observed.f64().to_bits()),
+                "{tag}: candidate {c} sample {sample}: fast {fast:?} vs reference {slow:?}"
+            );
+            seen_total += slow.observed.f64() as u32;
+        }
+    }
+    seen_total
+}
+
+#[test]
+fn fast_sampled_tuo_equals_the_reference_bit_for_bit() {
+    for wide in [false, true] {
+        let p = problem_for(wide, CostKind::Tuo);
+        let a = fast_tuo_matches(&p, &p.f64, &format!("f64 wide {wide}"));
+        let b = fast_tuo_matches(&p, &p.f32, &format!("f32 wide {wide}"));
+        println!("wide {wide}: landmark-steps seen f64 {a}, f32 {b}");
+        // Not a vacuous comparison: landmarks are seen, and (narrow field) not all of them.
+        assert!(a > 1000 && b > 1000, "{a} {b}");
+    }
 }

@@ -4,7 +4,8 @@
 
 use rayon::prelude::*;
 
-use super::rollout::{expected, sampled, RolloutCost, Scratch};
+use super::rollout::{expected, sampled_with, RolloutCost, Scratch};
+use super::sampled::Draws;
 use super::sector::{SectorData, SectorProblem};
 use super::Evaluator;
 use crate::config::RolloutMode;
@@ -54,13 +55,15 @@ pub fn score<T: Real>(
     let eta: Vec<T> = eta.iter().map(|&e| T::of(e)).collect();
     match problem.mode {
         RolloutMode::Expected => expected(d, problem.cost, &eta, s),
-        RolloutMode::Sampled => sampled(
+        RolloutMode::Sampled => sampled_with(
             d,
             problem.cost,
+            &problem.risk,
             (problem.seed, problem.sector, iteration, candidate),
             problem.samples,
             &eta,
             s,
+            Draws::Philox,
         ),
     }
 }

@@ -9,7 +9,9 @@ pub mod backend;
 pub mod cpu;
 pub mod flops;
 pub mod gpu;
+pub mod risk;
 pub mod rollout;
+pub mod sampled;
 pub mod sector;
 pub mod workload;
 

@@ -11,6 +11,8 @@
 //! candidate's rates, the same in both modes. The actuation cost is `Σ_k ½ R η_k²` over the
 //! sector's filter steps.
 
+use super::risk::{fold, Risk};
+use super::sampled::{tuo_sample, Draws, Screen, TruthScratch};
 use super::sector::SectorData;
 use crate::config::CostKind;
 use crate::model::filter::{
@@ -34,6 +36,10 @@ pub struct Scratch<T: Real> {
     b: Aligned<T>,
     x: Vec<T>,
     truth: Vec<T>,
+    fast: TruthScratch<T>,
+    terminal: Vec<T>,
+    seen: Vec<u32>,
+    order: Vec<u32>,
 }
 
 impl<T: Real> Scratch<T> {
@@ -45,6 +51,10 @@ impl<T: Real> Scratch<T> {
             b: Aligned::zeroed(landmark_scratch(&layout)),
             x: vec![T::zero(); n],
             truth: vec![T::zero(); n],
+            fast: TruthScratch::default(),
+            terminal: Vec::new(),
+            seen: Vec::new(),
+            order: Vec::new(),
             layout,
         }
     }
@@ -167,26 +177,52 @@ pub fn sampled<T: Real>(
     eta: &[T],
     s: &mut Scratch<T>,
 ) -> RolloutCost<T> {
+    sampled_with(d, cost, &Risk::MEAN, key, samples, eta, s, Draws::Philox)
+}
+
+/// [`sampled`] with the samples folded by `risk` ([`super::risk`]) and a choice of draws:
+/// [`Draws::Zero`] is the test hook that replaces every normal by zero.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the rollout's inputs, kept apart as in `sampled`"
+)]
+pub fn sampled_with<T: Real>(
+    d: &SectorData<T>,
+    cost: CostKind,
+    risk: &Risk,
+    key: (u64, u32, u32, u32),
+    samples: u32,
+    eta: &[T],
+    s: &mut Scratch<T>,
+    draws: Draws,
+) -> RolloutCost<T> {
     let Some(act) = actuation(d, eta) else {
         return RolloutCost::infeasible();
     };
-    let mut total = T::zero();
+    let screen = Screen::new(&d.params);
     let mut observed = T::zero();
+    s.terminal.clear();
+    s.seen.clear();
     for sample in 0..samples {
-        let one = sample_terminal(d, cost, key, sample, eta, s);
-        total = total + one.cost;
+        let one = match cost {
+            CostKind::Tuo => tuo_sample(d, &screen, key, sample, eta, &mut s.fast, draws),
+            CostKind::Tcm => sample_terminal_reference(d, cost, key, sample, eta, s, draws),
+        };
+        s.terminal.push(one.cost);
+        s.seen.push(one.observed.f64() as u32);
         observed = observed + one.observed;
     }
     let k = T::of(f64::from(samples));
     RolloutCost {
-        cost: total / k + act,
+        cost: fold(risk, &s.terminal, &s.seen, &mut s.order) + act,
         observed: observed / k,
     }
 }
 
 /// One sample of a sampled rollout: its terminal cost (trace of `P` for TCM, minus the
 /// landmark-steps observed for TUO) without actuation and without the feasibility screen.
-/// `key` is `(seed, sector, iteration, candidate)`.
+/// `key` is `(seed, sector, iteration, candidate)`. TUO runs the fast path
+/// ([`super::sampled`]), TCM the reference; both give the reference's bits.
 pub fn sample_terminal<T: Real>(
     d: &SectorData<T>,
     cost: CostKind,
@@ -195,10 +231,38 @@ pub fn sample_terminal<T: Real>(
     eta: &[T],
     s: &mut Scratch<T>,
 ) -> RolloutCost<T> {
+    match cost {
+        CostKind::Tuo => tuo_sample(
+            d,
+            &Screen::new(&d.params),
+            key,
+            sample,
+            eta,
+            &mut s.fast,
+            Draws::Philox,
+        ),
+        CostKind::Tcm => sample_terminal_reference(d, cost, key, sample, eta, s, Draws::Philox),
+    }
+}
+
+/// The scalar reference of one sample (the operation order `shaders/rollout.wgsl` mirrors):
+/// one normal and one landmark at a time. The fast TUO path is tested against it bit for bit.
+pub fn sample_terminal_reference<T: Real>(
+    d: &SectorData<T>,
+    cost: CostKind,
+    key: (u64, u32, u32, u32),
+    sample: u32,
+    eta: &[T],
+    s: &mut Scratch<T>,
+    draws: Draws,
+) -> RolloutCost<T> {
     let (seed, sector, iteration, candidate) = key;
     let tcm = cost == CostKind::Tcm;
     let (n, nl, dt) = (d.n, d.landmarks, d.params.dt);
-    let normal = |run: &mut NormalRun, j: u32| T::of(f64::from(run.get(j)));
+    let normal = |run: &mut NormalRun, j: u32| match draws {
+        Draws::Philox => T::of(f64::from(run.get(j))),
+        Draws::Zero => T::zero(),
+    };
     // Truth from the belief: x = x̂ + L z.
     let mut init = NormalRun::new(
         Tuple::new(seed, sector, iteration, candidate, sample, 0),

@@ -6,6 +6,7 @@
 //! elevation test, and its `H` rows are tabulated once per sector here, and every candidate's
 //! rollout only integrates θ, tests azimuths and (TCM) updates its covariance.
 
+use super::risk::Risk;
 use crate::config::{Config, CostKind, RolloutMode};
 use crate::error::{Error, Result};
 use crate::model::filter::{at, packed_len, row, slot_base};
@@ -43,6 +44,9 @@ pub struct SectorData<T> {
     pub p0: Vec<T>,
     /// Packed lower Cholesky factor of `p0` (sampled mode only, else empty).
     pub chol: Vec<T>,
+    /// The same factor by columns: column `j` (rows `j..n`) from [`col_start`]`(n, j)`, so
+    /// that drawing a truth runs down contiguous memory (sampled mode only, else empty).
+    pub chol_cols: Vec<T>,
     /// Sensor rate at the start.
     pub omega0: T,
     /// Actuation weight `R`.
@@ -70,6 +74,8 @@ pub struct SectorProblem {
     pub mode: RolloutMode,
     /// Monte Carlo samples per candidate (sampled mode).
     pub samples: u32,
+    /// How the samples fold into a candidate's cost (sampled mode; the mean otherwise).
+    pub risk: Risk,
     /// Boxes per sector: the candidate dimension.
     pub boxes: usize,
     /// The reference tables.
@@ -123,6 +129,7 @@ impl SectorProblem {
             steps_per_box,
             x0: belief.x.to_vec(),
             p0: belief.p.to_vec(),
+            chol_cols: columns(&chol, n),
             chol,
             omega0: belief.omega,
             actuation_weight: config.planner.actuation_weight,
@@ -137,6 +144,10 @@ impl SectorProblem {
             cost: config.planner.cost,
             mode: config.planner.rollout,
             samples: config.planner.samples,
+            risk: match config.planner.rollout {
+                RolloutMode::Sampled => Risk::of(&config.planner, config.planner.samples),
+                RolloutMode::Expected => Risk::MEAN,
+            },
             boxes: t.boxes as usize,
             f32: data.cast(),
             f64: data,
@@ -165,6 +176,7 @@ impl SectorData<f64> {
             x0: v(&self.x0),
             p0: v(&self.p0),
             chol: v(&self.chol),
+            chol_cols: v(&self.chol_cols),
             omega0: T::of(self.omega0),
             actuation_weight: T::of(self.actuation_weight),
             g: self.g.iter().map(|g| g.map(T::of)).collect(),
@@ -173,6 +185,24 @@ impl SectorData<f64> {
             h: self.h.iter().map(|r| r.map(T::of)).collect(),
         }
     }
+}
+
+/// Where column `j` of an `n × n` lower triangle starts when stored by columns.
+pub fn col_start(n: usize, j: usize) -> usize {
+    j * n - j * j.saturating_sub(1) / 2
+}
+
+/// A packed lower triangle (row `i` at `i(i+1)/2`) stored by columns instead.
+fn columns<T: Copy>(packed: &[T], n: usize) -> Vec<T> {
+    if packed.is_empty() {
+        return Vec::new();
+    }
+    let mut out = Vec::with_capacity(packed.len());
+    for j in 0..n {
+        debug_assert_eq!(out.len(), col_start(n, j));
+        out.extend((j..n).map(|i| packed[row(i) + j]));
+    }
+    out
 }
 
 /// Packed lower Cholesky factor `L` (`P = L Lᵀ`) of a packed covariance. A semi-definite `P`
