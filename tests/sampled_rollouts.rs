@@ -20,6 +20,7 @@ use ceslam::config::{Config, CostKind, RolloutMode};
 use ceslam::eval::rollout::{
     expected, sample_terminal, sample_terminal_reference, sampled, sampled_with, Scratch,
 };
+use ceslam::eval::risk::Risk;
 use ceslam::eval::sampled::Draws;
 use ceslam::eval::sector::{SectorData, SectorProblem};
 use ceslam::mission::{Run, Scenario};
@@ -159,5 +160,106 @@ fn fast_sampled_tuo_equals_the_reference_bit_for_bit() {
         println!("wide {wide}: landmark-steps seen f64 {a}, f32 {b}");
         // Not a vacuous comparison: landmarks are seen, and (narrow field) not all of them.
         assert!(a > 1000 && b > 1000, "{a} {b}");
+    }
+}
+
+/// With every normal zero (the test hook `Draws::Zero`), the truth starts at the mean and
+/// moves without noise, so a sampled rollout is the expected rollout: both costs, every
+/// candidate, bit for bit in `f64`.
+///
+/// In `f32` it does not hold, and the test prints by how much without asserting it: the
+/// expected rollout reads the nominal path, bearings and `H` rows from the sector's tables,
+/// which are computed in `f64` and rounded to `f32` (`SectorData::cast`), while the sampled
+/// `f32` rollout computes its pose and sight in `f32` (measured: 2 of 16 TUO candidates one
+/// landmark-step apart, 14 of 16 TCM traces apart by about 1e-6 relative). A second, latent
+/// difference holds in both precisions: the expected θ is `fma(ω, δt, θ)` (as the actuation
+/// screen), the truth's θ is `θ + ω·δt` (`step_pose`), which can round differently and flip a
+/// landmark at the azimuth edge; it did not occur on these candidates.
+fn zero_draws_match<T: Real>(p: &SectorProblem, d: &SectorData<T>, cost: CostKind) -> usize {
+    let mut s = Scratch::<T>::new(d.n);
+    let mut mismatches = 0;
+    for (c, eta) in profiles(23, 16, p.boxes, 0.6).iter().enumerate() {
+        let eta: Vec<T> = eta.iter().map(|&e| T::of(e)).collect();
+        let key = (p.seed, p.sector, 0, c as u32);
+        let exp = expected(d, cost, &eta, &mut s);
+        let zero = sampled_with(d, cost, &Risk::MEAN, key, 2, &eta, &mut s, Draws::Zero);
+        if exp.cost.f64().to_bits() != zero.cost.f64().to_bits() || exp.observed != zero.observed
+        {
+            println!("{cost} candidate {c}: expected {exp:?}, zero draws {zero:?}");
+            mismatches += 1;
+        }
+    }
+    mismatches
+}
+
+#[test]
+fn zero_draws_give_the_expected_rollout() {
+    let mut report = Vec::new();
+    for cost in [CostKind::Tuo, CostKind::Tcm] {
+        let p = problem_for(false, cost);
+        report.push((cost, "f64", zero_draws_match(&p, &p.f64, cost)));
+        report.push((cost, "f32", zero_draws_match(&p, &p.f32, cost)));
+    }
+    println!("mismatching candidates of 16: {report:?}");
+    assert!(
+        report.iter().filter(|r| r.1 == "f64").all(|r| r.2 == 0),
+        "{report:?}"
+    );
+}
+
+/// The risk forms on real rollouts (R = 0, so the cost is the fold alone), against a direct
+/// computation from the samples' terminal costs: CVaR at α = 1 is the mean bit for bit, with
+/// K = 1 every form is the single sample, the chance form is minus a fraction of K.
+#[test]
+fn risk_forms_fold_the_samples() {
+    use ceslam::config::RiskForm;
+    for cost in [CostKind::Tuo, CostKind::Tcm] {
+        let p = problem_for(false, cost);
+        let d = &p.f64;
+        let mut s = Scratch::<f64>::new(d.n);
+        let k = 12u32;
+        for (c, eta) in profiles(31, 6, p.boxes, 0.4).iter().enumerate() {
+            let key = (p.seed, p.sector, 2, c as u32);
+            let one: Vec<(f64, u32)> = (0..k)
+                .map(|i| {
+                    let r = sample_terminal(d, cost, key, i, eta, &mut s);
+                    (r.cost, r.observed as u32)
+                })
+                .collect();
+            let fold = |form, worst, threshold, samples, s: &mut Scratch<f64>| {
+                let risk = Risk {
+                    form,
+                    worst,
+                    threshold,
+                };
+                sampled_with(d, cost, &risk, key, samples, eta, s, Draws::Philox).cost
+            };
+            let mean = fold(RiskForm::Mean, 1, 0, k, &mut s);
+            assert_eq!(mean.to_bits(), sampled(d, cost, key, k, eta, &mut s).cost.to_bits());
+            assert_eq!(mean.to_bits(), fold(RiskForm::Cvar, k, 0, k, &mut s).to_bits());
+            // CVaR of the worst 3: the three largest terminal costs, directly.
+            let mut sorted: Vec<f64> = one.iter().map(|o| o.0).collect();
+            sorted.sort_by(|a, b| b.total_cmp(a));
+            let direct = sorted[..3].iter().sum::<f64>() / 3.0;
+            let cvar = fold(RiskForm::Cvar, 3, 0, k, &mut s);
+            assert!((cvar - direct).abs() <= 1e-12 * direct.abs(), "{cvar} {direct}");
+            assert!(cvar >= mean);
+            // K = 1: every form is the single sample.
+            let (t0, n0) = one[0];
+            assert_eq!(fold(RiskForm::Mean, 1, 0, 1, &mut s), t0);
+            assert_eq!(fold(RiskForm::Cvar, 1, 0, 1, &mut s), t0);
+            if cost == CostKind::Tuo {
+                let median = {
+                    let mut n: Vec<u32> = one.iter().map(|o| o.1).collect();
+                    n.sort();
+                    n[n.len() / 2]
+                };
+                let chance = fold(RiskForm::Chance, 1, median, k, &mut s);
+                let hits = one.iter().filter(|o| o.1 >= median).count();
+                assert_eq!(chance, -(hits as f64) / f64::from(k));
+                assert_eq!(fold(RiskForm::Chance, 1, n0, 1, &mut s), -1.0);
+                assert_eq!(fold(RiskForm::Chance, 1, n0 + 1, 1, &mut s), 0.0);
+            }
+        }
     }
 }
