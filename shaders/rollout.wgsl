@@ -66,8 +66,8 @@ struct Sector {
     off_x0: u32,
     off_p0: u32,
     off_chol: u32,
-    pad0: u32,
-    pad1: u32,
+    risk: u32,
+    chance_threshold: u32,
     dt: f32,
     mean_motion: f32,
     alpha: f32,
@@ -800,7 +800,10 @@ fn tuo_sampled(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 // Folds the terminal costs of rollouts [begin, end) (batch-local rollout indices, in sample
 // order) into their candidates' sums; writes a candidate's cost once its last sample is in.
-// One thread per candidate, from candidate `cand_first`.
+// One thread per candidate, from candidate `cand_first`. The fold is `sec.risk`
+// (src/eval/risk.rs): 0 the mean of the terminal costs, 2 the chance form, minus the fraction
+// of samples whose landmark-steps reach `sec.chance_threshold` (counted in `cs.pad`, which
+// `prepare` clears). The host refuses 1 (CVaR), which needs all K costs at once.
 @compute @workgroup_size(WG1)
 fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
     let lc = chunk.cand_first + gid.x;
@@ -818,15 +821,21 @@ fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (cs.feasible != 0u) {
         for (var g = lo; g < hi; g = g + 1u) {
             let base = (g - chunk.first_rollout) * STRIDE;
-            cs.observed = cs.observed + f32(bitcast<u32>(state[base + 2u]));
+            let seen = bitcast<u32>(state[base + 2u]);
+            cs.observed = cs.observed + f32(seen);
             cs.total = cs.total + state[base + 3u];
+            if (seen >= sec.chance_threshold) {
+                cs.pad = cs.pad + 1u;
+            }
         }
     }
     if (hi == last) {
-        if (cs.feasible != 0u) {
-            costs[lc] = cs.total / f32(sec.samples) + cs.act;
-        } else {
+        if (cs.feasible == 0u) {
             costs[lc] = bitcast<f32>(F32_INF_BITS);
+        } else if (sec.risk == 2u) {
+            costs[lc] = -(f32(cs.pad) / f32(sec.samples)) + cs.act;
+        } else {
+            costs[lc] = cs.total / f32(sec.samples) + cs.act;
         }
     }
     cand[lc] = cs;

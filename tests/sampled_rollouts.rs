@@ -17,10 +17,10 @@
 )]
 
 use ceslam::config::{Config, CostKind, RolloutMode};
+use ceslam::eval::risk::Risk;
 use ceslam::eval::rollout::{
     expected, sample_terminal, sample_terminal_reference, sampled, sampled_with, Scratch,
 };
-use ceslam::eval::risk::Risk;
 use ceslam::eval::sampled::Draws;
 use ceslam::eval::sector::{SectorData, SectorProblem};
 use ceslam::mission::{Run, Scenario};
@@ -183,8 +183,7 @@ fn zero_draws_match<T: Real>(p: &SectorProblem, d: &SectorData<T>, cost: CostKin
         let key = (p.seed, p.sector, 0, c as u32);
         let exp = expected(d, cost, &eta, &mut s);
         let zero = sampled_with(d, cost, &Risk::MEAN, key, 2, &eta, &mut s, Draws::Zero);
-        if exp.cost.f64().to_bits() != zero.cost.f64().to_bits() || exp.observed != zero.observed
-        {
+        if exp.cost.f64().to_bits() != zero.cost.f64().to_bits() || exp.observed != zero.observed {
             println!("{cost} candidate {c}: expected {exp:?}, zero draws {zero:?}");
             mismatches += 1;
         }
@@ -235,14 +234,23 @@ fn risk_forms_fold_the_samples() {
                 sampled_with(d, cost, &risk, key, samples, eta, s, Draws::Philox).cost
             };
             let mean = fold(RiskForm::Mean, 1, 0, k, &mut s);
-            assert_eq!(mean.to_bits(), sampled(d, cost, key, k, eta, &mut s).cost.to_bits());
-            assert_eq!(mean.to_bits(), fold(RiskForm::Cvar, k, 0, k, &mut s).to_bits());
+            assert_eq!(
+                mean.to_bits(),
+                sampled(d, cost, key, k, eta, &mut s).cost.to_bits()
+            );
+            assert_eq!(
+                mean.to_bits(),
+                fold(RiskForm::Cvar, k, 0, k, &mut s).to_bits()
+            );
             // CVaR of the worst 3: the three largest terminal costs, directly.
             let mut sorted: Vec<f64> = one.iter().map(|o| o.0).collect();
             sorted.sort_by(|a, b| b.total_cmp(a));
             let direct = sorted[..3].iter().sum::<f64>() / 3.0;
             let cvar = fold(RiskForm::Cvar, 3, 0, k, &mut s);
-            assert!((cvar - direct).abs() <= 1e-12 * direct.abs(), "{cvar} {direct}");
+            assert!(
+                (cvar - direct).abs() <= 1e-12 * direct.abs(),
+                "{cvar} {direct}"
+            );
             assert!(cvar >= mean);
             // K = 1: every form is the single sample.
             let (t0, n0) = one[0];

@@ -40,7 +40,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::sector::SectorProblem;
 use super::Evaluator;
-use crate::config::{CostKind, RolloutMode};
+use crate::config::{CostKind, RiskForm, RolloutMode};
 use crate::error::{Error, Result};
 use crate::model::orbit::POSE;
 use crate::rng::{
@@ -111,10 +111,11 @@ pub struct SectorUniform {
     pub off_p0: u32,
     /// Offset of its packed Cholesky factor (sampled mode).
     pub off_chol: u32,
-    /// Padding.
-    pub pad0: u32,
-    /// Padding.
-    pub pad1: u32,
+    /// How `finish` folds the samples: 0 mean, 2 chance (`src/eval/risk.rs`; CVaR, 1, is
+    /// refused on this backend).
+    pub risk: u32,
+    /// Chance form: landmark-steps a sample must see.
+    pub chance_threshold: u32,
     /// Filter step `δt`.
     pub dt: f32,
     /// Mean motion `n`.
@@ -1223,8 +1224,12 @@ impl GpuEvaluator {
             off_x0,
             off_p0,
             off_chol,
-            pad0: 0,
-            pad1: 0,
+            risk: match problem.risk.form {
+                RiskForm::Mean => 0,
+                RiskForm::Cvar => 1,
+                RiskForm::Chance => 2,
+            },
+            chance_threshold: problem.risk.threshold,
             dt: p.dt,
             mean_motion: p.n,
             alpha: p.alpha,
@@ -1340,6 +1345,14 @@ impl GpuEvaluator {
         costs: &mut [f64],
         mut details: Option<&mut Vec<Option<RolloutDetail>>>,
     ) -> Result<()> {
+        if problem.risk.form == RiskForm::Cvar {
+            return Err(Error::Gpu(
+                "planner.risk = \"cvar\" is not implemented on the GPU backend (its fold needs \
+                 all K terminal costs of a candidate at once); use --backend cpu, or \
+                 planner.risk = \"mean\" or \"chance\""
+                    .to_string(),
+            ));
+        }
         let m = problem.boxes;
         assert_eq!(
             candidates.len(),
@@ -1638,6 +1651,8 @@ fn fingerprint(problem: &SectorProblem) -> u64 {
         problem.mode as u8,
         problem.samples,
         problem.boxes,
+        problem.risk.form as u8,
+        problem.risk.threshold,
     )
         .hash(&mut h);
     (

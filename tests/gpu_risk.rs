@@ -1,0 +1,130 @@
+//! The risk forms on the GPU (`finish` in `shaders/rollout.wgsl`) against the CPU `f32`
+//! mirror: the chance form per candidate, and the refusal of CVaR, which this backend does not
+//! implement. Skipped without an adapter; `CESLAM_REQUIRE_GPU=1` makes a skip a failure.
+
+use ceslam::config::{Config, CostKind, RiskForm, RolloutMode};
+use ceslam::eval::cpu::{CpuEvaluator, Precision};
+use ceslam::eval::gpu::{GpuEvaluator, GpuOptions};
+use ceslam::eval::rollout::{sample_terminal, Scratch};
+use ceslam::eval::sector::SectorProblem;
+use ceslam::eval::Evaluator;
+use ceslam::mission::{Run, Scenario};
+use rand::{Rng, SeedableRng};
+
+fn gpu() -> Option<GpuEvaluator> {
+    match GpuEvaluator::new(GpuOptions {
+        allow_software: true,
+        max_buffer_bytes: None,
+    }) {
+        Ok(ev) => Some(ev),
+        Err(e) => {
+            if std::env::var("CESLAM_REQUIRE_GPU").as_deref() == Ok("1") {
+                panic!("CESLAM_REQUIRE_GPU=1 but no GPU evaluator: {e}");
+            }
+            eprintln!("gpu_risk: SKIPPED (no GPU adapter: {e})");
+            None
+        }
+    }
+}
+
+/// Sampled TUO with 12 landmarks, 10-step sectors, K = 4, after one recognition orbit.
+fn problem(risk: RiskForm, threshold: u32) -> SectorProblem {
+    let mut c = Config {
+        seed: 77,
+        ..Default::default()
+    };
+    c.landmarks.count = 12;
+    c.timing.sectors = 30;
+    c.timing.boxes = 5;
+    c.timing.steps_per_box = 2;
+    c.planner.cost = CostKind::Tuo;
+    c.planner.rollout = RolloutMode::Sampled;
+    c.planner.samples = 4;
+    c.planner.risk = risk;
+    c.planner.chance_threshold = threshold;
+    c.validate().unwrap();
+    let scenario = Scenario::new(&c).unwrap();
+    let mut run = Run::new(&c, &scenario);
+    run.coast(&c, &scenario, 300);
+    SectorProblem::new(&c, &scenario.params, c.timing.sectors, run.belief()).unwrap()
+}
+
+#[test]
+fn chance_form_matches_the_cpu_mirror_and_cvar_is_refused() {
+    let Some(mut ev) = gpu() else { return };
+    eprintln!("gpu_risk: adapter {}", ev.describe());
+    let count = 64;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+    let cands: Vec<f64> = (0..count * 5)
+        .map(|i| {
+            if i < 5 {
+                0.0
+            } else {
+                rng.random_range(-0.3..0.3)
+            }
+        })
+        .collect();
+    // A threshold near the median count, so that both outcomes occur.
+    let mean = problem(RiskForm::Mean, 0);
+    let mut seen = Vec::new();
+    let mut s = Scratch::<f32>::new(mean.f32.n);
+    for c in 0..count {
+        let eta: Vec<f32> = cands[c * 5..c * 5 + 5].iter().map(|&e| e as f32).collect();
+        for k in 0..4 {
+            let key = (mean.seed, mean.sector, 1, c as u32);
+            let r = sample_terminal(&mean.f32, CostKind::Tuo, key, k, &eta, &mut s);
+            seen.push(r.observed as u32);
+        }
+    }
+    let mut sorted = seen.clone();
+    sorted.sort();
+    let threshold = sorted[sorted.len() / 2];
+    let p = problem(RiskForm::Chance, threshold);
+    let mut gpu_costs = vec![0.0; count];
+    let details = ev.rollout_details(&p, 1, &cands, &mut gpu_costs).unwrap();
+    let mut cpu_costs = vec![0.0; count];
+    CpuEvaluator::new(Precision::F32, 0)
+        .unwrap()
+        .evaluate(&p, 1, &cands, &mut cpu_costs)
+        .unwrap();
+    let (mut compared, mut flipped, mut fractions) = (0, 0, Vec::new());
+    for c in 0..count {
+        assert_eq!(
+            gpu_costs[c].is_finite(),
+            cpu_costs[c].is_finite(),
+            "candidate {c}"
+        );
+        if !cpu_costs[c].is_finite() {
+            continue;
+        }
+        let gpu_seen: Vec<u32> = (0..4)
+            .map(|k| details[c * 4 + k].as_ref().unwrap().seen)
+            .collect();
+        if gpu_seen[..] != seen[c * 4..c * 4 + 4] {
+            flipped += 1;
+            continue;
+        }
+        // Both are −(hits/K) + ½RΣη² in f32; the GPU's hits are its own counts.
+        let hits = gpu_seen.iter().filter(|&&n| n >= threshold).count();
+        let fraction = -(hits as f64 / 4.0);
+        assert!(
+            (gpu_costs[c] - cpu_costs[c]).abs() <= 1e-6,
+            "candidate {c}: gpu {} cpu {}",
+            gpu_costs[c],
+            cpu_costs[c]
+        );
+        assert!(
+            (gpu_costs[c] - fraction).abs() < 0.05,
+            "{} {fraction}",
+            gpu_costs[c]
+        );
+        fractions.push(fraction);
+        compared += 1;
+    }
+    eprintln!("gpu_risk: {compared} candidates compared, {flipped} with a visibility flip");
+    assert!(compared * 10 >= count * 9, "{compared} of {count}");
+    assert!(fractions.iter().any(|&f| f < 0.0) && fractions.iter().any(|&f| f > -1.0));
+    let cvar = problem(RiskForm::Cvar, 0);
+    let e = ev.evaluate(&cvar, 1, &cands, &mut gpu_costs).unwrap_err();
+    assert!(e.to_string().contains("planner.risk"), "{e}");
+}
