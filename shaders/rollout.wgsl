@@ -89,6 +89,10 @@ struct Sector {
     q_sigma_hi: vec4<f32>,
     r: vec4<f32>,
     r_sigma: vec4<f32>,
+    cvar_worst: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
 }
 
 struct Chunk {
@@ -127,6 +131,8 @@ struct Sight {
 @group(0) @binding(4) var<storage, read_write> cand: array<CandState>;
 @group(0) @binding(5) var<storage, read_write> state: array<f32>;
 @group(0) @binding(6) var<storage, read_write> costs: array<f32>;
+// `finish` with CVaR: the batch's terminal costs, one per rollout (batch-local index).
+@group(0) @binding(7) var<storage, read_write> terminals: array<f32>;
 
 var<workgroup> wp: array<f32, P_WG>;
 var<workgroup> wb: array<f32, B_WG>;
@@ -801,9 +807,12 @@ fn tuo_sampled(@builtin(global_invocation_id) gid: vec3<u32>) {
 // Folds the terminal costs of rollouts [begin, end) (batch-local rollout indices, in sample
 // order) into their candidates' sums; writes a candidate's cost once its last sample is in.
 // One thread per candidate, from candidate `cand_first`. The fold is `sec.risk`
-// (src/eval/risk.rs): 0 the mean of the terminal costs, 2 the chance form, minus the fraction
-// of samples whose landmark-steps reach `sec.chance_threshold` (counted in `cs.pad`, which
-// `prepare` clears). The host refuses 1 (CVaR), which needs all K costs at once.
+// (src/eval/risk.rs): 0 the mean of the terminal costs; 1 the CVaR, the mean of the worst
+// `sec.cvar_worst` samples (larger cost, ties to the lower sample index), summed in sample
+// order, from the batch's copy of the terminal costs in `terminals` (K² + 2K loop iterations,
+// which the host keeps within the loop budget); 2 the chance form, minus the fraction of
+// samples whose landmark-steps reach `sec.chance_threshold` (counted in `cs.pad`, which
+// `prepare` clears).
 @compute @workgroup_size(WG1)
 fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
     let lc = chunk.cand_first + gid.x;
@@ -827,11 +836,30 @@ fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (seen >= sec.chance_threshold) {
                 cs.pad = cs.pad + 1u;
             }
+            if (sec.risk == 1u) {
+                terminals[g] = state[base + 3u];
+            }
         }
     }
     if (hi == last) {
         if (cs.feasible == 0u) {
             costs[lc] = bitcast<f32>(F32_INF_BITS);
+        } else if (sec.risk == 1u) {
+            var sum = 0.0;
+            for (var s = first; s < last; s = s + 1u) {
+                let ts = terminals[s];
+                var rank = 0u;
+                for (var u = first; u < last; u = u + 1u) {
+                    let tu = terminals[u];
+                    if (tu > ts || (tu == ts && u < s)) {
+                        rank = rank + 1u;
+                    }
+                }
+                if (rank < sec.cvar_worst) {
+                    sum = sum + ts;
+                }
+            }
+            costs[lc] = sum / f32(sec.cvar_worst) + cs.act;
         } else if (sec.risk == 2u) {
             costs[lc] = -(f32(cs.pad) / f32(sec.samples)) + cs.act;
         } else {

@@ -68,10 +68,23 @@ pub fn philox4x32_10(ctr: [u32; 4], key: [u32; 2]) -> [u32; 4] {
 pub const LANES: usize = 8;
 
 /// [`philox4x32_10`] of [`LANES`] counters under one key, as a structure of arrays (`c[w][l]`
-/// is word `w` of lane `l`): the same integer operations lane by lane, in loops over the lanes
-/// that the compiler keeps in vector registers (32×32→64-bit multiplies, xors).
+/// is word `w` of lane `l`): the same integer operations lane by lane. With AVX2 the lanes sit
+/// in one vector register per word ([`philox_avx2`]); otherwise a portable loop.
 #[inline]
 pub fn philox4x32_10_lanes(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANES]; 4] {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    {
+        // SAFETY: the build enables AVX2 (cfg above).
+        unsafe { philox_avx2::lanes(ctr, key) }
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    {
+        philox_lanes_portable(ctr, key)
+    }
+}
+
+/// The portable version of [`philox4x32_10_lanes`].
+pub fn philox_lanes_portable(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANES]; 4] {
     let mut c = ctr;
     let mut k = key;
     for round in 0..10 {
@@ -91,6 +104,66 @@ pub fn philox4x32_10_lanes(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANE
         c = next;
     }
     c
+}
+
+/// Philox rounds on 8 lanes of 32-bit words in AVX2 registers: `mul_epu32` forms the 64-bit
+/// products of the even lanes and, after a 32-bit shift, of the odd lanes; blends put their
+/// low and high halves back into lane order.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+mod philox_avx2 {
+    use super::{LANES, M0, M1, W0, W1};
+    use std::arch::x86_64::{
+        __m256i, _mm256_blend_epi32, _mm256_loadu_si256, _mm256_mul_epu32, _mm256_set1_epi32,
+        _mm256_srli_epi64, _mm256_storeu_si256, _mm256_xor_si256,
+    };
+
+    /// `(hi, lo)` 32-bit halves of `a · m` per lane.
+    #[inline(always)]
+    unsafe fn mulhilo(a: __m256i, m: __m256i) -> (__m256i, __m256i) {
+        let even = _mm256_mul_epu32(a, m);
+        let odd = _mm256_mul_epu32(_mm256_srli_epi64::<32>(a), m);
+        // lo: even products' low halves in even lanes, odd products' low halves in odd lanes.
+        let lo = _mm256_blend_epi32::<0b1010_1010>(
+            even,
+            std::arch::x86_64::_mm256_slli_epi64::<32>(odd),
+        );
+        let hi = _mm256_blend_epi32::<0b1010_1010>(_mm256_srli_epi64::<32>(even), odd);
+        (hi, lo)
+    }
+
+    /// See [`super::philox4x32_10_lanes`].
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 (the build enables it).
+    #[inline]
+    pub unsafe fn lanes(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANES]; 4] {
+        let load = |w: &[u32; LANES]| _mm256_loadu_si256(w.as_ptr().cast());
+        let mut c = [load(&ctr[0]), load(&ctr[1]), load(&ctr[2]), load(&ctr[3])];
+        let m0 = _mm256_set1_epi32(M0 as i32);
+        let m1 = _mm256_set1_epi32(M1 as i32);
+        let mut k = key;
+        for round in 0..10 {
+            if round > 0 {
+                k[0] = k[0].wrapping_add(W0);
+                k[1] = k[1].wrapping_add(W1);
+            }
+            let (hi0, lo0) = mulhilo(c[0], m0);
+            let (hi1, lo1) = mulhilo(c[2], m1);
+            let k0 = _mm256_set1_epi32(k[0] as i32);
+            let k1 = _mm256_set1_epi32(k[1] as i32);
+            c = [
+                _mm256_xor_si256(_mm256_xor_si256(hi1, c[1]), k0),
+                lo1,
+                _mm256_xor_si256(_mm256_xor_si256(hi0, c[3]), k1),
+                lo0,
+            ];
+        }
+        let mut out = [[0u32; LANES]; 4];
+        for (o, v) in out.iter_mut().zip(c) {
+            _mm256_storeu_si256(o.as_mut_ptr().cast(), v);
+        }
+        out
+    }
 }
 
 /// The four words of every counter of `ctr` under `key` into `out` (as long as `ctr`),
@@ -341,6 +414,17 @@ mod tests {
             philox_many(t.key, &ctr, &mut out);
             for (c, o) in ctr.iter().zip(&out) {
                 assert_eq!(*o, philox4x32_10(*c, t.key));
+                let mut soa = [[0u32; LANES]; 4];
+                for w in 0..4 {
+                    soa[w] = [c[w]; LANES];
+                    soa[w][3] ^= 0x5555_0000;
+                }
+                let (fast, portable) = (
+                    philox4x32_10_lanes(soa, t.key),
+                    philox_lanes_portable(soa, t.key),
+                );
+                assert_eq!(fast, portable);
+                assert_eq!([fast[0][0], fast[1][0], fast[2][0], fast[3][0]], *o);
                 assert_eq!(
                     box_muller_first(o[0], o[1]).to_bits(),
                     box_muller(*o)[0].to_bits()

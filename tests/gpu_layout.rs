@@ -112,8 +112,8 @@ fn host_structs_match_wgsl_declarations() {
         off_x0,
         off_p0,
         off_chol,
-        pad0,
-        pad1,
+        risk,
+        chance_threshold,
         dt,
         mean_motion,
         alpha,
@@ -135,6 +135,10 @@ fn host_structs_match_wgsl_declarations() {
         q_sigma_hi,
         r,
         r_sigma,
+        cvar_worst,
+        pad0,
+        pad1,
+        pad2,
     );
     let chunk = host_offsets!(
         ChunkUniform,

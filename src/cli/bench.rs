@@ -28,8 +28,9 @@ pub struct BenchArgs {
     /// Cost functions.
     #[arg(long, value_enum, value_delimiter = ',', default_values_t = [CostKind::Tcm, CostKind::Tuo])]
     cost: Vec<CostKind>,
-    /// Rollout modes.
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [RolloutMode::Expected])]
+    /// Rollout modes (with both, the closing lines compare sampled against expected: the
+    /// issue-11 targets).
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [RolloutMode::Expected, RolloutMode::Sampled])]
     rollout: Vec<RolloutMode>,
     /// Samples per candidate in sampled mode.
     #[arg(long, default_value_t = 4)]
@@ -191,7 +192,45 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         "of floor",
         "CE it/eval"
     );
-    for r in &rows {
+    print_rows(&rows);
+    print_targets(&rows, args.samples);
+    Ok(())
+}
+
+/// Sampled against expected, per cost, landmark count and batch: TUO's rate per
+/// sample-rollout against a third of the expected rate, TCM's time per candidate against
+/// 1.3 × K expected rollouts.
+fn print_targets(rows: &[Row], samples: u32) {
+    for s in rows.iter().filter(|r| r.rollout == "sampled") {
+        let Some(e) = rows.iter().find(|e| {
+            e.rollout == "expected"
+                && e.cost == s.cost
+                && e.candidates == s.candidates
+                && e.landmarks == s.landmarks
+        }) else {
+            continue;
+        };
+        let ratio = e.rollouts_per_s / s.rollouts_per_s;
+        if s.cost == "tuo" {
+            println!(
+                "sampled tuo ({} candidates, K = {samples}): {:.0} sample-rollouts/s, expected {:.0}/s: {ratio:.2}x slower per rollout (target <= 3x) {}",
+                s.candidates,
+                s.rollouts_per_s,
+                e.rollouts_per_s,
+                if ratio <= 3.0 { "met" } else { "NOT met" }
+            );
+        } else {
+            println!(
+                "sampled tcm ({} candidates, K = {samples}): a candidate costs {ratio:.2} x K expected rollouts (target <= 1.3) {}",
+                s.candidates,
+                if ratio <= 1.3 { "met" } else { "NOT met" }
+            );
+        }
+    }
+}
+
+fn print_rows(rows: &[Row]) {
+    for r in rows {
         println!(
             "{:<8} {:<5} {:<9} {:>10} {:>9} {:>5} {:>14.1} {:>10.2} {:>9.2} {:>9} {:>10.2}",
             r.backend,
@@ -208,5 +247,4 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             r.ce_iteration_over_evaluation
         );
     }
-    Ok(())
 }

@@ -111,8 +111,7 @@ pub struct SectorUniform {
     pub off_p0: u32,
     /// Offset of its packed Cholesky factor (sampled mode).
     pub off_chol: u32,
-    /// How `finish` folds the samples: 0 mean, 2 chance (`src/eval/risk.rs`; CVaR, 1, is
-    /// refused on this backend).
+    /// How `finish` folds the samples: 0 mean, 1 CVaR, 2 chance (`src/eval/risk.rs`).
     pub risk: u32,
     /// Chance form: landmark-steps a sample must see.
     pub chance_threshold: u32,
@@ -158,6 +157,14 @@ pub struct SectorUniform {
     pub r: [f32; 4],
     /// Measurement noise σ on `r, a, e` (w unused).
     pub r_sigma: [f32; 4],
+    /// CVaR: how many of the worst samples `finish` averages.
+    pub cvar_worst: u32,
+    /// Padding.
+    pub pad0: u32,
+    /// Padding.
+    pub pad1: u32,
+    /// Padding.
+    pub pad2: u32,
 }
 
 /// Host twin of WGSL `Chunk`: what one dispatch covers. One entry per dispatch, at a dynamic
@@ -963,6 +970,8 @@ pub struct GpuEvaluator {
     cand: Grow,
     state: Grow,
     costs: Grow,
+    /// CVaR: the batch's terminal costs, one per rollout.
+    terminals: Grow,
     readback: Grow,
     bind_group: Option<wgpu::BindGroup>,
     chunk_stride: u64,
@@ -1022,6 +1031,7 @@ impl GpuEvaluator {
                 storage(4, false),
                 storage(5, false),
                 storage(6, false),
+                storage(7, false),
             ],
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -1051,6 +1061,7 @@ impl GpuEvaluator {
             cand: Grow::new(device, "cand", usage_rw),
             state: Grow::new(device, "state", usage_rw),
             costs: Grow::new(device, "costs", usage_rw),
+            terminals: Grow::new(device, "terminals", usage_rw),
             readback: Grow::new(
                 device,
                 "readback",
@@ -1251,6 +1262,10 @@ impl GpuEvaluator {
             q_sigma_hi: [p.q_sigma[4], 0.0, 0.0, 0.0],
             r: v4(p.r),
             r_sigma: v4(p.r_sigma),
+            cvar_worst: problem.risk.worst,
+            pad0: 0,
+            pad1: 0,
+            pad2: 0,
         };
         self.ctx
             .queue
@@ -1307,6 +1322,10 @@ impl GpuEvaluator {
                             binding: 6,
                             resource: entire(&self.costs),
                         },
+                        wgpu::BindGroupEntry {
+                            binding: 7,
+                            resource: entire(&self.terminals),
+                        },
                     ],
                 });
             self.bind_group = Some(bg);
@@ -1346,12 +1365,15 @@ impl GpuEvaluator {
         mut details: Option<&mut Vec<Option<RolloutDetail>>>,
     ) -> Result<()> {
         if problem.risk.form == RiskForm::Cvar {
-            return Err(Error::Gpu(
-                "planner.risk = \"cvar\" is not implemented on the GPU backend (its fold needs \
-                 all K terminal costs of a candidate at once); use --backend cpu, or \
-                 planner.risk = \"mean\" or \"chance\""
-                    .to_string(),
-            ));
+            // `finish` ranks a candidate's K samples against each other in one invocation.
+            let k = u64::from(problem.samples);
+            if k * k + 2 * k > LOOP_BUDGET {
+                return Err(Error::Gpu(format!(
+                    "planner.risk = \"cvar\" with planner.samples = {k} needs {} loop iterations in one GPU invocation, over the budget of {LOOP_BUDGET}; \
+                     allowed on the GPU: samples <= 127 (or use --backend cpu)",
+                    k * k + 2 * k
+                )));
+            }
         }
         let m = problem.boxes;
         assert_eq!(
@@ -1387,6 +1409,15 @@ impl GpuEvaluator {
             fresh |= self.eta.ensure(device, 4 * cn * m as u64);
             fresh |= self.cand.ensure(device, CAND_BYTES * cn);
             fresh |= self.costs.ensure(device, 4 * cn);
+            if problem.risk.form == RiskForm::Cvar {
+                if 4 * rollouts > self.buffer_limit() {
+                    return Err(Error::Gpu(format!(
+                        "planner.risk = \"cvar\": {rollouts} terminal costs per batch exceed the adapter's buffer limit of {} bytes",
+                        self.buffer_limit()
+                    )));
+                }
+                fresh |= self.terminals.ensure(device, 4 * rollouts);
+            }
             fresh |= self
                 .state
                 .ensure(device, 4 * u64::from(layout.stride()) * rn_max);
@@ -1652,6 +1683,7 @@ fn fingerprint(problem: &SectorProblem) -> u64 {
         problem.samples,
         problem.boxes,
         problem.risk.form as u8,
+        problem.risk.worst,
         problem.risk.threshold,
     )
         .hash(&mut h);

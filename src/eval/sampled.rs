@@ -89,6 +89,13 @@ pub struct Screen {
 /// Margin in units of the precision's epsilon. The reference's test rounds at most a handful
 /// of times (below), each at most half an ulp; 256 leaves a factor of more than ten.
 const MARGIN_ULPS: f64 = 256.0;
+/// The least angle margin (radians): it covers the screen's own arithmetic, the incremental
+/// axis of [`Axis`] included (below 1e-13 rad), whatever the precision.
+const MARGIN_FLOOR: f64 = 1e-9;
+/// Largest step of the axis angle that [`Axis`] rotates by (beyond it: `sin_cos` afresh).
+const ROTATE_MAX: f64 = 0.05;
+/// Steps of [`Axis`] between fresh `sin_cos` anchors.
+const ANCHOR_EVERY: u32 = 16;
 
 impl Screen {
     /// The screen for precision `T`, with `eps` its machine epsilon. Margins:
@@ -101,7 +108,8 @@ impl Screen {
     ///   is at most a few ulps of `M = |φ| + |ψ₀| + |θ| + 2π` (the wrap's `2π k` adds `|k|`
     ///   ulps of 2π, `|k| ≤ M/2π + 1`); the screen measures the same angle as the cosine
     ///   `d·u / ρ` against the axis `u = (cos c, sin c)`, `c = φ + ψ₀ + θ` in `f64`, with the
-    ///   margin `m_a = 256 eps (M + 8)`. A wrap that rounds to the other side of ±π leaves
+    ///   margin `m_a = 256 eps (M + 8)` (with `M` rounded up to a power of two, and every
+    ///   margin at least [`MARGIN_FLOOR`]). A wrap that rounds to the other side of ±π leaves
     ///   `|a|` near π, outside the field either way.
     ///
     /// The screen's own `f64` arithmetic errs by about `1e-15 M`, far inside the `f32` margin
@@ -114,6 +122,7 @@ impl Screen {
         let half_az = p.half_az.f64();
         let right = std::f64::consts::FRAC_PI_2 - 0.01;
         let enabled = half_el + m < right && half_el > m && half_az < right;
+        let m = m.max(MARGIN_FLOOR);
         Screen {
             enabled,
             r2_in: (range * (1.0 - m)).powi(2),
@@ -121,9 +130,76 @@ impl Screen {
             tel2_in: (half_el - m).tan().powi(2),
             tel2_out: (half_el + m).tan().powi(2),
             half_az,
-            az_margin: m,
+            az_margin: MARGIN_ULPS * eps,
             psi0: p.psi0.f64(),
             tiny_rho2: T::min_positive_value().f64() * 1e16,
+        }
+    }
+}
+
+/// The boresight axis `(cos c, sin c)` of the screen, `c = φ + ψ₀ + θ`, followed from step to
+/// step by rotating through the small change of `c` (Taylor series of degree 7 and 8, whose
+/// truncation is below 1e-17 for `|Δ| ≤ 0.05`), with a fresh `sin_cos` at the start, every
+/// [`ANCHOR_EVERY`] steps and after a larger change: the rotations' rounding stays below
+/// 1e-13 rad, inside [`MARGIN_FLOOR`]. Also caches the azimuth bounds for the current power of
+/// two above `M`.
+#[derive(Clone, Copy, Debug)]
+struct Axis {
+    c: f64,
+    cos: f64,
+    sin: f64,
+    since: u32,
+    bound: f64,
+    caz2_in: f64,
+    caz2_out: f64,
+    az_ok: bool,
+}
+
+impl Axis {
+    fn new() -> Axis {
+        Axis {
+            c: f64::NAN,
+            cos: 1.0,
+            sin: 0.0,
+            since: ANCHOR_EVERY,
+            bound: f64::NAN,
+            caz2_in: f64::INFINITY,
+            caz2_out: 0.0,
+            az_ok: false,
+        }
+    }
+
+    /// Moves the axis to `c`, and the bounds to `M ≤ big`.
+    #[inline]
+    fn update(&mut self, screen: &Screen, c: f64, big: f64) {
+        let delta = c - self.c;
+        if self.since < ANCHOR_EVERY && delta.abs() <= ROTATE_MAX {
+            let d2 = delta * delta;
+            let sd = delta * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)));
+            let cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)));
+            let (co, si) = (self.cos, self.sin);
+            self.cos = co * cd - si * sd;
+            self.sin = si * cd + co * sd;
+            self.since += 1;
+        } else {
+            (self.sin, self.cos) = c.sin_cos();
+            self.since = 0;
+        }
+        self.c = c;
+        // The bounds for the power of two above `big` (≥ big, so the margin only grows).
+        let bound = f64::from_bits(big.to_bits() & 0xFFF0_0000_0000_0000) * 2.0;
+        if bound != self.bound {
+            self.bound = bound;
+            let m = (screen.az_margin * bound).max(MARGIN_FLOOR);
+            // Nothing is surely in when the field is narrower than the margin; nothing is
+            // surely out by azimuth when the margin reaches a right angle (φ very large).
+            self.caz2_in = if screen.half_az > m {
+                (screen.half_az - m).cos().powi(2)
+            } else {
+                f64::INFINITY
+            };
+            self.az_ok = screen.half_az + m < std::f64::consts::FRAC_PI_2 - 0.01;
+            self.caz2_out = (screen.half_az + m).cos().powi(2);
         }
     }
 }
@@ -205,6 +281,7 @@ pub fn tuo_sample<T: Real>(
     pose.copy_from_slice(&s.truth[..POSE]);
     let mut omega = d.omega0;
     let mut seen = 0u32;
+    let mut axis = Axis::new();
     for k in 0..steps {
         let e = eta[k / d.steps_per_box];
         omega = e.mul_add(p.dt, omega);
@@ -212,7 +289,7 @@ pub fn tuo_sample<T: Real>(
         for (j, x) in pose.iter_mut().enumerate() {
             *x = p.q_sigma[j].mul_add(s.noise[k][j], *x);
         }
-        seen += count_visible(p, screen, &pose, &s.lm, &mut s.flags);
+        seen += count_visible(p, screen, &mut axis, &pose, &s.lm, &mut s.flags);
     }
     let seen = T::of(f64::from(seen));
     RolloutCost {
@@ -227,60 +304,58 @@ pub fn tuo_sample<T: Real>(
 fn count_visible<T: Real>(
     p: &Params<T>,
     screen: &Screen,
+    axis: &mut Axis,
     pose: &[T; POSE],
     lm: &[Vec<T>; 3],
     flags: &mut [u8],
 ) -> u32 {
     let nl = flags.len();
     let mut seen = 0u32;
-    if screen.enabled {
-        let c = pose[3].f64() + screen.psi0 + pose[4].f64();
-        let (sc, cc) = c.sin_cos();
-        let big = pose[3].f64().abs() + screen.psi0.abs() + pose[4].f64().abs() + 8.0;
-        let m = screen.az_margin * big;
-        // Nothing is surely in when the field is narrower than the margin; nothing is surely
-        // out by azimuth when the margin reaches a right angle (φ very large).
-        let caz2_in = if screen.half_az > m {
-            (screen.half_az - m).cos().powi(2)
-        } else {
-            f64::INFINITY
-        };
-        let az_ok = screen.half_az + m < std::f64::consts::FRAC_PI_2 - 0.01;
-        let caz2_out = (screen.half_az + m).cos().powi(2);
-        let tiny = screen.tiny_rho2;
-        let (ih, jh, kh) = (p.i_h, p.j_h, p.k_h);
-        let (lx, ly, lz) = (&lm[0][..nl], &lm[1][..nl], &lm[2][..nl]);
-        for i in 0..nl {
-            // `d` exactly as `sight` computes it.
-            let g = [lx[i] - pose[0], ly[i] - pose[1], lz[i] - pose[2]];
-            let d0 = (g[0] * ih[0] + g[1] * ih[1] + g[2] * ih[2]).f64();
-            let d1 = (g[0] * jh[0] + g[1] * jh[1] + g[2] * jh[2]).f64();
-            let d2 = (g[0] * kh[0] + g[1] * kh[1] + g[2] * kh[2]).f64();
-            let rho2 = d0 * d0 + d1 * d1;
-            let r2 = rho2 + d2 * d2;
-            let e2 = d2 * d2;
-            let dot = d0 * cc + d1 * sc;
-            let dot2 = dot * dot;
-            let flat = rho2 > tiny;
-            let surely_in = flat
-                & (r2 < screen.r2_in)
-                & (e2 < screen.tel2_in * rho2)
-                & (dot > 0.0)
-                & (dot2 > caz2_in * rho2);
-            let surely_out = (r2 > screen.r2_out)
-                | (e2 > screen.tel2_out * rho2)
-                | (flat & az_ok & ((dot <= 0.0) | (dot2 < caz2_out * rho2)));
-            flags[i] = u8::from(surely_in) | u8::from(!surely_in & !surely_out) << 1;
-        }
-        for (i, &f) in flags.iter().enumerate() {
-            seen += u32::from(f & 1);
-            if f & 2 != 0 && reference_visible(p, pose, [lm[0][i], lm[1][i], lm[2][i]]) {
-                seen += 1;
-            }
-        }
-    } else {
+    if !screen.enabled {
         for i in 0..nl {
             seen += u32::from(reference_visible(p, pose, [lm[0][i], lm[1][i], lm[2][i]]));
+        }
+        return seen;
+    }
+    let (ph, th) = (pose[3].f64(), pose[4].f64());
+    let big = ph.abs() + screen.psi0.abs() + th.abs() + 8.0;
+    axis.update(screen, ph + screen.psi0 + th, big);
+    let (cc, sc) = (axis.cos, axis.sin);
+    let (caz2_in, caz2_out, az_ok) = (axis.caz2_in, axis.caz2_out, axis.az_ok);
+    let tiny = screen.tiny_rho2;
+    let (ih, jh, kh) = (p.i_h, p.j_h, p.k_h);
+    let (lx, ly, lz) = (&lm[0][..nl], &lm[1][..nl], &lm[2][..nl]);
+    let mut unsure_any = false;
+    for i in 0..nl {
+        // `d` exactly as `sight` computes it.
+        let g = [lx[i] - pose[0], ly[i] - pose[1], lz[i] - pose[2]];
+        let d0 = (g[0] * ih[0] + g[1] * ih[1] + g[2] * ih[2]).f64();
+        let d1 = (g[0] * jh[0] + g[1] * jh[1] + g[2] * jh[2]).f64();
+        let d2 = (g[0] * kh[0] + g[1] * kh[1] + g[2] * kh[2]).f64();
+        let rho2 = d0 * d0 + d1 * d1;
+        let r2 = rho2 + d2 * d2;
+        let e2 = d2 * d2;
+        let dot = d0 * cc + d1 * sc;
+        let dot2 = dot * dot;
+        let flat = rho2 > tiny;
+        let surely_in = flat
+            & (r2 < screen.r2_in)
+            & (e2 < screen.tel2_in * rho2)
+            & (dot > 0.0)
+            & (dot2 > caz2_in * rho2);
+        let surely_out = (r2 > screen.r2_out)
+            | (e2 > screen.tel2_out * rho2)
+            | (flat & az_ok & ((dot <= 0.0) | (dot2 < caz2_out * rho2)));
+        let unsure = !surely_in & !surely_out;
+        seen += u32::from(surely_in);
+        flags[i] = u8::from(unsure);
+        unsure_any |= unsure;
+    }
+    if unsure_any {
+        for (i, &f) in flags.iter().enumerate() {
+            if f != 0 && reference_visible(p, pose, [lm[0][i], lm[1][i], lm[2][i]]) {
+                seen += 1;
+            }
         }
     }
     seen
@@ -306,14 +381,22 @@ mod tests {
         let p: Params<T> = Params::from_config(&Config::default()).unwrap().cast();
         let screen = Screen::new(&p);
         let (mut checked, mut seen) = (0, 0);
-        for _ in 0..4000 {
-            let pose64 = [
-                rng.random_range(-15.0..15.0),
-                rng.random_range(-30.0..30.0),
-                rng.random_range(-6.0..6.0),
-                rng.random_range(-40.0..40.0),
-                rng.random_range(-1.0..1.0),
-            ];
+        // One axis followed through the poses (most steps small: the rotated axis is tested).
+        let mut axis = Axis::new();
+        let mut pose64 = [0.0; POSE];
+        for step in 0..4000 {
+            if step % 8 == 0 {
+                pose64 = [
+                    rng.random_range(-15.0..15.0),
+                    rng.random_range(-30.0..30.0),
+                    rng.random_range(-6.0..6.0),
+                    rng.random_range(-40.0..40.0),
+                    rng.random_range(-1.0..1.0),
+                ];
+            } else {
+                pose64[3] += rng.random_range(-0.02..0.03);
+                pose64[4] += rng.random_range(-0.02..0.02);
+            }
             let pose: [T; POSE] = pose64.map(T::of);
             let (ph, th) = (pose[3].f64(), pose[4].f64());
             let psi0 = p.psi0.f64();
@@ -354,13 +437,14 @@ mod tests {
             }
             // All 16 at once, and each alone (so that errors cannot cancel in the count).
             let mut flags = vec![0u8; 16];
-            let fast = count_visible(&p, &screen, &pose, &lm, &mut flags);
+            let fast = count_visible(&p, &screen, &mut axis, &pose, &lm, &mut flags);
             let mut slow = 0;
             for i in 0..16 {
                 let one = [lm[0][i], lm[1][i], lm[2][i]];
                 let reference = reference_visible(&p, &pose, one);
                 let single = one.map(|x| vec![x]);
-                let alone = count_visible(&p, &screen, &pose, &single, &mut [0u8]);
+                let alone =
+                    count_visible(&p, &screen, &mut Axis::new(), &pose, &single, &mut [0u8]);
                 assert_eq!(
                     alone,
                     u32::from(reference),
