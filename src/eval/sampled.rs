@@ -22,7 +22,7 @@
 //! [`Screen::new`].
 
 use super::rollout::RolloutCost;
-use super::sector::{col_len, col_start, SectorData, COL_PAD};
+use super::sector::{col_start, SectorData};
 use crate::model::orbit::{step_pose, POSE};
 use crate::model::params::{Params, Real};
 use crate::model::sensor::{in_azimuth, sight};
@@ -85,11 +85,6 @@ pub struct Screen {
     /// underflow in `T` (each then errs by at most `T`'s smallest normal, `1e-16` of this).
     tiny_rho2: f64,
 }
-
-/// Landmarks of the screen's loop are padded to a multiple of this.
-const LM_PAD: usize = 8;
-/// Where the padding landmarks sit (every coordinate): far beyond any range, finite in `f32`.
-const FAR: f64 = 1e30;
 
 /// Margin in units of the precision's epsilon. The reference's test rounds at most a handful
 /// of times (below), each at most half an ulp; 256 leaves a factor of more than ten.
@@ -249,27 +244,16 @@ pub fn tuo_sample<T: Real>(
             s.z[4 * b + l] = widen(v);
         }
     }
-    // Truth x = x̂ + L z, column by column (per entry: fma over j = 0..=i, as the reference),
-    // in whole vectors: a column's zero padding lands past `n`, in entries nothing reads.
+    // Truth x = x̂ + L z, column by column (per entry: fma over j = 0..=i, as the reference).
     s.truth.clear();
     s.truth.extend_from_slice(&d.x0);
-    s.truth.resize(n + COL_PAD, T::zero());
-    let mut start = 0;
     for j in 0..n {
         let zj = s.z[j];
-        let len = col_len(n, j);
-        let col = &d.chol_cols[start..start + len];
-        for (t, l) in s.truth[j..j + len]
-            .chunks_exact_mut(COL_PAD)
-            .zip(col.chunks_exact(COL_PAD))
-        {
-            for q in 0..COL_PAD {
-                t[q] = l[q].mul_add(zj, t[q]);
-            }
+        let col = &d.chol_cols[col_start(n, j)..col_start(n, j) + n - j];
+        for (t, &l) in s.truth[j..n].iter_mut().zip(col) {
+            *t = l.mul_add(zj, *t);
         }
-        start += len;
     }
-    debug_assert_eq!(start, col_start(n, n));
     // Step noise: the five pose normals of each step.
     s.noise.resize(steps, [T::zero(); POSE]);
     for k in 0..steps {
@@ -286,15 +270,12 @@ pub fn tuo_sample<T: Real>(
         };
         s.noise[k] = v.map(widen);
     }
-    // Landmarks by coordinate (they do not move), padded to whole vectors with landmarks so far
-    // away that the screen rules them out (never in, never unsure).
-    let padded = nl.div_ceil(LM_PAD) * LM_PAD;
+    // Landmarks by coordinate (they do not move).
     for (c, lm) in s.lm.iter_mut().enumerate() {
         lm.clear();
         lm.extend((0..nl).map(|i| s.truth[POSE + 3 * i + c]));
-        lm.resize(padded, T::of(FAR));
     }
-    s.flags.resize(padded, 0);
+    s.flags.resize(nl, 0);
     let p = &d.params;
     let mut pose = [T::zero(); POSE];
     pose.copy_from_slice(&s.truth[..POSE]);
@@ -308,7 +289,7 @@ pub fn tuo_sample<T: Real>(
         for (j, x) in pose.iter_mut().enumerate() {
             *x = p.q_sigma[j].mul_add(s.noise[k][j], *x);
         }
-        seen += count_visible(p, screen, &mut axis, &pose, &s.lm, &mut s.flags, nl);
+        seen += count_visible(p, screen, &mut axis, &pose, &s.lm, &mut s.flags);
     }
     let seen = T::of(f64::from(seen));
     RolloutCost {
@@ -317,9 +298,8 @@ pub fn tuo_sample<T: Real>(
     }
 }
 
-/// Landmarks `0..nl` of `lm` (by coordinate; entries from `nl` to `flags.len()` are padding
-/// and never count) the reference test sees from `pose`: the screen over all of them, then the
-/// reference test for those inside its margin.
+/// Landmarks of `lm` (by coordinate) the reference test sees from `pose`: the screen over all
+/// of them, then the reference test for those inside its margin.
 #[inline]
 fn count_visible<T: Real>(
     p: &Params<T>,
@@ -328,9 +308,8 @@ fn count_visible<T: Real>(
     pose: &[T; POSE],
     lm: &[Vec<T>; 3],
     flags: &mut [u8],
-    nl: usize,
 ) -> u32 {
-    let padded = flags.len();
+    let nl = flags.len();
     let mut seen = 0u32;
     if !screen.enabled {
         for i in 0..nl {
@@ -345,10 +324,9 @@ fn count_visible<T: Real>(
     let (caz2_in, caz2_out, az_ok) = (axis.caz2_in, axis.caz2_out, axis.az_ok);
     let tiny = screen.tiny_rho2;
     let (ih, jh, kh) = (p.i_h, p.j_h, p.k_h);
-    let (lx, ly, lz) = (&lm[0][..padded], &lm[1][..padded], &lm[2][..padded]);
+    let (lx, ly, lz) = (&lm[0][..nl], &lm[1][..nl], &lm[2][..nl]);
     let mut unsure_any = false;
-    for i in 0..padded {
-        let real = i < nl;
+    for i in 0..nl {
         // `d` exactly as `sight` computes it.
         let g = [lx[i] - pose[0], ly[i] - pose[1], lz[i] - pose[2]];
         let d0 = (g[0] * ih[0] + g[1] * ih[1] + g[2] * ih[2]).f64();
@@ -360,8 +338,7 @@ fn count_visible<T: Real>(
         let dot = d0 * cc + d1 * sc;
         let dot2 = dot * dot;
         let flat = rho2 > tiny;
-        let surely_in = real
-            & flat
+        let surely_in = flat
             & (r2 < screen.r2_in)
             & (e2 < screen.tel2_in * rho2)
             & (dot > 0.0)
@@ -369,7 +346,7 @@ fn count_visible<T: Real>(
         let surely_out = (r2 > screen.r2_out)
             | (e2 > screen.tel2_out * rho2)
             | (flat & az_ok & ((dot <= 0.0) | (dot2 < caz2_out * rho2)));
-        let unsure = real & !surely_in & !surely_out;
+        let unsure = !surely_in & !surely_out;
         seen += u32::from(surely_in);
         flags[i] = u8::from(unsure);
         unsure_any |= unsure;
@@ -458,19 +435,16 @@ mod tests {
                     lm[c].push(T::of(pose64[c] + r * dir));
                 }
             }
-            // All 16 at once (with 8 padding landmarks, as `tuo_sample` pads), and each alone
-            // (so that errors cannot cancel in the count).
-            let mut flags = vec![0u8; 24];
-            let mut padded = lm.clone();
-            padded.iter_mut().for_each(|v| v.resize(24, T::of(FAR)));
-            let fast = count_visible(&p, &screen, &mut axis, &pose, &padded, &mut flags, 16);
+            // All 16 at once, and each alone (so that errors cannot cancel in the count).
+            let mut flags = vec![0u8; 16];
+            let fast = count_visible(&p, &screen, &mut axis, &pose, &lm, &mut flags);
             let mut slow = 0;
             for i in 0..16 {
                 let one = [lm[0][i], lm[1][i], lm[2][i]];
                 let reference = reference_visible(&p, &pose, one);
                 let single = one.map(|x| vec![x]);
                 let alone =
-                    count_visible(&p, &screen, &mut Axis::new(), &pose, &single, &mut [0u8], 1);
+                    count_visible(&p, &screen, &mut Axis::new(), &pose, &single, &mut [0u8]);
                 assert_eq!(
                     alone,
                     u32::from(reference),
@@ -479,25 +453,6 @@ mod tests {
                 slow += u32::from(reference);
             }
             assert_eq!(fast, slow, "pose {pose:?}");
-            // Padding never counts, even with an unbounded range.
-            let mut unbounded = p.clone();
-            unbounded.range = T::infinity();
-            let wide = Screen::new(&unbounded);
-            let only_pads = [
-                vec![T::of(FAR); 8],
-                vec![T::of(FAR); 8],
-                vec![T::of(FAR); 8],
-            ];
-            let none = count_visible(
-                &unbounded,
-                &wide,
-                &mut Axis::new(),
-                &pose,
-                &only_pads,
-                &mut [0u8; 8],
-                0,
-            );
-            assert_eq!(none, 0);
             checked += 16;
             seen += slow as usize;
         }

@@ -44,9 +44,8 @@ pub struct SectorData<T> {
     pub p0: Vec<T>,
     /// Packed lower Cholesky factor of `p0` (sampled mode only, else empty).
     pub chol: Vec<T>,
-    /// The same factor by columns: column `j` (rows `j..n`, then zeros up to [`col_len`]) from
-    /// [`col_start`]`(n, j)`, so that drawing a truth runs down contiguous memory in whole
-    /// vectors (sampled mode only, else empty).
+    /// The same factor by columns: column `j` (rows `j..n`) from [`col_start`]`(n, j)`, so
+    /// that drawing a truth runs down contiguous memory (sampled mode only, else empty).
     pub chol_cols: Vec<T>,
     /// Sensor rate at the start.
     pub omega0: T,
@@ -188,31 +187,20 @@ impl SectorData<f64> {
     }
 }
 
-/// Entries a column of [`SectorData::chol_cols`] is padded to a multiple of.
-pub const COL_PAD: usize = 4;
-
-/// Stored length of column `j` of an `n × n` lower triangle in [`SectorData::chol_cols`]: its
-/// `n − j` entries padded with zeros to a multiple of [`COL_PAD`].
-pub fn col_len(n: usize, j: usize) -> usize {
-    (n - j).div_ceil(COL_PAD) * COL_PAD
-}
-
-/// Where column `j` starts in [`SectorData::chol_cols`].
+/// Where column `j` of an `n × n` lower triangle starts when stored by columns.
 pub fn col_start(n: usize, j: usize) -> usize {
-    (0..j).map(|c| col_len(n, c)).sum()
+    j * n - j * j.saturating_sub(1) / 2
 }
 
-/// A packed lower triangle (row `i` at `i(i+1)/2`) stored by columns instead, each column
-/// padded with zeros to [`col_len`].
-fn columns<T: Copy + num_traits::Zero>(packed: &[T], n: usize) -> Vec<T> {
+/// A packed lower triangle (row `i` at `i(i+1)/2`) stored by columns instead.
+fn columns<T: Copy>(packed: &[T], n: usize) -> Vec<T> {
     if packed.is_empty() {
         return Vec::new();
     }
-    let mut out = Vec::new();
+    let mut out = Vec::with_capacity(packed.len());
     for j in 0..n {
         debug_assert_eq!(out.len(), col_start(n, j));
         out.extend((j..n).map(|i| packed[row(i) + j]));
-        out.extend((n - j..col_len(n, j)).map(|_| T::zero()));
     }
     out
 }
