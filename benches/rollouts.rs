@@ -1,5 +1,5 @@
-//! Rollout throughput at paper scale (30 landmarks, 50-step sector, expected mode) for TCM and
-//! TUO, on one CPU thread and on all, against this machine's measured f64 multiply-add peak;
+//! Rollout throughput at paper scale (30 landmarks, 50-step sector, expected mode, and sampled
+//! mode with K = 4 on all threads) for TCM and TUO, on one CPU thread and on all, against this machine's measured f64 multiply-add peak;
 //! and, when an adapter is present, the GPU evaluator by batch size (256 to 65,536), landmarks
 //! (10, 30, 60), cost and mode, in the same run. On a software adapter (lavapipe) the GPU
 //! group shrinks to its smallest point: lavapipe validates the kernels, it does not run them
@@ -32,6 +32,22 @@ fn workload(cost: CostKind) -> Workload {
     Workload::new(cost, RolloutMode::Expected, 30, 1, batch).unwrap()
 }
 
+/// Samples per candidate of the sampled workloads.
+const SAMPLES: u32 = 4;
+
+/// A sampled workload with about as many sample-rollouts as the expected one has rollouts.
+fn sampled_workload(cost: CostKind) -> Workload {
+    let batch = if quick() { 16 } else { 128 } * if cost == CostKind::Tuo { 16 } else { 1 };
+    Workload::new(
+        cost,
+        RolloutMode::Sampled,
+        30,
+        SAMPLES,
+        batch / SAMPLES as usize,
+    )
+    .unwrap()
+}
+
 fn threads() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
@@ -52,6 +68,22 @@ fn bench_rollouts(c: &mut Criterion) {
                 })
             });
         }
+        // Sampled mode: throughput in sample-rollouts.
+        let w = sampled_workload(cost);
+        group.throughput(Throughput::Elements(
+            w.batch() as u64 * w.problem.rollouts_per_candidate(),
+        ));
+        let mut ev = CpuEvaluator::new(Precision::F64, threads()).unwrap();
+        let mut costs = vec![0.0; w.batch()];
+        group.bench_function(
+            format!("{cost}_sampled_k{SAMPLES}_{}threads", threads()),
+            |b| {
+                b.iter(|| {
+                    ev.evaluate(&w.problem, 0, &w.candidates, &mut costs)
+                        .unwrap()
+                })
+            },
+        );
     }
     group.finish();
 }
@@ -180,6 +212,24 @@ fn summary() {
         "thread speedup (tcm): {:.2}x; tuo/tcm rate ratio: {:.0}x (1 thread)",
         rn / r1,
         t1 / r1
+    );
+    // Sampled mode, all threads, per sample-rollout (rate() counts candidates).
+    let (stuo, stcm) = (
+        sampled_workload(CostKind::Tuo),
+        sampled_workload(CostKind::Tcm),
+    );
+    let k = f64::from(SAMPLES);
+    let su = rate(&mut all, &stuo, min_time) * k;
+    let sc = rate(&mut all, &stcm, min_time) * k;
+    println!(
+        "{:<24} {su:>12.0}   {:.2}x slower per rollout than expected (target <= 3x)",
+        format!("tuo sampled K={SAMPLES}, {threads} thr"),
+        tn / su
+    );
+    println!(
+        "{:<24} {sc:>12.1}   a candidate costs {:.2} x K expected rollouts (target <= 1.3)",
+        format!("tcm sampled K={SAMPLES}, {threads} thr"),
+        rn / sc
     );
 }
 

@@ -312,8 +312,9 @@ fn count_visible<T: Real>(
     let nl = flags.len();
     let mut seen = 0u32;
     if !screen.enabled {
-        for i in 0..nl {
-            seen += u32::from(reference_visible(p, pose, [lm[0][i], lm[1][i], lm[2][i]]));
+        let (lx, ly, lz) = (&lm[0][..nl], &lm[1][..nl], &lm[2][..nl]);
+        for ((&x, &y), &z) in lx.iter().zip(ly).zip(lz) {
+            seen += u32::from(reference_visible(p, pose, [x, y, z]));
         }
         return seen;
     }
@@ -439,8 +440,7 @@ mod tests {
             let mut flags = vec![0u8; 16];
             let fast = count_visible(&p, &screen, &mut axis, &pose, &lm, &mut flags);
             let mut slow = 0;
-            for i in 0..16 {
-                let one = [lm[0][i], lm[1][i], lm[2][i]];
+            for one in (0..16).map(|i| [lm[0][i], lm[1][i], lm[2][i]]) {
                 let reference = reference_visible(&p, &pose, one);
                 let single = one.map(|x| vec![x]);
                 let alone =
