@@ -181,11 +181,16 @@ pub struct PlannerConfig {
     pub rollout: RolloutMode,
     /// Monte Carlo samples per candidate (sampled mode).
     pub samples: u32,
-    /// How the samples' terminal costs make a candidate's cost (sampled mode).
+    /// How the samples' terminal costs make a candidate's cost (sampled mode). This key and the
+    /// next two are left out of the written configuration at their defaults, so that a run's
+    /// `config.toml` (and a study's hash) is what it was before they existed.
+    #[serde(skip_serializing_if = "is_default_risk")]
     pub risk: RiskForm,
     /// CVaR level α: the worst `⌈αK⌉` of the K samples are averaged.
+    #[serde(skip_serializing_if = "is_default_cvar_alpha")]
     pub cvar_alpha: f64,
     /// Chance form: landmark-steps a sample must see in the sector to count as a success.
+    #[serde(skip_serializing_if = "is_default_chance_threshold")]
     pub chance_threshold: u32,
     /// Candidates per CE iteration `N_traj`.
     pub candidates: u32,
@@ -197,6 +202,25 @@ pub struct PlannerConfig {
     pub tolerance: f64,
     /// Actuation weight `R`.
     pub actuation_weight: f64,
+}
+
+/// Default of `planner.risk`.
+const DEFAULT_RISK: RiskForm = RiskForm::Mean;
+/// Default of `planner.cvar_alpha`.
+const DEFAULT_CVAR_ALPHA: f64 = 0.2;
+/// Default of `planner.chance_threshold`.
+const DEFAULT_CHANCE_THRESHOLD: u32 = 150;
+
+fn is_default_risk(r: &RiskForm) -> bool {
+    *r == DEFAULT_RISK
+}
+
+fn is_default_cvar_alpha(a: &f64) -> bool {
+    a.to_bits() == DEFAULT_CVAR_ALPHA.to_bits()
+}
+
+fn is_default_chance_threshold(t: &u32) -> bool {
+    *t == DEFAULT_CHANCE_THRESHOLD
 }
 
 /// The mission.
@@ -292,9 +316,9 @@ impl Default for PlannerConfig {
             cost: CostKind::Tuo,
             rollout: RolloutMode::Expected,
             samples: 16,
-            risk: RiskForm::Mean,
-            cvar_alpha: 0.2,
-            chance_threshold: 150,
+            risk: DEFAULT_RISK,
+            cvar_alpha: DEFAULT_CVAR_ALPHA,
+            chance_threshold: DEFAULT_CHANCE_THRESHOLD,
             candidates: 1000,
             iterations: 10,
             elite_fraction: 0.1,
@@ -503,7 +527,7 @@ fn keys(c: &Config) -> Vec<Key> {
             "planner",
             "chance_threshold",
             toml_value(&p.chance_threshold),
-            "Chance form: landmark-steps per sector a sample must see, 0 to boxes × steps_per_box × landmarks.count.",
+            "Chance form: landmark-steps per sector a sample must see, 0 to boxes × steps_per_box × landmarks.count (checked when risk = \"chance\").",
         ),
         k(
             "planner",
@@ -688,7 +712,7 @@ impl Config {
             ));
         }
         let most_seen = u64::from(t.boxes) * u64::from(t.steps_per_box) * u64::from(l.count);
-        if u64::from(p.chance_threshold) > most_seen {
+        if p.risk == RiskForm::Chance && u64::from(p.chance_threshold) > most_seen {
             return Err(Error::invalid(
                 "planner.chance_threshold",
                 p.chance_threshold,
@@ -831,6 +855,83 @@ mod tests {
     fn round_trip_through_to_toml() {
         let c = Config::default();
         assert_eq!(Config::from_toml(&c.to_toml(), Path::new("x")).unwrap(), c);
+        // The risk keys are written only away from their defaults, and then round-trip.
+        assert!(!c.to_toml().contains("risk") && !c.to_toml().contains("cvar_alpha"));
+        let mut r = Config::default();
+        r.planner.rollout = RolloutMode::Sampled;
+        r.planner.risk = RiskForm::Cvar;
+        r.planner.cvar_alpha = 0.1;
+        r.planner.chance_threshold = 3;
+        let text = r.to_toml();
+        assert!(text.contains("risk = \"cvar\"") && text.contains("cvar_alpha = 0.1"));
+        assert_eq!(Config::from_toml(&text, Path::new("x")).unwrap(), r);
+    }
+
+    #[test]
+    fn risk_keys_are_validated() {
+        let check = |f: &dyn Fn(&mut Config), key: &str, value: &str, rule: &str| {
+            let mut c = Config::default();
+            c.planner.rollout = RolloutMode::Sampled;
+            f(&mut c);
+            let e = c.validate().unwrap_err().to_string();
+            assert!(
+                e.contains(key) && e.contains(value) && e.contains(rule),
+                "{e}"
+            );
+        };
+        check(
+            &|c| c.planner.cvar_alpha = 0.0,
+            "planner.cvar_alpha",
+            "0",
+            "0 < cvar_alpha <= 1",
+        );
+        check(
+            &|c| c.planner.cvar_alpha = 1.5,
+            "planner.cvar_alpha",
+            "1.5",
+            "<= 1",
+        );
+        check(
+            &|c| c.planner.cvar_alpha = f64::NAN,
+            "planner.cvar_alpha",
+            "NaN",
+            "finite",
+        );
+        check(
+            &|c| {
+                c.planner.risk = RiskForm::Chance;
+                c.planner.chance_threshold = 1501;
+            },
+            "planner.chance_threshold",
+            "1501",
+            "0 to boxes × steps_per_box × landmarks.count = 1500",
+        );
+        check(
+            &|c| {
+                c.planner.rollout = RolloutMode::Expected;
+                c.planner.risk = RiskForm::Cvar;
+            },
+            "planner.risk",
+            "cvar",
+            "sampled",
+        );
+        check(
+            &|c| {
+                c.planner.cost = CostKind::Tcm;
+                c.planner.risk = RiskForm::Chance;
+            },
+            "planner.risk",
+            "chance",
+            "tcm",
+        );
+        // Unused, the threshold is not held against a small sector.
+        let mut c = Config::default();
+        c.landmarks.count = 1;
+        c.validate().unwrap();
+        let e = Config::from_toml("[planner]\nrisk = \"worst\"\n", Path::new("f.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("worst"), "{e}");
     }
 
     #[test]
