@@ -15,7 +15,7 @@ use rand::{Rng, SeedableRng};
 fn gpu() -> Option<GpuEvaluator> {
     match GpuEvaluator::new(GpuOptions {
         allow_software: true,
-        max_buffer_bytes: None,
+        ..GpuOptions::default()
     }) {
         Ok(ev) => Some(ev),
         Err(e) => {
