@@ -12,11 +12,11 @@
 //   tile) and needs no barrier.
 // - A landmark update: the tiles that hold the 8 columns H touches publish them to `wcol`
 //   (barrier 1); threads q < NP form the raw gains b_c(q) = Σ_k h_c,k P(q, col_k) into `wbt`
-//   while thread CHAIN_T alone forms the same gains at the 8 H columns, the scalar chain
-//   (s_c, the corrections, 1/s_c) and publishes its six coefficients to `wcoef` (barrier 2);
-//   every tile then applies its rank-3 update (no barrier: the next update's writes to `wcol`,
-//   `wbt` and `wcoef` all follow its barrier 1). Sampled mode updates the mean (threads
-//   i < N) and ends with a barrier, since thread 0 linearises the next landmark on it.
+//   (barrier 2); thread CHAIN_T alone runs the scalar chain (s_c, the corrections, 1/s_c) on
+//   the gains at the 8 H columns and publishes six coefficients to `wcoef` (barrier 3); every
+//   tile then applies its rank-3 update (no barrier: the next update's writes to `wcol`, `wbt`
+//   and `wcoef` all follow its barrier 1). Sampled mode updates the mean (threads i < N) and
+//   ends with a barrier, since thread 0 linearises the next landmark on it.
 //
 // # Memory
 // Workgroup: `wcol` 8·NP, `wbt` NP × vec4, `wcoef` 8, and the small arrays of rollout.wgsl.
@@ -115,18 +115,18 @@ fn gains_at(q: u32, h: Hrows) -> vec4<f32> {
 }
 
 // The scalar chain of `landmark_update` from the raw gains at the H columns (pose 0-4 and
-// the landmark's pb..pb+2), published negated to `wcoef`: −coef10, −coef20, −coef21, −1/s0,
+// the landmark's pb..pb+2, read from `wbt`), published negated to `wcoef`: −coef10, −coef20, −coef21, −1/s0,
 // −1/s1, −1/s2.
 fn scalar_chain(pb: u32, hb: u32) {
     let h = load_h(hb);
-    let g0 = gains_at(0u, h);
-    let g1 = gains_at(1u, h);
-    let g2 = gains_at(2u, h);
-    let g3 = gains_at(3u, h);
-    let g4 = gains_at(4u, h);
-    let g5 = gains_at(pb, h);
-    let g6 = gains_at(pb + 1u, h);
-    let g7 = gains_at(pb + 2u, h);
+    let g0 = wbt[0];
+    let g1 = wbt[1];
+    let g2 = wbt[2];
+    let g3 = wbt[3];
+    let g4 = wbt[4];
+    let g5 = wbt[pb];
+    let g6 = wbt[pb + 1u];
+    let g7 = wbt[pb + 2u];
     let s0 = hdot(h.c0a, h.c0b, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) + sec.r.x;
     let coef10 = hdot(h.c1a, h.c1b, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) / s0;
     let coef20 = hdot(h.c2a, h.c2b, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) / s0;
@@ -199,6 +199,7 @@ fn tiles_update(t: u32, base: u32, hb: u32) {
     if (t < NP) {
         gain_row(t, hb);
     }
+    workgroupBarrier();
     if (t == CHAIN_T) {
         scalar_chain(pb, hb);
     }

@@ -533,11 +533,11 @@ impl KernelLayout {
             }
             Kernel::Rollout => match (self.cost, self.mode) {
                 (CostKind::Tcm, _) if self.tiles() => {
-                    // Straight-line tile code; the gain loop (8) on every gain thread, and the
-                    // chain thread's 8 more gain loops (64).
+                    // Straight-line tile, gain and chain code: only the unit loop, and in
+                    // sampled mode thread 0's Philox rounds and `linearise`'s loop.
                     let noise = if sampled { 2 * PHILOX_LOOP } else { 0 };
                     let measure = if sampled { 3 * PHILOX_LOOP + 3 } else { 0 };
-                    (1 + noise, 1 + measure + 8 + 64)
+                    (1 + noise, 1 + measure)
                 }
                 (CostKind::Tcm, _) => {
                     let noise = if sampled { 2 * PHILOX_LOOP } else { 0 };

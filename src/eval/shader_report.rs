@@ -525,9 +525,9 @@ mod tests {
         let rank3 = m.count("tile_rank3", &one, &[]).unwrap();
         assert_eq!(rank3.fmas, 36.0 * 3.0 + 12.0 * 3.0);
         assert_eq!(m.count("gain_row", &one, &[]).unwrap().fmas, 24.0);
-        // The chain: 8 gain rows, 6 dot products of 8, 16 + 16 corrections.
+        // The chain on the published gains: 6 dot products of 8, 8 + 16 corrections.
         let chain = m.count("scalar_chain", &one, &[]).unwrap();
-        assert_eq!(chain.fmas, 8.0 * 24.0 + 6.0 * 8.0 + 8.0 + 16.0);
+        assert_eq!(chain.fmas, 6.0 * 8.0 + 8.0 + 16.0);
     }
 
     /// The register-tiled kernel issues fewer instructions and barriers per update than the
@@ -537,7 +537,7 @@ mod tests {
         let tiles = row(&layout(30, TcmVariant::Tiles), false).unwrap();
         let checked = row(&layout(30, TcmVariant::Tiles), true).unwrap();
         let shared = row(&layout(30, TcmVariant::Workgroup), false).unwrap();
-        assert_eq!(tiles.barriers, 2.0);
+        assert_eq!(tiles.barriers, 3.0);
         assert_eq!(shared.barriers, 4.0);
         assert!(tiles.warp_instructions * 3.0 < shared.warp_instructions);
         assert!(tiles.warp_instructions < checked.warp_instructions);
