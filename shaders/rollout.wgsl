@@ -1,9 +1,9 @@
 // rollout.wgsl: batched rollouts of one sector's CE candidates (MODEL.md §8-9; paper Eqs. 14,
 // 18-20, 24-26, 30, 34). The CPU twin is `src/eval/rollout.rs` (its `f32` instance performs the
 // same operations in the same order, `fma` where this file has `fma`); the host side is
-// `src/eval/gpu.rs`, the equivalence test `tests/gpu_rollout.rs`.
+// `src/eval/gpu/`, the equivalence test `tests/gpu_rollout.rs`.
 //
-// The host prepends a generated header of constants (`gpu.rs`, `KernelLayout::header`): the
+// The host prepends a generated header of constants (`src/eval/gpu/layout.rs`, `KernelLayout::header`): the
 // workgroup sizes `WG` and `WG1`, the state dimension `N`, the landmark count `NL`, the packed
 // covariance length `PACKED = N(N+1)/2`, the sizes of the workgroup arrays, the per-rollout
 // state stride and offsets, `UNITS` (work units per step), the mode flags `TCM` and `SAMPLED`,

@@ -2,12 +2,12 @@
 // arithmetic as the `tcm` entry point of rollout.wgsl (and so as the CPU f32 mirror,
 // `src/eval/rollout.rs`) with a different distribution of the work. Joined after rollout.wgsl
 // (its helpers, bindings and small workgroup arrays) and the generated tile code
-// (`src/eval/gpu_tiles.rs`: the registers `pAB` and `tile_load`, `tile_store`, `tile_publish_*`,
-// `tile_rank3`, `tile_predict`, `tile_diagonal`). Host side: `src/eval/gpu.rs`
+// (`src/eval/gpu/tcm_tiles.rs`: the registers `pAB` and `tile_load`, `tile_store`, `tile_publish_*`,
+// `tile_rank3`, `tile_predict`, `tile_diagonal`). Host side: `src/eval/gpu/`
 // (`TcmVariant::Tiles`); equivalence test: `tests/gpu_rollout.rs`.
 //
 // # Work distribution (one workgroup of WGT threads per rollout)
-// - Thread t < TILES holds tile t of the padded covariance (see gpu_tiles.rs); the predict is
+// - Thread t < TILES holds tile t of the padded covariance (see tcm_tiles.rs); the predict is
 //   local to tile column 0 (F changes only the position rows, and column φ lies in the same
 //   tile) and needs no barrier.
 // - A landmark update: the tiles that hold the 8 columns H touches publish them to `wcol`

@@ -9,7 +9,7 @@ pub mod backend;
 pub mod cpu;
 pub mod flops;
 pub mod gpu;
-pub mod gpu_tiles;
+
 pub mod risk;
 pub mod rollout;
 pub mod sampled;

@@ -1,0 +1,459 @@
+//! Adapters and the device: which adapters exist and what the evaluator needs of them
+//! (`ceslam adapters`), the choice among them, the opened device with its error sink, and the
+//! loop probe that detects a driver's loop limit.
+
+use std::fmt;
+use std::sync::{Arc, Mutex};
+
+use super::*;
+use crate::config::{CostKind, RolloutMode};
+use crate::error::{Error, Result};
+use crate::model::orbit::POSE;
+
+/// One adapter as `ceslam adapters` lists it, with the limits this evaluator relies on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdapterReport {
+    /// Adapter name.
+    pub name: String,
+    /// Backend (Vulkan, Metal, Dx12, Gl).
+    pub backend: String,
+    /// Device type (DiscreteGpu, IntegratedGpu, VirtualGpu, Cpu, Other).
+    pub device_type: String,
+    /// Driver name.
+    pub driver: String,
+    /// Driver version information.
+    pub driver_info: String,
+    /// A software (CPU) implementation, used only with `--backend gpu`.
+    pub software: bool,
+    /// Whether it runs compute shaders.
+    pub compute: bool,
+    /// `max_compute_workgroup_storage_size`: bounds the covariance a TCM rollout keeps on chip.
+    pub max_compute_workgroup_storage_size: u32,
+    /// `max_compute_invocations_per_workgroup` (needs at least [`WORKGROUP_SIZE`]).
+    pub max_compute_invocations_per_workgroup: u32,
+    /// `max_compute_workgroup_size_x` (needs at least [`WORKGROUP_SIZE`]).
+    pub max_compute_workgroup_size_x: u32,
+    /// `max_compute_workgroups_per_dimension`: rollouts per dispatch.
+    pub max_compute_workgroups_per_dimension: u32,
+    /// `max_storage_buffer_binding_size`: bounds a batch's state and a sector's tables.
+    pub max_storage_buffer_binding_size: u64,
+    /// `max_buffer_size`.
+    pub max_buffer_size: u64,
+    /// `max_storage_buffers_per_shader_stage` (needs 6).
+    pub max_storage_buffers_per_shader_stage: u32,
+    /// `min_uniform_buffer_offset_alignment`: the stride of the per-dispatch descriptors.
+    pub min_uniform_buffer_offset_alignment: u32,
+    /// The largest landmark count the register-tiled TCM kernel takes (threads per
+    /// workgroup and workgroup memory); larger maps run on the device-memory kernel.
+    pub max_tcm_landmarks: u32,
+    /// `None` if the evaluator can use it; else why not.
+    pub unusable: Option<String>,
+}
+
+impl fmt::Display for AdapterReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let kind = if self.software { " (software)" } else { "" };
+        writeln!(
+            f,
+            "{} [{}, {}{}]",
+            self.name, self.backend, self.device_type, kind
+        )?;
+        writeln!(f, "  driver: {} {}", self.driver, self.driver_info)?;
+        writeln!(
+            f,
+            "  compute shaders: {}",
+            if self.compute { "yes" } else { "no" }
+        )?;
+        writeln!(
+            f,
+            "  max_compute_workgroup_storage_size: {} B (register-tiled TCM kernel up to {} landmarks, device-memory kernel beyond)",
+            self.max_compute_workgroup_storage_size, self.max_tcm_landmarks
+        )?;
+        writeln!(
+            f,
+            "  max_compute_invocations_per_workgroup: {}",
+            self.max_compute_invocations_per_workgroup
+        )?;
+        writeln!(
+            f,
+            "  max_compute_workgroup_size_x: {}",
+            self.max_compute_workgroup_size_x
+        )?;
+        writeln!(
+            f,
+            "  max_compute_workgroups_per_dimension: {}",
+            self.max_compute_workgroups_per_dimension
+        )?;
+        writeln!(
+            f,
+            "  max_storage_buffer_binding_size: {} B",
+            self.max_storage_buffer_binding_size
+        )?;
+        writeln!(f, "  max_buffer_size: {} B", self.max_buffer_size)?;
+        writeln!(
+            f,
+            "  max_storage_buffers_per_shader_stage: {}",
+            self.max_storage_buffers_per_shader_stage
+        )?;
+        writeln!(
+            f,
+            "  min_uniform_buffer_offset_alignment: {} B",
+            self.min_uniform_buffer_offset_alignment
+        )?;
+        match &self.unusable {
+            None => write!(f, "  usable: yes"),
+            Some(why) => write!(f, "  usable: no ({why})"),
+        }
+    }
+}
+
+/// Storage buffers the kernels bind.
+pub(super) const STORAGE_BINDINGS: u32 = 6;
+
+/// Why the evaluator cannot use an adapter, if it cannot.
+pub(super) fn unusable(adapter: &wgpu::Adapter) -> Option<String> {
+    let l = adapter.limits();
+    let compute = adapter
+        .get_downlevel_capabilities()
+        .flags
+        .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS);
+    if !compute {
+        return Some("no compute shaders".into());
+    }
+    if l.max_compute_invocations_per_workgroup < WORKGROUP_SIZE {
+        return Some(format!(
+            "max_compute_invocations_per_workgroup {} < {WORKGROUP_SIZE}",
+            l.max_compute_invocations_per_workgroup
+        ));
+    }
+    if l.max_compute_workgroup_size_x < WORKGROUP_SIZE {
+        return Some(format!(
+            "max_compute_workgroup_size_x {} < {WORKGROUP_SIZE}",
+            l.max_compute_workgroup_size_x
+        ));
+    }
+    if l.max_storage_buffers_per_shader_stage < STORAGE_BINDINGS {
+        return Some(format!(
+            "max_storage_buffers_per_shader_stage {} < {STORAGE_BINDINGS}",
+            l.max_storage_buffers_per_shader_stage
+        ));
+    }
+    None
+}
+
+pub(super) fn report(adapter: &wgpu::Adapter) -> AdapterReport {
+    let info = adapter.get_info();
+    let l = adapter.limits();
+    let compute = adapter
+        .get_downlevel_capabilities()
+        .flags
+        .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS);
+    let mut max_tcm_landmarks = 0;
+    for landmarks in 0..=1000u32 {
+        let layout = KernelLayout {
+            n: POSE as u32 + 3 * landmarks,
+            landmarks,
+            cost: CostKind::Tcm,
+            mode: RolloutMode::Sampled,
+            variant: TcmVariant::Tiles,
+        };
+        let most = l
+            .max_compute_invocations_per_workgroup
+            .min(l.max_compute_workgroup_size_x)
+            .min(MAX_TILE_THREADS);
+        if layout.rollout_threads() > most {
+            break;
+        }
+        if layout.workgroup_bytes() > u64::from(l.max_compute_workgroup_storage_size) {
+            break;
+        }
+        max_tcm_landmarks = landmarks;
+    }
+    AdapterReport {
+        name: info.name.clone(),
+        backend: format!("{:?}", info.backend),
+        device_type: format!("{:?}", info.device_type),
+        driver: info.driver.clone(),
+        driver_info: info.driver_info.clone(),
+        software: info.device_type == wgpu::DeviceType::Cpu,
+        compute,
+        max_compute_workgroup_storage_size: l.max_compute_workgroup_storage_size,
+        max_compute_invocations_per_workgroup: l.max_compute_invocations_per_workgroup,
+        max_compute_workgroup_size_x: l.max_compute_workgroup_size_x,
+        max_compute_workgroups_per_dimension: l.max_compute_workgroups_per_dimension,
+        max_storage_buffer_binding_size: l.max_storage_buffer_binding_size,
+        max_buffer_size: l.max_buffer_size,
+        max_storage_buffers_per_shader_stage: l.max_storage_buffers_per_shader_stage,
+        min_uniform_buffer_offset_alignment: l.min_uniform_buffer_offset_alignment,
+        max_tcm_landmarks,
+        unusable: unusable(adapter),
+    }
+}
+
+/// The wgpu instance over the backends `WGPU_BACKEND` names, or the primary ones (Vulkan, Metal,
+/// DX12) when it is unset: GL only on request, since it is slow here and its EGL start-up
+/// prints warnings on machines without a display.
+pub(super) fn instance() -> (wgpu::Instance, wgpu::Backends) {
+    let backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY);
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = backends;
+    desc.flags = wgpu::InstanceFlags::from_build_config().with_env();
+    (wgpu::Instance::new(desc), backends)
+}
+
+/// Every adapter of the backends `WGPU_BACKEND` allows (the primary ones when unset), for
+/// `ceslam adapters`.
+pub fn list_adapters() -> Vec<AdapterReport> {
+    let (instance, backends) = instance();
+    pollster::block_on(instance.enumerate_adapters(backends))
+        .iter()
+        .map(report)
+        .collect()
+}
+
+pub(super) fn preference(info: &wgpu::AdapterInfo) -> (u8, u8) {
+    let device = match info.device_type {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    };
+    let backend = match info.backend {
+        wgpu::Backend::Vulkan | wgpu::Backend::Metal | wgpu::Backend::Dx12 => 0,
+        _ => 1,
+    };
+    (device, backend)
+}
+
+pub(super) fn one_line(a: &wgpu::Adapter) -> String {
+    let i = a.get_info();
+    format!("{} ({:?}, {:?})", i.name, i.backend, i.device_type)
+}
+
+/// Picks the adapter: those of `WGPU_BACKEND`'s backends whose name contains
+/// `WGPU_ADAPTER_NAME` (case-insensitive; any when unset), software ones only with
+/// `allow_software`, hardware before software, discrete before integrated, native APIs before GL.
+pub(super) fn select_adapter(options: &GpuOptions) -> Result<(wgpu::Instance, wgpu::Adapter)> {
+    let (instance, backends) = instance();
+    let adapters = pollster::block_on(instance.enumerate_adapters(backends));
+    let found = || adapters.iter().map(one_line).collect::<Vec<_>>().join("; ");
+    if adapters.is_empty() {
+        return Err(Error::Gpu(format!(
+            "no adapter found on the backends {backends:?} (set WGPU_BACKEND to choose others)"
+        )));
+    }
+    let wanted = std::env::var("WGPU_ADAPTER_NAME")
+        .ok()
+        .map(|s| s.to_lowercase());
+    let mut pool: Vec<&wgpu::Adapter> = adapters
+        .iter()
+        .filter(|a| {
+            wanted
+                .as_ref()
+                .is_none_or(|w| a.get_info().name.to_lowercase().contains(w))
+        })
+        .collect();
+    if let Some(w) = &wanted {
+        if pool.is_empty() {
+            return Err(Error::Gpu(format!(
+                "WGPU_ADAPTER_NAME=\"{w}\" matches no adapter; found: {}",
+                found()
+            )));
+        }
+    }
+    if !options.allow_software {
+        pool.retain(|a| a.get_info().device_type != wgpu::DeviceType::Cpu);
+        if pool.is_empty() {
+            return Err(Error::Gpu(format!(
+                "no hardware GPU adapter (found: {}); the automatic choice never uses a software adapter: \
+                 choose `--backend gpu` to accept one, or `--backend cpu`",
+                found()
+            )));
+        }
+    }
+    let reasons: Vec<String> = pool
+        .iter()
+        .filter_map(|a| unusable(a).map(|why| format!("{}: {why}", one_line(a))))
+        .collect();
+    pool.retain(|a| unusable(a).is_none());
+    pool.sort_by_key(|a| preference(&a.get_info()));
+    match pool.first() {
+        Some(a) => {
+            let a = (*a).clone();
+            Ok((instance, a))
+        }
+        None => Err(Error::Gpu(format!(
+            "no usable adapter: {}",
+            reasons.join("; ")
+        ))),
+    }
+}
+
+/// An adapter, its device and queue, and the validation errors the device reported.
+pub struct GpuContext {
+    pub(super) _instance: wgpu::Instance,
+    /// The adapter.
+    pub adapter: wgpu::Adapter,
+    /// The device, created with the adapter's own limits.
+    pub device: wgpu::Device,
+    /// Its queue.
+    pub queue: wgpu::Queue,
+    pub(super) info: wgpu::AdapterInfo,
+    pub(super) errors: Arc<Mutex<Vec<String>>>,
+}
+
+impl GpuContext {
+    /// Selects an adapter (see [`GpuOptions`], `WGPU_BACKEND`, `WGPU_ADAPTER_NAME`) and opens a
+    /// device with all of its limits.
+    pub fn new(options: &GpuOptions) -> Result<Self> {
+        let (instance, adapter) = select_adapter(options)?;
+        let desc = wgpu::DeviceDescriptor {
+            label: Some("ceslam rollouts"),
+            required_features: wgpu::Features::empty(),
+            required_limits: adapter.limits(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            ..Default::default()
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&desc)).map_err(|e| {
+            Error::Gpu(format!(
+                "cannot open a device on {}: {e}",
+                one_line(&adapter)
+            ))
+        })?;
+        let errors = Arc::new(Mutex::new(Vec::new()));
+        let sink = errors.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            sink.lock().expect("error sink").push(e.to_string());
+        }));
+        let info = adapter.get_info();
+        Ok(GpuContext {
+            _instance: instance,
+            adapter,
+            device,
+            queue,
+            info,
+            errors,
+        })
+    }
+
+    /// The adapter's description.
+    pub fn info(&self) -> &wgpu::AdapterInfo {
+        &self.info
+    }
+
+    /// One line naming backend, adapter and driver.
+    pub fn describe(&self) -> String {
+        let i = &self.info;
+        let driver = [i.driver.as_str(), i.driver_info.as_str()]
+            .iter()
+            .filter(|s| !s.is_empty())
+            .copied()
+            .collect::<Vec<_>>()
+            .join(" ");
+        format!(
+            "{:?}: {} ({:?}{})",
+            i.backend,
+            i.name,
+            i.device_type,
+            if driver.is_empty() {
+                String::new()
+            } else {
+                format!(", {driver}")
+            }
+        )
+    }
+
+    pub(super) fn check(&self, what: &str) -> Result<()> {
+        let mut errors = self.errors.lock().expect("error sink");
+        if errors.is_empty() {
+            Ok(())
+        } else {
+            let all = errors.drain(..).collect::<Vec<_>>().join("; ");
+            Err(Error::Gpu(format!("{what}: {all}")))
+        }
+    }
+}
+
+/// The WGSL source of the loop probe (`shaders/loop_probe.wgsl`).
+pub const LOOP_PROBE_SOURCE: &str = include_str!("../../../shaders/loop_probe.wgsl");
+
+/// Runs a single loop of `iterations` iterations in one invocation on `ctx`'s device and
+/// returns how many it really executed (llvmpipe stops at [`LLVMPIPE_LOOP_LIMIT`]).
+pub fn probe_loop(ctx: &GpuContext, iterations: u32) -> Result<u32> {
+    let device = &ctx.device;
+    let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some("loop_probe.wgsl"),
+        source: wgpu::ShaderSource::Wgsl(LOOP_PROBE_SOURCE.into()),
+    });
+    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some("loop probe"),
+        layout: None,
+        module: &module,
+        entry_point: Some("probe"),
+        compilation_options: Default::default(),
+        cache: None,
+    });
+    let data = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("probe data"),
+        size: 16,
+        usage: wgpu::BufferUsages::STORAGE
+            | wgpu::BufferUsages::COPY_DST
+            | wgpu::BufferUsages::COPY_SRC,
+        mapped_at_creation: false,
+    });
+    let read = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("probe read"),
+        size: 16,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    ctx.queue
+        .write_buffer(&data, 0, bytemuck::cast_slice(&[iterations, 0, 0, 0]));
+    let bind = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("probe"),
+        layout: &pipeline.get_bind_group_layout(0),
+        entries: &[wgpu::BindGroupEntry {
+            binding: 0,
+            resource: data.as_entire_binding(),
+        }],
+    });
+    let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+        label: Some("probe"),
+    });
+    {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some("probe"),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&pipeline);
+        pass.set_bind_group(0, &bind, &[]);
+        pass.dispatch_workgroups(1, 1, 1);
+    }
+    encoder.copy_buffer_to_buffer(&data, 0, &read, 0, 16);
+    ctx.queue.submit([encoder.finish()]);
+    if let Some(e) = pollster::block_on(scope.pop()) {
+        return Err(Error::Gpu(format!("loop probe: {e}")));
+    }
+    let slice = read.slice(..);
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    device
+        .poll(wgpu::PollType::wait_indefinitely())
+        .map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))?;
+    rx.recv()
+        .map_err(|e| Error::Gpu(format!("probe callback dropped: {e}")))?
+        .map_err(|e| Error::Gpu(format!("mapping the probe buffer: {e}")))?;
+    let executed = {
+        let view = slice
+            .get_mapped_range()
+            .map_err(|e| Error::Gpu(format!("reading the probe buffer: {e}")))?;
+        bytemuck::cast_slice::<u8, u32>(&view)[1]
+    };
+    read.unmap();
+    ctx.check("loop probe")?;
+    Ok(executed)
+}

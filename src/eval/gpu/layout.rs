@@ -1,0 +1,650 @@
+//! The kernel shape and everything derived from it without a device: the host twins of the
+//! WGSL structs, the generated WGSL header, the module source, and the dispatch plan (loop
+//! counts per unit and the cut of a sector's units into dispatches).
+
+use std::fmt;
+use std::hash::{Hash, Hasher};
+
+use bytemuck::{Pod, Zeroable};
+
+use super::*;
+use crate::config::{CostKind, RolloutMode};
+use crate::error::{Error, Result};
+use crate::eval::sector::SectorProblem;
+use crate::model::orbit::POSE;
+use crate::rng::{
+    Stream, MAX_BLOCK, MAX_FIELD, PHILOX_M0, PHILOX_M1, PHILOX_W0, PHILOX_W1, TWO_M24,
+};
+
+/// Size of the uniform `Sector` in bytes.
+pub(super) const SECTOR_BYTES: u64 = std::mem::size_of::<SectorUniform>() as u64;
+/// Size of the uniform `Chunk` in bytes.
+pub(super) const CHUNK_BYTES: u64 = std::mem::size_of::<ChunkUniform>() as u64;
+/// Size of one `CandState` in bytes.
+pub(super) const CAND_BYTES: u64 = std::mem::size_of::<CandState>() as u64;
+
+/// Host twin of WGSL `Sector` (`shaders/rollout.wgsl`): the per-sector constants, uploaded
+/// once per sector. Offsets count `f32` entries of the `tables` buffer.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct SectorUniform {
+    /// Filter steps in the sector.
+    pub steps: u32,
+    /// Steps per box.
+    pub steps_per_box: u32,
+    /// Boxes per sector (entries per candidate).
+    pub boxes: u32,
+    /// Rollouts per candidate (1 in expected mode).
+    pub samples: u32,
+    /// Philox key word 0 (low half of the seed).
+    pub key_lo: u32,
+    /// Philox key word 1 (high half of the seed).
+    pub key_hi: u32,
+    /// Global sector index.
+    pub sector: u32,
+    /// Work units of a rollout: `steps · (landmarks + 1)`.
+    pub total_units: u32,
+    /// Offset of the per-step φ columns of `F`.
+    pub off_g: u32,
+    /// Offset of the per-(step, landmark) bearing and range test.
+    pub off_sight: u32,
+    /// Offset of the per-(step, landmark, component) `H` rows.
+    pub off_h: u32,
+    /// Offset of the mean at the sector's start.
+    pub off_x0: u32,
+    /// Offset of the packed covariance at the sector's start.
+    pub off_p0: u32,
+    /// Offset of its packed Cholesky factor (sampled mode).
+    pub off_chol: u32,
+    /// How `finish` folds the samples: 0 mean, 1 CVaR, 2 chance (`src/eval/risk.rs`).
+    pub risk: u32,
+    /// Chance form: landmark-steps a sample must see.
+    pub chance_threshold: u32,
+    /// Filter step `δt`.
+    pub dt: f32,
+    /// Mean motion `n`.
+    pub mean_motion: f32,
+    /// `α`.
+    pub alpha: f32,
+    /// `β`.
+    pub beta: f32,
+    /// Sensor range.
+    pub range: f32,
+    /// Half field of view in azimuth (rad).
+    pub half_az: f32,
+    /// Half field of view in elevation (rad).
+    pub half_el: f32,
+    /// Boresight offset `ψ0` (rad).
+    pub psi0: f32,
+    /// Largest `|θ|` (rad).
+    pub theta_max: f32,
+    /// Sensor rate at the sector's start.
+    pub omega0: f32,
+    /// θ of the mean at the sector's start.
+    pub theta0: f32,
+    /// Actuation weight `R`.
+    pub actuation_weight: f32,
+    /// `i_H` (w unused).
+    pub i_h: [f32; 4],
+    /// `j_H` (w unused).
+    pub j_h: [f32; 4],
+    /// `k_H` (w unused).
+    pub k_h: [f32; 4],
+    /// `Q` on `x, y, z, φ`.
+    pub q_lo: [f32; 4],
+    /// `Q` on `θ` (x; rest unused).
+    pub q_hi: [f32; 4],
+    /// Process noise σ on `x, y, z, φ`.
+    pub q_sigma_lo: [f32; 4],
+    /// Process noise σ on `θ` (x; rest unused).
+    pub q_sigma_hi: [f32; 4],
+    /// Measurement noise variances on `r, a, e` (w unused).
+    pub r: [f32; 4],
+    /// Measurement noise σ on `r, a, e` (w unused).
+    pub r_sigma: [f32; 4],
+    /// CVaR: how many of the worst samples `finish` averages.
+    pub cvar_worst: u32,
+    /// Padding.
+    pub pad0: u32,
+    /// Padding.
+    pub pad1: u32,
+    /// Padding.
+    pub pad2: u32,
+}
+
+/// Host twin of WGSL `Chunk`: what one dispatch covers. One entry per dispatch, at a dynamic
+/// offset of the chunk buffer.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct ChunkUniform {
+    /// CE iteration (a key of the random numbers).
+    pub iteration: u32,
+    /// Index, among the evaluation's candidates, of the batch's first candidate.
+    pub cand_base: u32,
+    /// Candidates in the batch.
+    pub candidates: u32,
+    /// Batch-local index of the rollout in state slot 0.
+    pub first_rollout: u32,
+    /// Rollouts in the state buffer.
+    pub rollouts: u32,
+    /// First unit (step, rollout or step unit, by kernel).
+    pub begin: u32,
+    /// One past the last unit.
+    pub end: u32,
+    /// `finish`: the candidate of thread 0.
+    pub cand_first: u32,
+}
+
+/// Host twin of WGSL `CandState`: per-candidate sums kept on the device during an evaluation.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct CandState {
+    /// Sensor rate of the nominal θ path.
+    pub omega: f32,
+    /// Nominal θ.
+    pub theta: f32,
+    /// `Σ η²` over the steps so far.
+    pub sum: f32,
+    /// 1 while θ stayed within ±θ_max.
+    pub feasible: u32,
+    /// Sum of the terminal costs of the samples folded so far.
+    pub total: f32,
+    /// Sum of their observed landmark-steps.
+    pub observed: f32,
+    /// `½ R Σ η²`.
+    pub act: f32,
+    /// Padding.
+    pub pad: u32,
+}
+
+pub(super) fn div_ceil(a: u64, b: u64) -> u64 {
+    a.div_ceil(b)
+}
+
+/// Where a TCM rollout keeps its covariance during a dispatch.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum TcmVariant {
+    /// In registers, one 6 × 6 tile per thread (`shaders/tcm_tiles.wgsl`): the fast kernel,
+    /// up to [`MAX_TILE_THREADS`] tiles.
+    Tiles,
+    /// In workgroup memory (`tcm` in `shaders/rollout.wgsl`): the first kernel, kept for
+    /// comparison; up to the adapter's workgroup storage.
+    Workgroup,
+    /// In the rollout's state slot in device memory, shared through storage barriers: any
+    /// state dimension.
+    Global,
+}
+
+impl TcmVariant {
+    /// Every variant, fastest first.
+    pub const ALL: [TcmVariant; 3] = [TcmVariant::Tiles, TcmVariant::Workgroup, TcmVariant::Global];
+
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            TcmVariant::Tiles => "tiles",
+            TcmVariant::Workgroup => "workgroup",
+            TcmVariant::Global => "global",
+        }
+    }
+}
+
+impl fmt::Display for TcmVariant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for TcmVariant {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        TcmVariant::ALL
+            .into_iter()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| format!("unknown TCM kernel `{s}`; allowed: tiles, workgroup, global"))
+    }
+}
+
+/// The shape a set of pipelines is compiled for: the generated WGSL header's constants and the
+/// per-rollout state layout derive from it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct KernelLayout {
+    /// State dimension `5 + 3Ñ`.
+    pub n: u32,
+    /// Mapped landmarks `Ñ`.
+    pub landmarks: u32,
+    /// Cost function.
+    pub cost: CostKind,
+    /// Rollout mode.
+    pub mode: RolloutMode,
+    /// Where a TCM rollout keeps its covariance (TUO: unused, [`TcmVariant::Workgroup`]).
+    pub variant: TcmVariant,
+}
+
+impl Hash for KernelLayout {
+    fn hash<H: Hasher>(&self, h: &mut H) {
+        (
+            self.n,
+            self.landmarks,
+            self.cost as u8,
+            self.mode as u8,
+            self.variant,
+        )
+            .hash(h);
+    }
+}
+
+/// Which kernel a loop count is for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// Actuation and feasibility; a unit is a step.
+    Prepare,
+    /// A rollout's start state; not chunked.
+    Init,
+    /// The rollout kernel of the layout's cost and mode; a unit is a predict or a landmark.
+    Rollout,
+    /// The sample means; a unit is a rollout.
+    Finish,
+}
+
+impl KernelLayout {
+    /// The layout of a sector problem, with the TCM covariance in workgroup memory (see
+    /// [`KernelLayout::with_variant`]).
+    pub fn of(problem: &SectorProblem) -> Self {
+        let d = &problem.f32;
+        KernelLayout {
+            n: d.n as u32,
+            landmarks: d.landmarks as u32,
+            cost: problem.cost,
+            mode: problem.mode,
+            variant: TcmVariant::Workgroup,
+        }
+    }
+
+    /// The same layout with the TCM covariance kept as `variant` says (TUO layouts keep
+    /// [`TcmVariant::Workgroup`]: they have no covariance).
+    pub fn with_variant(self, variant: TcmVariant) -> Self {
+        KernelLayout {
+            variant: if self.tcm() {
+                variant
+            } else {
+                TcmVariant::Workgroup
+            },
+            ..self
+        }
+    }
+
+    pub(super) fn tiles(&self) -> bool {
+        self.tcm() && self.variant == TcmVariant::Tiles
+    }
+
+    /// Tiles per side `S` of the padded covariance (register-tiled kernel): `6S ≥ n + 1`.
+    pub fn tiles_per_side(&self) -> u32 {
+        (self.n + 1).div_ceil(super::tcm_tiles::TILE)
+    }
+
+    /// Padded state dimension `NP = 6S` of the register-tiled kernel.
+    pub fn padded(&self) -> u32 {
+        super::tcm_tiles::TILE * self.tiles_per_side()
+    }
+
+    /// Tiles of the padded lower triangle, `S(S+1)/2`: one per thread.
+    pub fn tile_count(&self) -> u32 {
+        let s = self.tiles_per_side();
+        s * (s + 1) / 2
+    }
+
+    /// Threads per rollout of the rollout kernel: the tiles or the padded rows, whichever is
+    /// more, in whole warps of 32 (register-tiled), else [`WORKGROUP_SIZE`].
+    pub fn rollout_threads(&self) -> u32 {
+        if self.tiles() {
+            self.tile_count().max(self.padded()).div_ceil(32) * 32
+        } else {
+            WORKGROUP_SIZE
+        }
+    }
+
+    /// The thread of the register-tiled kernel that runs the scalar chain of each update: the
+    /// first that forms no gain row when there is one, else thread 0.
+    pub fn chain_thread(&self) -> u32 {
+        if self.rollout_threads() > self.padded() {
+            self.padded()
+        } else {
+            0
+        }
+    }
+
+    pub(super) fn tcm(&self) -> bool {
+        self.cost == CostKind::Tcm
+    }
+
+    pub(super) fn sampled(&self) -> bool {
+        self.mode == RolloutMode::Sampled
+    }
+
+    /// `n(n+1)/2`.
+    pub fn packed(&self) -> u32 {
+        self.n * (self.n + 1) / 2
+    }
+
+    /// Entries of the workgroup covariance `wp` (1 when unused).
+    pub fn p_wg(&self) -> u32 {
+        if self.tcm() && self.variant == TcmVariant::Workgroup {
+            self.packed()
+        } else {
+            1
+        }
+    }
+
+    /// Entries of the workgroup gain directions `wb`: `b_0, b_1, b_2` (TCM), or the init's
+    /// normals (sampled TUO); 1 when unused.
+    pub fn b_wg(&self) -> u32 {
+        if self.tcm() && !self.tiles() {
+            3 * self.n
+        } else if self.sampled() {
+            self.n
+        } else {
+            1
+        }
+    }
+
+    /// Entries of the workgroup EKF mean `wx` (the pose's 5 when unused: the shader indexes
+    /// the pose entries with constants).
+    pub fn x_wg(&self) -> u32 {
+        if self.tcm() && self.sampled() {
+            self.n
+        } else {
+            POSE as u32
+        }
+    }
+
+    /// Offset of `P` in a rollout's state slot (after the 4-word header).
+    pub fn off_p(&self) -> u32 {
+        4
+    }
+
+    /// Offset of the EKF mean in a state slot.
+    pub fn off_x(&self) -> u32 {
+        self.off_p() + if self.tcm() { self.packed() } else { 0 }
+    }
+
+    /// Offset of the truth in a state slot.
+    pub fn off_truth(&self) -> u32 {
+        self.off_x()
+            + if self.tcm() && self.sampled() {
+                self.n
+            } else {
+                0
+            }
+    }
+
+    /// `f32` entries of one rollout's state slot (a multiple of 4).
+    pub fn stride(&self) -> u32 {
+        let end = self.off_truth() + if self.sampled() { self.n } else { 0 };
+        end.div_ceil(4) * 4
+    }
+
+    /// Work units per step: the predict and one per landmark.
+    pub fn units_per_step(&self) -> u32 {
+        self.landmarks + 1
+    }
+
+    /// Workgroup memory of the cooperative kernels in bytes: the arrays `wp`, `wb`, `wx`, the
+    /// small arrays (`wh` 24, `wnu` 4, `wg` 4, `wz` 4, `wt` 8), a scalar and `whead` (16 bytes,
+    /// with up to 12 of alignment).
+    pub fn workgroup_bytes(&self) -> u64 {
+        self.tile_workgroup_bytes()
+            + 4 * (u64::from(self.p_wg())
+                + u64::from(self.b_wg())
+                + u64::from(self.x_wg())
+                + 24
+                + 4
+                + 4
+                + 4
+                + 8
+                + 1)
+            + 16
+            + 12
+    }
+
+    /// Workgroup memory of the register-tiled kernel's own arrays (0 for the other variants):
+    /// `wcol` (8 columns of `NP`), `wbt` (`NP` × vec4) and `wcoef` (8).
+    pub fn tile_workgroup_bytes(&self) -> u64 {
+        if self.tiles() {
+            4 * u64::from(self.wcol_wg()) + 16 * u64::from(self.padded()) + 4 * 8
+        } else {
+            0
+        }
+    }
+
+    /// Entries of the register-tiled kernel's column array `wcol` (1 when unused).
+    pub fn wcol_wg(&self) -> u32 {
+        if self.tiles() {
+            8 * self.padded()
+        } else {
+            1
+        }
+    }
+
+    /// Worst-case loop iterations of one invocation of `kernel` for one unit of each kind,
+    /// `(predict unit, landmark unit)`, every landmark taken as visible. For [`Kernel::Init`] the
+    /// whole kernel is the first entry; for `Prepare` and `Finish` a unit is one iteration.
+    ///
+    /// Counted per loop of `shaders/rollout.wgsl`, each inner loop fully (`W` threads, `⌈n/W⌉`
+    /// rows per thread, `⌈n(n+1)/2 / W⌉` packed entries per thread):
+    /// - `tcm` predict unit: the unit loop (1); sampled: two Philox calls (2·10); thread 0's
+    ///   position block and `Q` loops (6 + 4); the row loop with its 3-column inner loop
+    ///   (`⌈(n−3)/W⌉·4`).
+    /// - `tcm` landmark unit: the unit loop (1); sampled: three Philox calls for the noise
+    ///   (30) and `linearise`'s component loop (3); `b_c = P h_cᵀ` (`⌈n/W⌉·(1+8)`); five
+    ///   `dot8` and the last `s` (`6·8`); the two corrections of `b_1, b_2` (`2⌈n/W⌉`); the
+    ///   triangle pass (`⌈n(n+1)/2 / W⌉`); sampled the mean (`⌈n/W⌉`).
+    /// - `tuo_expected`: 1 per unit; `tuo_sampled`: predict 1 + two Philox calls, landmark 1.
+    /// - `init`: the copies of `P` (and `x`), the normals (`⌈⌈n/4⌉/W⌉·(10+4)`), the truth
+    ///   (`⌈n/W⌉·(1+n)`).
+    pub fn unit_cost(&self, kernel: Kernel) -> (u64, u64) {
+        let w = u64::from(WORKGROUP_SIZE);
+        let n = u64::from(self.n);
+        let np = u64::from(self.packed());
+        let rows_n = div_ceil(n, w);
+        let sampled = self.sampled();
+        match kernel {
+            Kernel::Prepare | Kernel::Finish => (1, 1),
+            Kernel::Init => {
+                let mut c = 0;
+                if self.tcm() {
+                    c += div_ceil(np, w) + if sampled { rows_n } else { 0 };
+                }
+                if sampled {
+                    c += div_ceil(div_ceil(n, 4), w) * (PHILOX_LOOP + 4) + rows_n * (1 + n);
+                }
+                (c, 0)
+            }
+            Kernel::Rollout => match (self.cost, self.mode) {
+                (CostKind::Tcm, _) if self.tiles() => {
+                    // Straight-line tile, gain and chain code: only the unit loop, and in
+                    // sampled mode thread 0's Philox rounds and `linearise`'s loop.
+                    let noise = if sampled { 2 * PHILOX_LOOP } else { 0 };
+                    let measure = if sampled { 3 * PHILOX_LOOP + 3 } else { 0 };
+                    (1 + noise, 1 + measure)
+                }
+                (CostKind::Tcm, _) => {
+                    let noise = if sampled { 2 * PHILOX_LOOP } else { 0 };
+                    let predict = 1 + noise + 10 + div_ceil(n.saturating_sub(3), w) * 4;
+                    let measure = if sampled { 3 * PHILOX_LOOP + 3 } else { 0 };
+                    let update = rows_n * 9
+                        + 6 * 8
+                        + 2 * rows_n
+                        + div_ceil(np, w)
+                        + if sampled { rows_n } else { 0 };
+                    (predict, 1 + measure + update)
+                }
+                (CostKind::Tuo, RolloutMode::Expected) => (1, 1),
+                (CostKind::Tuo, RolloutMode::Sampled) => (1 + 2 * PHILOX_LOOP, 1),
+            },
+        }
+    }
+
+    /// Loop iterations of one dispatch of `kernel` outside its units: loading and storing the
+    /// rollout's state and the terminal trace (`tcm`).
+    pub fn fixed_cost(&self, kernel: Kernel) -> u64 {
+        let w = u64::from(WORKGROUP_SIZE);
+        match (kernel, self.cost) {
+            (Kernel::Rollout, CostKind::Tcm) if self.tiles() => {
+                // The tile-assignment loop, the mean's copies (sampled) and the trace.
+                let n = u64::from(self.n);
+                let w = u64::from(self.rollout_threads());
+                u64::from(self.tiles_per_side())
+                    + if self.sampled() {
+                        2 * div_ceil(n, w)
+                    } else {
+                        0
+                    }
+                    + n
+            }
+            (Kernel::Rollout, CostKind::Tcm) if self.variant == TcmVariant::Global => {
+                let n = u64::from(self.n);
+                (if self.sampled() {
+                    2 * div_ceil(n, w)
+                } else {
+                    0
+                }) + n
+            }
+            (Kernel::Rollout, CostKind::Tcm) => {
+                let n = u64::from(self.n);
+                let io = 2 * div_ceil(u64::from(self.packed()), w)
+                    + if self.sampled() {
+                        2 * div_ceil(n, w)
+                    } else {
+                        0
+                    };
+                io + n
+            }
+            _ => 0,
+        }
+    }
+
+    /// Cuts `total` units of `kernel` into dispatches `[begin, end)` within [`LOOP_BUDGET`].
+    /// Rollout units are cut at step boundaries when a whole step fits the budget.
+    pub fn chunks(&self, kernel: Kernel, total: u64) -> Result<Vec<(u32, u32)>> {
+        self.chunks_within(kernel, total, LOOP_BUDGET)
+    }
+
+    /// [`KernelLayout::chunks`] within `budget` loop iterations per invocation and dispatch.
+    pub fn chunks_within(
+        &self,
+        kernel: Kernel,
+        total: u64,
+        budget: u64,
+    ) -> Result<Vec<(u32, u32)>> {
+        let room = budget.saturating_sub(self.fixed_cost(kernel));
+        let (predict, landmark) = self.unit_cost(kernel);
+        let ups = u64::from(self.units_per_step());
+        let step = predict + landmark * u64::from(self.landmarks);
+        let per_chunk = if kernel == Kernel::Rollout && step <= room {
+            (room / step) * ups
+        } else {
+            room / predict.max(landmark)
+        };
+        if per_chunk == 0 {
+            return Err(Error::Gpu(format!(
+                "one work unit of the {:?} kernel needs {} loop iterations, more than the per-dispatch loop budget of {budget} \
+                 (state dimension {}): the covariance is too large for this evaluator",
+                kernel,
+                predict.max(landmark) + self.fixed_cost(kernel),
+                self.n
+            )));
+        }
+        let mut out = Vec::new();
+        let mut begin = 0;
+        while begin < total {
+            let end = (begin + per_chunk).min(total);
+            out.push((begin as u32, end as u32));
+            begin = end;
+        }
+        Ok(out)
+    }
+
+    /// The WGSL header generated for this layout: every constant the shader shares with the
+    /// host, from the Rust constants that define it.
+    pub fn header(&self) -> String {
+        let pi = std::f32::consts::PI;
+        let consts: Vec<(&str, String)> = vec![
+            ("WG", format!("{WORKGROUP_SIZE}u")),
+            ("WG1", format!("{SINGLE_WORKGROUP_SIZE}u")),
+            ("N", format!("{}u", self.n)),
+            ("NL", format!("{}u", self.landmarks)),
+            ("POSE", format!("{POSE}u")),
+            ("PACKED", format!("{}u", self.packed())),
+            ("P_WG", format!("{}u", self.p_wg())),
+            ("B_WG", format!("{}u", self.b_wg())),
+            ("X_WG", format!("{}u", self.x_wg())),
+            ("STRIDE", format!("{}u", self.stride())),
+            ("OFF_P", format!("{}u", self.off_p())),
+            ("OFF_X", format!("{}u", self.off_x())),
+            ("OFF_TRUTH", format!("{}u", self.off_truth())),
+            ("UNITS", format!("{}u", self.units_per_step())),
+            ("TCM", format!("{}", self.tcm())),
+            ("SAMPLED", format!("{}", self.sampled())),
+            (
+                "P_GLOBAL",
+                format!("{}", self.tcm() && self.variant == TcmVariant::Global),
+            ),
+            ("TILE", format!("{}u", super::tcm_tiles::TILE)),
+            ("TS", format!("{}u", self.tiles_per_side())),
+            ("NP", format!("{}u", self.padded())),
+            ("TILES", format!("{}u", self.tile_count())),
+            ("WGT", format!("{}u", self.rollout_threads())),
+            ("CHAIN_T", format!("{}u", self.chain_thread())),
+            ("WCOL_WG", format!("{}u", self.wcol_wg())),
+            ("MAX_FIELD", format!("{MAX_FIELD}u")),
+            ("MAX_BLOCK", format!("{MAX_BLOCK}u")),
+            ("STREAM_STEP", format!("{}u", Stream::RolloutStep as u32)),
+            ("STREAM_INIT", format!("{}u", Stream::RolloutInit as u32)),
+            ("PHILOX_M0", format!("{PHILOX_M0:#x}u")),
+            ("PHILOX_M1", format!("{PHILOX_M1:#x}u")),
+            ("PHILOX_W0", format!("{PHILOX_W0:#x}u")),
+            ("PHILOX_W1", format!("{PHILOX_W1:#x}u")),
+            ("PI_F32", f32_literal(pi)),
+            ("TAU_F32", f32_literal(pi + pi)),
+            ("TWO_M24", f32_literal(TWO_M24)),
+            ("F32_INF_BITS", format!("{:#x}u", f32::INFINITY.to_bits())),
+        ];
+        let mut s = String::from("// Generated by ceslam::eval::gpu::KernelLayout::header.\n");
+        for (name, value) in consts {
+            s.push_str(&format!("const {name} = {value};\n"));
+        }
+        s
+    }
+
+    /// The complete WGSL module: header and [`SHADER_SOURCE`], and for the register-tiled
+    /// kernel the generated tile code and [`TILES_SOURCE`].
+    pub fn source(&self) -> String {
+        if self.tiles() {
+            format!(
+                "{}\n{SHADER_SOURCE}\n{}\n{TILES_SOURCE}",
+                self.header(),
+                super::tcm_tiles::source()
+            )
+        } else {
+            format!("{}\n{SHADER_SOURCE}", self.header())
+        }
+    }
+
+    /// Name of the rollout entry point of this layout.
+    pub fn rollout_entry(&self) -> &'static str {
+        match (self.cost, self.mode) {
+            (CostKind::Tcm, _) if self.tiles() => "tcm_tiles",
+            (CostKind::Tcm, _) => "tcm",
+            (CostKind::Tuo, RolloutMode::Expected) => "tuo_expected",
+            (CostKind::Tuo, RolloutMode::Sampled) => "tuo_sampled",
+        }
+    }
+}
+
+/// A WGSL `f32` literal that parses back to exactly `x` (Rust's shortest round-trip form;
+/// `tests/gpu_layout.rs` checks the bits naga reads).
+pub(super) fn f32_literal(x: f32) -> String {
+    format!("{x:e}f")
+}

@@ -1,0 +1,91 @@
+//! The GPU batch evaluator: `shaders/rollout.wgsl` through wgpu, in `f32` (MODEL.md §8-9).
+//!
+//! Built once per run ([`GpuEvaluator::new`]): instance, adapter, device, bind group and
+//! pipeline layouts; the compute pipelines are compiled once per kernel shape
+//! ([`KernelLayout`]: state dimension, cost, mode) and kept. Per sector the tables of
+//! [`SectorProblem::f32`] are uploaded once; per CE iteration only the candidates go up and
+//! their costs come back.
+//!
+//! # Kernels
+//! - `prepare` (one thread per candidate): actuation `½ R Σ η²` and the feasibility of the
+//!   nominal θ path.
+//! - `init` (one workgroup per rollout): the rollout's start state; in sampled mode the truth
+//!   `x̂ + L z`.
+//! - `tcm` (one workgroup of [`WORKGROUP_SIZE`] threads per rollout): the covariance sits in
+//!   workgroup memory during a dispatch and the threads share each rank-1 update; between
+//!   dispatches it is stored in a global buffer. `tuo_expected`, `tuo_sampled` (one thread per
+//!   rollout): TUO needs no covariance.
+//! - `finish` (one thread per candidate): the mean over samples plus actuation.
+//!
+//! # The loop budget
+//! Mesa's llvmpipe/lavapipe (22.x) keeps one loop counter per shader invocation and stops
+//! *every* loop of that invocation once 65,535 iterations have run in total, silently. So the
+//! steps of a sector are cut into units (the predict of a step, or one landmark's update) and
+//! the units into dispatches, such that the worst case (every landmark visible at every step)
+//! runs at most [`LOOP_BUDGET`] loop iterations per invocation per dispatch, on the adapters whose
+//! driver cuts loops (detected at start-up with [`probe_loop`]; elsewhere a sector is one
+//! dispatch). The count of each
+//! kernel's loops is [`KernelLayout::unit_cost`]; see `docs/PERFORMANCE.md` for the arithmetic.
+//!
+//! # Batches
+//! Candidates and rollouts are processed in batches that fit the device's largest storage
+//! binding and buffer and its dispatch size; a large request is split, never refused. A
+//! request that cannot be split (one rollout's covariance larger than the workgroup memory, a
+//! sector's tables larger than one binding) fails with [`Error::Gpu`] naming the limit.
+
+//!
+//! # Files
+//! - `device.rs`: adapters, their report and the device ([`GpuContext`]); the loop probe.
+//! - `layout.rs`: the kernel shape ([`KernelLayout`], [`TcmVariant`]), the host twins of the
+//!   WGSL structs, the generated header and the dispatch plan (loop counts and cuts).
+//! - `tcm_tiles.rs`: the generated code of the register-tiled TCM kernel
+//!   (`shaders/tcm_tiles.wgsl`).
+//! - `buffers.rs`: device buffers that grow on demand.
+//! - `evaluator.rs`: [`GpuEvaluator`]: pipelines, uploads, dispatches and readback.
+
+mod buffers;
+mod device;
+mod evaluator;
+mod layout;
+pub mod tcm_tiles;
+
+pub use device::{list_adapters, probe_loop, AdapterReport, GpuContext, LOOP_PROBE_SOURCE};
+pub use evaluator::{GpuEvaluator, GpuOptions, RolloutDetail};
+pub use layout::{CandState, ChunkUniform, Kernel, KernelLayout, SectorUniform, TcmVariant};
+
+/// The WGSL source of the rollout kernels, without its generated header.
+pub const SHADER_SOURCE: &str = include_str!("../../../shaders/rollout.wgsl");
+
+/// The WGSL source of the register-tiled TCM kernel, joined after [`SHADER_SOURCE`] and the
+/// generated tile code ([`tcm_tiles::source`]).
+pub const TILES_SOURCE: &str = include_str!("../../../shaders/tcm_tiles.wgsl");
+
+/// The most threads the register-tiled TCM kernel may use per rollout: each holds a 6 × 6
+/// tile (36 registers) and its working values (about 90 registers in all), so 512 threads
+/// stay within a 64 K-register multiprocessor.
+pub const MAX_TILE_THREADS: u32 = 512;
+
+/// Threads of a cooperative kernel: one workgroup scores one rollout (`init`, `tcm`).
+pub const WORKGROUP_SIZE: u32 = 128;
+
+/// Threads per workgroup of the one-thread-per-item kernels (`prepare`, `finish`, `tuo_*`).
+pub const SINGLE_WORKGROUP_SIZE: u32 = 64;
+
+/// The loop iterations per invocation per dispatch the host plans for.
+///
+/// llvmpipe stops every loop of an invocation after [`LLVMPIPE_LOOP_LIMIT`] iterations in
+/// total. The budget is a quarter of that: the count of [`KernelLayout::unit_cost`] is exact
+/// for the loops written in the shader, and the factor of four covers loops a compiler might
+/// add (for instance by not unrolling a fixed-length loop that the count treats as one).
+pub const LOOP_BUDGET: u64 = 16_384;
+
+/// The budget on adapters that run loops to the end: large enough that a sector is one
+/// dispatch, small enough that unit counts stay 32-bit.
+const UNLIMITED_BUDGET: u64 = 1 << 31;
+
+/// The total loop iterations after which llvmpipe (Mesa 22.x) silently ends every loop of an
+/// invocation (`LP_MAX_TGSI_LOOP_ITERATIONS`).
+pub const LLVMPIPE_LOOP_LIMIT: u64 = 65_535;
+
+/// Loop iterations of one Philox4x32-10 call (its ten rounds).
+const PHILOX_LOOP: u64 = 10;
