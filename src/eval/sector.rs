@@ -62,8 +62,14 @@ pub struct SectorData<T> {
 }
 
 /// One sector's planning problem: keys, cost, mode and tables in both precisions.
+///
+/// Its tables are not to be changed after construction: the GPU evaluator keeps them on the
+/// device under the problem's [`SectorProblem::id`] (with its scalar keys) and uploads them
+/// again only for another problem.
 #[derive(Clone, Debug)]
 pub struct SectorProblem {
+    /// Unique per construction (a clone shares it: it has the same tables).
+    id: u64,
     /// Run seed.
     pub seed: u64,
     /// Global sector index (recognition sectors included), a key of the random numbers.
@@ -138,7 +144,9 @@ impl SectorProblem {
             in_range,
             h,
         };
+        static NEXT_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
         Ok(SectorProblem {
+            id: NEXT_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
             seed: config.seed,
             sector,
             cost: config.planner.cost,
@@ -152,6 +160,11 @@ impl SectorProblem {
             f32: data.cast(),
             f64: data,
         })
+    }
+
+    /// The problem's identity: distinct for every problem built by [`SectorProblem::new`].
+    pub fn id(&self) -> u64 {
+        self.id
     }
 
     /// Rollouts one candidate costs: 1 in expected mode, `samples` in sampled mode.

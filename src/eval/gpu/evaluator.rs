@@ -925,10 +925,13 @@ impl GpuEvaluator {
 }
 
 /// A hash of everything of a problem the device copy depends on.
+/// What identifies an uploaded sector: the problem's identity (its tables are fixed at
+/// construction) and every scalar key that the uniform or the kernels depend on. Computed per
+/// evaluation in nanoseconds, instead of hashing the tables (~110 µs at paper scale).
 fn fingerprint(problem: &SectorProblem) -> u64 {
     let mut h = std::collections::hash_map::DefaultHasher::new();
-    let d = &problem.f32;
     (
+        problem.id(),
         problem.seed,
         problem.sector,
         problem.cost as u8,
@@ -940,26 +943,6 @@ fn fingerprint(problem: &SectorProblem) -> u64 {
         problem.risk.threshold,
     )
         .hash(&mut h);
-    (
-        d.n,
-        d.landmarks,
-        d.steps,
-        d.steps_per_box,
-        d.omega0.to_bits(),
-        d.actuation_weight.to_bits(),
-    )
-        .hash(&mut h);
-    let bits = |v: &[f32], h: &mut std::collections::hash_map::DefaultHasher| {
-        v.iter().for_each(|x| x.to_bits().hash(h))
-    };
-    bits(&d.x0, &mut h);
-    bits(&d.p0, &mut h);
-    bits(&d.chol, &mut h);
-    bits(&d.bearing, &mut h);
-    d.in_range.hash(&mut h);
-    d.g.iter().for_each(|g| bits(g, &mut h));
-    d.h.iter().for_each(|r| bits(r, &mut h));
-    format!("{:?}", d.params).hash(&mut h);
     h.finish()
 }
 
