@@ -322,7 +322,8 @@ impl GpuEvaluator {
                 .any(|&v| self.misfit(&smaller.with_variant(v)).is_none())
         });
         Err(Error::Gpu(format!(
-            "a {} {} rollout of state dimension {} ({} landmarks) does not fit {}: {}; the largest that fits has {} landmarks",
+            "{} {} {} rollout of state dimension {} ({} landmarks) does not fit {}: {}; the largest that fits has {} landmarks",
+            article(base.mode),
             base.mode,
             base.cost,
             base.n,
@@ -337,7 +338,8 @@ impl GpuEvaluator {
         if !self.kernels.contains_key(&layout) {
             if let Some(why) = self.misfit(&layout) {
                 return Err(Error::Gpu(format!(
-                    "a {} {} rollout of state dimension {} ({} landmarks) does not fit {}: {why}",
+                    "{} {} {} rollout of state dimension {} ({} landmarks) does not fit {}: {why}",
+                    article(layout.mode),
                     layout.mode,
                     layout.cost,
                     layout.n,
@@ -924,7 +926,14 @@ impl GpuEvaluator {
     }
 }
 
-/// A hash of everything of a problem the device copy depends on.
+/// "an expected", "a sampled".
+fn article(mode: RolloutMode) -> &'static str {
+    match mode {
+        RolloutMode::Expected => "an",
+        RolloutMode::Sampled => "a",
+    }
+}
+
 /// What identifies an uploaded sector: the problem's identity (its tables are fixed at
 /// construction) and every scalar key that the uniform or the kernels depend on. Computed per
 /// evaluation in nanoseconds, instead of hashing the tables (~110 µs at paper scale).
