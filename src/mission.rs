@@ -287,7 +287,7 @@ fn stopping_point(theta: f64, omega: f64, a_max: f64) -> f64 {
 /// `θ̈ = η`, `|η| ≤ a_max`, to rest at θ = 0, sampled box by box on the rollout's integration
 /// (`ω ← ω + η δt`, then `θ ← θ + ω δt`, from the belief's θ and the known ω).
 ///
-/// Each box takes the `η ∈ [−a_max, a_max]` that brings the [`stopping_point`] at the box's
+/// Each box takes the `η ∈ [−a_max, a_max]` that brings the `stopping_point` at the box's
 /// end closest to 0. That point grows with η (so does θ and ω at the end), so it is `−a_max`
 /// while it stays positive (accelerate towards the bound, or brake an outward rate), `+a_max`
 /// while negative, and in the box where the switching curve is crossed the root, found by

@@ -69,7 +69,7 @@ pub const LANES: usize = 8;
 
 /// [`philox4x32_10`] of [`LANES`] counters under one key, as a structure of arrays (`c[w][l]`
 /// is word `w` of lane `l`): the same integer operations lane by lane. With AVX2 the lanes sit
-/// in one vector register per word ([`philox_avx2`]); otherwise a portable loop.
+/// in one vector register per word (`philox_avx2`); otherwise a portable loop.
 #[inline]
 pub fn philox4x32_10_lanes(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANES]; 4] {
     #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]

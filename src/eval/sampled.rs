@@ -109,7 +109,7 @@ impl Screen {
     ///   ulps of 2π, `|k| ≤ M/2π + 1`); the screen measures the same angle as the cosine
     ///   `d·u / ρ` against the axis `u = (cos c, sin c)`, `c = φ + ψ₀ + θ` in `f64`, with the
     ///   margin `m_a = 256 eps (M + 8)` (with `M` rounded up to a power of two, and every
-    ///   margin at least [`MARGIN_FLOOR`]). A wrap that rounds to the other side of ±π leaves
+    ///   margin at least `MARGIN_FLOOR`). A wrap that rounds to the other side of ±π leaves
     ///   `|a|` near π, outside the field either way.
     ///
     /// The screen's own `f64` arithmetic errs by about `1e-15 M`, far inside the `f32` margin

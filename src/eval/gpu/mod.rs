@@ -3,7 +3,7 @@
 //! Built once per run ([`GpuEvaluator::new`]): instance, adapter, device, bind group and
 //! pipeline layouts; the compute pipelines are compiled once per kernel shape
 //! ([`KernelLayout`]: state dimension, cost, mode) and kept. Per sector the tables of
-//! [`SectorProblem::f32`] are uploaded once; per CE iteration only the candidates go up and
+//! [`SectorProblem::f32`](crate::eval::SectorProblem::f32) are uploaded once; per CE iteration only the candidates go up and
 //! their costs come back.
 //!
 //! # Kernels
@@ -11,10 +11,13 @@
 //!   nominal θ path.
 //! - `init` (one workgroup per rollout): the rollout's start state; in sampled mode the truth
 //!   `x̂ + L z`.
-//! - `tcm` (one workgroup of [`WORKGROUP_SIZE`] threads per rollout): the covariance sits in
-//!   workgroup memory during a dispatch and the threads share each rank-1 update; between
-//!   dispatches it is stored in a global buffer. `tuo_expected`, `tuo_sampled` (one thread per
-//!   rollout): TUO needs no covariance.
+//! - TCM, one workgroup per rollout, in one of three variants ([`TcmVariant`], chosen from the
+//!   adapter's limits by [`GpuEvaluator::layout`]): `tcm_tiles` (`shaders/tcm_tiles.wgsl`,
+//!   the default where it fits) keeps the covariance in registers, one 6 × 6 tile per thread;
+//!   `tcm` (`shaders/rollout.wgsl`, [`WORKGROUP_SIZE`] threads) keeps it in workgroup memory
+//!   or, for any size, in the rollout's device-memory slot. Between dispatches it is stored
+//!   in the global `state` buffer. All three give the same bits.
+//! - `tuo_expected`, `tuo_sampled` (one thread per rollout): TUO needs no covariance.
 //! - `finish` (one thread per candidate): the mean over samples plus actuation.
 //!
 //! # The loop budget
@@ -22,16 +25,16 @@
 //! *every* loop of that invocation once 65,535 iterations have run in total, silently. So the
 //! steps of a sector are cut into units (the predict of a step, or one landmark's update) and
 //! the units into dispatches, such that the worst case (every landmark visible at every step)
-//! runs at most [`LOOP_BUDGET`] loop iterations per invocation per dispatch, on the adapters whose
-//! driver cuts loops (detected at start-up with [`probe_loop`]; elsewhere a sector is one
-//! dispatch). The count of each
-//! kernel's loops is [`KernelLayout::unit_cost`]; see `docs/PERFORMANCE.md` for the arithmetic.
+//! runs at most [`LOOP_BUDGET`] loop iterations per invocation per dispatch, on the adapters
+//! whose driver cuts loops (detected at start-up with [`probe_loop`]; elsewhere a sector is
+//! one dispatch). The count of each kernel's loops is [`KernelLayout::unit_cost`]; see
+//! `docs/PERFORMANCE.md` for the arithmetic.
 //!
 //! # Batches
 //! Candidates and rollouts are processed in batches that fit the device's largest storage
 //! binding and buffer and its dispatch size; a large request is split, never refused. A
-//! request that cannot be split (one rollout's covariance larger than the workgroup memory, a
-//! sector's tables larger than one binding) fails with [`Error::Gpu`] naming the limit.
+//! request that cannot be split (no TCM variant fits, a sector's tables larger than one
+//! binding) fails with [`Error::Gpu`](crate::error::Error::Gpu) naming the limit.
 
 //!
 //! # Files
