@@ -258,3 +258,52 @@ fn loop_probe_validates() {
     .validate(&module)
     .unwrap_or_else(|e| panic!("{}", e.emit_to_string(source)));
 }
+
+/// The workgroup memory the host checks against the adapter (`KernelLayout::workgroup_bytes`)
+/// covers what the cooperative entry points really use, by naga's reflection: the sizes of the
+/// workgroup variables each touches, laid out by naga, never exceed the host's figure, which
+/// for TCM overestimates by alignment slack only.
+#[test]
+fn workgroup_bytes_cover_the_entry_points_use() {
+    for layout in layouts()
+        .into_iter()
+        .filter(|l| l.cost == CostKind::Tcm || l.mode == RolloutMode::Sampled)
+    {
+        let (module, info) = parse(&layout);
+        let mut layouter = naga::proc::Layouter::default();
+        layouter.update(module.to_ctx()).unwrap();
+        // The cooperative kernels: the rollout entry point and `init` (whose normals use `wb`).
+        let mut used = 0u64;
+        for name in [layout.rollout_entry(), "init"] {
+            let (index, _) = module
+                .entry_points
+                .iter()
+                .enumerate()
+                .find(|(_, e)| e.name == name)
+                .unwrap();
+            let uses = info.get_entry_point(index);
+            let mut bytes = 0u64;
+            for (handle, var) in module.global_variables.iter() {
+                if var.space == naga::AddressSpace::WorkGroup && !uses[handle].is_empty() {
+                    let l = &layouter[var.ty];
+                    bytes =
+                        bytes.next_multiple_of(u64::from(l.alignment * 1u32)) + u64::from(l.size);
+                }
+            }
+            used = used.max(bytes);
+        }
+        let host = layout.workgroup_bytes();
+        assert!(
+            used <= host,
+            "{layout:?}: the entry point uses {used} bytes of workgroup memory, the host counts {host}"
+        );
+        // TCM: the host's figure is the kernel's own, up to alignment (TUO's `init` uses only
+        // `wb` and the flag, which the host's all-arrays figure overestimates).
+        if layout.cost == CostKind::Tcm {
+            assert!(
+                host - used <= 64,
+                "{layout:?}: the host counts {host} bytes, the entry point uses {used}"
+            );
+        }
+    }
+}

@@ -392,20 +392,17 @@ impl KernelLayout {
 
     /// Workgroup memory of the cooperative kernels in bytes: the arrays `wp`, `wb`, `wx`, the
     /// small arrays (`wh` 24, `wnu` 4, `wg` 4, `wz` 4, `wt` 8), a scalar and `whead` (16 bytes,
-    /// with up to 12 of alignment).
+    /// with up to 12 of alignment). The register-tiled kernel uses its own arrays instead of
+    /// `wp` and `wb`; `init` (which uses `wb`) needs less than that.
     pub fn workgroup_bytes(&self) -> u64 {
-        self.tile_workgroup_bytes()
-            + 4 * (u64::from(self.p_wg())
-                + u64::from(self.b_wg())
-                + u64::from(self.x_wg())
-                + 24
-                + 4
-                + 4
-                + 4
-                + 8
-                + 1)
-            + 16
-            + 12
+        let small = 24 + 4 + 4 + 4 + 8 + 1;
+        if self.tiles() {
+            self.tile_workgroup_bytes() + 4 * (u64::from(self.x_wg()) + small) + 16 + 12
+        } else {
+            4 * (u64::from(self.p_wg()) + u64::from(self.b_wg()) + u64::from(self.x_wg()) + small)
+                + 16
+                + 12
+        }
     }
 
     /// Workgroup memory of the register-tiled kernel's own arrays (0 for the other variants):
