@@ -13,11 +13,11 @@
 use std::hint::black_box;
 use std::time::{Duration, Instant};
 
+use ceslam::bench::{f64_fma_peak, Workload};
 use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::cpu::{CpuEvaluator, Precision};
 use ceslam::eval::flops;
 use ceslam::eval::gpu::{GpuEvaluator, GpuOptions};
-use ceslam::eval::workload::{f64_fma_peak, Workload};
 use ceslam::eval::Evaluator;
 use ceslam::model::filter::{landmark_scratch, landmark_update, slot_base, Layout};
 use ceslam::model::kernel::Aligned;

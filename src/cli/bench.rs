@@ -6,11 +6,11 @@ use std::time::{Duration, Instant};
 use clap::Args;
 use serde::Serialize;
 
+use ceslam::bench::{f64_fma_peak, Workload};
 use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::backend::{make_evaluator_with, Backend};
 use ceslam::eval::cpu::Precision;
 use ceslam::eval::gpu::{GpuOptions, TcmVariant};
-use ceslam::eval::workload::{f64_fma_peak, Workload};
 use ceslam::planning::ce::{minimise, BatchCost};
 use ceslam::planning::sector::settings;
 use ceslam::Config;

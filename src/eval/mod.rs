@@ -15,7 +15,6 @@ pub mod rollout;
 pub mod sampled;
 pub mod sector;
 pub mod shader_report;
-pub mod workload;
 
 pub use sector::SectorProblem;
 

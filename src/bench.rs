@@ -1,4 +1,6 @@
 //! Benchmark workloads at paper scale, shared by `ceslam bench` and the criterion benches.
+//! Above the mission and the planner (it plans a sector to build its batch), so that the
+//! evaluators below depend on neither.
 //!
 //! A workload is the first optimisation sector after one recognition orbit of the default
 //! scenario (with `landmarks` landmarks), and a batch of candidates that keep the target in
@@ -6,12 +8,12 @@
 //! small perturbations (σ = 0.01), so the rollouts do the full update work of a real CE
 //! iteration near convergence.
 
-use super::cpu::{CpuEvaluator, Precision};
-use super::flops;
-use super::sector::SectorProblem;
-use super::Evaluator;
 use crate::config::{Config, CostKind, RolloutMode};
 use crate::error::Result;
+use crate::eval::cpu::{CpuEvaluator, Precision};
+use crate::eval::flops;
+use crate::eval::sector::SectorProblem;
+use crate::eval::Evaluator;
 use crate::mission::{Run, Scenario};
 use crate::planning::sector::{plan_sector, settings};
 
