@@ -512,6 +512,51 @@ fn linearise(base: u32) {
     wnu[2] = wz[2] - s.e;
 }
 
+// Thread 0 of a sampled TCM rollout, at the predict of a step (counter word `c2`): the truth
+// by the motion model and process noise (normals 0-4 of the step), F's φ column at the
+// heading before the step into `wg`, and the EKF mean by the motion model. Shared by both
+// TCM entry points.
+fn sampled_step(c0: u32, c1: u32, c2: u32, omega: f32, ndt: f32) {
+    let n0 = normals4(c0, c1, c2, STREAM_STEP, 0u);
+    let n1 = normals4(c0, c1, c2, STREAM_STEP, 1u);
+    let tp = step_xyz(wt_pose(), ndt);
+    let t4 = wt[4] + omega * sec.dt;
+    wt[0] = fma(sec.q_sigma_lo.x, n0.x, tp.x);
+    wt[1] = fma(sec.q_sigma_lo.y, n0.y, tp.y);
+    wt[2] = fma(sec.q_sigma_lo.z, n0.z, tp.z);
+    wt[3] = fma(sec.q_sigma_lo.w, n0.w, tp.w);
+    wt[4] = fma(sec.q_sigma_hi.x, n1.x, t4);
+    let phi = wx[3];
+    let s = sin(phi);
+    let c = cos(phi);
+    wg[0] = -(sec.alpha * s * ndt);
+    wg[1] = -((sec.alpha + sec.alpha) * c * ndt);
+    wg[2] = -(sec.beta * s * ndt);
+    let xp = step_xyz(wx_pose(), ndt);
+    wx[0] = xp.x;
+    wx[1] = xp.y;
+    wx[2] = xp.z;
+    wx[3] = xp.w;
+    wx[4] = wx[4] + omega * sec.dt;
+}
+
+// Thread 0 of a sampled TCM rollout, at landmark `lm` of a step: 1 if the truth sees it, and
+// then its noisy measurement in `wz` and, linearised at the estimate, its H rows in `wh` and
+// innovations in `wnu` (`linearise`); else 0. Shared by both TCM entry points.
+fn sampled_sight(base: u32, lm: u32, c0: u32, c1: u32, c2: u32) -> u32 {
+    let slot = POSE + 3u * lm;
+    let tb = base + OFF_TRUTH + slot;
+    let s = sight(wt_pose(), vec3<f32>(state[tb], state[tb + 1u], state[tb + 2u]));
+    if (!(in_range(s) && in_azimuth(s.bearing, wt[4]))) {
+        return 0u;
+    }
+    wz[0] = fma(sec.r_sigma.x, normal(c0, c1, c2, STREAM_STEP, slot), s.r);
+    wz[1] = fma(sec.r_sigma.y, normal(c0, c1, c2, STREAM_STEP, slot + 1u), wrap(s.bearing - wt[4]));
+    wz[2] = fma(sec.r_sigma.z, normal(c0, c1, c2, STREAM_STEP, slot + 2u), s.e);
+    linearise(slot);
+    return 1u;
+}
+
 // ---------------------------------------------------------------------------------------------
 // Entry points.
 
@@ -653,30 +698,7 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
             omega = fma(e, sec.dt, omega);
             if (SAMPLED) {
                 if (t == 0u) {
-                    // Truth: the motion model, then process noise (normals 0-4 of the step).
-                    let c2 = word_c2(sample, k + 1u);
-                    let n0 = normals4(c0, c1, c2, STREAM_STEP, 0u);
-                    let n1 = normals4(c0, c1, c2, STREAM_STEP, 1u);
-                    let tp = step_xyz(wt_pose(), ndt);
-                    let t4 = wt[4] + omega * sec.dt;
-                    wt[0] = fma(sec.q_sigma_lo.x, n0.x, tp.x);
-                    wt[1] = fma(sec.q_sigma_lo.y, n0.y, tp.y);
-                    wt[2] = fma(sec.q_sigma_lo.z, n0.z, tp.z);
-                    wt[3] = fma(sec.q_sigma_lo.w, n0.w, tp.w);
-                    wt[4] = fma(sec.q_sigma_hi.x, n1.x, t4);
-                    // The EKF mean, and F's φ column at the heading before the step.
-                    let phi = wx[3];
-                    let s = sin(phi);
-                    let c = cos(phi);
-                    wg[0] = -(sec.alpha * s * ndt);
-                    wg[1] = -((sec.alpha + sec.alpha) * c * ndt);
-                    wg[2] = -(sec.beta * s * ndt);
-                    let xp = step_xyz(wx_pose(), ndt);
-                    wx[0] = xp.x;
-                    wx[1] = xp.y;
-                    wx[2] = xp.z;
-                    wx[3] = xp.w;
-                    wx[4] = wx[4] + omega * sec.dt;
+                    sampled_step(c0, c1, word_c2(sample, k + 1u), omega, ndt);
                 }
                 workgroupBarrier();
             } else {
@@ -691,19 +713,7 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
             var visible = false;
             if (SAMPLED) {
                 if (t == 0u) {
-                    let tb = base + OFF_TRUTH + slot;
-                    let s = sight(wt_pose(), vec3<f32>(state[tb], state[tb + 1u], state[tb + 2u]));
-                    var vis = 0u;
-                    if (in_range(s) && in_azimuth(s.bearing, wt[4])) {
-                        vis = 1u;
-                        let c2 = word_c2(sample, k + 1u);
-                        let nz = POSE + 3u * lm;
-                        wz[0] = fma(sec.r_sigma.x, normal(c0, c1, c2, STREAM_STEP, nz), s.r);
-                        wz[1] = fma(sec.r_sigma.y, normal(c0, c1, c2, STREAM_STEP, nz + 1u), wrap(s.bearing - wt[4]));
-                        wz[2] = fma(sec.r_sigma.z, normal(c0, c1, c2, STREAM_STEP, nz + 2u), s.e);
-                        linearise(slot);
-                    }
-                    wflag = vis;
+                    wflag = sampled_sight(base, lm, c0, c1, word_c2(sample, k + 1u));
                 }
                 // Also publishes `wh` and `wnu` (the load is a barrier).
                 visible = workgroupUniformLoad(&wflag) != 0u;

@@ -283,28 +283,7 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
             omega = fma(e, sec.dt, omega);
             if (SAMPLED) {
                 if (t == 0u) {
-                    let c2 = word_c2(sample, k + 1u);
-                    let n0 = normals4(c0, c1, c2, STREAM_STEP, 0u);
-                    let n1 = normals4(c0, c1, c2, STREAM_STEP, 1u);
-                    let tp = step_xyz(wt_pose(), ndt);
-                    let t4 = wt[4] + omega * sec.dt;
-                    wt[0] = fma(sec.q_sigma_lo.x, n0.x, tp.x);
-                    wt[1] = fma(sec.q_sigma_lo.y, n0.y, tp.y);
-                    wt[2] = fma(sec.q_sigma_lo.z, n0.z, tp.z);
-                    wt[3] = fma(sec.q_sigma_lo.w, n0.w, tp.w);
-                    wt[4] = fma(sec.q_sigma_hi.x, n1.x, t4);
-                    let phi = wx[3];
-                    let s = sin(phi);
-                    let c = cos(phi);
-                    wg[0] = -(sec.alpha * s * ndt);
-                    wg[1] = -((sec.alpha + sec.alpha) * c * ndt);
-                    wg[2] = -(sec.beta * s * ndt);
-                    let xp = step_xyz(wx_pose(), ndt);
-                    wx[0] = xp.x;
-                    wx[1] = xp.y;
-                    wx[2] = xp.z;
-                    wx[3] = xp.w;
-                    wx[4] = wx[4] + omega * sec.dt;
+                    sampled_step(c0, c1, word_c2(sample, k + 1u), omega, ndt);
                 }
                 workgroupBarrier();
             } else {
@@ -324,19 +303,7 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
             var visible = false;
             if (SAMPLED) {
                 if (t == 0u) {
-                    let tb = base + OFF_TRUTH + slot;
-                    let s = sight(wt_pose(), vec3<f32>(state[tb], state[tb + 1u], state[tb + 2u]));
-                    var vis = 0u;
-                    if (in_range(s) && in_azimuth(s.bearing, wt[4])) {
-                        vis = 1u;
-                        let c2 = word_c2(sample, k + 1u);
-                        let nz = POSE + 3u * lm;
-                        wz[0] = fma(sec.r_sigma.x, normal(c0, c1, c2, STREAM_STEP, nz), s.r);
-                        wz[1] = fma(sec.r_sigma.y, normal(c0, c1, c2, STREAM_STEP, nz + 1u), wrap(s.bearing - wt[4]));
-                        wz[2] = fma(sec.r_sigma.z, normal(c0, c1, c2, STREAM_STEP, nz + 2u), s.e);
-                        linearise(slot);
-                    }
-                    wflag = vis;
+                    wflag = sampled_sight(base, lm, c0, c1, word_c2(sample, k + 1u));
                 }
                 visible = workgroupUniformLoad(&wflag) != 0u;
             } else {
