@@ -1,12 +1,12 @@
-//! The χ² distribution: survival function and quantiles, for the innovation gate
+//! `ln Γ` and the χ² distribution: survival function and quantiles, for the innovation gate
 //! ([`super::ekf`]) and the NEES intervals of a run's summary.
 //!
 //! `P(χ²_k > x) = Q(k/2, x/2)`, the regularised upper incomplete gamma function, by its power
 //! series below `a + 1` and its continued fraction (modified Lentz) above; `ln Γ` by Lanczos
 //! (g = 7, 9 terms, relative error ~1e-15). Quantiles by bisection on the survival function.
 
-/// `ln Γ(a)`, `a > 0`.
-fn ln_gamma(a: f64) -> f64 {
+/// `ln Γ(a)`, `a > 0` (also the Student-t quantile's, `crate::study::stats`).
+pub fn ln_gamma(a: f64) -> f64 {
     const G: [f64; 9] = [
         0.999_999_999_999_809_9,
         676.520_368_121_885_1,

@@ -1,6 +1,8 @@
 //! Statistics of a grid point: n, mean, sample standard deviation and the Student-t 95%
 //! interval of the mean, `mean ± t(0.975, n − 1) · std / √n`.
 
+use crate::model::chi2::ln_gamma;
+
 /// Summary of the finite values of one metric at one grid point.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Stats {
@@ -46,33 +48,6 @@ impl Stats {
             hi: mean + half,
         }
     }
-}
-
-/// `ln Γ(x)` for `x > 0` (Lanczos, g = 7, 9 terms; relative error below 1e-14).
-fn ln_gamma(x: f64) -> f64 {
-    const C: [f64; 9] = [
-        0.999_999_999_999_809_9,
-        676.520_368_121_885_1,
-        -1_259.139_216_722_402_8,
-        771.323_428_777_653_1,
-        -176.615_029_162_140_6,
-        12.507_343_278_686_905,
-        -0.138_571_095_265_720_12,
-        9.984_369_578_019_572e-6,
-        1.505_632_735_149_311_6e-7,
-    ];
-    if x < 0.5 {
-        return (std::f64::consts::PI / (std::f64::consts::PI * x).sin()).ln() - ln_gamma(1.0 - x);
-    }
-    let x = x - 1.0;
-    let t = x + 7.5;
-    let s = C[0]
-        + C[1..]
-            .iter()
-            .enumerate()
-            .map(|(i, c)| c / (x + i as f64 + 1.0))
-            .sum::<f64>();
-    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + s.ln()
 }
 
 /// Regularised incomplete beta `I_x(a, b)` (continued fraction, modified Lentz).
