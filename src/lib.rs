@@ -5,7 +5,7 @@
 //!
 //! Layout: [`model`] (orbit, sensor, filter), [`planning`] (CE), [`eval`] (rollouts and the
 //! batch evaluators), [`mission`] (recognition and optimisation orbits), [`output`] (run
-//! folder files), [`fsio`] (atomic writes and lock files), [`config`], [`rng`], [`bench`]
+//! folder files), [`fsio`] (atomic writes and lock files), [`config`], [`rng`], [`bench`](mod@bench)
 //! (benchmark workloads).
 
 pub mod bench;
