@@ -90,13 +90,13 @@ struct Sector {
     r: vec4<f32>,
     r_sigma: vec4<f32>,
     cvar_worst: u32,
+    iteration: u32,
+    part_first: u32,
     pad0: u32,
-    pad1: u32,
-    pad2: u32,
 }
 
 struct Chunk {
-    iteration: u32,
+    parts: u32,
     cand_base: u32,
     candidates: u32,
     first_rollout: u32,
@@ -104,6 +104,10 @@ struct Chunk {
     begin: u32,
     end: u32,
     cand_first: u32,
+    samples: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
 }
 
 struct CandState {
@@ -124,7 +128,11 @@ struct Sight {
     e: f32,
 }
 
-@group(0) @binding(0) var<uniform> sec: Sector;
+// One `Sector` per part of the dispatch (a part: one sector problem's candidates at one CE
+// iteration), sorted by `part_first`; `sid` is the part of the invocation's candidate
+// (`select_part`). Parts of one dispatch share the generated constants, `samples`, `boxes`
+// and `steps`.
+@group(0) @binding(0) var<storage, read> sectors: array<Sector>;
 @group(0) @binding(1) var<uniform> chunk: Chunk;
 @group(0) @binding(2) var<storage, read> tables: array<f32>;
 @group(0) @binding(3) var<storage, read> eta: array<f32>;
@@ -149,6 +157,9 @@ var<workgroup> whead: vec4<f32>;
 // or, with P_GLOBAL (variant "global", any state dimension), the rollout's state slot from
 // `pbase` on, shared by the workgroup through device memory.
 var<private> pbase: u32;
+
+// The part of the current invocation's candidate: an index into `sectors`.
+var<private> sid: u32;
 
 fn pget(e: u32) -> f32 {
     if (P_GLOBAL) {
@@ -209,36 +220,36 @@ fn wrap(x: f32) -> f32 {
 }
 
 fn in_azimuth(bearing: f32, theta: f32) -> bool {
-    return abs(wrap(bearing - theta)) <= sec.half_az;
+    return abs(wrap(bearing - theta)) <= sectors[sid].half_az;
 }
 
 fn q_of(j: u32) -> f32 {
     if (j < 4u) {
-        return sec.q_lo[j];
+        return sectors[sid].q_lo[j];
     }
-    return sec.q_hi.x;
+    return sectors[sid].q_hi.x;
 }
 
 fn q_sigma_of(j: u32) -> f32 {
     if (j < 4u) {
-        return sec.q_sigma_lo[j];
+        return sectors[sid].q_sigma_lo[j];
     }
-    return sec.q_sigma_hi.x;
+    return sectors[sid].q_sigma_hi.x;
 }
 
 // d = p − c in {H}, range, bearing (azimuth before θ) and elevation (Eqs. 18-20).
 fn sight(pose: vec4<f32>, lm: vec3<f32>) -> Sight {
     let dg = lm - pose.xyz;
-    let d0 = dg.x * sec.i_h.x + dg.y * sec.i_h.y + dg.z * sec.i_h.z;
-    let d1 = dg.x * sec.j_h.x + dg.y * sec.j_h.y + dg.z * sec.j_h.z;
-    let d2 = dg.x * sec.k_h.x + dg.y * sec.k_h.y + dg.z * sec.k_h.z;
+    let d0 = dg.x * sectors[sid].i_h.x + dg.y * sectors[sid].i_h.y + dg.z * sectors[sid].i_h.z;
+    let d1 = dg.x * sectors[sid].j_h.x + dg.y * sectors[sid].j_h.y + dg.z * sectors[sid].j_h.z;
+    let d2 = dg.x * sectors[sid].k_h.x + dg.y * sectors[sid].k_h.y + dg.z * sectors[sid].k_h.z;
     let rho = sqrt(d0 * d0 + d1 * d1);
     let r = sqrt(d0 * d0 + d1 * d1 + d2 * d2);
-    return Sight(vec3<f32>(d0, d1, d2), r, atan2(d1, d0) - pose.w - sec.psi0, atan2(d2, rho));
+    return Sight(vec3<f32>(d0, d1, d2), r, atan2(d1, d0) - pose.w - sectors[sid].psi0, atan2(d2, rho));
 }
 
 fn in_range(s: Sight) -> bool {
-    return s.r <= sec.range && abs(s.e) <= sec.half_el;
+    return s.r <= sectors[sid].range && abs(s.e) <= sectors[sid].half_el;
 }
 
 // Component k of the gradient of measurement c with respect to d (src/model/sensor.rs).
@@ -278,7 +289,7 @@ fn mulhilo(a: u32, b: u32) -> vec2<u32> {
 
 fn philox(ctr: vec4<u32>) -> vec4<u32> {
     var c = ctr;
-    var k = vec2<u32>(sec.key_lo, sec.key_hi);
+    var k = vec2<u32>(sectors[sid].key_lo, sectors[sid].key_hi);
     for (var rnd = 0u; rnd < 10u; rnd = rnd + 1u) {
         if (rnd > 0u) {
             k = k + vec2<u32>(PHILOX_W0, PHILOX_W1);
@@ -327,11 +338,35 @@ fn normal(c0: u32, c1: u32, c2: u32, stream: u32, j: u32) -> f32 {
 }
 
 fn word_c1() -> u32 {
-    return ((sec.sector & MAX_FIELD) << 16u) | (chunk.iteration & MAX_FIELD);
+    return ((sectors[sid].sector & MAX_FIELD) << 16u) | (sectors[sid].iteration & MAX_FIELD);
 }
 
 fn word_c2(sample: u32, step: u32) -> u32 {
     return ((sample & MAX_FIELD) << 16u) | (step & MAX_FIELD);
+}
+
+// Selects the part of batch candidate `lc` into `sid`: the last part whose first candidate
+// (`part_first`, counted among the dispatch's candidates like `chunk.cand_base`) is at or
+// before it, by bisection over the `chunk.parts` parts.
+fn select_part(lc: u32) {
+    let c = chunk.cand_base + lc;
+    var lo = 0u;
+    var hi = chunk.parts;
+    while (hi - lo > 1u) {
+        let mid = (lo + hi) / 2u;
+        if (sectors[mid].part_first <= c) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    sid = lo;
+}
+
+// The index of batch candidate `lc` among its own part's candidates (the Philox candidate
+// word, MODEL.md §9); the part must be selected.
+fn key_candidate(lc: u32) -> u32 {
+    return chunk.cand_base + lc - sectors[sid].part_first;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -341,9 +376,9 @@ fn step_xyz(pose: vec4<f32>, ndt: f32) -> vec4<f32> {
     let s = sin(pose.w);
     let c = cos(pose.w);
     return vec4<f32>(
-        pose.x + sec.alpha * c * ndt,
-        pose.y - (sec.alpha + sec.alpha) * s * ndt,
-        pose.z + sec.beta * c * ndt,
+        pose.x + sectors[sid].alpha * c * ndt,
+        pose.y - (sectors[sid].alpha + sectors[sid].alpha) * s * ndt,
+        pose.z + sectors[sid].beta * c * ndt,
         pose.w + ndt,
     );
 }
@@ -356,7 +391,7 @@ fn gcol(j: u32, k: u32) -> f32 {
     if (SAMPLED) {
         return wg[j];
     }
-    return tables[sec.off_g + 4u * k + j];
+    return tables[sectors[sid].off_g + 4u * k + j];
 }
 
 // Entry k of H row c of the current landmark: from the tables at `hb` (expected) or from `wh`
@@ -431,7 +466,7 @@ fn landmark_update(t: u32, base: u32, hb: u32, mean: bool) {
         wb[2u * N + i] = b2;
     }
     pbarrier();
-    let s0 = dot8(0u, 0u, base, hb) + sec.r.x;
+    let s0 = dot8(0u, 0u, base, hb) + sectors[sid].r.x;
     let coef10 = dot8(1u, 0u, base, hb) / s0;
     let coef20 = dot8(2u, 0u, base, hb) / s0;
     for (var i = t; i < N; i = i + WG) {
@@ -440,13 +475,13 @@ fn landmark_update(t: u32, base: u32, hb: u32, mean: bool) {
         wb[2u * N + i] = fma(-coef20, b0, wb[2u * N + i]);
     }
     pbarrier();
-    let s1 = dot8(1u, 1u, base, hb) + sec.r.y;
+    let s1 = dot8(1u, 1u, base, hb) + sectors[sid].r.y;
     let coef21 = dot8(2u, 1u, base, hb) / s1;
     for (var i = t; i < N; i = i + WG) {
         wb[2u * N + i] = fma(-coef21, wb[N + i], wb[2u * N + i]);
     }
     pbarrier();
-    let s2 = dot8(2u, 2u, base, hb) + sec.r.z;
+    let s2 = dot8(2u, 2u, base, hb) + sectors[sid].r.z;
     let inv0 = 1.0 / s0;
     let inv1 = 1.0 / s1;
     let inv2 = 1.0 / s2;
@@ -494,9 +529,9 @@ fn wt_pose() -> vec4<f32> {
 fn linearise(base: u32) {
     let s = sight(wx_pose(), vec3<f32>(wx[base], wx[base + 1u], wx[base + 2u]));
     for (var c = 0u; c < 3u; c = c + 1u) {
-        let g0 = jac(c, s, sec.i_h.x, sec.j_h.x, sec.k_h.x);
-        let g1 = jac(c, s, sec.i_h.y, sec.j_h.y, sec.k_h.y);
-        let g2 = jac(c, s, sec.i_h.z, sec.j_h.z, sec.k_h.z);
+        let g0 = jac(c, s, sectors[sid].i_h.x, sectors[sid].j_h.x, sectors[sid].k_h.x);
+        let g1 = jac(c, s, sectors[sid].i_h.y, sectors[sid].j_h.y, sectors[sid].k_h.y);
+        let g2 = jac(c, s, sectors[sid].i_h.z, sectors[sid].j_h.z, sectors[sid].k_h.z);
         let ang = select(0.0, -1.0, c == 1u);
         wh[8u * c] = -g0;
         wh[8u * c + 1u] = -g1;
@@ -520,24 +555,24 @@ fn sampled_step(c0: u32, c1: u32, c2: u32, omega: f32, ndt: f32) {
     let n0 = normals4(c0, c1, c2, STREAM_STEP, 0u);
     let n1 = normals4(c0, c1, c2, STREAM_STEP, 1u);
     let tp = step_xyz(wt_pose(), ndt);
-    let t4 = wt[4] + omega * sec.dt;
-    wt[0] = fma(sec.q_sigma_lo.x, n0.x, tp.x);
-    wt[1] = fma(sec.q_sigma_lo.y, n0.y, tp.y);
-    wt[2] = fma(sec.q_sigma_lo.z, n0.z, tp.z);
-    wt[3] = fma(sec.q_sigma_lo.w, n0.w, tp.w);
-    wt[4] = fma(sec.q_sigma_hi.x, n1.x, t4);
+    let t4 = wt[4] + omega * sectors[sid].dt;
+    wt[0] = fma(sectors[sid].q_sigma_lo.x, n0.x, tp.x);
+    wt[1] = fma(sectors[sid].q_sigma_lo.y, n0.y, tp.y);
+    wt[2] = fma(sectors[sid].q_sigma_lo.z, n0.z, tp.z);
+    wt[3] = fma(sectors[sid].q_sigma_lo.w, n0.w, tp.w);
+    wt[4] = fma(sectors[sid].q_sigma_hi.x, n1.x, t4);
     let phi = wx[3];
     let s = sin(phi);
     let c = cos(phi);
-    wg[0] = -(sec.alpha * s * ndt);
-    wg[1] = -((sec.alpha + sec.alpha) * c * ndt);
-    wg[2] = -(sec.beta * s * ndt);
+    wg[0] = -(sectors[sid].alpha * s * ndt);
+    wg[1] = -((sectors[sid].alpha + sectors[sid].alpha) * c * ndt);
+    wg[2] = -(sectors[sid].beta * s * ndt);
     let xp = step_xyz(wx_pose(), ndt);
     wx[0] = xp.x;
     wx[1] = xp.y;
     wx[2] = xp.z;
     wx[3] = xp.w;
-    wx[4] = wx[4] + omega * sec.dt;
+    wx[4] = wx[4] + omega * sectors[sid].dt;
 }
 
 // Thread 0 of a sampled TCM rollout, at landmark `lm` of a step: 1 if the truth sees it, and
@@ -550,9 +585,9 @@ fn sampled_sight(base: u32, lm: u32, c0: u32, c1: u32, c2: u32) -> u32 {
     if (!(in_range(s) && in_azimuth(s.bearing, wt[4]))) {
         return 0u;
     }
-    wz[0] = fma(sec.r_sigma.x, normal(c0, c1, c2, STREAM_STEP, slot), s.r);
-    wz[1] = fma(sec.r_sigma.y, normal(c0, c1, c2, STREAM_STEP, slot + 1u), wrap(s.bearing - wt[4]));
-    wz[2] = fma(sec.r_sigma.z, normal(c0, c1, c2, STREAM_STEP, slot + 2u), s.e);
+    wz[0] = fma(sectors[sid].r_sigma.x, normal(c0, c1, c2, STREAM_STEP, slot), s.r);
+    wz[1] = fma(sectors[sid].r_sigma.y, normal(c0, c1, c2, STREAM_STEP, slot + 1u), wrap(s.bearing - wt[4]));
+    wz[2] = fma(sectors[sid].r_sigma.z, normal(c0, c1, c2, STREAM_STEP, slot + 2u), s.e);
     linearise(slot);
     return 1u;
 }
@@ -568,25 +603,26 @@ fn prepare(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (c >= chunk.candidates) {
         return;
     }
+    select_part(c);
     var cs: CandState;
     if (chunk.begin == 0u) {
-        cs = CandState(sec.omega0, sec.theta0, 0.0, 1u, 0.0, 0.0, 0.0, 0u);
+        cs = CandState(sectors[sid].omega0, sectors[sid].theta0, 0.0, 1u, 0.0, 0.0, 0.0, 0u);
     } else {
         cs = cand[c];
     }
     if (cs.feasible != 0u) {
         for (var k = chunk.begin; k < chunk.end; k = k + 1u) {
-            let e = eta[c * sec.boxes + k / sec.steps_per_box];
+            let e = eta[c * sectors[sid].boxes + k / sectors[sid].steps_per_box];
             cs.sum = fma(e, e, cs.sum);
-            cs.omega = fma(e, sec.dt, cs.omega);
-            cs.theta = fma(cs.omega, sec.dt, cs.theta);
-            if (abs(cs.theta) > sec.theta_max) {
+            cs.omega = fma(e, sectors[sid].dt, cs.omega);
+            cs.theta = fma(cs.omega, sectors[sid].dt, cs.theta);
+            if (abs(cs.theta) > sectors[sid].theta_max) {
                 cs.feasible = 0u;
                 break;
             }
         }
-        if (chunk.end == sec.steps && cs.feasible != 0u) {
-            cs.act = 0.5 * sec.actuation_weight * cs.sum;
+        if (chunk.end == sectors[sid].steps && cs.feasible != 0u) {
+            cs.act = 0.5 * sectors[sid].actuation_weight * cs.sum;
         }
     }
     cand[c] = cs;
@@ -601,8 +637,9 @@ fn init(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         return;
     }
     let g = chunk.first_rollout + r;
-    let lc = g / sec.samples;
-    let sample = g % sec.samples;
+    let lc = g / chunk.samples;
+    let sample = g % chunk.samples;
+    select_part(lc);
     if (t == 0u) {
         wflag = cand[lc].feasible;
     }
@@ -611,23 +648,23 @@ fn init(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     }
     let base = r * STRIDE;
     if (t == 0u) {
-        state[base] = sec.omega0;
-        state[base + 1u] = sec.theta0;
+        state[base] = sectors[sid].omega0;
+        state[base + 1u] = sectors[sid].theta0;
         state[base + 2u] = bitcast<f32>(0u);
         state[base + 3u] = 0.0;
     }
     if (TCM) {
         for (var e = t; e < PACKED; e = e + WG) {
-            state[base + OFF_P + e] = tables[sec.off_p0 + e];
+            state[base + OFF_P + e] = tables[sectors[sid].off_p0 + e];
         }
         if (SAMPLED) {
             for (var i = t; i < N; i = i + WG) {
-                state[base + OFF_X + i] = tables[sec.off_x0 + i];
+                state[base + OFF_X + i] = tables[sectors[sid].off_x0 + i];
             }
         }
     }
     if (SAMPLED) {
-        let c0 = chunk.cand_base + lc;
+        let c0 = key_candidate(lc);
         let c2 = word_c2(sample, 0u);
         for (var b = t; 4u * b < N; b = b + WG) {
             let v = normals4(c0, word_c1(), c2, STREAM_INIT, b);
@@ -639,10 +676,10 @@ fn init(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         }
         workgroupBarrier();
         for (var i = t; i < N; i = i + WG) {
-            var v = tables[sec.off_x0 + i];
+            var v = tables[sectors[sid].off_x0 + i];
             let ri = row(i);
             for (var j = 0u; j <= i; j = j + 1u) {
-                v = fma(tables[sec.off_chol + ri + j], wb[j], v);
+                v = fma(tables[sectors[sid].off_chol + ri + j], wb[j], v);
             }
             state[base + OFF_TRUTH + i] = v;
         }
@@ -657,8 +694,9 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
         return;
     }
     let g = chunk.first_rollout + r;
-    let lc = g / sec.samples;
-    let sample = g % sec.samples;
+    let lc = g / chunk.samples;
+    let sample = g % chunk.samples;
+    select_part(lc);
     if (t == 0u) {
         wflag = cand[lc].feasible;
     }
@@ -687,22 +725,22 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
     var omega = head.x;
     var theta = head.y;
     var seen = bitcast<u32>(head.z);
-    let c0 = chunk.cand_base + lc;
+    let c0 = key_candidate(lc);
     let c1 = word_c1();
-    let ndt = sec.mean_motion * sec.dt;
+    let ndt = sectors[sid].mean_motion * sectors[sid].dt;
     for (var u = chunk.begin; u < chunk.end; u = u + 1u) {
         let k = u / UNITS;
         let i = u % UNITS;
         if (i == 0u) {
-            let e = eta[lc * sec.boxes + k / sec.steps_per_box];
-            omega = fma(e, sec.dt, omega);
+            let e = eta[lc * sectors[sid].boxes + k / sectors[sid].steps_per_box];
+            omega = fma(e, sectors[sid].dt, omega);
             if (SAMPLED) {
                 if (t == 0u) {
                     sampled_step(c0, c1, word_c2(sample, k + 1u), omega, ndt);
                 }
                 workgroupBarrier();
             } else {
-                theta = fma(omega, sec.dt, theta);
+                theta = fma(omega, sectors[sid].dt, theta);
             }
             predict_cov(t, k);
             pbarrier();
@@ -718,11 +756,11 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
                 // Also publishes `wh` and `wnu` (the load is a barrier).
                 visible = workgroupUniformLoad(&wflag) != 0u;
             } else {
-                visible = tables[sec.off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sec.off_sight + 2u * j], theta);
+                visible = tables[sectors[sid].off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sectors[sid].off_sight + 2u * j], theta);
             }
             if (visible) {
                 seen = seen + 1u;
-                landmark_update(t, slot, sec.off_h + 24u * j, SAMPLED);
+                landmark_update(t, slot, sectors[sid].off_h + 24u * j, SAMPLED);
             }
         }
     }
@@ -744,7 +782,7 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
         state[base] = omega;
         state[base + 1u] = theta;
         state[base + 2u] = bitcast<f32>(seen);
-        if (chunk.end == sec.total_units) {
+        if (chunk.end == sectors[sid].total_units) {
             state[base + 3u] = trace_wp();
         }
     }
@@ -757,7 +795,8 @@ fn tuo_expected(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (r >= chunk.rollouts) {
         return;
     }
-    let lc = (chunk.first_rollout + r) / sec.samples;
+    let lc = (chunk.first_rollout + r) / chunk.samples;
+    select_part(lc);
     if (cand[lc].feasible == 0u) {
         return;
     }
@@ -769,12 +808,12 @@ fn tuo_expected(@builtin(global_invocation_id) gid: vec3<u32>) {
         let k = u / UNITS;
         let i = u % UNITS;
         if (i == 0u) {
-            let e = eta[lc * sec.boxes + k / sec.steps_per_box];
-            omega = fma(e, sec.dt, omega);
-            theta = fma(omega, sec.dt, theta);
+            let e = eta[lc * sectors[sid].boxes + k / sectors[sid].steps_per_box];
+            omega = fma(e, sectors[sid].dt, omega);
+            theta = fma(omega, sectors[sid].dt, theta);
         } else {
             let j = k * NL + i - 1u;
-            if (tables[sec.off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sec.off_sight + 2u * j], theta)) {
+            if (tables[sectors[sid].off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sectors[sid].off_sight + 2u * j], theta)) {
                 seen = seen + 1u;
             }
         }
@@ -782,7 +821,7 @@ fn tuo_expected(@builtin(global_invocation_id) gid: vec3<u32>) {
     state[base] = omega;
     state[base + 1u] = theta;
     state[base + 2u] = bitcast<f32>(seen);
-    if (chunk.end == sec.total_units) {
+    if (chunk.end == sectors[sid].total_units) {
         state[base + 3u] = -f32(seen);
     }
 }
@@ -795,8 +834,9 @@ fn tuo_sampled(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let g = chunk.first_rollout + r;
-    let lc = g / sec.samples;
-    let sample = g % sec.samples;
+    let lc = g / chunk.samples;
+    let sample = g % chunk.samples;
+    select_part(lc);
     if (cand[lc].feasible == 0u) {
         return;
     }
@@ -806,27 +846,27 @@ fn tuo_sampled(@builtin(global_invocation_id) gid: vec3<u32>) {
     var seen = bitcast<u32>(state[base + 2u]);
     var pose = vec4<f32>(state[tb], state[tb + 1u], state[tb + 2u], state[tb + 3u]);
     var theta = state[tb + 4u];
-    let c0 = chunk.cand_base + lc;
+    let c0 = key_candidate(lc);
     let c1 = word_c1();
-    let ndt = sec.mean_motion * sec.dt;
+    let ndt = sectors[sid].mean_motion * sectors[sid].dt;
     for (var u = chunk.begin; u < chunk.end; u = u + 1u) {
         let k = u / UNITS;
         let i = u % UNITS;
         if (i == 0u) {
-            let e = eta[lc * sec.boxes + k / sec.steps_per_box];
-            omega = fma(e, sec.dt, omega);
+            let e = eta[lc * sectors[sid].boxes + k / sectors[sid].steps_per_box];
+            omega = fma(e, sectors[sid].dt, omega);
             let c2 = word_c2(sample, k + 1u);
             let n0 = normals4(c0, c1, c2, STREAM_STEP, 0u);
             let n1 = normals4(c0, c1, c2, STREAM_STEP, 1u);
             let tp = step_xyz(pose, ndt);
-            let t4 = theta + omega * sec.dt;
+            let t4 = theta + omega * sectors[sid].dt;
             pose = vec4<f32>(
-                fma(sec.q_sigma_lo.x, n0.x, tp.x),
-                fma(sec.q_sigma_lo.y, n0.y, tp.y),
-                fma(sec.q_sigma_lo.z, n0.z, tp.z),
-                fma(sec.q_sigma_lo.w, n0.w, tp.w),
+                fma(sectors[sid].q_sigma_lo.x, n0.x, tp.x),
+                fma(sectors[sid].q_sigma_lo.y, n0.y, tp.y),
+                fma(sectors[sid].q_sigma_lo.z, n0.z, tp.z),
+                fma(sectors[sid].q_sigma_lo.w, n0.w, tp.w),
             );
-            theta = fma(sec.q_sigma_hi.x, n1.x, t4);
+            theta = fma(sectors[sid].q_sigma_hi.x, n1.x, t4);
         } else {
             let lb = tb + POSE + 3u * (i - 1u);
             let s = sight(pose, vec3<f32>(state[lb], state[lb + 1u], state[lb + 2u]));
@@ -842,19 +882,19 @@ fn tuo_sampled(@builtin(global_invocation_id) gid: vec3<u32>) {
     state[tb + 2u] = pose.z;
     state[tb + 3u] = pose.w;
     state[tb + 4u] = theta;
-    if (chunk.end == sec.total_units) {
+    if (chunk.end == sectors[sid].total_units) {
         state[base + 3u] = -f32(seen);
     }
 }
 
 // Folds the terminal costs of rollouts [begin, end) (batch-local rollout indices, in sample
 // order) into their candidates' sums; writes a candidate's cost once its last sample is in.
-// One thread per candidate, from candidate `cand_first`. The fold is `sec.risk`
+// One thread per candidate, from candidate `cand_first`. The fold is `sectors[sid].risk`
 // (src/eval/risk.rs): 0 the mean of the terminal costs; 1 the CVaR, the mean of the worst
-// `sec.cvar_worst` samples (larger cost, ties to the lower sample index), summed in sample
+// `sectors[sid].cvar_worst` samples (larger cost, ties to the lower sample index), summed in sample
 // order, from the batch's copy of the terminal costs in `terminals` (K² + 2K loop iterations,
 // which the host keeps within the loop budget); 2 the chance form, minus the fraction of
-// samples whose landmark-steps reach `sec.chance_threshold` (counted in `cs.pad`, which
+// samples whose landmark-steps reach `sectors[sid].chance_threshold` (counted in `cs.pad`, which
 // `prepare` clears).
 @compute @workgroup_size(WG1)
 fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -862,8 +902,9 @@ fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (lc >= chunk.candidates) {
         return;
     }
-    let first = lc * sec.samples;
-    let last = first + sec.samples;
+    select_part(lc);
+    let first = lc * sectors[sid].samples;
+    let last = first + sectors[sid].samples;
     let lo = max(chunk.begin, first);
     let hi = min(chunk.end, last);
     if (lo >= hi) {
@@ -876,10 +917,10 @@ fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
             let seen = bitcast<u32>(state[base + 2u]);
             cs.observed = cs.observed + f32(seen);
             cs.total = cs.total + state[base + 3u];
-            if (seen >= sec.chance_threshold) {
+            if (seen >= sectors[sid].chance_threshold) {
                 cs.pad = cs.pad + 1u;
             }
-            if (sec.risk == 1u) {
+            if (sectors[sid].risk == 1u) {
                 terminals[g] = state[base + 3u];
             }
         }
@@ -887,7 +928,7 @@ fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (hi == last) {
         if (cs.feasible == 0u) {
             costs[lc] = bitcast<f32>(F32_INF_BITS);
-        } else if (sec.risk == 1u) {
+        } else if (sectors[sid].risk == 1u) {
             var sum = 0.0;
             for (var s = first; s < last; s = s + 1u) {
                 let ts = terminals[s];
@@ -898,15 +939,15 @@ fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
                         rank = rank + 1u;
                     }
                 }
-                if (rank < sec.cvar_worst) {
+                if (rank < sectors[sid].cvar_worst) {
                     sum = sum + ts;
                 }
             }
-            costs[lc] = sum / f32(sec.cvar_worst) + cs.act;
-        } else if (sec.risk == 2u) {
-            costs[lc] = -(f32(cs.pad) / f32(sec.samples)) + cs.act;
+            costs[lc] = sum / f32(sectors[sid].cvar_worst) + cs.act;
+        } else if (sectors[sid].risk == 2u) {
+            costs[lc] = -(f32(cs.pad) / f32(sectors[sid].samples)) + cs.act;
         } else {
-            costs[lc] = cs.total / f32(sec.samples) + cs.act;
+            costs[lc] = cs.total / f32(sectors[sid].samples) + cs.act;
         }
     }
     cand[lc] = cs;

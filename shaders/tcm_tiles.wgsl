@@ -127,7 +127,7 @@ fn scalar_chain(pb: u32, hb: u32) {
     let g5 = wbt[pb];
     let g6 = wbt[pb + 1u];
     let g7 = wbt[pb + 2u];
-    let s0 = hdot(h.c0a, h.c0b, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) + sec.r.x;
+    let s0 = hdot(h.c0a, h.c0b, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) + sectors[sid].r.x;
     let coef10 = hdot(h.c1a, h.c1b, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) / s0;
     let coef20 = hdot(h.c2a, h.c2b, g0.x, g1.x, g2.x, g3.x, g4.x, g5.x, g6.x, g7.x) / s0;
     let e0 = fma(-coef10, g0.x, g0.y);
@@ -138,7 +138,7 @@ fn scalar_chain(pb: u32, hb: u32) {
     let e5 = fma(-coef10, g5.x, g5.y);
     let e6 = fma(-coef10, g6.x, g6.y);
     let e7 = fma(-coef10, g7.x, g7.y);
-    let s1 = hdot(h.c1a, h.c1b, e0, e1, e2, e3, e4, e5, e6, e7) + sec.r.y;
+    let s1 = hdot(h.c1a, h.c1b, e0, e1, e2, e3, e4, e5, e6, e7) + sectors[sid].r.y;
     let coef21 = hdot(h.c2a, h.c2b, e0, e1, e2, e3, e4, e5, e6, e7) / s1;
     let f0 = fma(-coef21, e0, fma(-coef20, g0.x, g0.z));
     let f1 = fma(-coef21, e1, fma(-coef20, g1.x, g1.z));
@@ -148,7 +148,7 @@ fn scalar_chain(pb: u32, hb: u32) {
     let f5 = fma(-coef21, e5, fma(-coef20, g5.x, g5.z));
     let f6 = fma(-coef21, e6, fma(-coef20, g6.x, g6.z));
     let f7 = fma(-coef21, e7, fma(-coef20, g7.x, g7.z));
-    let s2 = hdot(h.c2a, h.c2b, f0, f1, f2, f3, f4, f5, f6, f7) + sec.r.z;
+    let s2 = hdot(h.c2a, h.c2b, f0, f1, f2, f3, f4, f5, f6, f7) + sectors[sid].r.z;
     wcoef[0] = -coef10;
     wcoef[1] = -coef20;
     wcoef[2] = -coef21;
@@ -231,8 +231,9 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
         return;
     }
     let g = chunk.first_rollout + r;
-    let lc = g / sec.samples;
-    let sample = g % sec.samples;
+    let lc = g / chunk.samples;
+    let sample = g % chunk.samples;
+    select_part(lc);
     if (t == 0u) {
         wflag = cand[lc].feasible;
     }
@@ -272,22 +273,22 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
     var omega = head.x;
     var theta = head.y;
     var seen = bitcast<u32>(head.z);
-    let c0 = chunk.cand_base + lc;
+    let c0 = key_candidate(lc);
     let c1 = word_c1();
-    let ndt = sec.mean_motion * sec.dt;
+    let ndt = sectors[sid].mean_motion * sectors[sid].dt;
     for (var u = chunk.begin; u < chunk.end; u = u + 1u) {
         let k = u / UNITS;
         let i = u % UNITS;
         if (i == 0u) {
-            let e = eta[lc * sec.boxes + k / sec.steps_per_box];
-            omega = fma(e, sec.dt, omega);
+            let e = eta[lc * sectors[sid].boxes + k / sectors[sid].steps_per_box];
+            omega = fma(e, sectors[sid].dt, omega);
             if (SAMPLED) {
                 if (t == 0u) {
                     sampled_step(c0, c1, word_c2(sample, k + 1u), omega, ndt);
                 }
                 workgroupBarrier();
             } else {
-                theta = fma(omega, sec.dt, theta);
+                theta = fma(omega, sectors[sid].dt, theta);
             }
             if (t < TILES) {
                 tile_predict(gcol(0u, k), gcol(1u, k), gcol(2u, k));
@@ -307,11 +308,11 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
                 }
                 visible = workgroupUniformLoad(&wflag) != 0u;
             } else {
-                visible = tables[sec.off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sec.off_sight + 2u * j], theta);
+                visible = tables[sectors[sid].off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sectors[sid].off_sight + 2u * j], theta);
             }
             if (visible) {
                 seen = seen + 1u;
-                tiles_update(t, slot, sec.off_h + 24u * j);
+                tiles_update(t, slot, sectors[sid].off_h + 24u * j);
             }
         }
     }
@@ -326,7 +327,7 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
             state[base + OFF_TRUTH + t] = wt[t];
         }
     }
-    let last = chunk.end == sec.total_units;
+    let last = chunk.end == sectors[sid].total_units;
     if (last) {
         // `wcol` is free once every thread is past its last update.
         workgroupBarrier();

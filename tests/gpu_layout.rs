@@ -150,20 +150,24 @@ fn host_structs_match_wgsl_declarations() {
         r,
         r_sigma,
         cvar_worst,
+        iteration,
+        part_first,
         pad0,
-        pad1,
-        pad2,
     );
     let chunk = host_offsets!(
         ChunkUniform,
-        iteration,
+        parts,
         cand_base,
         candidates,
         first_rollout,
         rollouts,
         begin,
         end,
-        cand_first
+        cand_first,
+        samples,
+        pad0,
+        pad1,
+        pad2
     );
     let cand = host_offsets!(CandState, omega, theta, sum, feasible, total, observed, act, pad);
     for (name, host, size) in [

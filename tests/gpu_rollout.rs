@@ -736,6 +736,74 @@ fn split_batches_give_identical_costs() {
     });
 }
 
+/// Several sector problems in one call of `evaluate_many`: those that share a kernel layout
+/// run in one dispatch (one part each), and every request gets the bits it gets alone. The
+/// requests mix seeds, iterations (the null profile's among them), modes and costs, with a
+/// part of zero candidates; the whole call is one submission and one readback per group of
+/// requests that share a layout.
+#[test]
+fn several_problems_in_one_dispatch_match_one_by_one() {
+    use ceslam::eval::Request;
+    use ceslam::planning::sector::NULL_ITERATION;
+    with_gpu("several_problems_in_one_dispatch_match_one_by_one", |ev| {
+        let specs = [
+            (41u64, CostKind::Tcm, RolloutMode::Expected, 1u32, 0u32, 12usize),
+            (42, CostKind::Tcm, RolloutMode::Expected, 1, 3, 9),
+            (43, CostKind::Tcm, RolloutMode::Expected, 1, NULL_ITERATION, 1),
+            (44, CostKind::Tcm, RolloutMode::Expected, 1, 1, 0),
+            (45, CostKind::Tuo, RolloutMode::Sampled, 4, 2, 10),
+            (46, CostKind::Tuo, RolloutMode::Sampled, 4, 0, 7),
+            (47, CostKind::Tcm, RolloutMode::Sampled, 2, 5, 5),
+            (48, CostKind::Tcm, RolloutMode::Sampled, 2, 6, 6),
+        ];
+        let problems: Vec<(SectorProblem, Vec<f64>, u32)> = specs
+            .iter()
+            .map(|&(seed, cost, mode, samples, iteration, count)| {
+                let c = config(seed, 8, 50, cost, mode, samples);
+                let p = problem(&c);
+                let cands = candidates(&p, &c, count.max(1), seed)[..count * p.boxes].to_vec();
+                (p, cands, iteration)
+            })
+            .collect();
+        let alone: Vec<Vec<f64>> = problems
+            .iter()
+            .map(|(p, cands, it)| {
+                let mut costs = vec![0.0; cands.len() / p.boxes];
+                ev.evaluate(p, *it, cands, &mut costs).unwrap();
+                costs
+            })
+            .collect();
+        let mut together: Vec<Vec<f64>> = problems
+            .iter()
+            .map(|(p, cands, _)| vec![0.0; cands.len() / p.boxes])
+            .collect();
+        let before = ev.transfers();
+        {
+            let mut requests: Vec<Request<'_>> = problems
+                .iter()
+                .zip(together.iter_mut())
+                .map(|((p, cands, it), costs)| Request {
+                    problem: p,
+                    iteration: *it,
+                    candidates: cands,
+                    costs,
+                })
+                .collect();
+            ev.evaluate_many(&mut requests).unwrap();
+        }
+        let after = ev.transfers();
+        // Three layouts: expected TCM, sampled TUO, sampled TCM.
+        assert_eq!(after.submits - before.submits, 3, "one submission per layout");
+        assert_eq!(after.readbacks - before.readbacks, 3, "one readback per layout");
+        for (i, (a, t)) in alone.iter().zip(&together).enumerate() {
+            println!("request {i} ({}): {} costs, identical = {}", label(&problems[i].0), a.len(), a == t);
+            for (x, y) in a.iter().zip(t) {
+                assert_eq!(x.to_bits(), y.to_bits(), "request {i}: a cost differs from its own evaluation");
+            }
+        }
+    });
+}
+
 /// The three TCM kernels (covariance in registers, in workgroup memory, in device memory)
 /// and trusted against checked modules give the same bits: same operations in the same order,
 /// only the distribution of the work differs. Expected and sampled mode, 1-30 landmarks.

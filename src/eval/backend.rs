@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use super::cpu::{CpuEvaluator, Precision};
 use super::gpu::{GpuEvaluator, GpuOptions};
-use super::{Evaluator, SectorProblem};
+use super::{Evaluator, Request, SectorProblem};
 use crate::error::Result;
 
 /// Which evaluator scores the rollouts.
@@ -37,7 +37,7 @@ pub fn make_evaluator(
     backend: Backend,
     precision: Precision,
     threads: usize,
-) -> Result<(Box<dyn Evaluator>, Option<String>)> {
+) -> Result<(Box<dyn Evaluator + Send>, Option<String>)> {
     make_evaluator_with(backend, precision, threads, GpuOptions::default())
 }
 
@@ -47,7 +47,7 @@ pub fn make_evaluator_with(
     precision: Precision,
     threads: usize,
     gpu: GpuOptions,
-) -> Result<(Box<dyn Evaluator>, Option<String>)> {
+) -> Result<(Box<dyn Evaluator + Send>, Option<String>)> {
     match backend {
         Backend::Cpu => Ok((Box::new(CpuEvaluator::new(precision, threads)?), None)),
         Backend::Gpu => Ok((
@@ -101,22 +101,46 @@ impl Evaluator for AutoEvaluator {
         candidates: &[f64],
         costs: &mut [f64],
     ) -> Result<()> {
-        match self.gpu.layout(problem) {
-            Ok(_) => self.gpu.evaluate(problem, iteration, candidates, costs),
-            Err(why) => {
-                let why = why.to_string();
-                if !self.said.contains(&why) {
-                    eprintln!("note: this sector runs on the CPU path; {why}");
-                    self.said.push(why);
+        self.evaluate_many(&mut [Request {
+            problem,
+            iteration,
+            candidates,
+            costs,
+        }])
+    }
+
+    fn evaluate_many(&mut self, requests: &mut [Request<'_>]) -> Result<()> {
+        let mut on_gpu = Vec::new();
+        let mut on_cpu = Vec::new();
+        for r in requests.iter_mut() {
+            let part = Request {
+                problem: r.problem,
+                iteration: r.iteration,
+                candidates: r.candidates,
+                costs: &mut *r.costs,
+            };
+            match self.gpu.layout(r.problem) {
+                Ok(_) => on_gpu.push(part),
+                Err(why) => {
+                    let why = why.to_string();
+                    if !self.said.contains(&why) {
+                        eprintln!("note: this sector runs on the CPU path; {why}");
+                        self.said.push(why);
+                    }
+                    on_cpu.push(part);
                 }
-                if self.cpu.is_none() {
-                    self.cpu = Some(CpuEvaluator::new(self.precision, self.threads)?);
-                }
-                self.cpu
-                    .as_mut()
-                    .expect("just made")
-                    .evaluate(problem, iteration, candidates, costs)
             }
         }
+        if !on_gpu.is_empty() {
+            self.gpu.evaluate_many(&mut on_gpu)?;
+        }
+        if !on_cpu.is_empty() {
+            if self.cpu.is_none() {
+                self.cpu = Some(CpuEvaluator::new(self.precision, self.threads)?);
+            }
+            let cpu = self.cpu.as_mut().expect("just made");
+            cpu.evaluate_many(&mut on_cpu)?;
+        }
+        Ok(())
     }
 }

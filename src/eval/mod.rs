@@ -8,6 +8,7 @@
 pub mod backend;
 pub mod cpu;
 pub mod flops;
+pub mod gather;
 pub mod gpu;
 
 pub mod risk;
@@ -35,4 +36,28 @@ pub trait Evaluator {
         candidates: &[f64],
         costs: &mut [f64],
     ) -> Result<()>;
+
+    /// Scores several independent requests (sector problems, iterations and batches) at once;
+    /// each request's costs are those [`Evaluator::evaluate`] would give it alone, bit for bit.
+    /// The GPU evaluator runs requests that share a kernel layout in one dispatch, so many
+    /// small batches (a study's seeds, a null profile beside a CE batch) fill the device
+    /// together; the default scores them one by one.
+    fn evaluate_many(&mut self, requests: &mut [Request<'_>]) -> Result<()> {
+        for r in requests.iter_mut() {
+            self.evaluate(r.problem, r.iteration, r.candidates, r.costs)?;
+        }
+        Ok(())
+    }
+}
+
+/// One batch to score: the arguments of [`Evaluator::evaluate`].
+pub struct Request<'a> {
+    /// The sector problem.
+    pub problem: &'a SectorProblem,
+    /// The CE iteration (keys the random numbers).
+    pub iteration: u32,
+    /// The candidates, `problem.boxes` entries each.
+    pub candidates: &'a [f64],
+    /// One cost per candidate, written by the evaluator.
+    pub costs: &'a mut [f64],
 }

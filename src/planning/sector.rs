@@ -3,7 +3,7 @@
 
 use crate::config::Config;
 use crate::error::Result;
-use crate::eval::{Evaluator, SectorProblem};
+use crate::eval::{Evaluator, Request, SectorProblem};
 use crate::planning::ce::{minimise, BatchCost, CeObserver, CeOutcome, CeSettings};
 use crate::rng::MAX_FIELD;
 
@@ -25,7 +25,8 @@ pub struct SectorPlan {
     pub rollouts: u64,
 }
 
-/// Binds an evaluator to one sector as a [`BatchCost`].
+/// Binds an evaluator to one sector as a [`BatchCost`]; the null profile is scored beside
+/// the first batch, in the same call of [`Evaluator::evaluate_many`] (one dispatch on the GPU).
 pub struct SectorCost<'a> {
     /// The sector.
     pub problem: &'a SectorProblem,
@@ -33,13 +34,51 @@ pub struct SectorCost<'a> {
     pub evaluator: &'a mut dyn Evaluator,
     /// Rollouts run so far.
     pub rollouts: u64,
+    /// The null profile's cost, once scored.
+    pub null_cost: Option<f64>,
+}
+
+impl SectorCost<'_> {
+    /// The null profile's cost, scoring it alone if no batch has been scored.
+    pub fn null_cost(&mut self) -> Result<f64> {
+        if let Some(c) = self.null_cost {
+            return Ok(c);
+        }
+        let zeros = vec![0.0; self.problem.boxes];
+        let mut null = [0.0];
+        self.evaluator
+            .evaluate(self.problem, NULL_ITERATION, &zeros, &mut null)?;
+        self.null_cost = Some(null[0]);
+        Ok(null[0])
+    }
 }
 
 impl BatchCost for SectorCost<'_> {
     fn cost_batch(&mut self, iteration: u32, candidates: &[f64], costs: &mut [f64]) -> Result<()> {
         self.rollouts += costs.len() as u64 * self.problem.rollouts_per_candidate();
-        self.evaluator
-            .evaluate(self.problem, iteration, candidates, costs)
+        if self.null_cost.is_some() {
+            return self
+                .evaluator
+                .evaluate(self.problem, iteration, candidates, costs);
+        }
+        let zeros = vec![0.0; self.problem.boxes];
+        let mut null = [0.0];
+        self.evaluator.evaluate_many(&mut [
+            Request {
+                problem: self.problem,
+                iteration,
+                candidates,
+                costs,
+            },
+            Request {
+                problem: self.problem,
+                iteration: NULL_ITERATION,
+                candidates: &zeros,
+                costs: &mut null,
+            },
+        ])?;
+        self.null_cost = Some(null[0]);
+        Ok(())
     }
 }
 
@@ -67,16 +106,15 @@ pub fn plan_sector(
     evaluator: &mut dyn Evaluator,
     observer: &mut dyn CeObserver,
 ) -> Result<SectorPlan> {
-    let m = problem.boxes;
-    let zeros = vec![0.0; m];
-    let mut null = [0.0];
-    evaluator.evaluate(problem, NULL_ITERATION, &zeros, &mut null)?;
+    let zeros = vec![0.0; problem.boxes];
     let mut cost = SectorCost {
         problem,
         evaluator,
         rollouts: problem.rollouts_per_candidate(),
+        null_cost: None,
     };
     let ce = minimise(&settings(config, problem.sector), &mut cost, observer)?;
+    let null = [cost.null_cost()?];
     let rollouts = cost.rollouts;
     let used_ce = ce.best.is_some() && ce.best_cost < null[0];
     let applied = if used_ce {

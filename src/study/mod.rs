@@ -23,6 +23,8 @@ pub use store::{merge, MergeReport, Shard, Store, StoreData};
 
 use crate::error::Result;
 use crate::eval::backend::{make_evaluator, Backend};
+use crate::eval::gather::Gather;
+use crate::eval::Evaluator;
 use runs::RunResult;
 
 /// How a study process runs.
@@ -32,7 +34,8 @@ pub struct StudyOptions {
     pub shard: Option<Shard>,
     /// Continue the store in the output folder instead of refusing it.
     pub resume: bool,
-    /// Runs at a time (0: one per core with the CPU backend, 1 otherwise).
+    /// Runs at a time (0: one per core with the CPU backend; on a GPU up to [`GPU_JOBS`],
+    /// whose batches are scored together; 1 for `auto` without a GPU).
     pub jobs: usize,
     /// CPU threads per run's evaluator (0: cores / jobs).
     pub threads: usize,
@@ -68,6 +71,10 @@ enum Message {
     Done(Result<RunResult>),
 }
 
+/// Runs at a time on a GPU by default: their CE batches are scored together, one dispatch per
+/// kernel layout ([`Gather`]), so a study of many seeds fills a large device.
+pub const GPU_JOBS: usize = 32;
+
 /// The number of workers and evaluator threads for `options`.
 pub fn workers(backend: Backend, options: &StudyOptions, pending: usize) -> (usize, usize) {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -97,7 +104,26 @@ pub fn run_study(
     let pending = store.pending();
     let part = pending.len() + store.done();
     observer.started(pending.len(), store.done(), part);
-    let (jobs, threads) = workers(spec.backend, options, pending.len());
+    let (mut jobs, threads) = workers(spec.backend, options, pending.len());
+    // On a GPU the runs share one evaluator and their batches are scored together; without
+    // one (`auto`), every worker builds its own CPU evaluator.
+    let mut backend = spec.backend;
+    let mut gather = None;
+    if backend != Backend::Cpu && !pending.is_empty() {
+        let (evaluator, note) = make_evaluator(backend, spec.precision, threads)?;
+        match note {
+            None => {
+                if options.jobs == 0 {
+                    jobs = pending.len().min(GPU_JOBS);
+                }
+                gather = Some(Gather::new(evaluator, jobs));
+            }
+            Some(why) => {
+                observer.note(&format!("no hardware GPU ({why}); using the CPU path"));
+                backend = Backend::Cpu;
+            }
+        }
+    }
     let next = AtomicUsize::new(0);
     let stop = AtomicBool::new(false);
     let mut first_error = None;
@@ -108,20 +134,25 @@ pub fn run_study(
             for worker in 0..jobs {
                 let tx = tx.clone();
                 let (pending, next, stop) = (&pending, &next, &stop);
+                let client = gather.as_ref().map(|g| g.client());
                 scope.spawn(move || {
-                    let (mut evaluator, note) =
-                        match make_evaluator(spec.backend, spec.precision, threads) {
-                            Ok(e) => e,
+                    let mut evaluator: Box<dyn Evaluator + Send> = match client {
+                        Some(c) => Box::new(c),
+                        None => match make_evaluator(backend, spec.precision, threads) {
+                            Ok((e, note)) => {
+                                if let (Some(why), 0) = (note, worker) {
+                                    let _ = tx.send(Message::Note(format!(
+                                        "no hardware GPU ({why}); using the CPU path"
+                                    )));
+                                }
+                                e
+                            }
                             Err(e) => {
                                 let _ = tx.send(Message::Done(Err(e)));
                                 return;
                             }
-                        };
-                    if let (Some(why), 0) = (note, worker) {
-                        let _ = tx.send(Message::Note(format!(
-                            "no hardware GPU ({why}); using the CPU path"
-                        )));
-                    }
+                        },
+                    };
                     while !stop.load(Ordering::Relaxed) {
                         let i = next.fetch_add(1, Ordering::Relaxed);
                         let Some(&id) = pending.get(i) else { break };

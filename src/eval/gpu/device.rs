@@ -108,7 +108,7 @@ impl fmt::Display for AdapterReport {
 }
 
 /// Storage buffers the kernels bind.
-pub(super) const STORAGE_BINDINGS: u32 = 6;
+pub(super) const STORAGE_BINDINGS: u32 = 7;
 
 /// Why the evaluator cannot use an adapter, if it cannot.
 pub(super) fn unusable(adapter: &wgpu::Adapter) -> Option<String> {

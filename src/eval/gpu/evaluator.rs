@@ -13,7 +13,7 @@ use super::*;
 use crate::config::{CostKind, RiskForm, RolloutMode};
 use crate::error::{Error, Result};
 use crate::eval::sector::SectorProblem;
-use crate::eval::Evaluator;
+use crate::eval::{Evaluator, Request};
 use crate::model::orbit::POSE;
 
 /// How [`GpuEvaluator::new`] picks and uses a device.
@@ -43,11 +43,11 @@ struct Kernels {
     finish: wgpu::ComputePipeline,
 }
 
-/// The current sector's uploaded state.
+/// The sector problems whose tables are uploaded: fingerprint and uniform (with its table
+/// offsets) of each, and their shared layout.
 struct SectorState {
-    fingerprint: u64,
     layout: KernelLayout,
-    uniform: SectorUniform,
+    uploaded: Vec<(u64, SectorUniform)>,
 }
 
 /// One dispatch of an evaluation.
@@ -55,6 +55,16 @@ struct Op {
     kernel: Kernel,
     chunk: ChunkUniform,
     groups: u32,
+}
+
+/// Command submissions and readbacks since the evaluator was built
+/// ([`GpuEvaluator::transfers`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Transfers {
+    /// Command buffers submitted.
+    pub submits: u64,
+    /// Buffers mapped and read back.
+    pub readbacks: u64,
 }
 
 /// One rollout's result, for tests and diagnostics ([`GpuEvaluator::rollout_details`]).
@@ -76,7 +86,9 @@ pub struct GpuEvaluator {
     pipeline_layout: wgpu::PipelineLayout,
     kernels: HashMap<KernelLayout, Kernels>,
     sector: Option<SectorState>,
-    sector_buf: wgpu::Buffer,
+    /// One `Sector` per part of the current dispatch.
+    sectors: Grow,
+    transfers: Transfers,
     chunks: Grow,
     tables: Grow,
     eta: Grow,
@@ -120,16 +132,7 @@ impl GpuEvaluator {
         let bind_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("rollout bindings"),
             entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: wgpu::BufferSize::new(SECTOR_BYTES),
-                    },
-                    count: None,
-                },
+                storage(0, true),
                 wgpu::BindGroupLayoutEntry {
                     binding: 1,
                     visibility: wgpu::ShaderStages::COMPUTE,
@@ -156,14 +159,9 @@ impl GpuEvaluator {
         let usage_rw = wgpu::BufferUsages::STORAGE
             | wgpu::BufferUsages::COPY_DST
             | wgpu::BufferUsages::COPY_SRC;
-        let sector_buf = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("sector"),
-            size: SECTOR_BYTES,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let chunk_stride =
-            u64::from(ctx.device.limits().min_uniform_buffer_offset_alignment).max(CHUNK_BYTES);
+        // Dynamic offsets must be multiples of the alignment.
+        let chunk_stride = CHUNK_BYTES
+            .next_multiple_of(u64::from(ctx.device.limits().min_uniform_buffer_offset_alignment));
         // The loop budget only where the driver cuts long loops (llvmpipe): detected by
         // running a loop past the known limit, not by the adapter's name.
         let probe = 2 * LLVMPIPE_LOOP_LIMIT as u32;
@@ -189,7 +187,8 @@ impl GpuEvaluator {
                 "readback",
                 wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             ),
-            sector_buf,
+            sectors: Grow::new(device, "sectors", usage_rw),
+            transfers: Transfers::default(),
             bind_layout,
             pipeline_layout,
             kernels: HashMap::new(),
@@ -202,6 +201,12 @@ impl GpuEvaluator {
         };
         ev.ctx.check("building the evaluator")?;
         Ok(ev)
+    }
+
+    /// Submissions and readbacks so far: an evaluation whose candidates fit one batch
+    /// (the buffer limit) is one submission and one readback.
+    pub fn transfers(&self) -> Transfers {
+        self.transfers
     }
 
     /// The device context.
@@ -394,60 +399,45 @@ impl GpuEvaluator {
     }
 
     /// Uploads the sector's tables unless they are already on the device.
-    fn ensure_sector(&mut self, problem: &SectorProblem) -> Result<()> {
-        let fingerprint = fingerprint(problem);
-        if self
-            .sector
-            .as_ref()
-            .is_some_and(|s| s.fingerprint == fingerprint)
-        {
-            return Ok(());
-        }
-        let layout = self.layout(problem)?;
-        self.kernels(layout)?;
-        let d = &problem.f32;
-        let (n, nl, steps) = (d.n, d.landmarks, d.steps);
-        let expected = problem.mode == RolloutMode::Expected;
-        let tcm = problem.cost == CostKind::Tcm;
-        let mut tables: Vec<f32> = Vec::new();
-        let offset = |tables: &mut Vec<f32>, part: &[f32]| {
-            let at = tables.len() as u32;
-            tables.extend_from_slice(part);
-            at
-        };
-        let off_x0 = offset(&mut tables, &d.x0);
-        let off_p0 = offset(&mut tables, &d.p0);
-        let off_chol = offset(&mut tables, if expected { &[] } else { &d.chol });
-        let g: Vec<f32> = if expected && tcm {
-            d.g.iter().flat_map(|g| [g[0], g[1], g[2], 0.0]).collect()
-        } else {
-            Vec::new()
-        };
-        let off_g = offset(&mut tables, &g);
-        let sight: Vec<f32> = if expected {
-            d.bearing
+    /// Uploads the tables of `problems` (those not already up, in order, each distinct problem
+    /// once) and returns each problem's uniform with its table offsets. All must share one
+    /// layout (the caller groups them).
+    fn ensure_sectors(&mut self, problems: &[&SectorProblem]) -> Result<Vec<SectorUniform>> {
+        let fingerprints: Vec<u64> = problems.iter().map(|p| fingerprint(p)).collect();
+        if let Some(s) = self.sector.as_ref() {
+            if let Some(u) = fingerprints
                 .iter()
-                .zip(&d.in_range)
-                .flat_map(|(&b, &r)| [b, if r { 1.0 } else { 0.0 }])
-                .collect()
-        } else {
-            Vec::new()
-        };
-        let off_sight = offset(&mut tables, &sight);
-        let h: Vec<f32> = if expected && tcm {
-            d.h.iter().flatten().copied().collect()
-        } else {
-            Vec::new()
-        };
-        let off_h = offset(&mut tables, &h);
+                .map(|f| s.uploaded.iter().find(|(g, _)| g == f).map(|(_, u)| *u))
+                .collect::<Option<Vec<_>>>()
+            {
+                return Ok(u);
+            }
+        }
+        let layout = self.layout(problems[0])?;
+        self.kernels(layout)?;
+        let mut tables: Vec<f32> = Vec::new();
+        let mut uploaded: Vec<(u64, SectorUniform)> = Vec::new();
+        for (problem, &f) in problems.iter().zip(&fingerprints) {
+            if uploaded.iter().any(|(g, _)| *g == f) {
+                continue;
+            }
+            let uniform = push_tables(problem, layout, &mut tables)?;
+            uploaded.push((f, uniform));
+        }
         let bytes = 4 * tables.len() as u64;
         let l = self.ctx.device.limits();
         let binding = l.max_storage_buffer_binding_size.min(l.max_buffer_size);
         if bytes > binding {
+            let d = &problems[0].f32;
             return Err(Error::Gpu(format!(
-                "the sector's tables ({steps} steps, {nl} landmarks, state dimension {n}) need {bytes} bytes in one storage binding; \
+                "the tables of {} sector problem(s) ({} steps, {} landmarks, state dimension {}) need {bytes} bytes in one storage binding; \
                  the adapter's max_storage_buffer_binding_size is {} bytes (max_buffer_size {})",
-                l.max_storage_buffer_binding_size, l.max_buffer_size
+                uploaded.len(),
+                d.steps,
+                d.landmarks,
+                d.n,
+                l.max_storage_buffer_binding_size,
+                l.max_buffer_size
             )));
         }
         if self.tables.ensure(&self.ctx.device, bytes) {
@@ -456,70 +446,13 @@ impl GpuEvaluator {
         self.ctx
             .queue
             .write_buffer(&self.tables.buffer, 0, bytemuck::cast_slice(&tables));
-        let p = &d.params;
-        let total_units = steps as u64 * u64::from(layout.units_per_step());
-        if total_units > u64::from(u32::MAX) {
-            return Err(Error::Gpu(format!(
-                "{total_units} work units per rollout exceed the 32-bit unit counter"
-            )));
-        }
-        let v4 = |a: [f32; 3]| [a[0], a[1], a[2], 0.0];
-        let uniform = SectorUniform {
-            steps: steps as u32,
-            steps_per_box: d.steps_per_box as u32,
-            boxes: problem.boxes as u32,
-            samples: problem.rollouts_per_candidate() as u32,
-            key_lo: problem.seed as u32,
-            key_hi: (problem.seed >> 32) as u32,
-            sector: problem.sector,
-            total_units: total_units as u32,
-            off_g,
-            off_sight,
-            off_h,
-            off_x0,
-            off_p0,
-            off_chol,
-            risk: match problem.risk.form {
-                RiskForm::Mean => 0,
-                RiskForm::Cvar => 1,
-                RiskForm::Chance => 2,
-            },
-            chance_threshold: problem.risk.threshold,
-            dt: p.dt,
-            mean_motion: p.n,
-            alpha: p.alpha,
-            beta: p.beta,
-            range: p.range,
-            half_az: p.half_az,
-            half_el: p.half_el,
-            psi0: p.psi0,
-            theta_max: p.theta_max,
-            omega0: d.omega0,
-            theta0: d.x0[4],
-            actuation_weight: d.actuation_weight,
-            i_h: v4(p.i_h),
-            j_h: v4(p.j_h),
-            k_h: v4(p.k_h),
-            q_lo: [p.q[0], p.q[1], p.q[2], p.q[3]],
-            q_hi: [p.q[4], 0.0, 0.0, 0.0],
-            q_sigma_lo: [p.q_sigma[0], p.q_sigma[1], p.q_sigma[2], p.q_sigma[3]],
-            q_sigma_hi: [p.q_sigma[4], 0.0, 0.0, 0.0],
-            r: v4(p.r),
-            r_sigma: v4(p.r_sigma),
-            cvar_worst: problem.risk.worst,
-            pad0: 0,
-            pad1: 0,
-            pad2: 0,
-        };
-        self.ctx
-            .queue
-            .write_buffer(&self.sector_buf, 0, bytemuck::bytes_of(&uniform));
-        self.sector = Some(SectorState {
-            fingerprint,
-            layout,
-            uniform,
-        });
-        self.ctx.check("uploading the sector's tables")
+        let out = fingerprints
+            .iter()
+            .map(|f| uploaded.iter().find(|(g, _)| g == f).expect("uploaded").1)
+            .collect();
+        self.sector = Some(SectorState { layout, uploaded });
+        self.ctx.check("uploading the sector's tables")?;
+        Ok(out)
     }
 
     fn bind_group(&mut self) -> &wgpu::BindGroup {
@@ -536,7 +469,7 @@ impl GpuEvaluator {
                     entries: &[
                         wgpu::BindGroupEntry {
                             binding: 0,
-                            resource: self.sector_buf.as_entire_binding(),
+                            resource: entire(&self.sectors),
                         },
                         wgpu::BindGroupEntry {
                             binding: 1,
@@ -598,51 +531,37 @@ impl GpuEvaluator {
         Ok((cand_cap, roll_cap))
     }
 
-    /// Scores `candidates`; with `details`, also collects every rollout's result (in candidate,
-    /// then sample order; `None` for infeasible candidates).
+    /// Scores `parts` in one plan of dispatches, each part one entry of the `sectors` binding;
+    /// all share one layout, `samples`, `boxes` and `steps` (`evaluate_many` groups them by
+    /// [`dispatch_key`]). With `details`, also collects every rollout's result (over the parts
+    /// in order, in candidate, then sample order; `None` for infeasible candidates).
     fn run(
         &mut self,
-        problem: &SectorProblem,
-        iteration: u32,
-        candidates: &[f64],
-        costs: &mut [f64],
+        parts: &mut [Request<'_>],
         mut details: Option<&mut Vec<Option<RolloutDetail>>>,
     ) -> Result<()> {
-        if problem.risk.form == RiskForm::Cvar {
-            // `finish` ranks a candidate's K samples against each other in one invocation.
-            let k = u64::from(problem.samples);
-            if k * k + 2 * k > LOOP_BUDGET {
-                return Err(Error::Gpu(format!(
-                    "planner.risk = \"cvar\" with planner.samples = {k} needs {} loop iterations in one GPU invocation, over the budget of {LOOP_BUDGET}; \
-                     allowed on the GPU: samples <= 127 (or use --backend cpu)",
-                    k * k + 2 * k
-                )));
+        for r in parts.iter() {
+            if r.problem.risk.form == RiskForm::Cvar {
+                // `finish` ranks a candidate's K samples against each other in one invocation.
+                let k = u64::from(r.problem.samples);
+                if k * k + 2 * k > LOOP_BUDGET {
+                    return Err(Error::Gpu(format!(
+                        "planner.risk = \"cvar\" with planner.samples = {k} needs {} loop iterations in one GPU invocation, over the budget of {LOOP_BUDGET}; \
+                         allowed on the GPU: samples <= 127 (or use --backend cpu)",
+                        k * k + 2 * k
+                    )));
+                }
             }
+            assert_eq!(
+                r.candidates.len(),
+                r.costs.len() * r.problem.boxes,
+                "one row of `boxes` entries per cost"
+            );
         }
-        let m = problem.boxes;
-        assert_eq!(
-            candidates.len(),
-            costs.len() * m,
-            "one row of `boxes` entries per cost"
-        );
-        if costs.is_empty() {
+        let total: u64 = parts.iter().map(|r| r.costs.len() as u64).sum();
+        if total == 0 {
             return Ok(());
         }
-        self.ensure_sector(problem)?;
-        let sector = self.sector.as_ref().expect("sector uploaded");
-        let layout = sector.layout;
-        let steps = u64::from(sector.uniform.steps);
-        let total_units = u64::from(sector.uniform.total_units);
-        let k = problem.rollouts_per_candidate();
-        let (cand_cap, roll_cap) = self.batch_sizes(layout, m)?;
-        let budget = self.loop_budget;
-        let prepare_chunks = layout.chunks_within(Kernel::Prepare, steps, budget)?;
-        let rollout_chunks = layout.chunks_within(Kernel::Rollout, total_units, budget)?;
-        let init_cost = layout.unit_cost(Kernel::Init).0;
-        if init_cost > budget {
-            return Err(Error::Gpu(format!("the init kernel needs {init_cost} loop iterations for state dimension {}, over the budget of {budget}", layout.n)));
-        }
-        let total = costs.len() as u64;
         // Candidate and rollout indices are 32-bit on the device (and key the random numbers):
         // a batch never holds more than 2³² − 1 rollouts, and the candidates of one
         // evaluation are numbered below 2³².
@@ -652,6 +571,42 @@ impl GpuEvaluator {
                 u32::MAX
             )));
         }
+        let problems: Vec<&SectorProblem> = parts.iter().map(|r| r.problem).collect();
+        let mut uniforms = self.ensure_sectors(&problems)?;
+        let layout = self.sector.as_ref().expect("sector uploaded").layout;
+        let m = problems[0].boxes;
+        let steps = u64::from(uniforms[0].steps);
+        let total_units = u64::from(uniforms[0].total_units);
+        let k = problems[0].rollouts_per_candidate();
+        let mut next_first = 0u64;
+        for (u, r) in uniforms.iter_mut().zip(parts.iter()) {
+            u.iteration = r.iteration;
+            u.part_first = next_first as u32;
+            next_first += r.costs.len() as u64;
+        }
+        if self
+            .sectors
+            .ensure(&self.ctx.device, SECTOR_BYTES * uniforms.len() as u64)
+        {
+            self.bind_group = None;
+        }
+        self.ctx
+            .queue
+            .write_buffer(&self.sectors.buffer, 0, bytemuck::cast_slice(&uniforms));
+        let cvar = problems.iter().any(|p| p.risk.form == RiskForm::Cvar);
+        let (cand_cap, roll_cap) = self.batch_sizes(layout, m)?;
+        let budget = self.loop_budget;
+        let prepare_chunks = layout.chunks_within(Kernel::Prepare, steps, budget)?;
+        let rollout_chunks = layout.chunks_within(Kernel::Rollout, total_units, budget)?;
+        let init_cost = layout.unit_cost(Kernel::Init).0;
+        if init_cost > budget {
+            return Err(Error::Gpu(format!("the init kernel needs {init_cost} loop iterations for state dimension {}, over the budget of {budget}", layout.n)));
+        }
+        let all: Vec<f32> = parts
+            .iter()
+            .flat_map(|r| r.candidates.iter().map(|&e| e as f32))
+            .collect();
+        let mut all_costs = vec![0.0f64; total as usize];
         let cand_cap = cand_cap.min(u64::from(u32::MAX) / k).max(1);
         let mut c0 = 0u64;
         while c0 < total {
@@ -664,7 +619,7 @@ impl GpuEvaluator {
             fresh |= self.eta.ensure(device, 4 * cn * m as u64);
             fresh |= self.cand.ensure(device, CAND_BYTES * cn);
             fresh |= self.costs.ensure(device, 4 * cn);
-            if problem.risk.form == RiskForm::Cvar {
+            if cvar {
                 if 4 * rollouts > self.buffer_limit() {
                     return Err(Error::Gpu(format!(
                         "planner.risk = \"cvar\": {rollouts} terminal costs per batch exceed the adapter's buffer limit of {} bytes",
@@ -684,17 +639,15 @@ impl GpuEvaluator {
                     0
                 }),
             );
-            let eta: Vec<f32> = candidates[(c0 as usize) * m..((c0 + cn) as usize) * m]
-                .iter()
-                .map(|&e| e as f32)
-                .collect();
+            let eta = &all[(c0 as usize) * m..((c0 + cn) as usize) * m];
             self.ctx
                 .queue
-                .write_buffer(&self.eta.buffer, 0, bytemuck::cast_slice(&eta));
+                .write_buffer(&self.eta.buffer, 0, bytemuck::cast_slice(eta));
             let base = ChunkUniform {
-                iteration,
+                parts: uniforms.len() as u32,
                 cand_base: c0 as u32,
                 candidates: cn as u32,
+                samples: k as u32,
                 ..Default::default()
             };
             let single = |items: u64| div_ceil(items, u64::from(SINGLE_WORKGROUP_SIZE)) as u32;
@@ -782,10 +735,19 @@ impl GpuEvaluator {
             }
             self.ctx.queue.write_buffer(&self.chunks.buffer, 0, &blob);
             self.bind_group();
+            // Without details the whole plan and the copy of the costs go in one submission
+            // (state batches reuse the state buffer in order); with details each state batch
+            // is submitted and read back on its own.
+            let groups: Vec<Vec<usize>> = if details.is_some() {
+                (0..batches.len()).map(|b| vec![b]).collect()
+            } else {
+                vec![(0..batches.len()).collect()]
+            };
             let mut next = 0usize;
-            // The prepare ops go with the first state batch's submission.
+            // The prepare ops go with the first submission.
             let mut pending: Vec<&Op> = ops.iter().collect();
-            for (g0, rn, batch_ops) in &batches {
+            for (gi, group) in groups.iter().enumerate() {
+                let last_group = gi + 1 == groups.len();
                 let mut encoder =
                     self.ctx
                         .device
@@ -799,7 +761,8 @@ impl GpuEvaluator {
                         label: Some("rollouts"),
                         timestamp_writes: None,
                     });
-                    for op in pending.drain(..).chain(batch_ops.iter()) {
+                    let batch_ops = group.iter().flat_map(|&b| batches[b].2.iter());
+                    for op in pending.drain(..).chain(batch_ops) {
                         let pipeline = match op.kernel {
                             Kernel::Prepare => &kernels.prepare,
                             Kernel::Init => &kernels.init,
@@ -812,8 +775,9 @@ impl GpuEvaluator {
                         next += 1;
                     }
                 }
-                let detail_bytes = 4 * u64::from(layout.stride()) * rn;
-                if details.is_some() {
+                if let Some(out) = details.as_deref_mut() {
+                    let (g0, rn, _) = &batches[group[0]];
+                    let detail_bytes = 4 * u64::from(layout.stride()) * rn;
                     encoder.copy_buffer_to_buffer(
                         &self.state.buffer,
                         0,
@@ -821,9 +785,7 @@ impl GpuEvaluator {
                         0,
                         detail_bytes,
                     );
-                }
-                self.ctx.queue.submit([encoder.finish()]);
-                if let Some(out) = details.as_deref_mut() {
+                    self.submit(encoder);
                     let words: Vec<f32> = self.read_back(detail_bytes)?;
                     let feasible = self.read_feasible(cn)?;
                     let s = layout.stride() as usize;
@@ -847,26 +809,57 @@ impl GpuEvaluator {
                             p,
                         }));
                     }
+                    if last_group {
+                        let mut encoder = self.ctx.device.create_command_encoder(
+                            &wgpu::CommandEncoderDescriptor {
+                                label: Some("costs"),
+                            },
+                        );
+                        encoder.copy_buffer_to_buffer(
+                            &self.costs.buffer,
+                            0,
+                            &self.readback.buffer,
+                            0,
+                            4 * cn,
+                        );
+                        self.submit(encoder);
+                    }
+                } else {
+                    encoder.copy_buffer_to_buffer(
+                        &self.costs.buffer,
+                        0,
+                        &self.readback.buffer,
+                        0,
+                        4 * cn,
+                    );
+                    self.submit(encoder);
                 }
             }
-            let mut encoder =
-                self.ctx
-                    .device
-                    .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                        label: Some("costs"),
-                    });
-            encoder.copy_buffer_to_buffer(&self.costs.buffer, 0, &self.readback.buffer, 0, 4 * cn);
-            self.ctx.queue.submit([encoder.finish()]);
             let out: Vec<f32> = self.read_back(4 * cn)?;
-            for (dst, &v) in costs[c0 as usize..(c0 + cn) as usize].iter_mut().zip(&out) {
+            for (dst, &v) in all_costs[c0 as usize..(c0 + cn) as usize]
+                .iter_mut()
+                .zip(&out)
+            {
                 *dst = f64::from(v);
             }
             c0 += cn;
         }
+        let mut at = 0usize;
+        for r in parts.iter_mut() {
+            let n = r.costs.len();
+            r.costs.copy_from_slice(&all_costs[at..at + n]);
+            at += n;
+        }
         self.ctx.check("running the rollouts")
     }
 
-    fn read_feasible(&self, cn: u64) -> Result<Vec<bool>> {
+    /// Submits one command buffer (counted in [`GpuEvaluator::transfers`]).
+    fn submit(&mut self, encoder: wgpu::CommandEncoder) {
+        self.transfers.submits += 1;
+        self.ctx.queue.submit([encoder.finish()]);
+    }
+
+    fn read_feasible(&mut self, cn: u64) -> Result<Vec<bool>> {
         let mut encoder = self
             .ctx
             .device
@@ -880,13 +873,14 @@ impl GpuEvaluator {
             0,
             CAND_BYTES * cn,
         );
-        self.ctx.queue.submit([encoder.finish()]);
+        self.submit(encoder);
         let words: Vec<CandState> = self.read_back(CAND_BYTES * cn)?;
         Ok(words.iter().map(|c| c.feasible != 0).collect())
     }
 
     /// Maps the first `bytes` of the readback buffer (after the last submission) and copies them.
-    fn read_back<T: Pod>(&self, bytes: u64) -> Result<Vec<T>> {
+    fn read_back<T: Pod>(&mut self, bytes: u64) -> Result<Vec<T>> {
+        self.transfers.readbacks += 1;
         let slice = self.readback.buffer.slice(..bytes);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
@@ -921,9 +915,127 @@ impl GpuEvaluator {
         costs: &mut [f64],
     ) -> Result<Vec<Option<RolloutDetail>>> {
         let mut out = Vec::new();
-        self.run(problem, iteration, candidates, costs, Some(&mut out))?;
+        let mut part = [Request {
+            problem,
+            iteration,
+            candidates,
+            costs,
+        }];
+        self.run(&mut part, Some(&mut out))?;
         Ok(out)
     }
+}
+
+/// Appends `problem`'s tables to `tables` and returns its uniform, whose offsets point into
+/// them (iteration and part left at 0).
+fn push_tables(
+    problem: &SectorProblem,
+    layout: KernelLayout,
+    tables: &mut Vec<f32>,
+) -> Result<SectorUniform> {
+        let d = &problem.f32;
+        let steps = d.steps;
+        let expected = problem.mode == RolloutMode::Expected;
+        let tcm = problem.cost == CostKind::Tcm;
+        let offset = |tables: &mut Vec<f32>, part: &[f32]| {
+            // Saturates: a table past u32::MAX entries fails the binding check of `ensure_sectors`.
+            let at = u32::try_from(tables.len()).unwrap_or(u32::MAX);
+            tables.extend_from_slice(part);
+            at
+        };
+        let off_x0 = offset(tables, &d.x0);
+        let off_p0 = offset(tables, &d.p0);
+        let off_chol = offset(tables, if expected { &[] } else { &d.chol });
+        let g: Vec<f32> = if expected && tcm {
+            d.g.iter().flat_map(|g| [g[0], g[1], g[2], 0.0]).collect()
+        } else {
+            Vec::new()
+        };
+        let off_g = offset(tables, &g);
+        let sight: Vec<f32> = if expected {
+            d.bearing
+                .iter()
+                .zip(&d.in_range)
+                .flat_map(|(&b, &r)| [b, if r { 1.0 } else { 0.0 }])
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let off_sight = offset(tables, &sight);
+        let h: Vec<f32> = if expected && tcm {
+            d.h.iter().flatten().copied().collect()
+        } else {
+            Vec::new()
+        };
+        let off_h = offset(tables, &h);
+        let p = &d.params;
+        let total_units = steps as u64 * u64::from(layout.units_per_step());
+        if total_units > u64::from(u32::MAX) {
+            return Err(Error::Gpu(format!(
+                "{total_units} work units per rollout exceed the 32-bit unit counter"
+            )));
+        }
+        let v4 = |a: [f32; 3]| [a[0], a[1], a[2], 0.0];
+        Ok(SectorUniform {
+            steps: steps as u32,
+            steps_per_box: d.steps_per_box as u32,
+            boxes: problem.boxes as u32,
+            samples: problem.rollouts_per_candidate() as u32,
+            key_lo: problem.seed as u32,
+            key_hi: (problem.seed >> 32) as u32,
+            sector: problem.sector,
+            total_units: total_units as u32,
+            off_g,
+            off_sight,
+            off_h,
+            off_x0,
+            off_p0,
+            off_chol,
+            risk: match problem.risk.form {
+                RiskForm::Mean => 0,
+                RiskForm::Cvar => 1,
+                RiskForm::Chance => 2,
+            },
+            chance_threshold: problem.risk.threshold,
+            dt: p.dt,
+            mean_motion: p.n,
+            alpha: p.alpha,
+            beta: p.beta,
+            range: p.range,
+            half_az: p.half_az,
+            half_el: p.half_el,
+            psi0: p.psi0,
+            theta_max: p.theta_max,
+            omega0: d.omega0,
+            theta0: d.x0[4],
+            actuation_weight: d.actuation_weight,
+            i_h: v4(p.i_h),
+            j_h: v4(p.j_h),
+            k_h: v4(p.k_h),
+            q_lo: [p.q[0], p.q[1], p.q[2], p.q[3]],
+            q_hi: [p.q[4], 0.0, 0.0, 0.0],
+            q_sigma_lo: [p.q_sigma[0], p.q_sigma[1], p.q_sigma[2], p.q_sigma[3]],
+            q_sigma_hi: [p.q_sigma[4], 0.0, 0.0, 0.0],
+            r: v4(p.r),
+            r_sigma: v4(p.r_sigma),
+            cvar_worst: problem.risk.worst,
+            iteration: 0,
+            part_first: 0,
+            pad0: 0,
+        })
+}
+
+/// What requests must share to run in one dispatch: the kernels (layout), the rollouts per
+/// candidate, the boxes per candidate and the steps of the sector.
+type DispatchKey = (KernelLayout, u64, usize, usize);
+
+fn dispatch_key(layout: &KernelLayout, problem: &SectorProblem) -> DispatchKey {
+    (
+        *layout,
+        problem.rollouts_per_candidate(),
+        problem.boxes,
+        problem.f32.steps,
+    )
 }
 
 /// "an expected", "a sampled".
@@ -971,6 +1083,45 @@ impl Evaluator for GpuEvaluator {
         candidates: &[f64],
         costs: &mut [f64],
     ) -> Result<()> {
-        self.run(problem, iteration, candidates, costs, None)
+        let mut part = [Request {
+            problem,
+            iteration,
+            candidates,
+            costs,
+        }];
+        self.run(&mut part, None)
+    }
+
+    fn evaluate_many(&mut self, requests: &mut [Request<'_>]) -> Result<()> {
+        // Requests that share a dispatch key run together, in the order they came.
+        let mut keys: Vec<DispatchKey> = Vec::new();
+        let mut group_of = Vec::with_capacity(requests.len());
+        for r in requests.iter() {
+            let key = dispatch_key(&self.layout(r.problem)?, r.problem);
+            let g = match keys.iter().position(|k| *k == key) {
+                Some(g) => g,
+                None => {
+                    keys.push(key);
+                    keys.len() - 1
+                }
+            };
+            group_of.push(g);
+        }
+        if keys.len() == 1 {
+            return self.run(requests, None);
+        }
+        let mut groups: Vec<Vec<Request<'_>>> = (0..keys.len()).map(|_| Vec::new()).collect();
+        for (r, &g) in requests.iter_mut().zip(&group_of) {
+            groups[g].push(Request {
+                problem: r.problem,
+                iteration: r.iteration,
+                candidates: r.candidates,
+                costs: &mut *r.costs,
+            });
+        }
+        for group in &mut groups {
+            self.run(group, None)?;
+        }
+        Ok(())
     }
 }

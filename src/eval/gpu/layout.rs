@@ -104,12 +104,12 @@ pub struct SectorUniform {
     pub r_sigma: [f32; 4],
     /// CVaR: how many of the worst samples `finish` averages.
     pub cvar_worst: u32,
+    /// The part's CE iteration (a key of the random numbers).
+    pub iteration: u32,
+    /// Index, among the dispatch's candidates, of the part's first candidate.
+    pub part_first: u32,
     /// Padding.
     pub pad0: u32,
-    /// Padding.
-    pub pad1: u32,
-    /// Padding.
-    pub pad2: u32,
 }
 
 /// Host twin of WGSL `Chunk`: what one dispatch covers. One entry per dispatch, at a dynamic
@@ -117,9 +117,9 @@ pub struct SectorUniform {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
 pub struct ChunkUniform {
-    /// CE iteration (a key of the random numbers).
-    pub iteration: u32,
-    /// Index, among the evaluation's candidates, of the batch's first candidate.
+    /// Parts (entries of the `sectors` binding) of the dispatch.
+    pub parts: u32,
+    /// Index, among the dispatch's candidates, of the batch's first candidate.
     pub cand_base: u32,
     /// Candidates in the batch.
     pub candidates: u32,
@@ -133,6 +133,14 @@ pub struct ChunkUniform {
     pub end: u32,
     /// `finish`: the candidate of thread 0.
     pub cand_first: u32,
+    /// Rollouts per candidate, the same in every part.
+    pub samples: u32,
+    /// Padding.
+    pub pad0: u32,
+    /// Padding.
+    pub pad1: u32,
+    /// Padding.
+    pub pad2: u32,
 }
 
 /// Host twin of WGSL `CandState`: per-candidate sums kept on the device during an evaluation.
