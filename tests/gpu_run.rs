@@ -141,3 +141,48 @@ fn gpu_run_reproduces_the_cpu_run_tcm() {
     assert_close(&summary(&gpu), &summary(&cpu), 1e-3, "summary");
     assert_close(&summary(&gpu), &summary(&cpu64), 1e-3, "summary");
 }
+
+/// A study on the GPU runs its seeds together, their CE batches scored in shared dispatches
+/// (`eval::gather`), and stores what it stores when the runs go one at a time: the same rows,
+/// but for the wall time.
+#[test]
+fn gpu_study_scores_runs_together_with_the_same_results() {
+    if !gpu_available() {
+        return;
+    }
+    let dir = temp("study");
+    let spec = dir.join("spec.toml");
+    std::fs::write(
+        &spec,
+        "kind = \"mission\"\nseeds = 4\nbackend = \"gpu\"\n\
+         [config]\nplanner.cost = \"tuo\"\nplanner.candidates = 64\nplanner.iterations = 2\n\
+         mission.optimisation_orbits = 1\n",
+    )
+    .unwrap();
+    let study = |out: &str, extra: &[&str]| -> (Vec<String>, String) {
+        let mut args = vec!["study", spec.to_str().unwrap(), "--out", out];
+        args.extend_from_slice(extra);
+        let o = Command::new(env!("CARGO_BIN_EXE_ceslam"))
+            .args(&args)
+            .current_dir(&dir)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(o.status.success(), "{args:?}: {err}");
+        let text = std::fs::read_to_string(dir.join(out).join("runs.csv")).unwrap();
+        let mut rows: Vec<String> = text
+            .lines()
+            .map(|l| l.rsplit_once(',').map_or(l, |(a, _)| a).to_string())
+            .collect();
+        rows.sort();
+        (rows, err)
+    };
+    let (together, note) = study("together", &[]);
+    let (alone, _) = study("alone", &["--jobs", "1"]);
+    assert!(
+        note.contains("4 runs at a time share"),
+        "the study says it gathers runs: {note}"
+    );
+    assert_eq!(together.len(), 5, "a header and four runs");
+    assert_eq!(together, alone, "gathered batches changed a run");
+}

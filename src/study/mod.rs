@@ -116,6 +116,10 @@ pub fn run_study(
                 if options.jobs == 0 {
                     jobs = pending.len().min(GPU_JOBS);
                 }
+                observer.note(&format!(
+                    "{jobs} runs at a time share {}; their batches are scored together",
+                    evaluator.describe()
+                ));
                 gather = Some(Gather::new(evaluator, jobs));
             }
             Some(why) => {
