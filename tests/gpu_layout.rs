@@ -6,7 +6,8 @@ use std::mem::{offset_of, size_of};
 
 use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::gpu::{
-    CandState, ChunkUniform, KernelLayout, SectorUniform, TcmVariant, LOOP_BUDGET,
+    BindingKind, CandState, ChunkUniform, KernelLayout, SectorUniform, TcmVariant, BINDINGS,
+    LOOP_BUDGET,
 };
 
 fn layouts() -> Vec<KernelLayout> {
@@ -309,5 +310,42 @@ fn workgroup_bytes_cover_the_entry_points_use() {
                 "{layout:?}: the host counts {host} bytes, the entry point uses {used}"
             );
         }
+    }
+}
+
+/// The host's bind-group table (`BINDINGS`, from which the evaluator builds its layout) is the
+/// shader's: for every kernel shape, each `@group(0)` variable naga reflects has the host's
+/// binding number, name and kind (uniform or storage, and its access), and every host binding
+/// is declared. The `Sector` and `Chunk` types behind them are checked by
+/// `host_structs_match_wgsl_declarations`.
+#[test]
+fn bind_group_layout_matches_the_shader() {
+    for layout in layouts() {
+        let (module, _) = parse(&layout);
+        let mut seen = Vec::new();
+        for (_, var) in module.global_variables.iter() {
+            let Some(rb) = &var.binding else { continue };
+            assert_eq!(rb.group, 0, "{layout:?}: {:?} is in group {}", var.name, rb.group);
+            let name = var.name.as_deref().unwrap_or("?");
+            let kind = match var.space {
+                naga::AddressSpace::Uniform => BindingKind::Uniform { dynamic: true },
+                naga::AddressSpace::Storage { access } => BindingKind::Storage {
+                    read_only: !access.contains(naga::StorageAccess::STORE),
+                },
+                other => panic!("{layout:?}: {name} is bound in address space {other:?}"),
+            };
+            let host = BINDINGS
+                .iter()
+                .find(|b| b.0 == rb.binding)
+                .unwrap_or_else(|| panic!("{layout:?}: the host has no binding {}", rb.binding));
+            assert_eq!(host.1, name, "{layout:?}: binding {}", rb.binding);
+            // The shader cannot say whether a uniform is bound at a dynamic offset; every
+            // host uniform is (one `Chunk` per dispatch).
+            assert_eq!(host.2, kind, "{layout:?}: binding {} ({name})", rb.binding);
+            seen.push(rb.binding);
+        }
+        seen.sort();
+        let host: Vec<u32> = BINDINGS.iter().map(|b| b.0).collect();
+        assert_eq!(seen, host, "{layout:?}: declared bindings");
     }
 }

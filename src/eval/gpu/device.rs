@@ -107,8 +107,18 @@ impl fmt::Display for AdapterReport {
     }
 }
 
-/// Storage buffers the kernels bind.
-pub(super) const STORAGE_BINDINGS: u32 = 7;
+/// Storage buffers the kernels bind (counted from [`BINDINGS`](super::BINDINGS)).
+pub(super) const STORAGE_BINDINGS: u32 = {
+    let mut n = 0;
+    let mut i = 0;
+    while i < super::layout::BINDINGS.len() {
+        if let super::layout::BindingKind::Storage { .. } = super::layout::BINDINGS[i].2 {
+            n += 1;
+        }
+        i += 1;
+    }
+    n
+};
 
 /// Why the evaluator cannot use an adapter, if it cannot.
 pub(super) fn unusable(adapter: &wgpu::Adapter) -> Option<String> {

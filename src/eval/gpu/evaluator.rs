@@ -8,7 +8,7 @@ use bytemuck::Pod;
 
 use super::buffers::Grow;
 use super::device::unusable;
-use super::layout::{div_ceil, CAND_BYTES, CHUNK_BYTES, SECTOR_BYTES};
+use super::layout::{div_ceil, BindingKind, BINDINGS, CAND_BYTES, CHUNK_BYTES, SECTOR_BYTES};
 use super::*;
 use crate::config::{CostKind, RiskForm, RolloutMode};
 use crate::error::{Error, Result};
@@ -119,37 +119,30 @@ impl GpuEvaluator {
             )));
         }
         let device = &ctx.device;
-        let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Storage { read_only },
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = BINDINGS
+            .iter()
+            .map(|&(binding, _, kind)| wgpu::BindGroupLayoutEntry {
+                binding,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer {
+                    ty: match kind {
+                        BindingKind::Uniform { .. } => wgpu::BufferBindingType::Uniform,
+                        BindingKind::Storage { read_only } => {
+                            wgpu::BufferBindingType::Storage { read_only }
+                        }
+                    },
+                    has_dynamic_offset: matches!(kind, BindingKind::Uniform { dynamic: true }),
+                    min_binding_size: match kind {
+                        BindingKind::Uniform { .. } => wgpu::BufferSize::new(CHUNK_BYTES),
+                        BindingKind::Storage { .. } => None,
+                    },
+                },
+                count: None,
+            })
+            .collect();
         let bind_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("rollout bindings"),
-            entries: &[
-                storage(0, true),
-                wgpu::BindGroupLayoutEntry {
-                    binding: 1,
-                    visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: true,
-                        min_binding_size: wgpu::BufferSize::new(CHUNK_BYTES),
-                    },
-                    count: None,
-                },
-                storage(2, true),
-                storage(3, true),
-                storage(4, false),
-                storage(5, false),
-                storage(6, false),
-                storage(7, false),
-            ],
+            entries: &entries,
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("rollout pipeline layout"),

@@ -112,6 +112,35 @@ pub struct SectorUniform {
     pub pad0: u32,
 }
 
+/// How the kernels bind a buffer (`@group(0)`), host side of the shader's declarations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BindingKind {
+    /// `var<uniform>`, with a dynamic offset or not.
+    Uniform {
+        /// Bound at a dynamic offset (one `Chunk` per dispatch).
+        dynamic: bool,
+    },
+    /// `var<storage, read>` or `var<storage, read_write>`.
+    Storage {
+        /// `read` access only.
+        read_only: bool,
+    },
+}
+
+/// The bind group of every rollout kernel, binding by binding: `(binding, WGSL name, kind)`.
+/// The evaluator builds its bind-group layout from this table, and `tests/gpu_layout.rs`
+/// checks it against naga's reflection of each kernel shape.
+pub const BINDINGS: [(u32, &str, BindingKind); 8] = [
+    (0, "sectors", BindingKind::Storage { read_only: true }),
+    (1, "chunk", BindingKind::Uniform { dynamic: true }),
+    (2, "tables", BindingKind::Storage { read_only: true }),
+    (3, "eta", BindingKind::Storage { read_only: true }),
+    (4, "cand", BindingKind::Storage { read_only: false }),
+    (5, "state", BindingKind::Storage { read_only: false }),
+    (6, "costs", BindingKind::Storage { read_only: false }),
+    (7, "terminals", BindingKind::Storage { read_only: false }),
+];
+
 /// Host twin of WGSL `Chunk`: what one dispatch covers. One entry per dispatch, at a dynamic
 /// offset of the chunk buffer.
 #[repr(C)]

@@ -53,8 +53,11 @@ mod layout;
 pub mod tcm_tiles;
 
 pub use device::{list_adapters, probe_loop, AdapterReport, GpuContext, LOOP_PROBE_SOURCE};
-pub use evaluator::{GpuEvaluator, GpuOptions, RolloutDetail};
-pub use layout::{CandState, ChunkUniform, Kernel, KernelLayout, SectorUniform, TcmVariant};
+pub use evaluator::{GpuEvaluator, GpuOptions, RolloutDetail, Transfers};
+pub use layout::{
+    BindingKind, CandState, ChunkUniform, Kernel, KernelLayout, SectorUniform, TcmVariant,
+    BINDINGS,
+};
 
 /// The WGSL source of the rollout kernels, without its generated header.
 pub const SHADER_SOURCE: &str = include_str!("../../../shaders/rollout.wgsl");
