@@ -39,7 +39,9 @@ fn clients_get_their_own_costs_and_are_scored_together() {
             (0..=i as u32)
                 .map(|it| {
                     let mut c = vec![0.0; 8];
-                    alone.evaluate(&problems[i], it, &batch(i, it), &mut c).unwrap();
+                    alone
+                        .evaluate(&problems[i], it, &batch(i, it), &mut c)
+                        .unwrap();
                     c
                 })
                 .collect()
@@ -73,5 +75,8 @@ fn clients_get_their_own_costs_and_are_scored_together() {
     }
     let (calls, requests) = gather.calls();
     assert_eq!(requests, 1 + 2 + 3 + 4);
-    assert_eq!(calls, 4, "the first batches of all four together, then three, two, one");
+    assert_eq!(
+        calls, 4,
+        "the first batches of all four together, then three, two, one"
+    );
 }

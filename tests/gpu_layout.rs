@@ -325,7 +325,11 @@ fn bind_group_layout_matches_the_shader() {
         let mut seen = Vec::new();
         for (_, var) in module.global_variables.iter() {
             let Some(rb) = &var.binding else { continue };
-            assert_eq!(rb.group, 0, "{layout:?}: {:?} is in group {}", var.name, rb.group);
+            assert_eq!(
+                rb.group, 0,
+                "{layout:?}: {:?} is in group {}",
+                var.name, rb.group
+            );
             let name = var.name.as_deref().unwrap_or("?");
             let kind = match var.space {
                 naga::AddressSpace::Uniform => BindingKind::Uniform { dynamic: true },

@@ -747,9 +747,23 @@ fn several_problems_in_one_dispatch_match_one_by_one() {
     use ceslam::planning::sector::NULL_ITERATION;
     with_gpu("several_problems_in_one_dispatch_match_one_by_one", |ev| {
         let specs = [
-            (41u64, CostKind::Tcm, RolloutMode::Expected, 1u32, 0u32, 12usize),
+            (
+                41u64,
+                CostKind::Tcm,
+                RolloutMode::Expected,
+                1u32,
+                0u32,
+                12usize,
+            ),
             (42, CostKind::Tcm, RolloutMode::Expected, 1, 3, 9),
-            (43, CostKind::Tcm, RolloutMode::Expected, 1, NULL_ITERATION, 1),
+            (
+                43,
+                CostKind::Tcm,
+                RolloutMode::Expected,
+                1,
+                NULL_ITERATION,
+                1,
+            ),
             (44, CostKind::Tcm, RolloutMode::Expected, 1, 1, 0),
             (45, CostKind::Tuo, RolloutMode::Sampled, 4, 2, 10),
             (46, CostKind::Tuo, RolloutMode::Sampled, 4, 0, 7),
@@ -793,14 +807,84 @@ fn several_problems_in_one_dispatch_match_one_by_one() {
         }
         let after = ev.transfers();
         // Three layouts: expected TCM, sampled TUO, sampled TCM.
-        assert_eq!(after.submits - before.submits, 3, "one submission per layout");
-        assert_eq!(after.readbacks - before.readbacks, 3, "one readback per layout");
+        assert_eq!(
+            after.submits - before.submits,
+            3,
+            "one submission per layout"
+        );
+        assert_eq!(
+            after.readbacks - before.readbacks,
+            3,
+            "one readback per layout"
+        );
         for (i, (a, t)) in alone.iter().zip(&together).enumerate() {
-            println!("request {i} ({}): {} costs, identical = {}", label(&problems[i].0), a.len(), a == t);
+            println!(
+                "request {i} ({}): {} costs, identical = {}",
+                label(&problems[i].0),
+                a.len(),
+                a == t
+            );
             for (x, y) in a.iter().zip(t) {
-                assert_eq!(x.to_bits(), y.to_bits(), "request {i}: a cost differs from its own evaluation");
+                assert_eq!(
+                    x.to_bits(),
+                    y.to_bits(),
+                    "request {i}: a cost differs from its own evaluation"
+                );
             }
         }
+    });
+}
+
+/// The pipeline cache: where the adapter has one (Vulkan, lavapipe included), building the
+/// kernels writes it to its folder, and a second evaluator that starts from the file gives the
+/// same bits. Elsewhere no file is named.
+#[test]
+fn pipeline_cache_is_written_and_reused() {
+    use ceslam::eval::gpu::PipelineCacheDir;
+    with_gpu("pipeline_cache_is_written_and_reused", |shared| {
+        let dir =
+            std::env::temp_dir().join(format!("ceslam-pipeline-cache-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let options = GpuOptions {
+            allow_software: true,
+            pipeline_cache: Some(PipelineCacheDir::At(dir.clone())),
+            ..GpuOptions::default()
+        };
+        let c = config(51, 6, 50, CostKind::Tcm, RolloutMode::Expected, 1);
+        let p = problem(&c);
+        let cands = candidates(&p, &c, 16, 3);
+        let costs = |ev: &mut GpuEvaluator| {
+            let mut out = vec![0.0; 16];
+            ev.evaluate(&p, 0, &cands, &mut out).unwrap();
+            out.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        };
+        let mut first = GpuEvaluator::new(options.clone()).unwrap();
+        let a = costs(&mut first);
+        let has_cache = shared
+            .context()
+            .device
+            .features()
+            .contains(wgpu::Features::PIPELINE_CACHE);
+        match first.pipeline_cache_file() {
+            Some(file) => {
+                assert!(has_cache);
+                let bytes = std::fs::metadata(file).map(|m| m.len()).unwrap_or(0);
+                println!("pipeline cache {}: {bytes} bytes", file.display());
+                assert!(bytes > 0, "the cache file was written");
+                let mut second = GpuEvaluator::new(options).unwrap();
+                assert_eq!(second.pipeline_cache_file(), Some(file));
+                assert_eq!(
+                    costs(&mut second),
+                    a,
+                    "the cached pipelines give other bits"
+                );
+            }
+            None => {
+                println!("this adapter has no pipeline cache");
+                assert!(!has_cache || shared.context().info().backend != wgpu::Backend::Vulkan);
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     });
 }
 

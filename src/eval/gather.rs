@@ -117,9 +117,7 @@ impl Gather {
                 let message = err.to_string();
                 let mut first = Some(err);
                 for e in batch {
-                    let err = first
-                        .take()
-                        .unwrap_or_else(|| Error::Gpu(message.clone()));
+                    let err = first.take().unwrap_or_else(|| Error::Gpu(message.clone()));
                     s.done.push((e.ticket, Err(err)));
                 }
             }
@@ -152,7 +150,10 @@ impl GatherClient {
 
 impl Evaluator for GatherClient {
     fn describe(&self) -> String {
-        format!("{} (batches of concurrent runs scored together)", self.gather.describe)
+        format!(
+            "{} (batches of concurrent runs scored together)",
+            self.gather.describe
+        )
     }
 
     fn evaluate(

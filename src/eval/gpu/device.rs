@@ -320,7 +320,9 @@ impl GpuContext {
         let (instance, adapter) = select_adapter(options)?;
         let desc = wgpu::DeviceDescriptor {
             label: Some("ceslam rollouts"),
-            required_features: wgpu::Features::empty(),
+            // A pipeline cache where the adapter has one (Vulkan): the kernels compile once
+            // per driver, not once per process (`GpuOptions::pipeline_cache`).
+            required_features: adapter.features() & wgpu::Features::PIPELINE_CACHE,
             required_limits: adapter.limits(),
             memory_hints: wgpu::MemoryHints::Performance,
             ..Default::default()

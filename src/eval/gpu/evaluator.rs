@@ -3,6 +3,7 @@
 
 use std::collections::HashMap;
 use std::hash::{Hash, Hasher};
+use std::path::{Path, PathBuf};
 
 use bytemuck::Pod;
 
@@ -33,6 +34,97 @@ pub struct GpuOptions {
     /// where they are provably unnecessary. Off, modules are created trusted except on GL,
     /// where unchecked modules gave wrong numbers.
     pub checked: bool,
+    /// Where compiled pipelines are kept between processes, on adapters with a pipeline cache
+    /// (Vulkan): `None` takes [`default_pipeline_cache_dir`].
+    pub pipeline_cache: Option<PipelineCacheDir>,
+}
+
+/// The folder of the pipeline cache.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum PipelineCacheDir {
+    /// No cache: every process compiles its pipelines.
+    Off,
+    /// This folder (made when first written).
+    At(PathBuf),
+}
+
+/// The pipeline cache's folder when [`GpuOptions::pipeline_cache`] is `None`:
+/// `$CESLAM_PIPELINE_CACHE` (a folder, or `off`), else `$XDG_CACHE_HOME/ceslam`, else
+/// `$HOME/.cache/ceslam`, else none.
+pub fn default_pipeline_cache_dir() -> PipelineCacheDir {
+    let var = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty());
+    if let Some(v) = var("CESLAM_PIPELINE_CACHE") {
+        if v == "off" {
+            return PipelineCacheDir::Off;
+        }
+        return PipelineCacheDir::At(PathBuf::from(v));
+    }
+    if let Some(x) = var("XDG_CACHE_HOME") {
+        return PipelineCacheDir::At(PathBuf::from(x).join("ceslam"));
+    }
+    match var("HOME") {
+        Some(h) => PipelineCacheDir::At(PathBuf::from(h).join(".cache").join("ceslam")),
+        None => PipelineCacheDir::Off,
+    }
+}
+
+/// A pipeline cache file larger than this is not read (it is rebuilt instead).
+const MAX_PIPELINE_CACHE_BYTES: u64 = 256 << 20;
+
+/// The device's pipeline cache and the file it is kept in.
+struct PipelineCache {
+    cache: wgpu::PipelineCache,
+    file: PathBuf,
+}
+
+impl PipelineCache {
+    /// Opens the cache of `ctx`'s adapter in `dir`, if the device has the feature.
+    fn open(ctx: &GpuContext, dir: &PipelineCacheDir) -> Option<Self> {
+        let PipelineCacheDir::At(dir) = dir else {
+            return None;
+        };
+        if !ctx
+            .device
+            .features()
+            .contains(wgpu::Features::PIPELINE_CACHE)
+        {
+            return None;
+        }
+        let file = dir.join(wgpu::util::pipeline_cache_key(&ctx.info)?);
+        let data = std::fs::metadata(&file)
+            .ok()
+            .filter(|m| m.len() <= MAX_PIPELINE_CACHE_BYTES)
+            .and_then(|_| std::fs::read(&file).ok());
+        // SAFETY: the data was written by `save` from `get_data` of a cache of this adapter
+        // (the file is named by wgpu's key for it); wgpu and the driver check its header,
+        // and with `fallback` a cache they reject is replaced by an empty one.
+        let cache = unsafe {
+            ctx.device
+                .create_pipeline_cache(&wgpu::PipelineCacheDescriptor {
+                    label: Some("ceslam pipelines"),
+                    data: data.as_deref(),
+                    fallback: true,
+                })
+        };
+        Some(PipelineCache { cache, file })
+    }
+
+    /// Writes the cache to its file (atomically); a failure costs only compile time later,
+    /// so it is reported on stderr and otherwise ignored.
+    fn save(&self) {
+        let Some(data) = self.cache.get_data() else {
+            return;
+        };
+        let written = std::fs::create_dir_all(crate::fsio::parent_of(&self.file))
+            .map_err(|e| e.to_string())
+            .and_then(|()| crate::fsio::write_atomic(&self.file, &data).map_err(|e| e.to_string()));
+        if let Err(e) = written {
+            eprintln!(
+                "note: cannot save the GPU pipeline cache {}: {e}",
+                self.file.display()
+            );
+        }
+    }
 }
 
 /// The pipelines of one [`KernelLayout`].
@@ -88,6 +180,7 @@ pub struct GpuEvaluator {
     sector: Option<SectorState>,
     /// One `Sector` per part of the current dispatch.
     sectors: Grow,
+    pipeline_cache: Option<PipelineCache>,
     transfers: Transfers,
     chunks: Grow,
     tables: Grow,
@@ -153,8 +246,9 @@ impl GpuEvaluator {
             | wgpu::BufferUsages::COPY_DST
             | wgpu::BufferUsages::COPY_SRC;
         // Dynamic offsets must be multiples of the alignment.
-        let chunk_stride = CHUNK_BYTES
-            .next_multiple_of(u64::from(ctx.device.limits().min_uniform_buffer_offset_alignment));
+        let chunk_stride = CHUNK_BYTES.next_multiple_of(u64::from(
+            ctx.device.limits().min_uniform_buffer_offset_alignment,
+        ));
         // The loop budget only where the driver cuts long loops (llvmpipe): detected by
         // running a loop past the known limit, not by the adapter's name.
         let probe = 2 * LLVMPIPE_LOOP_LIMIT as u32;
@@ -181,6 +275,13 @@ impl GpuEvaluator {
                 wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             ),
             sectors: Grow::new(device, "sectors", usage_rw),
+            pipeline_cache: PipelineCache::open(
+                &ctx,
+                &options
+                    .pipeline_cache
+                    .clone()
+                    .unwrap_or_else(default_pipeline_cache_dir),
+            ),
             transfers: Transfers::default(),
             bind_layout,
             pipeline_layout,
@@ -200,6 +301,11 @@ impl GpuEvaluator {
     /// (the buffer limit) is one submission and one readback.
     pub fn transfers(&self) -> Transfers {
         self.transfers
+    }
+
+    /// The file of the pipeline cache in use, if any.
+    pub fn pipeline_cache_file(&self) -> Option<&Path> {
+        self.pipeline_cache.as_ref().map(|c| c.file.as_path())
     }
 
     /// The device context.
@@ -372,7 +478,7 @@ impl GpuEvaluator {
                     module: &module,
                     entry_point: Some(entry),
                     compilation_options: Default::default(),
-                    cache: None,
+                    cache: self.pipeline_cache.as_ref().map(|c| &c.cache),
                 })
             };
             let kernels = Kernels {
@@ -387,6 +493,9 @@ impl GpuEvaluator {
                 )));
             }
             self.kernels.insert(layout, kernels);
+            if let Some(c) = &self.pipeline_cache {
+                c.save();
+            }
         }
         Ok(&self.kernels[&layout])
     }
@@ -926,96 +1035,96 @@ fn push_tables(
     layout: KernelLayout,
     tables: &mut Vec<f32>,
 ) -> Result<SectorUniform> {
-        let d = &problem.f32;
-        let steps = d.steps;
-        let expected = problem.mode == RolloutMode::Expected;
-        let tcm = problem.cost == CostKind::Tcm;
-        let offset = |tables: &mut Vec<f32>, part: &[f32]| {
-            // Saturates: a table past u32::MAX entries fails the binding check of `ensure_sectors`.
-            let at = u32::try_from(tables.len()).unwrap_or(u32::MAX);
-            tables.extend_from_slice(part);
-            at
-        };
-        let off_x0 = offset(tables, &d.x0);
-        let off_p0 = offset(tables, &d.p0);
-        let off_chol = offset(tables, if expected { &[] } else { &d.chol });
-        let g: Vec<f32> = if expected && tcm {
-            d.g.iter().flat_map(|g| [g[0], g[1], g[2], 0.0]).collect()
-        } else {
-            Vec::new()
-        };
-        let off_g = offset(tables, &g);
-        let sight: Vec<f32> = if expected {
-            d.bearing
-                .iter()
-                .zip(&d.in_range)
-                .flat_map(|(&b, &r)| [b, if r { 1.0 } else { 0.0 }])
-                .collect()
-        } else {
-            Vec::new()
-        };
-        let off_sight = offset(tables, &sight);
-        let h: Vec<f32> = if expected && tcm {
-            d.h.iter().flatten().copied().collect()
-        } else {
-            Vec::new()
-        };
-        let off_h = offset(tables, &h);
-        let p = &d.params;
-        let total_units = steps as u64 * u64::from(layout.units_per_step());
-        if total_units > u64::from(u32::MAX) {
-            return Err(Error::Gpu(format!(
-                "{total_units} work units per rollout exceed the 32-bit unit counter"
-            )));
-        }
-        let v4 = |a: [f32; 3]| [a[0], a[1], a[2], 0.0];
-        Ok(SectorUniform {
-            steps: steps as u32,
-            steps_per_box: d.steps_per_box as u32,
-            boxes: problem.boxes as u32,
-            samples: problem.rollouts_per_candidate() as u32,
-            key_lo: problem.seed as u32,
-            key_hi: (problem.seed >> 32) as u32,
-            sector: problem.sector,
-            total_units: total_units as u32,
-            off_g,
-            off_sight,
-            off_h,
-            off_x0,
-            off_p0,
-            off_chol,
-            risk: match problem.risk.form {
-                RiskForm::Mean => 0,
-                RiskForm::Cvar => 1,
-                RiskForm::Chance => 2,
-            },
-            chance_threshold: problem.risk.threshold,
-            dt: p.dt,
-            mean_motion: p.n,
-            alpha: p.alpha,
-            beta: p.beta,
-            range: p.range,
-            half_az: p.half_az,
-            half_el: p.half_el,
-            psi0: p.psi0,
-            theta_max: p.theta_max,
-            omega0: d.omega0,
-            theta0: d.x0[4],
-            actuation_weight: d.actuation_weight,
-            i_h: v4(p.i_h),
-            j_h: v4(p.j_h),
-            k_h: v4(p.k_h),
-            q_lo: [p.q[0], p.q[1], p.q[2], p.q[3]],
-            q_hi: [p.q[4], 0.0, 0.0, 0.0],
-            q_sigma_lo: [p.q_sigma[0], p.q_sigma[1], p.q_sigma[2], p.q_sigma[3]],
-            q_sigma_hi: [p.q_sigma[4], 0.0, 0.0, 0.0],
-            r: v4(p.r),
-            r_sigma: v4(p.r_sigma),
-            cvar_worst: problem.risk.worst,
-            iteration: 0,
-            part_first: 0,
-            pad0: 0,
-        })
+    let d = &problem.f32;
+    let steps = d.steps;
+    let expected = problem.mode == RolloutMode::Expected;
+    let tcm = problem.cost == CostKind::Tcm;
+    let offset = |tables: &mut Vec<f32>, part: &[f32]| {
+        // Saturates: a table past u32::MAX entries fails the binding check of `ensure_sectors`.
+        let at = u32::try_from(tables.len()).unwrap_or(u32::MAX);
+        tables.extend_from_slice(part);
+        at
+    };
+    let off_x0 = offset(tables, &d.x0);
+    let off_p0 = offset(tables, &d.p0);
+    let off_chol = offset(tables, if expected { &[] } else { &d.chol });
+    let g: Vec<f32> = if expected && tcm {
+        d.g.iter().flat_map(|g| [g[0], g[1], g[2], 0.0]).collect()
+    } else {
+        Vec::new()
+    };
+    let off_g = offset(tables, &g);
+    let sight: Vec<f32> = if expected {
+        d.bearing
+            .iter()
+            .zip(&d.in_range)
+            .flat_map(|(&b, &r)| [b, if r { 1.0 } else { 0.0 }])
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let off_sight = offset(tables, &sight);
+    let h: Vec<f32> = if expected && tcm {
+        d.h.iter().flatten().copied().collect()
+    } else {
+        Vec::new()
+    };
+    let off_h = offset(tables, &h);
+    let p = &d.params;
+    let total_units = steps as u64 * u64::from(layout.units_per_step());
+    if total_units > u64::from(u32::MAX) {
+        return Err(Error::Gpu(format!(
+            "{total_units} work units per rollout exceed the 32-bit unit counter"
+        )));
+    }
+    let v4 = |a: [f32; 3]| [a[0], a[1], a[2], 0.0];
+    Ok(SectorUniform {
+        steps: steps as u32,
+        steps_per_box: d.steps_per_box as u32,
+        boxes: problem.boxes as u32,
+        samples: problem.rollouts_per_candidate() as u32,
+        key_lo: problem.seed as u32,
+        key_hi: (problem.seed >> 32) as u32,
+        sector: problem.sector,
+        total_units: total_units as u32,
+        off_g,
+        off_sight,
+        off_h,
+        off_x0,
+        off_p0,
+        off_chol,
+        risk: match problem.risk.form {
+            RiskForm::Mean => 0,
+            RiskForm::Cvar => 1,
+            RiskForm::Chance => 2,
+        },
+        chance_threshold: problem.risk.threshold,
+        dt: p.dt,
+        mean_motion: p.n,
+        alpha: p.alpha,
+        beta: p.beta,
+        range: p.range,
+        half_az: p.half_az,
+        half_el: p.half_el,
+        psi0: p.psi0,
+        theta_max: p.theta_max,
+        omega0: d.omega0,
+        theta0: d.x0[4],
+        actuation_weight: d.actuation_weight,
+        i_h: v4(p.i_h),
+        j_h: v4(p.j_h),
+        k_h: v4(p.k_h),
+        q_lo: [p.q[0], p.q[1], p.q[2], p.q[3]],
+        q_hi: [p.q[4], 0.0, 0.0, 0.0],
+        q_sigma_lo: [p.q_sigma[0], p.q_sigma[1], p.q_sigma[2], p.q_sigma[3]],
+        q_sigma_hi: [p.q_sigma[4], 0.0, 0.0, 0.0],
+        r: v4(p.r),
+        r_sigma: v4(p.r_sigma),
+        cvar_worst: problem.risk.worst,
+        iteration: 0,
+        part_first: 0,
+        pad0: 0,
+    })
 }
 
 /// What requests must share to run in one dispatch: the kernels (layout), the rollouts per

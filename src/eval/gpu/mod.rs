@@ -53,10 +53,12 @@ mod layout;
 pub mod tcm_tiles;
 
 pub use device::{list_adapters, probe_loop, AdapterReport, GpuContext, LOOP_PROBE_SOURCE};
-pub use evaluator::{GpuEvaluator, GpuOptions, RolloutDetail, Transfers};
+pub use evaluator::{
+    default_pipeline_cache_dir, GpuEvaluator, GpuOptions, PipelineCacheDir, RolloutDetail,
+    Transfers,
+};
 pub use layout::{
-    BindingKind, CandState, ChunkUniform, Kernel, KernelLayout, SectorUniform, TcmVariant,
-    BINDINGS,
+    BindingKind, CandState, ChunkUniform, Kernel, KernelLayout, SectorUniform, TcmVariant, BINDINGS,
 };
 
 /// The WGSL source of the rollout kernels, without its generated header.
