@@ -141,6 +141,8 @@ struct Sight {
 @group(0) @binding(6) var<storage, read_write> costs: array<f32>;
 // `finish` with CVaR: the batch's terminal costs, one per rollout (batch-local index).
 @group(0) @binding(7) var<storage, read_write> terminals: array<f32>;
+// `tables` again, four entries at a time (the register-tiled kernel's H rows).
+@group(0) @binding(8) var<storage, read> tables4: array<vec4<f32>>;
 
 var<workgroup> wp: array<f32, P_WG>;
 var<workgroup> wb: array<f32, B_WG>;

@@ -19,19 +19,25 @@
 //   ends with a barrier, since thread 0 linearises the next landmark on it.
 //
 // # Memory
-// Workgroup: `wcol` 8·NP, `wbt` NP × vec4, `wcoef` 8, and the small arrays of rollout.wgsl.
+// Workgroup: `wcol` 2·NP × vec4, `wbt` NP × vec4, `wcoef` 2 × vec4, and the small arrays of
+// rollout.wgsl.
 // All indices are in range by construction: r0, q0 < NP for owners (t < TILES), pb + 2 < NP
 // for every landmark slot, q < NP in the gain step; the host may create this module without
 // runtime bounds checks (`docs/PERFORMANCE.md`).
 
-var<workgroup> wcol: array<f32, WCOL_WG>;
+// Row q's entries in the 8 columns H touches: `wcol[2q]` columns 0-3 of H, `wcol[2q + 1]`
+// columns 4-7 (so that a gain row reads two vectors).
+var<workgroup> wcol: array<vec4<f32>, WCOL_WG>;
 var<workgroup> wbt: array<vec4<f32>, NP>;
-var<workgroup> wcoef: array<f32, 8>;
+// −coef10, −coef20, −coef21, −1/s0; −1/s1, −1/s2.
+var<workgroup> wcoef: array<vec4<f32>, 2>;
 
 var<private> ti: u32;
 var<private> tj: u32;
 var<private> r0: u32;
 var<private> q0: u32;
+var<private> w0: u32;
+var<private> wq: u32;
 var<private> diag: bool;
 
 // State index of padded index q (the pose 0-4, pad 5, then landmarks), or N for a pad.
@@ -78,8 +84,14 @@ fn hrow(c: u32, k: u32, hb: u32) -> vec4<f32> {
     return vec4<f32>(tables[e], tables[e + 1u], tables[e + 2u], tables[e + 3u]);
 }
 
+// Expected mode reads them as six vectors of `tables4` (the H table starts on a multiple of
+// 4 entries, and each landmark-step's rows take 24).
 fn load_h(hb: u32) -> Hrows {
-    return Hrows(hrow(0u, 0u, hb), hrow(0u, 4u, hb), hrow(1u, 0u, hb), hrow(1u, 4u, hb), hrow(2u, 0u, hb), hrow(2u, 4u, hb));
+    if (SAMPLED) {
+        return Hrows(hrow(0u, 0u, hb), hrow(0u, 4u, hb), hrow(1u, 0u, hb), hrow(1u, 4u, hb), hrow(2u, 0u, hb), hrow(2u, 4u, hb));
+    }
+    let v = hb / 4u;
+    return Hrows(tables4[v], tables4[v + 1u], tables4[v + 2u], tables4[v + 3u], tables4[v + 4u], tables4[v + 5u]);
 }
 
 // Σ_k h_k · b_k over one H row (`dot8`'s order, k = 0..7).
@@ -98,18 +110,12 @@ fn hdot(a: vec4<f32>, b: vec4<f32>, b0: f32, b1: f32, b2: f32, b3: f32, b4: f32,
 // The three raw gains at padded row q: b_c(q) = Σ_k h_c,k P(q, col_k) (the first loop of
 // `landmark_update`, k = 0..7, the three rows interleaved as there).
 fn gains_at(q: u32, h: Hrows) -> vec4<f32> {
-    let v0 = wcol[q];
-    let v1 = wcol[NP + q];
-    let v2 = wcol[2u * NP + q];
-    let v3 = wcol[3u * NP + q];
-    let v4 = wcol[4u * NP + q];
-    let v5 = wcol[5u * NP + q];
-    let v6 = wcol[6u * NP + q];
-    let v7 = wcol[7u * NP + q];
+    let va = wcol[2u * q];
+    let vb = wcol[2u * q + 1u];
     return vec4<f32>(
-        hdot(h.c0a, h.c0b, v0, v1, v2, v3, v4, v5, v6, v7),
-        hdot(h.c1a, h.c1b, v0, v1, v2, v3, v4, v5, v6, v7),
-        hdot(h.c2a, h.c2b, v0, v1, v2, v3, v4, v5, v6, v7),
+        hdot(h.c0a, h.c0b, va.x, va.y, va.z, va.w, vb.x, vb.y, vb.z, vb.w),
+        hdot(h.c1a, h.c1b, va.x, va.y, va.z, va.w, vb.x, vb.y, vb.z, vb.w),
+        hdot(h.c2a, h.c2b, va.x, va.y, va.z, va.w, vb.x, vb.y, vb.z, vb.w),
         0.0,
     );
 }
@@ -149,12 +155,8 @@ fn scalar_chain(pb: u32, hb: u32) {
     let f6 = fma(-coef21, e6, fma(-coef20, g6.x, g6.z));
     let f7 = fma(-coef21, e7, fma(-coef20, g7.x, g7.z));
     let s2 = hdot(h.c2a, h.c2b, f0, f1, f2, f3, f4, f5, f6, f7) + sectors[sid].r.z;
-    wcoef[0] = -coef10;
-    wcoef[1] = -coef20;
-    wcoef[2] = -coef21;
-    wcoef[3] = -(1.0 / s0);
-    wcoef[4] = -(1.0 / s1);
-    wcoef[5] = -(1.0 / s2);
+    wcoef[0] = vec4<f32>(-coef10, -coef20, -coef21, -(1.0 / s0));
+    wcoef[1] = vec4<f32>(-(1.0 / s1), -(1.0 / s2), 0.0, 0.0);
 }
 
 // Thread q's raw gains into `wbt[q]`.
@@ -205,12 +207,14 @@ fn tiles_update(t: u32, base: u32, hb: u32) {
     }
     workgroupBarrier();
     // The coefficients negated (exact): fma(n10, x, y) is fma(-coef10, x, y).
-    let n10 = wcoef[0];
-    let n20 = wcoef[1];
-    let n21 = wcoef[2];
-    let ninv0 = wcoef[3];
-    let ninv1 = wcoef[4];
-    let ninv2 = wcoef[5];
+    let ca = wcoef[0];
+    let cb = wcoef[1];
+    let n10 = ca.x;
+    let n20 = ca.y;
+    let n21 = ca.z;
+    let ninv0 = ca.w;
+    let ninv1 = cb.x;
+    let ninv2 = cb.y;
     if (t < TILES) {
         tile_rank3(n10, n20, n21, ninv0, ninv1, ninv2);
     }
@@ -253,6 +257,8 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
     ti = col + t - first;
     r0 = TILE * ti;
     q0 = TILE * tj;
+    w0 = 2u * r0;
+    wq = 2u * q0;
     diag = ti == tj;
     let base = r * STRIDE;
     if (t < TILES) {
@@ -343,7 +349,7 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
         if (last) {
             var tr = 0.0;
             for (var i = 0u; i < N; i = i + 1u) {
-                tr = tr + wcol[pad(i)];
+                tr = tr + wcol[2u * pad(i)].x;
             }
             state[base + 3u] = tr;
         }

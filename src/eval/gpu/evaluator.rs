@@ -605,6 +605,10 @@ impl GpuEvaluator {
                             binding: 7,
                             resource: entire(&self.terminals),
                         },
+                        wgpu::BindGroupEntry {
+                            binding: 8,
+                            resource: entire(&self.tables),
+                        },
                     ],
                 });
             self.bind_group = Some(bg);
@@ -1069,6 +1073,8 @@ fn push_tables(
     } else {
         Vec::new()
     };
+    // `tables4` reads the H rows four at a time: they start on a multiple of 4.
+    tables.resize(tables.len().next_multiple_of(4), 0.0);
     let off_h = offset(tables, &h);
     let p = &d.params;
     let total_units = steps as u64 * u64::from(layout.units_per_step());

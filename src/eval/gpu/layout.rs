@@ -130,7 +130,7 @@ pub enum BindingKind {
 /// The bind group of every rollout kernel, binding by binding: `(binding, WGSL name, kind)`.
 /// The evaluator builds its bind-group layout from this table, and `tests/gpu_layout.rs`
 /// checks it against naga's reflection of each kernel shape.
-pub const BINDINGS: [(u32, &str, BindingKind); 8] = [
+pub const BINDINGS: [(u32, &str, BindingKind); 9] = [
     (0, "sectors", BindingKind::Storage { read_only: true }),
     (1, "chunk", BindingKind::Uniform { dynamic: true }),
     (2, "tables", BindingKind::Storage { read_only: true }),
@@ -139,6 +139,7 @@ pub const BINDINGS: [(u32, &str, BindingKind); 8] = [
     (5, "state", BindingKind::Storage { read_only: false }),
     (6, "costs", BindingKind::Storage { read_only: false }),
     (7, "terminals", BindingKind::Storage { read_only: false }),
+    (8, "tables4", BindingKind::Storage { read_only: true }),
 ];
 
 /// Host twin of WGSL `Chunk`: what one dispatch covers. One entry per dispatch, at a dynamic
@@ -443,19 +444,19 @@ impl KernelLayout {
     }
 
     /// Workgroup memory of the register-tiled kernel's own arrays (0 for the other variants):
-    /// `wcol` (8 columns of `NP`), `wbt` (`NP` × vec4) and `wcoef` (8).
+    /// `wcol` (`2·NP` × vec4), `wbt` (`NP` × vec4) and `wcoef` (2 × vec4).
     pub fn tile_workgroup_bytes(&self) -> u64 {
         if self.tiles() {
-            4 * u64::from(self.wcol_wg()) + 16 * u64::from(self.padded()) + 4 * 8
+            16 * u64::from(self.wcol_wg()) + 16 * u64::from(self.padded()) + 16 * 2
         } else {
             0
         }
     }
 
-    /// Entries of the register-tiled kernel's column array `wcol` (1 when unused).
+    /// Vectors of the register-tiled kernel's column array `wcol` (1 when unused).
     pub fn wcol_wg(&self) -> u32 {
         if self.tiles() {
-            8 * self.padded()
+            2 * self.padded()
         } else {
             1
         }

@@ -21,6 +21,14 @@ use std::fmt::Write;
 /// Rows and columns of one tile.
 pub const TILE: u32 = 6;
 
+/// Entry `k` (0-7) of padded row `r0 + a` (or `q0 + a` with `by_column`) in the workgroup
+/// array `wcol` of vec4 pairs: `wcol[2q + k / 4][k % 4]`, with `w0 = 2·r0` and `wq = 2·q0`
+/// (private) so that the index is one add.
+fn wcol(by_column: bool, a: u32, k: u32) -> String {
+    let base = if by_column { "wq" } else { "w0" };
+    format!("wcol[{base} + {}u][{}]", 2 * a + k / 4, k % 4)
+}
+
 fn p(a: u32, b: u32) -> String {
     format!("p{a}{b}")
 }
@@ -73,7 +81,8 @@ pub fn source() -> String {
     }
     s.push_str("}\n");
 
-    // Publish the 8 columns H touches into `wcol` (column k of H at k·NP): the pose columns
+    // Publish the 8 columns H touches into `wcol` (row q's eight entries in the two vec4 at
+    // 2q and 2q + 1, `wcol` below): the pose columns
     // 0-4 from tile column 0 (`tile_publish_pose`), the landmark's columns pb + c from tile
     // column pb / 6 (rows at or below the column's own index, `tile_publish_lower`; pb mod 6
     // selects the tile's column) and, mirrored, from tile row pb / 6 (rows above,
@@ -87,7 +96,7 @@ pub fn source() -> String {
             } else {
                 p(a, k)
             };
-            writeln!(s, "    wcol[{k}u * NP + r0 + {a}u] = {v};").unwrap();
+            writeln!(s, "    {} = {v};", wcol(false, a, k)).unwrap();
         }
     }
     // Off the diagonal every row of a tile in tile column jc lies below the landmark's
@@ -97,8 +106,8 @@ pub fn source() -> String {
         for a in 0..TILE {
             writeln!(
                 s,
-                "    wcol[{}u * NP + r0 + {a}u] = select({}, {}, hi);",
-                5 + c,
+                "    {} = select({}, {}, hi);",
+                wcol(false, a, 5 + c),
                 p(a, c),
                 p(a, c + 3)
             )
@@ -110,27 +119,26 @@ pub fn source() -> String {
         for b in 0..TILE {
             writeln!(
                 s,
-                "    wcol[{}u * NP + q0 + {b}u] = select({}, {}, hi);",
-                5 + c,
+                "    {} = select({}, {}, hi);",
+                wcol(true, b, 5 + c),
                 p(c, b),
                 p(c + 3, b)
             )
             .unwrap();
         }
     }
-    // The diagonal tile (jc, jc): rows at or below each column from its lower entries, rows
-    // above from the mirrored lower entries.
+    // The diagonal tile (jc, jc): the landmark's columns are the tile's columns `o + c`, o = 0
+    // or 3 (`hi`), so whether row a lies at or below column o + c is known per entry and `hi`:
+    // rows at or below from the lower entries, rows above from the mirrored lower entries.
     s.push_str("}\n\nfn tile_publish_diag(pb: u32) {\n    let hi = pb % 6u == 3u;\n");
     for c in 0..3 {
         for a in 0..TILE {
             writeln!(
                 s,
-                "    wcol[{}u * NP + r0 + {a}u] = select(select({}, {}, hi), select({}, {}, hi), r0 + {a}u >= pb + {c}u);",
-                5 + c,
-                p(c, a),
-                p(c + 3, a),
-                p(a, c),
-                p(a, c + 3)
+                "    {} = select({}, {}, hi);",
+                wcol(false, a, 5 + c),
+                lower(a, c),
+                lower(a, c + 3)
             )
             .unwrap();
         }
@@ -209,10 +217,10 @@ pub fn source() -> String {
     }
     s.push_str("    }\n}\n");
 
-    // The diagonal of a diagonal tile into `wcol[r0 ..]`, for the trace.
+    // The diagonal of a diagonal tile into `wcol[2 (r0 + a)].x`, for the trace.
     s.push_str("\nfn tile_diagonal() {\n    if (diag) {\n");
     for a in 0..TILE {
-        writeln!(s, "        wcol[r0 + {a}u] = {};", p(a, a)).unwrap();
+        writeln!(s, "        {} = {};", wcol(false, a, 0), p(a, a)).unwrap();
     }
     s.push_str("    }\n}\n");
     s
