@@ -27,7 +27,8 @@ pub struct StudyArgs {
     /// Run only part `i` of `n` of the grid: the runs with `id % n == i` (0 <= i < n).
     #[arg(long)]
     shard: Option<Shard>,
-    /// Runs at a time (0: one per core with the CPU backend, 1 otherwise), at most 1024.
+    /// Runs at a time (0: one per core with the CPU backend, up to 32 on a GPU, whose CE
+    /// batches are then scored together, 1 for `auto` without a GPU), at most 1024.
     #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = integer::<usize>(0, MAX_THREADS))]
     jobs: usize,
     /// CPU threads per run (0: cores / jobs); jobs × threads at most 1024.
