@@ -635,3 +635,41 @@ fn summary_json_tells_nan_from_infinity() {
     assert_eq!(s["observation_ratio"], "NaN");
     assert!(s["controlled"]["landmark_rmse"].is_number());
 }
+
+/// A `WGPU_BACKEND` that names no backend is refused with the names allowed (wgpu itself only
+/// logs it and searches nothing); a backend with no adapter says where it looked and how to
+/// install a driver. Neither needs a GPU.
+#[test]
+fn gpu_backend_choice_errors_say_what_to_do() {
+    let dir = temp_dir("wgpu-backend");
+    let out = Command::new(env!("CARGO_BIN_EXE_ceslam"))
+        .args(["adapters"])
+        .env("WGPU_BACKEND", "vulkn")
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("unknown backend \"vulkn\"") && err.contains("vulkan (vk)"),
+        "{err}"
+    );
+    // No DX12 on Linux: nothing found, and the help names the search and the driver packages.
+    let out = Command::new(env!("CARGO_BIN_EXE_ceslam"))
+        .args(["run", "--backend", "gpu", "--out", "never"])
+        .env("WGPU_BACKEND", "dx12")
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    for needle in [
+        "backends DX12",
+        "WGPU_BACKEND",
+        "mesa-vulkan-drivers",
+        "--backend cpu",
+    ] {
+        assert!(err.contains(needle), "`{needle}` not in: {err}");
+    }
+    assert!(!dir.join("never").join("summary.json").exists());
+}

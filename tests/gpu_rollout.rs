@@ -1000,7 +1000,7 @@ fn large_maps_run_on_the_device_memory_kernel() {
 fn adapters_are_listed_with_their_limits() {
     use ceslam::eval::gpu::list_adapters;
     with_gpu("adapters_are_listed_with_their_limits", |ev| {
-        let reports = list_adapters();
+        let reports = list_adapters().unwrap();
         for r in &reports {
             println!("{r}");
         }

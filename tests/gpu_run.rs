@@ -11,6 +11,7 @@ use std::process::Command;
 
 fn gpu_available() -> bool {
     let usable = ceslam::eval::gpu::list_adapters()
+        .unwrap()
         .iter()
         .any(|a| a.unusable.is_none());
     if !usable {

@@ -88,15 +88,14 @@ pub fn duration(s: f64) -> String {
 }
 
 /// `ceslam adapters`: every adapter wgpu finds, as the GPU evaluator sees it.
-pub fn adapters() {
-    let list = ceslam::eval::gpu::list_adapters();
+pub fn adapters() -> ceslam::error::Result<()> {
+    let list = ceslam::eval::gpu::list_adapters()?;
     if list.is_empty() {
-        println!(
-            "no GPU adapters found (WGPU_BACKEND={})",
-            std::env::var("WGPU_BACKEND").unwrap_or_else(|_| "unset".into())
-        );
+        let backends = ceslam::eval::gpu::backends_from_env()?;
+        println!("{}", ceslam::eval::gpu::no_adapter_help(backends));
     }
     for (i, a) in list.iter().enumerate() {
         println!("adapter {i}:\n{a}");
     }
+    Ok(())
 }

@@ -203,22 +203,96 @@ pub(super) fn report(adapter: &wgpu::Adapter) -> AdapterReport {
 /// The wgpu instance over the backends `WGPU_BACKEND` names, or the primary ones (Vulkan, Metal,
 /// DX12) when it is unset: GL only on request, since it is slow here and its EGL start-up
 /// prints warnings on machines without a display.
-pub(super) fn instance() -> (wgpu::Instance, wgpu::Backends) {
-    let backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY);
+pub(super) fn instance() -> Result<(wgpu::Instance, wgpu::Backends)> {
+    let backends = backends_from_env()?;
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
     desc.backends = backends;
     desc.flags = wgpu::InstanceFlags::from_build_config().with_env();
-    (wgpu::Instance::new(desc), backends)
+    Ok((wgpu::Instance::new(desc), backends))
+}
+
+/// The names `WGPU_BACKEND` accepts, with the backend each selects.
+const BACKEND_NAMES: [(&str, wgpu::Backends); 9] = [
+    ("vulkan", wgpu::Backends::VULKAN),
+    ("vk", wgpu::Backends::VULKAN),
+    ("metal", wgpu::Backends::METAL),
+    ("mtl", wgpu::Backends::METAL),
+    ("dx12", wgpu::Backends::DX12),
+    ("d3d12", wgpu::Backends::DX12),
+    ("gl", wgpu::Backends::GL),
+    ("gles", wgpu::Backends::GL),
+    ("opengl", wgpu::Backends::GL),
+];
+
+/// The backends named by `WGPU_BACKEND` (a comma-separated list, case and spaces ignored), or
+/// wgpu's primary ones (Vulkan, Metal, DX12) when it is unset or empty. A name wgpu does not
+/// know is an error (wgpu itself would only log it and search no backend).
+pub fn backends_from_env() -> Result<wgpu::Backends> {
+    let Some(value) = std::env::var_os("WGPU_BACKEND").filter(|v| !v.is_empty()) else {
+        return Ok(wgpu::Backends::PRIMARY);
+    };
+    let text = value.to_string_lossy().to_lowercase();
+    let mut backends = wgpu::Backends::empty();
+    for name in text.split(',').map(str::trim) {
+        match BACKEND_NAMES.iter().find(|(n, _)| *n == name) {
+            Some((_, b)) => backends |= *b,
+            None => {
+                return Err(Error::Gpu(format!(
+                    "WGPU_BACKEND=\"{}\": unknown backend \"{name}\"; allowed: a comma-separated list of vulkan (vk), metal (mtl), dx12 (d3d12), gl (gles, opengl)",
+                    value.to_string_lossy()
+                )))
+            }
+        }
+    }
+    Ok(backends)
+}
+
+/// The backends of `b` in words: "Vulkan, Metal, DX12".
+fn backend_names(b: wgpu::Backends) -> String {
+    let all = [
+        (wgpu::Backends::VULKAN, "Vulkan"),
+        (wgpu::Backends::METAL, "Metal"),
+        (wgpu::Backends::DX12, "DX12"),
+        (wgpu::Backends::GL, "GL"),
+        (wgpu::Backends::BROWSER_WEBGPU, "WebGPU"),
+    ];
+    let names: Vec<&str> = all
+        .iter()
+        .filter(|(f, _)| b.contains(*f))
+        .map(|(_, n)| *n)
+        .collect();
+    if names.is_empty() {
+        "none".to_string()
+    } else {
+        names.join(", ")
+    }
+}
+
+/// What to do when no adapter is found: where wgpu looked and how to get a driver.
+pub fn no_adapter_help(backends: wgpu::Backends) -> String {
+    format!(
+        "no GPU adapter found on the backends {} ({}). A GPU needs its driver: on Linux a Vulkan \
+         driver and loader (Debian/Ubuntu: `apt install libvulkan1 mesa-vulkan-drivers` gives \
+         Mesa's drivers, lavapipe among them, a software one for tests; NVIDIA's driver brings its \
+         own), on macOS Metal, on Windows DX12 or Vulkan. `ceslam adapters` lists what wgpu \
+         finds; `--backend cpu` runs without a GPU",
+        backend_names(backends),
+        if std::env::var_os("WGPU_BACKEND").is_some_and(|v| !v.is_empty()) {
+            "chosen by WGPU_BACKEND"
+        } else {
+            "wgpu's default; WGPU_BACKEND=vulkan,gl chooses others"
+        }
+    )
 }
 
 /// Every adapter of the backends `WGPU_BACKEND` allows (the primary ones when unset), for
 /// `ceslam adapters`.
-pub fn list_adapters() -> Vec<AdapterReport> {
-    let (instance, backends) = instance();
-    pollster::block_on(instance.enumerate_adapters(backends))
+pub fn list_adapters() -> Result<Vec<AdapterReport>> {
+    let (instance, backends) = instance()?;
+    Ok(pollster::block_on(instance.enumerate_adapters(backends))
         .iter()
         .map(report)
-        .collect()
+        .collect())
 }
 
 pub(super) fn preference(info: &wgpu::AdapterInfo) -> (u8, u8) {
@@ -245,13 +319,11 @@ pub(super) fn one_line(a: &wgpu::Adapter) -> String {
 /// `WGPU_ADAPTER_NAME` (case-insensitive; any when unset), software ones only with
 /// `allow_software`, hardware before software, discrete before integrated, native APIs before GL.
 pub(super) fn select_adapter(options: &GpuOptions) -> Result<(wgpu::Instance, wgpu::Adapter)> {
-    let (instance, backends) = instance();
+    let (instance, backends) = instance()?;
     let adapters = pollster::block_on(instance.enumerate_adapters(backends));
     let found = || adapters.iter().map(one_line).collect::<Vec<_>>().join("; ");
     if adapters.is_empty() {
-        return Err(Error::Gpu(format!(
-            "no adapter found on the backends {backends:?} (set WGPU_BACKEND to choose others)"
-        )));
+        return Err(Error::Gpu(no_adapter_help(backends)));
     }
     let wanted = std::env::var("WGPU_ADAPTER_NAME")
         .ok()

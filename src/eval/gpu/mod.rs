@@ -52,7 +52,10 @@ mod evaluator;
 mod layout;
 pub mod tcm_tiles;
 
-pub use device::{list_adapters, probe_loop, AdapterReport, GpuContext, LOOP_PROBE_SOURCE};
+pub use device::{
+    backends_from_env, list_adapters, no_adapter_help, probe_loop, AdapterReport, GpuContext,
+    LOOP_PROBE_SOURCE,
+};
 pub use evaluator::{
     default_pipeline_cache_dir, GpuEvaluator, GpuOptions, PipelineCacheDir, RolloutDetail,
     Transfers,
