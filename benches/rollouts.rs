@@ -18,7 +18,7 @@ use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::cpu::{CpuEvaluator, Precision};
 use ceslam::eval::flops;
 use ceslam::eval::gpu::{GpuEvaluator, GpuOptions};
-use ceslam::eval::Evaluator;
+use ceslam::eval::{Evaluator, EvaluatorKind};
 use ceslam::model::filter::{landmark_scratch, landmark_update, slot_base, Layout};
 use ceslam::model::kernel::Aligned;
 use criterion::{criterion_group, Criterion, Throughput};
@@ -100,7 +100,7 @@ fn bench_gpu(c: &mut Criterion) {
         }
     };
     let description = gpu.describe();
-    let software = description.contains("Cpu,") || quick();
+    let software = matches!(gpu.kind(), EvaluatorKind::Gpu { software: true, .. }) || quick();
     println!("gpu_rollouts on {description}");
     let (batches, landmarks, modes): (&[usize], &[u32], &[RolloutMode]) = if software {
         (&[256], &[10], &[RolloutMode::Expected])

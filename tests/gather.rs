@@ -80,3 +80,20 @@ fn clients_get_their_own_costs_and_are_scored_together() {
         "the first batches of all four together, then three, two, one"
     );
 }
+
+/// Evaluators say which path they are by type, not only in words: a CPU evaluator its
+/// precision and threads, a gather the kind of the evaluator it shares.
+#[test]
+fn evaluators_report_their_kind() {
+    use ceslam::eval::EvaluatorKind;
+    let cpu = CpuEvaluator::new(Precision::F32, 2).unwrap();
+    let kind = EvaluatorKind::Cpu {
+        precision: Precision::F32,
+        threads: 2,
+    };
+    assert_eq!(cpu.kind(), kind);
+    let gather = Gather::new(Box::new(cpu), 1);
+    let client = gather.client();
+    assert_eq!(client.kind(), kind);
+    assert!(client.describe().starts_with("cpu (f32, 2 threads)"));
+}

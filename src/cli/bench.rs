@@ -11,6 +11,7 @@ use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::backend::{make_evaluator_with, Backend};
 use ceslam::eval::cpu::Precision;
 use ceslam::eval::gpu::{GpuOptions, TcmVariant};
+use ceslam::eval::EvaluatorKind;
 use ceslam::planning::ce::{minimise, BatchCost};
 use ceslam::planning::sector::settings;
 use ceslam::Config;
@@ -119,10 +120,11 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         eprintln!("note: benchmarking the CPU path; {why}");
     }
     let adapter = evaluator.describe();
-    let on_cpu = adapter.starts_with("cpu");
-    let peak = match args.peak_gflops {
-        Some(p) => Some(p),
-        None if on_cpu => {
+    let kind = evaluator.kind();
+    let on_cpu = matches!(kind, EvaluatorKind::Cpu { .. });
+    let peak = match (args.peak_gflops, &kind) {
+        (Some(p), _) => Some(p),
+        (None, EvaluatorKind::Cpu { .. }) => {
             let threads = if args.threads == 0 {
                 std::thread::available_parallelism().map_or(1, |n| n.get())
             } else {
@@ -130,7 +132,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             };
             Some(f64_fma_peak(20_000_000) / 1e9 * threads as f64)
         }
-        None => known_gpu_peak(&adapter),
+        (None, EvaluatorKind::Gpu { adapter, .. }) => known_gpu_peak(adapter),
     };
     let min_time = Duration::from_millis(args.min_time_ms);
     let mut rows = Vec::new();

@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use super::cpu::{CpuEvaluator, Precision};
 use super::gpu::{GpuEvaluator, GpuOptions};
-use super::{Evaluator, Request, SectorProblem};
+use super::{Evaluator, EvaluatorKind, Request, SectorProblem};
 use crate::error::Result;
 
 /// Which evaluator scores the rollouts.
@@ -92,6 +92,10 @@ struct AutoEvaluator {
 impl Evaluator for AutoEvaluator {
     fn describe(&self) -> String {
         format!("{} (CPU path where it cannot)", self.gpu.describe())
+    }
+
+    fn kind(&self) -> EvaluatorKind {
+        self.gpu.kind()
     }
 
     fn evaluate(

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use super::rollout::{expected, sampled_with, RolloutCost, Scratch};
 use super::sampled::Draws;
 use super::sector::{SectorData, SectorProblem};
-use super::Evaluator;
+use super::{Evaluator, EvaluatorKind};
 use crate::config::RolloutMode;
 use crate::error::{Error, Result};
 use crate::model::params::Real;
@@ -96,6 +96,13 @@ impl Evaluator for CpuEvaluator {
             },
             self.threads()
         )
+    }
+
+    fn kind(&self) -> EvaluatorKind {
+        EvaluatorKind::Cpu {
+            precision: self.precision,
+            threads: self.threads(),
+        }
     }
 
     fn evaluate(

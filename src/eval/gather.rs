@@ -10,7 +10,7 @@
 
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 
-use super::{Evaluator, Request, SectorProblem};
+use super::{Evaluator, EvaluatorKind, Request, SectorProblem};
 use crate::error::{Error, Result};
 
 /// One waiting request, owning what the scoring thread needs.
@@ -42,12 +42,14 @@ pub struct Gather {
     state: Mutex<State>,
     wake: Condvar,
     describe: String,
+    kind: EvaluatorKind,
 }
 
 impl Gather {
     /// Shares `evaluator` among `clients` clients, which [`Gather::client`] hands out.
     pub fn new(evaluator: Box<dyn Evaluator + Send>, clients: usize) -> Arc<Self> {
         let describe = evaluator.describe();
+        let kind = evaluator.kind();
         Arc::new(Gather {
             state: Mutex::new(State {
                 evaluator,
@@ -61,6 +63,7 @@ impl Gather {
             }),
             wake: Condvar::new(),
             describe,
+            kind,
         })
     }
 
@@ -154,6 +157,10 @@ impl Evaluator for GatherClient {
             "{} (batches of concurrent runs scored together)",
             self.gather.describe
         )
+    }
+
+    fn kind(&self) -> EvaluatorKind {
+        self.gather.kind.clone()
     }
 
     fn evaluate(

@@ -26,6 +26,10 @@ pub trait Evaluator {
     /// One line naming the backend, device and precision (for logs and the summary).
     fn describe(&self) -> String;
 
+    /// Which path scores the rollouts, for programs that act on it (the benchmark's floor,
+    /// for instance) instead of reading [`Evaluator::describe`].
+    fn kind(&self) -> EvaluatorKind;
+
     /// Writes into `costs[c]` the cost of candidate `c`, whose `m` box accelerations are
     /// `candidates[c·m .. (c+1)·m]`. `iteration` keys the random numbers (MODEL.md §9).
     /// Infeasible candidates (θ leaves ±θ_max) get `+∞`.
@@ -48,6 +52,25 @@ pub trait Evaluator {
         }
         Ok(())
     }
+}
+
+/// The path behind an [`Evaluator`].
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum EvaluatorKind {
+    /// The CPU path.
+    Cpu {
+        /// Its arithmetic.
+        precision: cpu::Precision,
+        /// Its worker threads.
+        threads: usize,
+    },
+    /// The GPU path (f32).
+    Gpu {
+        /// The adapter's name, as the driver reports it.
+        adapter: String,
+        /// Whether the adapter is a software one (lavapipe, WARP).
+        software: bool,
+    },
 }
 
 /// One batch to score: the arguments of [`Evaluator::evaluate`].

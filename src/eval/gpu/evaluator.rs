@@ -14,7 +14,7 @@ use super::*;
 use crate::config::{CostKind, RiskForm, RolloutMode};
 use crate::error::{Error, Result};
 use crate::eval::sector::SectorProblem;
-use crate::eval::{Evaluator, Request};
+use crate::eval::{Evaluator, EvaluatorKind, Request};
 use crate::model::orbit::POSE;
 
 /// How [`GpuEvaluator::new`] picks and uses a device.
@@ -1182,6 +1182,13 @@ impl Evaluator for GpuEvaluator {
             None => "TCM kernel tiles, global beyond".to_string(),
         };
         format!("gpu ({}, f32, {tcm})", self.ctx.describe())
+    }
+
+    fn kind(&self) -> EvaluatorKind {
+        EvaluatorKind::Gpu {
+            adapter: self.ctx.info.name.clone(),
+            software: self.ctx.info.device_type == wgpu::DeviceType::Cpu,
+        }
     }
 
     fn evaluate(
