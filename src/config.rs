@@ -45,6 +45,25 @@ pub enum RiskForm {
     Chance,
 }
 
+/// When the mission replans (MODEL-DECISIONS.md, "Closed-loop replanning").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ReplanMode {
+    /// One plan per sector, executed open loop (the paper).
+    Sector,
+    /// After each executed box, the rest of the sector is replanned from the updated belief.
+    Box,
+}
+
+impl std::fmt::Display for ReplanMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ReplanMode::Sector => "sector",
+            ReplanMode::Box => "box",
+        })
+    }
+}
+
 impl std::fmt::Display for RiskForm {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
@@ -210,6 +229,59 @@ pub struct PlannerConfig {
     pub tolerance: f64,
     /// Actuation weight `R`.
     pub actuation_weight: f64,
+    /// When to replan. This key and the five after it are left out of the written
+    /// configuration at their defaults (as the risk keys), so that a run's `config.toml` is
+    /// what it was before they existed.
+    #[serde(skip_serializing_if = "is_default_replan")]
+    pub replan: ReplanMode,
+    /// Rollouts per sector, null profiles included, split over the sector's plans (0: no
+    /// budget, every plan runs up to `iterations` iterations).
+    #[serde(skip_serializing_if = "is_zero_u64")]
+    pub rollout_budget: u64,
+    /// Warm-start each sector's first plan from the plan of the same sector one orbit earlier.
+    #[serde(skip_serializing_if = "is_false")]
+    pub warm_start: bool,
+    /// Floor of the warm start's σ (acceleration units).
+    #[serde(skip_serializing_if = "is_default_sigma_floor")]
+    pub sigma_floor: f64,
+    /// Previous elites (shifted) kept in a warm-started plan's first batch.
+    #[serde(skip_serializing_if = "is_default_keep_elites")]
+    pub keep_elites: u32,
+    /// Power-spectrum exponent β of the CE's Gaussian candidate noise along the box axis
+    /// (0: white, today's draws bit for bit).
+    #[serde(skip_serializing_if = "is_zero_f64")]
+    pub noise_beta: f64,
+}
+
+/// Default of `planner.sigma_floor`.
+const DEFAULT_SIGMA_FLOOR: f64 = 0.1;
+/// Default of `planner.keep_elites`.
+const DEFAULT_KEEP_ELITES: u32 = 10;
+/// Largest `planner.noise_beta`.
+pub const MAX_NOISE_BETA: f64 = 4.0;
+
+fn is_default_replan(r: &ReplanMode) -> bool {
+    *r == ReplanMode::Sector
+}
+
+fn is_zero_u64(v: &u64) -> bool {
+    *v == 0
+}
+
+fn is_false(v: &bool) -> bool {
+    !*v
+}
+
+fn is_default_sigma_floor(v: &f64) -> bool {
+    v.to_bits() == DEFAULT_SIGMA_FLOOR.to_bits()
+}
+
+fn is_default_keep_elites(v: &u32) -> bool {
+    *v == DEFAULT_KEEP_ELITES
+}
+
+fn is_zero_f64(v: &f64) -> bool {
+    v.to_bits() == 0f64.to_bits()
 }
 
 /// Default of `planner.risk`.
@@ -333,6 +405,12 @@ impl Default for PlannerConfig {
             elite_fraction: 0.1,
             tolerance: 1e-3,
             actuation_weight: 1e-3,
+            replan: ReplanMode::Sector,
+            rollout_budget: 0,
+            warm_start: false,
+            sigma_floor: DEFAULT_SIGMA_FLOOR,
+            keep_elites: DEFAULT_KEEP_ELITES,
+            noise_beta: 0.0,
         }
     }
 }
@@ -573,6 +651,42 @@ fn keys(c: &Config) -> Vec<Key> {
             "actuation_weight",
             toml_value(&p.actuation_weight),
             "Actuation weight R (>= 0) of Σ_k ½ R η_k².",
+        ),
+        k(
+            "planner",
+            "replan",
+            toml_value(&p.replan),
+            "\"sector\": one plan per sector, open loop; \"box\": after each executed box the rest of the sector is replanned from the updated belief, warm-started from the previous plan; needs timing.boxes × (iterations + 1) <= 65535 (the 16-bit iteration key).",
+        ),
+        k(
+            "planner",
+            "rollout_budget",
+            toml_value(&p.rollout_budget),
+            "Rollouts per sector, null profiles included (0 = no budget): what is left is split evenly over the sector's remaining plans, each running min(iterations, ⌊(share − K)/(N·K)⌋) CE iterations; at least plans × K × (N + 1).",
+        ),
+        k(
+            "planner",
+            "warm_start",
+            toml_value(&p.warm_start),
+            "Warm-start each sector's first plan from the same sector's plan one orbit earlier (μ, σ floored, kept elites); box replans are always warm-started.",
+        ),
+        k(
+            "planner",
+            "sigma_floor",
+            toml_value(&p.sigma_floor),
+            "Floor of a warm start's σ, 0 < sigma_floor <= sensor.a_max.",
+        ),
+        k(
+            "planner",
+            "keep_elites",
+            toml_value(&p.keep_elites),
+            "Previous elites (shifted, the executed plan first) put in a warm-started plan's first batch, 0 to candidates.",
+        ),
+        k(
+            "planner",
+            "noise_beta",
+            toml_value(&p.noise_beta),
+            "Coloured CE candidate noise: power-spectrum exponent β along the box axis, 0 to 4 (0 = white).",
         ),
         k(
             "mission",
@@ -821,6 +935,7 @@ impl Config {
         }
         non_negative("planner.tolerance", p.tolerance)?;
         non_negative("planner.actuation_weight", p.actuation_weight)?;
+        self.validate_replanning()?;
         int_range("mission.recognition_orbits", m.recognition_orbits, 1, 1000)?;
         int_range(
             "mission.optimisation_orbits",
@@ -858,6 +973,71 @@ impl Config {
                 format!("{shown} × {} = {}", l.count, steps * u64::from(l.count)),
                 &format!("at most {MAX_LANDMARK_STEPS} (the measurements are kept in memory)"),
             ));
+        }
+        Ok(())
+    }
+
+    /// The keys of closed-loop replanning, warm starts, the rollout budget and coloured noise.
+    fn validate_replanning(&self) -> Result<()> {
+        let (t, p) = (&self.timing, &self.planner);
+        if p.replan == ReplanMode::Box {
+            let keys = u64::from(t.boxes) * (u64::from(p.iterations) + 1);
+            if keys > u64::from(MAX_FIELD) {
+                return Err(Error::invalid(
+                    "planner.replan",
+                    p.replan,
+                    &format!(
+                        "\"sector\", or \"box\" with timing.boxes × (planner.iterations + 1) <= {MAX_FIELD} (here {} × {} = {keys}; each replan keys its iterations and null profile apart in the 16-bit iteration field)",
+                        t.boxes,
+                        u64::from(p.iterations) + 1
+                    ),
+                ));
+            }
+        }
+        finite("planner.sigma_floor", p.sigma_floor)?;
+        if !(p.sigma_floor > 0.0 && p.sigma_floor <= self.sensor.a_max) {
+            return Err(Error::invalid(
+                "planner.sigma_floor",
+                p.sigma_floor,
+                &format!("0 < sigma_floor <= sensor.a_max = {}", self.sensor.a_max),
+            ));
+        }
+        if p.keep_elites > p.candidates {
+            return Err(Error::invalid(
+                "planner.keep_elites",
+                p.keep_elites,
+                &format!("an integer from 0 to planner.candidates = {}", p.candidates),
+            ));
+        }
+        finite("planner.noise_beta", p.noise_beta)?;
+        if !(0.0..=MAX_NOISE_BETA).contains(&p.noise_beta) {
+            return Err(Error::invalid(
+                "planner.noise_beta",
+                p.noise_beta,
+                &format!("0 <= noise_beta <= {MAX_NOISE_BETA} (0 = white noise)"),
+            ));
+        }
+        if p.rollout_budget > 0 {
+            let per_candidate = match p.rollout {
+                RolloutMode::Expected => 1,
+                RolloutMode::Sampled => u64::from(p.samples),
+            };
+            let plans = match p.replan {
+                ReplanMode::Sector => 1,
+                ReplanMode::Box => u64::from(t.boxes),
+            };
+            let least = plans * per_candidate * (u64::from(p.candidates) + 1);
+            if p.rollout_budget < least || p.rollout_budget > i64::MAX as u64 {
+                return Err(Error::invalid(
+                    "planner.rollout_budget",
+                    p.rollout_budget,
+                    &format!(
+                        "0 (no budget) or from plans × rollouts per candidate × (candidates + 1) = {plans} × {per_candidate} × {} = {least} (one CE iteration and the null profile per plan) to {}",
+                        u64::from(p.candidates) + 1,
+                        i64::MAX
+                    ),
+                ));
+            }
         }
         Ok(())
     }

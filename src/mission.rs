@@ -5,7 +5,7 @@
 //! (keyed by the global step), no control after recognition. The two share the recognition
 //! orbits exactly, so controlled against uncontrolled is a paired comparison.
 
-use crate::config::Config;
+use crate::config::{Config, ReplanMode};
 use crate::error::Result;
 use crate::eval::sector::Belief;
 use crate::eval::{Evaluator, SectorProblem};
@@ -14,8 +14,8 @@ use crate::model::filter::at;
 use crate::model::orbit::{initial_pose, step_pose, POSE};
 use crate::model::params::Params;
 use crate::model::sensor::visible;
-use crate::planning::ce::{CeIteration, CeObserver};
-use crate::planning::sector::plan_sector;
+use crate::planning::ce::{CeIteration, CeObserver, CeOutcome};
+use crate::planning::sector::{plan_with, warm_start, PlanOptions, SectorPlan};
 use crate::rng::{NormalRun, Stream, Tuple};
 
 /// The fixed part of a run: model constants and the true landmarks.
@@ -371,6 +371,35 @@ pub struct SectorRecord {
     pub rollouts: u64,
 }
 
+/// One plan of a sector under `planner.replan = "box"`, as written to `replans.csv`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReplanRecord {
+    /// Global sector index.
+    pub sector: u32,
+    /// Replan index within the sector: boxes executed before it (0: the sector's first plan).
+    pub replan: u32,
+    /// Boxes the plan covers (the rest of the sector).
+    pub boxes: u32,
+    /// Cost of the null profile over those boxes.
+    pub null_cost: f64,
+    /// Best CE cost.
+    pub ce_best: f64,
+    /// Whether the CE profile was applied.
+    pub applied: bool,
+    /// Whether the recovery profile was applied.
+    pub recovery: bool,
+    /// CE iterations run.
+    pub ce_iterations: u32,
+    /// Whether CE stopped on its tolerance.
+    pub converged: bool,
+    /// Whether the plan was warm-started.
+    pub warm: bool,
+    /// Rollouts the plan ran.
+    pub rollouts: u64,
+    /// The acceleration executed in its first box.
+    pub eta: f64,
+}
+
 /// One CE iteration of one sector, as written to `ce_history.csv`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CeRecord {
@@ -393,8 +422,10 @@ pub struct MissionReport {
     pub evaluator: String,
     /// Planned sectors.
     pub sectors: Vec<SectorRecord>,
-    /// CE history of every planned sector.
+    /// CE history of every planned sector (its first plan, under `planner.replan = "box"`).
     pub ce: Vec<CeRecord>,
+    /// Every plan of every sector under `planner.replan = "box"` (empty otherwise).
+    pub replans: Vec<ReplanRecord>,
     /// The controlled run.
     pub controlled: Run,
     /// Its uncontrolled twin.
@@ -444,50 +475,129 @@ pub fn run_mission(
     let mut sectors = Vec::with_capacity(planned);
     let mut ce = Vec::new();
     let mut rollouts = 0u64;
+    let boxes = t.boxes as usize;
+    let plans = match config.planner.replan {
+        ReplanMode::Sector => 1,
+        ReplanMode::Box => boxes,
+    };
+    let mut replans = Vec::new();
+    // Per sector position: the first plan one orbit earlier and what it applied (warm_start).
+    let mut last_orbit: Vec<Option<(CeOutcome, Vec<f64>)>> = vec![None; t.sectors as usize];
     for index in 0..planned {
         let sector = first_sector + index as u32;
         observer.sector_started(index, planned);
-        let problem = SectorProblem::new(config, &scenario.params, sector, run.belief())?;
-        let plan = plan_sector(config, &problem, evaluator, &mut Forward(observer))?;
-        rollouts += plan.rollouts;
-        // Nothing feasible: steer θ back inside ±θ_max instead of coasting on (issue 8, item 9).
-        let recovery = !plan.null_cost.is_finite() && !plan.ce.best_cost.is_finite();
-        let applied = if recovery {
-            recovery_profile(
-                &scenario.params,
-                run.ekf.x[4],
-                run.omega,
-                t.boxes as usize,
-                t.steps_per_box as usize,
-                config.sensor.a_max,
-            )
-        } else {
-            plan.applied.clone()
-        };
         let first = step + 1;
-        for k in 0..steps_per_sector {
-            step += 1;
-            run.advance(
+        let mut executed = Vec::with_capacity(boxes);
+        let mut budget_left = config.planner.rollout_budget;
+        let mut head: Option<SectorPlan> = None;
+        let mut previous: Option<(CeOutcome, Vec<f64>)> = None;
+        let (mut iterations, mut sector_rollouts, mut any_recovery) = (0u32, 0u64, false);
+        for j in 0..plans {
+            let horizon = boxes - j;
+            let problem = SectorProblem::with_boxes(
                 config,
-                &scenario,
-                step,
-                applied[(k / t.steps_per_box) as usize],
-            );
-            twin.advance(config, &scenario, step, 0.0);
+                &scenario.params,
+                sector,
+                run.belief(),
+                horizon,
+            )?;
+            let source = if j > 0 {
+                previous.as_ref().map(|p| (p, 1))
+            } else if config.planner.warm_start {
+                last_orbit[index % t.sectors as usize]
+                    .as_ref()
+                    .map(|p| (p, 0))
+            } else {
+                None
+            };
+            let warm = source.map(|((ce, applied), shift)| {
+                warm_start(config, ce, applied, shift, horizon)
+            });
+            let cap = (budget_left > 0).then(|| {
+                let share = budget_left / (plans - j) as u64;
+                let k = problem.rollouts_per_candidate();
+                let per_iteration = u64::from(config.planner.candidates) * k;
+                (share.saturating_sub(k) / per_iteration)
+                    .clamp(1, u64::from(config.planner.iterations)) as u32
+            });
+            let options = PlanOptions {
+                replan: j as u32,
+                iterations: cap,
+                warm: warm.clone(),
+            };
+            let plan = plan_with(config, &problem, evaluator, &mut Forward(observer), &options)?;
+            budget_left = budget_left.saturating_sub(plan.rollouts);
+            rollouts += plan.rollouts;
+            sector_rollouts += plan.rollouts;
+            iterations += plan.ce.history.len() as u32;
+            // Nothing feasible: steer θ back inside ±θ_max instead of coasting on (issue 8, item 9).
+            let recovery = !plan.null_cost.is_finite() && !plan.ce.best_cost.is_finite();
+            any_recovery |= recovery;
+            let applied = if recovery {
+                recovery_profile(
+                    &scenario.params,
+                    run.ekf.x[4],
+                    run.omega,
+                    horizon,
+                    t.steps_per_box as usize,
+                    config.sensor.a_max,
+                )
+            } else {
+                plan.applied.clone()
+            };
+            // Replanning executes the plan's first box; otherwise the whole sector.
+            let run_boxes = if plans > 1 { 1 } else { horizon };
+            for k in 0..run_boxes as u32 * t.steps_per_box {
+                step += 1;
+                run.advance(
+                    config,
+                    &scenario,
+                    step,
+                    applied[(k / t.steps_per_box) as usize],
+                );
+                twin.advance(config, &scenario, step, 0.0);
+            }
+            executed.extend_from_slice(&applied[..run_boxes]);
+            if plans > 1 {
+                replans.push(ReplanRecord {
+                    sector,
+                    replan: j as u32,
+                    boxes: horizon as u32,
+                    null_cost: plan.null_cost,
+                    ce_best: plan.ce.best_cost,
+                    applied: plan.used_ce,
+                    recovery,
+                    ce_iterations: plan.ce.history.len() as u32,
+                    converged: plan.ce.converged,
+                    warm: warm.is_some(),
+                    rollouts: plan.rollouts,
+                    eta: applied[0],
+                });
+            }
+            if j == 0 && config.planner.warm_start {
+                last_orbit[index % t.sectors as usize] = Some((plan.ce.clone(), applied.clone()));
+            }
+            if j + 1 < plans {
+                previous = Some((plan.ce.clone(), applied));
+            }
+            if j == 0 {
+                head = Some(plan);
+            }
         }
+        let plan = head.expect("a sector has at least one plan");
         let record = SectorRecord {
             orbit: index as u32 / t.sectors,
             sector,
             null_cost: plan.null_cost,
             ce_best: plan.ce.best_cost,
             applied: plan.used_ce,
-            recovery,
-            ce_iterations: plan.ce.history.len() as u32,
+            recovery: any_recovery,
+            ce_iterations: iterations,
             converged: plan.ce.converged,
-            profile: applied,
+            profile: executed,
             observed_controlled: run.observed(first, step),
             observed_uncontrolled: twin.observed(first, step),
-            rollouts: plan.rollouts,
+            rollouts: sector_rollouts,
         };
         observer.sector_done(&record);
         ce.extend(plan.ce.history.into_iter().map(|iteration| CeRecord {
@@ -503,6 +613,7 @@ pub fn run_mission(
         evaluator: evaluator.describe(),
         sectors,
         ce,
+        replans,
         controlled: run,
         uncontrolled: twin,
         rollouts,

@@ -1,5 +1,6 @@
 //! The run folder: `summary.json`, `sectors.csv`, `ce_history.csv`, `ce_costs.csv`, `trajectory.csv`,
-//! `landmarks.csv`, `measurements.csv`, `config.toml` (all deterministic for a seed and
+//! `landmarks.csv`, `measurements.csv`, `config.toml`, `replans.csv` (only under
+//! `planner.replan = "box"`; all deterministic for a seed and
 //! configuration, whatever the thread count) and `timing.json` (wall time: the one file that
 //! differs between runs). Columns are documented in `README.md`.
 //!
@@ -314,6 +315,47 @@ pub fn sectors_csv(report: &MissionReport) -> String {
     out
 }
 
+/// `replans.csv` (`planner.replan = "box"`): one row per plan of a sector.
+pub fn replans_csv(report: &MissionReport) -> String {
+    let mut out = String::new();
+    let head = [
+        "sector",
+        "replan",
+        "boxes",
+        "null_cost",
+        "ce_best",
+        "applied",
+        "recovery",
+        "ce_iterations",
+        "converged",
+        "warm",
+        "rollouts",
+        "eta",
+    ]
+    .map(String::from);
+    csv_row(&mut out, &head);
+    for r in &report.replans {
+        csv_row(
+            &mut out,
+            &[
+                r.sector.to_string(),
+                r.replan.to_string(),
+                r.boxes.to_string(),
+                f(r.null_cost),
+                f(r.ce_best),
+                r.applied.to_string(),
+                r.recovery.to_string(),
+                r.ce_iterations.to_string(),
+                r.converged.to_string(),
+                r.warm.to_string(),
+                r.rollouts.to_string(),
+                f(r.eta),
+            ],
+        );
+    }
+    out
+}
+
 /// `ce_history.csv`.
 pub fn ce_history_csv(report: &MissionReport) -> String {
     let m = report.config.timing.boxes as usize;
@@ -620,7 +662,7 @@ pub fn write_run(
     let summary =
         serde_json::to_string_pretty(&Summary::of(report)).expect("summary serialises") + "\n";
     let timing = serde_json::to_string_pretty(timing).expect("timing serialises") + "\n";
-    let files = [
+    let mut files = vec![
         ("summary.json", summary),
         ("sectors.csv", sectors_csv(report)),
         ("ce_history.csv", ce_history_csv(report)),
@@ -631,6 +673,9 @@ pub fn write_run(
         ("config.toml", report.config.to_toml()),
         ("timing.json", timing),
     ];
+    if report.config.planner.replan == crate::config::ReplanMode::Box {
+        files.push(("replans.csv", replans_csv(report)));
+    }
     let (dir, partial) = (folder.dir.clone(), folder.partial.clone());
     for (name, text) in files {
         fsio::write_synced(&partial.join(name), text.as_bytes())?;

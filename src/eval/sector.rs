@@ -98,11 +98,24 @@ impl SectorProblem {
         sector: u32,
         belief: Belief<'_>,
     ) -> Result<Self> {
+        Self::with_boxes(config, params, sector, belief, config.timing.boxes as usize)
+    }
+
+    /// The problem of the last `boxes` boxes of a sector (a replan, `planner.replan = "box"`),
+    /// from the belief where they start. The chance form's threshold is scaled to the shorter
+    /// horizon: `⌈τ · boxes / timing.boxes⌉` (MODEL-DECISIONS.md, "Closed-loop replanning").
+    pub fn with_boxes(
+        config: &Config,
+        params: &Params<f64>,
+        sector: u32,
+        belief: Belief<'_>,
+        boxes: usize,
+    ) -> Result<Self> {
         let n = belief.x.len();
         let landmarks = (n - POSE) / 3;
         let t = &config.timing;
         let steps_per_box = t.steps_per_box as usize;
-        let steps = steps_per_box * t.boxes as usize;
+        let steps = steps_per_box * boxes;
         let mut pose: Vec<f64> = belief.x[..POSE].to_vec();
         let mut g = Vec::with_capacity(steps);
         let mut bearing = Vec::with_capacity(steps * landmarks);
@@ -153,10 +166,18 @@ impl SectorProblem {
             mode: config.planner.rollout,
             samples: config.planner.samples,
             risk: match config.planner.rollout {
-                RolloutMode::Sampled => Risk::of(&config.planner, config.planner.samples),
+                RolloutMode::Sampled => {
+                    let mut risk = Risk::of(&config.planner, config.planner.samples);
+                    if boxes != t.boxes as usize {
+                        risk.threshold = (u64::from(risk.threshold) * boxes as u64)
+                            .div_ceil(u64::from(t.boxes))
+                            as u32;
+                    }
+                    risk
+                }
                 RolloutMode::Expected => Risk::MEAN,
             },
-            boxes: t.boxes as usize,
+            boxes,
             f32: data.cast(),
             f64: data,
         })

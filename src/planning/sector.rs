@@ -4,7 +4,9 @@
 use crate::config::Config;
 use crate::error::Result;
 use crate::eval::{Evaluator, SectorProblem};
-use crate::planning::ce::{minimise, BatchCost, CeObserver, CeOutcome, CeSettings};
+use crate::planning::ce::{
+    cold_moments, minimise, BatchCost, CeObserver, CeOutcome, CeSettings, WarmStart,
+};
 use crate::rng::MAX_FIELD;
 
 /// The iteration index that keys the null profile's random numbers (CE iterations stop below).
@@ -43,9 +45,13 @@ impl BatchCost for SectorCost<'_> {
     }
 }
 
-/// CE settings of a sector from the configuration.
+/// CE settings of a sector from the configuration (a sector's first plan, cold).
 pub fn settings(config: &Config, sector: u32) -> CeSettings {
-    let m = config.timing.boxes as usize;
+    settings_for(config, sector, config.timing.boxes as usize)
+}
+
+/// CE settings of a plan over `boxes` boxes (a replan covers the rest of its sector).
+pub fn settings_for(config: &Config, sector: u32, boxes: usize) -> CeSettings {
     let a = config.sensor.a_max;
     let p = &config.planner;
     CeSettings {
@@ -53,11 +59,66 @@ pub fn settings(config: &Config, sector: u32) -> CeSettings {
         iterations: p.iterations,
         elite_fraction: p.elite_fraction,
         tolerance: p.tolerance,
-        lower: vec![-a; m],
-        upper: vec![a; m],
+        lower: vec![-a; boxes],
+        upper: vec![a; boxes],
         seed: config.seed,
         sector,
+        key_offset: 0,
+        noise_beta: p.noise_beta,
+        warm: None,
     }
+}
+
+/// How one plan of a sector differs from the sector's cold first plan.
+#[derive(Clone, Debug, Default)]
+pub struct PlanOptions {
+    /// Replan index within the sector (0: the first plan): keys its CE iterations from
+    /// `replan × iterations` and its null profile at [`NULL_ITERATION`]` − replan`.
+    pub replan: u32,
+    /// Largest number of CE iterations (`None`: `planner.iterations`); from the rollout budget.
+    pub iterations: Option<u32>,
+    /// The warm start, if any.
+    pub warm: Option<WarmStart>,
+}
+
+/// The warm start of a plan over `boxes` boxes from a previous plan whose first `shift` boxes
+/// have been executed since (the iCEM recipe): μ and σ are the previous CE's last refit shifted
+/// by `shift`, entries past its end padded with the cold start's moments (μ = 0, the null
+/// profile, σ = 2 a_max/√12), σ floored at `planner.sigma_floor`; the kept elites are the
+/// executed profile `executed` first, then the previous CE's elites, shifted and padded with 0,
+/// without repeats, at most `planner.keep_elites`.
+pub fn warm_start(
+    config: &Config,
+    previous: &CeOutcome,
+    executed: &[f64],
+    shift: usize,
+    boxes: usize,
+) -> WarmStart {
+    let a = config.sensor.a_max;
+    let (cold_mu, cold_sigma) = cold_moments(&vec![-a; boxes], &vec![a; boxes]);
+    let last = previous.history.last();
+    let entry = |v: Option<&Vec<f64>>, d: usize, pad: f64| {
+        v.and_then(|v| v.get(shift + d)).copied().unwrap_or(pad)
+    };
+    let mu = (0..boxes)
+        .map(|d| entry(last.map(|r| &r.mu), d, cold_mu[d]))
+        .collect();
+    let sigma = (0..boxes)
+        .map(|d| entry(last.map(|r| &r.sigma), d, cold_sigma[d]).max(config.planner.sigma_floor))
+        .collect();
+    let shifted = |e: &Vec<f64>| -> Vec<f64> { (0..boxes).map(|d| entry(Some(e), d, 0.0)).collect() };
+    let keep = config.planner.keep_elites as usize;
+    let mut elites: Vec<Vec<f64>> = Vec::with_capacity(keep);
+    for e in std::iter::once(&executed.to_vec()).chain(&previous.elites) {
+        if elites.len() == keep {
+            break;
+        }
+        let e = shifted(e);
+        if !elites.contains(&e) {
+            elites.push(e);
+        }
+    }
+    WarmStart { mu, sigma, elites }
 }
 
 /// Plans a sector: the null cost, the CE run, and the choice between them.
@@ -67,16 +128,33 @@ pub fn plan_sector(
     evaluator: &mut dyn Evaluator,
     observer: &mut dyn CeObserver,
 ) -> Result<SectorPlan> {
+    plan_with(config, problem, evaluator, observer, &PlanOptions::default())
+}
+
+/// Plans (or replans) a sector with `options`; [`plan_sector`] with the defaults.
+pub fn plan_with(
+    config: &Config,
+    problem: &SectorProblem,
+    evaluator: &mut dyn Evaluator,
+    observer: &mut dyn CeObserver,
+    options: &PlanOptions,
+) -> Result<SectorPlan> {
     let m = problem.boxes;
     let zeros = vec![0.0; m];
     let mut null = [0.0];
-    evaluator.evaluate(problem, NULL_ITERATION, &zeros, &mut null)?;
+    evaluator.evaluate(problem, NULL_ITERATION - options.replan, &zeros, &mut null)?;
     let mut cost = SectorCost {
         problem,
         evaluator,
         rollouts: problem.rollouts_per_candidate(),
     };
-    let ce = minimise(&settings(config, problem.sector), &mut cost, observer)?;
+    let mut ce_settings = settings_for(config, problem.sector, m);
+    ce_settings.key_offset = options.replan * config.planner.iterations;
+    if let Some(iterations) = options.iterations {
+        ce_settings.iterations = iterations;
+    }
+    ce_settings.warm = options.warm.clone();
+    let ce = minimise(&ce_settings, &mut cost, observer)?;
     let rollouts = cost.rollouts;
     let used_ce = ce.best.is_some() && ce.best_cost < null[0];
     let applied = if used_ce {
