@@ -1349,4 +1349,114 @@ mod tests {
             .to_string();
         assert!(e.contains("candidatez"), "{e}");
     }
+
+    #[test]
+    fn replanning_keys_are_validated_and_round_trip() {
+        let check = |f: &dyn Fn(&mut Config), key: &str, value: &str, rule: &str| {
+            let mut c = Config::default();
+            f(&mut c);
+            let e = c.validate().unwrap_err().to_string();
+            assert!(
+                e.contains(key) && e.contains(value) && e.contains(rule),
+                "{e}"
+            );
+        };
+        check(
+            &|c| {
+                c.planner.replan = ReplanMode::Box;
+                c.planner.iterations = 13107;
+            },
+            "planner.replan",
+            "box",
+            "timing.boxes × (planner.iterations + 1) <= 65535 (here 5 × 13108 = 65540",
+        );
+        check(
+            &|c| c.planner.sigma_floor = 0.0,
+            "planner.sigma_floor",
+            "0",
+            "0 < sigma_floor <= sensor.a_max = 0.8",
+        );
+        check(
+            &|c| c.planner.sigma_floor = 0.9,
+            "planner.sigma_floor",
+            "0.9",
+            "sensor.a_max",
+        );
+        check(
+            &|c| c.planner.sigma_floor = f64::NAN,
+            "planner.sigma_floor",
+            "NaN",
+            "finite",
+        );
+        check(
+            &|c| c.planner.keep_elites = 1001,
+            "planner.keep_elites",
+            "1001",
+            "0 to planner.candidates = 1000",
+        );
+        check(
+            &|c| c.planner.noise_beta = -0.5,
+            "planner.noise_beta",
+            "-0.5",
+            "0 <= noise_beta <= 4",
+        );
+        check(
+            &|c| c.planner.noise_beta = f64::INFINITY,
+            "planner.noise_beta",
+            "inf",
+            "finite",
+        );
+        check(
+            &|c| c.planner.rollout_budget = 1000,
+            "planner.rollout_budget",
+            "1000",
+            "1 × 1 × 1001 = 1001",
+        );
+        check(
+            &|c| {
+                c.planner.replan = ReplanMode::Box;
+                c.planner.rollout = RolloutMode::Sampled;
+                c.planner.samples = 4;
+                c.planner.rollout_budget = 20_000;
+            },
+            "planner.rollout_budget",
+            "20000",
+            "5 × 4 × 1001 = 20020",
+        );
+        let mut c = Config::default();
+        c.planner.replan = ReplanMode::Box;
+        c.planner.rollout_budget = 5005;
+        c.planner.keep_elites = 1000;
+        c.planner.noise_beta = 4.0;
+        c.planner.warm_start = true;
+        c.planner.sigma_floor = 0.8;
+        c.validate().unwrap();
+        let text = c.to_toml();
+        assert!(
+            text.contains("replan = \"box\"") && text.contains("noise_beta = 4.0"),
+            "{text}"
+        );
+        assert_eq!(Config::from_toml(&text, Path::new("x")).unwrap(), c);
+        // At their defaults the new keys are not written (today's config.toml), but the
+        // template documents them.
+        let d = Config::default().to_toml();
+        for key in [
+            "replan",
+            "rollout_budget",
+            "warm_start",
+            "sigma_floor",
+            "keep_elites",
+            "noise_beta",
+        ] {
+            assert!(!d.contains(key), "{key} written at its default");
+            assert!(
+                default_toml().contains(&format!("\n{key} = ")),
+                "{key} not in the template"
+            );
+        }
+        let e = Config::from_toml("[planner]\nreplan = \"step\"\n", Path::new("f.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("step"), "{e}");
+    }
 }

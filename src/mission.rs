@@ -494,13 +494,8 @@ pub fn run_mission(
         let (mut iterations, mut sector_rollouts, mut any_recovery) = (0u32, 0u64, false);
         for j in 0..plans {
             let horizon = boxes - j;
-            let problem = SectorProblem::with_boxes(
-                config,
-                &scenario.params,
-                sector,
-                run.belief(),
-                horizon,
-            )?;
+            let problem =
+                SectorProblem::with_boxes(config, &scenario.params, sector, run.belief(), horizon)?;
             let source = if j > 0 {
                 previous.as_ref().map(|p| (p, 1))
             } else if config.planner.warm_start {
@@ -510,9 +505,8 @@ pub fn run_mission(
             } else {
                 None
             };
-            let warm = source.map(|((ce, applied), shift)| {
-                warm_start(config, ce, applied, shift, horizon)
-            });
+            let warm = source
+                .map(|((ce, applied), shift)| warm_start(config, ce, applied, shift, horizon));
             let cap = (budget_left > 0).then(|| {
                 let share = budget_left / (plans - j) as u64;
                 let k = problem.rollouts_per_candidate();
@@ -525,7 +519,13 @@ pub fn run_mission(
                 iterations: cap,
                 warm: warm.clone(),
             };
-            let plan = plan_with(config, &problem, evaluator, &mut Forward(observer), &options)?;
+            let plan = plan_with(
+                config,
+                &problem,
+                evaluator,
+                &mut Forward(observer),
+                &options,
+            )?;
             budget_left = budget_left.saturating_sub(plan.rollouts);
             rollouts += plan.rollouts;
             sector_rollouts += plan.rollouts;

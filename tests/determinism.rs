@@ -36,13 +36,26 @@ fn run(dir: &Path, out: &str, threads: &str, extra: &[&str]) {
 }
 
 fn compare(name: &str, extra: &[&str]) {
+    compare_with(name, None, extra);
+}
+
+/// As [`compare`], with a configuration file of `toml` (and `replans.csv` compared too).
+fn compare_with(name: &str, toml: Option<&str>, extra: &[&str]) {
     let dir = std::env::temp_dir().join(format!("ceslam-det-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("config.toml");
+    let mut extra = extra.to_vec();
+    if let Some(text) = toml {
+        std::fs::write(&config, text).unwrap();
+        extra.extend(["--config", config.to_str().unwrap()]);
+    }
+    let extra = &extra[..];
     run(&dir, "one", "1", extra);
     run(&dir, "two", "2", extra);
     run(&dir, "again", "2", extra);
-    for file in FILES {
+    let replans = toml.is_some_and(|t| t.contains("replan = \"box\""));
+    for file in FILES.iter().chain(replans.then_some(&"replans.csv")) {
         let a = std::fs::read(dir.join("one").join(file)).unwrap();
         assert!(!a.is_empty(), "{file} is empty");
         for other in ["two", "again"] {
@@ -77,5 +90,30 @@ fn tcm_sampled_runs_are_byte_identical_across_thread_counts() {
             "--ce-iterations",
             "2",
         ],
+    );
+}
+
+/// Every option of closed-loop replanning at once (box replans, warm starts across two
+/// orbits, coloured noise, a rollout budget), expected TUO.
+#[test]
+fn replanning_runs_are_byte_identical_across_thread_counts() {
+    compare_with(
+        "replan",
+        Some(
+            "[planner]\nreplan = \"box\"\nwarm_start = true\nnoise_beta = 1.5\nrollout_budget = 3000\nkeep_elites = 5\nsigma_floor = 0.05\ncandidates = 200\niterations = 6\n[mission]\noptimisation_orbits = 2\n",
+        ),
+        &[],
+    );
+}
+
+/// Box replanning in sampled TCM mode with CVaR (the sampled draws keyed per replan).
+#[test]
+fn sampled_replanning_runs_are_byte_identical_across_thread_counts() {
+    compare_with(
+        "replan-sampled",
+        Some(
+            "[landmarks]\ncount = 8\n[planner]\ncost = \"tcm\"\nrollout = \"sampled\"\nsamples = 3\nrisk = \"cvar\"\nreplan = \"box\"\nnoise_beta = 1.0\ncandidates = 16\niterations = 2\n",
+        ),
+        &[],
     );
 }

@@ -141,3 +141,52 @@ fn gpu_run_reproduces_the_cpu_run_tcm() {
     assert_close(&summary(&gpu), &summary(&cpu), 1e-3, "summary");
     assert_close(&summary(&gpu), &summary(&cpu64), 1e-3, "summary");
 }
+
+/// Box replanning (shorter problems each box, warm starts across two orbits, coloured noise)
+/// through `--backend gpu`: expected TUO, so on lavapipe the run is the CPU `f32` run exactly.
+#[test]
+fn gpu_run_reproduces_the_cpu_run_replan_box() {
+    if !gpu_available() {
+        return;
+    }
+    let dir = temp("replan");
+    let config = dir.join("replan.toml");
+    std::fs::write(
+        &config,
+        "[planner]\nreplan = \"box\"\nwarm_start = true\nnoise_beta = 1.0\ncandidates = 128\niterations = 3\n[mission]\noptimisation_orbits = 2\n",
+    )
+    .unwrap();
+    let c = config.to_str().unwrap();
+    let gpu = run(&dir, "gpu", &["--config", c, "--backend", "gpu"]);
+    let cpu = run(
+        &dir,
+        "cpu",
+        &["--config", c, "--backend", "cpu", "--precision", "f32"],
+    );
+    let timing: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(gpu.join("timing.json")).unwrap()).unwrap();
+    let info = timing["evaluator"].as_str().unwrap().to_string();
+    assert!(info.starts_with("gpu"), "{timing}");
+    let replans = std::fs::read_to_string(gpu.join("replans.csv")).unwrap();
+    assert_eq!(replans.lines().count(), 1 + 12 * 5, "{replans}");
+    if !info.contains("llvmpipe") {
+        assert_close(&summary(&gpu), &summary(&cpu), 1e-3, "summary");
+        return;
+    }
+    for file in [
+        "sectors.csv",
+        "replans.csv",
+        "ce_history.csv",
+        "trajectory.csv",
+        "summary.json",
+    ] {
+        let (a, b) = (
+            std::fs::read(gpu.join(file)).unwrap(),
+            std::fs::read(cpu.join(file)).unwrap(),
+        );
+        assert!(
+            a == b,
+            "{file} differs between --backend gpu and --backend cpu --precision f32"
+        );
+    }
+}

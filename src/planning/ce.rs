@@ -155,7 +155,11 @@ impl CeSettings {
             ));
         }
         if !(self.noise_beta.is_finite() && self.noise_beta >= 0.0) {
-            return Err(Error::invalid("noise_beta", self.noise_beta, "finite, >= 0"));
+            return Err(Error::invalid(
+                "noise_beta",
+                self.noise_beta,
+                "finite, >= 0",
+            ));
         }
         if let Some(w) = &self.warm {
             let m = self.lower.len();
@@ -188,7 +192,8 @@ impl CeSettings {
     pub fn sample(&self, iteration: u32, mu: &[f64], sigma: &[f64], out: &mut [f64]) {
         let m = self.lower.len();
         let uniform = iteration == 0 && self.warm.is_none();
-        let colour = (!uniform && self.noise_beta > 0.0).then(|| coloured_factor(m, self.noise_beta));
+        let colour =
+            (!uniform && self.noise_beta > 0.0).then(|| coloured_factor(m, self.noise_beta));
         let mut white = vec![0.0f64; m];
         for (c, row) in out.chunks_exact_mut(m).enumerate() {
             let t = Tuple::new(
@@ -248,9 +253,7 @@ pub fn coloured_factor(m: usize, beta: f64) -> Vec<f64> {
     let r: Vec<f64> = (0..m)
         .map(|tau| {
             (0..len)
-                .map(|k| {
-                    power(k) * (std::f64::consts::PI * (k * tau) as f64 / m as f64).cos()
-                })
+                .map(|k| power(k) * (std::f64::consts::PI * (k * tau) as f64 / m as f64).cos())
                 .sum::<f64>()
         })
         .collect();
@@ -332,7 +335,11 @@ pub fn minimise(
             }
         }
         last_elites.clear();
-        last_elites.extend(elite.iter().map(|&i| candidates[i * m..(i + 1) * m].to_vec()));
+        last_elites.extend(
+            elite
+                .iter()
+                .map(|&i| candidates[i * m..(i + 1) * m].to_vec()),
+        );
         let (old_mu, old_sigma) = (mu.clone(), sigma.clone());
         if !elite.is_empty() {
             let k = elite.len() as f64;
@@ -384,7 +391,11 @@ pub fn minimise(
 /// The uniform distribution's moments within the bounds: the cold start's μ and σ (what the
 /// first refit is compared with, and the σ a warm start gives entries it knows nothing of).
 pub fn cold_moments(lower: &[f64], upper: &[f64]) -> (Vec<f64>, Vec<f64>) {
-    let mu = lower.iter().zip(upper).map(|(l, u)| 0.5 * (l + u)).collect();
+    let mu = lower
+        .iter()
+        .zip(upper)
+        .map(|(l, u)| 0.5 * (l + u))
+        .collect();
     let sigma = lower
         .iter()
         .zip(upper)
@@ -645,23 +656,39 @@ mod tests {
             }
             let (var, lag1) = coloured_moments(m, beta, n);
             for (d, v) in var.iter().enumerate() {
-                assert!((v - 1.0).abs() < 0.05, "m {m} β {beta} dim {d}: variance {v}");
+                assert!(
+                    (v - 1.0).abs() < 0.05,
+                    "m {m} β {beta} dim {d}: variance {v}"
+                );
             }
             assert!(rho > 0.1, "m {m} β {beta}: ρ₁ {rho}");
             assert!(lag1 > 0.0, "m {m} β {beta}: lag-1 {lag1}");
             // The mean over all neighbouring pairs is near the factor's mean lag-1 correlation.
             let want: f64 = (0..m - 1)
-                .map(|i| (0..=i).map(|j| l[i * m + j] * l[(i + 1) * m + j]).sum::<f64>())
+                .map(|i| {
+                    (0..=i)
+                        .map(|j| l[i * m + j] * l[(i + 1) * m + j])
+                        .sum::<f64>()
+                })
                 .sum::<f64>()
                 / (m - 1) as f64;
-            assert!((lag1 - want).abs() < 0.05, "m {m} β {beta}: {lag1} vs {want}");
+            assert!(
+                (lag1 - want).abs() < 0.05,
+                "m {m} β {beta}: {lag1} vs {want}"
+            );
         }
         // White noise: no correlation to speak of.
         let (_, lag1) = coloured_moments(5, 0.0, n);
         assert!(lag1.abs() < 0.05, "white lag-1 {lag1}");
         // A larger β correlates neighbours more.
         let r = |beta| coloured_factor(8, beta)[8];
-        assert!(r(0.5) < r(1.0) && r(1.0) < r(2.0), "{} {} {}", r(0.5), r(1.0), r(2.0));
+        assert!(
+            r(0.5) < r(1.0) && r(1.0) < r(2.0),
+            "{} {} {}",
+            r(0.5),
+            r(1.0),
+            r(2.0)
+        );
     }
 
     /// The kept elites enter iteration 0 first, so the best is never worse than theirs.
@@ -676,7 +703,14 @@ mod tests {
             sigma: vec![1.0; 5],
             elites: vec![elite.clone()],
         });
-        let out = minimise(&s, &mut Bowl { evaluated_infeasible: false }, &mut ()).unwrap();
+        let out = minimise(
+            &s,
+            &mut Bowl {
+                evaluated_infeasible: false,
+            },
+            &mut (),
+        )
+        .unwrap();
         assert_eq!(out.best.unwrap(), elite);
         assert_eq!(out.best_cost, 0.0);
         assert_eq!(out.elites[0], elite);

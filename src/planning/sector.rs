@@ -106,7 +106,8 @@ pub fn warm_start(
     let sigma = (0..boxes)
         .map(|d| entry(last.map(|r| &r.sigma), d, cold_sigma[d]).max(config.planner.sigma_floor))
         .collect();
-    let shifted = |e: &Vec<f64>| -> Vec<f64> { (0..boxes).map(|d| entry(Some(e), d, 0.0)).collect() };
+    let shifted =
+        |e: &Vec<f64>| -> Vec<f64> { (0..boxes).map(|d| entry(Some(e), d, 0.0)).collect() };
     let keep = config.planner.keep_elites as usize;
     let mut elites: Vec<Vec<f64>> = Vec::with_capacity(keep);
     for e in std::iter::once(&executed.to_vec()).chain(&previous.elites) {
@@ -128,7 +129,13 @@ pub fn plan_sector(
     evaluator: &mut dyn Evaluator,
     observer: &mut dyn CeObserver,
 ) -> Result<SectorPlan> {
-    plan_with(config, problem, evaluator, observer, &PlanOptions::default())
+    plan_with(
+        config,
+        problem,
+        evaluator,
+        observer,
+        &PlanOptions::default(),
+    )
 }
 
 /// Plans (or replans) a sector with `options`; [`plan_sector`] with the defaults.
