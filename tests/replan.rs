@@ -27,7 +27,11 @@ fn temp(name: &str) -> PathBuf {
 }
 
 fn run(dir: &Path, out: &str, args: &[&str]) -> PathBuf {
-    let mut all = vec!["run", "--quiet", "--seed", "4", "--out", out];
+    run_seedless(dir, out, &[&["--seed", "4"][..], args].concat())
+}
+
+fn run_seedless(dir: &Path, out: &str, args: &[&str]) -> PathBuf {
+    let mut all = vec!["run", "--quiet", "--out", out];
     all.extend_from_slice(args);
     let o = Command::new(env!("CARGO_BIN_EXE_ceslam"))
         .args(&all)
@@ -104,19 +108,36 @@ fn replan_sector_written_out_is_the_default_run_byte_for_byte() {
 #[test]
 fn noise_free_box_replanning_realises_at_least_the_first_plans_prediction() {
     let dir = temp("noise-free");
-    let config = dir.join("noise-free.toml");
-    std::fs::write(
-        &config,
-        "[truth]\nprocess_sigma = [0.0, 0.0, 0.0, 0.0, 0.0]\nmeasurement_sigma = [0.0, 0.0, 0.0]\n\
-         [planner]\nreplan = \"box\"\ncandidates = 200\niterations = 5\n",
-    )
-    .unwrap();
-    for seed in ["1", "2"] {
-        let out = run(
-            &dir,
-            &format!("seed-{seed}"),
-            &["--config", config.to_str().unwrap(), "--seed", seed],
-        );
+    // A strong planner, and a weak one (20 candidates, 2 iterations, σ floored at a_max) where
+    // only the kept previous plan holds the line: with keep_elites = 0 instead, seed 3 realises
+    // 92 landmark-steps fewer than predicted in one sector (checked by hand, 2026-12-14).
+    for (seed, planner) in [
+        ("1", "candidates = 200\niterations = 5"),
+        ("2", "candidates = 200\niterations = 5"),
+        (
+            "1",
+            "candidates = 20\niterations = 2\nkeep_elites = 1\nsigma_floor = 0.8",
+        ),
+        (
+            "2",
+            "candidates = 20\niterations = 2\nkeep_elites = 1\nsigma_floor = 0.8",
+        ),
+        (
+            "3",
+            "candidates = 20\niterations = 2\nkeep_elites = 1\nsigma_floor = 0.8",
+        ),
+    ] {
+        let name = format!("seed-{seed}-{}", planner.len());
+        let config = dir.join(format!("{name}.toml"));
+        std::fs::write(
+            &config,
+            format!(
+                "seed = {seed}\n[truth]\nprocess_sigma = [0.0, 0.0, 0.0, 0.0, 0.0]\nmeasurement_sigma = [0.0, 0.0, 0.0]\n\
+                 [planner]\nreplan = \"box\"\n{planner}\n"
+            ),
+        )
+        .unwrap();
+        let out = run_seedless(&dir, &name, &["--config", config.to_str().unwrap()]);
         let sectors = csv(&out.join("sectors.csv"));
         let replans = csv(&out.join("replans.csv"));
         assert_eq!(sectors.len(), 6);
