@@ -245,3 +245,38 @@ fn the_rollout_budget_caps_every_sector() {
         }
     }
 }
+
+/// The shipped robustness specs parse, validate every grid point and have the sizes their
+/// comments give; the CI-sized one runs, and every sector keeps to its budget.
+#[test]
+fn the_robustness_studies_parse_and_the_ci_one_runs() {
+    use ceslam::study::spec::StudySpec;
+    let examples = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples");
+    for (name, runs) in [
+        ("robust.toml", 480),
+        ("robust-expected.toml", 240),
+        ("robust-ci.toml", 8),
+    ] {
+        let spec = StudySpec::from_file(&examples.join(name)).unwrap();
+        assert_eq!(spec.runs(), runs, "{name}");
+        for g in 0..spec.grid_points() {
+            spec.config(g, 1).unwrap();
+        }
+    }
+    let dir = temp("study");
+    let o = Command::new(env!("CARGO_BIN_EXE_ceslam"))
+        .args(["study", examples.join("robust-ci.toml").to_str().unwrap()])
+        .args(["--out", "store"])
+        .current_dir(&dir)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = csv(&dir.join("store/runs.csv"));
+    assert_eq!(rows.len(), 8);
+    for r in &rows {
+        // 12 planned sectors (two orbits of six), 220 rollouts each at most.
+        assert!(num(r, "rollouts") <= 12.0 * 220.0, "{r:?}");
+        assert!(num(r, "observed_controlled") > 0.0);
+    }
+    assert!(dir.join("store/aggregate.csv").exists());
+}

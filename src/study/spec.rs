@@ -204,6 +204,21 @@ impl StudySpec {
                 return Err(err(format!("sweep key `{}` appears twice", a.key)));
             }
             if get_path(&base, &a.key).is_none() {
+                // A key left out of the written configuration at its default (the risk and
+                // replanning keys) is still a key: its default comes from the template.
+                let full: toml::Value =
+                    toml::from_str(&crate::config::default_toml()).expect("the template parses");
+                if let (Some(v), Some((section, key))) =
+                    (get_path(&full, &a.key), a.key.split_once('.'))
+                {
+                    let mut inner = toml::Table::new();
+                    inner.insert(key.to_string(), v.clone());
+                    let mut outer = toml::Table::new();
+                    outer.insert(section.to_string(), toml::Value::Table(inner));
+                    merge_tables(&mut base, &toml::Value::Table(outer));
+                }
+            }
+            if get_path(&base, &a.key).is_none() {
                 return Err(err(format!(
                     "sweep key `{}` is not a configuration key; allowed: {}",
                     a.key,
