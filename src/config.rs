@@ -674,13 +674,13 @@ fn keys(c: &Config) -> Vec<Key> {
             "planner",
             "sigma_floor",
             toml_value(&p.sigma_floor),
-            "Floor of a warm start's σ, 0 < sigma_floor <= sensor.a_max.",
+            "Floor of a warm start's σ, 0 < sigma_floor <= sensor.a_max (checked when replan = \"box\" or warm_start = true).",
         ),
         k(
             "planner",
             "keep_elites",
             toml_value(&p.keep_elites),
-            "Previous elites (shifted, the executed plan first) put in a warm-started plan's first batch, 0 to candidates.",
+            "Previous elites (shifted, the executed plan first) put in a warm-started plan's first batch, 0 to 16777216 (at most candidates are used).",
         ),
         k(
             "planner",
@@ -994,21 +994,20 @@ impl Config {
                 ));
             }
         }
+        // Checked only where warm starts are used, so that a small `sensor.a_max` with the
+        // defaults is not refused.
+        let warm = p.warm_start || p.replan == ReplanMode::Box;
         finite("planner.sigma_floor", p.sigma_floor)?;
-        if !(p.sigma_floor > 0.0 && p.sigma_floor <= self.sensor.a_max) {
+        if warm && !(p.sigma_floor > 0.0 && p.sigma_floor <= self.sensor.a_max) {
             return Err(Error::invalid(
                 "planner.sigma_floor",
                 p.sigma_floor,
                 &format!("0 < sigma_floor <= sensor.a_max = {}", self.sensor.a_max),
             ));
         }
-        if p.keep_elites > p.candidates {
-            return Err(Error::invalid(
-                "planner.keep_elites",
-                p.keep_elites,
-                &format!("an integer from 0 to planner.candidates = {}", p.candidates),
-            ));
-        }
+        // At most `candidates` are used (a batch holds no more), so a small batch with the
+        // default is not refused.
+        int_range("planner.keep_elites", p.keep_elites, 0, 1 << 24)?;
         finite("planner.noise_beta", p.noise_beta)?;
         if !(0.0..=MAX_NOISE_BETA).contains(&p.noise_beta) {
             return Err(Error::invalid(
@@ -1355,7 +1354,7 @@ mod tests {
         let check = |f: &dyn Fn(&mut Config), key: &str, value: &str, rule: &str| {
             let mut c = Config::default();
             f(&mut c);
-            let e = c.validate().unwrap_err().to_string();
+            let e = c.validate().expect_err(key).to_string();
             assert!(
                 e.contains(key) && e.contains(value) && e.contains(rule),
                 "{e}"
@@ -1371,13 +1370,19 @@ mod tests {
             "timing.boxes × (planner.iterations + 1) <= 65535 (here 5 × 13108 = 65540",
         );
         check(
-            &|c| c.planner.sigma_floor = 0.0,
+            &|c| {
+                c.planner.warm_start = true;
+                c.planner.sigma_floor = 0.0;
+            },
             "planner.sigma_floor",
             "0",
             "0 < sigma_floor <= sensor.a_max = 0.8",
         );
         check(
-            &|c| c.planner.sigma_floor = 0.9,
+            &|c| {
+                c.planner.replan = ReplanMode::Box;
+                c.planner.sigma_floor = 0.9;
+            },
             "planner.sigma_floor",
             "0.9",
             "sensor.a_max",
@@ -1389,10 +1394,10 @@ mod tests {
             "finite",
         );
         check(
-            &|c| c.planner.keep_elites = 1001,
+            &|c| c.planner.keep_elites = (1 << 24) + 1,
             "planner.keep_elites",
-            "1001",
-            "0 to planner.candidates = 1000",
+            "16777217",
+            "an integer from 0 to 16777216",
         );
         check(
             &|c| c.planner.noise_beta = -0.5,
@@ -1423,6 +1428,11 @@ mod tests {
             "20000",
             "5 × 4 × 1001 = 20020",
         );
+        // Today's valid configurations stay valid with the new keys at their defaults.
+        let mut c = Config::default();
+        c.sensor.a_max = 0.05;
+        c.planner.candidates = 2;
+        c.validate().unwrap();
         let mut c = Config::default();
         c.planner.replan = ReplanMode::Box;
         c.planner.rollout_budget = 5005;

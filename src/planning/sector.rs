@@ -86,7 +86,7 @@ pub struct PlanOptions {
 /// by `shift`, entries past its end padded with the cold start's moments (μ = 0, the null
 /// profile, σ = 2 a_max/√12), σ floored at `planner.sigma_floor`; the kept elites are the
 /// executed profile `executed` first, then the previous CE's elites, shifted and padded with 0,
-/// without repeats, at most `planner.keep_elites`.
+/// without repeats, at most `planner.keep_elites` (and `planner.candidates`).
 pub fn warm_start(
     config: &Config,
     previous: &CeOutcome,
@@ -108,7 +108,7 @@ pub fn warm_start(
         .collect();
     let shifted =
         |e: &Vec<f64>| -> Vec<f64> { (0..boxes).map(|d| entry(Some(e), d, 0.0)).collect() };
-    let keep = config.planner.keep_elites as usize;
+    let keep = config.planner.keep_elites.min(config.planner.candidates) as usize;
     let mut elites: Vec<Vec<f64>> = Vec::with_capacity(keep);
     for e in std::iter::once(&executed.to_vec()).chain(&previous.elites) {
         if elites.len() == keep {
