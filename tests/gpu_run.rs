@@ -146,16 +146,31 @@ fn gpu_run_reproduces_the_cpu_run_tcm() {
 /// through `--backend gpu`: expected TUO, so on lavapipe the run is the CPU `f32` run exactly.
 #[test]
 fn gpu_run_reproduces_the_cpu_run_replan_box() {
+    replan_box(
+        "replan",
+        "[planner]\nreplan = \"box\"\nwarm_start = true\nnoise_beta = 1.0\ncandidates = 128\niterations = 3\n[mission]\noptimisation_orbits = 2\n",
+        12,
+    );
+}
+
+/// The same in sampled TUO mode with CVaR: each replan keys its samples apart (its iteration
+/// and null keys), and the shorter problems' samples match the CPU `f32` mirror's.
+#[test]
+fn gpu_run_reproduces_the_cpu_run_replan_box_sampled() {
+    replan_box(
+        "replan-sampled",
+        "[landmarks]\ncount = 10\n[planner]\nrollout = \"sampled\"\nsamples = 2\nrisk = \"cvar\"\nreplan = \"box\"\ncandidates = 32\niterations = 2\n",
+        6,
+    );
+}
+
+fn replan_box(name: &str, toml: &str, sectors: usize) {
     if !gpu_available() {
         return;
     }
-    let dir = temp("replan");
+    let dir = temp(name);
     let config = dir.join("replan.toml");
-    std::fs::write(
-        &config,
-        "[planner]\nreplan = \"box\"\nwarm_start = true\nnoise_beta = 1.0\ncandidates = 128\niterations = 3\n[mission]\noptimisation_orbits = 2\n",
-    )
-    .unwrap();
+    std::fs::write(&config, toml).unwrap();
     let c = config.to_str().unwrap();
     let gpu = run(&dir, "gpu", &["--config", c, "--backend", "gpu"]);
     let cpu = run(
@@ -168,7 +183,7 @@ fn gpu_run_reproduces_the_cpu_run_replan_box() {
     let info = timing["evaluator"].as_str().unwrap().to_string();
     assert!(info.starts_with("gpu"), "{timing}");
     let replans = std::fs::read_to_string(gpu.join("replans.csv")).unwrap();
-    assert_eq!(replans.lines().count(), 1 + 12 * 5, "{replans}");
+    assert_eq!(replans.lines().count(), 1 + sectors * 5, "{replans}");
     if !info.contains("llvmpipe") {
         assert_close(&summary(&gpu), &summary(&cpu), 1e-3, "summary");
         return;
