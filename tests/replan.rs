@@ -280,3 +280,24 @@ fn the_robustness_studies_parse_and_the_ci_one_runs() {
     }
     assert!(dir.join("store/aggregate.csv").exists());
 }
+
+/// A replan's horizon is the rest of its sector: `m − j` boxes and their steps, and the chance
+/// form's threshold scaled to it, `⌈τ (m − j)/m⌉`.
+#[test]
+fn a_replans_problem_covers_the_rest_of_the_sector() {
+    use ceslam::config::{RiskForm, RolloutMode};
+    let mut config = Config::default();
+    config.planner.rollout = RolloutMode::Sampled;
+    config.planner.risk = RiskForm::Chance;
+    config.planner.chance_threshold = 151;
+    let scenario = Scenario::new(&config).unwrap();
+    let mut run = Run::new(&config, &scenario);
+    run.coast(&config, &scenario, 300);
+    for (boxes, threshold) in [(5, 151), (4, 121), (2, 61), (1, 31)] {
+        let p =
+            SectorProblem::with_boxes(&config, &scenario.params, 6, run.belief(), boxes).unwrap();
+        assert_eq!(p.boxes, boxes);
+        assert_eq!(p.f64.steps, 10 * boxes);
+        assert_eq!(p.risk.threshold, threshold, "{boxes} boxes");
+    }
+}
