@@ -187,3 +187,67 @@ fn gpu_study_scores_runs_together_with_the_same_results() {
     assert_eq!(together.len(), 5, "a header and four runs");
     assert_eq!(together, alone, "gathered batches changed a run");
 }
+
+/// Box replanning (shorter problems each box, warm starts across two orbits, coloured noise)
+/// through `--backend gpu`: expected TUO, so on lavapipe the run is the CPU `f32` run exactly.
+#[test]
+fn gpu_run_reproduces_the_cpu_run_replan_box() {
+    replan_box(
+        "replan",
+        "[planner]\nreplan = \"box\"\nwarm_start = true\nnoise_beta = 1.0\ncandidates = 128\niterations = 3\n[mission]\noptimisation_orbits = 2\n",
+        12,
+    );
+}
+
+/// The same in sampled TUO mode with CVaR: each replan keys its samples apart (its iteration
+/// and null keys), and the shorter problems' samples match the CPU `f32` mirror's.
+#[test]
+fn gpu_run_reproduces_the_cpu_run_replan_box_sampled() {
+    replan_box(
+        "replan-sampled",
+        "[landmarks]\ncount = 10\n[planner]\nrollout = \"sampled\"\nsamples = 2\nrisk = \"cvar\"\nreplan = \"box\"\ncandidates = 32\niterations = 2\n",
+        6,
+    );
+}
+
+fn replan_box(name: &str, toml: &str, sectors: usize) {
+    if !gpu_available() {
+        return;
+    }
+    let dir = temp(name);
+    let config = dir.join("replan.toml");
+    std::fs::write(&config, toml).unwrap();
+    let c = config.to_str().unwrap();
+    let gpu = run(&dir, "gpu", &["--config", c, "--backend", "gpu"]);
+    let cpu = run(
+        &dir,
+        "cpu",
+        &["--config", c, "--backend", "cpu", "--precision", "f32"],
+    );
+    let timing: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(gpu.join("timing.json")).unwrap()).unwrap();
+    let info = timing["evaluator"].as_str().unwrap().to_string();
+    assert!(info.starts_with("gpu"), "{timing}");
+    let replans = std::fs::read_to_string(gpu.join("replans.csv")).unwrap();
+    assert_eq!(replans.lines().count(), 1 + sectors * 5, "{replans}");
+    if !info.contains("llvmpipe") {
+        assert_close(&summary(&gpu), &summary(&cpu), 1e-3, "summary");
+        return;
+    }
+    for file in [
+        "sectors.csv",
+        "replans.csv",
+        "ce_history.csv",
+        "trajectory.csv",
+        "summary.json",
+    ] {
+        let (a, b) = (
+            std::fs::read(gpu.join(file)).unwrap(),
+            std::fs::read(cpu.join(file)).unwrap(),
+        );
+        assert!(
+            a == b,
+            "{file} differs between --backend gpu and --backend cpu --precision f32"
+        );
+    }
+}
