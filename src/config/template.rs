@@ -1,0 +1,268 @@
+//! The default configuration file, `ceslam config`: every key with its default and a comment
+//! saying what it means and what is allowed.
+
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use super::Config;
+
+/// One documented key of the default file.
+pub(super) struct Key {
+    section: &'static str,
+    key: &'static str,
+    value: String,
+    comment: &'static str,
+}
+
+fn toml_value<T: Serialize>(v: &T) -> String {
+    // `toml` serialises scalars and arrays of scalars inline through a one-key table.
+    #[derive(Serialize)]
+    struct One<'a, T: Serialize> {
+        v: &'a T,
+    }
+    let s = toml::to_string(&One { v }).expect("scalar serialises");
+    s.trim().trim_start_matches("v = ").to_string()
+}
+
+pub(super) fn keys(c: &Config) -> Vec<Key> {
+    let k = |section, key, value: String, comment| Key {
+        section,
+        key,
+        value,
+        comment,
+    };
+    let (o, t, s, l, tr, f, p, m) = (
+        &c.orbit,
+        &c.timing,
+        &c.sensor,
+        &c.landmarks,
+        &c.truth,
+        &c.filter,
+        &c.planner,
+        &c.mission,
+    );
+    vec![
+        k(
+            "",
+            "seed",
+            toml_value(&c.seed),
+            "Seed of every random number of the run, 0 to 9223372036854775807 (2^63 − 1).",
+        ),
+        k(
+            "orbit",
+            "mean_motion",
+            toml_value(&o.mean_motion),
+            "Mean motion n (> 0). Period T = 2π/n.",
+        ),
+        k(
+            "orbit",
+            "d_max",
+            toml_value(&o.d_max),
+            "Semi-major axis of the relative ellipse (> 0); α = d_max/2.",
+        ),
+        k(
+            "orbit",
+            "d_min",
+            toml_value(&o.d_min),
+            "Semi-minor axis, d_max/2 < d_min <= d_max; β = sqrt(d_min² − α²).",
+        ),
+        k(
+            "timing",
+            "sectors",
+            toml_value(&t.sectors),
+            "Sectors per orbit s (>= 1).",
+        ),
+        k(
+            "timing",
+            "boxes",
+            toml_value(&t.boxes),
+            "Boxes per sector m (>= 1): the dimension of a CE candidate.",
+        ),
+        k(
+            "timing",
+            "steps_per_box",
+            toml_value(&t.steps_per_box),
+            "Filter steps per box k (>= 1). δt = T/(s·m·k).",
+        ),
+        k(
+            "sensor",
+            "range",
+            toml_value(&s.range),
+            "Maximum range (> 0).",
+        ),
+        k(
+            "sensor",
+            "half_fov_azimuth_deg",
+            toml_value(&s.half_fov_azimuth_deg),
+            "Half field of view in azimuth, degrees, in (0, 90).",
+        ),
+        k(
+            "sensor",
+            "half_fov_elevation_deg",
+            toml_value(&s.half_fov_elevation_deg),
+            "Half field of view in elevation, degrees, in (0, 90).",
+        ),
+        k(
+            "sensor",
+            "theta_max_deg",
+            toml_value(&s.theta_max_deg),
+            "Largest sensor rotation |θ|, degrees, in (0, 180].",
+        ),
+        k(
+            "sensor",
+            "a_max",
+            toml_value(&s.a_max),
+            "Largest rotational acceleration |η| (> 0): the CE bounds.",
+        ),
+        k(
+            "sensor",
+            "psi0_deg",
+            toml_value(&s.psi0_deg),
+            "Boresight offset ψ0, degrees, in [-360, 360]; 180 points at the target at t = 0.",
+        ),
+        k(
+            "landmarks",
+            "count",
+            toml_value(&l.count),
+            "Number of landmarks N, 1 to 1000.",
+        ),
+        k(
+            "landmarks",
+            "cube_fraction",
+            toml_value(&l.cube_fraction),
+            "Side of the landmark cube as a fraction of d_min, in (0, 1].",
+        ),
+        k(
+            "truth",
+            "process_sigma",
+            toml_value(&tr.process_sigma),
+            "Truth process noise σ per step on [x, y, z, φ, θ]: 0, or lengths 1e-6·d_max to d_max, angles 1e-6 to 1 rad (all 0 for a noise-free run).",
+        ),
+        k(
+            "truth",
+            "measurement_sigma",
+            toml_value(&tr.measurement_sigma),
+            "Truth measurement noise σ on [r, a, e]: 0, or r 1e-6·d_max to d_max, a and e 1e-6 to 1 rad.",
+        ),
+        k(
+            "filter",
+            "process_sigma",
+            toml_value(&f.process_sigma),
+            "Filter process noise σ per step on [x, y, z, φ, θ], lengths 1e-6·d_max to d_max, angles 1e-6 to 1 rad: Q = diag(σ²).",
+        ),
+        k(
+            "filter",
+            "measurement_sigma",
+            toml_value(&f.measurement_sigma),
+            "Filter measurement noise σ on [r, a, e], r 1e-6·d_max to d_max, a and e 1e-6 to 1 rad: R_v = diag(σ²).",
+        ),
+        k(
+            "filter",
+            "initial_sigma",
+            toml_value(&f.initial_sigma),
+            "Initial pose σ on [x, y, z, φ, θ]: 0, or lengths 1e-6·d_max to d_max, angles 1e-6 to 1 rad.",
+        ),
+        k(
+            "filter",
+            "gate_probability",
+            toml_value(&f.gate_probability),
+            "Innovation gate of the mission's filter, 0.9 to 1: a measurement whose NIS exceeds this quantile of χ²(3) is rejected (1: no gate). The rollouts never gate.",
+        ),
+        k(
+            "planner",
+            "cost",
+            toml_value(&p.cost),
+            "Cost function: \"tuo\" (time under observation) or \"tcm\" (trace of the covariance).",
+        ),
+        k(
+            "planner",
+            "rollout",
+            toml_value(&p.rollout),
+            "Rollout mode: \"expected\" (no noise) or \"sampled\" (Monte Carlo).",
+        ),
+        k(
+            "planner",
+            "samples",
+            toml_value(&p.samples),
+            "Monte Carlo samples K per candidate in sampled mode, 1 to 65535.",
+        ),
+        k(
+            "planner",
+            "risk",
+            toml_value(&p.risk),
+            "Sampled mode: \"mean\" of the K terminal costs, \"cvar\" (mean of the worst ⌈αK⌉) or \"chance\" (TUO: minus the fraction of samples seeing >= chance_threshold landmark-steps).",
+        ),
+        k(
+            "planner",
+            "cvar_alpha",
+            toml_value(&p.cvar_alpha),
+            "CVaR level α in (0, 1]: the worst ⌈αK⌉ samples are averaged (1 = the mean).",
+        ),
+        k(
+            "planner",
+            "chance_threshold",
+            toml_value(&p.chance_threshold),
+            "Chance form: landmark-steps per sector a sample must see, 0 to boxes × steps_per_box × landmarks.count (checked when risk = \"chance\").",
+        ),
+        k(
+            "planner",
+            "candidates",
+            toml_value(&p.candidates),
+            "Candidates per CE iteration N_traj, 2 to 16777216.",
+        ),
+        k(
+            "planner",
+            "iterations",
+            toml_value(&p.iterations),
+            "Largest number of CE iterations N_CE, 1 to 65534.",
+        ),
+        k(
+            "planner",
+            "elite_fraction",
+            toml_value(&p.elite_fraction),
+            "Elite fraction ρ in (0, 1]: the best ⌈ρN⌉ candidates refit μ and σ.",
+        ),
+        k(
+            "planner",
+            "tolerance",
+            toml_value(&p.tolerance),
+            "Stop once μ and σ move less than this (>= 0; 0 runs all iterations).",
+        ),
+        k(
+            "planner",
+            "actuation_weight",
+            toml_value(&p.actuation_weight),
+            "Actuation weight R (>= 0) of Σ_k ½ R η_k².",
+        ),
+        k(
+            "mission",
+            "recognition_orbits",
+            toml_value(&m.recognition_orbits),
+            "Uncontrolled orbits that build the map (>= 1).",
+        ),
+        k(
+            "mission",
+            "optimisation_orbits",
+            toml_value(&m.optimisation_orbits),
+            "Orbits planned sector by sector with CE (>= 0).",
+        ),
+    ]
+}
+
+/// The default configuration file, one comment per key.
+pub fn default_toml() -> String {
+    let mut out = String::from(
+        "# ceslam configuration. Defaults: the paper's Table 1 and MODEL.md.\n\
+         # All quantities are non-dimensional. Every key may be left out.\n",
+    );
+    let mut section = "";
+    for key in keys(&Config::default()) {
+        if key.section != section {
+            section = key.section;
+            let _ = write!(out, "\n[{section}]\n");
+        }
+        let _ = write!(out, "# {}\n{} = {}\n", key.comment, key.key, key.value);
+    }
+    out
+}

@@ -1,0 +1,331 @@
+//! [`Config::validate`]: every key's allowed range, checked before any work.
+
+use super::{
+    Config, CostKind, RiskForm, RolloutMode, GATE_PROBABILITY_MIN, MAX_LANDMARK_STEPS, MAX_SEED,
+    MAX_STEPS, SIGMA_ANGLE_MAX, SIGMA_ANGLE_MIN, SIGMA_LENGTH_MIN,
+};
+use crate::error::{Error, Result};
+use crate::rng::MAX_FIELD;
+
+impl Config {
+    /// Checks every field; the error names the field, the value and the allowed range.
+    pub fn validate(&self) -> Result<()> {
+        let (o, t, s, l, p, m) = (
+            &self.orbit,
+            &self.timing,
+            &self.sensor,
+            &self.landmarks,
+            &self.planner,
+            &self.mission,
+        );
+        if self.seed > MAX_SEED {
+            return Err(Error::invalid(
+                "seed",
+                self.seed,
+                &format!("an integer from 0 to {MAX_SEED} (2^63 − 1, the largest TOML integer)"),
+            ));
+        }
+        positive("orbit.mean_motion", o.mean_motion)?;
+        positive("orbit.d_max", o.d_max)?;
+        positive("orbit.d_min", o.d_min)?;
+        if o.d_min > o.d_max {
+            return Err(Error::invalid(
+                "orbit.d_min",
+                o.d_min,
+                &format!("d_min <= d_max (d_max = {})", o.d_max),
+            ));
+        }
+        if o.d_min <= o.d_max / 2.0 {
+            return Err(Error::invalid(
+                "orbit.d_min",
+                o.d_min,
+                &format!(
+                    "d_min > d_max/2 = {} (a closed CW ellipse through the target)",
+                    o.d_max / 2.0
+                ),
+            ));
+        }
+        int_range("timing.sectors", t.sectors, 1, MAX_FIELD)?;
+        int_range("timing.boxes", t.boxes, 1, 64)?;
+        int_range("timing.steps_per_box", t.steps_per_box, 1, MAX_FIELD)?;
+        let per_sector = u64::from(t.boxes) * u64::from(t.steps_per_box);
+        if per_sector > u64::from(MAX_FIELD) {
+            return Err(Error::invalid(
+                "timing.steps_per_box",
+                t.steps_per_box,
+                &format!("boxes × steps_per_box <= {MAX_FIELD} (the step counter is 16 bits)"),
+            ));
+        }
+        positive("sensor.range", s.range)?;
+        open_range(
+            "sensor.half_fov_azimuth_deg",
+            s.half_fov_azimuth_deg,
+            0.0,
+            90.0,
+        )?;
+        open_range(
+            "sensor.half_fov_elevation_deg",
+            s.half_fov_elevation_deg,
+            0.0,
+            90.0,
+        )?;
+        finite("sensor.theta_max_deg", s.theta_max_deg)?;
+        if !(s.theta_max_deg > 0.0 && s.theta_max_deg <= 180.0) {
+            return Err(Error::invalid(
+                "sensor.theta_max_deg",
+                s.theta_max_deg,
+                "0 < theta_max_deg <= 180",
+            ));
+        }
+        positive("sensor.a_max", s.a_max)?;
+        finite("sensor.psi0_deg", s.psi0_deg)?;
+        if s.psi0_deg.abs() > 360.0 {
+            return Err(Error::invalid(
+                "sensor.psi0_deg",
+                s.psi0_deg,
+                "-360 <= psi0_deg <= 360",
+            ));
+        }
+        int_range("landmarks.count", l.count, 1, 1000)?;
+        finite("landmarks.cube_fraction", l.cube_fraction)?;
+        if !(l.cube_fraction > 0.0 && l.cube_fraction <= 1.0) {
+            return Err(Error::invalid(
+                "landmarks.cube_fraction",
+                l.cube_fraction,
+                "0 < cube_fraction <= 1",
+            ));
+        }
+        self.validate_noise()?;
+        int_range("planner.samples", p.samples, 1, MAX_FIELD)?;
+        finite("planner.cvar_alpha", p.cvar_alpha)?;
+        if !(p.cvar_alpha > 0.0 && p.cvar_alpha <= 1.0) {
+            return Err(Error::invalid(
+                "planner.cvar_alpha",
+                p.cvar_alpha,
+                "0 < cvar_alpha <= 1",
+            ));
+        }
+        let most_seen = u64::from(t.boxes) * u64::from(t.steps_per_box) * u64::from(l.count);
+        if p.risk == RiskForm::Chance && u64::from(p.chance_threshold) > most_seen {
+            return Err(Error::invalid(
+                "planner.chance_threshold",
+                p.chance_threshold,
+                &format!(
+                    "an integer from 0 to boxes × steps_per_box × landmarks.count = {most_seen}"
+                ),
+            ));
+        }
+        if p.risk != RiskForm::Mean && p.rollout != RolloutMode::Sampled {
+            return Err(Error::invalid(
+                "planner.risk",
+                p.risk,
+                "\"mean\" unless planner.rollout = \"sampled\" (the risk forms fold samples)",
+            ));
+        }
+        if p.risk == RiskForm::Chance && p.cost != CostKind::Tuo {
+            return Err(Error::invalid(
+                "planner.risk",
+                p.risk,
+                "\"mean\" or \"cvar\" when planner.cost = \"tcm\" (the chance form counts landmark-steps)",
+            ));
+        }
+        int_range("planner.candidates", p.candidates, 2, 1 << 24)?;
+        int_range("planner.iterations", p.iterations, 1, MAX_FIELD - 1)?;
+        finite("planner.elite_fraction", p.elite_fraction)?;
+        if !(p.elite_fraction > 0.0 && p.elite_fraction <= 1.0) {
+            return Err(Error::invalid(
+                "planner.elite_fraction",
+                p.elite_fraction,
+                "0 < elite_fraction <= 1",
+            ));
+        }
+        non_negative("planner.tolerance", p.tolerance)?;
+        non_negative("planner.actuation_weight", p.actuation_weight)?;
+        int_range("mission.recognition_orbits", m.recognition_orbits, 1, 1000)?;
+        int_range(
+            "mission.optimisation_orbits",
+            m.optimisation_orbits,
+            0,
+            1000,
+        )?;
+        let (r, o, s) = (m.recognition_orbits, m.optimisation_orbits, t.sectors);
+        let total_sectors = u64::from(r + o) * u64::from(s);
+        if total_sectors > u64::from(MAX_FIELD) {
+            return Err(Error::invalid(
+                "timing.sectors × (mission.recognition_orbits + mission.optimisation_orbits)",
+                format!("{s} × ({r} + {o}) = {total_sectors}"),
+                &format!(
+                    "at most {MAX_FIELD} sectors in a mission (the sector counter is 16 bits)"
+                ),
+            ));
+        }
+        let steps = total_sectors * per_sector;
+        let product = "(mission.recognition_orbits + mission.optimisation_orbits) × timing.sectors × timing.boxes × timing.steps_per_box";
+        let shown = format!(
+            "({r} + {o}) × {s} × {} × {} = {steps}",
+            t.boxes, t.steps_per_box
+        );
+        if steps > MAX_STEPS {
+            return Err(Error::invalid(
+                &format!("filter steps {product}"),
+                shown,
+                &format!("at most {MAX_STEPS} steps in a run (every step is kept in memory)"),
+            ));
+        }
+        if steps * u64::from(l.count) > MAX_LANDMARK_STEPS {
+            return Err(Error::invalid(
+                &format!("filter steps × landmarks.count, {product} × landmarks.count"),
+                format!("{shown} × {} = {}", l.count, steps * u64::from(l.count)),
+                &format!("at most {MAX_LANDMARK_STEPS} (the measurements are kept in memory)"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn finite(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, "a finite number"))
+    }
+}
+
+fn positive(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, "a finite number > 0"))
+    }
+}
+
+fn non_negative(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, "a finite number >= 0"))
+    }
+}
+
+fn open_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
+    if v.is_finite() && v > lo && v < hi {
+        Ok(())
+    } else {
+        Err(Error::invalid(field, v, &format!("{lo} < value < {hi}")))
+    }
+}
+
+fn int_range(field: &str, v: u32, lo: u32, hi: u32) -> Result<()> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            v,
+            &format!("an integer from {lo} to {hi}"),
+        ))
+    }
+}
+
+/// `v` in exponent form when plain decimals would run long (`1e-300`, not 300 zeros).
+fn readable(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
+/// What a σ entry measures: a length (its range scales with `orbit.d_max`) or an angle.
+#[derive(Clone, Copy)]
+enum Unit {
+    Length,
+    Angle,
+}
+
+use Unit::{Angle, Length};
+
+/// Units of `[x, y, z, φ, θ]` and of `[r, a, e]`.
+const POSE_UNITS: [Unit; 5] = [Length, Length, Length, Angle, Angle];
+const MEASUREMENT_UNITS: [Unit; 3] = [Length, Angle, Angle];
+
+impl Config {
+    /// The noise keys of `[truth]` and `[filter]` and the gate's probability (MODEL-DECISIONS.md, "Noise ranges"): a
+    /// non-zero σ of a length lies in `[1e-6·d_max, d_max]`, of an angle in `[1e-6, 1]` rad;
+    /// 0 is allowed for the truth's noise and the initial σ, not for the filter's `Q` and
+    /// `R_v` (they keep the covariance positive definite).
+    fn validate_noise(&self) -> Result<()> {
+        let d = self.orbit.d_max;
+        let (tr, f) = (&self.truth, &self.filter);
+        sigmas(
+            "truth.process_sigma",
+            &tr.process_sigma,
+            &POSE_UNITS,
+            true,
+            d,
+        )?;
+        sigmas(
+            "truth.measurement_sigma",
+            &tr.measurement_sigma,
+            &MEASUREMENT_UNITS,
+            true,
+            d,
+        )?;
+        sigmas(
+            "filter.process_sigma",
+            &f.process_sigma,
+            &POSE_UNITS,
+            false,
+            d,
+        )?;
+        sigmas(
+            "filter.measurement_sigma",
+            &f.measurement_sigma,
+            &MEASUREMENT_UNITS,
+            false,
+            d,
+        )?;
+        sigmas(
+            "filter.initial_sigma",
+            &f.initial_sigma,
+            &POSE_UNITS,
+            true,
+            d,
+        )?;
+        let g = f.gate_probability;
+        if !(g.is_finite() && (GATE_PROBABILITY_MIN..=1.0).contains(&g)) {
+            return Err(Error::invalid(
+                "filter.gate_probability",
+                readable(g),
+                &format!("{GATE_PROBABILITY_MIN} <= gate_probability <= 1 (1: no gate)"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn sigmas(field: &str, v: &[f64], units: &[Unit], zero_ok: bool, d_max: f64) -> Result<()> {
+    for (i, (&s, &unit)) in v.iter().zip(units).enumerate() {
+        let (lo, hi, what) = match unit {
+            Length => (
+                SIGMA_LENGTH_MIN * d_max,
+                d_max,
+                "a length: 1e-6·d_max to d_max",
+            ),
+            Angle => (SIGMA_ANGLE_MIN, SIGMA_ANGLE_MAX, "an angle: 1e-6 to 1 rad"),
+        };
+        let ok = s.is_finite() && ((lo..=hi).contains(&s) || (zero_ok && s == 0.0));
+        if !ok {
+            // Six significant digits: `1e-6 · 29.2` reads 0.0000292, not 0.000029199999999999998.
+            let round = |x: f64| format!("{x:.5e}").parse::<f64>().unwrap_or(x);
+            let (lo, hi) = (round(lo), round(hi));
+            let rule = if zero_ok {
+                format!("value >= 0: 0 (no noise) or from {lo} to {hi} ({what})")
+            } else {
+                format!("value > 0, from {lo} to {hi} ({what})")
+            };
+            return Err(Error::invalid(&format!("{field}[{i}]"), readable(s), &rule));
+        }
+    }
+    Ok(())
+}
