@@ -69,42 +69,14 @@ impl Config {
             0.0,
             90.0,
         )?;
-        finite("sensor.theta_max_deg", s.theta_max_deg)?;
-        if !(s.theta_max_deg > 0.0 && s.theta_max_deg <= 180.0) {
-            return Err(Error::invalid(
-                "sensor.theta_max_deg",
-                s.theta_max_deg,
-                "0 < theta_max_deg <= 180",
-            ));
-        }
+        left_open("sensor.theta_max_deg", s.theta_max_deg, 0.0, 180.0)?;
         positive("sensor.a_max", s.a_max)?;
-        finite("sensor.psi0_deg", s.psi0_deg)?;
-        if s.psi0_deg.abs() > 360.0 {
-            return Err(Error::invalid(
-                "sensor.psi0_deg",
-                s.psi0_deg,
-                "-360 <= psi0_deg <= 360",
-            ));
-        }
+        closed("sensor.psi0_deg", s.psi0_deg, -360.0, 360.0)?;
         int_range("landmarks.count", l.count, 1, 1000)?;
-        finite("landmarks.cube_fraction", l.cube_fraction)?;
-        if !(l.cube_fraction > 0.0 && l.cube_fraction <= 1.0) {
-            return Err(Error::invalid(
-                "landmarks.cube_fraction",
-                l.cube_fraction,
-                "0 < cube_fraction <= 1",
-            ));
-        }
+        fraction("landmarks.cube_fraction", l.cube_fraction)?;
         self.validate_noise()?;
         int_range("planner.samples", p.samples, 1, MAX_FIELD)?;
-        finite("planner.cvar_alpha", p.cvar_alpha)?;
-        if !(p.cvar_alpha > 0.0 && p.cvar_alpha <= 1.0) {
-            return Err(Error::invalid(
-                "planner.cvar_alpha",
-                p.cvar_alpha,
-                "0 < cvar_alpha <= 1",
-            ));
-        }
+        fraction("planner.cvar_alpha", p.cvar_alpha)?;
         let most_seen = u64::from(t.boxes) * u64::from(t.steps_per_box) * u64::from(l.count);
         if p.risk == RiskForm::Chance && u64::from(p.chance_threshold) > most_seen {
             return Err(Error::invalid(
@@ -131,14 +103,7 @@ impl Config {
         }
         int_range("planner.candidates", p.candidates, 2, 1 << 24)?;
         int_range("planner.iterations", p.iterations, 1, MAX_FIELD - 1)?;
-        finite("planner.elite_fraction", p.elite_fraction)?;
-        if !(p.elite_fraction > 0.0 && p.elite_fraction <= 1.0) {
-            return Err(Error::invalid(
-                "planner.elite_fraction",
-                p.elite_fraction,
-                "0 < elite_fraction <= 1",
-            ));
-        }
+        fraction("planner.elite_fraction", p.elite_fraction)?;
         non_negative("planner.tolerance", p.tolerance)?;
         non_negative("planner.actuation_weight", p.actuation_weight)?;
         int_range("mission.recognition_orbits", m.recognition_orbits, 1, 1000)?;
@@ -181,6 +146,47 @@ impl Config {
         }
         Ok(())
     }
+}
+
+// One helper per kind of rule; each error names the key, the value and the rule.
+
+/// The key's own name, `theta_max_deg` of `sensor.theta_max_deg`, for rules written as
+/// inequalities.
+fn short(field: &str) -> &str {
+    field.rsplit('.').next().unwrap_or(field)
+}
+
+/// A finite number in `(lo, hi]`: "lo < name <= hi".
+fn left_open(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
+    finite(field, v)?;
+    if v > lo && v <= hi {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            v,
+            &format!("{lo} < {} <= {hi}", short(field)),
+        ))
+    }
+}
+
+/// A finite number in `[lo, hi]`: "lo <= name <= hi".
+fn closed(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
+    finite(field, v)?;
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            field,
+            v,
+            &format!("{lo} <= {} <= {hi}", short(field)),
+        ))
+    }
+}
+
+/// A fraction or probability in `(0, 1]`.
+fn fraction(field: &str, v: f64) -> Result<()> {
+    left_open(field, v, 0.0, 1.0)
 }
 
 fn finite(field: &str, v: f64) -> Result<()> {
@@ -328,4 +334,72 @@ fn sigmas(field: &str, v: &[f64], units: &[Unit], zero_ok: bool, d_max: f64) -> 
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn message(f: impl Fn(&mut Config)) -> Option<String> {
+        let mut c = Config::default();
+        f(&mut c);
+        c.validate().err().map(|e| e.to_string())
+    }
+
+    #[test]
+    fn each_kind_of_rule_names_key_value_and_range() {
+        type Change = dyn Fn(&mut Config);
+        let cases: [(&Change, &str); 9] = [
+            (
+                &|c| c.sensor.theta_max_deg = 0.0,
+                "`sensor.theta_max_deg` = 0; allowed: 0 < theta_max_deg <= 180",
+            ),
+            (
+                &|c| c.sensor.theta_max_deg = f64::NAN,
+                "`sensor.theta_max_deg` = NaN; allowed: a finite number",
+            ),
+            (
+                &|c| c.sensor.psi0_deg = -360.5,
+                "`sensor.psi0_deg` = -360.5; allowed: -360 <= psi0_deg <= 360",
+            ),
+            (
+                &|c| c.landmarks.cube_fraction = 1.0000001,
+                "`landmarks.cube_fraction` = 1.0000001; allowed: 0 < cube_fraction <= 1",
+            ),
+            (
+                &|c| c.planner.elite_fraction = 0.0,
+                "`planner.elite_fraction` = 0; allowed: 0 < elite_fraction <= 1",
+            ),
+            (
+                &|c| c.orbit.mean_motion = -1.0,
+                "`orbit.mean_motion` = -1; allowed: a finite number > 0",
+            ),
+            (
+                &|c| c.planner.tolerance = f64::INFINITY,
+                "`planner.tolerance` = inf; allowed: a finite number >= 0",
+            ),
+            (
+                &|c| c.sensor.half_fov_azimuth_deg = 90.0,
+                "`sensor.half_fov_azimuth_deg` = 90; allowed: 0 < value < 90",
+            ),
+            (
+                &|c| c.timing.boxes = 65,
+                "`timing.boxes` = 65; allowed: an integer from 1 to 64",
+            ),
+        ];
+        for (f, want) in cases {
+            let got = message(f).expect("refused");
+            assert!(got.ends_with(want), "{got}\nwanted {want}");
+        }
+        // The bounds themselves are allowed where the rule says so.
+        for f in [
+            &(|c: &mut Config| c.sensor.theta_max_deg = 180.0) as &dyn Fn(&mut Config),
+            &|c| c.sensor.psi0_deg = -360.0,
+            &|c| c.landmarks.cube_fraction = 1.0,
+            &|c| c.planner.tolerance = 0.0,
+            &|c| c.timing.boxes = 64,
+        ] {
+            assert_eq!(message(f), None);
+        }
+    }
 }
