@@ -32,7 +32,7 @@ pub struct Workload {
 }
 
 impl Workload {
-    /// Builds the workload (see the module docs).
+    /// Builds the workload (see the module docs) on the default configuration.
     pub fn new(
         cost: CostKind,
         mode: RolloutMode,
@@ -40,7 +40,20 @@ impl Workload {
         samples: u32,
         batch: usize,
     ) -> Result<Self> {
-        let mut config = Config::default();
+        Workload::with_config(&Config::default(), cost, mode, landmarks, samples, batch)
+    }
+
+    /// [`Workload::new`] on `base` (`ceslam bench -c FILE --set ...`): its orbit, timing,
+    /// sensor, noise and planner keys, with the landmarks, cost, rollout and samples given.
+    pub fn with_config(
+        base: &Config,
+        cost: CostKind,
+        mode: RolloutMode,
+        landmarks: u32,
+        samples: u32,
+        batch: usize,
+    ) -> Result<Self> {
+        let mut config = base.clone();
         config.landmarks.count = landmarks;
         config.planner.cost = cost;
         config.planner.rollout = mode;

@@ -25,8 +25,9 @@ enum Command {
     Bench(cli::bench::BenchArgs),
     /// List every GPU adapter with the limits and features the GPU evaluator relies on.
     Adapters,
-    /// Print the default configuration file, one comment per key.
-    Config,
+    /// Print the effective configuration (the defaults, `-c FILE`, then `--set`), one comment
+    /// per key.
+    Config(cli::ConfigArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -49,10 +50,7 @@ fn main() -> std::process::ExitCode {
             cli::adapters();
             Ok(())
         }
-        Command::Config => {
-            print!("{}", ceslam::config::default_toml());
-            Ok(())
-        }
+        Command::Config(args) => cli::config(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

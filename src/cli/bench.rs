@@ -13,12 +13,15 @@ use ceslam::eval::cpu::Precision;
 use ceslam::eval::gpu::{GpuOptions, TcmVariant};
 use ceslam::planning::ce::{minimise, BatchCost};
 use ceslam::planning::sector::settings;
-use ceslam::Config;
 
 #[derive(Args)]
 pub struct BenchArgs {
+    /// The base configuration of every workload (`-c FILE`, `--set key=value`); the list flags
+    /// below then set the landmarks, cost, rollout, samples and candidates of each row.
+    #[command(flatten)]
+    source: super::ConfigArgs,
     /// Evaluator (see `run --backend`).
-    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    #[arg(long, default_value_t = Backend::Auto, value_parser = super::choice::<Backend>(Backend::NAMES))]
     backend: Backend,
     /// Batch sizes (candidates per evaluation).
     #[arg(long, value_delimiter = ',', default_values_t = [256u32, 1024, 4096])]
@@ -27,11 +30,11 @@ pub struct BenchArgs {
     #[arg(long, value_delimiter = ',', default_values_t = [30u32])]
     landmarks: Vec<u32>,
     /// Cost functions.
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [CostKind::Tcm, CostKind::Tuo])]
+    #[arg(long, value_delimiter = ',', default_values_t = [CostKind::Tcm, CostKind::Tuo], value_parser = super::choice::<CostKind>(CostKind::NAMES))]
     cost: Vec<CostKind>,
     /// Rollout modes (with both, the closing lines compare sampled against expected: the
     /// issue-11 targets).
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [RolloutMode::Expected, RolloutMode::Sampled])]
+    #[arg(long, value_delimiter = ',', default_values_t = [RolloutMode::Expected, RolloutMode::Sampled], value_parser = super::choice::<RolloutMode>(RolloutMode::NAMES))]
     rollout: Vec<RolloutMode>,
     /// Samples per candidate in sampled mode.
     #[arg(long, default_value_t = 4)]
@@ -109,6 +112,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     if args.shader_report {
         return super::shader_report::print(&args.landmarks, args.json);
     }
+    let base = args.source.apply(&args.source.file()?)?;
     let gpu = GpuOptions {
         tcm: args.tcm_kernel,
         ..GpuOptions::default()
@@ -138,7 +142,14 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         for &cost in &args.cost {
             for &mode in &args.rollout {
                 for &batch in &args.candidates {
-                    let w = Workload::new(cost, mode, landmarks, args.samples, batch as usize)?;
+                    let w = Workload::with_config(
+                        &base,
+                        cost,
+                        mode,
+                        landmarks,
+                        args.samples,
+                        batch as usize,
+                    )?;
                     let mut costs = vec![0.0; w.batch()];
                     evaluator.evaluate(&w.problem, 0, &w.candidates, &mut costs)?; // warm-up
                     let start = Instant::now();
@@ -150,7 +161,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
                     let eval_s = start.elapsed().as_secs_f64() / f64::from(reps);
                     // A whole CE iteration is sampling, evaluation, sorting and the elite refit:
                     // time the host part with the evaluation replaced by these costs.
-                    let mut config = Config::default();
+                    let mut config = base.clone();
                     config.planner.candidates = batch;
                     config.planner.iterations = 1;
                     let ce = settings(&config, w.problem.sector);

@@ -30,6 +30,51 @@ where
     }
 }
 
+/// A clap parser for a named choice (`--cost tuo|tcm`): clap lists `names` in the help and in
+/// its error, the library's `FromStr` makes the value (clap stays in the binary).
+pub fn choice<T>(names: &'static [&'static str]) -> impl clap::builder::TypedValueParser<Value = T>
+where
+    T: std::str::FromStr<Err = String> + Clone + Send + Sync + 'static,
+{
+    use clap::builder::TypedValueParser as _;
+    clap::builder::PossibleValuesParser::new(names).try_map(|s| s.parse::<T>())
+}
+
+/// `-c FILE` and `--set key=value`: where a configuration comes from.
+#[derive(clap::Args)]
+pub struct ConfigArgs {
+    /// Configuration file (TOML); flags and `--set` override its values.
+    #[arg(long, short)]
+    pub config: Option<std::path::PathBuf>,
+    /// Sets one configuration key, dotted (`planner.candidates=500`, `planner.cost=tcm`,
+    /// `filter.measurement_sigma[1]=0.01`); repeatable, applied in order after the file and
+    /// the named flags.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+}
+
+impl ConfigArgs {
+    /// The file's configuration (or the defaults), before `--set`.
+    pub fn file(&self) -> anyhow::Result<ceslam::Config> {
+        Ok(match &self.config {
+            Some(path) => ceslam::Config::from_file(path)?,
+            None => ceslam::Config::default(),
+        })
+    }
+
+    /// `base` with the `--set` assignments applied, validated.
+    pub fn apply(&self, base: &ceslam::Config) -> anyhow::Result<ceslam::Config> {
+        Ok(base.with_sets(&self.sets)?)
+    }
+}
+
+/// `ceslam config`: the effective configuration, in the default file's commented form.
+pub fn config(args: &ConfigArgs) -> anyhow::Result<()> {
+    let c = args.apply(&args.file()?)?;
+    print!("{}", ceslam::config::commented_toml(&c));
+    Ok(())
+}
+
 /// Prints a time estimate of long work to standard error (also with `--quiet`): after the first
 /// unit of work when the rest should take more than 20 s, and then at most every 20 s.
 pub struct Estimate {

@@ -16,21 +16,20 @@ use ceslam::mission::{run_mission, MissionObserver, SectorRecord};
 use ceslam::planning::ce::CeIteration;
 use ceslam::Config;
 
-use super::{integer, Estimate, MAX_THREADS};
+use super::{choice, integer, ConfigArgs, Estimate, MAX_THREADS};
 
 #[derive(Args)]
 pub struct RunArgs {
-    /// Configuration file (TOML); flags below override its values.
-    #[arg(long, short)]
-    config: Option<PathBuf>,
+    #[command(flatten)]
+    source: ConfigArgs,
     /// Seed (`seed`), 0 to 2^63 − 1.
     #[arg(long, allow_negative_numbers = true, value_parser = integer::<u64>(0, MAX_SEED))]
     seed: Option<u64>,
     /// Cost function (`planner.cost`).
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = choice::<CostKind>(CostKind::NAMES))]
     cost: Option<CostKind>,
     /// Rollout mode (`planner.rollout`).
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = choice::<RolloutMode>(RolloutMode::NAMES))]
     rollout: Option<RolloutMode>,
     /// Monte Carlo samples per candidate (`planner.samples`).
     #[arg(long, allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
@@ -38,24 +37,24 @@ pub struct RunArgs {
     /// Candidates per CE iteration (`planner.candidates`).
     #[arg(long, allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
     candidates: Option<u32>,
-    /// Largest number of CE iterations (`planner.iterations`).
-    #[arg(long, allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
-    ce_iterations: Option<u32>,
+    /// Largest number of CE iterations (`planner.iterations`; old name `--ce-iterations`).
+    #[arg(long, alias = "ce-iterations", allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
+    iterations: Option<u32>,
     /// Elite fraction ρ (`planner.elite_fraction`).
     #[arg(long, allow_negative_numbers = true)]
     elite_fraction: Option<f64>,
-    /// Optimisation orbits (`mission.optimisation_orbits`).
-    #[arg(long, allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
-    orbits: Option<u32>,
+    /// Optimisation orbits (`mission.optimisation_orbits`; short name `--orbits`).
+    #[arg(long, alias = "orbits", allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
+    optimisation_orbits: Option<u32>,
     /// CPU threads (0: one per core), at most 1024.
     #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = integer::<usize>(0, MAX_THREADS))]
     threads: usize,
     /// Evaluator: a hardware GPU if there is one (`auto`), the GPU path on any adapter
     /// including software ones (`gpu`), or the CPU path (`cpu`).
-    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    #[arg(long, default_value_t = Backend::Auto, value_parser = choice::<Backend>(Backend::NAMES))]
     pub backend: Backend,
     /// Arithmetic of the CPU evaluator.
-    #[arg(long, value_enum, default_value_t = Precision::F64)]
+    #[arg(long, default_value_t = Precision::F64, value_parser = choice::<Precision>(Precision::NAMES))]
     precision: Precision,
     /// Run folder (must not exist or be empty); default `runs/seed-<seed>-<cost>-<rollout>[-k]`.
     #[arg(long)]
@@ -70,10 +69,7 @@ pub struct RunArgs {
 
 impl RunArgs {
     pub fn config(&self) -> anyhow::Result<Config> {
-        let mut c = match &self.config {
-            Some(path) => Config::from_file(path)?,
-            None => Config::default(),
-        };
+        let mut c = self.source.file()?;
         let p = &mut c.planner;
         if let Some(v) = self.seed {
             c.seed = v;
@@ -90,17 +86,16 @@ impl RunArgs {
         if let Some(v) = self.candidates {
             p.candidates = v;
         }
-        if let Some(v) = self.ce_iterations {
+        if let Some(v) = self.iterations {
             p.iterations = v;
         }
         if let Some(v) = self.elite_fraction {
             p.elite_fraction = v;
         }
-        if let Some(v) = self.orbits {
+        if let Some(v) = self.optimisation_orbits {
             c.mission.optimisation_orbits = v;
         }
-        c.validate()?;
-        Ok(c)
+        self.source.apply(&c)
     }
 }
 
@@ -243,8 +238,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     if !args.quiet {
         print!("{}", ceslam::output::summary_table(&report, &timing));
-        println!("run folder: {}", dir.display());
     }
+    // Also with --quiet: scripts find the folder (the default name may carry a suffix) here.
+    println!("run folder: {}", dir.display());
     if args.plots {
         ceslam::plot::run_figures(&dir, None).context("drawing the run's figures")?;
     }

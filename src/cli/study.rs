@@ -36,6 +36,11 @@ pub struct StudyArgs {
     /// No progress bar and no closing lines.
     #[arg(long, short)]
     quiet: bool,
+    /// Sets one key of the spec's base configuration, dotted (`planner.candidates=500`);
+    /// repeatable, applied after `base` and `[config]`. Part of the spec's identity: a resumed
+    /// or merged store needs the same `--set`s.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
 }
 
 #[derive(Subcommand)]
@@ -135,7 +140,7 @@ pub fn run(args: StudyArgs) -> anyhow::Result<()> {
             args.jobs * args.threads
         );
     }
-    let spec = StudySpec::from_file(&spec_path)?;
+    let spec = StudySpec::from_file_with_sets(&spec_path, &args.sets)?;
     let out = args
         .out
         .clone()

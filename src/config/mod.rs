@@ -12,13 +12,14 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
+pub mod keys;
 mod template;
 mod validate;
 
-pub use template::default_toml;
+pub use template::{commented_toml, default_toml};
 
 /// Which cost a rollout is scored by (MODEL.md §8).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum CostKind {
     /// Trace of the final covariance plus actuation (Eq. 24).
@@ -28,7 +29,7 @@ pub enum CostKind {
 }
 
 /// How a rollout treats noise (MODEL.md §9).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RolloutMode {
     /// No noise: zero innovations, visibility on the predicted state.
@@ -39,7 +40,7 @@ pub enum RolloutMode {
 
 /// How a candidate's sampled terminal costs are folded into its cost (MODEL-DECISIONS.md,
 /// "Risk-aware costs"). The actuation term is added after the fold.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RiskForm {
     /// The mean over the K samples.
@@ -51,33 +52,49 @@ pub enum RiskForm {
     Chance,
 }
 
-impl std::fmt::Display for RiskForm {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            RiskForm::Mean => "mean",
-            RiskForm::Cvar => "cvar",
-            RiskForm::Chance => "chance",
-        })
-    }
-}
+/// A unit enum spelled by lowercase names: `Display` writes the name, `FromStr` reads it and
+/// names the allowed ones when it cannot (the command line parses these through `FromStr`).
+macro_rules! named {
+    ($t:ty, $what:literal, $($v:path => $n:literal),+) => {
+        impl $t {
+            /// The names, in declaration order.
+            pub const NAMES: &'static [&'static str] = &[$($n),+];
 
-impl std::fmt::Display for CostKind {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            CostKind::Tcm => "tcm",
-            CostKind::Tuo => "tuo",
-        })
-    }
-}
+            /// The name as written in the configuration file.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $($v => $n),+
+                }
+            }
+        }
 
-impl std::fmt::Display for RolloutMode {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            RolloutMode::Expected => "expected",
-            RolloutMode::Sampled => "sampled",
-        })
-    }
+        impl std::fmt::Display for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+
+        impl std::str::FromStr for $t {
+            type Err = String;
+
+            fn from_str(s: &str) -> std::result::Result<Self, String> {
+                match s {
+                    $($n => Ok($v),)+
+                    other => Err(format!(
+                        "{} `{other}`; allowed: {}",
+                        $what,
+                        <$t>::NAMES.join(", ")
+                    )),
+                }
+            }
+        }
+    };
 }
+pub(crate) use named;
+
+named!(RiskForm, "unknown risk form", RiskForm::Mean => "mean", RiskForm::Cvar => "cvar", RiskForm::Chance => "chance");
+named!(CostKind, "unknown cost", CostKind::Tcm => "tcm", CostKind::Tuo => "tuo");
+named!(RolloutMode, "unknown rollout mode", RolloutMode::Expected => "expected", RolloutMode::Sampled => "sampled");
 
 /// The whole configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -480,6 +497,61 @@ mod tests {
                 .count(),
             template::keys(&Config::default()).len()
         );
+    }
+
+    /// The template's dotted keys, sorted.
+    fn template_keys(text: &str) -> Vec<String> {
+        let v: toml::Value = toml::from_str(text).expect("template parses");
+        let mut k = keys::leaf_keys(&v);
+        k.sort();
+        k
+    }
+
+    #[test]
+    fn template_has_every_configuration_key() {
+        // serde's defaults fill a key the template leaves out, so parsing it cannot tell: the
+        // key sets are compared.
+        let mut want = keys::leaf_keys(&Config::default().to_value());
+        want.sort();
+        let text = default_toml();
+        assert_eq!(template_keys(&text), want);
+        assert!(want.len() >= 34, "{want:?}");
+        // The comparison sees a missing line.
+        let without: String = text
+            .lines()
+            .filter(|l| !l.starts_with("tolerance ="))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        assert_ne!(template_keys(&without), want);
+    }
+
+    #[test]
+    fn commented_form_of_a_changed_configuration_round_trips() {
+        let mut c = Config::default();
+        c.planner.candidates = 77;
+        c.filter.measurement_sigma[2] = 0.02;
+        let text = commented_toml(&c);
+        assert!(text.contains("candidates = 77") && text.contains("some keys changed"));
+        assert_eq!(Config::from_toml(&text, Path::new("x")).unwrap(), c);
+    }
+
+    #[test]
+    fn names_round_trip_and_match_serde() {
+        for n in CostKind::NAMES {
+            let k: CostKind = n.parse().unwrap();
+            assert_eq!(k.to_string(), *n);
+            assert_eq!(toml::Value::try_from(k).unwrap().as_str(), Some(*n));
+        }
+        for n in RolloutMode::NAMES {
+            let k: RolloutMode = n.parse().unwrap();
+            assert_eq!(toml::Value::try_from(k).unwrap().as_str(), Some(*n));
+        }
+        for n in RiskForm::NAMES {
+            let k: RiskForm = n.parse().unwrap();
+            assert_eq!(toml::Value::try_from(k).unwrap().as_str(), Some(*n));
+        }
+        let e = "tcx".parse::<CostKind>().unwrap_err();
+        assert!(e.contains("tcx") && e.contains("tcm, tuo"), "{e}");
     }
 
     #[test]

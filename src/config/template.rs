@@ -252,12 +252,19 @@ pub(super) fn keys(c: &Config) -> Vec<Key> {
 
 /// The default configuration file, one comment per key.
 pub fn default_toml() -> String {
-    let mut out = String::from(
-        "# ceslam configuration. Defaults: the paper's Table 1 and MODEL.md.\n\
-         # All quantities are non-dimensional. Every key may be left out.\n",
-    );
+    commented_toml(&Config::default())
+}
+
+/// `c` in the default file's form: every key, one comment per key (`ceslam config`).
+pub fn commented_toml(c: &Config) -> String {
+    let mut out = String::from(if *c == Config::default() {
+        "# ceslam configuration. Defaults: the paper's Table 1 and MODEL.md.\n"
+    } else {
+        "# ceslam configuration (defaults: the paper's Table 1 and MODEL.md; some keys changed).\n"
+    });
+    out.push_str("# All quantities are non-dimensional. Every key may be left out.\n");
     let mut section = "";
-    for key in keys(&Config::default()) {
+    for key in keys(c) {
         if key.section != section {
             section = key.section;
             let _ = write!(out, "\n[{section}]\n");

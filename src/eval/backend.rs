@@ -8,7 +8,7 @@ use super::{Evaluator, SectorProblem};
 use crate::error::Result;
 
 /// Which evaluator scores the rollouts.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Backend {
     /// A hardware GPU if one exists, else the CPU path. Never a software adapter: lavapipe
@@ -21,15 +21,7 @@ pub enum Backend {
     Cpu,
 }
 
-impl std::fmt::Display for Backend {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Backend::Auto => "auto",
-            Backend::Gpu => "gpu",
-            Backend::Cpu => "cpu",
-        })
-    }
-}
+crate::config::named!(Backend, "unknown backend", Backend::Auto => "auto", Backend::Gpu => "gpu", Backend::Cpu => "cpu");
 
 /// Builds the evaluator for `backend`. `precision` and `threads` apply to the CPU path. In
 /// `auto` mode the reason a GPU was not used is returned beside the CPU evaluator.

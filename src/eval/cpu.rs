@@ -13,13 +13,15 @@ use crate::error::{Error, Result};
 use crate::model::params::Real;
 
 /// Arithmetic of the CPU path.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Precision {
     /// `f64`: the reference path.
     F64,
     /// `f32`: the same operations in the order the shader performs them.
     F32,
 }
+
+crate::config::named!(Precision, "unknown precision", Precision::F64 => "f64", Precision::F32 => "f32");
 
 /// Rayon-parallel evaluator on a pool of its own.
 pub struct CpuEvaluator {

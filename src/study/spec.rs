@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+use crate::config::keys::{config_of, get_path, get_path_mut, leaf_keys, merge_tables, set_key};
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::eval::backend::Backend;
@@ -153,8 +154,20 @@ impl StudySpec {
         StudySpec::parse(&text, path)
     }
 
+    /// Reads a spec file and applies `--set key=value` assignments to its base configuration
+    /// (after `base` and `[config]`; a swept key cannot be set).
+    pub fn from_file_with_sets(path: &Path, sets: &[String]) -> Result<StudySpec> {
+        let text = crate::fsio::read_text_limited(path, "study spec", MAX_SPEC_BYTES)?;
+        StudySpec::parse_with_sets(&text, path, sets)
+    }
+
     /// Parses spec text; `path` names it in errors and anchors a relative `base`.
     pub fn parse(text: &str, path: &Path) -> Result<StudySpec> {
+        StudySpec::parse_with_sets(text, path, &[])
+    }
+
+    /// [`StudySpec::parse`], then `--set` assignments on the base configuration.
+    pub fn parse_with_sets(text: &str, path: &Path, sets: &[String]) -> Result<StudySpec> {
         let err = |message: String| Error::Spec {
             path: path.to_path_buf(),
             message,
@@ -183,6 +196,15 @@ impl StudySpec {
             base = toml::Value::try_from(config).expect("configuration serialises");
         }
         merge_tables(&mut base, &toml::Value::Table(raw.config.clone()));
+        let full = Config::default().to_value();
+        for assignment in sets {
+            let key = set_key(&mut base, &full, assignment)?;
+            if raw.sweep.iter().any(|a| a.key == key) {
+                return Err(err(format!(
+                    "--set {assignment}: `{key}` is a sweep key of the spec; allowed: keys the spec does not sweep"
+                )));
+            }
+        }
         let base_config = config_of(&base, &format!("{} [config]", path.display()))?;
         let last_seed = raw.first_seed.checked_add(u64::from(raw.seeds) - 1);
         if last_seed.is_none_or(|s| s > crate::config::MAX_SEED) {
@@ -207,7 +229,11 @@ impl StudySpec {
                 return Err(err(format!(
                     "sweep key `{}` is not a configuration key; allowed: {}",
                     a.key,
-                    leaf_keys(&base).join(", ")
+                    leaf_keys(&base)
+                        .into_iter()
+                        .filter(|k| k != "seed")
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 )));
             }
             axes.push(Axis {
@@ -367,21 +393,6 @@ impl StudySpec {
     }
 }
 
-fn config_of(v: &toml::Value, name: &str) -> Result<Config> {
-    // Fast path (no text round trip: a spec may have 100000 grid points to check); a value it
-    // refuses goes through the text path below, whose errors name the key and its line.
-    if let Ok(c) = v.clone().try_into::<Config>() {
-        if c.validate().is_ok() {
-            return Ok(c);
-        }
-    }
-    let text = toml::to_string(v).map_err(|e| Error::ConfigParse {
-        path: PathBuf::from(name),
-        message: e.to_string(),
-    })?;
-    Config::from_toml(&text, Path::new(name))
-}
-
 /// A value as written in the CSV files: strings bare, numbers in Rust's shortest round-trip
 /// form, arrays as `[a;b;c]` (no commas, so no CSV quoting).
 pub fn value_label(v: &toml::Value) -> String {
@@ -396,80 +407,6 @@ pub fn value_label(v: &toml::Value) -> String {
         ),
         other => other.to_string(),
     }
-}
-
-fn merge_tables(base: &mut toml::Value, over: &toml::Value) {
-    match (base, over) {
-        (toml::Value::Table(b), toml::Value::Table(o)) => {
-            for (k, v) in o {
-                match b.get_mut(k) {
-                    Some(slot @ toml::Value::Table(_)) if v.is_table() => merge_tables(slot, v),
-                    _ => {
-                        b.insert(k.clone(), v.clone());
-                    }
-                }
-            }
-        }
-        (b, o) => *b = o.clone(),
-    }
-}
-
-/// Splits `a.b[2]` into (`["a", "b"]`, `Some(2)`).
-fn split_key(key: &str) -> Option<(Vec<&str>, Option<usize>)> {
-    let (path, index) = match key.strip_suffix(']') {
-        Some(k) => {
-            let (p, i) = k.rsplit_once('[')?;
-            (p, Some(i.parse().ok()?))
-        }
-        None => (key, None),
-    };
-    Some((path.split('.').collect(), index))
-}
-
-fn get_path<'a>(v: &'a toml::Value, key: &str) -> Option<&'a toml::Value> {
-    let (parts, index) = split_key(key)?;
-    let mut cur = v;
-    for p in parts {
-        cur = cur.as_table()?.get(p)?;
-    }
-    match index {
-        Some(i) => cur.as_array()?.get(i),
-        None => Some(cur),
-    }
-}
-
-fn get_path_mut<'a>(v: &'a mut toml::Value, key: &str) -> Option<&'a mut toml::Value> {
-    let (parts, index) = split_key(key)?;
-    let mut cur = v;
-    for p in parts {
-        cur = cur.as_table_mut()?.get_mut(p)?;
-    }
-    match index {
-        Some(i) => cur.as_array_mut()?.get_mut(i),
-        None => Some(cur),
-    }
-}
-
-fn leaf_keys(v: &toml::Value) -> Vec<String> {
-    fn walk(prefix: &str, v: &toml::Value, out: &mut Vec<String>) {
-        match v {
-            toml::Value::Table(t) => {
-                for (k, x) in t {
-                    let key = if prefix.is_empty() {
-                        k.clone()
-                    } else {
-                        format!("{prefix}.{k}")
-                    };
-                    walk(&key, x, out);
-                }
-            }
-            _ => out.push(prefix.to_string()),
-        }
-    }
-    let mut out = Vec::new();
-    walk("", v, &mut out);
-    out.retain(|k| k != "seed");
-    out
 }
 
 fn number(v: &toml::Value) -> Option<f64> {

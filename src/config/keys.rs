@@ -1,0 +1,318 @@
+//! Dotted configuration keys (`planner.candidates`, `filter.measurement_sigma[1]`) on a TOML
+//! value: the one parser of the study specs' sweep keys and of `--set key=value`.
+
+use std::path::{Path, PathBuf};
+
+use super::Config;
+use crate::error::{Error, Result};
+
+/// Splits `a.b[2]` into (`["a", "b"]`, `Some(2)`).
+fn split_key(key: &str) -> Option<(Vec<&str>, Option<usize>)> {
+    let (path, index) = match key.strip_suffix(']') {
+        Some(k) => {
+            let (p, i) = k.rsplit_once('[')?;
+            (p, Some(i.parse().ok()?))
+        }
+        None => (key, None),
+    };
+    Some((path.split('.').collect(), index))
+}
+
+/// The value at a dotted key, if there is one.
+pub fn get_path<'a>(v: &'a toml::Value, key: &str) -> Option<&'a toml::Value> {
+    let (parts, index) = split_key(key)?;
+    let mut cur = v;
+    for p in parts {
+        cur = cur.as_table()?.get(p)?;
+    }
+    match index {
+        Some(i) => cur.as_array()?.get(i),
+        None => Some(cur),
+    }
+}
+
+/// The value at a dotted key, mutable, if there is one.
+pub fn get_path_mut<'a>(v: &'a mut toml::Value, key: &str) -> Option<&'a mut toml::Value> {
+    let (parts, index) = split_key(key)?;
+    let mut cur = v;
+    for p in parts {
+        cur = cur.as_table_mut()?.get_mut(p)?;
+    }
+    match index {
+        Some(i) => cur.as_array_mut()?.get_mut(i),
+        None => Some(cur),
+    }
+}
+
+/// Every leaf's dotted key (tables walked, arrays kept whole), in the value's order.
+pub fn leaf_keys(v: &toml::Value) -> Vec<String> {
+    fn walk(prefix: &str, v: &toml::Value, out: &mut Vec<String>) {
+        match v {
+            toml::Value::Table(t) => {
+                for (k, x) in t {
+                    let key = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    walk(&key, x, out);
+                }
+            }
+            _ => out.push(prefix.to_string()),
+        }
+    }
+    let mut out = Vec::new();
+    walk("", v, &mut out);
+    out
+}
+
+/// `over`'s keys written over `base`'s, tables merged key by key.
+pub fn merge_tables(base: &mut toml::Value, over: &toml::Value) {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                match b.get_mut(k) {
+                    Some(slot @ toml::Value::Table(_)) if v.is_table() => merge_tables(slot, v),
+                    _ => {
+                        b.insert(k.clone(), v.clone());
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o.clone(),
+    }
+}
+
+/// The text after `=` of a `--set`: a TOML value (`3`, `0.5`, `"tcm"`, `[0, 0, 0]`), or a bare
+/// word taken as a string (`tcm`).
+fn parse_value(text: &str) -> toml::Value {
+    let text = text.trim();
+    toml::from_str::<toml::Table>(&format!("v = {text}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(text.to_string()))
+}
+
+fn type_name(v: &toml::Value) -> &'static str {
+    match v {
+        toml::Value::String(_) => "a string",
+        toml::Value::Integer(_) => "an integer",
+        toml::Value::Float(_) => "a number",
+        toml::Value::Boolean(_) => "true or false",
+        toml::Value::Array(_) => "an array",
+        _ => "a table",
+    }
+}
+
+/// `value` made the type of `slot` where the meaning is plain (an integer where a number is
+/// wanted), or the rule it breaks.
+fn coerce(
+    key: &str,
+    slot: &toml::Value,
+    value: toml::Value,
+) -> std::result::Result<toml::Value, String> {
+    use toml::Value as V;
+    match (slot, value) {
+        (V::Float(_), V::Integer(i)) => Ok(V::Float(i as f64)),
+        (V::Float(_), v @ V::Float(_)) => Ok(v),
+        (V::Integer(_), V::Integer(i)) => {
+            let hi = if key == "seed" {
+                super::MAX_SEED
+            } else {
+                u64::from(u32::MAX)
+            };
+            if i < 0 || i as u64 > hi {
+                Err(format!("an integer from 0 to {hi}"))
+            } else {
+                Ok(V::Integer(i))
+            }
+        }
+        (V::Array(s), V::Array(a)) => {
+            if a.len() != s.len() {
+                return Err(format!("an array of exactly {} numbers", s.len()));
+            }
+            s.iter()
+                .zip(a)
+                .enumerate()
+                .map(|(i, (s, x))| coerce(&format!("{key}[{i}]"), s, x))
+                .collect::<std::result::Result<Vec<_>, _>>()
+                .map(V::Array)
+                .map_err(|_| format!("an array of exactly {} numbers", s.len()))
+        }
+        (V::String(_), v @ V::String(_)) => Ok(v),
+        (V::Boolean(_), v @ V::Boolean(_)) => Ok(v),
+        (s, _) => Err(type_name(s).to_string()),
+    }
+}
+
+/// Writes one `key=value` (a [`Config`] key, dotted, or an array element `key[i]`) into `v`.
+/// `full` is a configuration with every key (it gives each key's type), `v` may lack keys that
+/// are left out at their defaults; they are added.
+pub fn set_key(v: &mut toml::Value, full: &toml::Value, assignment: &str) -> Result<String> {
+    let Some((key, text)) = assignment.split_once('=') else {
+        return Err(Error::invalid(
+            "--set",
+            assignment,
+            "key=value, e.g. planner.candidates=500 (a dotted configuration key)",
+        ));
+    };
+    let key = key.trim();
+    let Some(slot) = get_path(full, key).filter(|s| !s.is_table()) else {
+        return Err(Error::invalid(
+            key,
+            text.trim(),
+            &format!(
+                "a configuration key (`{key}` is not one): {}",
+                leaf_keys(full).join(", ")
+            ),
+        ));
+    };
+    let value = coerce(key, slot, parse_value(text))
+        .map_err(|rule| Error::invalid(key, text.trim(), &rule))?;
+    // A key the value leaves out (written only away from its default) is added whole first.
+    let (parts, _) = split_key(key).expect("key found above");
+    let whole = parts.join(".");
+    if get_path(v, &whole).is_none() {
+        let mut cur = &mut *v;
+        for p in &parts[..parts.len() - 1] {
+            let table = cur
+                .as_table_mut()
+                .expect("configuration sections are tables");
+            cur = table
+                .entry(p.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        }
+        let last = parts[parts.len() - 1].to_string();
+        let default = get_path(full, &whole).expect("key found above").clone();
+        cur.as_table_mut()
+            .expect("configuration sections are tables")
+            .insert(last, default);
+    }
+    *get_path_mut(v, key).expect("key added above") = value;
+    Ok(key.to_string())
+}
+
+/// A validated configuration from a TOML value; `name` names it in errors.
+pub fn config_of(v: &toml::Value, name: &str) -> Result<Config> {
+    // Fast path (no text round trip: a spec may have 100000 grid points to check); a value it
+    // refuses goes through the text path below, whose errors name the key and its line.
+    if let Ok(c) = v.clone().try_into::<Config>() {
+        if c.validate().is_ok() {
+            return Ok(c);
+        }
+    }
+    let text = toml::to_string(v).map_err(|e| Error::ConfigParse {
+        path: PathBuf::from(name),
+        message: e.to_string(),
+    })?;
+    Config::from_toml(&text, Path::new(name))
+}
+
+impl Config {
+    /// Every key as a TOML value, the ones `to_toml` leaves out at their defaults included.
+    pub fn to_value(&self) -> toml::Value {
+        let mut v = toml::Value::try_from(self).expect("configuration serialises");
+        let p = &self.planner;
+        let planner = v
+            .get_mut("planner")
+            .and_then(|t| t.as_table_mut())
+            .expect("planner is a table");
+        let risk = toml::Value::String(p.risk.to_string());
+        planner.entry("risk").or_insert(risk);
+        planner
+            .entry("cvar_alpha")
+            .or_insert(toml::Value::Float(p.cvar_alpha));
+        planner
+            .entry("chance_threshold")
+            .or_insert(toml::Value::Integer(i64::from(p.chance_threshold)));
+        v
+    }
+
+    /// This configuration with `key=value` assignments applied in order (`--set`), validated.
+    /// A bad key or value is an error naming the key, the value and what is allowed.
+    pub fn with_sets(&self, sets: &[String]) -> Result<Config> {
+        if sets.is_empty() {
+            self.validate()?;
+            return Ok(self.clone());
+        }
+        let full = Config::default().to_value();
+        let mut v = self.to_value();
+        let mut config = self.clone();
+        for s in sets {
+            let key = set_key(&mut v, &full, s)?;
+            // Read back after each assignment, so a refused value is named by its own key.
+            config = v.clone().try_into::<Config>().map_err(|e| {
+                let value = s.split_once('=').map_or("", |(_, x)| x.trim());
+                let message = e.to_string();
+                Error::invalid(&key, value, message.lines().next().unwrap_or("").trim())
+            })?;
+        }
+        config.validate()?;
+        Ok(config)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn set(sets: &[&str]) -> Result<Config> {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        Config::default().with_sets(&sets)
+    }
+
+    #[test]
+    fn sets_write_dotted_keys_of_every_type() {
+        let c = set(&[
+            "planner.candidates=500",
+            "planner.cost=tcm",
+            "planner.rollout=\"sampled\"",
+            "planner.risk=cvar",
+            "orbit.d_max=30",
+            "filter.measurement_sigma[1]=0.01",
+            "truth.process_sigma=[0, 0, 0, 0, 0]",
+            "seed=7",
+        ])
+        .unwrap();
+        assert_eq!(c.planner.candidates, 500);
+        assert_eq!(c.planner.cost, super::super::CostKind::Tcm);
+        assert_eq!(c.planner.rollout, super::super::RolloutMode::Sampled);
+        assert_eq!(c.planner.risk, super::super::RiskForm::Cvar);
+        assert_eq!(c.orbit.d_max, 30.0);
+        assert_eq!(c.filter.measurement_sigma, [0.005, 0.01, 0.005]);
+        assert_eq!(c.truth.process_sigma, [0.0; 5]);
+        assert_eq!(c.seed, 7);
+        // later assignments win
+        assert_eq!(set(&["seed=2", "seed=3"]).unwrap().seed, 3);
+    }
+
+    #[test]
+    fn bad_sets_name_key_value_and_rule() {
+        let e = |sets: &[&str]| set(sets).unwrap_err().to_string();
+        let m = e(&["planner.candidatez=3"]);
+        assert!(
+            m.contains("planner.candidatez") && m.contains("planner.candidates"),
+            "{m}"
+        );
+        let m = e(&["planner.candidates"]);
+        assert!(m.contains("key=value"), "{m}");
+        let m = e(&["planner.candidates=abc"]);
+        assert!(
+            m.contains("planner.candidates") && m.contains("an integer"),
+            "{m}"
+        );
+        let m = e(&["planner.candidates=-1"]);
+        assert!(m.contains("an integer from 0 to 4294967295"), "{m}");
+        let m = e(&["planner.elite_fraction=1.5"]);
+        assert!(m.contains("0 < elite_fraction <= 1"), "{m}");
+        let m = e(&["planner.cost=tcx"]);
+        assert!(
+            m.contains("tcx") && m.contains("tuo") && m.contains("tcm"),
+            "{m}"
+        );
+        let m = e(&["truth.process_sigma=[0, 0]"]);
+        assert!(m.contains("exactly 5"), "{m}");
+        let m = e(&["planner=3"]);
+        assert!(m.contains("not one"), "{m}");
+    }
+}
