@@ -18,6 +18,33 @@ use crate::fsio::{self, Lock};
 use crate::mission::{MissionReport, Run, RunSummary};
 use crate::model::orbit::POSE;
 
+/// This build's version (`Cargo.toml`), recorded in `summary.json`, `timing.json` and
+/// `study.json`.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// The git commit this build was made from (`build.rs`: `git rev-parse HEAD`), "unknown"
+/// outside a git checkout.
+pub const GIT_COMMIT: &str = env!("CESLAM_GIT_COMMIT");
+
+/// A JSON object led by the build's version and commit, then `inner`'s fields.
+#[derive(Serialize)]
+struct Built<'a, T: Serialize> {
+    ceslam_version: &'static str,
+    git_commit: &'static str,
+    #[serde(flatten)]
+    inner: &'a T,
+}
+
+/// `inner` as pretty JSON with the build's version and commit first.
+fn built_json<T: Serialize>(inner: &T) -> String {
+    let built = Built {
+        ceslam_version: VERSION,
+        git_commit: GIT_COMMIT,
+        inner,
+    };
+    serde_json::to_string_pretty(&built).expect("JSON serialises") + "\n"
+}
+
 /// Quantiles written per CE iteration (nearest rank on the sorted costs, `+∞` included).
 pub const QUANTILES: [f64; 5] = [0.1, 0.25, 0.5, 0.75, 0.9];
 
@@ -29,12 +56,14 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[((q * (sorted.len() - 1) as f64).round() as usize).min(sorted.len() - 1)]
 }
 
-/// A number in `summary.json` and `timing.json`: finite numbers as JSON numbers; `+∞`, `−∞`
-/// and NaN, which JSON cannot hold, as the strings `"inf"`, `"-inf"` and `"NaN"` (the spellings
-/// of the CSV files). Use it on every `f64` field of these files.
+/// A number in `summary.json` and `timing.json`: finite numbers as JSON numbers, an undefined
+/// value (NaN) as `null`, and `+∞`, `−∞`, which JSON cannot hold, as the strings `"inf"` and
+/// `"-inf"` (the spellings of the CSV files). Use it on every `f64` field of these files.
 pub fn json_number<S: serde::Serializer>(x: &f64, s: S) -> std::result::Result<S::Ok, S::Error> {
     if x.is_finite() {
         s.serialize_f64(*x)
+    } else if x.is_nan() {
+        s.serialize_none()
     } else {
         s.serialize_str(&format!("{x}"))
     }
@@ -96,7 +125,7 @@ pub struct Consistency {
     pub pose_inside: bool,
     /// Degrees of freedom of the landmark NEES, `3 · mapped`.
     pub landmark_dof: usize,
-    /// 2.5% and 97.5% quantiles of χ²(3·mapped) (`"NaN"` with nothing mapped).
+    /// 2.5% and 97.5% quantiles of χ²(3·mapped) (`null` with nothing mapped).
     #[serde(serialize_with = "json_pair")]
     pub landmark_nees_interval: [f64; 2],
     /// Whether the landmark NEES lies inside its interval (false with nothing mapped).
@@ -377,20 +406,35 @@ pub fn ce_costs_csv(report: &MissionReport) -> String {
     out
 }
 
-/// `trajectory.csv`, both twins.
+/// `trajectory.csv`, both twins, from step 0 (the initial state), with the {H}-frame position
+/// and the boresight's azimuth.
 pub fn trajectory_csv(report: &MissionReport) -> String {
     let mut out = String::new();
     let mut head: Vec<String> = ["run", "step", "t", "phase"].map(String::from).to_vec();
     head.extend(POSE_NAMES.iter().map(|n| format!("true_{n}")));
     head.extend(POSE_NAMES.iter().map(|n| format!("est_{n}")));
     head.extend(POSE_NAMES.iter().map(|n| format!("sigma_{n}")));
-    head.extend(["visible", "omega", "eta"].map(String::from));
+    head.extend(["visible", "omega", "eta", "h_x", "h_y", "h_z", "psi"].map(String::from));
     csv_row(&mut out, &head);
+    let p = &report.scenario.params;
+    // Step 0: the initial state, before the first step (truth and estimate at the initial
+    // pose, the initial σ, nothing measured, at rest).
+    let pose = crate::model::orbit::initial_pose(p);
+    let start = crate::mission::StepRecord {
+        step: 0,
+        t: 0.0,
+        truth: pose,
+        estimate: pose,
+        sigma: report.config.filter.initial_sigma,
+        visible: 0,
+        omega: 0.0,
+        eta: 0.0,
+    };
     for (name, run) in [
         ("controlled", &report.controlled),
         ("uncontrolled", &report.uncontrolled),
     ] {
-        for s in &run.steps {
+        for s in std::iter::once(&start).chain(&run.steps) {
             let phase = if s.step < report.first_optimisation_step {
                 "recognition"
             } else {
@@ -410,13 +454,19 @@ pub fn trajectory_csv(report: &MissionReport) -> String {
                     .map(|&v| f(v)),
             );
             row.extend([s.visible.to_string(), f(s.omega), f(s.eta)]);
+            // The true position in the orbit frame {H} and the boresight's azimuth in {H},
+            // ψ = φ + θ + ψ0 (radians, unwrapped like φ): MODEL.md §1 and §4.
+            let c = [s.truth[0], s.truth[1], s.truth[2]];
+            row.extend([p.i_h, p.j_h, p.k_h].map(|axis| f(crate::model::params::dot(c, axis))));
+            row.push(f(s.truth[3] + s.truth[4] + p.psi0));
             csv_row(&mut out, &row);
         }
     }
     out
 }
 
-/// `landmarks.csv`, both twins: truth, final estimate and σ (empty while unmapped).
+/// `landmarks.csv`, both twins: truth, final estimate and σ (`NaN` while unmapped), the first
+/// step seen (`-1`: never seen, so the column stays integer).
 pub fn landmarks_csv(report: &MissionReport) -> String {
     let mut out = String::from(
         "run,id,true_x,true_y,true_z,est_x,est_y,est_z,sigma_x,sigma_y,sigma_z,first_seen_step\n",
@@ -435,9 +485,10 @@ pub fn landmarks_csv(report: &MissionReport) -> String {
                     row.extend(est.iter().map(|&v| f(v)));
                     row.extend((0..3).map(|k| f(run.ekf.sigma(base + k))));
                 }
-                None => row.extend(std::iter::repeat_n(String::new(), 6)),
+                None => row.extend(std::iter::repeat_n(f(f64::NAN), 6)),
             }
-            row.push(run.first_seen[id].map_or(String::new(), |s| s.to_string()));
+            // An integer column stays integer: -1 for a landmark never seen.
+            row.push(run.first_seen[id].map_or("-1".to_string(), |s| s.to_string()));
             csv_row(&mut out, &row);
         }
     }
@@ -617,9 +668,8 @@ pub fn write_run(
     report: &MissionReport,
     timing: &Timing,
 ) -> Result<PathBuf> {
-    let summary =
-        serde_json::to_string_pretty(&Summary::of(report)).expect("summary serialises") + "\n";
-    let timing = serde_json::to_string_pretty(timing).expect("timing serialises") + "\n";
+    let summary = built_json(&Summary::of(report));
+    let timing = built_json(timing);
     let files = [
         ("summary.json", summary),
         ("sectors.csv", sectors_csv(report)),

@@ -632,6 +632,391 @@ fn summary_json_tells_nan_from_infinity() {
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("X/summary.json")).unwrap())
             .unwrap();
-    assert_eq!(s["observation_ratio"], "NaN");
+    assert!(s["observation_ratio"].is_null(), "undefined is null: {s}");
     assert!(s["controlled"]["landmark_rmse"].is_number());
+}
+
+/// Column `name` of a CSV text, as strings, with the rows of run `run`.
+fn column(text: &str, run: &str, name: &str) -> Vec<String> {
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let (r, c) = (
+        head.iter().position(|h| *h == "run").unwrap(),
+        head.iter()
+            .position(|h| *h == name)
+            .unwrap_or_else(|| panic!("no {name}")),
+    );
+    lines
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|f| f[r] == run)
+        .map(|f| f[c].to_string())
+        .collect()
+}
+
+#[test]
+fn trajectory_starts_at_step_0_with_the_h_frame_and_csv_conventions_hold() {
+    let dir = temp_dir("conventions");
+    // Noise-free truth, one orbit, 40 landmarks of which some are never seen.
+    let out = ceslam(
+        &dir,
+        &run_args(&[
+            "--orbits",
+            "0",
+            "--set",
+            "truth.process_sigma=[0,0,0,0,0]",
+            "--set",
+            "landmarks.count=40",
+            "--set",
+            "landmarks.cube_fraction=1",
+            "--out",
+            "X",
+        ]),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let traj = std::fs::read_to_string(dir.join("X/trajectory.csv")).unwrap();
+    let num = |run: &str, name: &str| -> Vec<f64> {
+        column(&traj, run, name)
+            .iter()
+            .map(|v| v.parse().unwrap())
+            .collect()
+    };
+    for run in ["controlled", "uncontrolled"] {
+        let step = column(&traj, run, "step");
+        assert_eq!(step[0], "0", "{run}: first row is step 0");
+        assert_eq!(step[1], "1");
+        assert_eq!(step.len(), 301, "{run}: step 0 and one orbit of 300 steps");
+        assert_eq!(column(&traj, run, "visible")[0], "0");
+        let sigma = num(run, "sigma_phi");
+        assert_eq!(sigma[0], 0.001, "the initial σ");
+        let (x, y, z) = (num(run, "true_x"), num(run, "true_y"), num(run, "true_z"));
+        let (hx, hy, hz) = (num(run, "h_x"), num(run, "h_y"), num(run, "h_z"));
+        let (phi, theta, psi) = (
+            num(run, "true_phi"),
+            num(run, "true_theta"),
+            num(run, "psi"),
+        );
+        // At t = 0 the chaser is on {H}'s x axis at d_max (MODEL.md §1), looking at the target.
+        assert!((hx[0] - 29.2).abs() < 1e-9 && hy[0].abs() < 1e-9 && hz[0].abs() < 1e-9);
+        assert!((psi[0] - std::f64::consts::PI).abs() < 1e-12, "{}", psi[0]);
+        let (a, b) = (29.2, 15.7);
+        // {H} from its definition (MODEL.md §1): i_H = x(0)/|x(0)|, k_H = x(0) × ẋ(0) normalised,
+        // j_H = k_H × i_H, with ẋ(0) = (α n, 0, β n) of the CW solution.
+        let cross = |u: [f64; 3], v: [f64; 3]| {
+            [
+                u[1] * v[2] - u[2] * v[1],
+                u[2] * v[0] - u[0] * v[2],
+                u[0] * v[1] - u[1] * v[0],
+            ]
+        };
+        let unit = |u: [f64; 3]| {
+            let l = u[0].hypot(u[1]).hypot(u[2]);
+            u.map(|c| c / l)
+        };
+        let dot = |u: [f64; 3], v: [f64; 3]| u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
+        let (alpha, n) = (14.6, 0.38);
+        let beta = (15.7f64.powi(2) - alpha * alpha).sqrt();
+        let x0 = [x[0], y[0], z[0]];
+        let i_h = unit(x0);
+        let k_h = unit(cross(x0, [alpha * n, 0.0, beta * n]));
+        let j_h = cross(k_h, i_h);
+        assert!(hy[1] > 0.0, "counter-clockwise in {{H}}");
+        for i in 0..x.len() {
+            let c = [x[i], y[i], z[i]];
+            for (axis, h) in [(i_h, hx[i]), (j_h, hy[i]), (k_h, hz[i])] {
+                assert!(
+                    (dot(c, axis) - h).abs() < 1e-9,
+                    "step {i}: {h} against {}",
+                    dot(c, axis)
+                );
+            }
+            // A rotation keeps lengths; the orbit lies in {H}'s xy-plane on the ellipse with
+            // semi-axes d_max and √(α² + β²) = d_min.
+            let (g, h) = (
+                x[i].hypot(y[i]).hypot(z[i]),
+                hx[i].hypot(hy[i]).hypot(hz[i]),
+            );
+            assert!(
+                (g - h).abs() < 1e-9 * g,
+                "step {i}: |x| {g} in {{G}}, {h} in {{H}}"
+            );
+            assert!(hz[i].abs() < 1e-6 * g, "step {i}: h_z {}", hz[i]);
+            let e = (hx[i] / a).powi(2) + (hy[i] / b).powi(2);
+            // (The discrete motion model leaves the closed ellipse by up to 2% mid-orbit.)
+            assert!((e - 1.0).abs() < 0.03, "step {i}: off the ellipse by {e}");
+            let want = phi[i] + theta[i] + std::f64::consts::PI;
+            assert!(
+                (psi[i] - want).abs() < 1e-12,
+                "step {i}: ψ {} against {want}",
+                psi[i]
+            );
+        }
+    }
+    // landmarks.csv: NaN for an estimate never made, -1 for a step never reached.
+    let lm = std::fs::read_to_string(dir.join("X/landmarks.csv")).unwrap();
+    let first = column(&lm, "uncontrolled", "first_seen_step");
+    let est = column(&lm, "uncontrolled", "est_x");
+    assert!(
+        first.iter().all(|f| f.parse::<i64>().is_ok()),
+        "integers: {first:?}"
+    );
+    let unseen: Vec<usize> = (0..first.len()).filter(|&i| first[i] == "-1").collect();
+    assert!(!unseen.is_empty(), "some landmark is never seen: {first:?}");
+    assert!(unseen.iter().all(|&i| est[i] == "NaN"), "{est:?}");
+    assert!(
+        !lm.contains(",,") && !lm.lines().any(|l| l.ends_with(',')),
+        "no empty field"
+    );
+}
+
+#[test]
+fn config_prints_the_effective_configuration_of_file_and_sets() {
+    let dir = temp_dir("config-set");
+    std::fs::write(dir.join("c.toml"), "[planner]\ncandidates = 40\n").unwrap();
+    let out = ceslam(
+        &dir,
+        &[
+            "config",
+            "-c",
+            "c.toml",
+            "--set",
+            "planner.iterations=3",
+            "--set",
+            "planner.cost=tcm",
+            "--set",
+            "filter.measurement_sigma[1]=0.01",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("# Elite fraction"), "commented form: {text}");
+    let c = ceslam::Config::from_toml(&text, Path::new("stdout")).unwrap();
+    let mut want = ceslam::Config::default();
+    want.planner.candidates = 40;
+    want.planner.iterations = 3;
+    want.planner.cost = ceslam::config::CostKind::Tcm;
+    want.filter.measurement_sigma[1] = 0.01;
+    assert_eq!(c, want);
+}
+
+#[test]
+fn bad_sets_are_refused_with_key_value_and_what_is_allowed() {
+    let dir = temp_dir("bad-set");
+    let cases: &[(&[&str], &[&str])] = &[
+        (
+            &["--set", "planner.candidatez=3"],
+            &[
+                "planner.candidatez",
+                "planner.candidates",
+                "a configuration key",
+            ],
+        ),
+        (&["--set", "planner.candidates"], &["key=value"]),
+        (
+            &["--set", "planner.candidates=x"],
+            &["planner.candidates", "an integer"],
+        ),
+        (
+            &["--set", "planner.candidates=-4"],
+            &["planner.candidates", "-4", "0 to 4294967295"],
+        ),
+        (
+            &["--set", "planner.elite_fraction=2"],
+            &["planner.elite_fraction", "0 < elite_fraction <= 1"],
+        ),
+        (
+            &["--set", "planner.cost=tcx"],
+            &["planner.cost", "tcx", "tcm", "tuo"],
+        ),
+        (
+            &["--set", "truth.process_sigma=[1, 2]"],
+            &["truth.process_sigma", "exactly 5"],
+        ),
+    ];
+    for command in ["config", "run", "bench"] {
+        for (flags, needles) in cases {
+            let mut args = vec![command];
+            args.extend_from_slice(flags);
+            let out = ceslam(&dir, &args);
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{command} {flags:?}: {err}");
+            assert!(out.stdout.is_empty(), "{command} {flags:?} printed");
+            for needle in *needles {
+                assert!(
+                    err.contains(needle),
+                    "{command} {flags:?}: {err:?} lacks {needle:?}"
+                );
+            }
+        }
+    }
+    assert_eq!(files_of(&dir), Vec::<String>::new());
+}
+
+#[test]
+fn run_sets_keys_flags_keep_old_names_and_quiet_prints_the_folder() {
+    let dir = temp_dir("run-set");
+    // --ce-iterations and --orbits are the old names of --iterations and
+    // --optimisation-orbits; --set comes after the named flags.
+    let out = ceslam(
+        &dir,
+        &[
+            "run",
+            "-q",
+            "--backend",
+            "cpu",
+            "--candidates",
+            "10",
+            "--ce-iterations",
+            "1",
+            "--orbits",
+            "1",
+            "--set",
+            "planner.candidates=12",
+            "--set",
+            "timing.sectors=3",
+            "--out",
+            "A",
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert_eq!(String::from_utf8_lossy(&out.stdout), "run folder: A\n");
+    let c = ceslam::Config::from_file(&dir.join("A/config.toml")).unwrap();
+    assert_eq!(
+        (c.planner.candidates, c.planner.iterations, c.timing.sectors),
+        (12, 1, 3)
+    );
+    let out = ceslam(
+        &dir,
+        &[
+            "run",
+            "-q",
+            "--backend",
+            "cpu",
+            "--candidates",
+            "10",
+            "--iterations",
+            "2",
+            "--optimisation-orbits",
+            "0",
+            "--out",
+            "B",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let c = ceslam::Config::from_file(&dir.join("B/config.toml")).unwrap();
+    assert_eq!(
+        (c.planner.iterations, c.mission.optimisation_orbits),
+        (2, 0)
+    );
+    // The build is recorded.
+    for file in ["A/summary.json", "A/timing.json"] {
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(file)).unwrap()).unwrap();
+        assert_eq!(s["ceslam_version"], env!("CARGO_PKG_VERSION"), "{file}");
+        let commit = s["git_commit"].as_str().unwrap();
+        assert!(
+            commit == "unknown"
+                || (commit.len() == 40 && commit.chars().all(|c| c.is_ascii_hexdigit())),
+            "{file}: {commit}"
+        );
+    }
+}
+
+#[test]
+fn study_sets_keys_of_the_base_and_refuses_swept_ones() {
+    let dir = temp_dir("study-set");
+    std::fs::write(
+        dir.join("s.toml"),
+        "kind = \"sector\"\nseeds = 1\nbackend = \"cpu\"\n[config.planner]\ncandidates = 10\niterations = 1\n[[sweep]]\nkey = \"planner.elite_fraction\"\nvalues = [0.2, 0.5]\n",
+    )
+    .unwrap();
+    let out = ceslam(
+        &dir,
+        &[
+            "study",
+            "s.toml",
+            "-q",
+            "--out",
+            "S",
+            "--set",
+            "planner.candidates=11",
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("S/study.json")).unwrap()).unwrap();
+    assert!(
+        info["identity"]["base"]
+            .as_str()
+            .unwrap()
+            .contains("candidates = 11"),
+        "{info}"
+    );
+    assert_eq!(info["ceslam_version"], env!("CARGO_PKG_VERSION"));
+    assert!(info["git_commit"].is_string());
+    // Booleans are true/false in runs.csv too, and aggregate as fractions.
+    let runs = std::fs::read_to_string(dir.join("S/runs.csv")).unwrap();
+    let head: Vec<&str> = runs.lines().next().unwrap().split(',').collect();
+    for name in ["applied", "converged"] {
+        let c = head.iter().position(|h| *h == name).unwrap();
+        for l in runs.lines().skip(1) {
+            let v = l.split(',').nth(c).unwrap();
+            assert!(v == "true" || v == "false", "{name} = {v}");
+        }
+    }
+    let agg = std::fs::read_to_string(dir.join("S/aggregate.csv")).unwrap();
+    let applied: Vec<&str> = agg.lines().filter(|l| l.contains(",applied,")).collect();
+    assert_eq!(applied.len(), 2, "{agg}");
+    for l in applied {
+        let mean: f64 = l.split(',').nth(4).unwrap().parse().unwrap();
+        assert!(mean == 0.0 || mean == 1.0, "{l}");
+    }
+    let out = ceslam(
+        &dir,
+        &[
+            "study",
+            "s.toml",
+            "-q",
+            "--out",
+            "T",
+            "--set",
+            "planner.elite_fraction=0.3",
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("planner.elite_fraction") && err.contains("sweep"),
+        "{err}"
+    );
+    let out = ceslam(
+        &dir,
+        &[
+            "study",
+            "s.toml",
+            "-q",
+            "--out",
+            "T",
+            "--set",
+            "planner.nope=1",
+        ],
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(!dir.join("T").exists());
 }

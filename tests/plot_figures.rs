@@ -124,7 +124,21 @@ fn run_figures_are_written_and_match_the_run_files() {
     assert_eq!(k, 6 * 4, "6 sectors × 4 iterations");
     // The visible-landmarks figure is trajectory.csv's `visible` column.
     let t = Table::read(&run.join("trajectory.csv")).unwrap();
-    let visible = t.numbers("visible").unwrap();
+    // (Its step 0 row is the initial state, before the first step: not drawn.)
+    let steps = t.numbers("step").unwrap();
+    let visible: Vec<f64> = t
+        .numbers("visible")
+        .unwrap()
+        .into_iter()
+        .zip(&steps)
+        .filter(|(_, &s)| s != 0.0)
+        .map(|(v, _)| v)
+        .collect();
+    assert_eq!(
+        steps.iter().filter(|&&s| s == 0.0).count(),
+        2,
+        "a step 0 row per twin"
+    );
     let [c, u] = Visible(&data).series();
     let drawn: Vec<f64> = c.iter().chain(&u).map(|p| p.1).collect();
     assert_eq!(drawn, visible);

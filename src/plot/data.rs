@@ -297,7 +297,9 @@ fn twin(traj: &Table, meas: &Table, name: &str) -> Result<TwinData> {
     .collect::<Result<_>>()?;
     let mut steps = Vec::new();
     let mut index = BTreeMap::new();
-    for i in (0..run.len()).filter(|&i| run[i] == name) {
+    // Step 0 is the initial state (written since the row was added): the figures and the
+    // filter replay start from the first step, as the mission does.
+    for i in (0..run.len()).filter(|&i| run[i] == name && cols[0][i] != 0.0) {
         index.insert(cols[0][i] as u32, steps.len());
         steps.push(StepRow {
             step: cols[0][i] as u32,

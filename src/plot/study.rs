@@ -75,7 +75,7 @@ impl<'a> KeyFigure<'a> {
                         .1
                         .entry(value_index(axis, &r[3 + axis]))
                         .or_default()
-                        .push(r[col].parse().unwrap_or(f64::NAN));
+                        .push(crate::study::runs::parse_metric(&r[col]));
                 }
                 let series = groups
                     .into_values()

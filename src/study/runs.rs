@@ -47,6 +47,30 @@ pub const SECTOR_METRICS: [&str; 9] = [
     "rollouts",
 ];
 
+/// Metric columns that are yes-or-no: written `true`/`false` in `runs.csv` (as in
+/// `sectors.csv`), read as 1/0 (their mean in `aggregate.csv` is the fraction of runs).
+pub const BOOLEAN_METRICS: [&str; 2] = ["applied", "converged"];
+
+/// A metric as written in `runs.csv`: `true`/`false` for [`BOOLEAN_METRICS`], else the
+/// number in Rust's shortest round-trip form (`NaN` undefined, `inf` infeasible).
+pub fn format_metric(name: &str, v: f64) -> String {
+    if BOOLEAN_METRICS.contains(&name) && (v == 0.0 || v == 1.0) {
+        (v == 1.0).to_string()
+    } else {
+        format!("{v}")
+    }
+}
+
+/// A metric of `runs.csv` as a number: `true` 1, `false` 0 (and the `1`/`0` of stores written
+/// before booleans were spelled out), anything unreadable `NaN`.
+pub fn parse_metric(s: &str) -> f64 {
+    match s {
+        "true" => 1.0,
+        "false" => 0.0,
+        other => other.parse().unwrap_or(f64::NAN),
+    }
+}
+
 /// Columns of `history.csv` after `run_id` (one row per CE iteration of a sector run).
 pub const HISTORY_COLUMNS: [&str; 14] = [
     "iteration",

@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::runs::{metric_names, RunResult, HISTORY_COLUMNS};
+use super::runs::{format_metric, metric_names, parse_metric, RunResult, HISTORY_COLUMNS};
 use super::spec::{StudyKind, StudySpec, FORMAT};
 use super::stats::Stats;
 use crate::error::{Error, Result};
@@ -72,6 +72,12 @@ pub struct StoreInfo {
     pub format: u32,
     /// The tool and version that made the store.
     pub tool: String,
+    /// The version of ceslam that made the store (absent in stores of older versions).
+    #[serde(default = "unknown")]
+    pub ceslam_version: String,
+    /// The git commit of the build that made the store ("unknown" outside a git checkout).
+    #[serde(default = "unknown")]
+    pub git_commit: String,
     /// SHA-256 of the spec's identity (see [`StudySpec::hash`]).
     pub spec_hash: String,
     /// Mission or sector runs.
@@ -98,12 +104,18 @@ pub struct StoreInfo {
     pub identity: serde_json::Value,
 }
 
+fn unknown() -> String {
+    "unknown".to_string()
+}
+
 impl StoreInfo {
     /// The info of a new store for `spec`.
     pub fn new(spec: &StudySpec, shard: Option<Shard>) -> StoreInfo {
         StoreInfo {
             format: FORMAT,
             tool: format!("ceslam {}", env!("CARGO_PKG_VERSION")),
+            ceslam_version: crate::output::VERSION.to_string(),
+            git_commit: crate::output::GIT_COMMIT.to_string(),
             spec_hash: spec.hash(),
             kind: spec.kind,
             grid_points: spec.grid_points(),
@@ -521,7 +533,12 @@ impl Store {
         }
         let mut fields = vec![r.id.to_string(), g.to_string(), seed.to_string()];
         fields.extend(spec.labels(g));
-        fields.extend(r.metrics.iter().map(|v| format!("{v}")));
+        fields.extend(
+            r.metrics
+                .iter()
+                .zip(&self.info.metrics)
+                .map(|(&v, name)| format_metric(name, v)),
+        );
         fields.push(format!("{}", r.wall_s));
         let path = self.dir.join("runs.csv");
         self.runs
@@ -625,7 +642,7 @@ pub fn aggregate_csv(info: &StoreInfo, runs: &[Vec<String>]) -> Vec<u8> {
         for (m, name) in info.metrics.iter().enumerate() {
             let values: Vec<f64> = rows
                 .iter()
-                .map(|r| r[3 + axes + m].parse().unwrap_or(f64::NAN))
+                .map(|r| parse_metric(&r[3 + axes + m]))
                 .collect();
             let s = Stats::of(&values);
             let mut fields = vec![g.to_string()];
