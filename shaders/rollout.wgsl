@@ -44,8 +44,20 @@
 // - `costs` (read-write): the cost of each candidate of the batch.
 // - Workgroup memory of a cooperative kernel (one workgroup per rollout): the packed P
 //   `wp[P_WG]`, the three gain directions `wb[B_WG]` (b_c at c·N; also the init's normals),
-//   the EKF mean `wx[X_WG]`, the landmark's H rows `wh[24]`, the innovations `wnu`, the φ
-//   column `wg`, the measurement `wz`, the truth pose `wt` and two scalars.
+//   the EKF mean `wx[X_WG]`, the step's visibility flags `wvis[VIS_WG]` and measurements
+//   `wz[Z_WG]` (sampled TCM), the landmark's H rows `wh[24]`, the innovations `wnu`, the φ
+//   column `wg`, the truth pose `wt` and two scalars.
+//
+// # Sampled TCM: the step's work shared by the workgroup
+// At a step's predict thread 0 moves the truth and the mean (`sampled_step`); then every
+// thread takes landmarks t, t + W, ...: the truth's sight, the visibility test and, when seen,
+// the measurement noise and the noisy measurement (`sampled_sights`), published by the
+// predict's barrier. At landmark 32·w of the step thread 0 packs the next 32 flags into one
+// word, made uniform by `workgroupUniformLoad`: an unseen landmark costs no barrier. A seen one
+// is linearised at the current estimate (which the previous update moved) by three threads, one
+// H row each, and published by a barrier (`tiles`: by its barrier 1). A dispatch that starts
+// inside a step rebuilds the step's sights from the truth stored with the rollout, which that
+// step's predict, in an earlier dispatch, has already moved.
 //
 // # Precision
 // All f32. Packed covariance: entry (i, j), i ≥ j, at i(i+1)/2 + j. No function-local array is
@@ -139,7 +151,10 @@ var<workgroup> wb: array<f32, B_WG>;
 var<workgroup> wx: array<f32, X_WG>;
 var<workgroup> wh: array<f32, 24>;
 var<workgroup> wg: array<f32, 4>;
-var<workgroup> wz: array<f32, 4>;
+// Sampled TCM: the truth's visibility of each landmark at the current step (1/0) and the
+// noisy measurements of the visible ones, (r, a, e) at 3·lm (`sampled_sights`).
+var<workgroup> wvis: array<u32, VIS_WG>;
+var<workgroup> wz: array<f32, Z_WG>;
 var<workgroup> wt: array<f32, 8>;
 var<workgroup> wnu: array<f32, 4>;
 var<workgroup> wflag: u32;
@@ -321,11 +336,6 @@ fn lane(v: vec4<f32>, l: u32) -> f32 {
     return v.w;
 }
 
-// Normal number j of a tuple and stream: lane j % 4 of block j / 4.
-fn normal(c0: u32, c1: u32, c2: u32, stream: u32, j: u32) -> f32 {
-    return lane(normals4(c0, c1, c2, stream, j / 4u), j % 4u);
-}
-
 fn word_c1() -> u32 {
     return ((sec.sector & MAX_FIELD) << 16u) | (chunk.iteration & MAX_FIELD);
 }
@@ -360,7 +370,7 @@ fn gcol(j: u32, k: u32) -> f32 {
 }
 
 // Entry k of H row c of the current landmark: from the tables at `hb` (expected) or from `wh`
-// (sampled, published by thread 0).
+// (sampled, published by the linearising threads).
 fn hval(c: u32, k: u32, hb: u32) -> f32 {
     if (SAMPLED) {
         return wh[8u * c + k];
@@ -488,28 +498,33 @@ fn wt_pose() -> vec4<f32> {
     return vec4<f32>(wt[0], wt[1], wt[2], wt[3]);
 }
 
-// Thread 0 of a sampled TCM rollout: linearise the measurement of the landmark at `base` at
-// the current estimate, publish its three H rows in `wh` and its innovations in `wnu`
-// (filter.rs `update_landmark`). The measurement is in `wz`.
-fn linearise(base: u32) {
+// Thread `LIN_T + c` (c < 3) of a sampled TCM rollout: row c of the measurement's H at the
+// current estimate of the landmark at state slot `base` (number `lm`) into `wh`, and its
+// innovation c into `wnu` (filter.rs `update_landmark`), from the step's measurement in `wz`.
+// The three rows are `linearise`'s of before, one per thread: the same operations on the same
+// values, so the same bits.
+fn linearise_row(c: u32, base: u32, lm: u32) {
     let s = sight(wx_pose(), vec3<f32>(wx[base], wx[base + 1u], wx[base + 2u]));
-    for (var c = 0u; c < 3u; c = c + 1u) {
-        let g0 = jac(c, s, sec.i_h.x, sec.j_h.x, sec.k_h.x);
-        let g1 = jac(c, s, sec.i_h.y, sec.j_h.y, sec.k_h.y);
-        let g2 = jac(c, s, sec.i_h.z, sec.j_h.z, sec.k_h.z);
-        let ang = select(0.0, -1.0, c == 1u);
-        wh[8u * c] = -g0;
-        wh[8u * c + 1u] = -g1;
-        wh[8u * c + 2u] = -g2;
-        wh[8u * c + 3u] = ang;
-        wh[8u * c + 4u] = ang;
-        wh[8u * c + 5u] = g0;
-        wh[8u * c + 6u] = g1;
-        wh[8u * c + 7u] = g2;
+    let g0 = jac(c, s, sec.i_h.x, sec.j_h.x, sec.k_h.x);
+    let g1 = jac(c, s, sec.i_h.y, sec.j_h.y, sec.k_h.y);
+    let g2 = jac(c, s, sec.i_h.z, sec.j_h.z, sec.k_h.z);
+    let ang = select(0.0, -1.0, c == 1u);
+    wh[8u * c] = -g0;
+    wh[8u * c + 1u] = -g1;
+    wh[8u * c + 2u] = -g2;
+    wh[8u * c + 3u] = ang;
+    wh[8u * c + 4u] = ang;
+    wh[8u * c + 5u] = g0;
+    wh[8u * c + 6u] = g1;
+    wh[8u * c + 7u] = g2;
+    let z = wz[3u * lm + c];
+    if (c == 0u) {
+        wnu[0] = z - s.r;
+    } else if (c == 1u) {
+        wnu[1] = wrap(z - wrap(s.bearing - wx[4]));
+    } else {
+        wnu[2] = z - s.e;
     }
-    wnu[0] = wz[0] - s.r;
-    wnu[1] = wrap(wz[1] - wrap(s.bearing - wx[4]));
-    wnu[2] = wz[2] - s.e;
 }
 
 // Thread 0 of a sampled TCM rollout, at the predict of a step (counter word `c2`): the truth
@@ -540,21 +555,46 @@ fn sampled_step(c0: u32, c1: u32, c2: u32, omega: f32, ndt: f32) {
     wx[4] = wx[4] + omega * sec.dt;
 }
 
-// Thread 0 of a sampled TCM rollout, at landmark `lm` of a step: 1 if the truth sees it, and
-// then its noisy measurement in `wz` and, linearised at the estimate, its H rows in `wh` and
-// innovations in `wnu` (`linearise`); else 0. Shared by both TCM entry points.
-fn sampled_sight(base: u32, lm: u32, c0: u32, c1: u32, c2: u32) -> u32 {
-    let slot = POSE + 3u * lm;
-    let tb = base + OFF_TRUTH + slot;
-    let s = sight(wt_pose(), vec3<f32>(state[tb], state[tb + 1u], state[tb + 2u]));
-    if (!(in_range(s) && in_azimuth(s.bearing, wt[4]))) {
-        return 0u;
+// Every thread of a sampled TCM rollout, at a step (counter word `c2`) once the truth has
+// moved (`wt`): for landmarks t, t + W, ... (W threads), 1 in `wvis` if the truth sees it and
+// then its noisy measurement (r, a, e) in `wz[3·lm ..]` (measurement normals `slot .. slot+2`
+// of the step: lanes of one or two Philox blocks, the numbers `normal` gave one at a time);
+// else 0. Published by the barrier that follows. Shared by both TCM entry points.
+fn sampled_sights(t: u32, w: u32, base: u32, c0: u32, c1: u32, c2: u32) {
+    for (var lm = t; lm < NL; lm = lm + w) {
+        let slot = POSE + 3u * lm;
+        let tb = base + OFF_TRUTH + slot;
+        let s = sight(wt_pose(), vec3<f32>(state[tb], state[tb + 1u], state[tb + 2u]));
+        var seen = 0u;
+        if (in_range(s) && in_azimuth(s.bearing, wt[4])) {
+            seen = 1u;
+            let b0 = slot / 4u;
+            let l0 = slot % 4u;
+            let v0 = normals4(c0, c1, c2, STREAM_STEP, b0);
+            var v1 = v0;
+            if (l0 >= 2u) {
+                v1 = normals4(c0, c1, c2, STREAM_STEP, b0 + 1u);
+            }
+            let n0 = lane(v0, l0);
+            let n1 = select(lane(v0, l0 + 1u), lane(v1, l0 + 1u - 4u), l0 + 1u >= 4u);
+            let n2 = select(lane(v0, l0 + 2u), lane(v1, l0 + 2u - 4u), l0 + 2u >= 4u);
+            wz[3u * lm] = fma(sec.r_sigma.x, n0, s.r);
+            wz[3u * lm + 1u] = fma(sec.r_sigma.y, n1, wrap(s.bearing - wt[4]));
+            wz[3u * lm + 2u] = fma(sec.r_sigma.z, n2, s.e);
+        }
+        wvis[lm] = seen;
     }
-    wz[0] = fma(sec.r_sigma.x, normal(c0, c1, c2, STREAM_STEP, slot), s.r);
-    wz[1] = fma(sec.r_sigma.y, normal(c0, c1, c2, STREAM_STEP, slot + 1u), wrap(s.bearing - wt[4]));
-    wz[2] = fma(sec.r_sigma.z, normal(c0, c1, c2, STREAM_STEP, slot + 2u), s.e);
-    linearise(slot);
-    return 1u;
+}
+
+// Thread 0: the visibility flags of landmarks 32·word .. 32·word + 31 of the step as one mask
+// (bit j for landmark 32·word + j), for `workgroupUniformLoad`.
+fn visible_word(word: u32) -> u32 {
+    var mask = 0u;
+    let first = 32u * word;
+    for (var j = 0u; j < 32u && first + j < NL; j = j + 1u) {
+        mask = mask | (wvis[first + j] << j);
+    }
+    return mask;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -690,6 +730,14 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
     let c0 = chunk.cand_base + lc;
     let c1 = word_c1();
     let ndt = sec.mean_motion * sec.dt;
+    if (SAMPLED && chunk.begin % UNITS != 0u) {
+        // The dispatch starts inside a step whose predict (and the truth's move) an earlier
+        // dispatch ran: the truth in `wt` is the moved one; its sights again.
+        sampled_sights(t, WG, base, c0, c1, word_c2(sample, chunk.begin / UNITS + 1u));
+        workgroupBarrier();
+    }
+    // Sampled: the step's visibility flags of 32 landmarks, uniform across the workgroup.
+    var mask = 0u;
     for (var u = chunk.begin; u < chunk.end; u = u + 1u) {
         let k = u / UNITS;
         let i = u % UNITS;
@@ -701,6 +749,8 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
                     sampled_step(c0, c1, word_c2(sample, k + 1u), omega, ndt);
                 }
                 workgroupBarrier();
+                // Published, with the predict, by its barrier.
+                sampled_sights(t, WG, base, c0, c1, word_c2(sample, k + 1u));
             } else {
                 theta = fma(omega, sec.dt, theta);
             }
@@ -712,11 +762,20 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
             let j = k * NL + lm;
             var visible = false;
             if (SAMPLED) {
-                if (t == 0u) {
-                    wflag = sampled_sight(base, lm, c0, c1, word_c2(sample, k + 1u));
+                if (lm % 32u == 0u || u == chunk.begin) {
+                    if (t == 0u) {
+                        wflag = visible_word(lm / 32u);
+                    }
+                    mask = workgroupUniformLoad(&wflag);
                 }
-                // Also publishes `wh` and `wnu` (the load is a barrier).
-                visible = workgroupUniformLoad(&wflag) != 0u;
+                visible = ((mask >> (lm % 32u)) & 1u) != 0u;
+                if (visible) {
+                    if (t >= LIN_T && t < LIN_T + 3u) {
+                        linearise_row(t - LIN_T, slot, lm);
+                    }
+                    // Publishes `wh` and `wnu`.
+                    workgroupBarrier();
+                }
             } else {
                 visible = tables[sec.off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sec.off_sight + 2u * j], theta);
             }

@@ -15,13 +15,21 @@
 //   (barrier 2); thread CHAIN_T alone runs the scalar chain (s_c, the corrections, 1/s_c) on
 //   the gains at the 8 H columns and publishes six coefficients to `wcoef` (barrier 3); every
 //   tile then applies its rank-3 update (no barrier: the next update's writes to `wcol`, `wbt`
-//   and `wcoef` all follow its barrier 1). Sampled mode updates the mean (threads i < N) and
-//   ends with a barrier, since thread 0 linearises the next landmark on it.
+//   and `wcoef` all follow its barrier 1). Sampled mode: threads LIN_T .. LIN_T+2 linearise
+//   the landmark's measurement (one H row each) before barrier 1, which publishes it with the
+//   columns; the update ends with the mean (threads i < N) and a barrier, since the next
+//   landmark is linearised on that mean.
+// - Sampled mode, per step: thread 0 moves the truth and the mean (`sampled_step`), then every
+//   thread takes a share of the landmarks' sights and measurement noise (`sampled_sights`),
+//   published by the predict's closing barrier; thread 0 packs 32 visibility flags at a time
+//   into one word that `workgroupUniformLoad` makes uniform, so an unseen landmark costs no
+//   barrier. A dispatch that starts inside a step rebuilds the sights first.
 //
 // # Memory
 // Workgroup: `wcol` 8·NP, `wbt` NP × vec4, `wcoef` 8, and the small arrays of rollout.wgsl.
 // All indices are in range by construction: r0, q0 < NP for owners (t < TILES), pb + 2 < NP
-// for every landmark slot, q < NP in the gain step; the host may create this module without
+// for every landmark slot, q < NP in the gain step, lm < NL for `wvis` and `wz` (3 per
+// landmark), c < 3 in `linearise_row`; the host may create this module without
 // runtime bounds checks (`docs/PERFORMANCE.md`).
 
 var<workgroup> wcol: array<f32, WCOL_WG>;
@@ -180,9 +188,14 @@ fn mean_row(i: u32, n10: f32, n20: f32, n21: f32, ninv0: f32, ninv1: f32, ninv2:
 
 // One landmark's joint update (`landmark_update` of rollout.wgsl) on the tiles; `base` is the
 // landmark's state slot, `hb` its H rows in the tables (expected; sampled: `wh`).
-fn tiles_update(t: u32, base: u32, hb: u32) {
+fn tiles_update(t: u32, base: u32, hb: u32, lm: u32) {
     let pb = base + 1u;
     let jc = pb / TILE;
+    if (SAMPLED && t >= LIN_T && t < LIN_T + 3u) {
+        // H and the innovations at the estimate, published by barrier 1 (the last update's
+        // readers of `wh`, `wnu` and writers of `wx` are all before its closing barrier).
+        linearise_row(t - LIN_T, base, lm);
+    }
     if (t < TILES) {
         if (tj == 0u) {
             tile_publish_pose();
@@ -275,6 +288,13 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
     let c0 = chunk.cand_base + lc;
     let c1 = word_c1();
     let ndt = sec.mean_motion * sec.dt;
+    if (SAMPLED && chunk.begin % UNITS != 0u) {
+        // Inside a step whose predict an earlier dispatch ran: the moved truth's sights again.
+        sampled_sights(t, WGT, base, c0, c1, word_c2(sample, chunk.begin / UNITS + 1u));
+        workgroupBarrier();
+    }
+    // Sampled: the step's visibility flags of 32 landmarks, uniform across the workgroup.
+    var mask = 0u;
     for (var u = chunk.begin; u < chunk.end; u = u + 1u) {
         let k = u / UNITS;
         let i = u % UNITS;
@@ -293,7 +313,9 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
                 tile_predict(gcol(0u, k), gcol(1u, k), gcol(2u, k));
             }
             if (SAMPLED) {
-                // The next step's thread 0 overwrites `wg`, which the tiles have just read.
+                sampled_sights(t, WGT, base, c0, c1, word_c2(sample, k + 1u));
+                // Publishes the sights; and the next step's thread 0 overwrites `wg`, which
+                // the tiles have just read.
                 workgroupBarrier();
             }
         } else {
@@ -302,16 +324,19 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
             let j = k * NL + lm;
             var visible = false;
             if (SAMPLED) {
-                if (t == 0u) {
-                    wflag = sampled_sight(base, lm, c0, c1, word_c2(sample, k + 1u));
+                if (lm % 32u == 0u || u == chunk.begin) {
+                    if (t == 0u) {
+                        wflag = visible_word(lm / 32u);
+                    }
+                    mask = workgroupUniformLoad(&wflag);
                 }
-                visible = workgroupUniformLoad(&wflag) != 0u;
+                visible = ((mask >> (lm % 32u)) & 1u) != 0u;
             } else {
                 visible = tables[sec.off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sec.off_sight + 2u * j], theta);
             }
             if (visible) {
                 seen = seen + 1u;
-                tiles_update(t, slot, sec.off_h + 24u * j);
+                tiles_update(t, slot, sec.off_h + 24u * j, lm);
             }
         }
     }

@@ -788,6 +788,65 @@ fn tcm_variants_agree_bit_for_bit() {
     });
 }
 
+/// Sampled TCM with dispatches that start inside a step: a loop budget of a few units cuts
+/// every step (at the predict, at landmarks in both visibility words, one past the first 32),
+/// and each dispatch rebuilds the step's sights from the stored truth, which its predict had
+/// already moved. Every kernel gives the bits of the run cut at step boundaries, and matches
+/// the CPU `f32` mirror. 35 landmarks: two words of visibility flags.
+#[test]
+fn sampled_dispatches_cut_inside_steps_keep_the_bits() {
+    use ceslam::eval::gpu::{Kernel, KernelLayout, TcmVariant};
+    with_gpu("sampled_dispatches_cut_inside_steps_keep_the_bits", |ev| {
+        let c = config(23, 35, 10, CostKind::Tcm, RolloutMode::Sampled, 2);
+        let p = problem(&c);
+        let count = 6;
+        let cands = candidates(&p, &c, count, 17);
+        let budget = ev.loop_budget();
+        for variant in [TcmVariant::Tiles, TcmVariant::Workgroup, TcmVariant::Global] {
+            ev.set_kernel_options(Some(variant), false);
+            ev.set_loop_budget(budget);
+            let mut whole = vec![0.0; count];
+            let whole_details = ev.rollout_details(&p, 4, &cands, &mut whole).unwrap();
+            // A budget of 7 units at full cost: no step (36 units) fits, and the cuts move
+            // through every unit of the step (7 and 36 are coprime).
+            let layout = KernelLayout::of(&p).with_variant(variant);
+            let (predict, landmark) = layout.unit_cost(Kernel::Rollout);
+            let small = layout.fixed_cost(Kernel::Rollout) + 7 * predict.max(landmark);
+            let total = 10 * u64::from(layout.units_per_step());
+            let cuts = layout.chunks_within(Kernel::Rollout, total, small).unwrap();
+            let ups = layout.units_per_step();
+            let inside: Vec<u32> = cuts
+                .iter()
+                .map(|&(b, _)| b % ups)
+                .filter(|&i| i != 0)
+                .collect();
+            assert!(
+                inside.iter().any(|&i| i > 33) && inside.iter().any(|&i| (2..32).contains(&i)),
+                "{variant}: the cuts {cuts:?} do not start inside both flag words"
+            );
+            ev.set_loop_budget(Some(small));
+            let mut cut = vec![0.0; count];
+            let cut_details = ev.rollout_details(&p, 4, &cands, &mut cut).unwrap();
+            for (a, b) in whole.iter().zip(&cut) {
+                assert_eq!(a.to_bits(), b.to_bits(), "{variant}: cost {a} vs {b}");
+            }
+            assert_eq!(whole_details, cut_details, "{variant}: rollout details differ");
+            let m = compare_sampled(ev, &p, &cands, 4);
+            println!(
+                "{} {variant}: {} dispatches per batch, {} starting inside a step: identical bits; \
+                 vs f32 mirror {:.2e}, {} flips",
+                label(&p),
+                cuts.len(),
+                inside.len(),
+                m.e32,
+                m.flips_gpu_f32
+            );
+        }
+        ev.set_loop_budget(budget);
+        ev.set_kernel_options(None, false);
+    });
+}
+
 /// A map too large for the register tiles and the workgroup memory (100 landmarks, state
 /// dimension 305) runs on the device-memory kernel and matches the CPU f32 mirror; forcing
 /// the workgroup-memory kernel fails with an error that names the limit and the largest map

@@ -216,6 +216,15 @@ impl GpuEvaluator {
         (self.loop_budget != UNLIMITED_BUDGET).then_some(self.loop_budget)
     }
 
+    /// Replaces the per-dispatch loop budget (`None`: no budget) for the evaluations from now
+    /// on. Tests use a small budget to cut a sector's steps into dispatches that start inside
+    /// a step; a budget above [`LOOP_BUDGET`] on an adapter whose driver cuts loops gives wrong
+    /// numbers.
+    #[doc(hidden)]
+    pub fn set_loop_budget(&mut self, budget: Option<u64>) {
+        self.loop_budget = budget.unwrap_or(UNLIMITED_BUDGET);
+    }
+
     /// Changes the TCM kernel variant and the runtime checks of the modules built from now on
     /// (tests and benchmarks compare them on one device); the next evaluation re-uploads its
     /// sector.

@@ -359,6 +359,38 @@ impl KernelLayout {
         }
     }
 
+    /// Entries of the sampled TCM kernels' visibility flags `wvis`, one per landmark (1 when
+    /// unused or without landmarks).
+    pub fn vis_wg(&self) -> u32 {
+        if self.tcm() && self.sampled() {
+            self.landmarks.max(1)
+        } else {
+            1
+        }
+    }
+
+    /// Entries of the sampled TCM kernels' measurements `wz`, three per landmark (1 when
+    /// unused).
+    pub fn z_wg(&self) -> u32 {
+        if self.tcm() && self.sampled() {
+            3 * self.landmarks.max(1)
+        } else {
+            1
+        }
+    }
+
+    /// The first of the three threads that linearise a visible landmark's measurement in
+    /// sampled mode (one H row each): for the register tiles the last three of the workgroup
+    /// when they own no tile (a warp that publishes little), else thread 0.
+    pub fn linearise_thread(&self) -> u32 {
+        let threads = self.rollout_threads();
+        if self.tiles() && threads >= self.tile_count() + 3 {
+            threads - 3
+        } else {
+            0
+        }
+    }
+
     /// Offset of `P` in a rollout's state slot (after the 4-word header).
     pub fn off_p(&self) -> u32 {
         4
@@ -391,11 +423,12 @@ impl KernelLayout {
     }
 
     /// Workgroup memory of the cooperative kernels in bytes: the arrays `wp`, `wb`, `wx`, the
-    /// small arrays (`wh` 24, `wnu` 4, `wg` 4, `wz` 4, `wt` 8), a scalar and `whead` (16 bytes,
-    /// with up to 12 of alignment). The register-tiled kernel uses its own arrays instead of
-    /// `wp` and `wb`; `init` (which uses `wb`) needs less than that.
+    /// step's sights `wvis` and `wz` (sampled TCM: 1 and 3 per landmark; 1 each otherwise), the
+    /// small arrays (`wh` 24, `wnu` 4, `wg` 4, `wt` 8), a scalar and `whead` (16 bytes, with up
+    /// to 12 of alignment). The register-tiled kernel uses its own arrays instead of `wp` and
+    /// `wb`; `init` (which uses `wb`) needs less than that.
     pub fn workgroup_bytes(&self) -> u64 {
-        let small = 24 + 4 + 4 + 4 + 8 + 1;
+        let small = 24 + 4 + 4 + 8 + 1 + u64::from(self.vis_wg()) + u64::from(self.z_wg());
         if self.tiles() {
             self.tile_workgroup_bytes() + 4 * (u64::from(self.x_wg()) + small) + 16 + 12
         } else {
@@ -430,13 +463,16 @@ impl KernelLayout {
     ///
     /// Counted per loop of `shaders/rollout.wgsl`, each inner loop fully (`W` threads, `⌈n/W⌉`
     /// rows per thread, `⌈n(n+1)/2 / W⌉` packed entries per thread):
-    /// - `tcm` predict unit: the unit loop (1); sampled: two Philox calls (2·10); thread 0's
-    ///   position block and `Q` loops (6 + 4); the row loop with its 3-column inner loop
-    ///   (`⌈(n−3)/W⌉·4`).
-    /// - `tcm` landmark unit: the unit loop (1); sampled: three Philox calls for the noise
-    ///   (30) and `linearise`'s component loop (3); `b_c = P h_cᵀ` (`⌈n/W⌉·(1+8)`); five
-    ///   `dot8` and the last `s` (`6·8`); the two corrections of `b_1, b_2` (`2⌈n/W⌉`); the
-    ///   triangle pass (`⌈n(n+1)/2 / W⌉`); sampled the mean (`⌈n/W⌉`).
+    /// - `tcm` predict unit: the unit loop (1); sampled: two Philox calls (2·10) and the
+    ///   step's sights (`sampled_sights`: `⌈Ñ/W⌉` landmarks, each up to two Philox calls,
+    ///   `⌈Ñ/W⌉·(1+20)`); thread 0's position block and `Q` loops (6 + 4); the row loop with
+    ///   its 3-column inner loop (`⌈(n−3)/W⌉·4`).
+    /// - `tcm` landmark unit: the unit loop (1); sampled: thread 0's packing of 32 visibility
+    ///   flags (`min(Ñ, 32)`, counted on every landmark unit); `b_c = P h_cᵀ` (`⌈n/W⌉·(1+8)`);
+    ///   five `dot8` and the last `s` (`6·8`); the two corrections of `b_1, b_2` (`2⌈n/W⌉`);
+    ///   the triangle pass (`⌈n(n+1)/2 / W⌉`); sampled the mean (`⌈n/W⌉`).
+    /// - `tcm_tiles`: straight-line tile code; the unit loop, and in sampled mode the same
+    ///   Philox, sights and packing loops with `W` its own thread count.
     /// - `tuo_expected`: 1 per unit; `tuo_sampled`: predict 1 + two Philox calls, landmark 1.
     /// - `init`: the copies of `P` (and `x`), the normals (`⌈⌈n/4⌉/W⌉·(10+4)`), the truth
     ///   (`⌈n/W⌉·(1+n)`).
@@ -461,15 +497,23 @@ impl KernelLayout {
             Kernel::Rollout => match (self.cost, self.mode) {
                 (CostKind::Tcm, _) if self.tiles() => {
                     // Straight-line tile, gain and chain code: only the unit loop, and in
-                    // sampled mode thread 0's Philox rounds and `linearise`'s loop.
-                    let noise = if sampled { 2 * PHILOX_LOOP } else { 0 };
-                    let measure = if sampled { 3 * PHILOX_LOOP + 3 } else { 0 };
+                    // sampled mode the Philox rounds, the sights and the flag packing.
+                    let noise = if sampled {
+                        2 * PHILOX_LOOP + self.sights_cost(self.rollout_threads())
+                    } else {
+                        0
+                    };
+                    let measure = if sampled { self.pack_cost() } else { 0 };
                     (1 + noise, 1 + measure)
                 }
                 (CostKind::Tcm, _) => {
-                    let noise = if sampled { 2 * PHILOX_LOOP } else { 0 };
+                    let noise = if sampled {
+                        2 * PHILOX_LOOP + self.sights_cost(WORKGROUP_SIZE)
+                    } else {
+                        0
+                    };
                     let predict = 1 + noise + 10 + div_ceil(n.saturating_sub(3), w) * 4;
-                    let measure = if sampled { 3 * PHILOX_LOOP + 3 } else { 0 };
+                    let measure = if sampled { self.pack_cost() } else { 0 };
                     let update = rows_n * 9
                         + 6 * 8
                         + 2 * rows_n
@@ -483,9 +527,30 @@ impl KernelLayout {
         }
     }
 
+    /// Loop iterations of `sampled_sights` with `threads` threads: `⌈Ñ/W⌉` landmarks of up
+    /// to two Philox calls each.
+    fn sights_cost(&self, threads: u32) -> u64 {
+        div_ceil(u64::from(self.landmarks), u64::from(threads)) * (1 + 2 * PHILOX_LOOP)
+    }
+
+    /// Loop iterations of `visible_word` (thread 0 packs up to 32 flags).
+    fn pack_cost(&self) -> u64 {
+        u64::from(self.landmarks.min(32))
+    }
+
     /// Loop iterations of one dispatch of `kernel` outside its units: loading and storing the
-    /// rollout's state and the terminal trace (`tcm`).
+    /// rollout's state and the terminal trace (`tcm`), and in sampled TCM the step's sights
+    /// again when the dispatch starts inside a step.
     pub fn fixed_cost(&self, kernel: Kernel) -> u64 {
+        let resume = if kernel == Kernel::Rollout && self.tcm() && self.sampled() {
+            self.sights_cost(self.rollout_threads())
+        } else {
+            0
+        };
+        resume + self.io_cost(kernel)
+    }
+
+    fn io_cost(&self, kernel: Kernel) -> u64 {
         let w = u64::from(WORKGROUP_SIZE);
         match (kernel, self.cost) {
             (Kernel::Rollout, CostKind::Tcm) if self.tiles() => {
@@ -577,6 +642,9 @@ impl KernelLayout {
             ("P_WG", format!("{}u", self.p_wg())),
             ("B_WG", format!("{}u", self.b_wg())),
             ("X_WG", format!("{}u", self.x_wg())),
+            ("VIS_WG", format!("{}u", self.vis_wg())),
+            ("Z_WG", format!("{}u", self.z_wg())),
+            ("LIN_T", format!("{}u", self.linearise_thread())),
             ("STRIDE", format!("{}u", self.stride())),
             ("OFF_P", format!("{}u", self.off_p())),
             ("OFF_X", format!("{}u", self.off_x())),
