@@ -730,11 +730,13 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
     let c0 = chunk.cand_base + lc;
     let c1 = word_c1();
     let ndt = sec.mean_motion * sec.dt;
-    if (SAMPLED && chunk.begin % UNITS != 0u) {
-        // The dispatch starts inside a step whose predict (and the truth's move) an earlier
-        // dispatch ran: the truth in `wt` is the moved one; its sights again.
-        sampled_sights(t, WG, base, c0, c1, word_c2(sample, chunk.begin / UNITS + 1u));
-        workgroupBarrier();
+    if (SAMPLED) {
+        if (chunk.begin % UNITS != 0u) {
+            // The dispatch starts inside a step whose predict (and the truth's move) an
+            // earlier dispatch ran: the truth in `wt` is the moved one; its sights again.
+            sampled_sights(t, WG, base, c0, c1, word_c2(sample, chunk.begin / UNITS + 1u));
+            workgroupBarrier();
+        }
     }
     // Sampled: the step's visibility flags of 32 landmarks, uniform across the workgroup.
     var mask = 0u;

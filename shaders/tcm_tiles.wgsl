@@ -191,10 +191,13 @@ fn mean_row(i: u32, n10: f32, n20: f32, n21: f32, ninv0: f32, ninv1: f32, ninv2:
 fn tiles_update(t: u32, base: u32, hb: u32, lm: u32) {
     let pb = base + 1u;
     let jc = pb / TILE;
-    if (SAMPLED && t >= LIN_T && t < LIN_T + 3u) {
-        // H and the innovations at the estimate, published by barrier 1 (the last update's
-        // readers of `wh`, `wnu` and writers of `wx` are all before its closing barrier).
-        linearise_row(t - LIN_T, base, lm);
+    if (SAMPLED) {
+        if (t >= LIN_T && t < LIN_T + 3u) {
+            // H and the innovations at the estimate, published by barrier 1 (the last
+            // update's readers of `wh`, `wnu` and writers of `wx` are all before its closing
+            // barrier).
+            linearise_row(t - LIN_T, base, lm);
+        }
     }
     if (t < TILES) {
         if (tj == 0u) {
@@ -288,10 +291,13 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
     let c0 = chunk.cand_base + lc;
     let c1 = word_c1();
     let ndt = sec.mean_motion * sec.dt;
-    if (SAMPLED && chunk.begin % UNITS != 0u) {
-        // Inside a step whose predict an earlier dispatch ran: the moved truth's sights again.
-        sampled_sights(t, WGT, base, c0, c1, word_c2(sample, chunk.begin / UNITS + 1u));
-        workgroupBarrier();
+    if (SAMPLED) {
+        if (chunk.begin % UNITS != 0u) {
+            // Inside a step whose predict an earlier dispatch ran: the moved truth's sights
+            // again.
+            sampled_sights(t, WGT, base, c0, c1, word_c2(sample, chunk.begin / UNITS + 1u));
+            workgroupBarrier();
+        }
     }
     // Sampled: the step's visibility flags of 32 landmarks, uniform across the workgroup.
     var mask = 0u;

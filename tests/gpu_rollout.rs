@@ -830,7 +830,10 @@ fn sampled_dispatches_cut_inside_steps_keep_the_bits() {
             for (a, b) in whole.iter().zip(&cut) {
                 assert_eq!(a.to_bits(), b.to_bits(), "{variant}: cost {a} vs {b}");
             }
-            assert_eq!(whole_details, cut_details, "{variant}: rollout details differ");
+            assert_eq!(
+                whole_details, cut_details,
+                "{variant}: rollout details differ"
+            );
             let m = compare_sampled(ev, &p, &cands, 4);
             println!(
                 "{} {variant}: {} dispatches per batch, {} starting inside a step: identical bits; \
