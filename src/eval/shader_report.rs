@@ -13,6 +13,15 @@
 //! roles are known: tile column 0, the landmark's tile column and row, the gain rows, the one
 //! chain thread). The useful work is `3·n(n+1)/2 + 24n` FMAs; issue-bound, the fraction of the
 //! f32 FMA peak is useful warp FMAs over issued warp instructions.
+//!
+//! Sampled mode adds, per visible landmark, the linearisation (three threads of one warp, one
+//! H row each) and in the `workgroup` and `global` kernels the barrier that publishes it; and
+//! per step the truth's sights, which every landmark-step pays whether it is seen or not:
+//! thread 0's step of the truth and the EKF mean, the sights and measurement noise of all
+//! landmarks in parallel (`sampled_sights`, the warps holding the first `min(Ñ, W)` threads,
+//! `⌈Ñ/W⌉` landmarks each, both Philox calls counted), and per 32 landmarks thread 0's packing of
+//! the visibility flags and the `workgroupUniformLoad` (two barriers) that publishes them. These
+//! are reported per landmark-step (the step's cost over `Ñ`).
 
 use std::collections::HashMap;
 
@@ -283,17 +292,21 @@ impl Spirv {
 
 /// naga's SPIR-V of `layout`'s rollout entry point, trusted or checked as wgpu would make it.
 fn spirv(layout: &KernelLayout, checked: bool) -> Result<Vec<u32>> {
+    spirv_of(&layout.source(), layout.rollout_entry(), checked)
+}
+
+/// naga's SPIR-V of entry point `entry` of the WGSL module `source`.
+fn spirv_of(source: &str, entry: &str, checked: bool) -> Result<Vec<u32>> {
     use naga::back::spv;
     use naga::proc::{BoundsCheckPolicies, BoundsCheckPolicy};
-    let source = layout.source();
-    let module = naga::front::wgsl::parse_str(&source)
-        .map_err(|e| Error::Gpu(format!("shader report: {}", e.emit_to_string(&source))))?;
+    let module = naga::front::wgsl::parse_str(source)
+        .map_err(|e| Error::Gpu(format!("shader report: {}", e.emit_to_string(source))))?;
     let info = naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
         naga::valid::Capabilities::empty(),
     )
     .validate(&module)
-    .map_err(|e| Error::Gpu(format!("shader report: {}", e.emit_to_string(&source))))?;
+    .map_err(|e| Error::Gpu(format!("shader report: {}", e.emit_to_string(source))))?;
     let policy = if checked {
         BoundsCheckPolicy::Restrict
     } else {
@@ -312,7 +325,7 @@ fn spirv(layout: &KernelLayout, checked: bool) -> Result<Vec<u32>> {
     };
     let pipeline = spv::PipelineOptions {
         shader_stage: naga::ShaderStage::Compute,
-        entry_point: layout.rollout_entry().to_string(),
+        entry_point: entry.to_string(),
     };
     spv::write_vec(&module, &info, &options, Some(&pipeline))
         .map_err(|e| Error::Gpu(format!("shader report: SPIR-V: {e}")))
@@ -345,6 +358,11 @@ pub struct ShaderRow {
     pub p_registers: u32,
     /// Issue-bound estimate of the fraction of the f32 FMA peak.
     pub fma_fraction: f64,
+    /// Sampled mode: warp instructions of the step's shared sights per landmark-step, seen or
+    /// not (0 in expected mode).
+    pub sight_warp_instructions: f64,
+    /// Sampled mode: barriers of the step's sights per landmark-step, seen or not.
+    pub sight_barriers: f64,
     /// Warp instructions per update by part (function, warps running it).
     pub parts: Vec<(String, f64)>,
 }
@@ -378,6 +396,7 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
                 "scalar_chain",
                 "tile_rank3",
                 "mean_row",
+                "linearise_row",
             ];
             let w_all = f64::from(layout.rollout_threads() / 32);
             let mut total = Count::default();
@@ -432,6 +451,13 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
                 "tile_rank3",
                 m.count("tile_rank3", &trips, &[])? * warps(0..layout.tile_count()),
             );
+            if sampled {
+                let lin = layout.linearise_thread();
+                add(
+                    "linearise_row",
+                    m.count("linearise_row", &trips, &[])? * warps(lin..lin + 3),
+                );
+            }
             total
         }
         TcmVariant::Workgroup | TcmVariant::Global => {
@@ -451,10 +477,27 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
                 }
                 _ => 1.0,
             };
-            let c = m.count("landmark_update", &trips, &[])? * f64::from(w / 32);
+            let mut c = m.count("landmark_update", &trips, &[])? * f64::from(w / 32);
             breakdown.push(("landmark_update".to_string(), c.instructions));
+            if sampled {
+                let lin = layout.linearise_thread();
+                let l = m.count("linearise_row", &trips, &[])? * warps(lin..lin + 3);
+                breakdown.push(("linearise_row".to_string(), l.instructions));
+                c += l;
+                // The barrier that publishes H and the innovations, in every warp.
+                c += Count {
+                    instructions: f64::from(w / 32),
+                    fmas: 0.0,
+                    barriers: f64::from(w / 32),
+                };
+            }
             c
         }
+    };
+    let (sight_warp_instructions, sight_barriers) = if sampled {
+        sights(&m, layout)?
+    } else {
+        (0.0, 0.0)
     };
     let useful = (3.0 * packed + 24.0 * n) / 32.0;
     let p_registers = if layout.variant == TcmVariant::Tiles {
@@ -475,8 +518,37 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
         workgroup_bytes: layout.workgroup_bytes(),
         p_registers,
         fma_fraction: useful / update.instructions,
+        sight_warp_instructions,
+        sight_barriers,
         parts: breakdown,
     })
+}
+
+/// Sampled mode: warp instructions and barriers of one step's shared sights, per landmark
+/// (see the module docs): thread 0's `sampled_step`, `sampled_sights` in the warps of its first
+/// `min(Ñ, W)` threads, and per 32 landmarks `visible_word` and one `workgroupUniformLoad`
+/// (two barriers, in every warp). The barrier that publishes the sights is the predict's own.
+fn sights(m: &Spirv, layout: &KernelLayout) -> Result<(f64, f64)> {
+    let threads = layout.rollout_threads();
+    let nl = layout.landmarks;
+    let words = nl.div_ceil(32);
+    let trips = move |f: &str, k: usize| match (f, k) {
+        ("philox", 0) => 10.0,
+        ("sampled_sights", 0) => f64::from(nl.div_ceil(threads)),
+        ("visible_word", 0) => f64::from(nl) / f64::from(words.max(1)),
+        _ => 1.0,
+    };
+    let all = f64::from(threads / 32);
+    let mut step = m.count("sampled_step", &trips, &[])?;
+    step += m.count("sampled_sights", &trips, &[])? * warps(0..nl.min(threads));
+    step += m.count("visible_word", &trips, &[])? * f64::from(words);
+    step += Count {
+        instructions: 2.0 * all,
+        fmas: 0.0,
+        barriers: 2.0 * all,
+    } * f64::from(words);
+    let per = f64::from(nl.max(1));
+    Ok((step.instructions / per, step.barriers / all / per))
 }
 
 /// The report: every TCM kernel, trusted and checked, expected and sampled, at `landmarks`.
@@ -528,6 +600,31 @@ mod tests {
         // The chain on the published gains: 6 dot products of 8, 8 + 16 corrections.
         let chain = m.count("scalar_chain", &one, &[]).unwrap();
         assert_eq!(chain.fmas, 6.0 * 8.0 + 8.0 + 16.0);
+    }
+
+    /// Sampled mode: a visible landmark's update has one barrier more than in expected mode
+    /// in both kernels (`tiles`: the closing one, before the next linearisation reads the mean;
+    /// `workgroup`: the one that publishes H), and the step's sights cost two barriers per 32
+    /// landmarks (one `workgroupUniformLoad`), not two per landmark as when thread 0 ran them.
+    #[test]
+    fn sampled_sights_cost_two_barriers_per_32_landmarks() {
+        for variant in [TcmVariant::Tiles, TcmVariant::Workgroup] {
+            let expected = row(&layout(30, variant), false).unwrap();
+            let mut l = layout(30, variant);
+            l.mode = RolloutMode::Sampled;
+            let sampled = row(&l, false).unwrap();
+            assert_eq!(sampled.barriers, expected.barriers + 1.0, "{variant}");
+            assert_eq!(sampled.sight_barriers, 2.0 / 30.0, "{variant}");
+            assert!(sampled.sight_warp_instructions > 0.0, "{variant}");
+            assert_eq!(expected.sight_warp_instructions, 0.0);
+            let mut l = layout(40, variant);
+            l.mode = RolloutMode::Sampled;
+            assert_eq!(
+                row(&l, false).unwrap().sight_barriers,
+                4.0 / 40.0,
+                "{variant}"
+            );
+        }
     }
 
     /// The register-tiled kernel issues fewer instructions and barriers per update than the
