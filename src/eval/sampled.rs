@@ -26,7 +26,11 @@ use super::sector::{col_start, SectorData};
 use crate::model::orbit::{step_pose, POSE};
 use crate::model::params::{Params, Real};
 use crate::model::sensor::{in_azimuth, sight};
-use crate::rng::{box_muller, box_muller_first, key_of, philox_many, Stream, Tuple};
+use crate::rng::{
+    box_muller, box_muller_first, key_of, philox_many, uniform_co, uniform_oc, Stream, Tuple,
+};
+
+mod approx;
 
 /// Working memory of the fast path (one per thread, sized on first use; no allocation per
 /// draw or per rollout once warm).
@@ -37,8 +41,19 @@ pub struct TruthScratch<T> {
     z: Vec<T>,
     truth: Vec<T>,
     lm: [Vec<T>; 3],
-    noise: Vec<[T; POSE]>,
+    frame: Frame,
     flags: Vec<u8>,
+    /// Box-Muller inputs of the steps (three pairs each) and the approximate normals.
+    bm_u: Vec<f64>,
+    bm_ang: Vec<f64>,
+    bm_cos: Vec<f64>,
+    bm_sin: Vec<f64>,
+    noise: Vec<[f64; POSE]>,
+    /// The approximate headings before each step, their sines and cosines, and `ω` per step.
+    heading: Vec<f64>,
+    heading_sin: Vec<f64>,
+    heading_cos: Vec<f64>,
+    omega: Vec<T>,
 }
 
 impl<T> Default for TruthScratch<T> {
@@ -49,8 +64,17 @@ impl<T> Default for TruthScratch<T> {
             z: Vec::new(),
             truth: Vec::new(),
             lm: [Vec::new(), Vec::new(), Vec::new()],
-            noise: Vec::new(),
+            frame: Frame::default(),
             flags: Vec::new(),
+            bm_u: Vec::new(),
+            bm_ang: Vec::new(),
+            bm_cos: Vec::new(),
+            bm_sin: Vec::new(),
+            noise: Vec::new(),
+            heading: Vec::new(),
+            heading_sin: Vec::new(),
+            heading_cos: Vec::new(),
+            omega: Vec::new(),
         }
     }
 }
@@ -71,9 +95,9 @@ pub enum Draws {
 #[derive(Clone, Copy, Debug)]
 pub struct Screen {
     enabled: bool,
-    /// `(range (1 − m_r))²`, `(range (1 + m_r))²`.
-    r2_in: f64,
-    r2_out: f64,
+    /// `range (1 − m_r)`, `range (1 + m_r)`.
+    r_in: f64,
+    r_out: f64,
     /// `tan²(half_el − m_e)`, `tan²(half_el + m_e)`.
     tel2_in: f64,
     tel2_out: f64,
@@ -125,8 +149,8 @@ impl Screen {
         let m = m.max(MARGIN_FLOOR);
         Screen {
             enabled,
-            r2_in: (range * (1.0 - m)).powi(2),
-            r2_out: (range * (1.0 + m)).powi(2),
+            r_in: range * (1.0 - m),
+            r_out: range * (1.0 + m),
             tel2_in: (half_el - m).tan().powi(2),
             tel2_out: (half_el + m).tan().powi(2),
             half_az,
@@ -175,8 +199,14 @@ impl Axis {
         let delta = c - self.c;
         if self.since < ANCHOR_EVERY && delta.abs() <= ROTATE_MAX {
             let d2 = delta * delta;
-            let sd = delta * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)));
-            let cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)));
+            // (Reciprocals of the factorials' factors: a rounding each, inside the bound.)
+            let sd = delta
+                * (1.0 - d2 * (1.0 / 6.0) * (1.0 - d2 * (1.0 / 20.0) * (1.0 - d2 * (1.0 / 42.0))));
+            let cd = 1.0
+                - d2 * 0.5
+                    * (1.0
+                        - d2 * (1.0 / 12.0)
+                            * (1.0 - d2 * (1.0 / 30.0) * (1.0 - d2 * (1.0 / 56.0))));
             let (co, si) = (self.cos, self.sin);
             self.cos = co * cd - si * sd;
             self.sin = si * cd + co * sd;
@@ -204,8 +234,76 @@ impl Axis {
     }
 }
 
+/// Error bounds of the approximate pose (see [`tuo_sample`]): absolute, per coordinate.
+#[derive(Clone, Copy, Debug, Default)]
+struct PoseError {
+    x: f64,
+    y: f64,
+    z: f64,
+    phi: f64,
+    theta: f64,
+}
+
+/// How far the pose the screen is given may be from the exact pose: `pos` bounds the
+/// position's error (sum of the three coordinates' bounds, so at least its Euclidean norm),
+/// `ang` the error of `φ + θ`. Zero for the exact pose.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Slack {
+    pos: f64,
+    ang: f64,
+}
+
+/// The exact (reference) pose, advanced step by step on demand with `libm` and the exact
+/// normals: only when the widened screen is unsure of a landmark.
+struct ExactPose<T> {
+    pose: [T; POSE],
+    next: usize,
+}
+
+impl<T: Real> ExactPose<T> {
+    /// The reference's pose after step `k` (steps `next..=k` applied now).
+    fn at(
+        &mut self,
+        p: &Params<T>,
+        k: usize,
+        omega: &[T],
+        words: &[[u32; 4]],
+        draws: Draws,
+    ) -> &[T; POSE] {
+        while self.next <= k {
+            let j = self.next;
+            step_pose(p, &mut self.pose, omega[j]);
+            let v = match draws {
+                Draws::Philox => {
+                    let a = box_muller(words[2 * j]);
+                    [
+                        a[0],
+                        a[1],
+                        a[2],
+                        a[3],
+                        box_muller_first(words[2 * j + 1][0], words[2 * j + 1][1]),
+                    ]
+                }
+                Draws::Zero => [0.0; POSE],
+            };
+            for (c, x) in self.pose.iter_mut().enumerate() {
+                *x = p.q_sigma[c].mul_add(T::of(f64::from(v[c])), *x);
+            }
+            self.next += 1;
+        }
+        &self.pose
+    }
+}
+
 /// One sample's terminal TUO cost (minus the landmark-steps seen) and the count: bit for bit
 /// what [`super::rollout::sample_terminal_reference`] returns for [`crate::config::CostKind::Tuo`].
+///
+/// The truth's landmarks are drawn exactly (the reference's normals and `L z`). Its pose is
+/// run on the approximations of [`approx`] (Box-Muller's normals and the heading's `sin_cos`
+/// in vector loops instead of `libm`), with a running bound of its error against the
+/// reference's pose ([`PoseError`]); the screen widens its margins by that bound ([`Slack`])
+/// and every landmark it is then unsure of is decided by the reference's test on the exact
+/// pose ([`ExactPose`], computed up to that step on first need).
 pub fn tuo_sample<T: Real>(
     d: &SectorData<T>,
     screen: &Screen,
@@ -254,22 +352,11 @@ pub fn tuo_sample<T: Real>(
             *t = l.mul_add(zj, *t);
         }
     }
-    // Step noise: the five pose normals of each step.
-    s.noise.resize(steps, [T::zero(); POSE]);
-    for k in 0..steps {
-        let (w0, w1) = (
-            s.words[init_blocks + 2 * k],
-            s.words[init_blocks + 2 * k + 1],
-        );
-        let v = match draws {
-            Draws::Philox => {
-                let a = box_muller(w0);
-                [a[0], a[1], a[2], a[3], box_muller_first(w1[0], w1[1])]
-            }
-            Draws::Zero => [0.0; POSE],
-        };
-        s.noise[k] = v.map(widen);
-    }
+    // Approximate step noise: Box-Muller's three pairs per step in one vector loop.
+    // (The words leave the scratch for the rest of the rollout, so that it can be borrowed.)
+    let words = std::mem::take(&mut s.words);
+    let step_words = &words[init_blocks..];
+    approx_step_normals(step_words, draws, s);
     // Landmarks by coordinate (they do not move).
     for (c, lm) in s.lm.iter_mut().enumerate() {
         lm.clear();
@@ -277,20 +364,104 @@ pub fn tuo_sample<T: Real>(
     }
     s.flags.resize(nl, 0);
     let p = &d.params;
+    s.frame.fill(p, &s.lm);
+    // ω per step (the same on both poses) and the approximate heading before each step.
+    s.omega.clear();
+    let mut omega = d.omega0;
+    for k in 0..steps {
+        omega = eta[k / d.steps_per_box].mul_add(p.dt, omega);
+        s.omega.push(omega);
+    }
+    let ndt = p.n * p.dt;
+    s.heading.clear();
+    let mut phi = s.truth[3];
+    for k in 0..steps {
+        s.heading.push(phi.f64());
+        phi = p.q_sigma[3].mul_add(T::of(s.noise[k][3]), phi + ndt);
+    }
+    // The approximations hold for moderate headings; otherwise the exact pose throughout.
+    let approximate = screen.enabled && s.heading.iter().all(|h| h.abs() <= approx::SIN_COS_MAX);
+    if approximate {
+        s.heading_sin.resize(steps, 0.0);
+        s.heading_cos.resize(steps, 0.0);
+        approx::sin_cos_many(&s.heading, &mut s.heading_sin, &mut s.heading_cos);
+    }
     let mut pose = [T::zero(); POSE];
     pose.copy_from_slice(&s.truth[..POSE]);
-    let mut omega = d.omega0;
+    let mut exact = ExactPose { pose, next: 0 };
+    let unit = 0.5 * T::epsilon().f64();
+    let sc_err = approx::SIN_COS_ABS + 4.0 * unit;
+    let (an, a2n, bn) = (
+        (p.alpha * ndt).f64().abs(),
+        ((p.alpha + p.alpha) * ndt).f64().abs(),
+        (p.beta * ndt).f64().abs(),
+    );
+    let q = p.q_sigma.map(|v| v.f64().abs());
+    let ndt64 = ndt.f64().abs();
+    let mut err = PoseError::default();
     let mut seen = 0u32;
     let mut axis = Axis::new();
     for k in 0..steps {
-        let e = eta[k / d.steps_per_box];
-        omega = e.mul_add(p.dt, omega);
-        step_pose(p, &mut pose, omega);
-        for (j, x) in pose.iter_mut().enumerate() {
-            *x = p.q_sigma[j].mul_add(s.noise[k][j], *x);
+        let omega = s.omega[k];
+        let (screen_pose, slack) = if approximate {
+            // The reference's `step_pose` and noise, on the approximate sine, cosine and
+            // normals; the bounds add each operation's input error and both paths' rounding.
+            let (sn, cs) = (s.heading_sin[k], s.heading_cos[k]);
+            let (sn, cs) = (T::of(sn), T::of(cs));
+            pose[0] = pose[0] + p.alpha * cs * ndt;
+            pose[1] = pose[1] - (p.alpha + p.alpha) * sn * ndt;
+            pose[2] = pose[2] + p.beta * cs * ndt;
+            pose[3] = pose[3] + ndt;
+            pose[4] = pose[4] + omega * p.dt;
+            let v = s.noise[k];
+            for (j, x) in pose.iter_mut().enumerate() {
+                *x = p.q_sigma[j].mul_add(T::of(v[j]), *x);
+            }
+            let dn = |j: usize| approx::NORMAL_REL * v[j].abs() + approx::NORMAL_ABS;
+            let noise = |j: usize| q[j] * v[j].abs();
+            let dsc = err.phi + sc_err;
+            let round = 16.0 * unit;
+            err.x +=
+                an * dsc + q[0] * dn(0) + round * (pose[0].f64().abs() + an + noise(0) + err.x);
+            err.y +=
+                a2n * dsc + q[1] * dn(1) + round * (pose[1].f64().abs() + a2n + noise(1) + err.y);
+            err.z +=
+                bn * dsc + q[2] * dn(2) + round * (pose[2].f64().abs() + bn + noise(2) + err.z);
+            let wdt = (omega * p.dt).f64().abs();
+            err.phi += q[3] * dn(3) + round * (pose[3].f64().abs() + ndt64 + noise(3) + err.phi);
+            err.theta += q[4] * dn(4) + round * (pose[4].f64().abs() + wdt + noise(4) + err.theta);
+            let slack = Slack {
+                pos: (err.x + err.y + err.z) * (1.0 + 1e-9),
+                ang: (err.phi + err.theta) * (1.0 + 1e-9),
+            };
+            (pose, slack)
+        } else {
+            (
+                *exact.at(p, k, &s.omega, step_words, draws),
+                Slack::default(),
+            )
+        };
+        let (sure, unsure) = count_visible(
+            p,
+            screen,
+            &mut axis,
+            &screen_pose,
+            slack,
+            &s.frame,
+            &mut s.flags,
+        );
+        seen += sure;
+        if unsure {
+            let exact_pose = exact.at(p, k, &s.omega, step_words, draws);
+            for (i, &f) in s.flags.iter().enumerate() {
+                if f != 0 && reference_visible(p, exact_pose, [s.lm[0][i], s.lm[1][i], s.lm[2][i]])
+                {
+                    seen += 1;
+                }
+            }
         }
-        seen += count_visible(p, screen, &mut axis, &pose, &s.lm, &mut s.flags);
     }
+    s.words = words;
     let seen = T::of(f64::from(seen));
     RolloutCost {
         cost: -seen,
@@ -298,41 +469,124 @@ pub fn tuo_sample<T: Real>(
     }
 }
 
-/// Landmarks of `lm` (by coordinate) the reference test sees from `pose`: the screen over all
-/// of them, then the reference test for those inside its margin.
+/// The five pose normals of every step by the approximations of [`approx`], into `s.noise`
+/// (in `f64`; zero for [`Draws::Zero`]). Per step Box-Muller's pairs `(w0, w1)`, `(w2, w3)`
+/// of the first block and `(w0, w1)` of the second, as [`box_muller`] and
+/// [`box_muller_first`] pair them; the uniforms and the `f32` angle are the same numbers.
+fn approx_step_normals<T>(words: &[[u32; 4]], draws: Draws, s: &mut TruthScratch<T>) {
+    let steps = words.len() / 2;
+    s.noise.clear();
+    if draws == Draws::Zero {
+        s.noise.resize(steps, [0.0; POSE]);
+        return;
+    }
+    s.bm_u.clear();
+    s.bm_ang.clear();
+    for k in 0..steps {
+        let (a, b) = (words[2 * k], words[2 * k + 1]);
+        for (wu, wa) in [(a[0], a[1]), (a[2], a[3]), (b[0], b[1])] {
+            s.bm_u.push(f64::from(uniform_oc(wu)));
+            s.bm_ang
+                .push(f64::from(std::f32::consts::TAU * uniform_co(wa)));
+        }
+    }
+    s.bm_cos.resize(s.bm_u.len(), 0.0);
+    s.bm_sin.resize(s.bm_u.len(), 0.0);
+    approx::box_muller_many(&s.bm_u, &s.bm_ang, &mut s.bm_cos, &mut s.bm_sin);
+    for k in 0..steps {
+        let (c, sn) = (&s.bm_cos[3 * k..3 * k + 3], &s.bm_sin[3 * k..3 * k + 3]);
+        s.noise.push([c[0], sn[0], c[1], sn[1], c[2]]);
+    }
+}
+
+/// The landmarks in the sensor's axes, `R lm` (rows `î, ĵ, k̂`), in `f64`, once per sample:
+/// a step's sight vectors are then `R lm − R p`, three subtractions per landmark. `lmax`
+/// bounds `|lm|₁` (for the rounding term of [`count_visible`]).
+#[derive(Clone, Debug, Default)]
+pub struct Frame {
+    a: [Vec<f64>; 3],
+    lmax: f64,
+}
+
+impl Frame {
+    fn fill<T: Real>(&mut self, p: &Params<T>, lm: &[Vec<T>; 3]) {
+        let nl = lm[0].len();
+        let rows = [p.i_h, p.j_h, p.k_h].map(|r| r.map(|v| v.f64()));
+        self.lmax = 0.0;
+        for (a, row) in self.a.iter_mut().zip(&rows) {
+            a.clear();
+            a.extend((0..nl).map(|i| {
+                row[0] * lm[0][i].f64() + row[1] * lm[1][i].f64() + row[2] * lm[2][i].f64()
+            }));
+        }
+        for i in 0..nl {
+            let l1 = lm[0][i].f64().abs() + lm[1][i].f64().abs() + lm[2][i].f64().abs();
+            self.lmax = self.lmax.max(l1);
+        }
+    }
+}
+
+/// Landmarks of `lm` (by coordinate) the reference test surely sees from the exact pose, given
+/// the screen's `pose` within `slack` of it; `flags[i]` is set (and the second value true)
+/// for each landmark the screen is unsure of, to be decided by the reference test.
+///
+/// With `slack`: every quantity the screen tests moves by at most `δ` = `slack.pos` (plus both
+/// paths' rounding of the sight vector, `32 u B`) for `d`, `ρ`, `r` and the elevation's `d₂`,
+/// and by `δₐ = δ + B slack.ang` for `d·u` (the axis turns by at most `slack.ang`), where
+/// `B` bounds `|d|` on both poses whenever the landmark is not surely out of range. Squaring
+/// the shifted inequalities and bounding the cross terms by `B` gives the constants `k1..k4`
+/// below (derived in docs/PERFORMANCE.md, "Sampled mode"). With zero slack they are zero and
+/// the screen is the exact one.
 #[inline]
 fn count_visible<T: Real>(
     p: &Params<T>,
     screen: &Screen,
     axis: &mut Axis,
     pose: &[T; POSE],
-    lm: &[Vec<T>; 3],
+    slack: Slack,
+    frame: &Frame,
     flags: &mut [u8],
-) -> u32 {
+) -> (u32, bool) {
     let nl = flags.len();
-    let mut seen = 0u32;
     if !screen.enabled {
-        let (lx, ly, lz) = (&lm[0][..nl], &lm[1][..nl], &lm[2][..nl]);
-        for ((&x, &y), &z) in lx.iter().zip(ly).zip(lz) {
-            seen += u32::from(reference_visible(p, pose, [x, y, z]));
-        }
-        return seen;
+        flags.fill(1);
+        return (0, nl > 0);
     }
+    let mut seen = 0u32;
     let (ph, th) = (pose[3].f64(), pose[4].f64());
-    let big = ph.abs() + screen.psi0.abs() + th.abs() + 8.0;
+    let big = ph.abs() + screen.psi0.abs() + th.abs() + slack.ang + 8.0;
     axis.update(screen, ph + screen.psi0 + th, big);
     let (cc, sc) = (axis.cos, axis.sin);
     let (caz2_in, caz2_out, az_ok) = (axis.caz2_in, axis.caz2_out, axis.az_ok);
-    let tiny = screen.tiny_rho2;
-    let (ih, jh, kh) = (p.i_h, p.j_h, p.k_h);
-    let (lx, ly, lz) = (&lm[0][..nl], &lm[1][..nl], &lm[2][..nl]);
+    let (tel2_in, tel2_out) = (screen.tel2_in, screen.tel2_out);
+    let pos = [pose[0].f64(), pose[1].f64(), pose[2].f64()];
+    let rows = [p.i_h, p.j_h, p.k_h].map(|r| r.map(|v| v.f64()));
+    let rp = rows.map(|r| r[0] * pos[0] + r[1] * pos[1] + r[2] * pos[2]);
+    // The reference's `d = R (lm − p)` in `T` and this `R lm − R p` in `f64` each round by at
+    // most `4 u` of `|lm|₁ + |p|₁` per component (`|R_cj| ≤ 1`): `√3 · 2 · 4 u ≤ 16 u` in the
+    // norm, with `u` the larger unit roundoff.
+    let unit = 0.5 * T::epsilon().f64().max(f64::EPSILON);
+    let l1 = frame.lmax + pos[0].abs() + pos[1].abs() + pos[2].abs();
+    let delta = slack.pos + 16.0 * unit * l1 * (1.0 + 1e-9);
+    let rr = screen.r_out + delta;
+    let b = rr + delta;
+    let da = delta + b * slack.ang;
+    let r2_in = if screen.r_in > delta {
+        (screen.r_in - delta).powi(2)
+    } else {
+        -1.0
+    };
+    let r2_out = rr * rr;
+    let tiny = (screen.tiny_rho2.sqrt() + delta).powi(2);
+    let db = 2.0 * delta * b;
+    let k1 = db + delta * delta + tel2_in * db;
+    let k2 = db + tel2_out * (db + delta * delta);
+    let k3 = 2.0 * b * da + caz2_in * (db + delta * delta);
+    let k4 = 2.0 * b * da + da * da + caz2_out * db;
+    let (ax, ay, az) = (&frame.a[0][..nl], &frame.a[1][..nl], &frame.a[2][..nl]);
     let mut unsure_any = false;
     for i in 0..nl {
-        // `d` exactly as `sight` computes it.
-        let g = [lx[i] - pose[0], ly[i] - pose[1], lz[i] - pose[2]];
-        let d0 = (g[0] * ih[0] + g[1] * ih[1] + g[2] * ih[2]).f64();
-        let d1 = (g[0] * jh[0] + g[1] * jh[1] + g[2] * jh[2]).f64();
-        let d2 = (g[0] * kh[0] + g[1] * kh[1] + g[2] * kh[2]).f64();
+        let (d0, d1, d2) = (ax[i] - rp[0], ay[i] - rp[1], az[i] - rp[2]);
         let rho2 = d0 * d0 + d1 * d1;
         let r2 = rho2 + d2 * d2;
         let e2 = d2 * d2;
@@ -340,26 +594,19 @@ fn count_visible<T: Real>(
         let dot2 = dot * dot;
         let flat = rho2 > tiny;
         let surely_in = flat
-            & (r2 < screen.r2_in)
-            & (e2 < screen.tel2_in * rho2)
-            & (dot > 0.0)
-            & (dot2 > caz2_in * rho2);
-        let surely_out = (r2 > screen.r2_out)
-            | (e2 > screen.tel2_out * rho2)
-            | (flat & az_ok & ((dot <= 0.0) | (dot2 < caz2_out * rho2)));
+            & (r2 < r2_in)
+            & (e2 + k1 < tel2_in * rho2)
+            & (dot > da)
+            & (dot2 > caz2_in * rho2 + k3);
+        let surely_out = (r2 > r2_out)
+            | (e2 > tel2_out * rho2 + k2)
+            | (flat & az_ok & ((dot <= -da) | (dot2 + k4 < caz2_out * rho2)));
         let unsure = !surely_in & !surely_out;
         seen += u32::from(surely_in);
         flags[i] = u8::from(unsure);
         unsure_any |= unsure;
     }
-    if unsure_any {
-        for (i, &f) in flags.iter().enumerate() {
-            if f != 0 && reference_visible(p, pose, [lm[0][i], lm[1][i], lm[2][i]]) {
-                seen += 1;
-            }
-        }
-    }
-    seen
+    (seen, unsure_any)
 }
 
 /// The reference's visibility test of one landmark.
@@ -377,8 +624,11 @@ mod tests {
 
     /// The screen plus fallback against the reference test on landmarks placed on and near
     /// every edge of the field of view (range, elevation, both azimuth edges, the wrap at ±π,
-    /// the boresight's own axis, a landmark straight above), at headings up to 40 rad.
-    fn edges<T: Real>(rng: &mut impl Rng) -> (usize, usize) {
+    /// the boresight's own axis, a landmark straight above), at headings up to 40 rad. With
+    /// `perturbed`, the screen sees a pose moved by up to 1e-12 to 1e-4 per coordinate with
+    /// the matching [`Slack`], and the fallback decides on the exact pose (the fast path's
+    /// case): the count must still be the reference's.
+    fn edges<T: Real>(rng: &mut impl Rng, perturbed: bool) -> (usize, usize) {
         let p: Params<T> = Params::from_config(&Config::default()).unwrap().cast();
         let screen = Screen::new(&p);
         let (mut checked, mut seen) = (0, 0);
@@ -436,19 +686,51 @@ mod tests {
                     lm[c].push(T::of(pose64[c] + r * dir));
                 }
             }
+            // The screen's pose: the exact one, or (perturbed) one within a slack of it.
+            let (screen_pose, slack) = if perturbed {
+                let size = [1e-12, 1e-9, 1e-6, 1e-4][rng.random_range(0..4)];
+                let mut hat = pose;
+                let mut slack = Slack::default();
+                for c in 0..POSE {
+                    let off = size * rng.random_range(-1.0..1.0);
+                    hat[c] = T::of(pose[c].f64() + off);
+                    let moved = (hat[c].f64() - pose[c].f64()).abs() * (1.0 + 1e-9);
+                    if c < 3 {
+                        slack.pos += moved;
+                    } else {
+                        slack.ang += moved;
+                    }
+                }
+                (hat, slack)
+            } else {
+                (pose, Slack::default())
+            };
+            let decide = |axis: &mut Axis, lm: &[Vec<T>; 3], flags: &mut [u8]| {
+                let mut frame = Frame::default();
+                frame.fill(&p, lm);
+                let (mut seen, unsure) =
+                    count_visible(&p, &screen, axis, &screen_pose, slack, &frame, flags);
+                if unsure {
+                    for (i, &f) in flags.iter().enumerate() {
+                        seen += u32::from(
+                            f != 0 && reference_visible(&p, &pose, [lm[0][i], lm[1][i], lm[2][i]]),
+                        );
+                    }
+                }
+                seen
+            };
             // All 16 at once, and each alone (so that errors cannot cancel in the count).
             let mut flags = vec![0u8; 16];
-            let fast = count_visible(&p, &screen, &mut axis, &pose, &lm, &mut flags);
+            let fast = decide(&mut axis, &lm, &mut flags);
             let mut slow = 0;
             for one in (0..16).map(|i| [lm[0][i], lm[1][i], lm[2][i]]) {
                 let reference = reference_visible(&p, &pose, one);
                 let single = one.map(|x| vec![x]);
-                let alone =
-                    count_visible(&p, &screen, &mut Axis::new(), &pose, &single, &mut [0u8]);
+                let alone = decide(&mut Axis::new(), &single, &mut [0u8]);
                 assert_eq!(
                     alone,
                     u32::from(reference),
-                    "pose {pose:?}, landmark {one:?}"
+                    "pose {pose:?}, screen pose {screen_pose:?}, landmark {one:?}"
                 );
                 slow += u32::from(reference);
             }
@@ -462,10 +744,12 @@ mod tests {
     #[test]
     fn screen_and_reference_agree_at_every_edge() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(3);
-        let (n64, s64) = edges::<f64>(&mut rng);
-        let (n32, s32) = edges::<f32>(&mut rng);
-        // Both outcomes occur often (the test is not all-in or all-out).
-        assert!(s64 * 10 > n64 && s64 * 10 < 9 * n64, "{s64} of {n64}");
-        assert!(s32 * 10 > n32 && s32 * 10 < 9 * n32, "{s32} of {n32}");
+        for perturbed in [false, true] {
+            let (n64, s64) = edges::<f64>(&mut rng, perturbed);
+            let (n32, s32) = edges::<f32>(&mut rng, perturbed);
+            // Both outcomes occur often (the test is not all-in or all-out).
+            assert!(s64 * 10 > n64 && s64 * 10 < 9 * n64, "{s64} of {n64}");
+            assert!(s32 * 10 > n32 && s32 * 10 < 9 * n32, "{s32} of {n32}");
+        }
     }
 }
