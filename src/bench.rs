@@ -142,3 +142,58 @@ fn fma_probe(iterations: u64) -> f64 {
     std::hint::black_box(acc);
     iterations as f64 * 12.0 * 8.0 * 2.0 / t
 }
+
+/// Sample-rollouts per second of sampled TUO on one thread, `(fast, reference)`: the fast path
+/// ([`crate::eval::rollout::sample_terminal`]) and the scalar reference it is tested against
+/// ([`crate::eval::rollout::sample_terminal_reference`], one normal and one landmark at a time,
+/// the rollout of the code before the fast path), over the workload's candidates and `samples`
+/// samples each, in `f64`, in alternating windows of at least `min_time` (best of three each),
+/// so that both see the same machine. The ratio is issue 11's "7× today's rate" measured in one
+/// run.
+pub fn tuo_fast_and_reference(
+    w: &Workload,
+    samples: u32,
+    min_time: std::time::Duration,
+) -> (f64, f64) {
+    use crate::eval::rollout::{sample_terminal, sample_terminal_reference, Scratch};
+    use crate::eval::sampled::Draws;
+    let p = &w.problem;
+    let d = &p.f64;
+    let mut s = Scratch::<f64>::new(d.n);
+    let boxes = p.boxes;
+    let mut window = |reference: bool| {
+        let start = std::time::Instant::now();
+        let mut count = 0u64;
+        let mut sink = 0.0;
+        while count == 0 || start.elapsed() < min_time {
+            for (c, eta) in w.candidates.chunks(boxes).enumerate() {
+                let key = (p.seed, p.sector, 0, c as u32);
+                for sample in 0..samples {
+                    let r = if reference {
+                        sample_terminal_reference(
+                            d,
+                            CostKind::Tuo,
+                            key,
+                            sample,
+                            eta,
+                            &mut s,
+                            Draws::Philox,
+                        )
+                    } else {
+                        sample_terminal(d, CostKind::Tuo, key, sample, eta, &mut s)
+                    };
+                    sink += r.cost;
+                    count += 1;
+                }
+            }
+        }
+        std::hint::black_box(sink);
+        count as f64 / start.elapsed().as_secs_f64()
+    };
+    let (mut fast, mut reference) = (0.0f64, 0.0f64);
+    for _ in 0..3 {
+        fast = fast.max(window(false));
+        reference = reference.max(window(true));
+    }
+    (fast, reference)
+}

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use clap::Args;
 use serde::Serialize;
 
-use ceslam::bench::{f64_fma_peak, Workload};
+use ceslam::bench::{f64_fma_peak, tuo_fast_and_reference, Workload};
 use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::backend::{make_evaluator_with, Backend};
 use ceslam::eval::cpu::Precision;
@@ -76,6 +76,9 @@ struct Row {
     covariance_gb_per_s: f64,
     fraction_of_floor: Option<f64>,
     ce_iteration_over_evaluation: f64,
+    /// Sampled TUO on the CPU: `(fast, scalar reference)` sample-rollouts/s on one thread.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    tuo_fast_and_reference_per_s: Option<(f64, f64)>,
 }
 
 /// A batch cost that hands back recorded costs: the CE iteration's host work, timed alone.
@@ -162,6 +165,9 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
                     }
                     let host_s = start.elapsed().as_secs_f64() / f64::from(ce_reps);
                     let ce_s = eval_s + host_s;
+                    let fast_and_reference =
+                        (on_cpu && cost == CostKind::Tuo && mode == RolloutMode::Sampled)
+                            .then(|| tuo_fast_and_reference(&w, args.samples, min_time / 4));
                     let rollouts = w.batch() as f64 * w.problem.rollouts_per_candidate() as f64;
                     let gflops = w.flops() as f64 / eval_s / 1e9;
                     let bytes = w.covariance_bytes(if on_cpu { 8 } else { 4 });
@@ -181,6 +187,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
                             .filter(|_| cost == CostKind::Tcm)
                             .map(|p| gflops / p),
                         ce_iteration_over_evaluation: ce_s / eval_s,
+                        tuo_fast_and_reference_per_s: fast_and_reference,
                     });
                 }
             }
@@ -217,9 +224,18 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
 
 /// Sampled against expected, per cost, landmark count and batch: TUO's rate per
 /// sample-rollout against a third of the expected rate, TCM's time per candidate against
-/// 1.3 × K expected rollouts.
+/// 1.3 × K expected rollouts; on the CPU also TUO's fast path against its scalar reference
+/// (the code before the fast path) on one thread, against issue 11's 7×.
 fn print_targets(rows: &[Row], samples: u32) {
     for s in rows.iter().filter(|r| r.rollout == "sampled") {
+        if let Some((fast, reference)) = s.tuo_fast_and_reference_per_s {
+            let speedup = fast / reference;
+            println!(
+                "sampled tuo ({} candidates, K = {samples}, one thread): fast path {fast:.0} sample-rollouts/s, scalar reference {reference:.0}/s: {speedup:.2}x (target >= 7x) {}",
+                s.candidates,
+                if speedup >= 7.0 { "met" } else { "NOT met" }
+            );
+        }
         let Some(e) = rows.iter().find(|e| {
             e.rollout == "expected"
                 && e.cost == s.cost

@@ -54,6 +54,9 @@ pub struct TruthScratch<T> {
     heading_sin: Vec<f64>,
     heading_cos: Vec<f64>,
     omega: Vec<T>,
+    /// Steps run, and steps the exact pose was advanced through (the fallback's share).
+    steps: u64,
+    exact_steps: u64,
 }
 
 impl<T> Default for TruthScratch<T> {
@@ -75,6 +78,8 @@ impl<T> Default for TruthScratch<T> {
             heading_sin: Vec::new(),
             heading_cos: Vec::new(),
             omega: Vec::new(),
+            steps: 0,
+            exact_steps: 0,
         }
     }
 }
@@ -462,6 +467,8 @@ pub fn tuo_sample<T: Real>(
         }
     }
     s.words = words;
+    s.steps += steps as u64;
+    s.exact_steps += exact.next as u64;
     let seen = T::of(f64::from(seen));
     RolloutCost {
         cost: -seen,
@@ -584,7 +591,7 @@ fn count_visible<T: Real>(
     let k3 = 2.0 * b * da + caz2_in * (db + delta * delta);
     let k4 = 2.0 * b * da + da * da + caz2_out * db;
     let (ax, ay, az) = (&frame.a[0][..nl], &frame.a[1][..nl], &frame.a[2][..nl]);
-    let mut unsure_any = false;
+    let mut unsure = 0u32;
     for i in 0..nl {
         let (d0, d1, d2) = (ax[i] - rp[0], ay[i] - rp[1], az[i] - rp[2]);
         let rho2 = d0 * d0 + d1 * d1;
@@ -601,12 +608,31 @@ fn count_visible<T: Real>(
         let surely_out = (r2 > r2_out)
             | (e2 > tel2_out * rho2 + k2)
             | (flat & az_ok & ((dot <= -da) | (dot2 + k4 < caz2_out * rho2)));
-        let unsure = !surely_in & !surely_out;
         seen += u32::from(surely_in);
-        flags[i] = u8::from(unsure);
-        unsure_any |= unsure;
+        unsure += u32::from(!surely_in & !surely_out);
     }
-    (seen, unsure_any)
+    if unsure > 0 {
+        // Rare: the same tests again, landmark by landmark, to flag the unsure ones.
+        for i in 0..nl {
+            let (d0, d1, d2) = (ax[i] - rp[0], ay[i] - rp[1], az[i] - rp[2]);
+            let rho2 = d0 * d0 + d1 * d1;
+            let r2 = rho2 + d2 * d2;
+            let e2 = d2 * d2;
+            let dot = d0 * cc + d1 * sc;
+            let dot2 = dot * dot;
+            let flat = rho2 > tiny;
+            let surely_in = flat
+                & (r2 < r2_in)
+                & (e2 + k1 < tel2_in * rho2)
+                & (dot > da)
+                & (dot2 > caz2_in * rho2 + k3);
+            let surely_out = (r2 > r2_out)
+                | (e2 > tel2_out * rho2 + k2)
+                | (flat & az_ok & ((dot <= -da) | (dot2 + k4 < caz2_out * rho2)));
+            flags[i] = u8::from(!surely_in & !surely_out);
+        }
+    }
+    (seen, unsure > 0)
 }
 
 /// The reference's visibility test of one landmark.
@@ -620,6 +646,7 @@ fn reference_visible<T: Real>(p: &Params<T>, pose: &[T; POSE], lm: [T; 3]) -> bo
 mod tests {
     use super::*;
     use crate::config::Config;
+    use crate::eval::sector::SectorData;
     use rand::{Rng, SeedableRng};
 
     /// The screen plus fallback against the reference test on landmarks placed on and near
@@ -739,6 +766,48 @@ mod tests {
             seen += slow as usize;
         }
         (checked, seen)
+    }
+
+    /// The share of steps the exact pose is advanced through (the fallback), on the sampled
+    /// TUO problem of `tests/sampled_rollouts.rs` (seed 5, after a recognition orbit): the
+    /// fast path is only fast if it is small. Counts, not time.
+    #[test]
+    fn the_exact_pose_is_rarely_needed() {
+        use crate::config::{CostKind, RolloutMode};
+        use crate::eval::sector::SectorProblem;
+        use crate::mission::{Run, Scenario};
+        let mut config = Config::default();
+        config.seed = 5;
+        config.planner.cost = CostKind::Tuo;
+        config.planner.rollout = RolloutMode::Sampled;
+        let scenario = Scenario::new(&config).unwrap();
+        let mut run = Run::new(&config, &scenario);
+        run.coast(&config, &scenario, 300);
+        let params = Params::from_config(&config).unwrap();
+        let p = SectorProblem::new(&config, &params, 6, run.belief()).unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+        let mut share = |d: &SectorData<f64>| {
+            let mut s = TruthScratch::default();
+            let screen = Screen::new(&d.params);
+            for c in 0..64u32 {
+                let eta: Vec<f64> = (0..p.boxes).map(|_| rng.random_range(-0.6..0.6)).collect();
+                for sample in 0..4 {
+                    tuo_sample(
+                        d,
+                        &screen,
+                        (5, 6, 1, c),
+                        sample,
+                        &eta,
+                        &mut s,
+                        Draws::Philox,
+                    );
+                }
+            }
+            s.exact_steps as f64 / s.steps as f64
+        };
+        let f64_share = share(&p.f64);
+        println!("steps on the exact pose: f64 {:.4}", f64_share);
+        assert!(f64_share < 0.02, "{f64_share}");
     }
 
     #[test]
