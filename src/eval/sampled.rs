@@ -526,8 +526,8 @@ impl Frame {
                 row[0] * lm[0][i].f64() + row[1] * lm[1][i].f64() + row[2] * lm[2][i].f64()
             }));
         }
-        for i in 0..nl {
-            let l1 = lm[0][i].f64().abs() + lm[1][i].f64().abs() + lm[2][i].f64().abs();
+        for ((x, y), z) in lm[0].iter().zip(&lm[1]).zip(&lm[2]) {
+            let l1 = x.f64().abs() + y.f64().abs() + z.f64().abs();
             self.lmax = self.lmax.max(l1);
         }
     }
@@ -776,8 +776,10 @@ mod tests {
         use crate::config::{CostKind, RolloutMode};
         use crate::eval::sector::SectorProblem;
         use crate::mission::{Run, Scenario};
-        let mut config = Config::default();
-        config.seed = 5;
+        let mut config = Config {
+            seed: 5,
+            ..Config::default()
+        };
         config.planner.cost = CostKind::Tuo;
         config.planner.rollout = RolloutMode::Sampled;
         let scenario = Scenario::new(&config).unwrap();
