@@ -8,7 +8,7 @@ set -eu
 grep -qx '/.gpu/' .git/info/exclude || echo /.gpu/ >> .git/info/exclude
 grep -qx '/.gl/' .git/info/exclude || echo /.gl/ >> .git/info/exclude
 mkdir -p .gpu .gl
-export RUSTFLAGS="-C target-cpu=x86-64-v3"   # .cargo/config.toml builds for this CPU otherwise
+export RUSTFLAGS="-C target-cpu=x86-64-v3"   # AVX2 + FMA for the scalar mul_add too (the kernels choose at run time)
 cargo build --release --target-dir target/portable
 objcopy --strip-debug target/portable/release/ceslam .gpu/ceslam
 bin=$(cargo test --release --target-dir target/portable --test gpu_rollout --no-run --message-format=json \

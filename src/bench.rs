@@ -125,6 +125,40 @@ pub fn f64_fma_peak(iterations: u64) -> f64 {
 }
 
 fn fma_probe(iterations: u64) -> f64 {
+    match crate::simd::Simd::detected() {
+        // SAFETY: the CPU has the level's instructions (detected).
+        #[cfg(target_arch = "x86_64")]
+        crate::simd::Simd::Avx512 => unsafe { fma_probe_avx512(iterations) },
+        // SAFETY: as above.
+        #[cfg(target_arch = "x86_64")]
+        crate::simd::Simd::Avx2Fma => unsafe { fma_probe_avx2(iterations) },
+        _ => fma_probe_loop(iterations),
+    }
+}
+
+/// The probe compiled for AVX-512: the accumulators in `zmm` registers.
+///
+/// # Safety
+/// The CPU must have AVX-512F and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+unsafe fn fma_probe_avx512(iterations: u64) -> f64 {
+    fma_probe_loop(iterations)
+}
+
+/// The probe compiled for AVX2 and FMA.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fma_probe_avx2(iterations: u64) -> f64 {
+    fma_probe_loop(iterations)
+}
+
+/// The probe's loop, inlined into the version for each instruction set.
+#[inline(always)]
+fn fma_probe_loop(iterations: u64) -> f64 {
     let mut acc = [[1.0f64; 8]; 12];
     let (a, b) = (
         std::hint::black_box(0.999_999_9),

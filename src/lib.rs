@@ -19,6 +19,7 @@ pub mod output;
 pub mod planning;
 pub mod plot;
 pub mod rng;
+pub mod simd;
 pub mod study;
 
 pub use config::Config;

@@ -68,19 +68,17 @@ pub fn philox4x32_10(ctr: [u32; 4], key: [u32; 2]) -> [u32; 4] {
 pub const LANES: usize = 8;
 
 /// [`philox4x32_10`] of [`LANES`] counters under one key, as a structure of arrays (`c[w][l]`
-/// is word `w` of lane `l`): the same integer operations lane by lane. With AVX2 the lanes sit
-/// in one vector register per word (`philox_avx2`); otherwise a portable loop.
+/// is word `w` of lane `l`): the same integer operations lane by lane. On CPUs with AVX2
+/// (detected at run time, [`crate::simd::Simd::detected`]) the lanes sit in one vector register
+/// per word (`philox_avx2`); otherwise a portable loop.
 #[inline]
 pub fn philox4x32_10_lanes(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANES]; 4] {
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
-    {
-        // SAFETY: the build enables AVX2 (cfg above).
-        unsafe { philox_avx2::lanes(ctr, key) }
+    #[cfg(target_arch = "x86_64")]
+    if crate::simd::Simd::detected() >= crate::simd::Simd::Avx2Fma {
+        // SAFETY: the CPU has AVX2 (every level from `Avx2Fma` up includes it).
+        return unsafe { philox_avx2::lanes(ctr, key) };
     }
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
-    {
-        philox_lanes_portable(ctr, key)
-    }
+    philox_lanes_portable(ctr, key)
 }
 
 /// The portable version of [`philox4x32_10_lanes`].
@@ -109,7 +107,7 @@ pub fn philox_lanes_portable(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LA
 /// Philox rounds on 8 lanes of 32-bit words in AVX2 registers: `mul_epu32` forms the 64-bit
 /// products of the even lanes and, after a 32-bit shift, of the odd lanes; blends put their
 /// low and high halves back into lane order.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+#[cfg(target_arch = "x86_64")]
 mod philox_avx2 {
     use super::{LANES, M0, M1, W0, W1};
     use std::arch::x86_64::{
@@ -118,7 +116,7 @@ mod philox_avx2 {
     };
 
     /// `(hi, lo)` 32-bit halves of `a · m` per lane.
-    #[inline(always)]
+    #[target_feature(enable = "avx2")]
     unsafe fn mulhilo(a: __m256i, m: __m256i) -> (__m256i, __m256i) {
         let even = _mm256_mul_epu32(a, m);
         let odd = _mm256_mul_epu32(_mm256_srli_epi64::<32>(a), m);
@@ -134,8 +132,8 @@ mod philox_avx2 {
     /// See [`super::philox4x32_10_lanes`].
     ///
     /// # Safety
-    /// The CPU must support AVX2 (the build enables it).
-    #[inline]
+    /// The CPU must support AVX2.
+    #[target_feature(enable = "avx2")]
     pub unsafe fn lanes(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANES]; 4] {
         let load = |w: &[u32; LANES]| _mm256_loadu_si256(w.as_ptr().cast());
         let mut c = [load(&ctr[0]), load(&ctr[1]), load(&ctr[2]), load(&ctr[3])];

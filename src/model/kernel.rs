@@ -10,10 +10,12 @@
 //!   entry's column.
 //!
 //! The portable versions ([`project_block_portable`], [`rank3_block_portable`]) and the vector
-//! versions (8 lanes: AVX-512 for `f64`, AVX2 with FMA for `f32`, chosen at compile time from
-//! the target's features) do the same correctly rounded operations per entry, so they give
-//! identical bits (`tests::vector_kernels_equal_portable_bit_for_bit`); only the order in which
-//! entries are visited differs. The vector projection reads the pose entries of up to eight
+//! versions (8 lanes: AVX-512 for `f64`, AVX2 with FMA for `f32`; on AVX2 machines without
+//! AVX-512 the `f64` loops are the portable ones compiled with FMA) do the same correctly
+//! rounded operations per entry, so they give identical bits
+//! (`tests::vector_kernels_equal_portable_bit_for_bit`, every version the CPU has); only the
+//! order in which entries are visited differs. The version is chosen at run time from the
+//! CPU's features ([`Simd::detected`]), so a binary built for the baseline runs everywhere. The vector projection reads the pose entries of up to eight
 //! rows (one masked load each) and transposes them in registers; the vector rank-3 pass loads
 //! each chunk of the gain vectors once for up to eight rows of the same width (a group of the
 //! padded layout), so a row chunk costs one load and one store of `P` beside its three FMAs.
@@ -22,17 +24,22 @@ use std::ops::{Deref, DerefMut};
 
 use num_traits::Float;
 
+use crate::simd::Simd;
+
 /// Rows handled together by one block: the rows of the padded layout that share a width.
 pub const BLOCK_ROWS: usize = 8;
 
-/// The inner loops, in the best version this build has for the type.
+/// The inner loops, in every version this build has for the type; [`Kernels::project_block`]
+/// and [`Kernels::rank3_block`] run the best one for this CPU ([`Simd::detected`]).
 pub trait Kernels: Copy {
     /// `b[c][q] = Σ_k h[c][k] v_k[q]` for `c < 3` and the rows `q` of the block `(r0, width,
     /// rows)`: 1 to 8 rows of one width stored back to back from `p[r0]`. The chain of fused
     /// multiply-adds of the module docs, with `v_k[q]` entry `k` of row `q` for the five pose
     /// columns (`k < 5`; every row of the block holds them) and, for the landmark's three,
-    /// what `lm` says. Lanes past `rows` are zero.
-    fn project_block(
+    /// what `lm` says. Lanes past `rows` are zero. Runs the version for `simd`, or for the
+    /// best level this CPU has if that is lower (so any `simd` is safe).
+    fn project_block_on(
+        simd: Simd,
         p: &[Self],
         block: (usize, usize, usize),
         lm: Landmark<'_, Self>,
@@ -40,8 +47,31 @@ pub trait Kernels: Copy {
     ) -> [[Self; 8]; 3];
     /// The rank-3 pass over `c.len()` (at most [`BLOCK_ROWS`]) consecutive rows of width
     /// `width` stored back to back in `rows`, against the gain vectors `u` (each at least
-    /// `width` long).
-    fn rank3_block(rows: &mut [Self], width: usize, c: &[[Self; 3]], u: [&[Self]; 3]);
+    /// `width` long), in the version for `simd` (capped at this CPU's level as above).
+    fn rank3_block_on(
+        simd: Simd,
+        rows: &mut [Self],
+        width: usize,
+        c: &[[Self; 3]],
+        u: [&[Self]; 3],
+    );
+
+    /// [`Kernels::project_block_on`] at this CPU's level.
+    #[inline]
+    fn project_block(
+        p: &[Self],
+        block: (usize, usize, usize),
+        lm: Landmark<'_, Self>,
+        h: &[[Self; 8]; 3],
+    ) -> [[Self; 8]; 3] {
+        Self::project_block_on(Simd::detected(), p, block, lm, h)
+    }
+
+    /// [`Kernels::rank3_block_on`] at this CPU's level.
+    #[inline]
+    fn rank3_block(rows: &mut [Self], width: usize, c: &[[Self; 3]], u: [&[Self]; 3]) {
+        Self::rank3_block_on(Simd::detected(), rows, width, c, u);
+    }
 }
 
 /// Where a block of [`Kernels::project_block`] finds the landmark's three columns.
@@ -85,11 +115,23 @@ fn check_block<T>(rows: &[T], width: usize, c: &[[T; 3]], u: &[&[T]; 3]) {
 /// The portable projection of one block.
 pub fn project_block_portable<T: Float>(
     p: &[T],
+    block: (usize, usize, usize),
+    lm: Landmark<'_, T>,
+    h: &[[T; 8]; 3],
+) -> [[T; 8]; 3] {
+    check_project(p, block, &lm);
+    project_cols(p, block, lm, h)
+}
+
+/// The portable projection's loop (checked by the caller), inlined into each version that
+/// runs it (portable, and compiled with FMA for `f64` on AVX2 machines).
+#[inline(always)]
+fn project_cols<T: Float>(
+    p: &[T],
     (r0, width, rows): (usize, usize, usize),
     lm: Landmark<'_, T>,
     h: &[[T; 8]; 3],
 ) -> [[T; 8]; 3] {
-    check_project(p, (r0, width, rows), &lm);
     let mut out = [[T::zero(); 8]; 3];
     for q in 0..rows {
         let row = &p[r0 + q * width..];
@@ -111,6 +153,7 @@ pub fn project_block_portable<T: Float>(
 
 /// The portable pass over columns `from..width` of every row (the vector versions finish
 /// with it).
+#[inline(always)]
 fn rank3_cols<T: Float>(rows: &mut [T], width: usize, from: usize, c: &[[T; 3]], u: [&[T]; 3]) {
     for (q, cq) in c.iter().enumerate() {
         for j in from..width {
@@ -126,89 +169,102 @@ pub fn rank3_block_portable<T: Float>(rows: &mut [T], width: usize, c: &[[T; 3]]
     rank3_cols(rows, width, 0, c, u);
 }
 
-/// The 8-lane vector kernels for one precision. `$ok` is whether the build enables the
-/// instructions; without them the type gets the portable kernels.
+/// The portable loops compiled with AVX2 and FMA (`mul_add` one instruction, the loops
+/// vectorised by the compiler): the `f64` version on AVX2 machines without AVX-512.
+#[cfg(target_arch = "x86_64")]
+mod fma_f64 {
+    use super::Landmark;
+
+    /// [`super::project_cols`]; the caller checked the block.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn project(
+        p: &[f64],
+        block: (usize, usize, usize),
+        lm: Landmark<'_, f64>,
+        h: &[[f64; 8]; 3],
+    ) -> [[f64; 8]; 3] {
+        super::project_cols(p, block, lm, h)
+    }
+
+    /// [`super::rank3_cols`] over whole rows; the caller checked the block.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn rank3(rows: &mut [f64], width: usize, c: &[[f64; 3]], u: [&[f64]; 3]) {
+        super::rank3_cols(rows, width, 0, c, u);
+    }
+}
+
+/// The 8-lane vector kernels for one precision, compiled with the instructions `$feat`
+/// (`#[target_feature]`) and run only where [`Simd::detected`] says the CPU has them.
 macro_rules! vector_kernels {
     (
-        $t:ty, $ok:meta, $m:ident, $v:ident,
+        $t:ty, $feat:literal, $m:ident, $v:ident,
         $load:ident, $store:ident, $set1:ident, $zero:ident, $fma:ident, $columns:ident
     ) => {
-        #[cfg($ok)]
-        impl Kernels for $t {
-            fn project_block(
-                p: &[$t],
-                block: (usize, usize, usize),
-                lm: Landmark<'_, $t>,
-                h: &[[$t; 8]; 3],
-            ) -> [[$t; 8]; 3] {
-                check_project(p, block, &lm);
-                $m::project(p, block, lm, h)
-            }
-
-            fn rank3_block(rows: &mut [$t], width: usize, c: &[[$t; 3]], u: [&[$t]; 3]) {
-                check_block(rows, width, c, &u);
-                let full = width / 8 * 8;
-                if c.len() == BLOCK_ROWS {
-                    $m::block::<BLOCK_ROWS>(rows, width, full, c, u);
-                } else {
-                    for (q, cq) in c.iter().enumerate() {
-                        let row = &mut rows[q * width..(q + 1) * width];
-                        $m::block::<1>(row, width, full, &[*cq], u);
-                    }
-                }
-                rank3_cols(rows, width, full, c, u);
-            }
-        }
-
-        #[cfg(not($ok))]
-        impl Kernels for $t {
-            fn project_block(
-                p: &[$t],
-                block: (usize, usize, usize),
-                lm: Landmark<'_, $t>,
-                h: &[[$t; 8]; 3],
-            ) -> [[$t; 8]; 3] {
-                project_block_portable(p, block, lm, h)
-            }
-
-            fn rank3_block(rows: &mut [$t], width: usize, c: &[[$t; 3]], u: [&[$t]; 3]) {
-                rank3_block_portable(rows, width, c, u);
-            }
-        }
-
-        #[cfg($ok)]
+        #[cfg(target_arch = "x86_64")]
         mod $m {
-            #[cfg(target_arch = "x86_64")]
             use std::arch::x86_64::{$fma, $load, $set1, $store, $v, $zero};
 
             /// One block, checked by the caller: the 8 column vectors, then the three chains.
-            #[inline(always)]
-            pub fn project(
+            ///
+            /// # Safety
+            /// The CPU must have the instructions `$feat`.
+            #[target_feature(enable = $feat)]
+            pub(super) unsafe fn project(
                 p: &[$t],
                 block: (usize, usize, usize),
                 lm: super::Landmark<'_, $t>,
                 h: &[[$t; 8]; 3],
             ) -> [[$t; 8]; 3] {
                 let mut out = [[0.0; 8]; 3];
-                // SAFETY: the build enables the instructions (cfg above); the caller's check
-                // bounds every read of `$columns`.
-                unsafe {
-                    let v = super::$columns(p, block, lm);
-                    for (hc, o) in h.iter().zip(out.iter_mut()) {
-                        let mut acc = $zero();
-                        for (&hk, &vk) in hc.iter().zip(&v) {
-                            acc = $fma($set1(hk), vk, acc);
-                        }
-                        $store(o.as_mut_ptr(), acc);
+                // The caller's check bounds every read of `$columns`.
+                let v = super::$columns(p, block, lm);
+                for (hc, o) in h.iter().zip(out.iter_mut()) {
+                    let mut acc = $zero();
+                    for (&hk, &vk) in hc.iter().zip(&v) {
+                        acc = $fma($set1(hk), vk, acc);
                     }
+                    $store(o.as_mut_ptr(), acc);
                 }
                 out
             }
 
+            /// The rank-3 pass of one block, checked by the caller: the vector chunks (the 8
+            /// rows together when the block has 8), then the portable tail columns.
+            ///
+            /// # Safety
+            /// The CPU must have the instructions `$feat`.
+            #[target_feature(enable = $feat)]
+            pub(super) unsafe fn rank3(
+                rows: &mut [$t],
+                width: usize,
+                c: &[[$t; 3]],
+                u: [&[$t]; 3],
+            ) {
+                let full = width / 8 * 8;
+                if c.len() == super::BLOCK_ROWS {
+                    block::<{ super::BLOCK_ROWS }>(rows, width, full, c, u);
+                } else {
+                    for (q, cq) in c.iter().enumerate() {
+                        let row = &mut rows[q * width..(q + 1) * width];
+                        block::<1>(row, width, full, &[*cq], u);
+                    }
+                }
+                super::rank3_cols(rows, width, full, c, u);
+            }
+
             /// `M` rows (`c.len() == M`), columns `0..full` (a multiple of 8 not past the
             /// width); `rows.len() == M·width` and `u[k].len() ≥ width`.
-            #[inline(always)]
-            pub fn block<const M: usize>(
+            ///
+            /// # Safety
+            /// The CPU must have the instructions `$feat`.
+            #[target_feature(enable = $feat)]
+            unsafe fn block<const M: usize>(
                 rows: &mut [$t],
                 width: usize,
                 full: usize,
@@ -217,8 +273,7 @@ macro_rules! vector_kernels {
             ) {
                 assert!(c.len() == M && rows.len() == M * width && full % 8 == 0);
                 assert!(full <= width && u.iter().all(|v| v.len() >= width));
-                // SAFETY: the build enables the instructions (cfg above).
-                let cv: [[$v; 3]; M] = std::array::from_fn(|q| c[q].map(|x| unsafe { $set1(x) }));
+                let cv: [[$v; 3]; M] = std::array::from_fn(|q| c[q].map(|x| $set1(x)));
                 let base = rows.as_mut_ptr();
                 for j in (0..full).step_by(8) {
                     // SAFETY: j + 8 ≤ full ≤ width ≤ u[k].len(), and q·width + j + 8 ≤
@@ -244,7 +299,7 @@ macro_rules! vector_kernels {
 
 vector_kernels!(
     f64,
-    all(target_arch = "x86_64", target_feature = "avx512f"),
+    "avx512f",
     avx512,
     __m512d,
     _mm512_loadu_pd,
@@ -257,11 +312,7 @@ vector_kernels!(
 
 vector_kernels!(
     f32,
-    all(
-        target_arch = "x86_64",
-        target_feature = "avx2",
-        target_feature = "fma"
-    ),
+    "avx2,fma",
     avx2,
     __m256,
     _mm256_loadu_ps,
@@ -272,11 +323,76 @@ vector_kernels!(
     columns_f32
 );
 
+impl Kernels for f64 {
+    fn project_block_on(
+        simd: Simd,
+        p: &[f64],
+        block: (usize, usize, usize),
+        lm: Landmark<'_, f64>,
+        h: &[[f64; 8]; 3],
+    ) -> [[f64; 8]; 3] {
+        check_project(p, block, &lm);
+        match simd.min(Simd::detected()) {
+            // SAFETY: the CPU has the level's instructions (capped at the detected level).
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => unsafe { avx512::project(p, block, lm, h) },
+            // SAFETY: as above.
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2Fma => unsafe { fma_f64::project(p, block, lm, h) },
+            _ => project_cols(p, block, lm, h),
+        }
+    }
+
+    fn rank3_block_on(simd: Simd, rows: &mut [f64], width: usize, c: &[[f64; 3]], u: [&[f64]; 3]) {
+        check_block(rows, width, c, &u);
+        match simd.min(Simd::detected()) {
+            // SAFETY: the CPU has the level's instructions (capped at the detected level).
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => unsafe { avx512::rank3(rows, width, c, u) },
+            // SAFETY: as above.
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2Fma => unsafe { fma_f64::rank3(rows, width, c, u) },
+            _ => rank3_cols(rows, width, 0, c, u),
+        }
+    }
+}
+
+impl Kernels for f32 {
+    fn project_block_on(
+        simd: Simd,
+        p: &[f32],
+        block: (usize, usize, usize),
+        lm: Landmark<'_, f32>,
+        h: &[[f32; 8]; 3],
+    ) -> [[f32; 8]; 3] {
+        check_project(p, block, &lm);
+        match simd.min(Simd::detected()) {
+            // SAFETY: the CPU has AVX2 and FMA (both levels above portable include them).
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 | Simd::Avx2Fma => unsafe { avx2::project(p, block, lm, h) },
+            _ => project_cols(p, block, lm, h),
+        }
+    }
+
+    fn rank3_block_on(simd: Simd, rows: &mut [f32], width: usize, c: &[[f32; 3]], u: [&[f32]; 3]) {
+        check_block(rows, width, c, &u);
+        match simd.min(Simd::detected()) {
+            // SAFETY: the CPU has AVX2 and FMA (both levels above portable include them).
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 | Simd::Avx2Fma => unsafe { avx2::rank3(rows, width, c, u) },
+            _ => rank3_cols(rows, width, 0, c, u),
+        }
+    }
+}
+
 /// The 8 column vectors of one AVX-512 projection block (checked by the caller): the pose
 /// entries of the block's rows (masked loads of 5 lanes) transposed in registers, and the
 /// landmark's entries the same way when they lie in the rows.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx512f"))]
-#[inline(always)]
+///
+/// # Safety
+/// The CPU must have AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
 unsafe fn columns_f64(
     p: &[f64],
     (r0, width, rows): (usize, usize, usize),
@@ -343,12 +459,11 @@ unsafe fn columns_f64(
 /// The 8 column vectors of one AVX2 projection block (checked by the caller): the pose
 /// entries of the block's rows (masked loads of 5 lanes) transposed in registers, and the
 /// landmark's entries the same way when they lie in the rows.
-#[cfg(all(
-    target_arch = "x86_64",
-    target_feature = "avx2",
-    target_feature = "fma"
-))]
-#[inline(always)]
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
 unsafe fn columns_f32(
     p: &[f32],
     (r0, width, rows): (usize, usize, usize),
@@ -473,7 +588,11 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
-    fn case<T: Kernels + Float + std::fmt::Debug>(rng: &mut impl Rng, of: impl Fn(f64) -> T) {
+    fn case<T: Kernels + Float + std::fmt::Debug>(
+        simd: Simd,
+        rng: &mut impl Rng,
+        of: impl Fn(f64) -> T,
+    ) {
         let mut draw =
             |len: usize| -> Vec<T> { (0..len).map(|_| of(rng.random_range(-2.0..2.0))).collect() };
         for width in [1usize, 7, 8, 16, 21, 96] {
@@ -484,9 +603,9 @@ mod tests {
                 let c: Vec<[T; 3]> = flat.chunks(3).map(|v| [v[0], v[1], v[2]]).collect();
                 let mut fast = rows.clone();
                 let mut slow = rows;
-                T::rank3_block(&mut fast, width, &c, [&u[0], &u[1], &u[2]]);
+                T::rank3_block_on(simd, &mut fast, width, &c, [&u[0], &u[1], &u[2]]);
                 rank3_block_portable(&mut slow, width, &c, [&u[0], &u[1], &u[2]]);
-                assert_eq!(fast, slow, "rank-3 pass, width {width}, {m} rows");
+                assert_eq!(fast, slow, "{simd:?} rank-3 pass, width {width}, {m} rows");
             }
         }
         let p = draw(400);
@@ -506,24 +625,36 @@ mod tests {
                     Landmark::Given([&lm[0], &lm[1], &lm[2]]),
                     Landmark::InRows(base),
                 ] {
-                    let fast = T::project_block(&p, block, l, &h);
+                    let fast = T::project_block_on(simd, &p, block, l, &h);
                     let slow = project_block_portable(&p, block, l, &h);
                     assert_eq!(
                         fast, slow,
-                        "projection, {rows} rows of {width} from {r0}, {l:?}"
+                        "{simd:?} projection, {rows} rows of {width} from {r0}, {l:?}"
                     );
                 }
             }
         }
     }
 
-    /// Whichever versions this build compiled (vector or portable), they give the portable
-    /// kernels' bits, in both precisions.
+    /// Every version this CPU can run (portable, AVX2 + FMA, AVX-512) gives the portable
+    /// kernels' bits, in both precisions, and the default entry points run the detected one.
     #[test]
     fn vector_kernels_equal_portable_bit_for_bit() {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
-        case::<f64>(&mut rng, |x| x);
-        case::<f32>(&mut rng, |x| x as f32);
+        let levels = Simd::supported();
+        eprintln!("kernel versions tested on this CPU: {levels:?}");
+        for simd in levels {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+            case::<f64>(simd, &mut rng, |x| x);
+            case::<f32>(simd, &mut rng, |x| x as f32);
+        }
+    }
+
+    /// A level above this CPU's is capped at the CPU's (never an illegal instruction).
+    #[test]
+    fn levels_above_the_cpu_fall_back() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(12);
+        case::<f64>(Simd::Avx512, &mut rng, |x| x);
+        case::<f32>(Simd::Avx512, &mut rng, |x| x as f32);
     }
 
     #[test]

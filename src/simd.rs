@@ -1,0 +1,100 @@
+//! Which vector instructions this CPU has, detected once at run time.
+//!
+//! The default build targets the baseline of its architecture (for x86-64: SSE2), so one
+//! binary runs on every machine of a cluster. The hot loops that gain from wider vectors
+//! ([`crate::model::kernel`], [`crate::rng::philox4x32_10_lanes`], the FMA probe of
+//! [`crate::bench`]) have versions compiled for the instruction sets below
+//! (`#[target_feature(enable = …)]`) and pick one per call from [`Simd::detected`]. Every
+//! version does the same correctly rounded operations per entry, so the choice never changes a
+//! bit of a result, only the speed.
+
+use std::sync::atomic::{AtomicU8, Ordering};
+
+/// An instruction-set level the kernels have versions for, in increasing order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Simd {
+    /// The architecture's baseline: no vector instruction beyond what every CPU of the target
+    /// has; `mul_add` is a libm call where the baseline has no FMA.
+    Portable,
+    /// x86-64 with AVX2 and FMA (Haswell, Zen and later): 256-bit vectors, hardware FMA.
+    Avx2Fma,
+    /// x86-64 with AVX-512F besides AVX2 and FMA (Skylake-SP, Ice Lake, Sapphire Rapids, Zen 4
+    /// and later): 512-bit vectors.
+    Avx512,
+}
+
+/// `u8::MAX` until the first [`Simd::detected`], then the detected level's index.
+static DETECTED: AtomicU8 = AtomicU8::new(u8::MAX);
+
+impl Simd {
+    /// All levels, in increasing order.
+    pub const ALL: [Simd; 3] = [Simd::Portable, Simd::Avx2Fma, Simd::Avx512];
+
+    /// The best level this CPU supports (detected on the first call, then cached).
+    #[inline]
+    pub fn detected() -> Simd {
+        match DETECTED.load(Ordering::Relaxed) {
+            0 => Simd::Portable,
+            1 => Simd::Avx2Fma,
+            2 => Simd::Avx512,
+            _ => {
+                let level = Self::detect();
+                DETECTED.store(level as u8, Ordering::Relaxed);
+                level
+            }
+        }
+    }
+
+    /// The levels this CPU supports, in increasing order (always starts with
+    /// [`Simd::Portable`]).
+    pub fn supported() -> Vec<Simd> {
+        let best = Self::detected();
+        Self::ALL.into_iter().filter(|&s| s <= best).collect()
+    }
+
+    /// The level's name as printed by `ceslam bench` and the docs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Simd::Portable => "portable",
+            Simd::Avx2Fma => "avx2+fma",
+            Simd::Avx512 => "avx512f",
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    fn detect() -> Simd {
+        let avx2 = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+        if avx2 && is_x86_feature_detected!("avx512f") {
+            Simd::Avx512
+        } else if avx2 {
+            Simd::Avx2Fma
+        } else {
+            Simd::Portable
+        }
+    }
+
+    #[cfg(not(target_arch = "x86_64"))]
+    fn detect() -> Simd {
+        Simd::Portable
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn detection_is_cached_and_supported_levels_are_a_prefix() {
+        let first = Simd::detected();
+        assert_eq!(Simd::detected(), first);
+        let all = Simd::supported();
+        assert_eq!(all[0], Simd::Portable);
+        assert_eq!(*all.last().unwrap(), first);
+        assert!(all.windows(2).all(|w| w[0] < w[1]));
+        #[cfg(target_arch = "x86_64")]
+        assert_eq!(
+            first >= Simd::Avx2Fma,
+            is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")
+        );
+    }
+}
