@@ -17,6 +17,7 @@ use ceslam::bench::{f64_fma_peak, Workload};
 use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::cpu::{CpuEvaluator, Precision};
 use ceslam::eval::flops;
+#[cfg(feature = "gpu")]
 use ceslam::eval::gpu::{GpuEvaluator, GpuOptions};
 use ceslam::eval::Evaluator;
 use ceslam::model::filter::{landmark_scratch, landmark_update, slot_base, Layout};
@@ -88,6 +89,7 @@ fn bench_rollouts(c: &mut Criterion) {
     group.finish();
 }
 
+#[cfg(feature = "gpu")]
 fn bench_gpu(c: &mut Criterion) {
     let mut gpu = match GpuEvaluator::new(GpuOptions {
         allow_software: true,
@@ -275,7 +277,10 @@ fn bench_landmark_update(c: &mut Criterion) {
     group.finish();
 }
 
+#[cfg(feature = "gpu")]
 criterion_group!(benches, bench_landmark_update, bench_rollouts, bench_gpu);
+#[cfg(not(feature = "gpu"))]
+criterion_group!(benches, bench_landmark_update, bench_rollouts);
 
 fn main() {
     benches();

@@ -45,10 +45,7 @@ fn main() -> std::process::ExitCode {
         Command::Study(args) => cli::study::run(args),
         Command::Plot(args) => cli::plot::run(args),
         Command::Bench(args) => cli::bench::bench(args),
-        Command::Adapters => {
-            cli::adapters();
-            Ok(())
-        }
+        Command::Adapters => cli::adapters(),
         Command::Config => {
             print!("{}", ceslam::config::default_toml());
             Ok(())

@@ -10,7 +10,14 @@ use ceslam::bench::{f64_fma_peak, Workload};
 use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::backend::{make_evaluator_with, Backend};
 use ceslam::eval::cpu::Precision;
+#[cfg(feature = "gpu")]
 use ceslam::eval::gpu::{GpuOptions, TcmVariant};
+
+/// What `--tcm-kernel` takes: a GPU kernel, or (without the `gpu` feature) any word, refused.
+#[cfg(feature = "gpu")]
+type TcmKernel = TcmVariant;
+#[cfg(not(feature = "gpu"))]
+type TcmKernel = String;
 use ceslam::planning::ce::{minimise, BatchCost};
 use ceslam::planning::sector::settings;
 use ceslam::Config;
@@ -52,7 +59,7 @@ pub struct BenchArgs {
     /// TCM kernel of the GPU path: tiles (covariance in registers), workgroup (in workgroup
     /// memory), global (in device memory); default: tiles where it fits, else global.
     #[arg(long)]
-    tcm_kernel: Option<TcmVariant>,
+    tcm_kernel: Option<TcmKernel>,
     /// Print the shader report instead (no device needed): per TCM kernel and landmark
     /// count, the warp instructions, barriers and memory of one landmark update estimated
     /// from naga's SPIR-V, and the issue-bound fraction of the f32 FMA peak.
@@ -107,11 +114,20 @@ fn known_gpu_peak(adapter: &str) -> Option<f64> {
 
 pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     if args.shader_report {
+        #[cfg(feature = "gpu")]
         return super::shader_report::print(&args.landmarks, args.json);
+        #[cfg(not(feature = "gpu"))]
+        anyhow::bail!("--shader-report: {}", ceslam::eval::backend::NO_GPU_FEATURE);
     }
+    #[cfg(feature = "gpu")]
     let gpu = GpuOptions {
         tcm: args.tcm_kernel,
         ..GpuOptions::default()
+    };
+    #[cfg(not(feature = "gpu"))]
+    let gpu = match args.tcm_kernel {
+        Some(_) => anyhow::bail!("--tcm-kernel: {}", ceslam::eval::backend::NO_GPU_FEATURE),
+        None => Default::default(),
     };
     let (mut evaluator, fallback) =
         make_evaluator_with(args.backend, Precision::F64, args.threads, gpu)?;

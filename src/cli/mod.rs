@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod plot;
 pub mod run;
+#[cfg(feature = "gpu")]
 pub mod shader_report;
 pub mod study;
 
@@ -88,7 +89,8 @@ pub fn duration(s: f64) -> String {
 }
 
 /// `ceslam adapters`: every adapter wgpu finds, as the GPU evaluator sees it.
-pub fn adapters() {
+#[cfg(feature = "gpu")]
+pub fn adapters() -> anyhow::Result<()> {
     let list = ceslam::eval::gpu::list_adapters();
     if list.is_empty() {
         println!(
@@ -99,4 +101,11 @@ pub fn adapters() {
     for (i, a) in list.iter().enumerate() {
         println!("adapter {i}:\n{a}");
     }
+    Ok(())
+}
+
+/// `ceslam adapters` in a build without the `gpu` feature: an error saying so.
+#[cfg(not(feature = "gpu"))]
+pub fn adapters() -> anyhow::Result<()> {
+    anyhow::bail!("adapters: {}", ceslam::eval::backend::NO_GPU_FEATURE)
 }

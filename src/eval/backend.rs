@@ -3,9 +3,23 @@
 use serde::{Deserialize, Serialize};
 
 use super::cpu::{CpuEvaluator, Precision};
-use super::gpu::{GpuEvaluator, GpuOptions};
-use super::{Evaluator, SectorProblem};
+#[cfg(feature = "gpu")]
+use super::gpu::GpuEvaluator;
+#[cfg(feature = "gpu")]
+pub use super::gpu::GpuOptions;
+use super::Evaluator;
+#[cfg(feature = "gpu")]
+use super::SectorProblem;
 use crate::error::Result;
+
+/// The GPU evaluator's options in a build without the `gpu` feature: there are none.
+#[cfg(not(feature = "gpu"))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GpuOptions {}
+
+/// Why a build without the `gpu` feature has no GPU path (the error of `--backend gpu`).
+pub const NO_GPU_FEATURE: &str = "this ceslam was built without the gpu feature \
+     (cargo build --no-default-features); rebuild with the default features for the GPU path";
 
 /// Which evaluator scores the rollouts.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -48,8 +62,20 @@ pub fn make_evaluator_with(
     threads: usize,
     gpu: GpuOptions,
 ) -> Result<(Box<dyn Evaluator>, Option<String>)> {
+    #[cfg(not(feature = "gpu"))]
+    let _ = gpu;
     match backend {
         Backend::Cpu => Ok((Box::new(CpuEvaluator::new(precision, threads)?), None)),
+        #[cfg(not(feature = "gpu"))]
+        Backend::Gpu => Err(crate::Error::Gpu(format!(
+            "--backend gpu: {NO_GPU_FEATURE}"
+        ))),
+        #[cfg(not(feature = "gpu"))]
+        Backend::Auto => Ok((
+            Box::new(CpuEvaluator::new(precision, threads)?),
+            Some(NO_GPU_FEATURE.to_string()),
+        )),
+        #[cfg(feature = "gpu")]
         Backend::Gpu => Ok((
             Box::new(GpuEvaluator::new(GpuOptions {
                 allow_software: true,
@@ -57,6 +83,7 @@ pub fn make_evaluator_with(
             })?),
             None,
         )),
+        #[cfg(feature = "gpu")]
         Backend::Auto => match GpuEvaluator::new(GpuOptions {
             allow_software: false,
             ..gpu
@@ -81,6 +108,7 @@ pub fn make_evaluator_with(
 
 /// `--backend auto` on a machine with a GPU: the GPU path for every problem it can take,
 /// the CPU path for the others, with one line on stderr per reason.
+#[cfg(feature = "gpu")]
 struct AutoEvaluator {
     gpu: GpuEvaluator,
     cpu: Option<CpuEvaluator>,
@@ -89,6 +117,7 @@ struct AutoEvaluator {
     said: Vec<String>,
 }
 
+#[cfg(feature = "gpu")]
 impl Evaluator for AutoEvaluator {
     fn describe(&self) -> String {
         format!("{} (CPU path where it cannot)", self.gpu.describe())
@@ -118,5 +147,25 @@ impl Evaluator for AutoEvaluator {
                     .evaluate(problem, iteration, candidates, costs)
             }
         }
+    }
+}
+
+#[cfg(all(test, not(feature = "gpu")))]
+mod tests {
+    use super::*;
+
+    /// A CPU-only build refuses `--backend gpu` with the reason and falls back in `auto`.
+    #[test]
+    fn cpu_only_build_names_the_missing_feature() {
+        let e = make_evaluator(Backend::Gpu, Precision::F64, 1)
+            .err()
+            .expect("no GPU path");
+        assert!(
+            e.to_string().contains("built without the gpu feature"),
+            "{e}"
+        );
+        let (cpu, why) = make_evaluator(Backend::Auto, Precision::F64, 1).unwrap();
+        assert!(cpu.describe().starts_with("cpu"), "{}", cpu.describe());
+        assert!(why.unwrap().contains("built without the gpu feature"));
     }
 }

@@ -8,12 +8,14 @@
 pub mod backend;
 pub mod cpu;
 pub mod flops;
+#[cfg(feature = "gpu")]
 pub mod gpu;
 
 pub mod risk;
 pub mod rollout;
 pub mod sampled;
 pub mod sector;
+#[cfg(feature = "gpu")]
 pub mod shader_report;
 
 pub use sector::SectorProblem;
