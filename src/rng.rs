@@ -333,6 +333,100 @@ impl NormalRun {
     }
 }
 
+/// A Philox4x32-10 stream as a [`rand_core`] generator, so that the project's random numbers
+/// can feed `rand`'s and `rand_distr`'s distributions (`rng.sample(rand_distr::Gamma::new(..)?)`).
+///
+/// Block `k` of the stream is `philox4x32_10(counter + k, key)`, its four words handed out in
+/// order (`next_u64` joins two: the first is the low half). The counter is a 128-bit integer
+/// with word `c3` the least significant, so from [`PhiloxRng::from_tuple`] block `k < 2²⁴` is
+/// exactly [`Tuple::block`]`(stream, k)`: the stream of a tuple, as the rollouts read it.
+/// [`rand_core::SeedableRng::seed_from_u64`] keys the stream by a run seed ([`key_of`]) at
+/// counter zero; `from_seed` takes the key (8 bytes) and the counter (16 bytes, `c0` first),
+/// each word little-endian.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PhiloxRng {
+    key: [u32; 2],
+    /// The counter of the next block.
+    ctr: [u32; 4],
+    /// The current block's words and how many of them were handed out (4: none left).
+    words: [u32; 4],
+    used: usize,
+}
+
+impl PhiloxRng {
+    /// The stream under `key` from counter `ctr` on.
+    pub fn new(key: [u32; 2], ctr: [u32; 4]) -> Self {
+        PhiloxRng {
+            key,
+            ctr,
+            words: [0; 4],
+            used: 4,
+        }
+    }
+
+    /// The stream of `tuple` in `stream` from block 0 on (see the type's docs).
+    pub fn from_tuple(tuple: &Tuple, stream: Stream) -> Self {
+        Self::new(tuple.key, tuple.counter(stream, 0))
+    }
+
+    /// The counter of the next block (for resuming the stream with [`PhiloxRng::new`]; words
+    /// of the current block not yet handed out are dropped then).
+    pub fn counter(&self) -> [u32; 4] {
+        self.ctr
+    }
+
+    fn refill(&mut self) {
+        self.words = philox4x32_10(self.ctr, self.key);
+        self.used = 0;
+        // 128-bit increment, `c3` least significant (wraps after 2¹²⁸ blocks).
+        for w in (0..4).rev() {
+            let (v, carry) = self.ctr[w].overflowing_add(1);
+            self.ctr[w] = v;
+            if !carry {
+                break;
+            }
+        }
+    }
+}
+
+impl rand_core::RngCore for PhiloxRng {
+    fn next_u32(&mut self) -> u32 {
+        if self.used == 4 {
+            self.refill();
+        }
+        self.used += 1;
+        self.words[self.used - 1]
+    }
+
+    fn next_u64(&mut self) -> u64 {
+        let lo = self.next_u32();
+        let hi = self.next_u32();
+        u64::from(hi) << 32 | u64::from(lo)
+    }
+
+    fn fill_bytes(&mut self, dst: &mut [u8]) {
+        for chunk in dst.chunks_mut(4) {
+            let w = self.next_u32().to_le_bytes();
+            chunk.copy_from_slice(&w[..chunk.len()]);
+        }
+    }
+}
+
+impl rand_core::SeedableRng for PhiloxRng {
+    /// The key (8 bytes), then the counter (16 bytes, `c0` first), little-endian words.
+    type Seed = [u8; 24];
+
+    fn from_seed(seed: [u8; 24]) -> Self {
+        let word = |i: usize| u32::from_le_bytes(seed[4 * i..4 * i + 4].try_into().expect("4"));
+        Self::new([word(0), word(1)], [word(2), word(3), word(4), word(5)])
+    }
+
+    /// The stream of run seed `state` ([`key_of`]) from counter zero.
+    fn seed_from_u64(state: u64) -> Self {
+        Self::new(key_of(state), [0; 4])
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -447,5 +541,67 @@ mod tests {
         let direct = a.normals(Stream::RolloutStep, 2);
         assert_eq!(run.get(9), direct[1]);
         assert_eq!(run.get(0), a.normals(Stream::RolloutStep, 0)[0]);
+    }
+    /// The generator hands out Philox blocks word by word, counts with `c3` lowest (carries
+    /// included), follows a tuple's stream block by block, and its seeds mean what they say.
+    #[test]
+    fn rng_core_stream_is_the_philox_stream() {
+        use rand::Rng;
+        use rand_core::{RngCore, SeedableRng};
+        let key = [0xa409_3822, 0x299f_31d0];
+        let mut g = PhiloxRng::new(key, [1, 2, 3, u32::MAX]);
+        let b0 = philox4x32_10([1, 2, 3, u32::MAX], key);
+        let b1 = philox4x32_10([1, 2, 4, 0], key);
+        let words: Vec<u32> = (0..8).map(|_| g.next_u32()).collect();
+        assert_eq!(words, [b0, b1].concat());
+        assert_eq!(g.counter(), [1, 2, 4, 1]);
+        let mut g = PhiloxRng::new([0; 2], [u32::MAX; 4]);
+        g.next_u32();
+        assert_eq!(g.counter(), [0; 4], "wraps after 2^128 blocks");
+
+        let t = Tuple::new(42, 3, 7, 11, 2, 19);
+        let mut g = PhiloxRng::from_tuple(&t, Stream::RolloutStep);
+        for k in 0..3 {
+            let b = t.block(Stream::RolloutStep, k);
+            let lo = g.next_u64();
+            let hi = g.next_u64();
+            assert_eq!(lo, u64::from(b[1]) << 32 | u64::from(b[0]));
+            assert_eq!(hi, u64::from(b[3]) << 32 | u64::from(b[2]));
+        }
+
+        let mut g = PhiloxRng::seed_from_u64(0x0123_4567_89ab_cdef);
+        assert_eq!(
+            g.next_u32(),
+            philox4x32_10([0; 4], key_of(0x0123_4567_89ab_cdef))[0]
+        );
+        let mut seed = [0u8; 24];
+        for (i, b) in seed.iter_mut().enumerate() {
+            *b = i as u8;
+        }
+        let mut g = PhiloxRng::from_seed(seed);
+        assert_eq!(g.key, [0x0302_0100, 0x0706_0504]);
+        assert_eq!(
+            g.counter(),
+            [0x0b0a_0908, 0x0f0e_0d0c, 0x1312_1110, 0x1716_1514]
+        );
+        let mut bytes = [0u8; 7];
+        let mut h = g.clone();
+        g.fill_bytes(&mut bytes);
+        let (w0, w1) = (h.next_u32().to_le_bytes(), h.next_u32().to_le_bytes());
+        assert_eq!(bytes[..4], w0);
+        assert_eq!(bytes[4..], w1[..3]);
+
+        // Through `rand`'s distributions: uniforms in [0, 1) with mean 1/2 and variance 1/12.
+        let mut g = PhiloxRng::seed_from_u64(9);
+        let n = 100_000;
+        let xs: Vec<f64> = (0..n).map(|_| g.random::<f64>()).collect();
+        let mean = xs.iter().sum::<f64>() / n as f64;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+        assert!(xs.iter().all(|x| (0.0..1.0).contains(x)));
+        assert!(
+            (mean - 0.5).abs() < 5.0 * (1.0 / 12.0 / n as f64).sqrt(),
+            "{mean}"
+        );
+        assert!((var - 1.0 / 12.0).abs() < 1e-3, "{var}");
     }
 }
