@@ -9,6 +9,10 @@
 //! Criterion reports time per batch; the closing table ("rollout summary") gives rollouts/s,
 //! GFLOP/s by the flop model of `ceslam::eval::flops`, the fraction of the probe's peak, the
 //! thread speedup and the TUO/TCM rate ratio. See docs/PERFORMANCE.md.
+#![allow(
+    missing_docs,
+    reason = "criterion_group! defines the undocumented `pub fn benches`"
+)]
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};

@@ -1,5 +1,9 @@
 //! The `ceslam` command line. Each subcommand lives in `src/cli/<name>.rs`.
 
+#[allow(
+    unreachable_pub,
+    reason = "the subcommand modules are private to the binary: their `pub` is the binary's own interface"
+)]
 mod cli;
 
 use clap::{Parser, Subcommand};

@@ -134,7 +134,7 @@ mod philox_avx2 {
     /// # Safety
     /// The CPU must support AVX2.
     #[target_feature(enable = "avx2")]
-    pub unsafe fn lanes(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANES]; 4] {
+    pub(super) unsafe fn lanes(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANES]; 4] {
         let load = |w: &[u32; LANES]| _mm256_loadu_si256(w.as_ptr().cast());
         let mut c = [load(&ctr[0]), load(&ctr[1]), load(&ctr[2]), load(&ctr[3])];
         let m0 = _mm256_set1_epi32(M0 as i32);
