@@ -19,6 +19,7 @@ use super::kernel::{Landmark, BLOCK_ROWS};
 use super::orbit::{motion_jacobian, step_pose, POSE};
 use super::params::{wrap, Params, Real};
 use super::sensor::{jacobian_of, sight};
+use crate::simd::Simd;
 
 /// Offset of row `i` in the packed triangle.
 #[inline]
@@ -192,7 +193,7 @@ pub fn landmark_scratch(layout: &Layout) -> usize {
 }
 
 /// `Σ_k h_k v[idx_k]` over the 8 entries a landmark's `H` row touches.
-#[inline]
+#[inline(always)]
 fn dot8<T: Real>(h: &[T; 8], idx: &[usize; 8], v: &[T]) -> T {
     let mut acc = T::zero();
     for k in 0..8 {
@@ -207,6 +208,7 @@ fn dot8<T: Real>(h: &[T; 8], idx: &[usize; 8], v: &[T]) -> T {
 /// do not hold all five pose columns, one entry at a time. The landmark's columns are read
 /// along its own rows above them, inside each row below them, and entry by entry in a block
 /// that holds them.
+#[inline(always)]
 fn project<T: Real>(p: &[T], layout: &Layout, idx: &[usize; 8], h: &[[T; 8]; 3], bs: &mut [T]) {
     let (n, w) = (layout.n(), layout.max_width());
     for i in 0..POSE.min(n) {
@@ -255,7 +257,69 @@ fn project<T: Real>(p: &[T], layout: &Layout, idx: &[usize; 8], h: &[[T; 8]; 3],
 /// `b_c[i] = fma(h_c7, P(i, idx_7), … fma(h_c0, P(i, idx_0), 0))`, then for `l < c`
 /// `b_c[i] = fma(−coef_cl, b_l[i], b_c[i])`, then the rank-3 pass of
 /// [`Kernels`](super::kernel::Kernels). How the loops are blocked does not change a bit.
+///
+/// The whole update is compiled also for AVX2 + FMA and for AVX-512 and the version for this
+/// CPU runs ([`Simd::detected`]): in a build for the baseline the scalar `mul_add`s of the
+/// corrections and of the mean are then FMA instructions, not libm calls (same bits).
 pub fn landmark_update<T: Real>(
+    p: &mut [T],
+    layout: &Layout,
+    base: usize,
+    h: &[[T; 8]; 3],
+    var: &[T; 3],
+    scratch: &mut [T],
+    mean: Option<(&mut [T], [T; 3])>,
+) {
+    match Simd::detected() {
+        // SAFETY: the CPU has the level's instructions (detected).
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => unsafe { landmark_update_avx512(p, layout, base, h, var, scratch, mean) },
+        // SAFETY: as above.
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2Fma => unsafe { landmark_update_fma(p, layout, base, h, var, scratch, mean) },
+        _ => landmark_update_body(p, layout, base, h, var, scratch, mean),
+    }
+}
+
+/// [`landmark_update`] compiled for AVX-512.
+///
+/// # Safety
+/// The CPU must have AVX-512F, AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn landmark_update_avx512<T: Real>(
+    p: &mut [T],
+    layout: &Layout,
+    base: usize,
+    h: &[[T; 8]; 3],
+    var: &[T; 3],
+    scratch: &mut [T],
+    mean: Option<(&mut [T], [T; 3])>,
+) {
+    landmark_update_body(p, layout, base, h, var, scratch, mean);
+}
+
+/// [`landmark_update`] compiled for AVX2 and FMA.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn landmark_update_fma<T: Real>(
+    p: &mut [T],
+    layout: &Layout,
+    base: usize,
+    h: &[[T; 8]; 3],
+    var: &[T; 3],
+    scratch: &mut [T],
+    mean: Option<(&mut [T], [T; 3])>,
+) {
+    landmark_update_body(p, layout, base, h, var, scratch, mean);
+}
+
+/// The body of [`landmark_update`], inlined into each version.
+#[inline(always)]
+fn landmark_update_body<T: Real>(
     p: &mut [T],
     layout: &Layout,
     base: usize,
