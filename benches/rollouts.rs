@@ -9,6 +9,10 @@
 //! Criterion reports time per batch; the closing table ("rollout summary") gives rollouts/s,
 //! GFLOP/s by the flop model of `ceslam::eval::flops`, the fraction of the probe's peak, the
 //! thread speedup and the TUO/TCM rate ratio. See docs/PERFORMANCE.md.
+#![allow(
+    missing_docs,
+    reason = "criterion_group! defines the undocumented `pub fn benches`"
+)]
 
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -17,8 +21,11 @@ use ceslam::bench::{f64_fma_peak, Workload};
 use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::cpu::{CpuEvaluator, Precision};
 use ceslam::eval::flops;
+#[cfg(feature = "gpu")]
 use ceslam::eval::gpu::{GpuEvaluator, GpuOptions};
-use ceslam::eval::{Evaluator, EvaluatorKind};
+use ceslam::eval::Evaluator;
+#[cfg(feature = "gpu")]
+use ceslam::eval::EvaluatorKind;
 use ceslam::model::filter::{landmark_scratch, landmark_update, slot_base, Layout};
 use ceslam::model::kernel::Aligned;
 use criterion::{criterion_group, Criterion, Throughput};
@@ -88,6 +95,7 @@ fn bench_rollouts(c: &mut Criterion) {
     group.finish();
 }
 
+#[cfg(feature = "gpu")]
 fn bench_gpu(c: &mut Criterion) {
     let mut gpu = match GpuEvaluator::new(GpuOptions {
         allow_software: true,
@@ -275,7 +283,10 @@ fn bench_landmark_update(c: &mut Criterion) {
     group.finish();
 }
 
+#[cfg(feature = "gpu")]
 criterion_group!(benches, bench_landmark_update, bench_rollouts, bench_gpu);
+#[cfg(not(feature = "gpu"))]
+criterion_group!(benches, bench_landmark_update, bench_rollouts);
 
 fn main() {
     benches();

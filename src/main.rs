@@ -1,5 +1,9 @@
 //! The `ceslam` command line. Each subcommand lives in `src/cli/<name>.rs`.
 
+#[allow(
+    unreachable_pub,
+    reason = "the subcommand modules are private to the binary: their `pub` is the binary's own interface"
+)]
 mod cli;
 
 use clap::{Parser, Subcommand};
@@ -46,7 +50,7 @@ fn main() -> std::process::ExitCode {
         Command::Study(args) => cli::study::run(args),
         Command::Plot(args) => cli::plot::run(args),
         Command::Bench(args) => cli::bench::bench(args),
-        Command::Adapters => cli::adapters().map_err(Into::into),
+        Command::Adapters => cli::adapters(),
         Command::Config(args) => cli::config(&args),
     };
     match result {

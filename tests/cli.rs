@@ -638,7 +638,8 @@ fn summary_json_tells_nan_from_infinity() {
 
 /// A `WGPU_BACKEND` that names no backend is refused with the names allowed (wgpu itself only
 /// logs it and searches nothing); a backend with no adapter says where it looked and how to
-/// install a driver. Neither needs a GPU.
+/// install a driver. Neither needs a GPU (but a build with the `gpu` feature).
+#[cfg(feature = "gpu")]
 #[test]
 fn gpu_backend_choice_errors_say_what_to_do() {
     let dir = temp_dir("wgpu-backend");

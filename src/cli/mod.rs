@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod plot;
 pub mod run;
+#[cfg(feature = "gpu")]
 pub mod shader_report;
 pub mod study;
 
@@ -133,7 +134,8 @@ pub fn duration(s: f64) -> String {
 }
 
 /// `ceslam adapters`: every adapter wgpu finds, as the GPU evaluator sees it.
-pub fn adapters() -> ceslam::error::Result<()> {
+#[cfg(feature = "gpu")]
+pub fn adapters() -> anyhow::Result<()> {
     let list = ceslam::eval::gpu::list_adapters()?;
     if list.is_empty() {
         let backends = ceslam::eval::gpu::backends_from_env()?;
@@ -143,4 +145,10 @@ pub fn adapters() -> ceslam::error::Result<()> {
         println!("adapter {i}:\n{a}");
     }
     Ok(())
+}
+
+/// `ceslam adapters` in a build without the `gpu` feature: an error saying so.
+#[cfg(not(feature = "gpu"))]
+pub fn adapters() -> anyhow::Result<()> {
+    anyhow::bail!("adapters: {}", ceslam::eval::backend::NO_GPU_FEATURE)
 }

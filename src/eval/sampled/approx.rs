@@ -17,14 +17,14 @@
 /// `cos`, `sin` of the angle are within `2 · 2⁻²³` (relative) of the values here (the
 /// exhaustive tests), the `f32` product rounds by `2⁻²⁴` and the fast path's own rounding to
 /// `f32` (in the `f32` instance) by another `2⁻²⁴`: about `5 · 2⁻²³` in all, bounded by `8`.
-pub const NORMAL_REL: f64 = 8.0 / 8_388_608.0;
+pub(super) const NORMAL_REL: f64 = 8.0 / 8_388_608.0;
 /// Absolute part of the normal's bound (covers `cos` near its zeros, where the tests' relative
 /// bound has an absolute floor of `2⁻⁶⁰`).
-pub const NORMAL_ABS: f64 = 1.0 / (1u64 << 50) as f64;
+pub(super) const NORMAL_ABS: f64 = 1.0 / (1u64 << 50) as f64;
 /// Absolute bound of [`sin_cos`] against the exact function (the tests measure below `1e-15`).
-pub const SIN_COS_ABS: f64 = 1e-14;
+pub(super) const SIN_COS_ABS: f64 = 1e-14;
 /// Largest `|x|` [`sin_cos`] is used for; beyond it the fast path runs `libm` throughout.
-pub const SIN_COS_MAX: f64 = 1_048_576.0;
+pub(super) const SIN_COS_MAX: f64 = 1_048_576.0;
 
 const FRAC_2_PI: f64 = std::f64::consts::FRAC_2_PI;
 /// `π/2` in three parts: `P1 = f64(π/2)`, `P2 = f64(π/2 − P1)`, `P3 = f64(π/2 − P1 − P2)`.
@@ -37,7 +37,7 @@ const ROUND: f64 = 6_755_399_441_055_744.0;
 
 /// `(sin x, cos x)`, branch-free (see the module docs for the bound).
 #[inline(always)]
-pub fn sin_cos(x: f64) -> (f64, f64) {
+pub(super) fn sin_cos(x: f64) -> (f64, f64) {
     let t = x.mul_add(FRAC_2_PI, ROUND);
     let quadrant = t.to_bits() & 3;
     let q = t - ROUND;
@@ -80,7 +80,7 @@ const TWO_52: f64 = 4_503_599_627_370_496.0;
 /// `ln m = 2 atanh s`, `s = (m − 1)/(m + 1)`, `|s| ≤ 0.1716`, by its series to `s¹⁹`
 /// (truncation below `1e-17`).
 #[inline(always)]
-pub fn ln(x: f64) -> f64 {
+pub(super) fn ln(x: f64) -> f64 {
     let bits = x.to_bits();
     let m = f64::from_bits((bits & 0x000F_FFFF_FFFF_FFFF) | 0x3FF0_0000_0000_0000);
     // The biased exponent as a float, through the mantissa of 2⁵² (no integer conversion).
@@ -105,14 +105,14 @@ pub fn ln(x: f64) -> f64 {
 
 /// `sqrt(−2 ln u)` of Box-Muller for `u ∈ (0, 1]`, in `f64`.
 #[inline(always)]
-pub fn radius(u: f64) -> f64 {
+pub(super) fn radius(u: f64) -> f64 {
     (-2.0 * ln(u)).sqrt()
 }
 
 /// Box-Muller by [`radius`] and [`sin_cos`] over slices: `cos[i] = ρ(u[i]) cos(ang[i])`,
 /// `sin[i] = ρ(u[i]) sin(ang[i])`. Separate slices (no aliasing), so the loop vectorises.
 #[inline(never)]
-pub fn box_muller_many(u: &[f64], ang: &[f64], cos: &mut [f64], sin: &mut [f64]) {
+pub(super) fn box_muller_many(u: &[f64], ang: &[f64], cos: &mut [f64], sin: &mut [f64]) {
     let len = u.len().min(ang.len()).min(cos.len()).min(sin.len());
     let (u, ang, cos, sin) = (&u[..len], &ang[..len], &mut cos[..len], &mut sin[..len]);
     for i in 0..len {
@@ -125,7 +125,7 @@ pub fn box_muller_many(u: &[f64], ang: &[f64], cos: &mut [f64], sin: &mut [f64])
 
 /// [`sin_cos`] over a slice (vectorised).
 #[inline(never)]
-pub fn sin_cos_many(x: &[f64], sin: &mut [f64], cos: &mut [f64]) {
+pub(super) fn sin_cos_many(x: &[f64], sin: &mut [f64], cos: &mut [f64]) {
     let len = x.len().min(sin.len()).min(cos.len());
     let (x, sin, cos) = (&x[..len], &mut sin[..len], &mut cos[..len]);
     for i in 0..len {
