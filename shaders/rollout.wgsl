@@ -7,8 +7,12 @@
 // workgroup sizes `WG` and `WG1`, the state dimension `N`, the landmark count `NL`, the packed
 // covariance length `PACKED = N(N+1)/2`, the sizes of the workgroup arrays, the per-rollout
 // state stride and offsets, `UNITS` (work units per step), the mode flags `TCM` and `SAMPLED`,
-// and the bit patterns of π, 2π, 2⁻²⁴, +∞ and the Philox constants. Nothing numeric that the
-// host also knows is typed here.
+// the H row width and stride (`H_ROW`, `H_STRIDE`), the padded sizes of the small workgroup
+// arrays (`G_ROW`, `WT_WG`, `NU_WG`, `Z_WG`, `VIS_WG`), the Philox rounds and the counter
+// layout's shifts (`PHILOX_ROUNDS`, `FIELD_SHIFT`, `STREAM_SHIFT`, `UNIFORM_SHIFT`), and the bit
+// patterns of π, 2π, 2⁻²⁴, +∞ and the Philox constants. Nothing numeric that the host also
+// knows is typed here (the literals left are the model's own indices: φ = 3, θ = 4, the three
+// measurement components).
 //
 // # What a rollout computes
 // Per step k of the sector, with η the box's acceleration (Eq. 34, then Eq. 14):
@@ -159,14 +163,14 @@ struct Sight {
 var<workgroup> wp: array<f32, P_WG>;
 var<workgroup> wb: array<f32, B_WG>;
 var<workgroup> wx: array<f32, X_WG>;
-var<workgroup> wh: array<f32, 24>;
-var<workgroup> wg: array<f32, 4>;
+var<workgroup> wh: array<f32, H_STRIDE>;
+var<workgroup> wg: array<f32, G_ROW>;
 // Sampled TCM: the truth's visibility of each landmark at the current step (1/0) and the
 // noisy measurements of the visible ones, (r, a, e) at 3·lm (`sampled_sights`).
 var<workgroup> wvis: array<u32, VIS_WG>;
 var<workgroup> wz: array<f32, Z_WG>;
-var<workgroup> wt: array<f32, 8>;
-var<workgroup> wnu: array<f32, 4>;
+var<workgroup> wt: array<f32, WT_WG>;
+var<workgroup> wnu: array<f32, NU_WG>;
 var<workgroup> wflag: u32;
 var<workgroup> whead: vec4<f32>;
 
@@ -307,7 +311,7 @@ fn mulhilo(a: u32, b: u32) -> vec2<u32> {
 fn philox(ctr: vec4<u32>) -> vec4<u32> {
     var c = ctr;
     var k = vec2<u32>(sectors[sid].key_lo, sectors[sid].key_hi);
-    for (var rnd = 0u; rnd < 10u; rnd = rnd + 1u) {
+    for (var rnd = 0u; rnd < PHILOX_ROUNDS; rnd = rnd + 1u) {
         if (rnd > 0u) {
             k = k + vec2<u32>(PHILOX_W0, PHILOX_W1);
         }
@@ -319,16 +323,16 @@ fn philox(ctr: vec4<u32>) -> vec4<u32> {
 }
 
 fn uniform_co(w: u32) -> f32 {
-    return f32(w >> 8u) * TWO_M24;
+    return f32(w >> UNIFORM_SHIFT) * TWO_M24;
 }
 
 fn uniform_oc(w: u32) -> f32 {
-    return f32((w >> 8u) + 1u) * TWO_M24;
+    return f32((w >> UNIFORM_SHIFT) + 1u) * TWO_M24;
 }
 
 // The four normals of one block: Box-Muller on (w0, w1) and (w2, w3).
 fn normals4(c0: u32, c1: u32, c2: u32, stream: u32, block: u32) -> vec4<f32> {
-    let w = philox(vec4<u32>(c0, c1, c2, (stream << 24u) | (block & MAX_BLOCK)));
+    let w = philox(vec4<u32>(c0, c1, c2, (stream << STREAM_SHIFT) | (block & MAX_BLOCK)));
     let rho0 = sqrt(-2.0 * log(uniform_oc(w.x)));
     let ang0 = TAU_F32 * uniform_co(w.y);
     let rho1 = sqrt(-2.0 * log(uniform_oc(w.z)));
@@ -350,11 +354,11 @@ fn lane(v: vec4<f32>, l: u32) -> f32 {
 }
 
 fn word_c1() -> u32 {
-    return ((sectors[sid].sector & MAX_FIELD) << 16u) | (sectors[sid].iteration & MAX_FIELD);
+    return ((sectors[sid].sector & MAX_FIELD) << FIELD_SHIFT) | (sectors[sid].iteration & MAX_FIELD);
 }
 
 fn word_c2(sample: u32, step: u32) -> u32 {
-    return ((sample & MAX_FIELD) << 16u) | (step & MAX_FIELD);
+    return ((sample & MAX_FIELD) << FIELD_SHIFT) | (step & MAX_FIELD);
 }
 
 // Selects the part of batch candidate `lc` into `sid`: the last part whose first candidate
@@ -403,16 +407,16 @@ fn gcol(j: u32, k: u32) -> f32 {
     if (SAMPLED) {
         return wg[j];
     }
-    return tables[sectors[sid].off_g + 4u * k + j];
+    return tables[sectors[sid].off_g + G_ROW * k + j];
 }
 
 // Entry k of H row c of the current landmark: from the tables at `hb` (expected) or from `wh`
 // (sampled, published by the linearising threads).
 fn hval(c: u32, k: u32, hb: u32) -> f32 {
     if (SAMPLED) {
-        return wh[8u * c + k];
+        return wh[H_ROW * c + k];
     }
-    return tables[hb + 8u * c + k];
+    return tables[hb + H_ROW * c + k];
 }
 
 // P ← F P Fᵀ + Q with F = I + g e_φᵀ on the position rows (filter.rs `predict_cov`), in one
@@ -451,7 +455,7 @@ fn predict_cov(t: u32, k: u32) {
 // `Σ_k h_c,k · b_l[idx_k]` over the 8 entries of H row c (filter.rs `dot8`).
 fn dot8(c: u32, l: u32, base: u32, hb: u32) -> f32 {
     var acc = 0.0;
-    for (var k = 0u; k < 8u; k = k + 1u) {
+    for (var k = 0u; k < H_ROW; k = k + 1u) {
         acc = fma(hval(c, k, hb), wb[l * N + hcol(k, base)], acc);
     }
     return acc;
@@ -467,7 +471,7 @@ fn landmark_update(t: u32, base: u32, hb: u32, mean: bool) {
         var b0 = 0.0;
         var b1 = 0.0;
         var b2 = 0.0;
-        for (var k = 0u; k < 8u; k = k + 1u) {
+        for (var k = 0u; k < H_ROW; k = k + 1u) {
             let v = pget(at(i, hcol(k, base)));
             b0 = fma(hval(0u, k, hb), v, b0);
             b1 = fma(hval(1u, k, hb), v, b1);
@@ -546,14 +550,14 @@ fn linearise_row(c: u32, base: u32, lm: u32) {
     let g1 = jac(c, s, sectors[sid].i_h.y, sectors[sid].j_h.y, sectors[sid].k_h.y);
     let g2 = jac(c, s, sectors[sid].i_h.z, sectors[sid].j_h.z, sectors[sid].k_h.z);
     let ang = select(0.0, -1.0, c == 1u);
-    wh[8u * c] = -g0;
-    wh[8u * c + 1u] = -g1;
-    wh[8u * c + 2u] = -g2;
-    wh[8u * c + 3u] = ang;
-    wh[8u * c + 4u] = ang;
-    wh[8u * c + 5u] = g0;
-    wh[8u * c + 6u] = g1;
-    wh[8u * c + 7u] = g2;
+    wh[H_ROW * c] = -g0;
+    wh[H_ROW * c + 1u] = -g1;
+    wh[H_ROW * c + 2u] = -g2;
+    wh[H_ROW * c + 3u] = ang;
+    wh[H_ROW * c + 4u] = ang;
+    wh[H_ROW * c + 5u] = g0;
+    wh[H_ROW * c + 6u] = g1;
+    wh[H_ROW * c + 7u] = g2;
     let z = wz[3u * lm + c];
     if (c == 0u) {
         wnu[0] = z - s.r;
@@ -823,7 +827,7 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
             }
             if (visible) {
                 seen = seen + 1u;
-                landmark_update(t, slot, sectors[sid].off_h + 24u * j, SAMPLED);
+                landmark_update(t, slot, sectors[sid].off_h + H_STRIDE * j, SAMPLED);
             }
         }
     }

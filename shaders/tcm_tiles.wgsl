@@ -85,10 +85,10 @@ struct Hrows {
 
 fn hrow(c: u32, k: u32, hb: u32) -> vec4<f32> {
     if (SAMPLED) {
-        let w = 8u * c + k;
+        let w = H_ROW * c + k;
         return vec4<f32>(wh[w], wh[w + 1u], wh[w + 2u], wh[w + 3u]);
     }
-    let e = hb + 8u * c + k;
+    let e = hb + H_ROW * c + k;
     return vec4<f32>(tables[e], tables[e + 1u], tables[e + 2u], tables[e + 3u]);
 }
 
@@ -349,7 +349,7 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
             }
             if (visible) {
                 seen = seen + 1u;
-                tiles_update(t, slot, sectors[sid].off_h + 24u * j, lm);
+                tiles_update(t, slot, sectors[sid].off_h + H_STRIDE * j, lm);
             }
         }
     }

@@ -43,11 +43,14 @@ pub const PHILOX_W0: u32 = W0;
 /// Philox4x32 Weyl key increment 1.
 pub const PHILOX_W1: u32 = W1;
 
+/// Rounds of the Philox block function.
+pub const PHILOX_ROUNDS: u32 = 10;
+
 /// Philox4x32 with 10 rounds: the block function `counter, key -> 4 words`.
 pub fn philox4x32_10(ctr: [u32; 4], key: [u32; 2]) -> [u32; 4] {
     let mut c = ctr;
     let mut k = key;
-    for round in 0..10 {
+    for round in 0..PHILOX_ROUNDS {
         if round > 0 {
             k[0] = k[0].wrapping_add(W0);
             k[1] = k[1].wrapping_add(W1);
@@ -202,6 +205,12 @@ pub enum Stream {
 pub const MAX_FIELD: u32 = 0xFFFF;
 /// The largest block index that fits the 24-bit block field.
 pub const MAX_BLOCK: u32 = 0x00FF_FFFF;
+/// Where the upper 16-bit field of a counter word starts (`sector`, `sample`).
+pub const FIELD_SHIFT: u32 = 16;
+/// Where the stream starts in counter word `c3` (above the 24-bit block).
+pub const STREAM_SHIFT: u32 = 24;
+/// The bits dropped from a word to keep the top 24 of a uniform (exact in `f32`).
+pub const UNIFORM_SHIFT: u32 = 8;
 
 /// Splits a 64-bit seed into the Philox key.
 pub fn key_of(seed: u64) -> [u32; 2] {
@@ -237,8 +246,8 @@ impl Tuple {
         Tuple {
             key: key_of(seed),
             c0: candidate,
-            c1: (sector & MAX_FIELD) << 16 | (iteration & MAX_FIELD),
-            c2: (sample & MAX_FIELD) << 16 | (step & MAX_FIELD),
+            c1: (sector & MAX_FIELD) << FIELD_SHIFT | (iteration & MAX_FIELD),
+            c2: (sample & MAX_FIELD) << FIELD_SHIFT | (step & MAX_FIELD),
         }
     }
 
@@ -249,7 +258,7 @@ impl Tuple {
             self.c0,
             self.c1,
             self.c2,
-            (stream as u32) << 24 | (block & MAX_BLOCK),
+            (stream as u32) << STREAM_SHIFT | (block & MAX_BLOCK),
         ]
     }
 
@@ -274,12 +283,12 @@ pub const TWO_M24: f32 = 1.0 / 16_777_216.0;
 
 /// Uniform in `[0, 1)` from the top 24 bits of a word (exact in `f32`).
 pub fn uniform_co(w: u32) -> f32 {
-    (w >> 8) as f32 * TWO_M24
+    (w >> UNIFORM_SHIFT) as f32 * TWO_M24
 }
 
 /// Uniform in `(0, 1]` from the top 24 bits of a word (exact in `f32`; never 0, so `ln` is finite).
 pub fn uniform_oc(w: u32) -> f32 {
-    ((w >> 8) + 1) as f32 * TWO_M24
+    ((w >> UNIFORM_SHIFT) + 1) as f32 * TWO_M24
 }
 
 /// Box-Muller in `f32`: four standard normals from four words (see the module docs).

@@ -58,8 +58,13 @@ pub struct SectorData<T> {
     /// Per step and landmark: range and elevation within limits on the nominal path.
     pub in_range: Vec<bool>,
     /// Per step, landmark and component (`3(k·Ñ + i) + c`): the `H` row over the 8 entries.
-    pub h: Vec<[T; 8]>,
+    pub h: Vec<[T; H_ROW]>,
 }
+
+/// Entries of one `H` row: the 5 pose states and the landmark's 3.
+pub const H_ROW: usize = 8;
+/// Entries of the three `H` rows of one landmark-step in the tables.
+pub const H_STRIDE: usize = 3 * H_ROW;
 
 /// One sector's planning problem: keys, cost, mode and tables in both precisions.
 ///

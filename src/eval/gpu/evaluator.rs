@@ -1082,7 +1082,10 @@ fn push_tables(
     } else {
         Vec::new()
     };
-    // `tables4` reads the H rows four at a time: they start on a multiple of 4.
+    // `tables4` reads the H rows four at a time: they start on a multiple of 4, and each
+    // landmark-step's rows take a multiple of 4.
+    const _: () =
+        assert!(crate::eval::sector::H_STRIDE.is_multiple_of(4) && super::layout::G_ROW == 4);
     tables.resize(tables.len().next_multiple_of(4), 0.0);
     let off_h = offset(tables, &h);
     let p = &d.params;

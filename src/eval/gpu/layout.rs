@@ -13,8 +13,16 @@ use crate::error::{Error, Result};
 use crate::eval::sector::SectorProblem;
 use crate::model::orbit::POSE;
 use crate::rng::{
-    Stream, MAX_BLOCK, MAX_FIELD, PHILOX_M0, PHILOX_M1, PHILOX_W0, PHILOX_W1, TWO_M24,
+    Stream, FIELD_SHIFT, MAX_BLOCK, MAX_FIELD, PHILOX_M0, PHILOX_M1, PHILOX_ROUNDS, PHILOX_W0,
+    PHILOX_W1, STREAM_SHIFT, TWO_M24, UNIFORM_SHIFT,
 };
+
+/// Entries of the φ column of `F` per step in the tables (3, padded to 4).
+pub(super) const G_ROW: u32 = 4;
+/// Entries of the truth's pose in workgroup memory (5, padded to 8).
+pub(super) const WT_WG: u32 = 8;
+/// Entries of the innovations in workgroup memory (3, padded to 4).
+pub(super) const NU_WG: u32 = 4;
 
 /// Size of the uniform `Sector` in bytes.
 pub(super) const SECTOR_BYTES: u64 = std::mem::size_of::<SectorUniform>() as u64;
@@ -701,6 +709,15 @@ impl KernelLayout {
             ("WGT", format!("{}u", self.rollout_threads())),
             ("CHAIN_T", format!("{}u", self.chain_thread())),
             ("WCOL_WG", format!("{}u", self.wcol_wg())),
+            ("H_ROW", format!("{}u", crate::eval::sector::H_ROW)),
+            ("H_STRIDE", format!("{}u", crate::eval::sector::H_STRIDE)),
+            ("G_ROW", format!("{G_ROW}u")),
+            ("WT_WG", format!("{WT_WG}u")),
+            ("NU_WG", format!("{NU_WG}u")),
+            ("PHILOX_ROUNDS", format!("{PHILOX_ROUNDS}u")),
+            ("FIELD_SHIFT", format!("{FIELD_SHIFT}u")),
+            ("STREAM_SHIFT", format!("{STREAM_SHIFT}u")),
+            ("UNIFORM_SHIFT", format!("{UNIFORM_SHIFT}u")),
             ("MAX_FIELD", format!("{MAX_FIELD}u")),
             ("MAX_BLOCK", format!("{MAX_BLOCK}u")),
             ("STREAM_STEP", format!("{}u", Stream::RolloutStep as u32)),
