@@ -65,7 +65,7 @@ pub(super) fn keys(c: &Config) -> Vec<Key> {
             "orbit",
             "d_min",
             toml_value(&o.d_min),
-            "Semi-minor axis, d_max/2 < d_min <= d_max; β = sqrt(d_min² − α²).",
+            "Semi-minor axis, d_max/2 <= d_min <= d_max; β = sqrt(d_min² − α²).",
         ),
         k(
             "timing",

@@ -35,12 +35,12 @@ impl Config {
                 &format!("d_min <= d_max (d_max = {})", o.d_max),
             ));
         }
-        if o.d_min <= o.d_max / 2.0 {
+        if o.d_min < o.d_max / 2.0 {
             return Err(Error::invalid(
                 "orbit.d_min",
                 o.d_min,
                 &format!(
-                    "d_min > d_max/2 = {} (a closed CW ellipse through the target)",
+                    "d_min >= d_max/2 = {} (a closed CW ellipse through the target)",
                     o.d_max / 2.0
                 ),
             ));

@@ -176,4 +176,34 @@ mod tests {
         assert!((p.alpha - 14.6).abs() < 1e-12 && (p.beta - 5.773).abs() < 1e-3);
         assert!((p.dt - 0.055116).abs() < 1e-6);
     }
+
+    /// The model allows `d_min = d_max/2` (`d_max/2 ≤ d_min ≤ d_max`): β = 0, the flat ellipse
+    /// in the radial/along-track plane, with the same frame construction (normal −z) and the
+    /// chaser on it at every time; a smaller `d_min` has no such orbit and is refused.
+    #[test]
+    fn the_flat_ellipse_at_d_min_half_d_max_is_allowed() {
+        use crate::model::params::{cross, dot};
+        let mut c = crate::config::Config::default();
+        c.orbit.d_min = c.orbit.d_max / 2.0;
+        c.validate().unwrap();
+        let p = Params::from_config(&c).unwrap();
+        assert_eq!(p.beta, 0.0);
+        assert_eq!(p.k_h, [0.0, 0.0, -1.0]);
+        let (x0, v0) = closed_form(&p, 0.0);
+        let nrm = cross(x0, v0);
+        let len = dot(nrm, nrm).sqrt();
+        for i in 0..3 {
+            assert!((nrm[i] / len - p.k_h[i]).abs() < 1e-12);
+        }
+        for k in 0..10 {
+            let (x, _) = closed_form(&p, 1.3 * f64::from(k));
+            assert!(dot(x, p.k_h).abs() < 1e-12 && x[2] == 0.0);
+        }
+        c.orbit.d_min = c.orbit.d_max / 2.0 - 1e-9;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("orbit.d_min") && e.contains("d_min >= d_max/2"),
+            "{e}"
+        );
+    }
 }

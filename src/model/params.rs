@@ -75,11 +75,12 @@ impl Params<f64> {
     pub fn from_config(c: &Config) -> Result<Self> {
         let alpha = c.orbit.d_max / 2.0;
         let b2 = c.orbit.d_min * c.orbit.d_min - alpha * alpha;
-        if b2.is_nan() || b2 <= 0.0 {
+        // β = 0 (d_min = d_max/2) is the flat ellipse in the radial/along-track plane.
+        if b2.is_nan() || b2 < 0.0 {
             return Err(Error::invalid(
                 "orbit.d_min",
                 c.orbit.d_min,
-                &format!("d_max/2 < d_min <= d_max (d_max = {})", c.orbit.d_max),
+                &format!("d_max/2 <= d_min <= d_max (d_max = {})", c.orbit.d_max),
             ));
         }
         let beta = b2.sqrt();
