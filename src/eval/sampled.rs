@@ -304,11 +304,11 @@ impl<T: Real> ExactPose<T> {
 /// what [`super::rollout::sample_terminal_reference`] returns for [`crate::config::CostKind::Tuo`].
 ///
 /// The truth's landmarks are drawn exactly (the reference's normals and `L z`). Its pose is
-/// run on the approximations of [`approx`] (Box-Muller's normals and the heading's `sin_cos`
+/// run on the approximations of `approx` (Box-Muller's normals and the heading's `sin_cos`
 /// in vector loops instead of `libm`), with a running bound of its error against the
-/// reference's pose ([`PoseError`]); the screen widens its margins by that bound ([`Slack`])
+/// reference's pose (`PoseError`); the screen widens its margins by that bound ([`Slack`])
 /// and every landmark it is then unsure of is decided by the reference's test on the exact
-/// pose ([`ExactPose`], computed up to that step on first need).
+/// pose (`ExactPose`, computed up to that step on first need).
 pub fn tuo_sample<T: Real>(
     d: &SectorData<T>,
     screen: &Screen,
@@ -508,7 +508,7 @@ fn approx_step_normals<T>(words: &[[u32; 4]], draws: Draws, s: &mut TruthScratch
 
 /// The landmarks in the sensor's axes, `R lm` (rows `î, ĵ, k̂`), in `f64`, once per sample:
 /// a step's sight vectors are then `R lm − R p`, three subtractions per landmark. `lmax`
-/// bounds `|lm|₁` (for the rounding term of [`count_visible`]).
+/// bounds `|lm|₁` (for the rounding term of `count_visible`).
 #[derive(Clone, Debug, Default)]
 pub struct Frame {
     a: [Vec<f64>; 3],
