@@ -271,3 +271,33 @@ fn risk_forms_fold_the_samples() {
         }
     }
 }
+
+/// The share of steps the exact pose is advanced through (the fast path's fallback), on the
+/// sampled TUO problem after a recognition orbit (seed 5): the fast path is only fast if it is
+/// small. Counts, not time.
+#[test]
+fn the_exact_pose_is_rarely_needed() {
+    use ceslam::eval::sampled::{tuo_sample, Screen, TruthScratch};
+    let p = problem_for(false, CostKind::Tuo);
+    let d = &p.f64;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+    let mut s = TruthScratch::default();
+    let screen = Screen::new(&d.params);
+    for c in 0..64u32 {
+        let eta: Vec<f64> = (0..p.boxes).map(|_| rng.random_range(-0.6..0.6)).collect();
+        for sample in 0..4 {
+            tuo_sample(
+                d,
+                &screen,
+                (5, 6, 1, c),
+                sample,
+                &eta,
+                &mut s,
+                Draws::Philox,
+            );
+        }
+    }
+    let share = s.exact_pose_share();
+    println!("steps on the exact pose: f64 {share:.4}");
+    assert!(share < 0.02, "{share}");
+}

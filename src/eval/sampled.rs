@@ -59,6 +59,18 @@ pub struct TruthScratch<T> {
     exact_steps: u64,
 }
 
+impl<T> TruthScratch<T> {
+    /// The share of the steps run with this scratch that the exact pose was advanced through
+    /// (the fallback of the screen; 0 before any step).
+    pub fn exact_pose_share(&self) -> f64 {
+        if self.steps == 0 {
+            0.0
+        } else {
+            self.exact_steps as f64 / self.steps as f64
+        }
+    }
+}
+
 impl<T> Default for TruthScratch<T> {
     fn default() -> Self {
         TruthScratch {
@@ -646,7 +658,6 @@ fn reference_visible<T: Real>(p: &Params<T>, pose: &[T; POSE], lm: [T; 3]) -> bo
 mod tests {
     use super::*;
     use crate::config::Config;
-    use crate::eval::sector::SectorData;
     use rand::{Rng, SeedableRng};
 
     /// The screen plus fallback against the reference test on landmarks placed on and near
@@ -766,50 +777,6 @@ mod tests {
             seen += slow as usize;
         }
         (checked, seen)
-    }
-
-    /// The share of steps the exact pose is advanced through (the fallback), on the sampled
-    /// TUO problem of `tests/sampled_rollouts.rs` (seed 5, after a recognition orbit): the
-    /// fast path is only fast if it is small. Counts, not time.
-    #[test]
-    fn the_exact_pose_is_rarely_needed() {
-        use crate::config::{CostKind, RolloutMode};
-        use crate::eval::sector::SectorProblem;
-        use crate::mission::{Run, Scenario};
-        let mut config = Config {
-            seed: 5,
-            ..Config::default()
-        };
-        config.planner.cost = CostKind::Tuo;
-        config.planner.rollout = RolloutMode::Sampled;
-        let scenario = Scenario::new(&config).unwrap();
-        let mut run = Run::new(&config, &scenario);
-        run.coast(&config, &scenario, 300);
-        let params = Params::from_config(&config).unwrap();
-        let p = SectorProblem::new(&config, &params, 6, run.belief()).unwrap();
-        let mut rng = rand::rngs::StdRng::seed_from_u64(4);
-        let mut share = |d: &SectorData<f64>| {
-            let mut s = TruthScratch::default();
-            let screen = Screen::new(&d.params);
-            for c in 0..64u32 {
-                let eta: Vec<f64> = (0..p.boxes).map(|_| rng.random_range(-0.6..0.6)).collect();
-                for sample in 0..4 {
-                    tuo_sample(
-                        d,
-                        &screen,
-                        (5, 6, 1, c),
-                        sample,
-                        &eta,
-                        &mut s,
-                        Draws::Philox,
-                    );
-                }
-            }
-            s.exact_steps as f64 / s.steps as f64
-        };
-        let f64_share = share(&p.f64);
-        println!("steps on the exact pose: f64 {:.4}", f64_share);
-        assert!(f64_share < 0.02, "{f64_share}");
     }
 
     #[test]
