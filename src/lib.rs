@@ -13,6 +13,7 @@ pub mod config;
 pub mod error;
 pub mod eval;
 pub mod fsio;
+pub mod math;
 pub mod mission;
 pub mod model;
 pub mod output;

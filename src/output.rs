@@ -284,6 +284,9 @@ impl Summary {
 pub struct Timing {
     /// The evaluator.
     pub evaluator: String,
+    /// The CPU kernels' instruction-set level ([`crate::simd::Simd::name`]); it changes the
+    /// speed, never the bits.
+    pub simd: &'static str,
     /// Whole run, seconds.
     #[serde(serialize_with = "json_number")]
     pub wall_s: f64,

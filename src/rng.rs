@@ -28,6 +28,8 @@
 //!   `ρ = sqrt(−2 ln u1)`, `u1 ∈ (0, 1]` from `w0`, `u2 ∈ [0, 1)` from `w1`,
 //!   `n0 = ρ cos(2π u2)`, `n1 = ρ sin(2π u2)`; likewise `n2, n3` from `(w2, w3)`.
 
+use crate::math;
+
 /// Philox4x32 multipliers and Weyl key increments (Random123).
 const M0: u32 = 0xD251_1F53;
 const M1: u32 = 0xCD9E_8D57;
@@ -294,9 +296,9 @@ pub fn uniform_oc(w: u32) -> f32 {
 /// Box-Muller in `f32`: four standard normals from four words (see the module docs).
 pub fn box_muller(w: [u32; 4]) -> [f32; 4] {
     let pair = |a: u32, b: u32| {
-        let rho = (-2.0f32 * uniform_oc(a).ln()).sqrt();
+        let rho = (-2.0f32 * math::ln(uniform_oc(a))).sqrt();
         let ang = std::f32::consts::TAU * uniform_co(b);
-        (rho * ang.cos(), rho * ang.sin())
+        (rho * math::cos(ang), rho * math::sin(ang))
     };
     let (n0, n1) = pair(w[0], w[1]);
     let (n2, n3) = pair(w[2], w[3]);
@@ -306,9 +308,9 @@ pub fn box_muller(w: [u32; 4]) -> [f32; 4] {
 /// The first normal of [`box_muller`] alone (`n0`, from the words `w0, w1`), with the same
 /// operations: for a block of which only lane 0 is used.
 pub fn box_muller_first(w0: u32, w1: u32) -> f32 {
-    let rho = (-2.0f32 * uniform_oc(w0).ln()).sqrt();
+    let rho = (-2.0f32 * math::ln(uniform_oc(w0))).sqrt();
     let ang = std::f32::consts::TAU * uniform_co(w1);
-    rho * ang.cos()
+    rho * math::cos(ang)
 }
 
 /// A lazily filled run of normals of one tuple and stream: normal `j` is lane `j % 4` of block

@@ -518,6 +518,7 @@ fn a_failed_write_removes_its_partial_folder_so_the_same_out_works_after() {
     let report = ceslam::mission::run_mission(&config, evaluator.as_mut(), &mut ()).unwrap();
     let timing = ceslam::output::Timing {
         evaluator: "cpu".into(),
+        simd: "portable",
         wall_s: 0.0,
         rollouts: 0,
         rollouts_per_s: f64::INFINITY,
@@ -752,7 +753,7 @@ fn trajectory_starts_at_step_0_with_the_h_frame_and_csv_conventions_hold() {
             ]
         };
         let unit = |u: [f64; 3]| {
-            let l = u[0].hypot(u[1]).hypot(u[2]);
+            let l = (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt();
             u.map(|c| c / l)
         };
         let dot = |u: [f64; 3], v: [f64; 3]| u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
@@ -775,8 +776,8 @@ fn trajectory_starts_at_step_0_with_the_h_frame_and_csv_conventions_hold() {
             // A rotation keeps lengths; the orbit lies in {H}'s xy-plane on the ellipse with
             // semi-axes d_max and √(α² + β²) = d_min.
             let (g, h) = (
-                x[i].hypot(y[i]).hypot(z[i]),
-                hx[i].hypot(hy[i]).hypot(hz[i]),
+                (x[i] * x[i] + y[i] * y[i] + z[i] * z[i]).sqrt(),
+                (hx[i] * hx[i] + hy[i] * hy[i] + hz[i] * hz[i]).sqrt(),
             );
             assert!(
                 (g - h).abs() < 1e-9 * g,

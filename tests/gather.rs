@@ -30,7 +30,7 @@ fn clients_get_their_own_costs_and_are_scored_together() {
     let m = problems[0].boxes;
     let batch = |i: usize, it: u32| -> Vec<f64> {
         (0..8 * m)
-            .map(|k| 1e-6 * ((k as f64 + 1.0) * (i as f64 + 1.0) + f64::from(it)).sin())
+            .map(|k| 1e-6 * ceslam::math::sin((k as f64 + 1.0) * (i as f64 + 1.0) + f64::from(it)))
             .collect()
     };
     let mut alone = CpuEvaluator::new(Precision::F64, 1).unwrap();

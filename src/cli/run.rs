@@ -226,6 +226,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let timing = ceslam::output::Timing {
         evaluator: report.evaluator.clone(),
+        simd: ceslam::simd::Simd::detected().name(),
         wall_s,
         rollouts: report.rollouts,
         rollouts_per_s: report.rollouts as f64 / wall_s,

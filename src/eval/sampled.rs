@@ -23,6 +23,7 @@
 
 use super::rollout::RolloutCost;
 use super::sector::{col_start, SectorData};
+use crate::math;
 use crate::model::orbit::{step_pose, POSE};
 use crate::model::params::{Params, Real};
 use crate::model::sensor::{in_azimuth, sight};
@@ -168,8 +169,8 @@ impl Screen {
             enabled,
             r_in: range * (1.0 - m),
             r_out: range * (1.0 + m),
-            tel2_in: (half_el - m).tan().powi(2),
-            tel2_out: (half_el + m).tan().powi(2),
+            tel2_in: math::tan(half_el - m).powi(2),
+            tel2_out: math::tan(half_el + m).powi(2),
             half_az,
             az_margin: MARGIN_ULPS * eps,
             psi0: p.psi0.f64(),
@@ -229,7 +230,7 @@ impl Axis {
             self.sin = si * cd + co * sd;
             self.since += 1;
         } else {
-            (self.sin, self.cos) = c.sin_cos();
+            (self.sin, self.cos) = math::sin_cos(c);
             self.since = 0;
         }
         self.c = c;
@@ -241,12 +242,12 @@ impl Axis {
             // Nothing is surely in when the field is narrower than the margin; nothing is
             // surely out by azimuth when the margin reaches a right angle (φ very large).
             self.caz2_in = if screen.half_az > m {
-                (screen.half_az - m).cos().powi(2)
+                math::cos(screen.half_az - m).powi(2)
             } else {
                 f64::INFINITY
             };
             self.az_ok = screen.half_az + m < std::f64::consts::FRAC_PI_2 - 0.01;
-            self.caz2_out = (screen.half_az + m).cos().powi(2);
+            self.caz2_out = math::cos(screen.half_az + m).powi(2);
         }
     }
 }
@@ -715,7 +716,11 @@ mod tests {
                     _ => rng.random_range(0.5..40.0),
                 };
                 let ang = az + ph + psi0 + th;
-                let h = [el.cos() * ang.cos(), el.cos() * ang.sin(), el.sin()];
+                let h = [
+                    math::cos(el) * math::cos(ang),
+                    math::cos(el) * math::sin(ang),
+                    math::sin(el),
+                ];
                 let straight_up = rng.random_range(0..20) == 0;
                 for c in 0..3 {
                     let dir = if straight_up {

@@ -5,6 +5,8 @@
 //! series below `a + 1` and its continued fraction (modified Lentz) above; `ln Γ` by Lanczos
 //! (g = 7, 9 terms, relative error ~1e-15). Quantiles by bisection on the survival function.
 
+use crate::math;
+
 /// `ln Γ(a)`, `a > 0` (also the Student-t quantile's, `crate::study::stats`).
 pub fn ln_gamma(a: f64) -> f64 {
     const G: [f64; 9] = [
@@ -21,7 +23,7 @@ pub fn ln_gamma(a: f64) -> f64 {
     if a < 0.5 {
         // Reflection: Γ(a) Γ(1 − a) = π / sin(πa).
         let pi = std::f64::consts::PI;
-        return (pi / (pi * a).sin()).ln() - ln_gamma(1.0 - a);
+        return math::ln(pi / math::sin(pi * a)) - ln_gamma(1.0 - a);
     }
     let a = a - 1.0;
     let t = a + 7.5;
@@ -29,7 +31,7 @@ pub fn ln_gamma(a: f64) -> f64 {
     for (i, g) in G.iter().enumerate().skip(1) {
         s += g / (a + i as f64);
     }
-    0.5 * (2.0 * std::f64::consts::PI).ln() + (a + 0.5) * t.ln() - t + s.ln()
+    0.5 * math::ln(2.0 * std::f64::consts::PI) + (a + 0.5) * math::ln(t) - t + math::ln(s)
 }
 
 /// Regularised upper incomplete gamma `Q(a, x)`, `a > 0`, `x ≥ 0`.
@@ -37,7 +39,7 @@ fn gamma_q(a: f64, x: f64) -> f64 {
     if x <= 0.0 {
         return 1.0;
     }
-    let lead = (a * x.ln() - x - ln_gamma(a)).exp();
+    let lead = math::exp(a * math::ln(x) - x - ln_gamma(a));
     if x < a + 1.0 {
         // P(a, x) = e^{−x} x^a / Γ(a+1) Σ x^n / ((a+1)…(a+n)).
         let (mut term, mut sum, mut n) = (1.0 / a, 1.0 / a, a);
@@ -135,7 +137,7 @@ mod tests {
             );
         }
         for x in [0.1f64, 1.0, 5.0, 30.0, 100.0] {
-            let want = (-0.5 * x).exp();
+            let want = math::exp(-0.5 * x);
             assert!((survival(x, 2.0) - want).abs() < 1e-13 * want.max(1e-300) + 1e-300);
         }
         // k = 3: erfc(√(x/2)) + √(2x/π) e^{−x/2}; at x = 7.814728 the tail is 0.05.

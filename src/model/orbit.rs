@@ -5,6 +5,7 @@
 //! `x = α sin u`, `y = 2α cos u`, `z = β sin u` with `u = n t`.
 
 use super::params::{Params, Real};
+use crate::math;
 
 /// Length of the pose block of the state.
 pub const POSE: usize = 5;
@@ -12,7 +13,7 @@ pub const POSE: usize = 5;
 /// The exact CW orbit at time `t`: position and velocity in {G}.
 pub fn closed_form(p: &Params<f64>, t: f64) -> ([f64; 3], [f64; 3]) {
     let u = p.n * t;
-    let (s, c) = u.sin_cos();
+    let (s, c) = math::sin_cos(u);
     (
         [p.alpha * s, 2.0 * p.alpha * c, p.beta * s],
         [
@@ -32,7 +33,7 @@ pub fn initial_pose(p: &Params<f64>) -> [f64; POSE] {
 /// rate `omega` (already advanced by this step's `η δt`, Eq. 34).
 #[inline]
 pub fn step_pose<T: Real>(p: &Params<T>, pose: &mut [T], omega: T) {
-    let (s, c) = pose[3].sin_cos();
+    let (s, c) = math::sin_cos(pose[3]);
     let ndt = p.n * p.dt;
     pose[0] = pose[0] + p.alpha * c * ndt;
     pose[1] = pose[1] - (p.alpha + p.alpha) * s * ndt;
@@ -44,7 +45,7 @@ pub fn step_pose<T: Real>(p: &Params<T>, pose: &mut [T], omega: T) {
 /// The only non-trivial column of `F_mot` (Eq. 30): `∂(x', y', z')/∂φ` at heading `phi`.
 #[inline]
 pub fn motion_jacobian<T: Real>(p: &Params<T>, phi: T) -> [T; 3] {
-    let (s, c) = phi.sin_cos();
+    let (s, c) = math::sin_cos(phi);
     let ndt = p.n * p.dt;
     [
         -(p.alpha * s * ndt),
@@ -169,8 +170,8 @@ mod tests {
             let t = 1.3 * f64::from(k);
             let (x, _) = closed_form(&p, t);
             let u = p.n * t;
-            assert!((dot(x, p.i_h) - 2.0 * p.alpha * u.cos()).abs() < 1e-12);
-            assert!((dot(x, p.j_h) - s * u.sin()).abs() < 1e-12);
+            assert!((dot(x, p.i_h) - 2.0 * p.alpha * math::cos(u)).abs() < 1e-12);
+            assert!((dot(x, p.j_h) - s * math::sin(u)).abs() < 1e-12);
             assert!(dot(x, p.k_h).abs() < 1e-12);
         }
         assert!((p.alpha - 14.6).abs() < 1e-12 && (p.beta - 5.773).abs() < 1e-3);

@@ -4,11 +4,15 @@ use num_traits::Float;
 
 use super::kernel::Kernels;
 
+use crate::math::Elementary;
+
 use crate::config::Config;
 use crate::error::{Error, Result};
 
 /// The floating-point types the model runs in: `f64` (reference) and `f32` (GPU mirror).
-pub trait Real: Float + Kernels + Send + Sync + std::fmt::Debug + std::iter::Sum + 'static {
+pub trait Real:
+    Float + Elementary + Kernels + Send + Sync + std::fmt::Debug + std::iter::Sum + 'static
+{
     /// Rounds an `f64` to this type.
     fn of(x: f64) -> Self;
     /// Widens to `f64`.

@@ -3,6 +3,7 @@
 
 use super::orbit::POSE;
 use super::params::{dot, wrap, Params, Real};
+use crate::math;
 
 /// Where a landmark lies as seen from the chaser, before the sensor angle θ is applied.
 #[derive(Clone, Copy, Debug)]
@@ -27,8 +28,8 @@ pub fn sight<T: Real>(p: &Params<T>, pose: &[T], lm: [T; 3]) -> Sight<T> {
     Sight {
         d,
         r,
-        bearing: d[1].atan2(d[0]) - pose[3] - p.psi0,
-        e: d[2].atan2(rho),
+        bearing: math::atan2(d[1], d[0]) - pose[3] - p.psi0,
+        e: math::atan2(d[2], rho),
     }
 }
 
@@ -100,8 +101,8 @@ pub fn inverse(
 ) -> ([f64; 3], [[f64; 5]; 3], [[f64; 3]; 3]) {
     let [r, a, e] = z;
     let psi = pose[3] + pose[4] + p.psi0;
-    let (sa, ca) = (a + psi).sin_cos();
-    let (se, ce) = e.sin_cos();
+    let (sa, ca) = math::sin_cos(a + psi);
+    let (se, ce) = math::sin_cos(e);
     let mut lm = [0.0; 3];
     let mut gx = [[0.0; 5]; 3];
     let mut gz = [[0.0; 3]; 3];
@@ -132,9 +133,9 @@ mod tests {
         let u: f64 = rng.random_range(0.0..std::f64::consts::TAU);
         let p = params();
         [
-            p.alpha * u.sin(),
-            2.0 * p.alpha * u.cos(),
-            p.beta * u.sin(),
+            p.alpha * math::sin(u),
+            2.0 * p.alpha * math::cos(u),
+            p.beta * math::sin(u),
             u + rng.random_range(-0.1..0.1),
             rng.random_range(-1.0..1.0),
         ]

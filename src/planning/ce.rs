@@ -17,6 +17,7 @@
 //! evaluator serves the planner unchanged. Observers see every iteration.
 
 use crate::error::{Error, Result};
+use crate::math;
 use crate::rng::{Stream, Tuple};
 
 /// A cost over batches of candidates: what the CE method minimises.
@@ -248,12 +249,12 @@ pub fn coloured_factor(m: usize, beta: f64) -> Vec<f64> {
     let len = 2 * m;
     let power = |k: usize| {
         let f = (k.min(len - k).max(1)) as f64 / len as f64;
-        f.powf(-beta)
+        math::powf(f, -beta)
     };
     let r: Vec<f64> = (0..m)
         .map(|tau| {
             (0..len)
-                .map(|k| power(k) * (std::f64::consts::PI * (k * tau) as f64 / m as f64).cos())
+                .map(|k| power(k) * math::cos(std::f64::consts::PI * (k * tau) as f64 / m as f64))
                 .sum::<f64>()
         })
         .collect();
@@ -418,7 +419,7 @@ mod tests {
     fn bowl(x: &[f64]) -> f64 {
         x.iter()
             .zip(OPT)
-            .map(|(v, o)| (v - o).powi(2) + 0.1 * (1.0 - (5.0 * (v - o)).cos()))
+            .map(|(v, o)| (v - o).powi(2) + 0.1 * (1.0 - math::cos(5.0 * (v - o))))
             .sum()
     }
 

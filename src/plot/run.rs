@@ -14,6 +14,7 @@
 //!   against uncontrolled (the filter replayed on `measurements.csv`, see
 //!   [`RunData::landmark_trace`]).
 
+use crate::math;
 use std::path::{Path, PathBuf};
 
 use plotters::coord::Shift;
@@ -79,7 +80,12 @@ impl<'a> OrbitFigure<'a> {
         let c = &self.data.config.sensor;
         let psi = s.truth[3] + s.truth[4] + c.psi0_deg.to_radians();
         let half = c.half_fov_azimuth_deg.to_radians();
-        let corner = |a: f64| (apex.0 + c.range * a.cos(), apex.1 + c.range * a.sin());
+        let corner = |a: f64| {
+            (
+                apex.0 + c.range * math::cos(a),
+                apex.1 + c.range * math::sin(a),
+            )
+        };
         [apex, corner(psi - half), corner(psi + half)]
     }
 

@@ -1,6 +1,7 @@
 //! Statistics of a grid point: n, mean, sample standard deviation and the Student-t 95%
 //! interval of the mean, `mean ± t(0.975, n − 1) · std / √n`.
 
+use crate::math;
 use crate::model::chi2::ln_gamma;
 
 /// Summary of the finite values of one metric at one grid point.
@@ -61,8 +62,9 @@ fn incomplete_beta(x: f64, a: f64, b: f64) -> f64 {
     if x > (a + 1.0) / (a + b + 2.0) {
         return 1.0 - incomplete_beta(1.0 - x, b, a);
     }
-    let front =
-        (ln_gamma(a + b) - ln_gamma(a) - ln_gamma(b) + a * x.ln() + b * (1.0 - x).ln()).exp() / a;
+    let front = math::exp(
+        ln_gamma(a + b) - ln_gamma(a) - ln_gamma(b) + a * math::ln(x) + b * math::ln(1.0 - x),
+    ) / a;
     let tiny = 1e-300;
     let (mut c, mut d) = (1.0, 1.0 - (a + b) * x / (a + 1.0));
     d = 1.0 / if d.abs() < tiny { tiny } else { d };

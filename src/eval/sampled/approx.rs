@@ -136,6 +136,7 @@ pub(super) fn sin_cos_many(x: &[f64], sin: &mut [f64], cos: &mut [f64]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::math;
     use crate::rng::{uniform_co, uniform_oc};
     use rand::{Rng, SeedableRng};
 
@@ -149,7 +150,7 @@ mod tests {
         for i in 0..1u32 << 24 {
             let w = i << 8;
             let u = uniform_oc(w);
-            let libm = f64::from((-2.0f32 * u.ln()).sqrt());
+            let libm = f64::from((-2.0f32 * math::ln(u)).sqrt());
             let ours = radius(f64::from(u));
             if ours == 0.0 {
                 assert_eq!(libm, 0.0, "u = {u}");
@@ -173,7 +174,7 @@ mod tests {
         for i in 0..1u32 << 24 {
             let ang = std::f32::consts::TAU * uniform_co(i << 8);
             let (s, c) = sin_cos(f64::from(ang));
-            let (lc, ls) = (f64::from(ang.cos()), f64::from(ang.sin()));
+            let (lc, ls) = (f64::from(math::cos(ang)), f64::from(math::sin(ang)));
             let floor = 1.0 / (1u64 << 60) as f64;
             let gc = (lc - c).abs() / (c.abs() + floor);
             let gs = (ls - s).abs() / (s.abs() + floor);
@@ -208,7 +209,7 @@ mod tests {
                 }
             };
             let (s, c) = sin_cos(x);
-            let (ls, lc) = x.sin_cos();
+            let (ls, lc) = math::sin_cos(x);
             worst = worst.max((s - ls).abs()).max((c - lc).abs());
             assert!(
                 (s - ls).abs() <= 1e-15 && (c - lc).abs() <= 1e-15,
@@ -228,7 +229,7 @@ mod tests {
             } else {
                 f64::from_bits(rng.random_range(0x0010_0000_0000_0000u64..0x7FF0_0000_0000_0000))
             };
-            let (ours, libm) = (ln(x), x.ln());
+            let (ours, libm) = (ln(x), math::ln(x));
             assert!(
                 (ours - libm).abs() <= 1e-15 * libm.abs().max(1e-300),
                 "x {x}: {ours} against {libm}"

@@ -1,0 +1,164 @@
+//! The portable build: one binary gives the same run folder on every x86-64 CPU.
+//!
+//! The test binary's `ceslam` (the default build: the architecture's baseline, vector kernels
+//! chosen at run time, `src/simd.rs`) runs a small mission of each cost and rollout mode on this
+//! CPU, then under `qemu-x86_64 -cpu Nehalem` (SSE4.2: no AVX, no FMA, so the portable kernels
+//! and a CPU on which an instruction from a later set would kill the process) and `-cpu Haswell`
+//! (AVX2 and FMA, no AVX-512), and on this CPU with glibc's own per-CPU choices masked
+//! (`GLIBC_TUNABLES`, which changed the bits before `src/math.rs`). Every file of the run
+//! folders but `timing.json` must be byte-identical, and `timing.json` must name the kernel
+//! level the emulated CPU allows.
+//!
+//! Without `qemu-x86_64` (Debian: `qemu-user`) the emulated runs are skipped with a message;
+//! `CESLAM_REQUIRE_QEMU=1` (set by `.ci/run`) makes that a failure.
+
+#![cfg(all(target_arch = "x86_64", target_os = "linux"))]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_ceslam");
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("ceslam-portable-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The small missions: both costs, both rollout modes (the sampled one runs the batched Philox
+/// and the approximate pose), about 240 steps, a few seconds natively.
+const MISSIONS: [(&str, &str); 3] = [("tuo", "expected"), ("tuo", "sampled"), ("tcm", "expected")];
+
+fn mission_args(cost: &str, rollout: &str, out: &Path) -> Vec<String> {
+    [
+        "run",
+        "--backend",
+        "cpu",
+        "--threads",
+        "1",
+        "-q",
+        "--cost",
+        cost,
+        "--rollout",
+        rollout,
+        "--samples",
+        "4",
+        "--candidates",
+        "16",
+        "--iterations",
+        "2",
+        "--set",
+        "timing.steps_per_box=4",
+        "--set",
+        "landmarks.count=12",
+        "--out",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([out.display().to_string()])
+    .collect()
+}
+
+/// Runs `cmd`, failing the test with its output if it fails.
+fn run(mut cmd: Command, what: &str) {
+    let out = cmd
+        .output()
+        .unwrap_or_else(|e| panic!("{what}: cannot start: {e}"));
+    assert!(
+        out.status.success(),
+        "{what}: {}\nstdout:\n{}\nstderr:\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Every file of `a` but `timing.json`, compared with `b`'s of the same name.
+fn assert_same_folder(a: &Path, b: &Path, what: &str) {
+    let mut names: Vec<_> = std::fs::read_dir(a)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .filter(|n| n != "timing.json")
+        .collect();
+    names.sort();
+    assert!(
+        names.len() >= 6,
+        "{what}: only {names:?} in {}",
+        a.display()
+    );
+    for name in names {
+        let (x, y) = (a.join(&name), b.join(&name));
+        let (x, y) = (
+            std::fs::read(&x).unwrap(),
+            std::fs::read(&y).unwrap_or_default(),
+        );
+        assert!(
+            x == y,
+            "{what}: {name:?} differs between {} and {}",
+            a.display(),
+            b.display()
+        );
+    }
+}
+
+fn simd_of(dir: &Path) -> String {
+    let text = std::fs::read_to_string(dir.join("timing.json")).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    json["simd"].as_str().unwrap().to_string()
+}
+
+fn qemu() -> Option<PathBuf> {
+    let found = std::env::var_os("PATH").and_then(|paths| {
+        std::env::split_paths(&paths)
+            .map(|p| p.join("qemu-x86_64"))
+            .find(|p| p.is_file())
+    });
+    if found.is_none() {
+        assert!(
+            std::env::var("CESLAM_REQUIRE_QEMU").as_deref() != Ok("1"),
+            "CESLAM_REQUIRE_QEMU=1 but qemu-x86_64 is not on PATH (Debian: apt install qemu-user)"
+        );
+        eprintln!(
+            "portable: emulated CPUs SKIPPED (no qemu-x86_64; Debian: apt install qemu-user)"
+        );
+    }
+    found
+}
+
+#[test]
+fn one_binary_gives_the_same_run_folder_on_every_cpu() {
+    let dir = temp_dir("cpus");
+    let qemu = qemu();
+    for (cost, rollout) in MISSIONS {
+        let name = format!("{cost}-{rollout}");
+        let native = dir.join(format!("{name}-native"));
+        let mut cmd = Command::new(BIN);
+        cmd.args(mission_args(cost, rollout, &native));
+        run(cmd, &format!("{name} natively"));
+
+        let masked = dir.join(format!("{name}-glibc-masked"));
+        let mut cmd = Command::new(BIN);
+        cmd.args(mission_args(cost, rollout, &masked)).env(
+            "GLIBC_TUNABLES",
+            "glibc.cpu.hwcaps=-AVX2,-FMA,-FMA4,-AVX,-AVX512F",
+        );
+        run(
+            cmd,
+            &format!("{name} with glibc's per-CPU functions masked"),
+        );
+        assert_same_folder(&native, &masked, &format!("{name}, glibc masked"));
+
+        let Some(qemu) = &qemu else { continue };
+        for (cpu, level) in [("Nehalem", "portable"), ("Haswell", "avx2+fma")] {
+            let emulated = dir.join(format!("{name}-{cpu}"));
+            let mut cmd = Command::new(qemu);
+            cmd.args(["-cpu", cpu, BIN])
+                .args(mission_args(cost, rollout, &emulated));
+            run(cmd, &format!("{name} under qemu -cpu {cpu}"));
+            assert_eq!(simd_of(&emulated), level, "{name}: kernels chosen on {cpu}");
+            assert_same_folder(&native, &emulated, &format!("{name} on {cpu}"));
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
