@@ -8,8 +8,11 @@
 //!   lock file left by a killed process is stale: the next process takes it over. Where the file
 //!   system has no `flock`, a lock is stale when it names this host and a pid that no longer
 //!   runs.
-//! - [`is_vacant`]: a folder that does not exist, is empty, or holds only leftovers of an
-//!   interrupted write (`*.tmp` files, a lock file) counts as new.
+//! - [`vacancy`] / [`is_vacant`]: the one test of whether a new folder may be made at a path
+//!   (the run folder's `--out`, a new study store, a merge target): a folder that does not
+//!   exist, is empty, or holds only leftovers of an interrupted write (`*.tmp` files, a lock
+//!   file) counts as new; [`clear_leftovers`] removes those leftovers.
+//! - [`create_locked`]: makes a folder (its entry `fsync`ed) and takes the lock file inside it.
 
 use std::fs::{File, OpenOptions, TryLockError};
 use std::io::{Read as _, Write as _};
@@ -20,7 +23,8 @@ use crate::error::{Error, Result};
 /// File name of a store's lock file.
 pub const LOCK_NAME: &str = ".lock";
 
-fn io_err(what: &str, p: &Path, e: std::io::Error) -> Error {
+/// An [`Error::Io`] reading `cannot {what} {path}`.
+pub fn io_err(what: &str, p: &Path, e: std::io::Error) -> Error {
     Error::io(format!("cannot {what} {}", p.display()), e)
 }
 
@@ -71,28 +75,62 @@ fn leftover(name: &std::ffi::OsStr) -> bool {
     name.ends_with(".tmp") || name == LOCK_NAME
 }
 
-/// Whether `dir` can be taken as a new folder: it does not exist, is empty, or holds only
-/// leftovers of an interrupted write (`*.tmp` files, a lock file). A path that exists and is
-/// not a folder is not vacant.
-pub fn is_vacant(dir: &Path) -> Result<bool> {
+/// What is at a path where a new folder is to be made.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Vacancy {
+    /// Nothing (not even a dangling symbolic link).
+    Absent,
+    /// An empty folder.
+    Empty,
+    /// A folder holding only leftovers of an interrupted write (`*.tmp` files, a lock file).
+    Leftovers,
+    /// Anything else: a file, a dangling link, or a folder with other entries.
+    Taken,
+}
+
+/// What is at `dir` (a symbolic link to a folder is judged by the folder).
+pub fn vacancy(dir: &Path) -> Result<Vacancy> {
     match std::fs::metadata(dir) {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-            // Absent, or a dangling symbolic link (not vacant: nothing can be made there).
-            return Ok(std::fs::symlink_metadata(dir).is_err());
+            // Absent, or a dangling symbolic link (taken: nothing can be made there).
+            return Ok(if std::fs::symlink_metadata(dir).is_err() {
+                Vacancy::Absent
+            } else {
+                Vacancy::Taken
+            });
         }
         Err(e) => return Err(io_err("inspect", dir, e)),
-        Ok(m) if !m.is_dir() => return Ok(false),
+        Ok(m) if !m.is_dir() => return Ok(Vacancy::Taken),
         Ok(_) => {}
     }
     let entries = std::fs::read_dir(dir).map_err(|e| io_err("list", dir, e))?;
+    let mut found = Vacancy::Empty;
     for entry in entries {
         let entry = entry.map_err(|e| io_err("list", dir, e))?;
         let regular = entry.file_type().is_ok_and(|t| t.is_file());
         if !(regular && leftover(&entry.file_name())) {
-            return Ok(false);
+            return Ok(Vacancy::Taken);
         }
+        found = Vacancy::Leftovers;
     }
-    Ok(true)
+    Ok(found)
+}
+
+/// Whether `dir` can be taken as a new folder: it does not exist, is empty, or holds only
+/// leftovers of an interrupted write (`*.tmp` files, a lock file). A path that exists and is
+/// not a folder is not vacant.
+pub fn is_vacant(dir: &Path) -> Result<bool> {
+    Ok(vacancy(dir)? != Vacancy::Taken)
+}
+
+/// Makes the folder `dir` if needed (and `fsync`s its parent, so the new entry survives a
+/// power loss), then takes the lock file [`LOCK_NAME`] inside it for `what`.
+pub fn create_locked(dir: &Path, what: &str) -> Result<Lock> {
+    if !dir.is_dir() {
+        std::fs::create_dir_all(dir).map_err(|e| io_err("create", dir, e))?;
+        sync_dir(parent_of(dir))?;
+    }
+    Lock::acquire(&dir.join(LOCK_NAME), what)
 }
 
 /// Removes the `*.tmp` leftovers of an interrupted write from `dir`.
@@ -321,10 +359,11 @@ mod tests {
     #[test]
     fn leftovers_count_as_vacant_anything_else_not() {
         let d = scratch("vacant");
-        assert!(is_vacant(&d.join("missing")).unwrap());
-        assert!(is_vacant(&d).unwrap());
+        assert_eq!(vacancy(&d.join("missing")).unwrap(), Vacancy::Absent);
+        assert_eq!(vacancy(&d).unwrap(), Vacancy::Empty);
         std::fs::write(d.join("study.json.tmp"), "{").unwrap();
         std::fs::write(d.join(LOCK_NAME), "").unwrap();
+        assert_eq!(vacancy(&d).unwrap(), Vacancy::Leftovers);
         assert!(is_vacant(&d).unwrap());
         clear_leftovers(&d).unwrap();
         assert!(!d.join("study.json.tmp").exists());

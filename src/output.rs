@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::fsio::{self, Lock};
+use crate::fsio::{self, io_err, Lock};
 use crate::mission::{MissionReport, Run, RunSummary};
 use crate::model::orbit::POSE;
 
@@ -586,10 +586,6 @@ impl Drop for RunFolder {
     }
 }
 
-fn io_at(what: &str, p: &Path, e: std::io::Error) -> Error {
-    Error::io(format!("cannot {what} {}", p.display()), e)
-}
-
 fn bad_out(dir: &Path, allowed: &str) -> Error {
     Error::invalid("--out", dir.display(), allowed)
 }
@@ -603,17 +599,15 @@ fn sibling(dir: &Path, suffix: &str) -> PathBuf {
     fsio::parent_of(dir).join(format!("{name}{suffix}"))
 }
 
-/// Whether `dir` is free for a run folder: absent, or (with `empty_ok`) an empty folder.
+/// Whether `dir` is free for a run folder: absent, or (with `empty_ok`) an empty folder (a run
+/// folder is renamed into place whole, so it holds no leftovers of its own: [`fsio::vacancy`]'s
+/// leftovers count as taken here).
 fn free(dir: &Path, empty_ok: bool) -> Result<bool> {
-    match std::fs::symlink_metadata(dir) {
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(true),
-        Err(e) => Err(io_at("inspect", dir, e)),
-        Ok(m) if m.is_dir() && empty_ok => Ok(std::fs::read_dir(dir)
-            .map_err(|e| io_at("list", dir, e))?
-            .next()
-            .is_none()),
-        Ok(_) => Ok(false),
-    }
+    Ok(match fsio::vacancy(dir)? {
+        fsio::Vacancy::Absent => true,
+        fsio::Vacancy::Empty => empty_ok,
+        fsio::Vacancy::Leftovers | fsio::Vacancy::Taken => false,
+    })
 }
 
 /// Takes the lock of `dir` and makes `<dir>.partial` (a `.partial` left by a killed run is
@@ -621,7 +615,7 @@ fn free(dir: &Path, empty_ok: bool) -> Result<bool> {
 /// present and not allowed).
 fn try_claim(dir: &Path, empty_ok: bool) -> Result<Option<RunFolder>> {
     let parent = fsio::parent_of(dir);
-    std::fs::create_dir_all(parent).map_err(|e| io_at("create the folder", parent, e))?;
+    std::fs::create_dir_all(parent).map_err(|e| io_err("create the folder", parent, e))?;
     let lock = match Lock::acquire(
         &sibling(dir, ".lock"),
         &format!("the run folder {}", dir.display()),
@@ -635,9 +629,9 @@ fn try_claim(dir: &Path, empty_ok: bool) -> Result<Option<RunFolder>> {
     }
     let partial = sibling(dir, ".partial");
     if std::fs::symlink_metadata(&partial).is_ok() {
-        std::fs::remove_dir_all(&partial).map_err(|e| io_at("clear", &partial, e))?;
+        std::fs::remove_dir_all(&partial).map_err(|e| io_err("clear", &partial, e))?;
     }
-    std::fs::create_dir(&partial).map_err(|e| io_at("create", &partial, e))?;
+    std::fs::create_dir(&partial).map_err(|e| io_err("create", &partial, e))?;
     fsio::sync_dir(parent)?;
     Ok(Some(RunFolder {
         dir: dir.to_path_buf(),
@@ -733,9 +727,9 @@ pub fn write_run(
     fsio::sync_dir(&partial)?;
     if dir.is_dir() {
         // An empty folder given with --out.
-        std::fs::remove_dir(&dir).map_err(|e| io_at("replace", &dir, e))?;
+        std::fs::remove_dir(&dir).map_err(|e| io_err("replace", &dir, e))?;
     }
-    std::fs::rename(&partial, &dir).map_err(|e| io_at("finish", &dir, e))?;
+    std::fs::rename(&partial, &dir).map_err(|e| io_err("finish", &dir, e))?;
     folder.finished = true;
     fsio::sync_dir(fsio::parent_of(&dir))?;
     Ok(dir)

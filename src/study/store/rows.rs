@@ -1,0 +1,199 @@
+//! The CSV tables of a store: reading them (a torn last line left out, headers and run ids
+//! checked), writing lines and whole tables, and the sorted rewrite of a complete store.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+use super::super::runs::HISTORY_COLUMNS;
+use super::super::spec::StudyKind;
+use super::aggregate::aggregate_csv;
+use super::info::{read_info, StoreInfo};
+use super::store_err;
+use crate::error::{Error, Result};
+use crate::fsio::write_atomic;
+
+/// The header of `history.csv`.
+pub fn history_header() -> Vec<String> {
+    let mut h = vec!["run_id".to_string()];
+    h.extend(HISTORY_COLUMNS.iter().map(|s| s.to_string()));
+    h
+}
+
+/// A store's contents as read from disk.
+#[derive(Clone, Debug)]
+pub struct StoreData {
+    /// The folder.
+    pub dir: PathBuf,
+    /// `study.json`.
+    pub info: StoreInfo,
+    /// Rows of `runs.csv` (fields as written), in file order.
+    pub runs: Vec<Vec<String>>,
+    /// Rows of `history.csv` (sector studies).
+    pub history: Vec<Vec<String>>,
+}
+
+impl StoreData {
+    /// Reads a store without changing it; a torn last line is left out.
+    pub fn read(dir: &Path) -> Result<StoreData> {
+        let info = read_info(dir)?;
+        let runs = read_rows(dir, "runs.csv", &info.runs_header())?.1;
+        check_ids(dir, &info, &runs)?;
+        let history = if info.kind == StudyKind::Sector {
+            read_rows(dir, "history.csv", &history_header())?.1
+        } else {
+            Vec::new()
+        };
+        Ok(StoreData {
+            dir: dir.to_path_buf(),
+            info,
+            runs,
+            history,
+        })
+    }
+
+    /// Index of a column of `runs.csv`.
+    pub fn column(&self, name: &str) -> Option<usize> {
+        self.info.runs_header().iter().position(|h| h == name)
+    }
+}
+
+/// Reads a CSV file of the store: its header must be `header`; a torn last line is left out.
+/// Returns the length of the complete part in bytes and the rows. A missing file is empty.
+pub(super) fn read_rows(dir: &Path, name: &str, header: &[String]) -> Result<(u64, Vec<Vec<String>>)> {
+    let path = dir.join(name);
+    let bytes = match std::fs::read(&path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
+        Err(e) => return Err(Error::io(format!("cannot read {}", path.display()), e)),
+    };
+    let complete = bytes.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1);
+    let body = &bytes[..complete];
+    if body.is_empty() {
+        return Ok((0, Vec::new()));
+    }
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .from_reader(body);
+    let found: Vec<String> = reader
+        .headers()
+        .map_err(|e| store_err(dir, format!("{name}: {e}")))?
+        .iter()
+        .map(String::from)
+        .collect();
+    if found != header {
+        return Err(store_err(
+            dir,
+            format!(
+                "{name} has columns {} but the store needs {}",
+                found.join(","),
+                header.join(",")
+            ),
+        ));
+    }
+    let mut rows = Vec::new();
+    for r in reader.records() {
+        let r = r.map_err(|e| store_err(dir, format!("{name}: {e}")))?;
+        rows.push(r.iter().map(String::from).collect());
+    }
+    Ok((complete as u64, rows))
+}
+
+/// Drops repeated rows of one run that agree in everything but `wall_s` (what two processes
+/// running one store at once, before stores were locked, left); keeps the first. Rows of one
+/// run that differ are refused.
+pub(super) fn drop_repeats(dir: &Path, rows: &[Vec<String>]) -> Result<Vec<Vec<String>>> {
+    let mut first: BTreeMap<&str, &[String]> = BTreeMap::new();
+    let mut kept = Vec::with_capacity(rows.len());
+    for r in rows {
+        let body = &r[..r.len().saturating_sub(1)];
+        match first.get(r[0].as_str()) {
+            None => {
+                first.insert(&r[0], body);
+                kept.push(r.clone());
+            }
+            Some(b) if *b == body => {}
+            Some(_) => {
+                return Err(store_err(
+                    dir,
+                    format!(
+                        "runs.csv: run_id {} appears twice with different results; remove one of its rows",
+                        r[0]
+                    ),
+                ))
+            }
+        }
+    }
+    Ok(kept)
+}
+
+pub(super) fn check_ids(dir: &Path, info: &StoreInfo, rows: &[Vec<String>]) -> Result<BTreeSet<u64>> {
+    let mut seen = BTreeSet::new();
+    for r in rows {
+        let id: u64 = r[0].parse().map_err(|_| {
+            store_err(
+                dir,
+                format!("runs.csv: run_id `{}` is not an integer", r[0]),
+            )
+        })?;
+        if id >= info.runs {
+            return Err(store_err(
+                dir,
+                format!("runs.csv: run_id {id} outside the grid"),
+            ));
+        }
+        if !seen.insert(id) {
+            return Err(store_err(
+                dir,
+                format!(
+                    "runs.csv: run_id {id} appears twice (`ceslam study SPEC --out {} --resume` drops repeats that agree)",
+                    dir.display()
+                ),
+            ));
+        }
+    }
+    Ok(seen)
+}
+
+/// One CSV line, quoted where needed.
+pub fn csv_line(fields: &[String]) -> Vec<u8> {
+    let mut w = csv::WriterBuilder::new()
+        .terminator(csv::Terminator::Any(b'\n'))
+        .from_writer(Vec::new());
+    w.write_record(fields).expect("writing to memory");
+    w.into_inner().expect("writing to memory")
+}
+
+/// A whole CSV table: `header`, then `rows`.
+pub(super) fn table(header: &[String], rows: &[Vec<String>]) -> Vec<u8> {
+    let mut out = csv_line(header);
+    for r in rows {
+        out.extend(csv_line(r));
+    }
+    out
+}
+
+/// The run id of a row (checked when the rows were read).
+pub(super) fn id_of(r: &[String]) -> u64 {
+    r[0].parse().expect("ids checked on read")
+}
+
+/// Writes `runs.csv` and `history.csv` sorted by run id, and `aggregate.csv`.
+pub(super) fn write_sorted(data: &StoreData) -> Result<()> {
+    let mut runs = data.runs.clone();
+    runs.sort_by_key(|r| id_of(r));
+    let bytes = table(&data.info.runs_header(), &runs);
+    write_atomic(&data.dir.join("runs.csv"), &bytes)?;
+    if data.info.kind == StudyKind::Sector {
+        let mut h = data.history.clone();
+        h.sort_by(|a, b| {
+            (id_of(a), a[1].parse::<u64>().unwrap_or(0))
+                .cmp(&(id_of(b), b[1].parse::<u64>().unwrap_or(0)))
+        });
+        write_atomic(&data.dir.join("history.csv"), &table(&history_header(), &h))?;
+    }
+    write_atomic(
+        &data.dir.join("aggregate.csv"),
+        &aggregate_csv(&data.info, &runs),
+    )
+}
+
