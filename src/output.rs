@@ -18,6 +18,7 @@ use crate::error::{Error, Result};
 use crate::fsio::{self, io_err, Lock};
 use crate::mission::{MissionReport, Run, RunSummary};
 use crate::model::orbit::POSE;
+use crate::planning::ce::CeIteration;
 
 /// This build's version (`Cargo.toml`), recorded in `summary.json`, `timing.json` and
 /// `study.json`.
@@ -385,43 +386,61 @@ pub fn replans_csv(report: &MissionReport) -> String {
     out
 }
 
+/// Columns of the summary of one CE iteration: `ce_history.csv` (after `sector`) and a sector
+/// study's `history.csv` (after `run_id`). `min`, the quantiles and `max` are nearest-rank
+/// order statistics of all costs, `inf` included.
+pub const CE_SUMMARY_COLUMNS: [&str; 14] = [
+    "iteration",
+    "candidates",
+    "feasible",
+    "elites",
+    "min",
+    "q10",
+    "q25",
+    "q50",
+    "q75",
+    "q90",
+    "max",
+    "elite_threshold",
+    "best_cost",
+    "null_cost",
+];
+
+/// The summary of one CE iteration, in [`CE_SUMMARY_COLUMNS`] order (counts as exact floats).
+pub fn ce_summary_row(it: &CeIteration, null_cost: f64) -> [f64; 14] {
+    let sorted = &it.sorted_costs;
+    let q = QUANTILES.map(|q| quantile(sorted, q));
+    [
+        f64::from(it.iteration),
+        sorted.len() as f64,
+        it.feasible as f64,
+        it.elites as f64,
+        sorted.first().copied().unwrap_or(f64::NAN),
+        q[0],
+        q[1],
+        q[2],
+        q[3],
+        q[4],
+        sorted.last().copied().unwrap_or(f64::NAN),
+        it.threshold,
+        it.best_cost,
+        null_cost,
+    ]
+}
+
 /// `ce_history.csv`.
 pub fn ce_history_csv(report: &MissionReport) -> String {
     let m = report.config.timing.boxes as usize;
     let mut out = String::new();
-    let mut head: Vec<String> = [
-        "sector",
-        "iteration",
-        "candidates",
-        "feasible",
-        "elites",
-        "min",
-    ]
-    .map(String::from)
-    .to_vec();
-    head.extend(
-        QUANTILES
-            .iter()
-            .map(|q| format!("q{:02}", (q * 100.0).round() as u32)),
-    );
-    head.extend(["max", "elite_threshold", "best_cost", "null_cost"].map(String::from));
+    let mut head = vec!["sector".to_string()];
+    head.extend(CE_SUMMARY_COLUMNS.map(String::from));
     head.extend((1..=m).map(|i| format!("mu_{i}")));
     head.extend((1..=m).map(|i| format!("sigma_{i}")));
     csv_row(&mut out, &head);
     for r in &report.ce {
         let it = &r.iteration;
-        let sorted = &it.sorted_costs;
-        let mut row = vec![
-            r.sector.to_string(),
-            it.iteration.to_string(),
-            sorted.len().to_string(),
-            it.feasible.to_string(),
-            it.elites.to_string(),
-            f(sorted.first().copied().unwrap_or(f64::NAN)),
-        ];
-        row.extend(QUANTILES.iter().map(|&q| f(quantile(sorted, q))));
-        row.push(f(sorted.last().copied().unwrap_or(f64::NAN)));
-        row.extend([f(it.threshold), f(it.best_cost), f(r.null_cost)]);
+        let mut row = vec![r.sector.to_string()];
+        row.extend(ce_summary_row(it, r.null_cost).map(f));
         row.extend(it.mu.iter().map(|&v| f(v)));
         row.extend(it.sigma.iter().map(|&v| f(v)));
         csv_row(&mut out, &row);

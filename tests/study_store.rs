@@ -319,12 +319,46 @@ fn a_sector_study_records_the_cost_history_of_every_run() {
     ]));
     let whole = dir.join("whole");
     ok(&study(&spec, &whole, &[]));
-    assert_eq!(
-        std::fs::read(merged.join("history.csv")).unwrap(),
-        std::fs::read(whole.join("history.csv")).unwrap()
-    );
+    // A store killed after runs 2 and 3 wrote their CE tables but before their rows in
+    // runs.csv committed them (the last cost row torn in the middle), then resumed.
+    let resumed = dir.join("resumed");
+    std::fs::create_dir_all(&resumed).unwrap();
+    for name in DETAIL_FILES.iter().chain(&["study.json", "runs.csv"]) {
+        std::fs::copy(whole.join(name), resumed.join(name)).unwrap();
+    }
+    let runs_text = std::fs::read_to_string(whole.join("runs.csv")).unwrap();
+    let kept: String = runs_text.split_inclusive('\n').take(3).collect();
+    std::fs::write(resumed.join("runs.csv"), kept).unwrap();
+    let costs_text = std::fs::read_to_string(whole.join("costs.csv")).unwrap();
+    std::fs::write(
+        resumed.join("costs.csv"),
+        &costs_text[..costs_text.len() - 3],
+    )
+    .unwrap();
+    ok(&study(&spec, &resumed, &["--resume"]));
+    for name in DETAIL_FILES {
+        let reference = std::fs::read(whole.join(name)).unwrap();
+        assert_eq!(
+            std::fs::read(merged.join(name)).unwrap(),
+            reference,
+            "{name}: merged shards"
+        );
+        assert_eq!(
+            std::fs::read(resumed.join(name)).unwrap(),
+            reference,
+            "{name}: killed and resumed"
+        );
+    }
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(whole.join("study.json")).unwrap())
+            .unwrap();
+    assert_eq!(info["ce_detail"], true);
     let runs = rows(&whole.join("runs.csv"));
     let history = rows(&whole.join("history.csv"));
+    let costs = rows(&whole.join("costs.csv"));
+    let distribution = rows(&whole.join("distribution.csv"));
+    assert_eq!(costs[0], ["run_id", "iteration", "rank", "cost"]);
+    assert_eq!(distribution[0], ["run_id", "iteration", "box", "mu", "sigma"]);
     let col = |name: &str| runs[0].iter().position(|h| h == name).unwrap();
     let hcol = |name: &str| history[0].iter().position(|h| h == name).unwrap();
     assert_complete(&runs, 4);
@@ -349,9 +383,34 @@ fn a_sector_study_records_the_cost_history_of_every_run() {
                 h[hcol("max")].parse().unwrap(),
             );
             assert!(min <= max);
+            // The iteration's sorted costs: as many as candidates, ascending, from min to
+            // max, ranks 0, 1, …; and the sampling distribution, one μ and σ > 0 per box.
+            let of_it = |t: &[Vec<String>]| -> Vec<Vec<String>> {
+                t[1..]
+                    .iter()
+                    .filter(|c| c[0] == r[0] && c[1] == h[hcol("iteration")])
+                    .cloned()
+                    .collect()
+            };
+            let c = of_it(&costs);
+            assert_eq!(c.len().to_string(), h[hcol("candidates")]);
+            let values: Vec<f64> = c.iter().map(|c| c[3].parse().unwrap()).collect();
+            assert!(values.windows(2).all(|w| w[0] <= w[1]), "{values:?}");
+            assert_eq!((values[0], values[values.len() - 1]), (min, max));
+            assert!(c.iter().enumerate().all(|(k, c)| c[2] == k.to_string()));
+            let d = of_it(&distribution);
+            assert_eq!(d.len(), 5, "one row per box (timing.boxes = 5, the default)");
+            for (k, row) in d.iter().enumerate() {
+                assert_eq!(row[2], (k + 1).to_string());
+                let (mu, sigma): (f64, f64) = (row[3].parse().unwrap(), row[4].parse().unwrap());
+                assert!(mu.is_finite() && sigma > 0.0, "{row:?}");
+            }
         }
     }
 }
+
+/// The per-iteration tables of a sector store.
+const DETAIL_FILES: [&str; 3] = ["history.csv", "costs.csv", "distribution.csv"];
 
 #[test]
 fn a_second_process_on_a_store_is_refused_and_a_killed_holders_lock_is_stale() {

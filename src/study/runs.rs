@@ -6,7 +6,7 @@ use crate::config::Config;
 use crate::error::Result;
 use crate::eval::{Evaluator, SectorProblem};
 use crate::mission::{run_mission, Run, Scenario};
-use crate::output::{quantile, Summary, QUANTILES};
+use crate::output::{ce_summary_row, Summary, CE_SUMMARY_COLUMNS};
 use crate::planning::sector::plan_sector;
 
 use super::spec::StudyKind;
@@ -71,23 +71,17 @@ pub fn parse_metric(s: &str) -> f64 {
     }
 }
 
-/// Columns of `history.csv` after `run_id` (one row per CE iteration of a sector run).
-pub const HISTORY_COLUMNS: [&str; 14] = [
-    "iteration",
-    "candidates",
-    "feasible",
-    "elites",
-    "min",
-    "q10",
-    "q25",
-    "q50",
-    "q75",
-    "q90",
-    "max",
-    "elite_threshold",
-    "best_cost",
-    "null_cost",
-];
+/// Columns of `history.csv` after `run_id` (one row per CE iteration of a sector run): the
+/// run folder's CE summary ([`crate::output::CE_SUMMARY_COLUMNS`]).
+pub const HISTORY_COLUMNS: [&str; 14] = CE_SUMMARY_COLUMNS;
+
+/// Columns of `costs.csv` after `run_id`: every CE iteration's sorted costs, one row per cost
+/// (`rank` 0 the lowest), as in a run folder's `ce_costs.csv` (paper Fig. 6).
+pub const COSTS_COLUMNS: [&str; 3] = ["iteration", "rank", "cost"];
+
+/// Columns of `distribution.csv` after `run_id`: the sampling distribution CE fitted at each
+/// iteration, one row per box (`box` 1 to `timing.boxes`, as the run folder's `mu_1` ...).
+pub const DISTRIBUTION_COLUMNS: [&str; 4] = ["iteration", "box", "mu", "sigma"];
 
 /// The metric columns of a kind of study.
 pub fn metric_names(kind: StudyKind) -> &'static [&'static str] {
@@ -106,6 +100,11 @@ pub struct RunResult {
     pub metrics: Vec<f64>,
     /// Sector kind: one row per CE iteration, in the order of [`HISTORY_COLUMNS`].
     pub history: Vec<Vec<f64>>,
+    /// Sector kind: one row per cost of each CE iteration, in the order of [`COSTS_COLUMNS`].
+    pub costs: Vec<Vec<f64>>,
+    /// Sector kind: one row per box of each CE iteration, in the order of
+    /// [`DISTRIBUTION_COLUMNS`].
+    pub distribution: Vec<Vec<f64>>,
     /// Wall time of the run, seconds (the one value that differs between repeats).
     pub wall_s: f64,
 }
@@ -120,14 +119,16 @@ pub fn execute(
     evaluator: &mut dyn Evaluator,
 ) -> Result<RunResult> {
     let start = Instant::now();
-    let (metrics, history) = match kind {
-        StudyKind::Mission => (mission_metrics(config, evaluator)?, Vec::new()),
+    let (metrics, ce) = match kind {
+        StudyKind::Mission => (mission_metrics(config, evaluator)?, CeTables::default()),
         StudyKind::Sector => sector_metrics(config, sector, evaluator)?,
     };
     Ok(RunResult {
         id,
         metrics,
-        history,
+        history: ce.history,
+        costs: ce.costs,
+        distribution: ce.distribution,
         wall_s: start.elapsed().as_secs_f64(),
     })
 }
@@ -160,13 +161,19 @@ fn mission_metrics(config: &Config, evaluator: &mut dyn Evaluator) -> Result<Vec
     ])
 }
 
-type SectorOut = (Vec<f64>, Vec<Vec<f64>>);
+/// The CE tables of a sector run (rows of `history.csv`, `costs.csv`, `distribution.csv`).
+#[derive(Default)]
+struct CeTables {
+    history: Vec<Vec<f64>>,
+    costs: Vec<Vec<f64>>,
+    distribution: Vec<Vec<f64>>,
+}
 
 fn sector_metrics(
     config: &Config,
     sector: u32,
     evaluator: &mut dyn Evaluator,
-) -> Result<SectorOut> {
+) -> Result<(Vec<f64>, CeTables)> {
     let scenario = Scenario::new(config)?;
     let t = &config.timing;
     let global = config.mission.recognition_orbits * t.sectors + sector;
@@ -174,25 +181,25 @@ fn sector_metrics(
     run.coast(config, &scenario, global * t.boxes * t.steps_per_box);
     let problem = SectorProblem::new(config, &scenario.params, global, run.belief())?;
     let plan = plan_sector(config, &problem, evaluator, &mut ())?;
-    let history = plan
-        .ce
-        .history
-        .iter()
-        .map(|it| {
-            let sorted = &it.sorted_costs;
-            let mut row = vec![
-                f64::from(it.iteration),
-                sorted.len() as f64,
-                it.feasible as f64,
-                it.elites as f64,
-                sorted.first().copied().unwrap_or(f64::NAN),
-            ];
-            row.extend(QUANTILES.iter().map(|&q| quantile(sorted, q)));
-            row.push(sorted.last().copied().unwrap_or(f64::NAN));
-            row.extend([it.threshold, it.best_cost, plan.null_cost]);
-            row
-        })
-        .collect();
+    let mut ce = CeTables::default();
+    for it in &plan.ce.history {
+        let i = f64::from(it.iteration);
+        ce.history
+            .push(ce_summary_row(it, plan.null_cost).to_vec());
+        ce.costs.extend(
+            it.sorted_costs
+                .iter()
+                .enumerate()
+                .map(|(rank, &c)| vec![i, rank as f64, c]),
+        );
+        ce.distribution.extend(
+            it.mu
+                .iter()
+                .zip(&it.sigma)
+                .enumerate()
+                .map(|(k, (&mu, &sigma))| vec![i, (k + 1) as f64, mu, sigma]),
+        );
+    }
     let metrics = vec![
         plan.null_cost,
         plan.ce.best_cost,
@@ -204,5 +211,5 @@ fn sector_metrics(
         run.ekf.landmark_trace(),
         plan.rollouts as f64,
     ];
-    Ok((metrics, history))
+    Ok((metrics, ce))
 }

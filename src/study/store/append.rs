@@ -7,9 +7,9 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::super::runs::{format_metric, RunResult};
-use super::super::spec::{StudyKind, StudySpec};
+use super::super::spec::StudySpec;
 use super::info::{read_info, refuse_foreign, Shard, StoreInfo};
-use super::rows::{check_ids, csv_line, drop_repeats, history_header, read_rows, table, write_sorted, StoreData};
+use super::rows::{check_ids, csv_line, drop_repeats, read_rows, table, write_sorted, Detail, StoreData};
 use super::{lock_store, require_vacant, store_err};
 use crate::error::Result;
 use crate::fsio::{self, io_err, write_atomic, Lock};
@@ -20,7 +20,8 @@ pub struct Store {
     info: StoreInfo,
     done: BTreeSet<u64>,
     runs: File,
-    history: Option<File>,
+    /// The per-iteration tables of a sector store, open for appending.
+    details: Vec<(Detail, File)>,
     /// Held while the store is open: a second process on the same store is refused.
     _lock: Lock,
 }
@@ -73,7 +74,7 @@ impl Store {
     /// Makes a new store in `dir` (which must not exist or be empty), or with `resume` opens
     /// the one there: it must come from the same spec and shard, else it is refused.
     pub fn open(dir: &Path, spec: &StudySpec, shard: Option<Shard>, resume: bool) -> Result<Store> {
-        let info = StoreInfo::new(spec, shard);
+        let mut info = StoreInfo::new(spec, shard);
         // Checked before anything is made (nothing is created in a folder that is refused),
         // and again under the lock (another process may have made the store meanwhile).
         check_target(dir, resume)?;
@@ -90,6 +91,8 @@ impl Store {
             }
             let found = read_info(dir)?;
             refuse_foreign(dir, &found, &info)?;
+            // A store made before `costs.csv` and `distribution.csv` goes on without them.
+            info.ce_detail = found.ce_detail;
             if found.shard != shard {
                 let show =
                     |s: Option<Shard>| s.map_or("the whole study".into(), |s| format!("shard {s}"));
@@ -108,35 +111,34 @@ impl Store {
         }
         let done = check_ids(dir, &info, &rows)?;
         let runs = open_append(&dir.join("runs.csv"), len, &info.runs_header())?;
-        let history = if info.kind == StudyKind::Sector {
-            let path = dir.join("history.csv");
-            let (hlen, hrows) = read_rows(dir, "history.csv", &history_header())?;
+        let mut details = Vec::new();
+        for &d in Detail::of(&info) {
+            let path = dir.join(d.file());
+            let (dlen, drows) = read_rows(dir, d.file(), &d.header())?;
             // Rows of committed runs, each once (a store written by two processes before the
-            // lock existed may hold a run's history twice).
+            // lock existed may hold a run's rows twice).
             let mut seen = BTreeSet::new();
-            let kept: Vec<Vec<String>> = hrows
+            let kept: Vec<Vec<String>> = drows
                 .iter()
                 .filter(|r| r[0].parse().is_ok_and(|id| done.contains(&id)))
                 .filter(|r| seen.insert(r.to_vec()))
                 .cloned()
                 .collect();
-            let len = if kept.len() == hrows.len() {
-                hlen
+            let len = if kept.len() == drows.len() {
+                dlen
             } else {
-                let bytes = table(&history_header(), &kept);
+                let bytes = table(&d.header(), &kept);
                 write_atomic(&path, &bytes)?;
                 bytes.len() as u64
             };
-            Some(open_append(&path, len, &history_header())?)
-        } else {
-            None
-        };
+            details.push((d, open_append(&path, len, &d.header())?));
+        }
         Ok(Store {
             dir: dir.to_path_buf(),
             info,
             done,
             runs,
-            history,
+            details,
             _lock: lock,
         })
     }
@@ -159,19 +161,19 @@ impl Store {
         self.done.len()
     }
 
-    /// Appends a finished run (its history first, then its row, each `fsync`ed).
+    /// Appends a finished run (its per-iteration tables first, then its row, each `fsync`ed).
     pub fn append(&mut self, spec: &StudySpec, r: &RunResult) -> Result<()> {
         let (g, seed) = spec.run_of(r.id);
-        if let Some(h) = &mut self.history {
+        for (d, file) in &mut self.details {
             let mut bytes = Vec::new();
-            for row in &r.history {
+            for row in d.of_run(r) {
                 let mut fields = vec![r.id.to_string()];
                 fields.extend(row.iter().map(|v| format!("{v}")));
                 bytes.extend(csv_line(&fields));
             }
-            let path = self.dir.join("history.csv");
-            h.write_all(&bytes)
-                .and_then(|()| h.sync_data())
+            let path = self.dir.join(d.file());
+            file.write_all(&bytes)
+                .and_then(|()| file.sync_data())
                 .map_err(|e| io_err("write", &path, e))?;
         }
         let mut fields = vec![r.id.to_string(), g.to_string(), seed.to_string()];

@@ -80,12 +80,21 @@ pub struct StoreInfo {
     pub axes: Vec<AxisInfo>,
     /// Metric columns of `runs.csv`.
     pub metrics: Vec<String>,
+    /// Sector stores: whether the store keeps `costs.csv` and `distribution.csv` (the sorted
+    /// costs, μ and σ of every CE iteration). Absent (`false`) in stores made before those
+    /// files existed, which go on without them when resumed.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub ce_detail: bool,
     /// The spec file's path when the store was made.
     pub spec_path: String,
     /// The spec's text.
     pub spec_text: String,
     /// What the hash covers (the base configuration, axes, seeds, kind, backend, precision).
     pub identity: serde_json::Value,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 fn unknown() -> String {
@@ -119,6 +128,7 @@ impl StoreInfo {
                 .iter()
                 .map(|s| s.to_string())
                 .collect(),
+            ce_detail: spec.kind == StudyKind::Sector,
             spec_path: spec.path.display().to_string(),
             spec_text: spec.text.clone(),
             identity: spec.identity(),

@@ -3,9 +3,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use super::super::spec::StudyKind;
 use super::info::refuse_foreign;
-use super::rows::{history_header, id_of, table, write_sorted, StoreData};
+use super::rows::{id_of, table, write_sorted, Detail, StoreData};
 use super::{lock_new, store_err};
 use crate::error::Result;
 use crate::fsio::write_atomic;
@@ -36,10 +35,20 @@ pub fn merge(out: &Path, inputs: &[PathBuf]) -> Result<MergeReport> {
             want.shard = s.info.shard;
             refuse_foreign(&s.dir, &s.info, &want)?;
         }
+        if s.info.ce_detail != base.ce_detail {
+            return Err(store_err(
+                &s.dir,
+                format!(
+                    "{} costs.csv and distribution.csv but {} does{}; merge stores made by one version of ceslam",
+                    if s.info.ce_detail { "keeps" } else { "lacks" },
+                    stores[0].dir.display(),
+                    if base.ce_detail { "" } else { " not" }
+                ),
+            ));
+        }
     }
     let mut owner: BTreeMap<u64, &Path> = BTreeMap::new();
     let mut runs = Vec::new();
-    let mut history = Vec::new();
     for s in &stores {
         for r in &s.runs {
             let id = id_of(r);
@@ -54,17 +63,24 @@ pub fn merge(out: &Path, inputs: &[PathBuf]) -> Result<MergeReport> {
             }
             runs.push(r.clone());
         }
-        history.extend(s.history.iter().cloned());
     }
     let _lock = lock_new(out, "the merge target must not exist or be empty")?;
     let mut info = base.clone();
     info.shard = None;
-    let data = StoreData {
+    let mut data = StoreData {
         dir: out.to_path_buf(),
         info,
         runs,
-        history,
+        history: Vec::new(),
+        costs: Vec::new(),
+        distribution: Vec::new(),
     };
+    for &d in Detail::of(&data.info) {
+        let rows = data.rows_mut(d);
+        for s in &stores {
+            rows.extend(s.rows(d).iter().cloned());
+        }
+    }
     let json = serde_json::to_string_pretty(&data.info).expect("info serialises") + "\n";
     write_atomic(&out.join("study.json"), json.as_bytes())?;
     let missing = data.info.runs - data.runs.len() as u64;
@@ -74,11 +90,8 @@ pub fn merge(out: &Path, inputs: &[PathBuf]) -> Result<MergeReport> {
         let mut r = data.runs.clone();
         r.sort_by_key(|r| id_of(r));
         write_atomic(&out.join("runs.csv"), &table(&data.info.runs_header(), &r))?;
-        if data.info.kind == StudyKind::Sector {
-            write_atomic(
-                &out.join("history.csv"),
-                &table(&history_header(), &data.history),
-            )?;
+        for &d in Detail::of(&data.info) {
+            write_atomic(&out.join(d.file()), &table(&d.header(), data.rows(d)))?;
         }
     }
     Ok(MergeReport {

@@ -7,8 +7,10 @@
 //!   kill in the middle of a write) is cut off, finished ids are skipped and earlier rows are
 //!   left as they are, byte for byte. Once every run of the store is present the file is
 //!   rewritten sorted by run id (atomically, by rename; the rows themselves do not change).
-//! - `history.csv` (sector studies): one row per CE iteration, keyed by `run_id`, written before
-//!   the run's row in `runs.csv`; rows of uncommitted runs are dropped on resume.
+//! - `history.csv`, `costs.csv`, `distribution.csv` (sector studies, [`Detail`]): per CE
+//!   iteration its summary, its sorted costs and its sampling distribution (μ, σ per box),
+//!   keyed by `run_id`, written before the run's row in `runs.csv`; rows of uncommitted runs
+//!   are dropped on resume.
 //! - `aggregate.csv`: per grid point and metric, n, mean, std and the 95% t interval, computed
 //!   from `runs.csv` once the store is complete. `wall_s` is not aggregated.
 //!
@@ -32,7 +34,7 @@ pub use aggregate::{aggregate_csv, aggregate_header};
 pub use append::Store;
 pub use info::{AxisInfo, Shard, StoreInfo};
 pub use merge::{merge, MergeReport};
-pub use rows::{csv_line, history_header, StoreData};
+pub use rows::{csv_line, history_header, Detail, StoreData};
 
 /// An [`Error::Store`] about the store `dir`.
 fn store_err(dir: &Path, message: impl Into<String>) -> Error {

@@ -4,7 +4,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-use super::super::runs::HISTORY_COLUMNS;
+use super::super::runs::{RunResult, COSTS_COLUMNS, DISTRIBUTION_COLUMNS, HISTORY_COLUMNS};
 use super::super::spec::StudyKind;
 use super::aggregate::aggregate_csv;
 use super::info::{read_info, StoreInfo};
@@ -14,9 +14,65 @@ use crate::fsio::write_atomic;
 
 /// The header of `history.csv`.
 pub fn history_header() -> Vec<String> {
-    let mut h = vec!["run_id".to_string()];
-    h.extend(HISTORY_COLUMNS.iter().map(|s| s.to_string()));
-    h
+    Detail::History.header()
+}
+
+/// A per-iteration table of a sector store, keyed by `run_id`: a run's rows are written
+/// before its row in `runs.csv` (its commit), and rows of uncommitted runs are dropped on
+/// resume.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Detail {
+    /// `history.csv`: the summary of each CE iteration ([`HISTORY_COLUMNS`]).
+    History,
+    /// `costs.csv`: the sorted costs of each CE iteration ([`COSTS_COLUMNS`]).
+    Costs,
+    /// `distribution.csv`: μ and σ of each CE iteration ([`DISTRIBUTION_COLUMNS`]).
+    Distribution,
+}
+
+impl Detail {
+    /// Every table, in the order they are written.
+    pub const ALL: [Detail; 3] = [Detail::History, Detail::Costs, Detail::Distribution];
+
+    /// The tables a store keeps: none for missions; `history.csv` alone in sector stores made
+    /// before `costs.csv` and `distribution.csv` existed ([`StoreInfo::ce_detail`]).
+    pub fn of(info: &StoreInfo) -> &'static [Detail] {
+        match (info.kind, info.ce_detail) {
+            (StudyKind::Mission, _) => &[],
+            (StudyKind::Sector, false) => &[Detail::History],
+            (StudyKind::Sector, true) => &Detail::ALL,
+        }
+    }
+
+    /// The file name.
+    pub fn file(self) -> &'static str {
+        match self {
+            Detail::History => "history.csv",
+            Detail::Costs => "costs.csv",
+            Detail::Distribution => "distribution.csv",
+        }
+    }
+
+    /// The header: `run_id`, then the table's columns.
+    pub fn header(self) -> Vec<String> {
+        let columns: &[&str] = match self {
+            Detail::History => &HISTORY_COLUMNS,
+            Detail::Costs => &COSTS_COLUMNS,
+            Detail::Distribution => &DISTRIBUTION_COLUMNS,
+        };
+        let mut h = vec!["run_id".to_string()];
+        h.extend(columns.iter().map(|s| s.to_string()));
+        h
+    }
+
+    /// A run's rows of this table (numbers, `run_id` left out).
+    pub fn of_run(self, r: &RunResult) -> &[Vec<f64>] {
+        match self {
+            Detail::History => &r.history,
+            Detail::Costs => &r.costs,
+            Detail::Distribution => &r.distribution,
+        }
+    }
 }
 
 /// A store's contents as read from disk.
@@ -30,6 +86,10 @@ pub struct StoreData {
     pub runs: Vec<Vec<String>>,
     /// Rows of `history.csv` (sector studies).
     pub history: Vec<Vec<String>>,
+    /// Rows of `costs.csv` (sector studies with [`StoreInfo::ce_detail`]).
+    pub costs: Vec<Vec<String>>,
+    /// Rows of `distribution.csv` (sector studies with [`StoreInfo::ce_detail`]).
+    pub distribution: Vec<Vec<String>>,
 }
 
 impl StoreData {
@@ -38,22 +98,41 @@ impl StoreData {
         let info = read_info(dir)?;
         let runs = read_rows(dir, "runs.csv", &info.runs_header())?.1;
         check_ids(dir, &info, &runs)?;
-        let history = if info.kind == StudyKind::Sector {
-            read_rows(dir, "history.csv", &history_header())?.1
-        } else {
-            Vec::new()
-        };
-        Ok(StoreData {
+        let mut data = StoreData {
             dir: dir.to_path_buf(),
             info,
             runs,
-            history,
-        })
+            history: Vec::new(),
+            costs: Vec::new(),
+            distribution: Vec::new(),
+        };
+        for &d in Detail::of(&data.info) {
+            *data.rows_mut(d) = read_rows(dir, d.file(), &d.header())?.1;
+        }
+        Ok(data)
     }
 
     /// Index of a column of `runs.csv`.
     pub fn column(&self, name: &str) -> Option<usize> {
         self.info.runs_header().iter().position(|h| h == name)
+    }
+
+    /// The rows of a per-iteration table.
+    pub fn rows(&self, d: Detail) -> &[Vec<String>] {
+        match d {
+            Detail::History => &self.history,
+            Detail::Costs => &self.costs,
+            Detail::Distribution => &self.distribution,
+        }
+    }
+
+    /// The rows of a per-iteration table, to change.
+    pub fn rows_mut(&mut self, d: Detail) -> &mut Vec<Vec<String>> {
+        match d {
+            Detail::History => &mut self.history,
+            Detail::Costs => &mut self.costs,
+            Detail::Distribution => &mut self.distribution,
+        }
     }
 }
 
@@ -177,23 +256,26 @@ pub(super) fn id_of(r: &[String]) -> u64 {
     r[0].parse().expect("ids checked on read")
 }
 
-/// Writes `runs.csv` and `history.csv` sorted by run id, and `aggregate.csv`.
+/// Rows of a per-iteration table in run id and iteration order (a stable sort: a run's rows
+/// keep their order within an iteration, by rank or box).
+pub(super) fn sorted_detail(rows: &[Vec<String>]) -> Vec<Vec<String>> {
+    let mut h = rows.to_vec();
+    h.sort_by_key(|r| (id_of(r), r[1].parse::<u64>().unwrap_or(0)));
+    h
+}
+
+/// Writes `runs.csv` and the per-iteration tables sorted by run id, and `aggregate.csv`.
 pub(super) fn write_sorted(data: &StoreData) -> Result<()> {
     let mut runs = data.runs.clone();
     runs.sort_by_key(|r| id_of(r));
     let bytes = table(&data.info.runs_header(), &runs);
     write_atomic(&data.dir.join("runs.csv"), &bytes)?;
-    if data.info.kind == StudyKind::Sector {
-        let mut h = data.history.clone();
-        h.sort_by(|a, b| {
-            (id_of(a), a[1].parse::<u64>().unwrap_or(0))
-                .cmp(&(id_of(b), b[1].parse::<u64>().unwrap_or(0)))
-        });
-        write_atomic(&data.dir.join("history.csv"), &table(&history_header(), &h))?;
+    for &d in Detail::of(&data.info) {
+        let rows = sorted_detail(data.rows(d));
+        write_atomic(&data.dir.join(d.file()), &table(&d.header(), &rows))?;
     }
     write_atomic(
         &data.dir.join("aggregate.csv"),
         &aggregate_csv(&data.info, &runs),
     )
 }
-
