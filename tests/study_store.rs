@@ -578,3 +578,74 @@ fn repeated_rows_left_by_two_unlocked_processes_are_repaired_by_resume() {
     );
     assert_eq!(std::fs::read_to_string(&runs_csv).unwrap(), changed);
 }
+
+/// A metric of `runs.csv` as a number (`true`/`false` are 1/0), as `aggregate.csv` reads it.
+fn metric(s: &str) -> f64 {
+    match s {
+        "true" => 1.0,
+        "false" => 0.0,
+        other => other.parse().unwrap_or(f64::NAN),
+    }
+}
+
+#[test]
+fn a_lower_confidence_level_gives_narrower_intervals_of_the_t_width() {
+    let dir = scratch("confidence");
+    let at = |level: &str| -> PathBuf {
+        let sub = dir.join(level);
+        std::fs::create_dir_all(&sub).unwrap();
+        let spec = write_spec(&sub, &format!("confidence = {level}\n{SPEC}"));
+        let store = sub.join("store");
+        ok(&study(&spec, &store, &[]));
+        store
+    };
+    let (s90, s95) = (at("0.90"), at("0.95"));
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(s90.join("study.json")).unwrap()).unwrap();
+    assert_eq!(info["confidence"], 0.9);
+    let (a90, a95) = (
+        rows(&s90.join("aggregate.csv")),
+        rows(&s95.join("aggregate.csv")),
+    );
+    let col = |t: &[Vec<String>], name: &str| t[0].iter().position(|h| h == name).unwrap();
+    assert!(a90[0].contains(&"ci90_lo".to_string()) && a90[0].contains(&"ci90_hi".to_string()));
+    assert!(a95[0].contains(&"ci95_lo".to_string()));
+    // Two seeds per grid point: one degree of freedom, Student's t is the Cauchy distribution
+    // and its quantile is tan(π (p − 1/2)) in closed form.
+    let t90 = (std::f64::consts::PI * 0.45).tan();
+    let runs = rows(&s90.join("runs.csv"));
+    let rcol = |name: &str| runs[0].iter().position(|h| h == name).unwrap();
+    let mut checked = 0;
+    for (r90, r95) in a90[1..].iter().zip(&a95[1..]) {
+        let (metric_name, grid) = (&r90[col(&a90, "metric")], &r90[col(&a90, "grid")]);
+        assert_eq!((metric_name, grid), (&r95[col(&a95, "metric")], &r95[col(&a95, "grid")]));
+        let value = |r: &[String], t: &[Vec<String>], name: &str| -> f64 {
+            r[col(t, name)].parse().unwrap()
+        };
+        let w90 = value(r90, &a90, "ci90_hi") - value(r90, &a90, "ci90_lo");
+        let w95 = value(r95, &a95, "ci95_hi") - value(r95, &a95, "ci95_lo");
+        let xs: Vec<f64> = runs[1..]
+            .iter()
+            .filter(|r| &r[rcol("grid")] == grid)
+            .map(|r| metric(&r[rcol(metric_name)]))
+            .filter(|x| x.is_finite())
+            .collect();
+        if xs.len() != 2 {
+            continue;
+        }
+        let mean = (xs[0] + xs[1]) / 2.0;
+        let std = ((xs[0] - mean).powi(2) + (xs[1] - mean).powi(2)).sqrt();
+        let half = t90 * std / 2f64.sqrt();
+        let scale = mean.abs().max(half).max(1e-300);
+        assert!(
+            (value(r90, &a90, "ci90_lo") - (mean - half)).abs() <= 1e-9 * scale
+                && (value(r90, &a90, "ci90_hi") - (mean + half)).abs() <= 1e-9 * scale,
+            "{metric_name} at grid {grid}: {r90:?} against mean {mean} ± {half}"
+        );
+        if std > 0.0 {
+            assert!(w90 < w95, "{metric_name} at grid {grid}: {w90} >= {w95}");
+            checked += 1;
+        }
+    }
+    assert!(checked > 10, "only {checked} metrics varied between seeds");
+}

@@ -1,6 +1,7 @@
 //! Figures with plotters, each as SVG and PNG: a run folder's (the paper's Figs. 4-7, visible
 //! landmarks and the landmark covariance trace) and a study store's (each metric against each
-//! swept key with its 95% band). `docs/STUDIES.md` says what each figure shows.
+//! swept key with its t band at the store's confidence level). `docs/STUDIES.md` says what
+//! each figure shows.
 //!
 //! Text is drawn with a TrueType font loaded at run time: `$CESLAM_FONT` if set, else DejaVu
 //! Sans from the usual system paths (Debian: `fonts-dejavu-core`). No font lookup by name.

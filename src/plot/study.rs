@@ -1,7 +1,8 @@
 //! The figures of a study store: for each swept key, one figure with a panel per metric, the
-//! metric's mean against the key's values with its 95% t interval (a band for numeric keys,
-//! error bars for others). The other axes' combinations are separate series when there are
-//! at most 8 of them; beyond that the runs are pooled over them.
+//! metric's mean against the key's values with its t interval at the store's confidence level
+//! (`confidence` in the spec, 95% by default; a band for numeric keys, error bars for others).
+//! The other axes' combinations are separate series when there are at most 8 of them; beyond
+//! that the runs are pooled over them.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -81,7 +82,10 @@ impl<'a> KeyFigure<'a> {
                     .into_values()
                     .map(|(label, by)| Series {
                         label,
-                        points: by.into_iter().map(|(i, v)| (i, Stats::of(&v))).collect(),
+                        points: by
+                            .into_iter()
+                            .map(|(i, v)| (i, Stats::at(&v, info.confidence)))
+                            .collect(),
                     })
                     .collect();
                 (name.clone(), series)
@@ -126,8 +130,11 @@ impl Figure for KeyFigure<'_> {
         let areas = panels(
             root,
             &format!(
-                "{} study: metrics against {} (mean and 95% t interval over {} seeds)",
-                info.kind, axis.key, info.seeds
+                "{} study: metrics against {} (mean and {}% t interval over {} seeds)",
+                info.kind,
+                axis.key,
+                crate::study::stats::percent(info.confidence),
+                info.seeds
             ),
             self.panels.len(),
             4,

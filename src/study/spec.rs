@@ -72,6 +72,12 @@ struct RawSpec {
     config: toml::Table,
     #[serde(default)]
     sweep: Vec<RawAxis>,
+    #[serde(default = "default_confidence")]
+    confidence: f64,
+}
+
+fn default_confidence() -> f64 {
+    super::stats::DEFAULT_CONFIDENCE
 }
 
 fn one() -> u64 {
@@ -145,6 +151,13 @@ struct Identity<'a> {
     sector: u32,
     base: String,
     axes: &'a [Axis],
+    /// Left out at the default, so stores made before the key existed keep their hash.
+    #[serde(skip_serializing_if = "is_default_confidence")]
+    confidence: f64,
+}
+
+fn is_default_confidence(c: &f64) -> bool {
+    *c == super::stats::DEFAULT_CONFIDENCE
 }
 
 impl StudySpec {
@@ -178,6 +191,12 @@ impl StudySpec {
             return Err(err(format!(
                 "`seeds` = {}; allowed: an integer from 1 to {MAX_SEEDS}",
                 raw.seeds
+            )));
+        }
+        if !(raw.confidence > 0.0 && raw.confidence < 1.0) {
+            return Err(err(format!(
+                "`confidence` = {}; allowed: a level strictly between 0 and 1, e.g. 0.95 for 95% intervals",
+                raw.confidence
             )));
         }
         let precision = match raw.precision.as_str() {
@@ -289,6 +308,7 @@ impl StudySpec {
             sector: raw.sector,
             base,
             axes,
+            confidence: raw.confidence,
         };
         if spec.kind == StudyKind::Sector && raw.sector >= base_config.timing.sectors {
             return Err(err(format!(
@@ -393,6 +413,7 @@ impl StudySpec {
             sector: self.sector,
             base: self.base_toml(),
             axes: &self.axes,
+            confidence: self.confidence,
         })
         .expect("identity serialises")
     }
@@ -583,6 +604,15 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("`sector` = 6"), "{e}");
+        for bad in ["0", "1", "1.5", "-0.2", "nan"] {
+            let e = parse(&format!("kind = \"mission\"\nseeds = 1\nconfidence = {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("`confidence`") && e.contains("strictly between 0 and 1"),
+                "{e}"
+            );
+        }
     }
 
     #[test]
@@ -592,5 +622,12 @@ mod tests {
         let c = parse("kind = \"mission\"\nseeds = 3\n").unwrap();
         assert_eq!(a.hash(), b.hash());
         assert_ne!(a.hash(), c.hash());
+        // The default level is left out of the identity (older stores keep their hash); any
+        // other level is part of it.
+        let d = parse("kind = \"mission\"\nseeds = 2\nconfidence = 0.95\n").unwrap();
+        let e = parse("kind = \"mission\"\nseeds = 2\nconfidence = 0.9\n").unwrap();
+        assert_eq!(a.hash(), d.hash());
+        assert_ne!(a.hash(), e.hash());
+        assert_eq!(e.identity()["confidence"], 0.9);
     }
 }

@@ -1,7 +1,11 @@
-//! Statistics of a grid point: n, mean, sample standard deviation and the Student-t 95%
-//! interval of the mean, `mean ± t(0.975, n − 1) · std / √n`.
+//! Statistics of a grid point: n, mean, sample standard deviation and the Student-t interval of
+//! the mean at a confidence level `c` (the spec's `confidence`, default 0.95),
+//! `mean ± t((1 + c)/2, n − 1) · std / √n`. The t quantile is `statrs`'s.
 
-use crate::model::chi2::ln_gamma;
+use statrs::distribution::{ContinuousCDF as _, StudentsT};
+
+/// The confidence level of a study whose spec does not choose one.
+pub const DEFAULT_CONFIDENCE: f64 = 0.95;
 
 /// Summary of the finite values of one metric at one grid point.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -12,15 +16,22 @@ pub struct Stats {
     pub mean: f64,
     /// Sample standard deviation, `n − 1` in the denominator (`NaN` when `n < 2`).
     pub std: f64,
-    /// Lower end of the 95% t interval of the mean (`NaN` when `n < 2`).
+    /// Lower end of the t interval of the mean (`NaN` when `n < 2`).
     pub lo: f64,
     /// Upper end.
     pub hi: f64,
 }
 
 impl Stats {
-    /// The statistics of the finite entries of `values` (`inf` and `NaN` are left out).
+    /// The statistics of the finite entries of `values` (`inf` and `NaN` are left out), with
+    /// the interval at [`DEFAULT_CONFIDENCE`].
     pub fn of(values: &[f64]) -> Stats {
+        Stats::at(values, DEFAULT_CONFIDENCE)
+    }
+
+    /// The statistics of the finite entries of `values`, with the two-sided t interval of the
+    /// mean at `confidence` (`0 < confidence < 1`; checked where a spec is read).
+    pub fn at(values: &[f64], confidence: f64) -> Stats {
         let xs: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
         let n = xs.len();
         let mean = if n == 0 {
@@ -39,7 +50,7 @@ impl Stats {
         }
         let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
         let std = var.sqrt();
-        let half = t_quantile_975((n - 1) as f64) * std / (n as f64).sqrt();
+        let half = t_quantile((1.0 + confidence) / 2.0, (n - 1) as f64) * std / (n as f64).sqrt();
         Stats {
             n,
             mean,
@@ -50,66 +61,22 @@ impl Stats {
     }
 }
 
-/// Regularised incomplete beta `I_x(a, b)` (continued fraction, modified Lentz).
-fn incomplete_beta(x: f64, a: f64, b: f64) -> f64 {
-    if x <= 0.0 {
-        return 0.0;
+/// The `p` quantile of Student's t with `df > 0` degrees of freedom (`NaN` outside
+/// `0 < p < 1` or for a `df` that is not positive).
+pub fn t_quantile(p: f64, df: f64) -> f64 {
+    if !(p > 0.0 && p < 1.0) {
+        return f64::NAN;
     }
-    if x >= 1.0 {
-        return 1.0;
-    }
-    if x > (a + 1.0) / (a + b + 2.0) {
-        return 1.0 - incomplete_beta(1.0 - x, b, a);
-    }
-    let front =
-        (ln_gamma(a + b) - ln_gamma(a) - ln_gamma(b) + a * x.ln() + b * (1.0 - x).ln()).exp() / a;
-    let tiny = 1e-300;
-    let (mut c, mut d) = (1.0, 1.0 - (a + b) * x / (a + 1.0));
-    d = 1.0 / if d.abs() < tiny { tiny } else { d };
-    let mut f = d;
-    for m in 1..300 {
-        let m = f64::from(m);
-        for num in [
-            m * (b - m) * x / ((a + 2.0 * m - 1.0) * (a + 2.0 * m)),
-            -(a + m) * (a + b + m) * x / ((a + 2.0 * m) * (a + 2.0 * m + 1.0)),
-        ] {
-            d = 1.0 + num * d;
-            d = 1.0 / if d.abs() < tiny { tiny } else { d };
-            c = 1.0 + num / c;
-            if c.abs() < tiny {
-                c = tiny;
-            }
-            f *= c * d;
-        }
-        if (c * d - 1.0).abs() < 1e-15 {
-            break;
-        }
-    }
-    front * f
-}
-
-/// Student-t CDF with `df` degrees of freedom.
-pub fn t_cdf(t: f64, df: f64) -> f64 {
-    let tail = 0.5 * incomplete_beta(df / (df + t * t), df / 2.0, 0.5);
-    if t >= 0.0 {
-        1.0 - tail
-    } else {
-        tail
+    match StudentsT::new(0.0, 1.0, df) {
+        Ok(t) => t.inverse_cdf(p),
+        Err(_) => f64::NAN,
     }
 }
 
-/// The 97.5% quantile of Student's t with `df` degrees of freedom (bisection on [`t_cdf`]).
-pub fn t_quantile_975(df: f64) -> f64 {
-    let (mut lo, mut hi) = (0.0, 1000.0);
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if t_cdf(mid, df) < 0.975 {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    0.5 * (lo + hi)
+/// A confidence level as a percentage for column names and labels: `0.95` is `95`, `0.9` is
+/// `90`, `0.995` is `99.5` (rounded to 9 decimals, so binary fractions read as written).
+pub fn percent(confidence: f64) -> String {
+    format!("{}", (confidence * 100.0 * 1e9).round() / 1e9)
 }
 
 #[cfg(test)]
@@ -118,17 +85,36 @@ mod tests {
 
     #[test]
     fn t_quantiles_match_the_tables() {
-        // Tabulated t(0.975, df) to 3 decimals: the tolerance is the table's rounding.
-        for (df, t) in [
-            (1.0, 12.706),
-            (2.0, 4.303),
-            (4.0, 2.776),
-            (10.0, 2.228),
-            (30.0, 2.042),
-            (1e6, 1.960),
+        // Tabulated t(0.975, df) and t(0.95, df) to 3 decimals (any table of Student's t, e.g.
+        // the NIST/SEMATECH e-Handbook's 1.3.6.7.2): the tolerance is the table's rounding.
+        for (df, t975, t95) in [
+            (1.0, 12.706, 6.314),
+            (2.0, 4.303, 2.920),
+            (4.0, 2.776, 2.132),
+            (10.0, 2.228, 1.812),
+            (30.0, 2.042, 1.697),
+            (100.0, 1.984, 1.660),
+            (1e6, 1.960, 1.645),
         ] {
-            assert!((t_quantile_975(df) - t).abs() < 6e-4, "df {df}");
+            assert!((t_quantile(0.975, df) - t975).abs() < 6e-4, "df {df}");
+            assert!((t_quantile(0.95, df) - t95).abs() < 6e-4, "df {df}");
+            // Symmetric.
+            assert!((t_quantile(0.025, df) + t975).abs() < 6e-4, "df {df}");
         }
+        // df = 1 is the Cauchy distribution: t(p) = tan(π (p − 1/2)) in closed form.
+        for p in [0.6, 0.9, 0.95, 0.975, 0.995] {
+            let exact = (std::f64::consts::PI * (p - 0.5)).tan();
+            assert!(
+                (t_quantile(p, 1.0) - exact).abs() < 1e-9 * exact.abs().max(1.0),
+                "p {p}"
+            );
+        }
+        // df = 2 in closed form: t(p) = (2p − 1) √(2 / (4p(1 − p))).
+        for p in [0.6, 0.9, 0.95, 0.975, 0.995] {
+            let exact = (2.0 * p - 1.0) * (2.0 / (4.0 * p * (1.0 - p))).sqrt();
+            assert!((t_quantile(p, 2.0) - exact).abs() < 1e-9 * exact, "p {p}");
+        }
+        assert!(t_quantile(1.0, 3.0).is_nan() && t_quantile(0.5, 0.0).is_nan());
     }
 
     #[test]
@@ -143,5 +129,13 @@ mod tests {
         assert_eq!(one.n, 1);
         assert_eq!(one.mean, 4.0);
         assert!(one.std.is_nan() && one.lo.is_nan());
+    }
+
+    #[test]
+    fn levels_read_as_written() {
+        assert_eq!(percent(0.95), "95");
+        assert_eq!(percent(0.9), "90");
+        assert_eq!(percent(0.995), "99.5");
+        assert_eq!(percent(0.683), "68.3");
     }
 }

@@ -1,9 +1,10 @@
-//! `aggregate.csv`: per grid point and metric, n, mean, std and the t interval of the mean.
+//! `aggregate.csv`: per grid point and metric, n, mean, std and the t interval of the mean at
+//! the store's confidence level (`ci95_lo`, `ci95_hi` at 0.95; `ci90_lo`, … at 0.90).
 
 use std::collections::BTreeMap;
 
 use super::super::runs::parse_metric;
-use super::super::stats::Stats;
+use super::super::stats::{percent, Stats};
 use super::info::StoreInfo;
 use super::rows::csv_line;
 
@@ -11,7 +12,9 @@ use super::rows::csv_line;
 pub fn aggregate_header(info: &StoreInfo) -> Vec<String> {
     let mut h = vec!["grid".to_string()];
     h.extend(info.axes.iter().map(|a| a.key.clone()));
-    h.extend(["metric", "n", "mean", "std", "ci95_lo", "ci95_hi"].map(String::from));
+    h.extend(["metric", "n", "mean", "std"].map(String::from));
+    let level = percent(info.confidence);
+    h.extend([format!("ci{level}_lo"), format!("ci{level}_hi")]);
     h
 }
 
@@ -32,7 +35,7 @@ pub fn aggregate_csv(info: &StoreInfo, runs: &[Vec<String>]) -> Vec<u8> {
                 .iter()
                 .map(|r| parse_metric(&r[3 + axes + m]))
                 .collect();
-            let s = Stats::of(&values);
+            let s = Stats::at(&values, info.confidence);
             let mut fields = vec![g.to_string()];
             fields.extend(rows[0][3..3 + axes].iter().cloned());
             fields.push(name.clone());

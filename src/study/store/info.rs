@@ -85,12 +85,20 @@ pub struct StoreInfo {
     /// files existed, which go on without them when resumed.
     #[serde(default, skip_serializing_if = "is_false")]
     pub ce_detail: bool,
+    /// Confidence level of the t intervals in `aggregate.csv` and the figures (the spec's
+    /// `confidence`; 0.95 in stores made before the key existed).
+    #[serde(default = "default_confidence")]
+    pub confidence: f64,
     /// The spec file's path when the store was made.
     pub spec_path: String,
     /// The spec's text.
     pub spec_text: String,
     /// What the hash covers (the base configuration, axes, seeds, kind, backend, precision).
     pub identity: serde_json::Value,
+}
+
+fn default_confidence() -> f64 {
+    super::super::stats::DEFAULT_CONFIDENCE
 }
 
 fn is_false(b: &bool) -> bool {
@@ -129,6 +137,7 @@ impl StoreInfo {
                 .map(|s| s.to_string())
                 .collect(),
             ce_detail: spec.kind == StudyKind::Sector,
+            confidence: spec.confidence,
             spec_path: spec.path.display().to_string(),
             spec_text: spec.text.clone(),
             identity: spec.identity(),

@@ -11,7 +11,8 @@
 //!   iteration its summary, its sorted costs and its sampling distribution (μ, σ per box),
 //!   keyed by `run_id`, written before the run's row in `runs.csv`; rows of uncommitted runs
 //!   are dropped on resume.
-//! - `aggregate.csv`: per grid point and metric, n, mean, std and the 95% t interval, computed
+//! - `aggregate.csv`: per grid point and metric, n, mean, std and the t interval at the spec's
+//!   `confidence` (95% by default; the column names say the level), computed
 //!   from `runs.csv` once the store is complete. `wall_s` is not aggregated.
 //!
 //! One job per file: [`info`] is `study.json` (and the spec check on resume), [`rows`] reads and
