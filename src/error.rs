@@ -1,6 +1,20 @@
 //! The library's one error type.
+//!
+//! Errors of the crates underneath (csv, toml, serde_json, wgpu) are kept as
+//! [`std::error::Error::source`]s, not copied into the message: a variant's own message says
+//! what was being done, its source says what the crate reported, and `{:#}` of an
+//! `anyhow::Error` (what the binary prints) or [`Error::report`] joins them with `: `. The one
+//! exception is [`Error::Io`] (see there).
 
 use std::path::PathBuf;
+
+/// The error of a crate underneath, kept as the source of an [`Error`].
+pub type Source = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// `: key `k`` when a key is known, else nothing.
+fn at_key(key: &Option<String>) -> String {
+    key.as_ref().map_or(String::new(), |k| format!(": key `{k}`"))
+}
 
 /// Everything that can go wrong in `ceslam`'s library.
 #[derive(Debug, thiserror::Error)]
@@ -16,12 +30,15 @@ pub enum Error {
         allowed: String,
     },
     /// A configuration file that is not valid TOML or has unknown or mistyped keys.
-    #[error("cannot read configuration {path}: {message}")]
+    #[error("cannot read configuration {path}{}", at_key(.key))]
     ConfigParse {
         /// The file.
         path: PathBuf,
-        /// The parser's message (it names the key and what was expected).
-        message: String,
+        /// The dotted key the parser stopped at, where it can be told.
+        key: Option<String>,
+        /// The TOML parser's error (it says what was expected, with the line).
+        #[source]
+        source: Source,
     },
     /// A file or folder could not be read or written.
     /// (The OS error is a field, not a `source`, so that error chains print it once.)
@@ -45,9 +62,27 @@ pub enum Error {
     /// A numerical failure, e.g. a covariance that is not positive definite.
     #[error("numerical failure: {0}")]
     Numerical(String),
+    /// The CPU evaluator's thread pool could not be started.
+    #[error("cannot start {threads} CPU threads")]
+    ThreadPool {
+        /// Threads asked for.
+        threads: usize,
+        /// Rayon's error.
+        #[source]
+        source: rayon::ThreadPoolBuildError,
+    },
     /// The GPU path failed or the device cannot meet a request (the message names the limit).
     #[error("GPU: {0}")]
     Gpu(String),
+    /// A wgpu call failed (opening the device, waiting for it, mapping a buffer).
+    #[error("GPU: {context}")]
+    Wgpu {
+        /// What was being done.
+        context: String,
+        /// wgpu's error (or the channel's, when a callback never came).
+        #[source]
+        source: Source,
+    },
     /// A study spec that cannot be read or names a bad key or value (the message says which
     /// and what is allowed).
     #[error("study spec {path}: {message}")]
@@ -56,6 +91,9 @@ pub enum Error {
         path: PathBuf,
         /// What is wrong.
         message: String,
+        /// The TOML parser's error, where it found one.
+        #[source]
+        source: Option<Source>,
     },
     /// A study store that is damaged, foreign to the spec, or cannot be merged.
     #[error("study store {path}: {message}")]
@@ -64,10 +102,22 @@ pub enum Error {
         path: PathBuf,
         /// What is wrong.
         message: String,
+        /// The csv or serde_json error underneath, if any.
+        #[source]
+        source: Option<Source>,
     },
     /// A figure could not be drawn (missing or malformed input, or the drawing backend failed).
     #[error("plot: {0}")]
     Plot(String),
+    /// A CSV file that a figure is drawn from cannot be read or parsed.
+    #[error("plot: {context}")]
+    PlotCsv {
+        /// The file and what was being done.
+        context: String,
+        /// The csv crate's error.
+        #[source]
+        source: csv::Error,
+    },
 }
 
 impl Error {
@@ -77,6 +127,26 @@ impl Error {
             field: field.to_string(),
             value: value.to_string(),
             allowed: allowed.to_string(),
+        }
+    }
+
+    /// This error and its sources, joined with `: ` (what the binary prints).
+    pub fn report(&self) -> String {
+        let mut out = self.to_string();
+        let mut next = std::error::Error::source(self);
+        while let Some(e) = next {
+            out.push_str(": ");
+            out.push_str(e.to_string().trim_end());
+            next = e.source();
+        }
+        out
+    }
+
+    /// An [`Error::Wgpu`] from what was being done and wgpu's error.
+    pub fn wgpu(context: impl Into<String>, source: impl Into<Source>) -> Self {
+        Error::Wgpu {
+            context: context.into(),
+            source: source.into(),
         }
     }
 

@@ -56,7 +56,9 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            // `{:#}`: the error and its sources, joined with ": " (a TOML error's own text
+            // ends in a line break, so the end is trimmed).
+            eprintln!("error: {}", format!("{e:#}").trim_end());
             std::process::ExitCode::from(2)
         }
     }

@@ -203,7 +203,8 @@ pub fn config_of(v: &toml::Value, name: &str) -> Result<Config> {
     }
     let text = toml::to_string(v).map_err(|e| Error::ConfigParse {
         path: PathBuf::from(name),
-        message: e.to_string(),
+        key: None,
+        source: Box::new(e),
     })?;
     Config::from_toml(&text, Path::new(name))
 }

@@ -495,13 +495,9 @@ pub fn key_at(text: &str, offset: usize) -> Option<String> {
     })
 }
 
-/// A TOML error's message, led by the dotted key it is about where the span shows it.
-pub fn toml_message(text: &str, e: &toml::de::Error) -> String {
-    let message = e.to_string().trim().to_string();
-    match e.span().and_then(|s| key_at(text, s.start)) {
-        Some(key) => format!("key `{key}`: {message}"),
-        None => message,
-    }
+/// The dotted key a TOML parser error points at in `text`, where one can be told.
+pub fn toml_key(text: &str, e: &toml::de::Error) -> Option<String> {
+    e.span().and_then(|s| key_at(text, s.start))
 }
 
 impl Config {
@@ -515,7 +511,8 @@ impl Config {
     pub fn from_toml(text: &str, path: &Path) -> Result<Config> {
         let config: Config = toml::from_str(text).map_err(|e| Error::ConfigParse {
             path: path.to_path_buf(),
-            message: toml_message(text, &e),
+            key: toml_key(text, &e),
+            source: Box::new(e),
         })?;
         config.validate()?;
         Ok(config)
@@ -703,7 +700,7 @@ mod tests {
         c.validate().unwrap();
         let e = Config::from_toml("[planner]\nrisk = \"worst\"\n", Path::new("f.toml"))
             .unwrap_err()
-            .to_string();
+            .report();
         assert!(e.contains("worst"), "{e}");
     }
 
@@ -732,7 +729,7 @@ mod tests {
             .contains("filter.measurement_sigma[1]"));
         let e = Config::from_toml("[planner]\ncandidatez = 3\n", Path::new("f.toml"))
             .unwrap_err()
-            .to_string();
+            .report();
         assert!(e.contains("candidatez"), "{e}");
     }
 
@@ -853,7 +850,7 @@ mod tests {
         }
         let e = Config::from_toml("[planner]\nreplan = \"step\"\n", Path::new("f.toml"))
             .unwrap_err()
-            .to_string();
+            .report();
         assert!(e.contains("step"), "{e}");
     }
 }

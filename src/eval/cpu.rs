@@ -35,7 +35,7 @@ impl CpuEvaluator {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
-            .map_err(|e| Error::Numerical(format!("cannot start {threads} CPU threads: {e}")))?;
+            .map_err(|source| Error::ThreadPool { threads, source })?;
         Ok(CpuEvaluator { precision, pool })
     }
 

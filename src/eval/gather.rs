@@ -117,7 +117,10 @@ impl Gather {
                 }
             }
             Err(err) => {
-                let message = err.to_string();
+                // The first request gets the error itself, the others its whole chain as text
+                // (one "GPU: " in front).
+                let report = err.report();
+                let message = report.strip_prefix("GPU: ").unwrap_or(&report).to_string();
                 let mut first = Some(err);
                 for e in batch {
                     let err = first.take().unwrap_or_else(|| Error::Gpu(message.clone()));

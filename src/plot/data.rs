@@ -24,9 +24,14 @@ pub struct Table {
 impl Table {
     /// Reads a CSV file.
     pub fn read(path: &Path) -> Result<Table> {
-        let mut r = csv::Reader::from_path(path)
-            .map_err(|e| Error::Plot(format!("cannot read {}: {e}", path.display())))?;
-        let bad = |e: csv::Error| Error::Plot(format!("{}: {e}", path.display()));
+        let mut r = csv::Reader::from_path(path).map_err(|e| Error::PlotCsv {
+            context: format!("cannot read {}", path.display()),
+            source: e,
+        })?;
+        let bad = |e: csv::Error| Error::PlotCsv {
+            context: path.display().to_string(),
+            source: e,
+        };
         let header = r.headers().map_err(bad)?.iter().map(String::from).collect();
         let rows = r
             .records()

@@ -184,9 +184,14 @@ impl StudySpec {
         let err = |message: String| Error::Spec {
             path: path.to_path_buf(),
             message,
+            source: None,
         };
-        let raw: RawSpec =
-            toml::from_str(text).map_err(|e| err(crate::config::toml_message(text, &e)))?;
+        let raw: RawSpec = toml::from_str(text).map_err(|e| Error::Spec {
+            path: path.to_path_buf(),
+            message: crate::config::toml_key(text, &e)
+                .map_or("not a study spec".into(), |k| format!("key `{k}`")),
+            source: Some(Box::new(e)),
+        })?;
         if !(1..=MAX_SEEDS).contains(&raw.seeds) {
             return Err(err(format!(
                 "`seeds` = {}; allowed: an integer from 1 to {MAX_SEEDS}",
@@ -594,7 +599,7 @@ mod tests {
         );
         let e = parse("kind = \"orbit\"\nseeds = 1\n")
             .unwrap_err()
-            .to_string();
+            .report();
         assert!(e.contains("mission") && e.contains("sector"), "{e}");
         let e = parse("kind = \"mission\"\nseeds = 1\n[[sweep]]\nkey = \"seed\"\nvalues = [1]\n")
             .unwrap_err()

@@ -400,10 +400,7 @@ impl GpuContext {
             ..Default::default()
         };
         let (device, queue) = pollster::block_on(adapter.request_device(&desc)).map_err(|e| {
-            Error::Gpu(format!(
-                "cannot open a device on {}: {e}",
-                one_line(&adapter)
-            ))
+            Error::wgpu(format!("cannot open a device on {}", one_line(&adapter)), e)
         })?;
         let errors = Arc::new(Mutex::new(Vec::new()));
         let sink = errors.clone();
@@ -518,7 +515,7 @@ pub fn probe_loop(ctx: &GpuContext, iterations: u32) -> Result<u32> {
     encoder.copy_buffer_to_buffer(&data, 0, &read, 0, 16);
     ctx.queue.submit([encoder.finish()]);
     if let Some(e) = pollster::block_on(scope.pop()) {
-        return Err(Error::Gpu(format!("loop probe: {e}")));
+        return Err(Error::wgpu("loop probe", e));
     }
     let slice = read.slice(..);
     let (tx, rx) = std::sync::mpsc::channel();
@@ -527,14 +524,14 @@ pub fn probe_loop(ctx: &GpuContext, iterations: u32) -> Result<u32> {
     });
     device
         .poll(wgpu::PollType::wait_indefinitely())
-        .map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))?;
+        .map_err(|e| Error::wgpu("waiting for the device", e))?;
     rx.recv()
-        .map_err(|e| Error::Gpu(format!("probe callback dropped: {e}")))?
-        .map_err(|e| Error::Gpu(format!("mapping the probe buffer: {e}")))?;
+        .map_err(|e| Error::wgpu("probe callback dropped", e))?
+        .map_err(|e| Error::wgpu("mapping the probe buffer", e))?;
     let executed = {
         let view = slice
             .get_mapped_range()
-            .map_err(|e| Error::Gpu(format!("reading the probe buffer: {e}")))?;
+            .map_err(|e| Error::wgpu("reading the probe buffer", e))?;
         bytemuck::cast_slice::<u8, u32>(&view)[1]
     };
     read.unmap();

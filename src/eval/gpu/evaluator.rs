@@ -497,9 +497,10 @@ impl GpuEvaluator {
                 finish: pipeline("finish"),
             };
             if let Some(e) = pollster::block_on(scope.pop()) {
-                return Err(Error::Gpu(format!(
-                    "building the rollout pipelines for {layout:?}: {e}"
-                )));
+                return Err(Error::wgpu(
+                    format!("building the rollout pipelines for {layout:?}"),
+                    e,
+                ));
             }
             self.kernels.insert(layout, kernels);
             if let Some(c) = &self.pipeline_cache {
@@ -1004,14 +1005,14 @@ impl GpuEvaluator {
         self.ctx
             .device
             .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Gpu(format!("waiting for the device: {e}")))?;
+            .map_err(|e| Error::wgpu("waiting for the device", e))?;
         rx.recv()
-            .map_err(|e| Error::Gpu(format!("readback callback dropped: {e}")))?
-            .map_err(|e| Error::Gpu(format!("mapping the readback buffer: {e}")))?;
+            .map_err(|e| Error::wgpu("readback callback dropped", e))?
+            .map_err(|e| Error::wgpu("mapping the readback buffer", e))?;
         let out = {
             let view = slice
                 .get_mapped_range()
-                .map_err(|e| Error::Gpu(format!("reading the readback buffer: {e}")))?;
+                .map_err(|e| Error::wgpu("reading the readback buffer", e))?;
             bytemuck::cast_slice::<u8, T>(&view).to_vec()
         };
         self.readback.buffer.unmap();

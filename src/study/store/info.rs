@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use super::super::runs::metric_names;
 use super::super::spec::{StudyKind, StudySpec, FORMAT};
-use super::store_err;
+use super::{store_err, store_err_from};
 use crate::error::{Error, Result};
 
 /// `--shard i/n`: the runs with `id % n == i`.
@@ -168,7 +168,7 @@ pub(super) fn read_info(dir: &Path) -> Result<StoreInfo> {
     let text = std::fs::read_to_string(&path)
         .map_err(|e| Error::io(format!("cannot read {}", path.display()), e))?;
     let info: StoreInfo = serde_json::from_str(&text)
-        .map_err(|e| store_err(dir, format!("study.json is not a store description: {e}")))?;
+        .map_err(|e| store_err_from(dir, "study.json is not a store description", e))?;
     if info.format != FORMAT {
         return Err(store_err(
             dir,

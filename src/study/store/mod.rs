@@ -42,6 +42,20 @@ fn store_err(dir: &Path, message: impl Into<String>) -> Error {
     Error::Store {
         path: dir.to_path_buf(),
         message: message.into(),
+        source: None,
+    }
+}
+
+/// An [`Error::Store`] about the store `dir` caused by the csv or serde_json error `source`.
+fn store_err_from(
+    dir: &Path,
+    message: impl Into<String>,
+    source: impl Into<crate::error::Source>,
+) -> Error {
+    Error::Store {
+        path: dir.to_path_buf(),
+        message: message.into(),
+        source: Some(source.into()),
     }
 }
 

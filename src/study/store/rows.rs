@@ -8,7 +8,7 @@ use super::super::runs::{RunResult, COSTS_COLUMNS, DISTRIBUTION_COLUMNS, HISTORY
 use super::super::spec::StudyKind;
 use super::aggregate::aggregate_csv;
 use super::info::{read_info, StoreInfo};
-use super::store_err;
+use super::{store_err, store_err_from};
 use crate::error::{Error, Result};
 use crate::fsio::write_atomic;
 
@@ -155,7 +155,7 @@ pub(super) fn read_rows(dir: &Path, name: &str, header: &[String]) -> Result<(u6
         .from_reader(body);
     let found: Vec<String> = reader
         .headers()
-        .map_err(|e| store_err(dir, format!("{name}: {e}")))?
+        .map_err(|e| store_err_from(dir, name, e))?
         .iter()
         .map(String::from)
         .collect();
@@ -171,7 +171,7 @@ pub(super) fn read_rows(dir: &Path, name: &str, header: &[String]) -> Result<(u6
     }
     let mut rows = Vec::new();
     for r in reader.records() {
-        let r = r.map_err(|e| store_err(dir, format!("{name}: {e}")))?;
+        let r = r.map_err(|e| store_err_from(dir, name, e))?;
         rows.push(r.iter().map(String::from).collect());
     }
     Ok((complete as u64, rows))
