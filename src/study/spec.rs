@@ -137,6 +137,9 @@ pub struct StudySpec {
     pub base: toml::Value,
     /// The sweep axes.
     pub axes: Vec<Axis>,
+    /// Confidence level of the t intervals of `aggregate.csv` and the figures' bands
+    /// (`0 < confidence < 1`, default [`super::stats::DEFAULT_CONFIDENCE`]).
+    pub confidence: f64,
 }
 
 /// What the spec hash covers: everything that decides a run's results.
@@ -597,9 +600,7 @@ mod tests {
             e.contains("planner.elite_fraction") && e.contains("1.5") && e.contains("<= 1"),
             "{e}"
         );
-        let e = parse("kind = \"orbit\"\nseeds = 1\n")
-            .unwrap_err()
-            .report();
+        let e = parse("kind = \"orbit\"\nseeds = 1\n").unwrap_err().report();
         assert!(e.contains("mission") && e.contains("sector"), "{e}");
         let e = parse("kind = \"mission\"\nseeds = 1\n[[sweep]]\nkey = \"seed\"\nvalues = [1]\n")
             .unwrap_err()
@@ -610,9 +611,11 @@ mod tests {
             .to_string();
         assert!(e.contains("`sector` = 6"), "{e}");
         for bad in ["0", "1", "1.5", "-0.2", "nan"] {
-            let e = parse(&format!("kind = \"mission\"\nseeds = 1\nconfidence = {bad}\n"))
-                .unwrap_err()
-                .to_string();
+            let e = parse(&format!(
+                "kind = \"mission\"\nseeds = 1\nconfidence = {bad}\n"
+            ))
+            .unwrap_err()
+            .to_string();
             assert!(
                 e.contains("`confidence`") && e.contains("strictly between 0 and 1"),
                 "{e}"

@@ -102,7 +102,7 @@ mod tests {
             assert!((t_quantile(0.025, df) + t975).abs() < 6e-4, "df {df}");
         }
         // df = 1 is the Cauchy distribution: t(p) = tan(π (p − 1/2)) in closed form.
-        for p in [0.6, 0.9, 0.95, 0.975, 0.995] {
+        for p in [0.6f64, 0.9, 0.95, 0.975, 0.995] {
             let exact = (std::f64::consts::PI * (p - 0.5)).tan();
             assert!(
                 (t_quantile(p, 1.0) - exact).abs() < 1e-9 * exact.abs().max(1.0),
@@ -110,8 +110,8 @@ mod tests {
             );
         }
         // df = 2 in closed form: t(p) = (2p − 1) √(2 / (4p(1 − p))).
-        for p in [0.6, 0.9, 0.95, 0.975, 0.995] {
-            let exact = (2.0 * p - 1.0) * (2.0 / (4.0 * p * (1.0 - p))).sqrt();
+        for p in [0.6f64, 0.9, 0.95, 0.975, 0.995] {
+            let exact: f64 = (2.0 * p - 1.0) * (2.0 / (4.0 * p * (1.0 - p))).sqrt();
             assert!((t_quantile(p, 2.0) - exact).abs() < 1e-9 * exact, "p {p}");
         }
         assert!(t_quantile(1.0, 3.0).is_nan() && t_quantile(0.5, 0.0).is_nan());
