@@ -1,6 +1,9 @@
 //! Records the git commit the binary is built from (`CESLAM_GIT_COMMIT`, "unknown" outside a
-//! git checkout or without git), written into `summary.json`, `timing.json` and `study.json`.
+//! git checkout or without git), written into `summary.json`, `timing.json` and `study.json`;
+//! and sets the `skip_gpu_tests` cfg where no GPU driver is found, so that the GPU tests are
+//! reported as ignored (README, "Tests").
 
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn git(args: &[&str]) -> Option<String> {
@@ -12,7 +15,81 @@ fn git(args: &[&str]) -> Option<String> {
     (!s.is_empty()).then_some(s)
 }
 
+/// The folders the Vulkan loader reads driver manifests (ICD `*.json` files) from on Linux and
+/// the BSDs: `$XDG_CONFIG_DIRS`, `/etc`, `$XDG_DATA_DIRS` (or `/usr/local/share:/usr/share`),
+/// each with `vulkan/icd.d`.
+fn icd_dirs() -> Vec<PathBuf> {
+    let split = |var: &str, default: &str| -> Vec<PathBuf> {
+        std::env::var(var)
+            .ok()
+            .filter(|v| !v.is_empty())
+            .unwrap_or_else(|| default.to_string())
+            .split(':')
+            .filter(|s| !s.is_empty())
+            .map(PathBuf::from)
+            .collect()
+    };
+    let mut roots = split("XDG_CONFIG_DIRS", "/etc/xdg");
+    roots.push(PathBuf::from("/etc"));
+    roots.extend(split("XDG_DATA_DIRS", "/usr/local/share:/usr/share"));
+    roots.into_iter().map(|r| r.join("vulkan/icd.d")).collect()
+}
+
+/// Whether a folder holds a driver manifest.
+fn has_manifest(dir: &Path) -> bool {
+    std::fs::read_dir(dir).is_ok_and(|entries| {
+        entries
+            .flatten()
+            .any(|e| e.path().extension().is_some_and(|x| x == "json"))
+    })
+}
+
+/// Whether the GPU tests can find an adapter here, as far as a build script can tell: on
+/// macOS (Metal) and Windows (DX12) always; elsewhere when a Vulkan driver manifest is in the
+/// loader's folders or named by `VK_DRIVER_FILES` / `VK_ICD_FILENAMES`.
+fn gpu_driver_found() -> bool {
+    let os = std::env::var("CARGO_CFG_TARGET_OS").unwrap_or_default();
+    if os == "macos" || os == "windows" || os == "ios" {
+        return true;
+    }
+    for var in ["VK_DRIVER_FILES", "VK_ICD_FILENAMES", "VK_ADD_DRIVER_FILES"] {
+        if let Ok(v) = std::env::var(var) {
+            if v.split(':').any(|f| Path::new(f).exists()) {
+                return true;
+            }
+        }
+    }
+    icd_dirs().iter().any(|d| has_manifest(d))
+}
+
 fn main() {
+    // GPU tests: `skip_gpu_tests` marks them ignored where no driver is found, never with
+    // `CESLAM_REQUIRE_GPU=1` (CI: a missing adapter must fail); `CESLAM_SKIP_GPU_TESTS=1`
+    // ignores them anyway.
+    println!("cargo::rustc-check-cfg=cfg(skip_gpu_tests)");
+    for var in [
+        "CESLAM_REQUIRE_GPU",
+        "CESLAM_SKIP_GPU_TESTS",
+        "VK_DRIVER_FILES",
+        "VK_ICD_FILENAMES",
+        "VK_ADD_DRIVER_FILES",
+        "XDG_CONFIG_DIRS",
+        "XDG_DATA_DIRS",
+    ] {
+        println!("cargo::rerun-if-env-changed={var}");
+    }
+    for dir in icd_dirs() {
+        // Only folders that exist: a missing path would rerun this script on every build.
+        if dir.is_dir() {
+            println!("cargo::rerun-if-changed={}", dir.display());
+        }
+    }
+    let required = std::env::var("CESLAM_REQUIRE_GPU").as_deref() == Ok("1");
+    let forced = std::env::var("CESLAM_SKIP_GPU_TESTS").as_deref() == Ok("1");
+    if !required && (forced || !gpu_driver_found()) {
+        println!("cargo::rustc-cfg=skip_gpu_tests");
+    }
+
     let commit = git(&["rev-parse", "HEAD"]).unwrap_or_else(|| "unknown".to_string());
     println!("cargo:rustc-env=CESLAM_GIT_COMMIT={commit}");
     // Rebuild when HEAD moves: HEAD itself, the branch it names and the packed refs.

@@ -2,8 +2,8 @@
 //! Above the mission and the planner (it plans a sector to build its batch), so that the
 //! evaluators below depend on neither.
 //!
-//! A workload is the first optimisation sector after one recognition orbit of the default
-//! scenario (with `landmarks` landmarks), and a batch of candidates that keep the target in
+//! A workload is the first optimisation sector after the recognition orbits (one by default;
+//! [`SectorStart`]) of the default scenario (with `landmarks` landmarks), and a batch of candidates that keep the target in
 //! view: a TUO plan of the sector finds a tracking profile, and the batch is that profile with
 //! small perturbations (σ = 0.01), so the rollouts do the full update work of a real CE
 //! iteration near convergence.
@@ -14,7 +14,7 @@ use crate::eval::cpu::{CpuEvaluator, Precision};
 use crate::eval::flops;
 use crate::eval::sector::SectorProblem;
 use crate::eval::Evaluator;
-use crate::mission::{Run, Scenario};
+use crate::mission::SectorStart;
 use crate::planning::sector::{plan_sector, settings};
 
 /// A sector problem and a batch of candidates for it.
@@ -58,20 +58,16 @@ impl Workload {
         config.planner.cost = cost;
         config.planner.rollout = mode;
         config.planner.samples = samples;
-        let scenario = Scenario::new(&config)?;
-        let mut run = Run::new(&config, &scenario);
-        let t = &config.timing;
-        run.coast(&config, &scenario, t.sectors * t.boxes * t.steps_per_box);
-        let sector = config.timing.sectors;
-        let belief = || run.belief();
+        let start = SectorStart::new(&config, 0)?;
+        let sector = start.global;
         let mut plan_config = config.clone();
         plan_config.planner.cost = CostKind::Tuo;
         plan_config.planner.rollout = RolloutMode::Expected;
         plan_config.planner.candidates = 200;
-        let tuo = SectorProblem::new(&plan_config, &scenario.params, sector, belief())?;
+        let tuo = start.problem(&plan_config)?;
         let mut cpu = CpuEvaluator::new(Precision::F64, 0)?;
         let plan = plan_sector(&plan_config, &tuo, &mut cpu, &mut ())?;
-        let problem = SectorProblem::new(&config, &scenario.params, sector, belief())?;
+        let problem = start.problem(&config)?;
         let mut ce = settings(&config, sector);
         ce.candidates = batch;
         let mut candidates = vec![0.0; batch * problem.boxes];

@@ -13,7 +13,8 @@ pub type Source = Box<dyn std::error::Error + Send + Sync + 'static>;
 
 /// `: key `k`` when a key is known, else nothing.
 fn at_key(key: &Option<String>) -> String {
-    key.as_ref().map_or(String::new(), |k| format!(": key `{k}`"))
+    key.as_ref()
+        .map_or(String::new(), |k| format!(": key `{k}`"))
 }
 
 /// Everything that can go wrong in `ceslam`'s library.

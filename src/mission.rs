@@ -456,6 +456,55 @@ impl CeObserver for Forward<'_> {
     }
 }
 
+/// The mission flown, uncontrolled, up to the start of sector `sector` of the first
+/// optimisation orbit: the recognition orbits, then that orbit's sectors before `sector`. The
+/// state a sector study plans from (`sector = 0` is the mission's first planned sector exactly),
+/// and the one the benchmark workload and the evaluator tests plan from.
+#[derive(Clone, Debug)]
+pub struct SectorStart {
+    /// The scenario of the configuration.
+    pub scenario: Scenario,
+    /// The run at the sector's start (truth, filter, the steps flown).
+    pub run: Run,
+    /// The sector's global index, `recognition_orbits · sectors + sector`.
+    pub global: u32,
+}
+
+impl SectorStart {
+    /// Flies `config`'s mission up to sector `sector` (`0 <= sector < timing.sectors`) of the
+    /// first optimisation orbit.
+    pub fn new(config: &Config, sector: u32) -> Result<SectorStart> {
+        let t = &config.timing;
+        if sector >= t.sectors {
+            return Err(crate::error::Error::invalid(
+                "sector",
+                sector,
+                &format!("0 to timing.sectors − 1 = {}", t.sectors.saturating_sub(1)),
+            ));
+        }
+        let scenario = Scenario::new(config)?;
+        let global = config.mission.recognition_orbits * t.sectors + sector;
+        let mut run = Run::new(config, &scenario);
+        run.coast(config, &scenario, global * t.boxes * t.steps_per_box);
+        Ok(SectorStart {
+            scenario,
+            run,
+            global,
+        })
+    }
+
+    /// The sector's planning problem under `config` (the one flown, or one that differs in
+    /// planner keys only) from the filter's belief.
+    pub fn problem(&self, config: &Config) -> Result<SectorProblem> {
+        SectorProblem::new(
+            config,
+            &self.scenario.params,
+            self.global,
+            self.run.belief(),
+        )
+    }
+}
+
 /// Runs the mission and its uncontrolled twin.
 pub fn run_mission(
     config: &Config,

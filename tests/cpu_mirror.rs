@@ -10,7 +10,7 @@ use ceslam::config::{Config, CostKind, RolloutMode};
 use ceslam::eval::cpu::{CpuEvaluator, Precision};
 use ceslam::eval::sector::SectorProblem;
 use ceslam::eval::Evaluator;
-use ceslam::mission::{Run, Scenario};
+use ceslam::mission::SectorStart;
 use ceslam::planning::sector::settings;
 
 fn problem(seed: u64, cost: CostKind, mode: RolloutMode) -> (SectorProblem, Vec<f64>) {
@@ -19,11 +19,9 @@ fn problem(seed: u64, cost: CostKind, mode: RolloutMode) -> (SectorProblem, Vec<
     config.planner.cost = cost;
     config.planner.rollout = mode;
     config.planner.samples = 4;
-    let scenario = Scenario::new(&config).unwrap();
-    let mut run = Run::new(&config, &scenario);
-    run.coast(&config, &scenario, 300);
-    let problem = SectorProblem::new(&config, &scenario.params, 6, run.belief()).unwrap();
-    let mut ce = settings(&config, 6);
+    let start = SectorStart::new(&config, 0).unwrap();
+    let problem = start.problem(&config).unwrap();
+    let mut ce = settings(&config, start.global);
     ce.candidates = 64;
     let mut candidates = vec![0.0; 64 * 5];
     ce.sample(0, &[0.0; 5], &[0.0; 5], &mut candidates);

@@ -28,7 +28,10 @@ fn a_toml_error_is_the_source_of_a_configuration_error() {
     assert!(toml.downcast_ref::<toml::de::Error>().is_some(), "{toml:?}");
     // The message says where, the source what; the report joins them, each once.
     let (message, detail) = (e.to_string(), toml.to_string());
-    assert_eq!(message, "cannot read configuration f.toml: key `planner.candidatez`");
+    assert_eq!(
+        message,
+        "cannot read configuration f.toml: key `planner.candidatez`"
+    );
     assert!(detail.contains("unknown field `candidatez`"), "{detail}");
     let report = e.report();
     assert_eq!(report, format!("{message}: {}", detail.trim_end()));
@@ -69,5 +72,8 @@ fn json_and_csv_errors_are_the_sources_of_store_errors() {
 
     // The OS error of an Io error is part of its message, not a source (printed once).
     let e = Config::from_file(&dir.join("missing.toml")).unwrap_err();
-    assert!(matches!(e, Error::Io { .. }) && e.source().is_none(), "{e:?}");
+    assert!(
+        matches!(e, Error::Io { .. }) && e.source().is_none(),
+        "{e:?}"
+    );
 }

@@ -1,31 +1,21 @@
 //! The risk forms on the GPU (`finish` in `shaders/rollout.wgsl`) against the CPU `f32`
 //! mirror, per candidate: the chance form (TUO) and the CVaR (TUO and TCM), and the refusal of
-//! a CVaR whose ranking would break the loop budget. Skipped without an adapter;
-//! `CESLAM_REQUIRE_GPU=1` makes a skip a failure.
+//! a CVaR whose ranking would break the loop budget. Ignored, or skipped at run time, without an
+//! adapter (`tests/common`); `CESLAM_REQUIRE_GPU=1` makes a skip a failure.
 
 use ceslam::config::{Config, CostKind, RiskForm, RolloutMode};
 use ceslam::eval::cpu::{CpuEvaluator, Precision};
-use ceslam::eval::gpu::{GpuEvaluator, GpuOptions};
+use ceslam::eval::gpu::GpuEvaluator;
 use ceslam::eval::rollout::{sample_terminal, Scratch};
 use ceslam::eval::sector::SectorProblem;
 use ceslam::eval::Evaluator;
-use ceslam::mission::{Run, Scenario};
+use ceslam::mission::SectorStart;
 use rand::{Rng, SeedableRng};
 
-fn gpu() -> Option<GpuEvaluator> {
-    match GpuEvaluator::new(GpuOptions {
-        allow_software: true,
-        ..GpuOptions::default()
-    }) {
-        Ok(ev) => Some(ev),
-        Err(e) => {
-            if std::env::var("CESLAM_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("CESLAM_REQUIRE_GPU=1 but no GPU evaluator: {e}");
-            }
-            eprintln!("gpu_risk: SKIPPED (no GPU adapter: {e})");
-            None
-        }
-    }
+mod common;
+
+fn gpu(test: &str) -> Option<GpuEvaluator> {
+    common::gpu_evaluator(test)
 }
 
 /// Sampled TUO with 12 landmarks, 10-step sectors, K = 4, after one recognition orbit.
@@ -55,15 +45,15 @@ fn problem_with(
     c.planner.cvar_alpha = alpha;
     c.planner.chance_threshold = threshold;
     c.validate().unwrap();
-    let scenario = Scenario::new(&c).unwrap();
-    let mut run = Run::new(&c, &scenario);
-    run.coast(&c, &scenario, 300);
-    SectorProblem::new(&c, &scenario.params, c.timing.sectors, run.belief()).unwrap()
+    SectorStart::new(&c, 0).unwrap().problem(&c).unwrap()
 }
 
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn chance_form_matches_the_cpu_mirror() {
-    let Some(mut ev) = gpu() else { return };
+    let Some(mut ev) = gpu("chance_form_matches_the_cpu_mirror") else {
+        return;
+    };
     eprintln!("gpu_risk: adapter {}", ev.describe());
     let count = 64;
     let mut rng = rand::rngs::StdRng::seed_from_u64(5);
@@ -143,8 +133,11 @@ fn chance_form_matches_the_cpu_mirror() {
 /// mean); candidates where a sample's visibility flipped between the two are skipped (and
 /// counted). Past the loop budget (K = 128) the GPU refuses with the key's name.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn cvar_matches_the_cpu_mirror() {
-    let Some(mut ev) = gpu() else { return };
+    let Some(mut ev) = gpu("cvar_matches_the_cpu_mirror") else {
+        return;
+    };
     let count = 48;
     let mut rng = rand::rngs::StdRng::seed_from_u64(6);
     let cands: Vec<f64> = (0..count * 5)

@@ -1,8 +1,9 @@
 //! `shaders/rollout.wgsl` against its CPU twins: the `f32` mirror of `src/eval/rollout.rs`
 //! (same operations in the same order) and the `f64` reference.
 //!
-//! Every test prints the adapter it ran on. Without an adapter the tests print that they were
-//! skipped, and fail when `CESLAM_REQUIRE_GPU=1`. All GPU tests share one evaluator (one
+//! Every test prints the adapter it ran on. Without an adapter the tests are ignored (or, where
+//! the build-time probe was wrong, print that they were skipped: `tests/common`), and fail when
+//! `CESLAM_REQUIRE_GPU=1`. All GPU tests share one evaluator (one
 //! device, pipelines compiled once per kernel shape) and so run one at a time.
 //!
 //! # Tolerances
@@ -31,10 +32,13 @@ use ceslam::eval::gpu::{GpuEvaluator, GpuOptions, RolloutDetail};
 use ceslam::eval::rollout::{sample_terminal, Scratch};
 use ceslam::eval::sector::{SectorData, SectorProblem};
 use ceslam::eval::Evaluator;
-use ceslam::mission::{Run, Scenario};
+use ceslam::mission::SectorStart;
 use ceslam::model::params::Real;
+use ceslam::planning::ce;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
+
+mod common;
 
 /// Relative tolerance of GPU against the CPU `f32` mirror.
 const TOL_F32: f64 = 1e-4;
@@ -43,12 +47,7 @@ const TOL_F64: f64 = 1e-3;
 
 static GPU: OnceLock<Mutex<Option<GpuEvaluator>>> = OnceLock::new();
 
-/// Writes a line to the process's stderr directly, past the test harness's output capture, so
-/// that a skip shows in a normal `cargo test` run.
-fn visible(line: &str) {
-    use std::io::Write;
-    let _ = writeln!(std::io::stderr().lock(), "{line}");
-}
+use common::visible;
 
 /// Whether the adapter is known to compile `a·b + c` as written (no contraction into an fma):
 /// Mesa's llvmpipe (lavapipe) is; a hardware driver may contract (SPIR-V from naga carries no
@@ -75,37 +74,14 @@ fn flips_allowed(ev: &GpuEvaluator, items: usize) -> usize {
 
 /// Runs `f` on the shared evaluator, or reports the skip (a failure with `CESLAM_REQUIRE_GPU=1`).
 fn with_gpu(test: &str, f: impl FnOnce(&mut GpuEvaluator)) {
-    let cell = GPU.get_or_init(|| {
-        Mutex::new(
-            match GpuEvaluator::new(GpuOptions {
-                allow_software: true,
-                ..GpuOptions::default()
-            }) {
-                Ok(ev) => Some(ev),
-                Err(e) => {
-                    if std::env::var("CESLAM_REQUIRE_GPU").as_deref() == Ok("1") {
-                        panic!("CESLAM_REQUIRE_GPU=1 but no GPU evaluator: {e}");
-                    }
-                    visible(&format!("GPU tests SKIPPED: no adapter ({e})"));
-                    None
-                }
-            },
-        )
-    });
+    let cell = GPU.get_or_init(|| Mutex::new(common::gpu_evaluator("GPU tests")));
     let mut guard = cell.lock().unwrap_or_else(|p| p.into_inner());
     match guard.as_mut() {
         Some(ev) => {
             visible(&format!("{test}: adapter {}", ev.describe()));
             f(ev);
         }
-        None => {
-            if std::env::var("CESLAM_REQUIRE_GPU").as_deref() == Ok("1") {
-                panic!("CESLAM_REQUIRE_GPU=1 but no GPU evaluator");
-            }
-            visible(&format!(
-                "{test}: SKIPPED (no GPU adapter; set CESLAM_REQUIRE_GPU=1 to fail instead)"
-            ));
-        }
+        None => common::skip_gpu(test, "no GPU evaluator could be made"),
     }
 }
 
@@ -136,16 +112,10 @@ fn config(
 
 /// The sector after one recognition orbit, from the mission's own filter.
 fn problem(config: &Config) -> SectorProblem {
-    let scenario = Scenario::new(config).unwrap();
-    let mut run = Run::new(config, &scenario);
-    run.coast(config, &scenario, 300);
-    SectorProblem::new(
-        config,
-        &scenario.params,
-        config.timing.sectors,
-        run.belief(),
-    )
-    .unwrap()
+    SectorStart::new(config, 0)
+        .unwrap()
+        .problem(config)
+        .unwrap()
 }
 
 /// `count` candidates: most with accelerations small enough for θ to stay within ±θ_max over
@@ -341,12 +311,9 @@ fn compare_expected(
     (m, gpu, f32c.iter().map(|c| c.0).collect())
 }
 
-/// The elite set the CE method would take: the best `⌈ρN⌉` feasible candidates, ties by index.
+/// The elite set the CE method takes (`ceslam::planning::ce::elites`), as a set.
 fn elites(costs: &[f64], fraction: f64) -> Vec<usize> {
-    let k = ((fraction * costs.len() as f64).ceil() as usize).max(1);
-    let mut idx: Vec<usize> = (0..costs.len()).filter(|&c| costs[c].is_finite()).collect();
-    idx.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]).then(a.cmp(&b)));
-    idx.truncate(k);
+    let mut idx = ce::elites(costs, ce::elite_count(fraction, costs.len()));
     idx.sort_unstable();
     idx
 }
@@ -354,6 +321,7 @@ fn elites(costs: &[f64], fraction: f64) -> Vec<usize> {
 /// Expected mode, both costs, random seeds, 64-512 candidates, 5-30 landmarks, 10-50 steps;
 /// the elite sets of GPU and f32 mirror are equal.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn expected_costs_match_cpu() {
     with_gpu("expected_costs_match_cpu", |ev| {
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
@@ -482,6 +450,7 @@ fn compare_sampled(
 
 /// Sampled mode, both costs, random seeds and sizes.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn sampled_costs_match_cpu() {
     with_gpu("sampled_costs_match_cpu", |ev| {
         let mut rng = rand::rngs::StdRng::seed_from_u64(12);
@@ -545,6 +514,7 @@ fn psd_report(p: &[f32], reference: &[f64], n: usize) -> (f64, f64, f64) {
 /// limit and return wrong numbers), costs still match, and the f32 covariance of both f32 paths
 /// stays positive definite, finite and close to the f64 one.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn long_horizon_matches_and_stays_positive_definite() {
     with_gpu("long_horizon_matches_and_stays_positive_definite", |ev| {
         let c = config(7, 30, 300, CostKind::Tcm, RolloutMode::Expected, 1);
@@ -606,6 +576,7 @@ fn long_horizon_matches_and_stays_positive_definite() {
 /// On this adapter a loop of `LOOP_BUDGET` iterations runs in full (the budget's premise);
 /// what a loop past llvmpipe's limit does here is printed.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn loop_budget_holds_on_this_adapter() {
     use ceslam::eval::gpu::{probe_loop, LLVMPIPE_LOOP_LIMIT, LOOP_BUDGET};
     with_gpu("loop_budget_holds_on_this_adapter", |ev| {
@@ -637,6 +608,7 @@ fn loop_budget_holds_on_this_adapter() {
 /// A full CE plan of one sector picks the same profile on the GPU as on the f32 mirror: the
 /// elite sets agree in every iteration, so the candidates drawn agree too.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn plan_sector_picks_the_same_profile() {
     use ceslam::planning::sector::plan_sector;
     with_gpu("plan_sector_picks_the_same_profile", |ev| {
@@ -689,6 +661,7 @@ fn plan_sector_picks_the_same_profile() {
 /// A batch larger than the buffers allow is split (candidates into batches, rollouts into
 /// state batches that cut through a candidate's samples) with bit-identical costs.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn split_batches_give_identical_costs() {
     with_gpu("split_batches_give_identical_costs", |ev| {
         let cases = [
@@ -742,6 +715,7 @@ fn split_batches_give_identical_costs() {
 /// part of zero candidates; the whole call is one submission and one readback per group of
 /// requests that share a layout.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn several_problems_in_one_dispatch_match_one_by_one() {
     use ceslam::eval::Request;
     use ceslam::planning::sector::NULL_ITERATION;
@@ -839,6 +813,7 @@ fn several_problems_in_one_dispatch_match_one_by_one() {
 /// kernels writes it to its folder, and a second evaluator that starts from the file gives the
 /// same bits. Elsewhere no file is named.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn pipeline_cache_is_written_and_reused() {
     use ceslam::eval::gpu::PipelineCacheDir;
     with_gpu("pipeline_cache_is_written_and_reused", |shared| {
@@ -892,6 +867,7 @@ fn pipeline_cache_is_written_and_reused() {
 /// and trusted against checked modules give the same bits: same operations in the same order,
 /// only the distribution of the work differs. Expected and sampled mode, 1-30 landmarks.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn tcm_variants_agree_bit_for_bit() {
     use ceslam::eval::gpu::TcmVariant;
     with_gpu("tcm_variants_agree_bit_for_bit", |ev| {
@@ -946,6 +922,7 @@ fn tcm_variants_agree_bit_for_bit() {
 /// already moved. Every kernel gives the bits of the run cut at step boundaries, and matches
 /// the CPU `f32` mirror. 35 landmarks: two words of visibility flags.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn sampled_dispatches_cut_inside_steps_keep_the_bits() {
     use ceslam::eval::gpu::{Kernel, KernelLayout, TcmVariant};
     with_gpu("sampled_dispatches_cut_inside_steps_keep_the_bits", |ev| {
@@ -1007,6 +984,7 @@ fn sampled_dispatches_cut_inside_steps_keep_the_bits() {
 /// the workgroup-memory kernel fails with an error that names the limit and the largest map
 /// that fits.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn large_maps_run_on_the_device_memory_kernel() {
     use ceslam::eval::gpu::{KernelLayout, TcmVariant};
     with_gpu("large_maps_run_on_the_device_memory_kernel", |ev| {
@@ -1059,6 +1037,7 @@ fn large_maps_run_on_the_device_memory_kernel() {
 /// `list_adapters` reports the evaluator's own adapter with the limits it relies on, and the
 /// automatic choice (software refused) either finds a hardware adapter or says why not.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn adapters_are_listed_with_their_limits() {
     use ceslam::eval::gpu::list_adapters;
     with_gpu("adapters_are_listed_with_their_limits", |ev| {

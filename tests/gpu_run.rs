@@ -9,22 +9,10 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+mod common;
+
 fn gpu_available() -> bool {
-    let usable = ceslam::eval::gpu::list_adapters()
-        .unwrap()
-        .iter()
-        .any(|a| a.unusable.is_none());
-    if !usable {
-        if std::env::var("CESLAM_REQUIRE_GPU").as_deref() == Ok("1") {
-            panic!("CESLAM_REQUIRE_GPU=1 but no usable GPU adapter");
-        }
-        use std::io::Write;
-        let _ = writeln!(
-            std::io::stderr(),
-            "gpu_run: SKIPPED (no GPU adapter; set CESLAM_REQUIRE_GPU=1 to fail instead)"
-        );
-    }
-    usable
+    common::gpu_listed("gpu_run")
 }
 
 fn run(dir: &Path, out: &str, args: &[&str]) -> PathBuf {
@@ -75,6 +63,7 @@ fn temp(name: &str) -> PathBuf {
 }
 
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn gpu_run_reproduces_the_cpu_run_tuo() {
     if !gpu_available() {
         return;
@@ -119,6 +108,7 @@ fn gpu_run_reproduces_the_cpu_run_tuo() {
 }
 
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn gpu_run_reproduces_the_cpu_run_tcm() {
     if !gpu_available() {
         return;
@@ -147,6 +137,7 @@ fn gpu_run_reproduces_the_cpu_run_tcm() {
 /// (`eval::gather`), and stores what it stores when the runs go one at a time: the same rows,
 /// but for the wall time.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn gpu_study_scores_runs_together_with_the_same_results() {
     if !gpu_available() {
         return;
@@ -191,6 +182,7 @@ fn gpu_study_scores_runs_together_with_the_same_results() {
 /// Box replanning (shorter problems each box, warm starts across two orbits, coloured noise)
 /// through `--backend gpu`: expected TUO, so on lavapipe the run is the CPU `f32` run exactly.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn gpu_run_reproduces_the_cpu_run_replan_box() {
     replan_box(
         "replan",
@@ -202,6 +194,7 @@ fn gpu_run_reproduces_the_cpu_run_replan_box() {
 /// The same in sampled TUO mode with CVaR: each replan keys its samples apart (its iteration
 /// and null keys), and the shorter problems' samples match the CPU `f32` mirror's.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn gpu_run_reproduces_the_cpu_run_replan_box_sampled() {
     replan_box(
         "replan-sampled",

@@ -350,15 +350,17 @@ fn a_sector_study_records_the_cost_history_of_every_run() {
         );
     }
     let info: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(whole.join("study.json")).unwrap())
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(whole.join("study.json")).unwrap()).unwrap();
     assert_eq!(info["ce_detail"], true);
     let runs = rows(&whole.join("runs.csv"));
     let history = rows(&whole.join("history.csv"));
     let costs = rows(&whole.join("costs.csv"));
     let distribution = rows(&whole.join("distribution.csv"));
     assert_eq!(costs[0], ["run_id", "iteration", "rank", "cost"]);
-    assert_eq!(distribution[0], ["run_id", "iteration", "box", "mu", "sigma"]);
+    assert_eq!(
+        distribution[0],
+        ["run_id", "iteration", "box", "mu", "sigma"]
+    );
     let col = |name: &str| runs[0].iter().position(|h| h == name).unwrap();
     let hcol = |name: &str| history[0].iter().position(|h| h == name).unwrap();
     assert_complete(&runs, 4);
@@ -399,7 +401,11 @@ fn a_sector_study_records_the_cost_history_of_every_run() {
             assert_eq!((values[0], values[values.len() - 1]), (min, max));
             assert!(c.iter().enumerate().all(|(k, c)| c[2] == k.to_string()));
             let d = of_it(&distribution);
-            assert_eq!(d.len(), 5, "one row per box (timing.boxes = 5, the default)");
+            assert_eq!(
+                d.len(),
+                5,
+                "one row per box (timing.boxes = 5, the default)"
+            );
             for (k, row) in d.iter().enumerate() {
                 assert_eq!(row[2], (k + 1).to_string());
                 let (mu, sigma): (f64, f64) = (row[3].parse().unwrap(), row[4].parse().unwrap());
@@ -618,7 +624,10 @@ fn a_lower_confidence_level_gives_narrower_intervals_of_the_t_width() {
     let mut checked = 0;
     for (r90, r95) in a90[1..].iter().zip(&a95[1..]) {
         let (metric_name, grid) = (&r90[col(&a90, "metric")], &r90[col(&a90, "grid")]);
-        assert_eq!((metric_name, grid), (&r95[col(&a95, "metric")], &r95[col(&a95, "grid")]));
+        assert_eq!(
+            (metric_name, grid),
+            (&r95[col(&a95, "metric")], &r95[col(&a95, "grid")])
+        );
         let value = |r: &[String], t: &[Vec<String>], name: &str| -> f64 {
             r[col(t, name)].parse().unwrap()
         };

@@ -179,9 +179,9 @@ impl CeSettings {
         Ok(())
     }
 
-    /// Elite count `⌈ρN⌉`.
+    /// Elite count `⌈ρN⌉` ([`elite_count`]).
     pub fn elite_count(&self) -> usize {
-        ((self.elite_fraction * self.candidates as f64).ceil() as usize).clamp(1, self.candidates)
+        elite_count(self.elite_fraction, self.candidates)
     }
 
     /// Draws iteration `iteration`'s candidates, row-major, from `(μ, σ)` (uniform when
@@ -279,6 +279,32 @@ pub fn coloured_factor(m: usize, beta: f64) -> Vec<f64> {
     out
 }
 
+/// Elite count `⌈ρN⌉` of `candidates` candidates at elite fraction `fraction` (at least 1, at
+/// most `candidates`).
+pub fn elite_count(fraction: f64, candidates: usize) -> usize {
+    ((fraction * candidates as f64).ceil() as usize).clamp(1, candidates.max(1))
+}
+
+/// The elite set of one CE iteration: the indices of the `count` lowest costs, best first, ties
+/// broken by the lower index (a total order, so the set never depends on the sort), infeasible
+/// costs (`inf`, `NaN`) left out.
+pub fn elites(costs: &[f64], count: usize) -> Vec<usize> {
+    elites_into(costs, count, &mut Vec::with_capacity(costs.len()))
+}
+
+/// [`elites`] with `order` as scratch (all indices, ranked).
+fn elites_into(costs: &[f64], count: usize, order: &mut Vec<usize>) -> Vec<usize> {
+    order.clear();
+    order.extend(0..costs.len());
+    order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]).then(a.cmp(&b)));
+    order
+        .iter()
+        .copied()
+        .take(count)
+        .filter(|&i| costs[i].is_finite())
+        .collect()
+}
+
 /// Minimises `cost` with the CE method.
 pub fn minimise(
     settings: &CeSettings,
@@ -296,7 +322,7 @@ pub fn minimise(
     };
     let mut candidates = vec![0.0; n * m];
     let mut costs = vec![0.0; n];
-    let mut order: Vec<usize> = (0..n).collect();
+    let mut order: Vec<usize> = Vec::with_capacity(n);
     let mut best: Option<Vec<f64>> = None;
     let mut best_cost = f64::INFINITY;
     let mut history = Vec::new();
@@ -319,15 +345,8 @@ pub fn minimise(
                 *c = f64::INFINITY;
             }
         }
-        order.iter_mut().enumerate().for_each(|(i, o)| *o = i);
-        order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]).then(a.cmp(&b)));
         let feasible = costs.iter().filter(|c| c.is_finite()).count();
-        let elite: Vec<usize> = order
-            .iter()
-            .copied()
-            .take(ne)
-            .filter(|&i| costs[i].is_finite())
-            .collect();
+        let elite = elites_into(&costs, ne, &mut order);
         if let Some(&first) = elite.first() {
             if costs[first] < best_cost {
                 best_cost = costs[first];

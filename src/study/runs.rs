@@ -4,8 +4,8 @@ use std::time::Instant;
 
 use crate::config::Config;
 use crate::error::Result;
-use crate::eval::{Evaluator, SectorProblem};
-use crate::mission::{run_mission, Run, Scenario};
+use crate::eval::Evaluator;
+use crate::mission::{run_mission, SectorStart};
 use crate::output::{ce_summary_row, Summary, CE_SUMMARY_COLUMNS};
 use crate::planning::sector::plan_sector;
 
@@ -174,18 +174,14 @@ fn sector_metrics(
     sector: u32,
     evaluator: &mut dyn Evaluator,
 ) -> Result<(Vec<f64>, CeTables)> {
-    let scenario = Scenario::new(config)?;
-    let t = &config.timing;
-    let global = config.mission.recognition_orbits * t.sectors + sector;
-    let mut run = Run::new(config, &scenario);
-    run.coast(config, &scenario, global * t.boxes * t.steps_per_box);
-    let problem = SectorProblem::new(config, &scenario.params, global, run.belief())?;
+    let start = SectorStart::new(config, sector)?;
+    let problem = start.problem(config)?;
+    let run = &start.run;
     let plan = plan_sector(config, &problem, evaluator, &mut ())?;
     let mut ce = CeTables::default();
     for it in &plan.ce.history {
         let i = f64::from(it.iteration);
-        ce.history
-            .push(ce_summary_row(it, plan.null_cost).to_vec());
+        ce.history.push(ce_summary_row(it, plan.null_cost).to_vec());
         ce.costs.extend(
             it.sorted_costs
                 .iter()

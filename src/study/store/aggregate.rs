@@ -46,4 +46,3 @@ pub fn aggregate_csv(info: &StoreInfo, runs: &[Vec<String>]) -> Vec<u8> {
     }
     out
 }
-

@@ -9,7 +9,9 @@ use std::path::{Path, PathBuf};
 use super::super::runs::{format_metric, RunResult};
 use super::super::spec::StudySpec;
 use super::info::{read_info, refuse_foreign, Shard, StoreInfo};
-use super::rows::{check_ids, csv_line, drop_repeats, read_rows, table, write_sorted, Detail, StoreData};
+use super::rows::{
+    check_ids, csv_line, drop_repeats, read_rows, table, write_sorted, Detail, StoreData,
+};
 use super::{lock_store, require_vacant, store_err};
 use crate::error::Result;
 use crate::fsio::{self, io_err, write_atomic, Lock};
@@ -210,4 +212,3 @@ impl Store {
         Ok(true)
     }
 }
-

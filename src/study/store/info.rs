@@ -129,7 +129,11 @@ impl StoreInfo {
                 .iter()
                 .map(|a| AxisInfo {
                     key: a.key.clone(),
-                    values: a.values.iter().map(super::super::spec::value_label).collect(),
+                    values: a
+                        .values
+                        .iter()
+                        .map(super::super::spec::value_label)
+                        .collect(),
                 })
                 .collect(),
             metrics: metric_names(spec.kind)
@@ -211,4 +215,3 @@ pub(super) fn refuse_foreign(dir: &Path, found: &StoreInfo, want: &StoreInfo) ->
         ),
     ))
 }
-

@@ -138,7 +138,11 @@ impl StoreData {
 
 /// Reads a CSV file of the store: its header must be `header`; a torn last line is left out.
 /// Returns the length of the complete part in bytes and the rows. A missing file is empty.
-pub(super) fn read_rows(dir: &Path, name: &str, header: &[String]) -> Result<(u64, Vec<Vec<String>>)> {
+pub(super) fn read_rows(
+    dir: &Path,
+    name: &str,
+    header: &[String],
+) -> Result<(u64, Vec<Vec<String>>)> {
     let path = dir.join(name);
     let bytes = match std::fs::read(&path) {
         Ok(b) => b,
@@ -205,7 +209,11 @@ pub(super) fn drop_repeats(dir: &Path, rows: &[Vec<String>]) -> Result<Vec<Vec<S
     Ok(kept)
 }
 
-pub(super) fn check_ids(dir: &Path, info: &StoreInfo, rows: &[Vec<String>]) -> Result<BTreeSet<u64>> {
+pub(super) fn check_ids(
+    dir: &Path,
+    info: &StoreInfo,
+    rows: &[Vec<String>],
+) -> Result<BTreeSet<u64>> {
     let mut seen = BTreeSet::new();
     for r in rows {
         let id: u64 = r[0].parse().map_err(|_| {

@@ -1,0 +1,63 @@
+//! Helpers shared by the integration tests (`mod common;` in each file that uses them).
+//!
+//! The GPU skip policy lives here once. A GPU test is marked
+//! `#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]`: `build.rs`
+//! sets `skip_gpu_tests` where it finds no Vulkan driver (never with `CESLAM_REQUIRE_GPU=1`),
+//! so `cargo test` reports those tests as ignored. Where the probe was wrong (a driver
+//! file but no usable adapter), the test itself finds no adapter at run time and
+//! [`skip_gpu`] says so on stderr, or fails with `CESLAM_REQUIRE_GPU=1`.
+
+#![allow(dead_code, reason = "each test file uses a part of the helpers")]
+
+/// Whether a missing GPU adapter is a failure (`CESLAM_REQUIRE_GPU=1`, set by `.ci/run`).
+pub(crate) fn gpu_required() -> bool {
+    std::env::var("CESLAM_REQUIRE_GPU").as_deref() == Ok("1")
+}
+
+/// Writes a line to the process's stderr directly, past the test harness's output capture, so
+/// that a skip shows in a normal `cargo test` run.
+pub(crate) fn visible(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr().lock(), "{line}");
+}
+
+/// The run-time skip of GPU test `test` for want of an adapter (`why`): a panic with
+/// `CESLAM_REQUIRE_GPU=1`, else a `SKIPPED` line on stderr.
+pub(crate) fn skip_gpu(test: &str, why: &str) {
+    if gpu_required() {
+        panic!("{test}: CESLAM_REQUIRE_GPU=1 but no GPU adapter ({why})");
+    }
+    visible(&format!(
+        "{test}: SKIPPED (no GPU adapter: {why}; set CESLAM_REQUIRE_GPU=1 to fail instead)"
+    ));
+}
+
+/// A GPU evaluator on any adapter, software (lavapipe) included, or `None` after
+/// [`skip_gpu`].
+#[cfg(feature = "gpu")]
+pub(crate) fn gpu_evaluator(test: &str) -> Option<ceslam::eval::gpu::GpuEvaluator> {
+    use ceslam::eval::gpu::{GpuEvaluator, GpuOptions};
+    match GpuEvaluator::new(GpuOptions {
+        allow_software: true,
+        ..GpuOptions::default()
+    }) {
+        Ok(ev) => Some(ev),
+        Err(e) => {
+            skip_gpu(test, &e.report());
+            None
+        }
+    }
+}
+
+/// Whether a usable GPU adapter (software included) is listed; after [`skip_gpu`] if not.
+#[cfg(feature = "gpu")]
+pub(crate) fn gpu_listed(test: &str) -> bool {
+    let usable = ceslam::eval::gpu::list_adapters()
+        .unwrap()
+        .iter()
+        .any(|a| a.unusable.is_none());
+    if !usable {
+        skip_gpu(test, "none of the listed adapters is usable");
+    }
+    usable
+}
