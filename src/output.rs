@@ -15,9 +15,10 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::fsio::{self, Lock};
+use crate::fsio::{self, io_err, Lock};
 use crate::mission::{MissionReport, Run, RunSummary};
 use crate::model::orbit::POSE;
+use crate::planning::ce::CeIteration;
 
 /// This build's version (`Cargo.toml`), recorded in `summary.json`, `timing.json` and
 /// `study.json`.
@@ -388,43 +389,61 @@ pub fn replans_csv(report: &MissionReport) -> String {
     out
 }
 
+/// Columns of the summary of one CE iteration: `ce_history.csv` (after `sector`) and a sector
+/// study's `history.csv` (after `run_id`). `min`, the quantiles and `max` are nearest-rank
+/// order statistics of all costs, `inf` included.
+pub const CE_SUMMARY_COLUMNS: [&str; 14] = [
+    "iteration",
+    "candidates",
+    "feasible",
+    "elites",
+    "min",
+    "q10",
+    "q25",
+    "q50",
+    "q75",
+    "q90",
+    "max",
+    "elite_threshold",
+    "best_cost",
+    "null_cost",
+];
+
+/// The summary of one CE iteration, in [`CE_SUMMARY_COLUMNS`] order (counts as exact floats).
+pub fn ce_summary_row(it: &CeIteration, null_cost: f64) -> [f64; 14] {
+    let sorted = &it.sorted_costs;
+    let q = QUANTILES.map(|q| quantile(sorted, q));
+    [
+        f64::from(it.iteration),
+        sorted.len() as f64,
+        it.feasible as f64,
+        it.elites as f64,
+        sorted.first().copied().unwrap_or(f64::NAN),
+        q[0],
+        q[1],
+        q[2],
+        q[3],
+        q[4],
+        sorted.last().copied().unwrap_or(f64::NAN),
+        it.threshold,
+        it.best_cost,
+        null_cost,
+    ]
+}
+
 /// `ce_history.csv`.
 pub fn ce_history_csv(report: &MissionReport) -> String {
     let m = report.config.timing.boxes as usize;
     let mut out = String::new();
-    let mut head: Vec<String> = [
-        "sector",
-        "iteration",
-        "candidates",
-        "feasible",
-        "elites",
-        "min",
-    ]
-    .map(String::from)
-    .to_vec();
-    head.extend(
-        QUANTILES
-            .iter()
-            .map(|q| format!("q{:02}", (q * 100.0).round() as u32)),
-    );
-    head.extend(["max", "elite_threshold", "best_cost", "null_cost"].map(String::from));
+    let mut head = vec!["sector".to_string()];
+    head.extend(CE_SUMMARY_COLUMNS.map(String::from));
     head.extend((1..=m).map(|i| format!("mu_{i}")));
     head.extend((1..=m).map(|i| format!("sigma_{i}")));
     csv_row(&mut out, &head);
     for r in &report.ce {
         let it = &r.iteration;
-        let sorted = &it.sorted_costs;
-        let mut row = vec![
-            r.sector.to_string(),
-            it.iteration.to_string(),
-            sorted.len().to_string(),
-            it.feasible.to_string(),
-            it.elites.to_string(),
-            f(sorted.first().copied().unwrap_or(f64::NAN)),
-        ];
-        row.extend(QUANTILES.iter().map(|&q| f(quantile(sorted, q))));
-        row.push(f(sorted.last().copied().unwrap_or(f64::NAN)));
-        row.extend([f(it.threshold), f(it.best_cost), f(r.null_cost)]);
+        let mut row = vec![r.sector.to_string()];
+        row.extend(ce_summary_row(it, r.null_cost).map(f));
         row.extend(it.mu.iter().map(|&v| f(v)));
         row.extend(it.sigma.iter().map(|&v| f(v)));
         csv_row(&mut out, &row);
@@ -589,10 +608,6 @@ impl Drop for RunFolder {
     }
 }
 
-fn io_at(what: &str, p: &Path, e: std::io::Error) -> Error {
-    Error::io(format!("cannot {what} {}", p.display()), e)
-}
-
 fn bad_out(dir: &Path, allowed: &str) -> Error {
     Error::invalid("--out", dir.display(), allowed)
 }
@@ -606,17 +621,15 @@ fn sibling(dir: &Path, suffix: &str) -> PathBuf {
     fsio::parent_of(dir).join(format!("{name}{suffix}"))
 }
 
-/// Whether `dir` is free for a run folder: absent, or (with `empty_ok`) an empty folder.
+/// Whether `dir` is free for a run folder: absent, or (with `empty_ok`) an empty folder (a run
+/// folder is renamed into place whole, so it holds no leftovers of its own: [`fsio::vacancy`]'s
+/// leftovers count as taken here).
 fn free(dir: &Path, empty_ok: bool) -> Result<bool> {
-    match std::fs::symlink_metadata(dir) {
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(true),
-        Err(e) => Err(io_at("inspect", dir, e)),
-        Ok(m) if m.is_dir() && empty_ok => Ok(std::fs::read_dir(dir)
-            .map_err(|e| io_at("list", dir, e))?
-            .next()
-            .is_none()),
-        Ok(_) => Ok(false),
-    }
+    Ok(match fsio::vacancy(dir)? {
+        fsio::Vacancy::Absent => true,
+        fsio::Vacancy::Empty => empty_ok,
+        fsio::Vacancy::Leftovers | fsio::Vacancy::Taken => false,
+    })
 }
 
 /// Takes the lock of `dir` and makes `<dir>.partial` (a `.partial` left by a killed run is
@@ -624,7 +637,7 @@ fn free(dir: &Path, empty_ok: bool) -> Result<bool> {
 /// present and not allowed).
 fn try_claim(dir: &Path, empty_ok: bool) -> Result<Option<RunFolder>> {
     let parent = fsio::parent_of(dir);
-    std::fs::create_dir_all(parent).map_err(|e| io_at("create the folder", parent, e))?;
+    std::fs::create_dir_all(parent).map_err(|e| io_err("create the folder", parent, e))?;
     let lock = match Lock::acquire(
         &sibling(dir, ".lock"),
         &format!("the run folder {}", dir.display()),
@@ -638,9 +651,9 @@ fn try_claim(dir: &Path, empty_ok: bool) -> Result<Option<RunFolder>> {
     }
     let partial = sibling(dir, ".partial");
     if std::fs::symlink_metadata(&partial).is_ok() {
-        std::fs::remove_dir_all(&partial).map_err(|e| io_at("clear", &partial, e))?;
+        std::fs::remove_dir_all(&partial).map_err(|e| io_err("clear", &partial, e))?;
     }
-    std::fs::create_dir(&partial).map_err(|e| io_at("create", &partial, e))?;
+    std::fs::create_dir(&partial).map_err(|e| io_err("create", &partial, e))?;
     fsio::sync_dir(parent)?;
     Ok(Some(RunFolder {
         dir: dir.to_path_buf(),
@@ -736,9 +749,9 @@ pub fn write_run(
     fsio::sync_dir(&partial)?;
     if dir.is_dir() {
         // An empty folder given with --out.
-        std::fs::remove_dir(&dir).map_err(|e| io_at("replace", &dir, e))?;
+        std::fs::remove_dir(&dir).map_err(|e| io_err("replace", &dir, e))?;
     }
-    std::fs::rename(&partial, &dir).map_err(|e| io_at("finish", &dir, e))?;
+    std::fs::rename(&partial, &dir).map_err(|e| io_err("finish", &dir, e))?;
     folder.finished = true;
     fsio::sync_dir(fsio::parent_of(&dir))?;
     Ok(dir)

@@ -319,12 +319,48 @@ fn a_sector_study_records_the_cost_history_of_every_run() {
     ]));
     let whole = dir.join("whole");
     ok(&study(&spec, &whole, &[]));
-    assert_eq!(
-        std::fs::read(merged.join("history.csv")).unwrap(),
-        std::fs::read(whole.join("history.csv")).unwrap()
-    );
+    // A store killed after runs 2 and 3 wrote their CE tables but before their rows in
+    // runs.csv committed them (the last cost row torn in the middle), then resumed.
+    let resumed = dir.join("resumed");
+    std::fs::create_dir_all(&resumed).unwrap();
+    for name in DETAIL_FILES.iter().chain(&["study.json", "runs.csv"]) {
+        std::fs::copy(whole.join(name), resumed.join(name)).unwrap();
+    }
+    let runs_text = std::fs::read_to_string(whole.join("runs.csv")).unwrap();
+    let kept: String = runs_text.split_inclusive('\n').take(3).collect();
+    std::fs::write(resumed.join("runs.csv"), kept).unwrap();
+    let costs_text = std::fs::read_to_string(whole.join("costs.csv")).unwrap();
+    std::fs::write(
+        resumed.join("costs.csv"),
+        &costs_text[..costs_text.len() - 3],
+    )
+    .unwrap();
+    ok(&study(&spec, &resumed, &["--resume"]));
+    for name in DETAIL_FILES {
+        let reference = std::fs::read(whole.join(name)).unwrap();
+        assert_eq!(
+            std::fs::read(merged.join(name)).unwrap(),
+            reference,
+            "{name}: merged shards"
+        );
+        assert_eq!(
+            std::fs::read(resumed.join(name)).unwrap(),
+            reference,
+            "{name}: killed and resumed"
+        );
+    }
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(whole.join("study.json")).unwrap()).unwrap();
+    assert_eq!(info["ce_detail"], true);
     let runs = rows(&whole.join("runs.csv"));
     let history = rows(&whole.join("history.csv"));
+    let costs = rows(&whole.join("costs.csv"));
+    let distribution = rows(&whole.join("distribution.csv"));
+    assert_eq!(costs[0], ["run_id", "iteration", "rank", "cost"]);
+    assert_eq!(
+        distribution[0],
+        ["run_id", "iteration", "box", "mu", "sigma"]
+    );
     let col = |name: &str| runs[0].iter().position(|h| h == name).unwrap();
     let hcol = |name: &str| history[0].iter().position(|h| h == name).unwrap();
     assert_complete(&runs, 4);
@@ -349,9 +385,38 @@ fn a_sector_study_records_the_cost_history_of_every_run() {
                 h[hcol("max")].parse().unwrap(),
             );
             assert!(min <= max);
+            // The iteration's sorted costs: as many as candidates, ascending, from min to
+            // max, ranks 0, 1, …; and the sampling distribution, one μ and σ > 0 per box.
+            let of_it = |t: &[Vec<String>]| -> Vec<Vec<String>> {
+                t[1..]
+                    .iter()
+                    .filter(|c| c[0] == r[0] && c[1] == h[hcol("iteration")])
+                    .cloned()
+                    .collect()
+            };
+            let c = of_it(&costs);
+            assert_eq!(c.len().to_string(), h[hcol("candidates")]);
+            let values: Vec<f64> = c.iter().map(|c| c[3].parse().unwrap()).collect();
+            assert!(values.windows(2).all(|w| w[0] <= w[1]), "{values:?}");
+            assert_eq!((values[0], values[values.len() - 1]), (min, max));
+            assert!(c.iter().enumerate().all(|(k, c)| c[2] == k.to_string()));
+            let d = of_it(&distribution);
+            assert_eq!(
+                d.len(),
+                5,
+                "one row per box (timing.boxes = 5, the default)"
+            );
+            for (k, row) in d.iter().enumerate() {
+                assert_eq!(row[2], (k + 1).to_string());
+                let (mu, sigma): (f64, f64) = (row[3].parse().unwrap(), row[4].parse().unwrap());
+                assert!(mu.is_finite() && sigma > 0.0, "{row:?}");
+            }
         }
     }
 }
+
+/// The per-iteration tables of a sector store.
+const DETAIL_FILES: [&str; 3] = ["history.csv", "costs.csv", "distribution.csv"];
 
 #[test]
 fn a_second_process_on_a_store_is_refused_and_a_killed_holders_lock_is_stale() {
@@ -518,4 +583,78 @@ fn repeated_rows_left_by_two_unlocked_processes_are_repaired_by_resume() {
         &["run_id 2 appears twice with different results"],
     );
     assert_eq!(std::fs::read_to_string(&runs_csv).unwrap(), changed);
+}
+
+/// A metric of `runs.csv` as a number (`true`/`false` are 1/0), as `aggregate.csv` reads it.
+fn metric(s: &str) -> f64 {
+    match s {
+        "true" => 1.0,
+        "false" => 0.0,
+        other => other.parse().unwrap_or(f64::NAN),
+    }
+}
+
+#[test]
+fn a_lower_confidence_level_gives_narrower_intervals_of_the_t_width() {
+    let dir = scratch("confidence");
+    let at = |level: &str| -> PathBuf {
+        let sub = dir.join(level);
+        std::fs::create_dir_all(&sub).unwrap();
+        let spec = write_spec(&sub, &format!("confidence = {level}\n{SPEC}"));
+        let store = sub.join("store");
+        ok(&study(&spec, &store, &[]));
+        store
+    };
+    let (s90, s95) = (at("0.90"), at("0.95"));
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(s90.join("study.json")).unwrap()).unwrap();
+    assert_eq!(info["confidence"], 0.9);
+    let (a90, a95) = (
+        rows(&s90.join("aggregate.csv")),
+        rows(&s95.join("aggregate.csv")),
+    );
+    let col = |t: &[Vec<String>], name: &str| t[0].iter().position(|h| h == name).unwrap();
+    assert!(a90[0].contains(&"ci90_lo".to_string()) && a90[0].contains(&"ci90_hi".to_string()));
+    assert!(a95[0].contains(&"ci95_lo".to_string()));
+    // Two seeds per grid point: one degree of freedom, Student's t is the Cauchy distribution
+    // and its quantile is tan(π (p − 1/2)) in closed form.
+    let t90 = (std::f64::consts::PI * 0.45).tan();
+    let runs = rows(&s90.join("runs.csv"));
+    let rcol = |name: &str| runs[0].iter().position(|h| h == name).unwrap();
+    let mut checked = 0;
+    for (r90, r95) in a90[1..].iter().zip(&a95[1..]) {
+        let (metric_name, grid) = (&r90[col(&a90, "metric")], &r90[col(&a90, "grid")]);
+        assert_eq!(
+            (metric_name, grid),
+            (&r95[col(&a95, "metric")], &r95[col(&a95, "grid")])
+        );
+        let value = |r: &[String], t: &[Vec<String>], name: &str| -> f64 {
+            r[col(t, name)].parse().unwrap()
+        };
+        let w90 = value(r90, &a90, "ci90_hi") - value(r90, &a90, "ci90_lo");
+        let w95 = value(r95, &a95, "ci95_hi") - value(r95, &a95, "ci95_lo");
+        let xs: Vec<f64> = runs[1..]
+            .iter()
+            .filter(|r| &r[rcol("grid")] == grid)
+            .map(|r| metric(&r[rcol(metric_name)]))
+            .filter(|x| x.is_finite())
+            .collect();
+        if xs.len() != 2 {
+            continue;
+        }
+        let mean = (xs[0] + xs[1]) / 2.0;
+        let std = ((xs[0] - mean).powi(2) + (xs[1] - mean).powi(2)).sqrt();
+        let half = t90 * std / 2f64.sqrt();
+        let scale = mean.abs().max(half).max(1e-300);
+        assert!(
+            (value(r90, &a90, "ci90_lo") - (mean - half)).abs() <= 1e-9 * scale
+                && (value(r90, &a90, "ci90_hi") - (mean + half)).abs() <= 1e-9 * scale,
+            "{metric_name} at grid {grid}: {r90:?} against mean {mean} ± {half}"
+        );
+        if std > 0.0 {
+            assert!(w90 < w95, "{metric_name} at grid {grid}: {w90} >= {w95}");
+            checked += 1;
+        }
+    }
+    assert!(checked > 10, "only {checked} metrics varied between seeds");
 }
