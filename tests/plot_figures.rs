@@ -1,11 +1,14 @@
 //! `ceslam plot` and `ceslam run --plots`: every figure is written as well-formed, non-empty SVG
-//! and PNG, and the figure data is the run's CSV data.
+//! and PNG, and the figure data is the run's CSV data; subscripts, log-axis tick labels, the
+//! study sheets' choice of metrics and the SVG written without a font.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use ceslam::plot::data::{RunData, Table};
-use ceslam::plot::run::{MinMax, Trace, Visible};
+use ceslam::plot::run::{MinMax, Sign, Trace, Visible};
+use ceslam::plot::study::{is_constant, metric_columns, select_metrics};
+use ceslam::study::StoreData;
 
 const BIN: &str = env!("CARGO_BIN_EXE_ceslam");
 
@@ -23,6 +26,46 @@ fn ceslam(args: &[&str]) {
         "ceslam {args:?} failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+/// Runs ceslam with `envs`; returns (success, stderr).
+fn ceslam_env(args: &[&str], envs: &[(&str, &str)]) -> (bool, String) {
+    let out = Command::new(BIN)
+        .args(args)
+        .envs(envs.iter().copied())
+        .output()
+        .unwrap();
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The contents of every `<text>` element of an SVG file.
+fn svg_texts(path: &Path) -> Vec<String> {
+    let svg = std::fs::read_to_string(path).unwrap();
+    svg.split("<text")
+        .skip(1)
+        .filter_map(|t| {
+            let body = &t[t.find('>')? + 1..];
+            Some(body[..body.find("</text>")?].to_string())
+        })
+        .collect()
+}
+
+/// The font size of the `<text>` element whose content is `content`.
+fn font_size_of(path: &Path, content: &str) -> Option<f64> {
+    let svg = std::fs::read_to_string(path).unwrap();
+    svg.split("<text").skip(1).find_map(|t| {
+        let end = t.find('>')?;
+        let body = &t[end + 1..];
+        if &body[..body.find("</text>")?] != content {
+            return None;
+        }
+        let attrs = &t[..end];
+        let at = attrs.find("font-size=\"")? + "font-size=\"".len();
+        attrs[at..].split('"').next()?.parse().ok()
+    })
 }
 
 /// A well-formed SVG (XML with an svg root and drawn elements) and a decodable PNG of the
@@ -111,17 +154,41 @@ fn run_figures_are_written_and_match_the_run_files() {
         h.numbers("null_cost").unwrap(),
     );
     let mut k = 0;
-    for (s, pts, n) in MinMax(&data).points() {
+    // The worst feasible cost is the largest finite cost of ce_costs.csv for that iteration
+    // (ce_history.csv's `max` when every candidate is feasible), so iteration 0 has one.
+    let costs = Table::read(&run.join("ce_costs.csv")).unwrap();
+    let (cs, ci, cc) = (
+        costs.numbers("sector").unwrap(),
+        costs.numbers("iteration").unwrap(),
+        costs.numbers("cost").unwrap(),
+    );
+    let mut infeasible_seen = false;
+    for (s, pts, n) in MinMax(&data, Sign::Minimised).points() {
         for (it, lo, hi) in pts {
             assert_eq!((f64::from(s), f64::from(it)), (sector[k], iteration[k]));
             assert_eq!(lo.to_bits(), min[k].to_bits());
-            assert_eq!(hi.to_bits(), max[k].to_bits());
             assert_eq!(n.to_bits(), null[k].to_bits());
+            let finite: Vec<f64> = (0..cc.len())
+                .filter(|&j| cs[j] == sector[k] && ci[j] == iteration[k] && cc[j].is_finite())
+                .map(|j| cc[j])
+                .collect();
+            let worst = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            assert!(
+                !finite.is_empty(),
+                "sector {s} iteration {it} has a feasible candidate"
+            );
+            assert_eq!(hi.to_bits(), worst.to_bits(), "sector {s} iteration {it}");
+            if max[k].is_finite() {
+                assert_eq!(hi.to_bits(), max[k].to_bits());
+            } else {
+                infeasible_seen = true;
+            }
             k += 1;
         }
     }
     assert_eq!(k, h.rows.len());
     assert_eq!(k, 6 * 4, "6 sectors × 4 iterations");
+    let _ = infeasible_seen;
     // The visible-landmarks figure is trajectory.csv's `visible` column.
     let t = Table::read(&run.join("trajectory.csv")).unwrap();
     // (Its step 0 row is the initial state, before the first step: not drawn.)
@@ -154,6 +221,77 @@ fn run_figures_are_written_and_match_the_run_files() {
             "{twin}"
         );
     }
+    // Subscripts are real subscripts: a separate, smaller piece of text after its base.
+    let minmax = figs.join("ce_min_max.svg");
+    let texts = svg_texts(&minmax);
+    assert!(texts.iter().any(|t| t.ends_with("cost J")), "{texts:?}");
+    let (base, sub) = (
+        font_size_of(&minmax, "cost J").unwrap(),
+        font_size_of(&minmax, "TUO").unwrap(),
+    );
+    assert!(sub < 0.8 * base, "subscript {sub} against base {base}");
+    let orbit = svg_texts(&figs.join("orbit.svg"));
+    assert!(orbit.iter().any(|t| t == "θ"), "ω_θ: {orbit:?}");
+    assert!(orbit.iter().any(|t| t == "H"), "i_H: {orbit:?}");
+    // The log axis of the landmark trace is labelled, also below 0.1.
+    let yt = trace.y_ticks();
+    assert!(yt.len() >= 2, "{yt:?}");
+    let top = trace
+        .series
+        .iter()
+        .flatten()
+        .map(|p| p.1)
+        .fold(0.0, f64::max);
+    if top < 0.1 {
+        assert!(yt.iter().all(|&v| v < 0.1), "{yt:?}");
+    }
+    let texts = svg_texts(&figs.join("landmark_trace.svg"));
+    for v in &yt {
+        let l = ceslam::plot::ticks::label(*v, &yt);
+        assert!(texts.contains(&l), "tick label {l} missing from {texts:?}");
+    }
+    // Fig. 7 in the paper's sign: the TUO cost is drawn as −J.
+    let paper = dir.join("paper");
+    ceslam(&[
+        "plot",
+        r,
+        "--out",
+        paper.to_str().unwrap(),
+        "--paper-sign",
+        "-q",
+    ]);
+    let texts = svg_texts(&paper.join("ce_min_max.svg"));
+    assert!(texts.iter().any(|t| t.starts_with("−J")), "{texts:?}");
+    // Options that do not apply to a run folder are refused.
+    let (ok, err) = ceslam_env(&["plot", r, "--metrics", "tuo", "-q"], &[]);
+    assert!(
+        !ok && err.contains("--metrics applies to a study store"),
+        "{err}"
+    );
+    // Without the font the SVG files are written, the PNG files are not, and a warning names
+    // the font and how to install it.
+    let bare = dir.join("nofont");
+    let (ok, err) = ceslam_env(
+        &["plot", r, "--out", bare.to_str().unwrap(), "-q"],
+        &[("CESLAM_FONT", "/nonexistent/DejaVuSans.ttf")],
+    );
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("warning") && err.contains("/nonexistent/DejaVuSans.ttf"),
+        "{err}"
+    );
+    for name in [
+        "orbit",
+        "ce_sorted_costs",
+        "ce_min_max",
+        "visible",
+        "landmark_trace",
+    ] {
+        let svg = std::fs::read_to_string(bare.join(format!("{name}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+        assert!(svg.contains("<text"), "{name}");
+        assert!(!bare.join(format!("{name}.png")).exists(), "{name}");
+    }
 }
 
 #[test]
@@ -178,4 +316,53 @@ fn study_figures_are_written_per_swept_key() {
     ceslam(&["plot", store.to_str().unwrap(), "-q"]);
     check_figure(&store.join("figures/vs_planner_cost"));
     check_figure(&store.join("figures/vs_planner_candidates"));
+    // Constant metrics are left out, the others drawn.
+    let data = StoreData::read(&store).unwrap();
+    let chosen = select_metrics(&data, None).unwrap();
+    let constant: Vec<String> = metric_columns(&data)
+        .into_iter()
+        .filter(|m| is_constant(&data, m))
+        .collect();
+    assert!(
+        !constant.is_empty(),
+        "a metric constant across the runs, e.g. ce_iterations"
+    );
+    let texts = svg_texts(&store.join("figures/vs_planner_candidates.svg"));
+    for m in metric_columns(&data) {
+        assert_eq!(chosen.contains(&m), !constant.contains(&m), "{m}");
+        // A panel's caption is the metric, with the cost function when split by it.
+        let drawn = texts
+            .iter()
+            .any(|t| t == &m || t.starts_with(&format!("{m} (")));
+        assert_eq!(drawn, chosen.contains(&m), "{m} in {texts:?}");
+    }
+    // TUO and TCM costs on separate axes.
+    assert!(texts.iter().any(|t| t == "ce_best (TUO)"), "{texts:?}");
+    assert!(texts.iter().any(|t| t == "ce_best (TCM)"), "{texts:?}");
+    // --metrics chooses; an unknown name is an error listing the allowed ones.
+    let chosen_dir = dir.join("chosen");
+    let s = store.to_str().unwrap();
+    ceslam(&[
+        "plot",
+        s,
+        "--metrics",
+        "ce_best,rollouts",
+        "--out",
+        chosen_dir.to_str().unwrap(),
+        "-q",
+    ]);
+    let texts = svg_texts(&chosen_dir.join("vs_planner_candidates.svg"));
+    assert!(texts.iter().any(|t| t == "rollouts"), "{texts:?}");
+    assert!(!texts.iter().any(|t| t == "null_cost (TUO)"), "{texts:?}");
+    let (ok, err) = ceslam_env(&["plot", s, "--metrics", "ce_best,nope"], &[]);
+    assert!(!ok, "unknown metric accepted");
+    assert!(
+        err.contains("`nope`") && err.contains("allowed:") && err.contains("null_cost"),
+        "{err}"
+    );
+    let (ok, err) = ceslam_env(&["plot", s, "--paper-sign"], &[]);
+    assert!(
+        !ok && err.contains("--paper-sign applies to a run folder"),
+        "{err}"
+    );
 }

@@ -11,13 +11,26 @@ pub struct PlotArgs {
     /// Folder for the figures; default `<DIR>/figures`.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Study stores: the metrics to draw, comma-separated `runs.csv` columns or pair stems
+    /// (`tuo` for `tuo_controlled` and `tuo_uncontrolled`); default: every metric that is not
+    /// constant across the runs. An unknown name is an error that lists the allowed ones.
+    #[arg(long, value_delimiter = ',', num_args = 1..)]
+    metrics: Option<Vec<String>>,
+    /// Run folders: draw Figs. 6 and 7 in the paper's sign, TUO as −J (the time under
+    /// observation less actuation, higher is better) instead of the minimised cost.
+    #[arg(long)]
+    paper_sign: bool,
     /// Do not list the files written.
     #[arg(long, short)]
     quiet: bool,
 }
 
 pub fn run(args: PlotArgs) -> anyhow::Result<()> {
-    let files = ceslam::plot::plot_dir(&args.dir, args.out.as_deref())?;
+    let opts = ceslam::plot::PlotOptions {
+        metrics: args.metrics,
+        paper_sign: args.paper_sign,
+    };
+    let files = ceslam::plot::plot_dir_with(&args.dir, args.out.as_deref(), &opts)?;
     if !args.quiet {
         for f in files {
             println!("{}", f.display());

@@ -1,13 +1,19 @@
 //! Figures with plotters, each as SVG and PNG: a run folder's (the paper's Figs. 4-7, visible
-//! landmarks and the landmark covariance trace) and a study store's (each metric against each
-//! swept key with its 95% band). `docs/STUDIES.md` says what each figure shows.
+//! landmarks and the landmark covariance trace) and a study store's (the metrics against each
+//! swept key with their 95% bands). `docs/STUDIES.md` says what each figure shows.
 //!
 //! Text is drawn with a TrueType font loaded at run time: `$CESLAM_FONT` if set, else DejaVu
-//! Sans from the usual system paths (Debian: `fonts-dejavu-core`). No font lookup by name.
+//! Sans from the usual Linux and macOS paths ([`font_paths`]). No font lookup by name. Without
+//! the font the SVG files are still written (their text is set by the viewer's font) and a
+//! warning says which font is missing and how to install it; the PNG files are left out.
 
 pub mod data;
+pub mod frame;
 pub mod run;
 pub mod study;
+pub mod svg;
+pub mod text;
+pub mod ticks;
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -20,7 +26,7 @@ use crate::error::{Error, Result};
 pub use run::run_figures;
 pub use study::study_figures;
 
-/// Where the font is looked for when `$CESLAM_FONT` is not set.
+/// Where DejaVu Sans is looked for on Linux (Debian/Ubuntu, Arch, Fedora, others).
 pub const FONT_PATHS: [&str; 4] = [
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
     "/usr/share/fonts/TTF/DejaVuSans.ttf",
@@ -28,26 +34,66 @@ pub const FONT_PATHS: [&str; 4] = [
     "/usr/share/fonts/dejavu-sans-fonts/DejaVuSans.ttf",
 ];
 
+/// Where DejaVu Sans is looked for on macOS, besides `~/Library/Fonts` (where
+/// `brew install --cask font-dejavu` puts it).
+pub const MACOS_FONT_PATHS: [&str; 3] = [
+    "/Library/Fonts/DejaVuSans.ttf",
+    "/System/Library/Fonts/DejaVuSans.ttf",
+    "/System/Library/Fonts/Supplemental/DejaVuSans.ttf",
+];
+
+/// The variable that names the font file to use instead of the search.
+pub const FONT_VAR: &str = "CESLAM_FONT";
+
 /// The font family every figure uses.
 pub const FONT: &str = "sans-serif";
 
-/// Loads and registers the font once.
+/// The files looked at for the font, in order: only `$CESLAM_FONT` when it is set, else
+/// [`FONT_PATHS`], [`MACOS_FONT_PATHS`], `~/Library/Fonts/DejaVuSans.ttf` and
+/// `~/.local/share/fonts/DejaVuSans.ttf`.
+pub fn font_paths() -> Vec<PathBuf> {
+    if let Some(p) = std::env::var_os(FONT_VAR) {
+        return vec![PathBuf::from(p)];
+    }
+    let mut v: Vec<PathBuf> = FONT_PATHS
+        .iter()
+        .chain(&MACOS_FONT_PATHS)
+        .map(PathBuf::from)
+        .collect();
+    if let Some(home) = std::env::var_os("HOME") {
+        let home = PathBuf::from(home);
+        v.push(home.join("Library/Fonts/DejaVuSans.ttf"));
+        v.push(home.join(".local/share/fonts/DejaVuSans.ttf"));
+    }
+    v
+}
+
+/// Loads and registers the font once; the error says where it was looked for and how to
+/// install it.
 pub fn ensure_font() -> Result<()> {
     static LOADED: OnceLock<std::result::Result<(), String>> = OnceLock::new();
     LOADED
         .get_or_init(|| {
-            let candidates: Vec<PathBuf> = match std::env::var_os("CESLAM_FONT") {
-                Some(p) => vec![PathBuf::from(p)],
-                None => FONT_PATHS.iter().map(PathBuf::from).collect(),
-            };
+            let candidates = font_paths();
             let Some((path, bytes)) = candidates
                 .iter()
                 .find_map(|p| std::fs::read(p).ok().map(|b| (p, b)))
             else {
-                return Err(format!(
-                    "no font found at {}; install DejaVu Sans (Debian: apt-get install fonts-dejavu-core) or set CESLAM_FONT to a .ttf file",
-                    candidates.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
-                ));
+                let looked = candidates
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ");
+                return Err(if std::env::var_os(FONT_VAR).is_some() {
+                    format!("the font file {looked} (from ${FONT_VAR}) cannot be read")
+                } else {
+                    format!(
+                        "the font DejaVu Sans (DejaVuSans.ttf) was not found (looked at {looked}); \
+                         install it (Debian/Ubuntu: apt-get install fonts-dejavu-core; Fedora: \
+                         dnf install dejavu-sans-fonts; macOS: brew install --cask font-dejavu) \
+                         or set {FONT_VAR} to a .ttf file"
+                    )
+                });
             };
             let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
             plotters::style::register_font(FONT, FontStyle::Normal, bytes)
@@ -69,25 +115,53 @@ pub trait Figure {
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB>;
 }
 
-/// Writes `figure` as `<stem>.svg` and `<stem>.png`; returns both paths.
+/// Writes `figure` as `<stem>.svg` and `<stem>.png`; returns the paths written. Without the
+/// font (see [`ensure_font`]) only the SVG is written, its text measured by estimate, and a
+/// warning is printed to stderr (once per process).
 pub fn save<F: Figure>(figure: &F, stem: &Path) -> Result<Vec<PathBuf>> {
-    ensure_font()?;
     let svg = stem.with_extension("svg");
     let png = stem.with_extension("png");
     let fail = |p: &Path, e: String| Error::Plot(format!("drawing {}: {e}", p.display()));
-    {
-        let root = SVGBackend::new(&svg, figure.size()).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| fail(&svg, e.to_string()))?;
-        figure.draw(&root).map_err(|e| fail(&svg, e.to_string()))?;
-        root.present().map_err(|e| fail(&svg, e.to_string()))?;
+    fn draw_on<DB: DrawingBackend, F: Figure>(
+        figure: &F,
+        root: DrawingArea<DB, Shift>,
+    ) -> std::result::Result<(), String> {
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        figure.draw(&root).map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())
     }
-    {
-        let root = BitMapBackend::new(&png, figure.size()).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| fail(&png, e.to_string()))?;
-        figure.draw(&root).map_err(|e| fail(&png, e.to_string()))?;
-        root.present().map_err(|e| fail(&png, e.to_string()))?;
+    if let Err(e) = ensure_font() {
+        static WARNED: OnceLock<()> = OnceLock::new();
+        WARNED.get_or_init(|| {
+            eprintln!("warning: PNG figures left out, SVG figures written: {e}");
+        });
+        let backend = svg::MeasuredSvg::new(SVGBackend::new(&svg, figure.size()));
+        draw_on(figure, backend.into_drawing_area()).map_err(|e| fail(&svg, e))?;
+        return Ok(vec![svg]);
     }
+    draw_on(
+        figure,
+        SVGBackend::new(&svg, figure.size()).into_drawing_area(),
+    )
+    .map_err(|e| fail(&svg, e))?;
+    draw_on(
+        figure,
+        BitMapBackend::new(&png, figure.size()).into_drawing_area(),
+    )
+    .map_err(|e| fail(&png, e))?;
     Ok(vec![svg, png])
+}
+
+/// What `ceslam plot` may be asked besides the folder.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct PlotOptions {
+    /// Study sheets: the metrics to draw (names of `runs.csv` columns, or a pair's stem such as
+    /// `tuo` for `tuo_controlled` and `tuo_uncontrolled`); `None` draws every metric that is not
+    /// constant across the runs.
+    pub metrics: Option<Vec<String>>,
+    /// Figs. 6 and 7 in the paper's sign: TUO drawn as `−J`, the time under observation less
+    /// the actuation term, higher is better (TCM costs are the paper's already).
+    pub paper_sign: bool,
 }
 
 /// Panels of a figure: `n` areas in a grid of `cols` columns below a title.
@@ -148,10 +222,27 @@ pub fn figure_dir(dir: &Path, out: Option<&Path>) -> Result<PathBuf> {
 /// Draws the figures of `dir`, a run folder (`summary.json`) or a study store (`study.json`),
 /// into `out` (default `<dir>/figures`). Returns the files written.
 pub fn plot_dir(dir: &Path, out: Option<&Path>) -> Result<Vec<PathBuf>> {
+    plot_dir_with(dir, out, &PlotOptions::default())
+}
+
+/// [`plot_dir`] with options; an option that does not apply to the kind of folder is an error.
+pub fn plot_dir_with(dir: &Path, out: Option<&Path>, opts: &PlotOptions) -> Result<Vec<PathBuf>> {
     if dir.join("study.json").exists() {
-        study_figures(dir, out)
+        if opts.paper_sign {
+            return Err(Error::Plot(format!(
+                "--paper-sign applies to a run folder's Figs. 6 and 7; {} is a study store",
+                dir.display()
+            )));
+        }
+        study::study_figures_with(dir, out, opts.metrics.as_deref())
     } else if dir.join("summary.json").exists() {
-        run_figures(dir, out)
+        if opts.metrics.is_some() {
+            return Err(Error::Plot(format!(
+                "--metrics applies to a study store; {} is a run folder",
+                dir.display()
+            )));
+        }
+        run::run_figures_with(dir, out, opts.paper_sign)
     } else {
         Err(Error::Plot(format!(
             "{} is neither a run folder (summary.json) nor a study store (study.json)",
