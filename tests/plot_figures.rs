@@ -48,7 +48,7 @@ fn svg_texts(path: &Path) -> Vec<String> {
         .skip(1)
         .filter_map(|t| {
             let body = &t[t.find('>')? + 1..];
-            Some(body[..body.find("</text>")?].to_string())
+            Some(body[..body.find("</text>")?].trim().to_string())
         })
         .collect()
 }
@@ -59,7 +59,7 @@ fn font_size_of(path: &Path, content: &str) -> Option<f64> {
     svg.split("<text").skip(1).find_map(|t| {
         let end = t.find('>')?;
         let body = &t[end + 1..];
-        if &body[..body.find("</text>")?] != content {
+        if body[..body.find("</text>")?].trim() != content {
             return None;
         }
         let attrs = &t[..end];
