@@ -197,7 +197,8 @@ impl<'a> KeyFigure<'a> {
         };
         let cost_axis = info.axes.iter().position(|a| a.key == "planner.cost");
         // Panels: (title, [(column, role)], cost filter).
-        let mut layout: Vec<(String, Vec<(String, Role)>, Option<String>)> = Vec::new();
+        type Layout = (String, Vec<(String, Role)>, Option<String>);
+        let mut layout: Vec<Layout> = Vec::new();
         for m in metrics {
             if let Some(stem) = m.strip_suffix("_uncontrolled") {
                 if metrics.contains(&format!("{stem}_controlled")) {
