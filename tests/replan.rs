@@ -256,6 +256,8 @@ fn the_robustness_studies_parse_and_the_ci_one_runs() {
         ("robust.toml", 480),
         ("robust-expected.toml", 240),
         ("robust-ci.toml", 8),
+        ("robust-tcm.toml", 120),
+        ("robust-tcm-expected.toml", 120),
     ] {
         let spec = StudySpec::from_file(&examples.join(name)).unwrap();
         assert_eq!(spec.runs(), runs, "{name}");
