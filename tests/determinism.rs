@@ -117,3 +117,17 @@ fn sampled_replanning_runs_are_byte_identical_across_thread_counts() {
         &[],
     );
 }
+
+/// Sampled TUO with the chance form, box replans warm-started across two orbits, coloured
+/// noise and a rollout budget that binds: the options the other runs here leave out (the
+/// chance form, and warm starts and the budget in sampled mode).
+#[test]
+fn sampled_chance_replanning_runs_are_byte_identical_across_thread_counts() {
+    compare_with(
+        "replan-chance",
+        Some(
+            "[landmarks]\ncount = 10\n[planner]\nrollout = \"sampled\"\nsamples = 3\nrisk = \"chance\"\nchance_threshold = 40\nreplan = \"box\"\nwarm_start = true\nnoise_beta = 0.5\nrollout_budget = 400\ncandidates = 16\niterations = 4\n[mission]\noptimisation_orbits = 2\n",
+        ),
+        &[],
+    );
+}

@@ -210,6 +210,17 @@ fn gpu_run_reproduces_the_cpu_run_replan_box_sampled() {
     );
 }
 
+/// The chance form through `--backend gpu` with box replans and a binding rollout budget:
+/// each replan's threshold is scaled to its horizon, on the device as on the CPU `f32` path.
+#[test]
+fn gpu_run_reproduces_the_cpu_run_replan_box_chance() {
+    replan_box(
+        "replan-chance",
+        "[landmarks]\ncount = 10\n[planner]\nrollout = \"sampled\"\nsamples = 3\nrisk = \"chance\"\nchance_threshold = 40\nreplan = \"box\"\nrollout_budget = 600\ncandidates = 32\niterations = 3\n",
+        6,
+    );
+}
+
 fn replan_box(name: &str, toml: &str, sectors: usize) {
     if !gpu_available() {
         return;

@@ -179,3 +179,115 @@ fn study_figures_are_written_per_swept_key() {
     check_figure(&store.join("figures/vs_planner_cost"));
     check_figure(&store.join("figures/vs_planner_candidates"));
 }
+
+/// The figure of realised cost against rollouts: one point per arm at its mean rollouts and
+/// mean metric (the runs.csv columns), the budgets of an arm one series, a panel per cost;
+/// a store whose runs.csv lacks `rollouts` gets the other figures and a note, not this one.
+#[test]
+fn budget_figure_draws_the_arms_at_their_rollouts() {
+    use ceslam::plot::budget::{budget_figures, BudgetFigure, BUDGET_STEM};
+    use ceslam::study::StoreData;
+    let dir = scratch("budget");
+    let spec = dir.join("spec.toml");
+    std::fs::write(
+        &spec,
+        "kind = \"mission\"\nseeds = 2\nbackend = \"cpu\"\n[config]\nlandmarks.count = 8\n\
+         planner.candidates = 12\nplanner.iterations = 3\n\
+         [[sweep]]\nkey = \"planner.cost\"\nvalues = [\"tuo\", \"tcm\"]\n\
+         [[sweep]]\nkey = \"planner.replan\"\nvalues = [\"sector\", \"box\"]\n\
+         [[sweep]]\nkey = \"planner.rollout_budget\"\nvalues = [70, 200]\n",
+    )
+    .unwrap();
+    let store = dir.join("store");
+    ceslam(&[
+        "study",
+        spec.to_str().unwrap(),
+        "--out",
+        store.to_str().unwrap(),
+        "-q",
+    ]);
+    ceslam(&["plot", store.to_str().unwrap(), "-q"]);
+    check_figure(&store.join("figures").join(BUDGET_STEM));
+
+    // The figure's points are runs.csv's means, arm by arm.
+    let data = StoreData::read(&store).unwrap();
+    let figure = BudgetFigure::new(&data).unwrap();
+    let costs: Vec<&str> = figure.panels.iter().map(|p| p.0.as_str()).collect();
+    assert_eq!(costs, ["tcm", "tuo"]);
+    let runs = Table::read(&store.join("runs.csv")).unwrap();
+    let (cost, replan, budget, rollouts) = (
+        runs.texts("planner.cost").unwrap(),
+        runs.texts("planner.replan").unwrap(),
+        runs.texts("planner.rollout_budget").unwrap(),
+        runs.numbers("rollouts").unwrap(),
+    );
+    for (c, metric, series) in &figure.panels {
+        assert_eq!(
+            *metric,
+            if c == "tcm" {
+                "trace_controlled"
+            } else {
+                "observed_controlled"
+            }
+        );
+        let values = runs.numbers(metric).unwrap();
+        assert_eq!(series.len(), 2, "one series per replan value");
+        for s in series {
+            let r = s.label.strip_prefix("replan = ").unwrap();
+            let budgets: Vec<&str> = s.points.iter().map(|p| p.budget.as_str()).collect();
+            assert_eq!(budgets, ["70", "200"]);
+            for p in &s.points {
+                let of = |col: &[f64]| -> Vec<f64> {
+                    (0..runs.rows.len())
+                        .filter(|&i| cost[i] == *c && replan[i] == r && budget[i] == p.budget)
+                        .map(|i| col[i])
+                        .collect()
+                };
+                let (x, y) = (of(&rollouts), of(&values));
+                assert_eq!(x.len(), 2, "two seeds");
+                assert_eq!(p.rollouts, (x[0] + x[1]) / 2.0);
+                assert_eq!(p.metric.mean, (y[0] + y[1]) / 2.0);
+                assert_eq!(p.metric.n, 2);
+            }
+        }
+    }
+
+    // Without the `rollouts` column (study.json's metrics and runs.csv's column both):
+    // `ceslam plot` draws the rest and says why this figure is missing.
+    let bare = dir.join("bare");
+    std::fs::create_dir_all(&bare).unwrap();
+    let mut info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(store.join("study.json")).unwrap()).unwrap();
+    let metrics = info["metrics"].as_array_mut().unwrap();
+    metrics.retain(|m| m != "rollouts");
+    std::fs::write(bare.join("study.json"), info.to_string()).unwrap();
+    let col = runs.col("rollouts").unwrap();
+    let strip = |row: &[String]| {
+        row.iter()
+            .enumerate()
+            .filter(|&(i, _)| i != col)
+            .map(|(_, f)| f.as_str())
+            .collect::<Vec<_>>()
+            .join(",")
+    };
+    let mut csv = strip(&runs.header) + "\n";
+    for row in &runs.rows {
+        csv += &(strip(row) + "\n");
+    }
+    std::fs::write(bare.join("runs.csv"), csv).unwrap();
+    let err = budget_figures(&bare, None).unwrap_err().to_string();
+    assert!(err.contains("no `rollouts` column"), "{err}");
+    let out = Command::new(BIN)
+        .args(["plot", bare.to_str().unwrap(), "-q"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("no figure of cost against rollouts")
+            && stderr.contains("no `rollouts` column"),
+        "{stderr}"
+    );
+    check_figure(&bare.join("figures/vs_planner_cost"));
+    assert!(!bare.join("figures").join(format!("{BUDGET_STEM}.svg")).exists());
+}

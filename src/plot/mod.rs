@@ -1,10 +1,12 @@
 //! Figures with plotters, each as SVG and PNG: a run folder's (the paper's Figs. 4-7, visible
 //! landmarks and the landmark covariance trace) and a study store's (each metric against each
-//! swept key with its 95% band). `docs/STUDIES.md` says what each figure shows.
+//! swept key with its 95% band, and a mission study's realised cost against the rollouts it
+//! spent). `docs/STUDIES.md` says what each figure shows.
 //!
 //! Text is drawn with a TrueType font loaded at run time: `$CESLAM_FONT` if set, else DejaVu
 //! Sans from the usual system paths (Debian: `fonts-dejavu-core`). No font lookup by name.
 
+pub mod budget;
 pub mod data;
 pub mod run;
 pub mod study;
@@ -146,10 +148,21 @@ pub fn figure_dir(dir: &Path, out: Option<&Path>) -> Result<PathBuf> {
 }
 
 /// Draws the figures of `dir`, a run folder (`summary.json`) or a study store (`study.json`),
-/// into `out` (default `<dir>/figures`). Returns the files written.
+/// into `out` (default `<dir>/figures`). A study store also gets [`budget::BUDGET_STEM`], its
+/// realised cost against the rollouts spent, where [`budget::no_budget_figure`] allows (else a
+/// note on standard error says why not). Returns the files written.
 pub fn plot_dir(dir: &Path, out: Option<&Path>) -> Result<Vec<PathBuf>> {
     if dir.join("study.json").exists() {
-        study_figures(dir, out)
+        let mut files = study_figures(dir, out)?;
+        let data = crate::study::StoreData::read(dir)?;
+        match budget::no_budget_figure(&data) {
+            None => files.extend(budget::budget_figures_of(&data, out)?),
+            Some(why) => eprintln!(
+                "note: {}: no figure of cost against rollouts: {why}",
+                dir.display()
+            ),
+        }
+        Ok(files)
     } else if dir.join("summary.json").exists() {
         run_figures(dir, out)
     } else {
