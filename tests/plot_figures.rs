@@ -289,5 +289,8 @@ fn budget_figure_draws_the_arms_at_their_rollouts() {
         "{stderr}"
     );
     check_figure(&bare.join("figures/vs_planner_cost"));
-    assert!(!bare.join("figures").join(format!("{BUDGET_STEM}.svg")).exists());
+    assert!(!bare
+        .join("figures")
+        .join(format!("{BUDGET_STEM}.svg"))
+        .exists());
 }

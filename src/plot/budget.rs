@@ -230,7 +230,6 @@ impl Figure for BudgetFigure {
                 .draw()?;
             for (k, s) in series.iter().enumerate() {
                 let c = PALETTE[k % PALETTE.len()];
-                let marker = k / PALETTE.len();
                 let drawn: Vec<&ArmPoint> = s
                     .points
                     .iter()
@@ -256,14 +255,7 @@ impl Figure for BudgetFigure {
                 } else {
                     s.label.clone()
                 };
-                let style = c.filled();
-                let points = line.iter().map(move |&p| -> DynElement<'static, DB, (f64, f64)> {
-                    match marker % 3 {
-                        0 => Circle::new(p, 5, style).into_dyn(),
-                        1 => TriangleMarker::new(p, 7, style).into_dyn(),
-                        _ => Cross::new(p, 6, c.stroke_width(2)).into_dyn(),
-                    }
-                });
+                let points = line.iter().map(|&p| Circle::new(p, 5, c.filled()));
                 chart
                     .draw_series(points)?
                     .label(legend)
