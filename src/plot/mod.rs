@@ -1,13 +1,14 @@
 //! Figures with plotters, each as SVG and PNG: a run folder's (the paper's Figs. 4-7, visible
 //! landmarks and the landmark covariance trace) and a study store's (the metrics against each
-//! swept key with their t bands at the store's confidence level). `docs/STUDIES.md` says what
-//! each figure shows.
+//! swept key with their t bands at the store's confidence level, and a mission study's
+//! realised cost against the rollouts it spent). `docs/STUDIES.md` says what each figure shows.
 //!
 //! Text is drawn with a TrueType font loaded at run time: `$CESLAM_FONT` if set, else DejaVu
 //! Sans from the usual Linux and macOS paths ([`font_paths`]). No font lookup by name. Without
 //! the font the SVG files are still written (their text is set by the viewer's font) and a
 //! warning says which font is missing and how to install it; the PNG files are left out.
 
+pub mod budget;
 pub mod data;
 pub mod frame;
 pub mod run;
@@ -221,7 +222,9 @@ pub fn figure_dir(dir: &Path, out: Option<&Path>) -> Result<PathBuf> {
 }
 
 /// Draws the figures of `dir`, a run folder (`summary.json`) or a study store (`study.json`),
-/// into `out` (default `<dir>/figures`). Returns the files written.
+/// into `out` (default `<dir>/figures`). A study store also gets [`budget::BUDGET_STEM`], its
+/// realised cost against the rollouts spent, where [`budget::no_budget_figure`] allows (else a
+/// note on standard error says why not). Returns the files written.
 pub fn plot_dir(dir: &Path, out: Option<&Path>) -> Result<Vec<PathBuf>> {
     plot_dir_with(dir, out, &PlotOptions::default())
 }
@@ -235,7 +238,16 @@ pub fn plot_dir_with(dir: &Path, out: Option<&Path>, opts: &PlotOptions) -> Resu
                 dir.display()
             )));
         }
-        study::study_figures_with(dir, out, opts.metrics.as_deref())
+        let mut files = study::study_figures_with(dir, out, opts.metrics.as_deref())?;
+        let data = crate::study::StoreData::read(dir)?;
+        match budget::no_budget_figure(&data) {
+            None => files.extend(budget::budget_figures_of(&data, out)?),
+            Some(why) => eprintln!(
+                "note: {}: no figure of cost against rollouts: {why}",
+                dir.display()
+            ),
+        }
+        Ok(files)
     } else if dir.join("summary.json").exists() {
         if opts.metrics.is_some() {
             return Err(Error::Plot(format!(
