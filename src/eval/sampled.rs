@@ -29,6 +29,7 @@ use crate::model::sensor::{in_azimuth, sight};
 use crate::rng::{
     box_muller, box_muller_first, key_of, philox_many, uniform_co, uniform_oc, Stream, Tuple,
 };
+use crate::simd::Simd;
 
 mod approx;
 
@@ -162,7 +163,8 @@ impl Screen {
         let half_el = p.half_el.f64();
         let half_az = p.half_az.f64();
         let right = std::f64::consts::FRAC_PI_2 - 0.01;
-        let enabled = half_el + m < right && half_el > m && half_az < right;
+        // (`range < 1e100`: the padding landmarks of `Frame` are then surely out of range.)
+        let enabled = half_el + m < right && half_el > m && half_az < right && range < 1e100;
         let m = m.max(MARGIN_FLOOR);
         Screen {
             enabled,
@@ -211,7 +213,7 @@ impl Axis {
     }
 
     /// Moves the axis to `c`, and the bounds to `M ≤ big`.
-    #[inline]
+    #[inline(always)]
     fn update(&mut self, screen: &Screen, c: f64, big: f64) {
         let delta = c - self.c;
         if self.since < ANCHOR_EVERY && delta.abs() <= ROTATE_MAX {
@@ -321,7 +323,72 @@ impl<T: Real> ExactPose<T> {
 /// reference's pose (`PoseError`); the screen widens its margins by that bound ([`Slack`])
 /// and every landmark it is then unsure of is decided by the reference's test on the exact
 /// pose (`ExactPose`, computed up to that step on first need).
+///
+/// The whole rollout is compiled also for AVX2 + FMA and for AVX-512 and the version for this
+/// CPU runs ([`Simd::detected`]): in a build for the baseline the screen then runs 4 or 8
+/// `f64` lanes instead of SSE2's 2, and the `mul_add`s of `L z`, of the pose and of the
+/// approximations are FMA instructions instead of `libm` calls. `mul_add` is correctly
+/// rounded either way and Rust contracts nothing else, so every version gives the same bits.
 pub fn tuo_sample<T: Real>(
+    d: &SectorData<T>,
+    screen: &Screen,
+    key: (u64, u32, u32, u32),
+    sample: u32,
+    eta: &[T],
+    s: &mut TruthScratch<T>,
+    draws: Draws,
+) -> RolloutCost<T> {
+    match Simd::detected() {
+        // SAFETY: the CPU has the level's instructions (detected).
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => unsafe { tuo_sample_avx512(d, screen, key, sample, eta, s, draws) },
+        // SAFETY: as above.
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2Fma => unsafe { tuo_sample_fma(d, screen, key, sample, eta, s, draws) },
+        _ => tuo_sample_body(d, screen, key, sample, eta, s, draws),
+    }
+}
+
+/// [`tuo_sample`] compiled for AVX-512.
+///
+/// # Safety
+/// The CPU must have AVX-512F, AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn tuo_sample_avx512<T: Real>(
+    d: &SectorData<T>,
+    screen: &Screen,
+    key: (u64, u32, u32, u32),
+    sample: u32,
+    eta: &[T],
+    s: &mut TruthScratch<T>,
+    draws: Draws,
+) -> RolloutCost<T> {
+    tuo_sample_body(d, screen, key, sample, eta, s, draws)
+}
+
+/// [`tuo_sample`] compiled for AVX2 and FMA.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn tuo_sample_fma<T: Real>(
+    d: &SectorData<T>,
+    screen: &Screen,
+    key: (u64, u32, u32, u32),
+    sample: u32,
+    eta: &[T],
+    s: &mut TruthScratch<T>,
+    draws: Draws,
+) -> RolloutCost<T> {
+    tuo_sample_body(d, screen, key, sample, eta, s, draws)
+}
+
+/// The body of [`tuo_sample`], inlined into each version (as are the helpers it calls per
+/// rollout and per step, so that they are compiled for the same instructions).
+#[inline(always)]
+fn tuo_sample_body<T: Real>(
     d: &SectorData<T>,
     screen: &Screen,
     key: (u64, u32, u32, u32),
@@ -492,6 +559,7 @@ pub fn tuo_sample<T: Real>(
 /// (in `f64`; zero for [`Draws::Zero`]). Per step Box-Muller's pairs `(w0, w1)`, `(w2, w3)`
 /// of the first block and `(w0, w1)` of the second, as [`box_muller`] and
 /// [`box_muller_first`] pair them; the uniforms and the `f32` angle are the same numbers.
+#[inline(always)]
 fn approx_step_normals<T>(words: &[[u32; 4]], draws: Draws, s: &mut TruthScratch<T>) {
     let steps = words.len() / 2;
     s.noise.clear();
@@ -520,14 +588,25 @@ fn approx_step_normals<T>(words: &[[u32; 4]], draws: Draws, s: &mut TruthScratch
 
 /// The landmarks in the sensor's axes, `R lm` (rows `î, ĵ, k̂`), in `f64`, once per sample:
 /// a step's sight vectors are then `R lm − R p`, three subtractions per landmark. `lmax`
-/// bounds `|lm|₁` (for the rounding term of `count_visible`).
+/// bounds `|lm|₁` (for the rounding term of `count_visible`). The rows are padded to a
+/// multiple of [`PAD_TO`] with landmarks at [`PAD_AT`], which the screen surely rejects by
+/// range, so that its loop runs whole vectors and no scalar remainder.
 #[derive(Clone, Debug, Default)]
 pub struct Frame {
     a: [Vec<f64>; 3],
     lmax: f64,
 }
 
+/// Landmarks of [`Frame`] come in multiples of this (two AVX-512 or four AVX2 vectors of
+/// `f64`: the unrolled vector loop's step).
+const PAD_TO: usize = 16;
+/// Every coordinate of a padding landmark. Its sight vector's squares (about `3e300`) stay
+/// finite and exceed any squared range the screen is enabled for ([`Screen::new`] requires
+/// `range < 1e100`), so a padding landmark is surely out and never counted nor unsure.
+const PAD_AT: f64 = 1e150;
+
 impl Frame {
+    #[inline(always)]
     fn fill<T: Real>(&mut self, p: &Params<T>, lm: &[Vec<T>; 3]) {
         let nl = lm[0].len();
         let rows = [p.i_h, p.j_h, p.k_h].map(|r| r.map(|v| v.f64()));
@@ -537,6 +616,7 @@ impl Frame {
             a.extend((0..nl).map(|i| {
                 row[0] * lm[0][i].f64() + row[1] * lm[1][i].f64() + row[2] * lm[2][i].f64()
             }));
+            a.resize(nl.next_multiple_of(PAD_TO), PAD_AT);
         }
         for ((x, y), z) in lm[0].iter().zip(&lm[1]).zip(&lm[2]) {
             let l1 = x.f64().abs() + y.f64().abs() + z.f64().abs();
@@ -556,7 +636,7 @@ impl Frame {
 /// the shifted inequalities and bounding the cross terms by `B` gives the constants `k1..k4`
 /// below (derived in docs/PERFORMANCE.md, "Sampled mode"). With zero slack they are zero and
 /// the screen is the exact one.
-#[inline]
+#[inline(always)]
 fn count_visible<T: Real>(
     p: &Params<T>,
     screen: &Screen,
@@ -602,9 +682,16 @@ fn count_visible<T: Real>(
     let k2 = db + tel2_out * (db + delta * delta);
     let k3 = 2.0 * b * da + caz2_in * (db + delta * delta);
     let k4 = 2.0 * b * da + da * da + caz2_out * db;
-    let (ax, ay, az) = (&frame.a[0][..nl], &frame.a[1][..nl], &frame.a[2][..nl]);
+    // The hot loop runs over the padded rows (whole vectors); the flags over the landmarks.
+    let padded = frame.a[0].len();
+    debug_assert!(padded >= nl && padded % PAD_TO == 0);
+    let (ax, ay, az) = (
+        &frame.a[0][..padded],
+        &frame.a[1][..padded],
+        &frame.a[2][..padded],
+    );
     let mut unsure = 0u32;
-    for i in 0..nl {
+    for i in 0..padded {
         let (d0, d1, d2) = (ax[i] - rp[0], ay[i] - rp[1], az[i] - rp[2]);
         let rho2 = d0 * d0 + d1 * d1;
         let r2 = rho2 + d2 * d2;

@@ -110,8 +110,9 @@ pub(super) fn radius(u: f64) -> f64 {
 }
 
 /// Box-Muller by [`radius`] and [`sin_cos`] over slices: `cos[i] = ρ(u[i]) cos(ang[i])`,
-/// `sin[i] = ρ(u[i]) sin(ang[i])`. Separate slices (no aliasing), so the loop vectorises.
-#[inline(never)]
+/// `sin[i] = ρ(u[i]) sin(ang[i])`. Separate slices (no aliasing), so the loop vectorises
+/// (inlined into the fast path's versions for each instruction set).
+#[inline(always)]
 pub(super) fn box_muller_many(u: &[f64], ang: &[f64], cos: &mut [f64], sin: &mut [f64]) {
     let len = u.len().min(ang.len()).min(cos.len()).min(sin.len());
     let (u, ang, cos, sin) = (&u[..len], &ang[..len], &mut cos[..len], &mut sin[..len]);
@@ -123,8 +124,8 @@ pub(super) fn box_muller_many(u: &[f64], ang: &[f64], cos: &mut [f64], sin: &mut
     }
 }
 
-/// [`sin_cos`] over a slice (vectorised).
-#[inline(never)]
+/// [`sin_cos`] over a slice (vectorised; inlined as [`box_muller_many`]).
+#[inline(always)]
 pub(super) fn sin_cos_many(x: &[f64], sin: &mut [f64], cos: &mut [f64]) {
     let len = x.len().min(sin.len()).min(cos.len());
     let (x, sin, cos) = (&x[..len], &mut sin[..len], &mut cos[..len]);
