@@ -684,7 +684,7 @@ fn count_visible<T: Real>(
     let k4 = 2.0 * b * da + da * da + caz2_out * db;
     // The hot loop runs over the padded rows (whole vectors); the flags over the landmarks.
     let padded = frame.a[0].len();
-    debug_assert!(padded >= nl && padded % PAD_TO == 0);
+    debug_assert!(padded >= nl && padded.is_multiple_of(PAD_TO));
     let (ax, ay, az) = (
         &frame.a[0][..padded],
         &frame.a[1][..padded],
