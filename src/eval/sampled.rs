@@ -589,7 +589,7 @@ fn approx_step_normals<T>(words: &[[u32; 4]], draws: Draws, s: &mut TruthScratch
 /// The landmarks in the sensor's axes, `R lm` (rows `î, ĵ, k̂`), in `f64`, once per sample:
 /// a step's sight vectors are then `R lm − R p`, three subtractions per landmark. `lmax`
 /// bounds `|lm|₁` (for the rounding term of `count_visible`). The rows are padded to a
-/// multiple of [`PAD_TO`] with landmarks at [`PAD_AT`], which the screen surely rejects by
+/// multiple of `PAD_TO` (16) with landmarks at `PAD_AT` (`1e150`), which the screen surely rejects by
 /// range, so that its loop runs whole vectors and no scalar remainder.
 #[derive(Clone, Debug, Default)]
 pub struct Frame {
