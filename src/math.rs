@@ -28,6 +28,8 @@ pub trait Elementary: Copy {
     fn libm_atan2(self, x: Self) -> Self;
     /// The natural logarithm.
     fn libm_ln(self) -> Self;
+    /// The decimal logarithm.
+    fn libm_log10(self) -> Self;
     /// `e^self`.
     fn libm_exp(self) -> Self;
     /// `self^y`.
@@ -52,6 +54,9 @@ impl Elementary for f64 {
     }
     fn libm_ln(self) -> Self {
         libm::log(self)
+    }
+    fn libm_log10(self) -> Self {
+        libm::log10(self)
     }
     fn libm_exp(self) -> Self {
         libm::exp(self)
@@ -79,6 +84,9 @@ impl Elementary for f32 {
     }
     fn libm_ln(self) -> Self {
         libm::logf(self)
+    }
+    fn libm_log10(self) -> Self {
+        libm::log10f(self)
     }
     fn libm_exp(self) -> Self {
         libm::expf(self)
@@ -124,6 +132,12 @@ pub fn ln<T: Elementary>(x: T) -> T {
     x.libm_ln()
 }
 
+/// The decimal logarithm.
+#[inline]
+pub fn log10<T: Elementary>(x: T) -> T {
+    x.libm_log10()
+}
+
 /// `eˣ`.
 #[inline]
 pub fn exp<T: Elementary>(x: T) -> T {
@@ -150,6 +164,7 @@ mod tests {
         assert_eq!(ln(1.0f64), 0.0);
         assert_eq!(exp(0.0f64), 1.0);
         assert_eq!(powf(2.0f64, 10.0), 1024.0);
+        assert_eq!(log10(1000.0f64), 3.0);
         assert_eq!(atan2(1.0f64, 1.0), std::f64::consts::FRAC_PI_4);
         assert_eq!(atan2(0.0f32, -1.0), std::f32::consts::PI);
         for i in -50..=50 {

@@ -618,7 +618,7 @@ fn a_lower_confidence_level_gives_narrower_intervals_of_the_t_width() {
     assert!(a95[0].contains(&"ci95_lo".to_string()));
     // Two seeds per grid point: one degree of freedom, Student's t is the Cauchy distribution
     // and its quantile is tan(π (p − 1/2)) in closed form.
-    let t90 = (std::f64::consts::PI * 0.45).tan();
+    let t90 = ceslam::math::tan(std::f64::consts::PI * 0.45);
     let runs = rows(&s90.join("runs.csv"));
     let rcol = |name: &str| runs[0].iter().position(|h| h == name).unwrap();
     let mut checked = 0;

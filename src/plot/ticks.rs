@@ -5,6 +5,7 @@
 
 use std::ops::Range;
 
+use crate::math;
 use plotters::coord::combinators::{IntoLogRange, LogCoord};
 use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint, Ranged};
 use plotters::coord::types::RangedCoordf64;
@@ -63,7 +64,7 @@ fn nice_step(raw: f64) -> f64 {
     if !(raw.is_finite() && raw > 0.0) {
         return 1.0;
     }
-    let p = 10f64.powf(raw.log10().floor());
+    let p = math::powf(10f64, math::log10(raw).floor());
     [1.0, 2.0, 5.0, 10.0]
         .into_iter()
         .map(|m| m * p)
@@ -111,7 +112,10 @@ pub fn log(lo: f64, hi: f64) -> Vec<f64> {
     if !(lo > 0.0 && hi > lo && hi.is_finite()) {
         return vec![lo];
     }
-    let (d0, d1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    let (d0, d1) = (
+        math::log10(lo).floor() as i32,
+        math::log10(hi).ceil() as i32,
+    );
     let within = |ms: &[f64]| -> Vec<f64> {
         (d0..=d1)
             .flat_map(|d| ms.iter().map(move |m| m * 10f64.powi(d)))
@@ -164,7 +168,7 @@ pub fn label(v: f64, ticks: &[f64]) -> String {
     } else {
         a
     };
-    let decimals = (-(scale.log10().floor()) as i32).clamp(0, 12) as usize;
+    let decimals = (-(math::log10(scale).floor()) as i32).clamp(0, 12) as usize;
     let s = format!("{v:.decimals$}");
     if s.contains('.') {
         s.trim_end_matches('0').trim_end_matches('.').to_string()

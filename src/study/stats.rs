@@ -103,7 +103,7 @@ mod tests {
         }
         // df = 1 is the Cauchy distribution: t(p) = tan(π (p − 1/2)) in closed form.
         for p in [0.6f64, 0.9, 0.95, 0.975, 0.995] {
-            let exact = (std::f64::consts::PI * (p - 0.5)).tan();
+            let exact = crate::math::tan(std::f64::consts::PI * (p - 0.5));
             assert!(
                 (t_quantile(p, 1.0) - exact).abs() < 1e-9 * exact.abs().max(1.0),
                 "p {p}"
