@@ -26,7 +26,7 @@ use ceslam::eval::gpu::{GpuEvaluator, GpuOptions};
 use ceslam::eval::Evaluator;
 #[cfg(feature = "gpu")]
 use ceslam::eval::EvaluatorKind;
-use ceslam::model::filter::{landmark_scratch, landmark_update, slot_base, Layout};
+use ceslam::model::filter::{joint_update, landmark_scratch, slot_base, Layout};
 use ceslam::model::kernel::Aligned;
 use criterion::{criterion_group, Criterion, Throughput};
 
@@ -244,7 +244,7 @@ fn summary() {
 /// One landmark update at paper scale (n = 95, padded layout, aligned buffers), the inner
 /// loop of every TCM rollout; throughput in flops of the flop model (so "Gelem/s" reads as
 /// GFLOP/s). The landmark slot walks through all 30 so every column block is exercised.
-fn bench_landmark_update(c: &mut Criterion) {
+fn bench_joint_update(c: &mut Criterion) {
     let n = 95;
     let layout = Layout::padded(n);
     let mut canonical = vec![0.0; n * (n + 1) / 2];
@@ -261,15 +261,15 @@ fn bench_landmark_update(c: &mut Criterion) {
         std::array::from_fn(|c| std::array::from_fn(|k| 0.1 + 0.01 * (8 * c + k) as f64));
     let var = [1e3; 3];
     let mut group = c.benchmark_group("cpu_kernel");
-    group.throughput(Throughput::Elements(flops::landmark_update(n as u64)));
+    group.throughput(Throughput::Elements(flops::joint_update(n as u64)));
     let mut slot = 0;
-    group.bench_function("landmark_update_n95_f64", |b| {
+    group.bench_function("joint_update_n95_f64", |b| {
         b.iter(|| {
             slot = (slot + 1) % 30;
             if slot == 0 {
                 p.copy_from_slice(&p0);
             }
-            landmark_update(
+            joint_update(
                 &mut p,
                 &layout,
                 slot_base(slot),
@@ -284,9 +284,9 @@ fn bench_landmark_update(c: &mut Criterion) {
 }
 
 #[cfg(feature = "gpu")]
-criterion_group!(benches, bench_landmark_update, bench_rollouts, bench_gpu);
+criterion_group!(benches, bench_joint_update, bench_rollouts, bench_gpu);
 #[cfg(not(feature = "gpu"))]
-criterion_group!(benches, bench_landmark_update, bench_rollouts);
+criterion_group!(benches, bench_joint_update, bench_rollouts);
 
 fn main() {
     benches();

@@ -3,16 +3,17 @@
 // same operations in the same order, `fma` where this file has `fma`); the host side is
 // `src/eval/gpu/`, the equivalence test `tests/gpu_rollout.rs`.
 //
-// The host prepends a generated header of constants (`src/eval/gpu/layout.rs`, `KernelLayout::header`): the
-// workgroup sizes `WG` and `WG1`, the state dimension `N`, the landmark count `NL`, the packed
-// covariance length `PACKED = N(N+1)/2`, the sizes of the workgroup arrays, the per-rollout
-// state stride and offsets, `UNITS` (work units per step), the mode flags `TCM` and `SAMPLED`,
-// the H row width and stride (`H_ROW`, `H_STRIDE`), the padded sizes of the small workgroup
-// arrays (`G_ROW`, `WT_WG`, `NU_WG`, `Z_WG`, `VIS_WG`), the Philox rounds and the counter
-// layout's shifts (`PHILOX_ROUNDS`, `FIELD_SHIFT`, `STREAM_SHIFT`, `UNIFORM_SHIFT`), and the bit
-// patterns of π, 2π, 2⁻²⁴, +∞ and the Philox constants. Nothing numeric that the host also
-// knows is typed here (the literals left are the model's own indices: φ = 3, θ = 4, the three
-// measurement components).
+// The host prepends a generated header of constants (`src/eval/gpu/layout.rs`,
+// `KernelLayout::header`; a constant defined in Rust keeps its Rust name): the workgroup sizes
+// `WORKGROUP_SIZE` and `SINGLE_WORKGROUP_SIZE`, the state dimension `N`, the landmark count
+// `NL`, the packed covariance length `PACKED = N(N+1)/2`, the sizes of the workgroup arrays,
+// the per-rollout state stride and offsets, `UNITS` (work units per step), the mode flags `TCM`
+// and `SAMPLED`, the H row width and stride (`H_ROW`, `H_STRIDE`), the padded sizes of the
+// small workgroup arrays (`G_ROW`, `WT_WG`, `NU_WG`, `Z_WG`, `VIS_WG`), the Philox rounds and
+// the counter layout's shifts (`PHILOX_ROUNDS`, `FIELD_SHIFT`, `STREAM_SHIFT`,
+// `UNIFORM_SHIFT`), and the bit patterns of π, 2π, 2⁻²⁴, +∞ and the Philox constants. Nothing
+// numeric that the host also knows is typed here (the literals left are the model's own
+// indices: φ = 3, θ = 4, the three measurement components).
 //
 // # What a rollout computes
 // Per step k of the sector, with η the box's acceleration (Eq. 34, then Eq. 14):
@@ -21,7 +22,7 @@
 //   for each mapped landmark in slot order, if visible: one joint update of (r, a, e)
 //     linearised once, as three sequential scalar updates b_c = P_{c−1} h_cᵀ,
 //     s_c = h_c b_c + σ_c², fused into one pass P ← P − Σ_c b_c b_cᵀ/s_c and (sampled)
-//     x ← x + Σ_c b_c ν'_c/s_c (src/model/filter.rs, `landmark_update`).
+//     x ← x + Σ_c b_c ν'_c/s_c (src/model/filter.rs, `joint_update`).
 // Expected mode takes g, each landmark's bearing, its range/elevation test and its H rows from
 // the sector's tables; sampled mode draws the truth x = x̂ + L z from the belief, drives it and
 // the EKF with Philox4x32-10 noise keyed as in `src/rng.rs`, and decides visibility on the
@@ -435,7 +436,7 @@ fn predict_cov(t: u32, k: u32) {
             pset(row(i) + j, pget(row(i) + j) + upd);
         }
     }
-    for (var i = 3u + t; i < N; i = i + WG) {
+    for (var i = 3u + t; i < N; i = i + WORKGROUP_SIZE) {
         let ri = row(i);
         let pi3 = pget(ri + 3u);
         for (var j = 0u; j < 3u; j = j + 1u) {
@@ -447,7 +448,7 @@ fn predict_cov(t: u32, k: u32) {
             pset(row(j) + j, pget(row(j) + j) + q_of(j));
         }
     }
-    if (4u < N && t == (4u - 3u) % WG) {
+    if (4u < N && t == (4u - 3u) % WORKGROUP_SIZE) {
         pset(row(4u) + 4u, pget(row(4u) + 4u) + q_of(4u));
     }
 }
@@ -461,13 +462,13 @@ fn dot8(c: u32, l: u32, base: u32, hb: u32) -> f32 {
     return acc;
 }
 
-// One landmark's joint update (filter.rs `landmark_update`) with its three H rows (`hval`):
+// One landmark's joint update (filter.rs `joint_update`) with its three H rows (`hval`):
 // b_c = P h_cᵀ − Σ_{l<c} b_l (h_c·b_l)/s_l, s_c = h_c·b_c + σ_c², then one pass over the
 // triangle P ← P − Σ_c b_c b_cᵀ/s_c (fma in the order c = 0, 1, 2) and, with `mean`,
 // x ← x + Σ_c b_c ν'_c/s_c with ν in `wnu`. Starts after a barrier (in sampled mode the one
 // that published `wh` and `wnu`), ends with one. b_c lives in `wb[c·N ..]`.
-fn landmark_update(t: u32, base: u32, hb: u32, mean: bool) {
-    for (var i = t; i < N; i = i + WG) {
+fn joint_update(t: u32, base: u32, hb: u32, mean: bool) {
+    for (var i = t; i < N; i = i + WORKGROUP_SIZE) {
         var b0 = 0.0;
         var b1 = 0.0;
         var b2 = 0.0;
@@ -485,7 +486,7 @@ fn landmark_update(t: u32, base: u32, hb: u32, mean: bool) {
     let s0 = dot8(0u, 0u, base, hb) + sectors[sid].r.x;
     let coef10 = dot8(1u, 0u, base, hb) / s0;
     let coef20 = dot8(2u, 0u, base, hb) / s0;
-    for (var i = t; i < N; i = i + WG) {
+    for (var i = t; i < N; i = i + WORKGROUP_SIZE) {
         let b0 = wb[i];
         wb[N + i] = fma(-coef10, b0, wb[N + i]);
         wb[2u * N + i] = fma(-coef20, b0, wb[2u * N + i]);
@@ -493,7 +494,7 @@ fn landmark_update(t: u32, base: u32, hb: u32, mean: bool) {
     pbarrier();
     let s1 = dot8(1u, 1u, base, hb) + sectors[sid].r.y;
     let coef21 = dot8(2u, 1u, base, hb) / s1;
-    for (var i = t; i < N; i = i + WG) {
+    for (var i = t; i < N; i = i + WORKGROUP_SIZE) {
         wb[2u * N + i] = fma(-coef21, wb[N + i], wb[2u * N + i]);
     }
     pbarrier();
@@ -501,7 +502,7 @@ fn landmark_update(t: u32, base: u32, hb: u32, mean: bool) {
     let inv0 = 1.0 / s0;
     let inv1 = 1.0 / s1;
     let inv2 = 1.0 / s2;
-    for (var e = t; e < PACKED; e = e + WG) {
+    for (var e = t; e < PACKED; e = e + WORKGROUP_SIZE) {
         let i = row_of(e);
         let j = e - row(i);
         let c0 = -(wb[i] * inv0);
@@ -516,7 +517,7 @@ fn landmark_update(t: u32, base: u32, hb: u32, mean: bool) {
         let g0 = nu0 * inv0;
         let g1 = nu1 * inv1;
         let g2 = nu2 * inv2;
-        for (var i = t; i < N; i = i + WG) {
+        for (var i = t; i < N; i = i + WORKGROUP_SIZE) {
             wx[i] = fma(wb[2u * N + i], g2, fma(wb[N + i], g1, fma(wb[i], g0, wx[i])));
         }
     }
@@ -541,7 +542,7 @@ fn wt_pose() -> vec4<f32> {
 
 // Thread `LIN_T + c` (c < 3) of a sampled TCM rollout: row c of the measurement's H at the
 // current estimate of the landmark at state slot `base` (number `lm`) into `wh`, and its
-// innovation c into `wnu` (filter.rs `update_landmark`), from the step's measurement in `wz`.
+// innovation c into `wnu` (filter.rs `measurement_update`), from the step's measurement in `wz`.
 // The three rows are `linearise`'s of before, one per thread: the same operations on the same
 // values, so the same bits.
 fn linearise_row(c: u32, base: u32, lm: u32) {
@@ -643,7 +644,7 @@ fn visible_word(word: u32) -> u32 {
 
 // Actuation ½ R Σ η² and feasibility of the nominal θ path (rollout.rs `actuation`), over steps
 // [begin, end); one thread per candidate. Also clears the candidate's sample sums.
-@compute @workgroup_size(WG1)
+@compute @workgroup_size(SINGLE_WORKGROUP_SIZE)
 fn prepare(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = gid.x;
     if (c >= chunk.candidates) {
@@ -676,7 +677,7 @@ fn prepare(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 // The start of each rollout of a batch: header, P = p0 (TCM), x = x0 (sampled TCM) and the
 // truth x0 + L z, z ~ N(0, I) from the rollout's init stream (sampled).
-@compute @workgroup_size(WG)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn init(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {
     let r = wid.x;
     if (r >= chunk.rollouts) {
@@ -700,11 +701,11 @@ fn init(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
         state[base + 3u] = 0.0;
     }
     if (TCM) {
-        for (var e = t; e < PACKED; e = e + WG) {
+        for (var e = t; e < PACKED; e = e + WORKGROUP_SIZE) {
             state[base + OFF_P + e] = tables[sectors[sid].off_p0 + e];
         }
         if (SAMPLED) {
-            for (var i = t; i < N; i = i + WG) {
+            for (var i = t; i < N; i = i + WORKGROUP_SIZE) {
                 state[base + OFF_X + i] = tables[sectors[sid].off_x0 + i];
             }
         }
@@ -712,7 +713,7 @@ fn init(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
     if (SAMPLED) {
         let c0 = key_candidate(lc);
         let c2 = word_c2(sample, 0u);
-        for (var b = t; 4u * b < N; b = b + WG) {
+        for (var b = t; 4u * b < N; b = b + WORKGROUP_SIZE) {
             let v = normals4(c0, word_c1(), c2, STREAM_INIT, b);
             for (var l = 0u; l < 4u; l = l + 1u) {
                 if (4u * b + l < N) {
@@ -721,7 +722,7 @@ fn init(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
             }
         }
         workgroupBarrier();
-        for (var i = t; i < N; i = i + WG) {
+        for (var i = t; i < N; i = i + WORKGROUP_SIZE) {
             var v = tables[sectors[sid].off_x0 + i];
             let ri = row(i);
             for (var j = 0u; j <= i; j = j + 1u) {
@@ -733,7 +734,7 @@ fn init(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) 
 }
 
 // TCM rollouts, expected or sampled, units [begin, end) of each rollout of the batch.
-@compute @workgroup_size(WG)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {
     let r = wid.x;
     if (r >= chunk.rollouts) {
@@ -752,12 +753,12 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
     let base = r * STRIDE;
     pbase = base + OFF_P;
     if (!P_GLOBAL) {
-        for (var e = t; e < PACKED; e = e + WG) {
+        for (var e = t; e < PACKED; e = e + WORKGROUP_SIZE) {
             wp[e] = state[base + OFF_P + e];
         }
     }
     if (SAMPLED) {
-        for (var i = t; i < N; i = i + WG) {
+        for (var i = t; i < N; i = i + WORKGROUP_SIZE) {
             wx[i] = state[base + OFF_X + i];
         }
         if (t < POSE) {
@@ -778,7 +779,7 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
         if (chunk.begin % UNITS != 0u) {
             // The dispatch starts inside a step whose predict (and the truth's move) an
             // earlier dispatch ran: the truth in `wt` is the moved one; its sights again.
-            sampled_sights(t, WG, base, c0, c1, word_c2(sample, chunk.begin / UNITS + 1u));
+            sampled_sights(t, WORKGROUP_SIZE, base, c0, c1, word_c2(sample, chunk.begin / UNITS + 1u));
             workgroupBarrier();
         }
     }
@@ -796,7 +797,7 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
                 }
                 workgroupBarrier();
                 // Published, with the predict, by its barrier.
-                sampled_sights(t, WG, base, c0, c1, word_c2(sample, k + 1u));
+                sampled_sights(t, WORKGROUP_SIZE, base, c0, c1, word_c2(sample, k + 1u));
             } else {
                 theta = fma(omega, sectors[sid].dt, theta);
             }
@@ -827,18 +828,18 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
             }
             if (visible) {
                 seen = seen + 1u;
-                landmark_update(t, slot, sectors[sid].off_h + H_STRIDE * j, SAMPLED);
+                joint_update(t, slot, sectors[sid].off_h + H_STRIDE * j, SAMPLED);
             }
         }
     }
     pbarrier();
     if (!P_GLOBAL) {
-        for (var e = t; e < PACKED; e = e + WG) {
+        for (var e = t; e < PACKED; e = e + WORKGROUP_SIZE) {
             state[base + OFF_P + e] = wp[e];
         }
     }
     if (SAMPLED) {
-        for (var i = t; i < N; i = i + WG) {
+        for (var i = t; i < N; i = i + WORKGROUP_SIZE) {
             state[base + OFF_X + i] = wx[i];
         }
         if (t < POSE) {
@@ -856,7 +857,7 @@ fn tcm(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t
 }
 
 // TUO rollouts, expected (visibility on the nominal path from the tables), one thread each.
-@compute @workgroup_size(WG1)
+@compute @workgroup_size(SINGLE_WORKGROUP_SIZE)
 fn tuo_expected(@builtin(global_invocation_id) gid: vec3<u32>) {
     let r = gid.x;
     if (r >= chunk.rollouts) {
@@ -894,7 +895,7 @@ fn tuo_expected(@builtin(global_invocation_id) gid: vec3<u32>) {
 }
 
 // TUO rollouts, sampled: the truth alone (no EKF), visibility on the truth, one thread each.
-@compute @workgroup_size(WG1)
+@compute @workgroup_size(SINGLE_WORKGROUP_SIZE)
 fn tuo_sampled(@builtin(global_invocation_id) gid: vec3<u32>) {
     let r = gid.x;
     if (r >= chunk.rollouts) {
@@ -963,7 +964,7 @@ fn tuo_sampled(@builtin(global_invocation_id) gid: vec3<u32>) {
 // which the host keeps within the loop budget); 2 the chance form, minus the fraction of
 // samples whose landmark-steps reach `sectors[sid].chance_threshold` (counted in `cs.pad`, which
 // `prepare` clears).
-@compute @workgroup_size(WG1)
+@compute @workgroup_size(SINGLE_WORKGROUP_SIZE)
 fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
     let lc = chunk.cand_first + gid.x;
     if (lc >= chunk.candidates) {

@@ -6,7 +6,7 @@
 // `tile_rank3`, `tile_predict`, `tile_diagonal`). Host side: `src/eval/gpu/`
 // (`TcmVariant::Tiles`); equivalence test: `tests/gpu_rollout.rs`.
 //
-// # Work distribution (one workgroup of WGT threads per rollout)
+// # Work distribution (one workgroup of ROLLOUT_THREADS threads per rollout)
 // - Thread t < TILES holds tile t of the padded covariance (see tcm_tiles.rs); the predict is
 //   local to tile column 0 (F changes only the position rows, and column φ lies in the same
 //   tile) and needs no barrier.
@@ -116,7 +116,7 @@ fn hdot(a: vec4<f32>, b: vec4<f32>, b0: f32, b1: f32, b2: f32, b3: f32, b4: f32,
 }
 
 // The three raw gains at padded row q: b_c(q) = Σ_k h_c,k P(q, col_k) (the first loop of
-// `landmark_update`, k = 0..7, the three rows interleaved as there).
+// `joint_update`, k = 0..7, the three rows interleaved as there).
 fn gains_at(q: u32, h: Hrows) -> vec4<f32> {
     let va = wcol[2u * q];
     let vb = wcol[2u * q + 1u];
@@ -128,7 +128,7 @@ fn gains_at(q: u32, h: Hrows) -> vec4<f32> {
     );
 }
 
-// The scalar chain of `landmark_update` from the raw gains at the H columns (pose 0-4 and
+// The scalar chain of `joint_update` from the raw gains at the H columns (pose 0-4 and
 // the landmark's pb..pb+2, read from `wbt`), published negated to `wcoef`: −coef10, −coef20, −coef21, −1/s0,
 // −1/s1, −1/s2.
 fn scalar_chain(pb: u32, hb: u32) {
@@ -173,7 +173,7 @@ fn gain_row(q: u32, hb: u32) {
 }
 
 // The EKF mean's entry i (sampled): x_i ← x_i + Σ_c b_c(i) ν'_c / s_c, with the corrected
-// innovations and gains of `landmark_update`, from the negated coefficients.
+// innovations and gains of `joint_update`, from the negated coefficients.
 fn mean_row(i: u32, n10: f32, n20: f32, n21: f32, ninv0: f32, ninv1: f32, ninv2: f32) {
     let nu0 = wnu[0];
     let nu1 = fma(n10, nu0, wnu[1]);
@@ -188,7 +188,7 @@ fn mean_row(i: u32, n10: f32, n20: f32, n21: f32, ninv0: f32, ninv1: f32, ninv2:
     wx[i] = fma(b2, g2, fma(b1, g1, fma(b.x, g0, wx[i])));
 }
 
-// One landmark's joint update (`landmark_update` of rollout.wgsl) on the tiles; `base` is the
+// One landmark's joint update (`joint_update` of rollout.wgsl) on the tiles; `base` is the
 // landmark's state slot, `hb` its H rows in the tables (expected; sampled: `wh`).
 fn tiles_update(t: u32, base: u32, hb: u32, lm: u32) {
     let pb = base + 1u;
@@ -244,7 +244,7 @@ fn tiles_update(t: u32, base: u32, hb: u32, lm: u32) {
 
 // TCM rollouts, expected or sampled, units [begin, end) of each rollout of the batch; the
 // twin of `tcm` in rollout.wgsl.
-@compute @workgroup_size(WGT)
+@compute @workgroup_size(ROLLOUT_THREADS)
 fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {
     let r = wid.x;
     if (r >= chunk.rollouts) {
@@ -281,7 +281,7 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
         tile_load(base + OFF_P);
     }
     if (SAMPLED) {
-        for (var i = t; i < N; i = i + WGT) {
+        for (var i = t; i < N; i = i + ROLLOUT_THREADS) {
             wx[i] = state[base + OFF_X + i];
         }
         if (t < POSE) {
@@ -302,7 +302,7 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
         if (chunk.begin % UNITS != 0u) {
             // Inside a step whose predict an earlier dispatch ran: the moved truth's sights
             // again.
-            sampled_sights(t, WGT, base, c0, c1, word_c2(sample, chunk.begin / UNITS + 1u));
+            sampled_sights(t, ROLLOUT_THREADS, base, c0, c1, word_c2(sample, chunk.begin / UNITS + 1u));
             workgroupBarrier();
         }
     }
@@ -326,7 +326,7 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
                 tile_predict(gcol(0u, k), gcol(1u, k), gcol(2u, k));
             }
             if (SAMPLED) {
-                sampled_sights(t, WGT, base, c0, c1, word_c2(sample, k + 1u));
+                sampled_sights(t, ROLLOUT_THREADS, base, c0, c1, word_c2(sample, k + 1u));
                 // Publishes the sights; and the next step's thread 0 overwrites `wg`, which
                 // the tiles have just read.
                 workgroupBarrier();
@@ -357,7 +357,7 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
         tile_store(base + OFF_P);
     }
     if (SAMPLED) {
-        for (var i = t; i < N; i = i + WGT) {
+        for (var i = t; i < N; i = i + ROLLOUT_THREADS) {
             state[base + OFF_X + i] = wx[i];
         }
         if (t < POSE) {

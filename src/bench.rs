@@ -12,7 +12,7 @@ use crate::config::{Config, CostKind, RolloutMode};
 use crate::error::Result;
 use crate::eval::cpu::{CpuEvaluator, Precision};
 use crate::eval::flops;
-use crate::eval::sector::SectorProblem;
+use crate::eval::problem::SectorProblem;
 use crate::eval::Evaluator;
 use crate::mission::{Run, Scenario};
 use crate::planning::sector::{plan_sector, settings};
@@ -109,7 +109,7 @@ impl Workload {
         match self.problem.cost {
             CostKind::Tcm => {
                 k * (self.batch() as u64 * steps * flops::predict(n)
-                    + self.observed * flops::landmark_update(n))
+                    + self.observed * flops::joint_update(n))
             }
             CostKind::Tuo => k * self.batch() as u64 * steps * d.landmarks as u64 * 12,
         }
@@ -122,7 +122,7 @@ impl Workload {
             CostKind::Tcm => {
                 self.problem.rollouts_per_candidate()
                     * self.observed
-                    * flops::landmark_update_bytes(self.problem.f64.n as u64, bytes_per_real)
+                    * flops::joint_update_bytes(self.problem.f64.n as u64, bytes_per_real)
             }
             CostKind::Tuo => 0,
         }

@@ -7,7 +7,7 @@
 
 use crate::config::{Config, ReplanMode};
 use crate::error::Result;
-use crate::eval::sector::Belief;
+use crate::eval::problem::Belief;
 use crate::eval::{Evaluator, SectorProblem};
 use crate::model::ekf::Ekf;
 use crate::model::filter::at;

@@ -8,7 +8,7 @@
 
 use ceslam::config::{Config, CostKind, RolloutMode};
 use ceslam::eval::cpu::{CpuEvaluator, Precision};
-use ceslam::eval::sector::SectorProblem;
+use ceslam::eval::problem::SectorProblem;
 use ceslam::eval::Evaluator;
 use ceslam::mission::{Run, Scenario};
 use ceslam::planning::sector::settings;

@@ -6,8 +6,8 @@
 use ceslam::config::{Config, CostKind, RiskForm, RolloutMode};
 use ceslam::eval::cpu::{CpuEvaluator, Precision};
 use ceslam::eval::gpu::{GpuEvaluator, GpuOptions};
+use ceslam::eval::problem::SectorProblem;
 use ceslam::eval::rollout::{sample_terminal, Scratch};
-use ceslam::eval::sector::SectorProblem;
 use ceslam::eval::Evaluator;
 use ceslam::mission::{Run, Scenario};
 use rand::{Rng, SeedableRng};

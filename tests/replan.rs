@@ -14,7 +14,7 @@ use std::process::Command;
 
 use ceslam::config::{Config, CostKind};
 use ceslam::eval::cpu::{CpuEvaluator, Precision};
-use ceslam::eval::sector::SectorProblem;
+use ceslam::eval::problem::SectorProblem;
 use ceslam::eval::Evaluator;
 use ceslam::mission::{Run, Scenario};
 use ceslam::planning::sector::{plan_sector, plan_with, warm_start, PlanOptions};

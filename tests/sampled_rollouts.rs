@@ -17,12 +17,12 @@
 )]
 
 use ceslam::config::{Config, CostKind, RolloutMode};
+use ceslam::eval::problem::{SectorData, SectorProblem};
 use ceslam::eval::risk::Risk;
 use ceslam::eval::rollout::{
     expected, sample_terminal, sample_terminal_reference, sampled, sampled_with, Scratch,
 };
 use ceslam::eval::sampled::Draws;
-use ceslam::eval::sector::{SectorData, SectorProblem};
 use ceslam::mission::{Run, Scenario};
 use ceslam::model::params::Real;
 use rand::{Rng, SeedableRng};

@@ -4,9 +4,9 @@
 
 use rayon::prelude::*;
 
+use super::problem::{SectorData, SectorProblem};
 use super::rollout::{expected, sampled_with, RolloutCost, Scratch};
 use super::sampled::Draws;
-use super::sector::{SectorData, SectorProblem};
 use super::{Evaluator, EvaluatorKind};
 use crate::config::RolloutMode;
 use crate::error::{Error, Result};

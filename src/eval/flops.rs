@@ -8,8 +8,8 @@
 //! - one predict: the 3×3 position block (6 entries × 6), the position columns of the other
 //!   rows (`(n − 3)·3·2`) and `Q` (5).
 
-/// Flops of one landmark update at state dimension `n`.
-pub fn landmark_update(n: u64) -> u64 {
+/// Flops of one landmark update (`model::filter::joint_update`) at state dimension `n`.
+pub fn joint_update(n: u64) -> u64 {
     48 * n + 3 * (2 * n + 16) + 51 + 3 + 3 * n + 3 * n * (n + 1)
 }
 
@@ -20,11 +20,11 @@ pub fn predict(n: u64) -> u64 {
 
 /// Flops of an expected TCM rollout of `steps` steps with `observed` landmark-steps in view.
 pub fn expected_tcm(n: u64, steps: u64, observed: u64) -> u64 {
-    steps * predict(n) + observed * landmark_update(n)
+    steps * predict(n) + observed * joint_update(n)
 }
 
 /// Bytes of covariance one landmark update reads and writes at precision `bytes_per_real`:
 /// the packed triangle read and written once, the 8 columns `H` touches read for `P hᵀ`.
-pub fn landmark_update_bytes(n: u64, bytes_per_real: u64) -> u64 {
+pub fn joint_update_bytes(n: u64, bytes_per_real: u64) -> u64 {
     bytes_per_real * (n * (n + 1) + 8 * n)
 }

@@ -1,7 +1,7 @@
 //! Scoring candidates: the rollouts of one sector and the batch evaluators that run them.
 //!
 //! The CE planner reaches costs only through [`Evaluator`]; the CPU evaluator ([`cpu`]) and
-//! the GPU evaluator serve it alike. [`sector::SectorProblem`] is everything a rollout needs,
+//! the GPU evaluator serve it alike. [`problem::SectorProblem`] is everything a rollout needs,
 //! built once per sector; [`rollout`] is the rollout itself, generic over precision, whose
 //! `f32` instance mirrors the shader's operation order.
 
@@ -12,14 +12,14 @@ pub mod gather;
 #[cfg(feature = "gpu")]
 pub mod gpu;
 
+pub mod problem;
 pub mod risk;
 pub mod rollout;
 pub mod sampled;
-pub mod sector;
 #[cfg(feature = "gpu")]
 pub mod shader_report;
 
-pub use sector::SectorProblem;
+pub use problem::SectorProblem;
 
 use crate::error::Result;
 

@@ -11,12 +11,12 @@
 //! candidate's rates, the same in both modes. The actuation cost is `Σ_k ½ R η_k²` over the
 //! sector's filter steps.
 
+use super::problem::SectorData;
 use super::risk::{fold, Risk};
 use super::sampled::{tuo_sample, Draws, Screen, TruthScratch};
-use super::sector::SectorData;
 use crate::config::CostKind;
 use crate::model::filter::{
-    landmark_scratch, landmark_update, predict, predict_cov, slot_base, trace, update_landmark,
+    joint_update, landmark_scratch, measurement_update, predict, predict_cov, slot_base, trace,
     Layout,
 };
 use crate::model::kernel::Aligned;
@@ -141,7 +141,7 @@ pub fn expected<T: Real>(
                 seen += 1;
                 if tcm {
                     let h = [d.h[3 * j], d.h[3 * j + 1], d.h[3 * j + 2]];
-                    landmark_update(
+                    joint_update(
                         &mut s.p,
                         &s.layout,
                         slot_base(i),
@@ -308,7 +308,7 @@ pub fn sample_terminal_reference<T: Real>(
                         let v = normal(&mut noise, (POSE + 3 * i + c) as u32);
                         *zc = d.params.r_sigma[c].mul_add(v, *zc);
                     }
-                    update_landmark(
+                    measurement_update(
                         &d.params,
                         &mut s.x[..n],
                         &mut s.p,

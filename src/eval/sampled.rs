@@ -21,8 +21,8 @@
 //! and narrow fields of view, random keys) and the screen's margins are derived in
 //! [`Screen::new`].
 
+use super::problem::{col_start, SectorData};
 use super::rollout::RolloutCost;
-use super::sector::{col_start, SectorData};
 use crate::model::orbit::{step_pose, POSE};
 use crate::model::params::{Params, Real};
 use crate::model::sensor::{in_azimuth, sight};

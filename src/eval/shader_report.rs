@@ -464,11 +464,11 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
             let w = WORKGROUP_SIZE;
             let rows = per(n, w);
             let trips = move |f: &str, k: usize| match (f, k) {
-                ("landmark_update", 0) => rows,
-                ("landmark_update", 1) | ("dot8", _) => 8.0,
-                ("landmark_update", 2) | ("landmark_update", 3) => rows,
-                ("landmark_update", 4) => per(packed, w),
-                ("landmark_update", 5) => {
+                ("joint_update", 0) => rows,
+                ("joint_update", 1) | ("dot8", _) => 8.0,
+                ("joint_update", 2) | ("joint_update", 3) => rows,
+                ("joint_update", 4) => per(packed, w),
+                ("joint_update", 5) => {
                     if sampled {
                         rows
                     } else {
@@ -477,8 +477,8 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
                 }
                 _ => 1.0,
             };
-            let mut c = m.count("landmark_update", &trips, &[])? * f64::from(w / 32);
-            breakdown.push(("landmark_update".to_string(), c.instructions));
+            let mut c = m.count("joint_update", &trips, &[])? * f64::from(w / 32);
+            breakdown.push(("joint_update".to_string(), c.instructions));
             if sampled {
                 let lin = layout.linearise_thread();
                 let l = m.count("linearise_row", &trips, &[])? * warps(lin..lin + 3);

@@ -2,7 +2,7 @@
 //! (MODEL.md §6). Predict and update are the shared kernels of [`super::filter`].
 
 use super::filter::{
-    landmark_scratch, packed_len, predict, row, slot_base, update_landmark, Layout,
+    landmark_scratch, measurement_update, packed_len, predict, row, slot_base, Layout,
 };
 use super::orbit::POSE;
 use super::params::wrap;
@@ -55,7 +55,7 @@ impl Ekf {
     /// Update with a measurement of a mapped landmark.
     pub fn update(&mut self, params: &Params<f64>, slot: usize, z: [f64; 3]) {
         self.scratch.resize(landmark_scratch(&self.layout), 0.0);
-        update_landmark(
+        measurement_update(
             params,
             &mut self.x,
             &mut self.p,

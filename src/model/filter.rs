@@ -8,7 +8,7 @@
 //! of a step are processed one at a time in slot order (the order in which they were first
 //! mapped). Each landmark's `(r, a, e)` is one joint EKF update linearised at the current
 //! estimate, computed as three sequential scalar updates `r`, `a`, `e` against that one
-//! linearisation ([`landmark_update`]):
+//! linearisation ([`joint_update`]):
 //! `b_c = P_{c−1} h_cᵀ = P h_cᵀ − Σ_{l<c} b_l (h_c·b_l)/s_l`, `s_c = h_c·b_c + σ_c²`,
 //! `ν'_c = ν_c − Σ_{l<c} (h_c·b_l) ν'_l / s_l`, then in one pass over the triangle
 //! `P ← P − Σ_c b_c b_cᵀ / s_c` (three fused multiply-adds per entry, in the order `c = 0, 1, 2`)
@@ -185,7 +185,7 @@ pub fn predict<T: Real>(params: &Params<T>, x: &mut [T], p: &mut [T], layout: &L
     predict_cov(p, layout, g, &params.q);
 }
 
-/// Scratch length [`landmark_update`] needs for `layout`: 3 gain vectors, each as long as
+/// Scratch length [`joint_update`] needs for `layout`: 3 gain vectors, each as long as
 /// the widest row (so that in an [`Aligned`](super::kernel::Aligned) scratch every one of
 /// them starts on a cache line).
 pub fn landmark_scratch(layout: &Layout) -> usize {
@@ -261,7 +261,7 @@ fn project<T: Real>(p: &[T], layout: &Layout, idx: &[usize; 8], h: &[[T; 8]; 3],
 /// The whole update is compiled also for AVX2 + FMA and for AVX-512 and the version for this
 /// CPU runs ([`Simd::detected`]): in a build for the baseline the scalar `mul_add`s of the
 /// corrections and of the mean are then FMA instructions, not libm calls (same bits).
-pub fn landmark_update<T: Real>(
+pub fn joint_update<T: Real>(
     p: &mut [T],
     layout: &Layout,
     base: usize,
@@ -273,21 +273,21 @@ pub fn landmark_update<T: Real>(
     match Simd::detected() {
         // SAFETY: the CPU has the level's instructions (detected).
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => unsafe { landmark_update_avx512(p, layout, base, h, var, scratch, mean) },
+        Simd::Avx512 => unsafe { joint_update_avx512(p, layout, base, h, var, scratch, mean) },
         // SAFETY: as above.
         #[cfg(target_arch = "x86_64")]
-        Simd::Avx2Fma => unsafe { landmark_update_fma(p, layout, base, h, var, scratch, mean) },
-        _ => landmark_update_body(p, layout, base, h, var, scratch, mean),
+        Simd::Avx2Fma => unsafe { joint_update_fma(p, layout, base, h, var, scratch, mean) },
+        _ => joint_update_body(p, layout, base, h, var, scratch, mean),
     }
 }
 
-/// [`landmark_update`] compiled for AVX-512.
+/// [`joint_update`] compiled for AVX-512.
 ///
 /// # Safety
 /// The CPU must have AVX-512F, AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn landmark_update_avx512<T: Real>(
+unsafe fn joint_update_avx512<T: Real>(
     p: &mut [T],
     layout: &Layout,
     base: usize,
@@ -296,16 +296,16 @@ unsafe fn landmark_update_avx512<T: Real>(
     scratch: &mut [T],
     mean: Option<(&mut [T], [T; 3])>,
 ) {
-    landmark_update_body(p, layout, base, h, var, scratch, mean);
+    joint_update_body(p, layout, base, h, var, scratch, mean);
 }
 
-/// [`landmark_update`] compiled for AVX2 and FMA.
+/// [`joint_update`] compiled for AVX2 and FMA.
 ///
 /// # Safety
 /// The CPU must have AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn landmark_update_fma<T: Real>(
+unsafe fn joint_update_fma<T: Real>(
     p: &mut [T],
     layout: &Layout,
     base: usize,
@@ -314,12 +314,12 @@ unsafe fn landmark_update_fma<T: Real>(
     scratch: &mut [T],
     mean: Option<(&mut [T], [T; 3])>,
 ) {
-    landmark_update_body(p, layout, base, h, var, scratch, mean);
+    joint_update_body(p, layout, base, h, var, scratch, mean);
 }
 
-/// The body of [`landmark_update`], inlined into each version.
+/// The body of [`joint_update`], inlined into each version.
 #[inline(always)]
-fn landmark_update_body<T: Real>(
+fn joint_update_body<T: Real>(
     p: &mut [T],
     layout: &Layout,
     base: usize,
@@ -383,8 +383,8 @@ fn landmark_update_body<T: Real>(
 }
 
 /// Updates the filter with measurement `z = (r, a, e)` of the landmark in `slot`, linearised
-/// at the current estimate, azimuth innovation wrapped to `(−π, π]` ([`landmark_update`]).
-pub fn update_landmark<T: Real>(
+/// at the current estimate, azimuth innovation wrapped to `(−π, π]` ([`joint_update`]).
+pub fn measurement_update<T: Real>(
     params: &Params<T>,
     x: &mut [T],
     p: &mut [T],
@@ -398,7 +398,7 @@ pub fn update_landmark<T: Real>(
     let h = jacobian_of(params, &s);
     let zhat = s.z(x[4]);
     let nu = [z[0] - zhat[0], wrap(z[1] - zhat[1]), z[2] - zhat[2]];
-    landmark_update(p, layout, base, &h, &params.r, scratch, Some((x, nu)));
+    joint_update(p, layout, base, &h, &params.r, scratch, Some((x, nu)));
 }
 
 /// `trace(P)`, summed in index order.
@@ -461,7 +461,7 @@ mod tests {
 
     /// The fused landmark update equals the dense joint Kalman update with `S = H P Hᵀ + R`.
     #[test]
-    fn fused_landmark_update_equals_dense_joint_update() {
+    fn joint_update_equals_the_dense_kalman_update() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(4);
         for n in [8usize, 17, 29] {
             let pm = random_spd(n, &mut rng);
@@ -487,7 +487,7 @@ mod tests {
                 layout.load(&pack(&pm), &mut packed);
                 let mut x: Vec<f64> = x0.iter().copied().collect();
                 let mut scratch = vec![0.0; landmark_scratch(&layout)];
-                landmark_update(
+                joint_update(
                     &mut packed,
                     &layout,
                     base,
@@ -580,7 +580,7 @@ mod tests {
                     let mut x_fast: Vec<T> = (0..n).map(|i| of(i as f64)).collect();
                     let mut x_slow = x_fast.clone();
                     let mut scratch = vec![T::zero(); landmark_scratch(&layout)];
-                    landmark_update(
+                    joint_update(
                         &mut fast,
                         &layout,
                         base,

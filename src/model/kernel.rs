@@ -1,7 +1,7 @@
 //! The two inner loops of every TCM rollout, and the cache-line-aligned buffers they run on:
 //! the projection `b_c = P h_cᵀ` of a landmark update (the 8 columns of `P` that `H` touches:
 //! 5 pose columns, 3 of the landmark), and its rank-3 pass over the covariance, both a block
-//! of rows of one width at a time (see [`super::filter::landmark_update`]).
+//! of rows of one width at a time (see [`super::filter::joint_update`]).
 //!
 //! Per entry the arithmetic is fixed:
 //! - projection: `b_c[i] = fma(h_c7, P(i, idx_7), … fma(h_c0, P(i, idx_0), 0))`;

@@ -13,7 +13,7 @@ use super::layout::{div_ceil, BindingKind, BINDINGS, CAND_BYTES, CHUNK_BYTES, SE
 use super::*;
 use crate::config::{CostKind, RiskForm, RolloutMode};
 use crate::error::{Error, Result};
-use crate::eval::sector::SectorProblem;
+use crate::eval::problem::SectorProblem;
 use crate::eval::{Evaluator, EvaluatorKind, Request};
 use crate::model::orbit::POSE;
 
@@ -128,7 +128,7 @@ impl PipelineCache {
 }
 
 /// The pipelines of one [`KernelLayout`].
-struct Kernels {
+struct Pipelines {
     prepare: wgpu::ComputePipeline,
     init: wgpu::ComputePipeline,
     rollout: wgpu::ComputePipeline,
@@ -176,7 +176,7 @@ pub struct GpuEvaluator {
     options: GpuOptions,
     bind_layout: wgpu::BindGroupLayout,
     pipeline_layout: wgpu::PipelineLayout,
-    kernels: HashMap<KernelLayout, Kernels>,
+    pipelines: HashMap<KernelLayout, Pipelines>,
     sector: Option<SectorState>,
     /// One `Sector` per part of the current dispatch.
     sectors: Grow,
@@ -285,7 +285,7 @@ impl GpuEvaluator {
             transfers: Transfers::default(),
             bind_layout,
             pipeline_layout,
-            kernels: HashMap::new(),
+            pipelines: HashMap::new(),
             sector: None,
             bind_group: None,
             chunk_stride,
@@ -334,7 +334,7 @@ impl GpuEvaluator {
     /// sector.
     pub fn set_kernel_options(&mut self, tcm: Option<TcmVariant>, checked: bool) {
         if self.options.checked != checked {
-            self.kernels.clear();
+            self.pipelines.clear();
         }
         self.options.tcm = tcm;
         self.options.checked = checked;
@@ -447,8 +447,8 @@ impl GpuEvaluator {
         )))
     }
 
-    fn kernels(&mut self, layout: KernelLayout) -> Result<&Kernels> {
-        if !self.kernels.contains_key(&layout) {
+    fn pipelines(&mut self, layout: KernelLayout) -> Result<&Pipelines> {
+        if !self.pipelines.contains_key(&layout) {
             if let Some(why) = self.misfit(&layout) {
                 return Err(Error::Gpu(format!(
                     "{} {} {} rollout of state dimension {} ({} landmarks) does not fit {}: {why}",
@@ -490,7 +490,7 @@ impl GpuEvaluator {
                     cache: self.pipeline_cache.as_ref().map(|c| &c.cache),
                 })
             };
-            let kernels = Kernels {
+            let pipelines = Pipelines {
                 prepare: pipeline("prepare"),
                 init: pipeline("init"),
                 rollout: pipeline(layout.rollout_entry()),
@@ -501,12 +501,12 @@ impl GpuEvaluator {
                     "building the rollout pipelines for {layout:?}: {e}"
                 )));
             }
-            self.kernels.insert(layout, kernels);
+            self.pipelines.insert(layout, pipelines);
             if let Some(c) = &self.pipeline_cache {
                 c.save();
             }
         }
-        Ok(&self.kernels[&layout])
+        Ok(&self.pipelines[&layout])
     }
 
     /// Uploads the sector's tables unless they are already on the device.
@@ -525,7 +525,7 @@ impl GpuEvaluator {
             }
         }
         let layout = self.layout(problems[0])?;
-        self.kernels(layout)?;
+        self.pipelines(layout)?;
         let mut tables: Vec<f32> = Vec::new();
         let mut uploaded: Vec<(u64, SectorUniform)> = Vec::new();
         for (problem, &f) in problems.iter().zip(&fingerprints) {
@@ -870,7 +870,7 @@ impl GpuEvaluator {
                             label: Some("rollouts"),
                         });
                 {
-                    let kernels = &self.kernels[&layout];
+                    let pipelines = &self.pipelines[&layout];
                     let bg = self.bind_group.as_ref().expect("bind group");
                     let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                         label: Some("rollouts"),
@@ -879,10 +879,10 @@ impl GpuEvaluator {
                     let batch_ops = group.iter().flat_map(|&b| batches[b].2.iter());
                     for op in pending.drain(..).chain(batch_ops) {
                         let pipeline = match op.kernel {
-                            Kernel::Prepare => &kernels.prepare,
-                            Kernel::Init => &kernels.init,
-                            Kernel::Rollout => &kernels.rollout,
-                            Kernel::Finish => &kernels.finish,
+                            Kernel::Prepare => &pipelines.prepare,
+                            Kernel::Init => &pipelines.init,
+                            Kernel::Rollout => &pipelines.rollout,
+                            Kernel::Finish => &pipelines.finish,
                         };
                         pass.set_pipeline(pipeline);
                         pass.set_bind_group(0, bg, &[offsets[next]]);
@@ -1085,7 +1085,7 @@ fn push_tables(
     // `tables4` reads the H rows four at a time: they start on a multiple of 4, and each
     // landmark-step's rows take a multiple of 4.
     const _: () =
-        assert!(crate::eval::sector::H_STRIDE.is_multiple_of(4) && super::layout::G_ROW == 4);
+        assert!(crate::eval::problem::H_STRIDE.is_multiple_of(4) && super::layout::G_ROW == 4);
     tables.resize(tables.len().next_multiple_of(4), 0.0);
     let off_h = offset(tables, &h);
     let p = &d.params;

@@ -10,7 +10,7 @@ use bytemuck::{Pod, Zeroable};
 use super::*;
 use crate::config::{CostKind, RolloutMode};
 use crate::error::{Error, Result};
-use crate::eval::sector::SectorProblem;
+use crate::eval::problem::{SectorProblem, H_ROW, H_STRIDE};
 use crate::model::orbit::POSE;
 use crate::rng::{
     Stream, FIELD_SHIFT, MAX_BLOCK, MAX_FIELD, PHILOX_M0, PHILOX_M1, PHILOX_ROUNDS, PHILOX_W0,
@@ -23,6 +23,18 @@ pub(super) const G_ROW: u32 = 4;
 pub(super) const WT_WG: u32 = 8;
 /// Entries of the innovations in workgroup memory (3, padded to 4).
 pub(super) const NU_WG: u32 = 4;
+
+/// `(name, WGSL value)` of a Rust constant for [`KernelLayout::header`], under the constant's
+/// own name, so that the shader and the host spell it alike: `u32_const!(WORKGROUP_SIZE)` is
+/// `const WORKGROUP_SIZE = 128u;`, `u32_const!(hex PHILOX_M0)` writes the value in hex.
+macro_rules! u32_const {
+    ($name:ident) => {
+        (stringify!($name), format!("{}u", $name))
+    };
+    (hex $name:ident) => {
+        (stringify!($name), format!("{:#x}u", $name))
+    };
+}
 
 /// Size of the uniform `Sector` in bytes.
 pub(super) const SECTOR_BYTES: u64 = std::mem::size_of::<SectorUniform>() as u64;
@@ -679,11 +691,11 @@ impl KernelLayout {
     pub fn header(&self) -> String {
         let pi = std::f32::consts::PI;
         let consts: Vec<(&str, String)> = vec![
-            ("WG", format!("{WORKGROUP_SIZE}u")),
-            ("WG1", format!("{SINGLE_WORKGROUP_SIZE}u")),
+            u32_const!(WORKGROUP_SIZE),
+            u32_const!(SINGLE_WORKGROUP_SIZE),
             ("N", format!("{}u", self.n)),
             ("NL", format!("{}u", self.landmarks)),
-            ("POSE", format!("{POSE}u")),
+            u32_const!(POSE),
             ("PACKED", format!("{}u", self.packed())),
             ("P_WG", format!("{}u", self.p_wg())),
             ("B_WG", format!("{}u", self.b_wg())),
@@ -706,26 +718,26 @@ impl KernelLayout {
             ("TS", format!("{}u", self.tiles_per_side())),
             ("NP", format!("{}u", self.padded())),
             ("TILES", format!("{}u", self.tile_count())),
-            ("WGT", format!("{}u", self.rollout_threads())),
+            ("ROLLOUT_THREADS", format!("{}u", self.rollout_threads())),
             ("CHAIN_T", format!("{}u", self.chain_thread())),
             ("WCOL_WG", format!("{}u", self.wcol_wg())),
-            ("H_ROW", format!("{}u", crate::eval::sector::H_ROW)),
-            ("H_STRIDE", format!("{}u", crate::eval::sector::H_STRIDE)),
-            ("G_ROW", format!("{G_ROW}u")),
-            ("WT_WG", format!("{WT_WG}u")),
-            ("NU_WG", format!("{NU_WG}u")),
-            ("PHILOX_ROUNDS", format!("{PHILOX_ROUNDS}u")),
-            ("FIELD_SHIFT", format!("{FIELD_SHIFT}u")),
-            ("STREAM_SHIFT", format!("{STREAM_SHIFT}u")),
-            ("UNIFORM_SHIFT", format!("{UNIFORM_SHIFT}u")),
-            ("MAX_FIELD", format!("{MAX_FIELD}u")),
-            ("MAX_BLOCK", format!("{MAX_BLOCK}u")),
+            u32_const!(H_ROW),
+            u32_const!(H_STRIDE),
+            u32_const!(G_ROW),
+            u32_const!(WT_WG),
+            u32_const!(NU_WG),
+            u32_const!(PHILOX_ROUNDS),
+            u32_const!(FIELD_SHIFT),
+            u32_const!(STREAM_SHIFT),
+            u32_const!(UNIFORM_SHIFT),
+            u32_const!(MAX_FIELD),
+            u32_const!(MAX_BLOCK),
             ("STREAM_STEP", format!("{}u", Stream::RolloutStep as u32)),
             ("STREAM_INIT", format!("{}u", Stream::RolloutInit as u32)),
-            ("PHILOX_M0", format!("{PHILOX_M0:#x}u")),
-            ("PHILOX_M1", format!("{PHILOX_M1:#x}u")),
-            ("PHILOX_W0", format!("{PHILOX_W0:#x}u")),
-            ("PHILOX_W1", format!("{PHILOX_W1:#x}u")),
+            u32_const!(hex PHILOX_M0),
+            u32_const!(hex PHILOX_M1),
+            u32_const!(hex PHILOX_W0),
+            u32_const!(hex PHILOX_W1),
             ("PI_F32", f32_literal(pi)),
             ("TAU_F32", f32_literal(pi + pi)),
             ("TWO_M24", f32_literal(TWO_M24)),

@@ -13,7 +13,7 @@
 //! backend miscompiles function-local arrays indexed at run time), so the per-entry code is
 //! written out here, once for all 36 entries, and joined to the hand-written kernel. Each
 //! generated function performs the same `f32` operations in the same order as the
-//! workgroup-memory kernel (`shaders/rollout.wgsl`, `predict_cov` and `landmark_update`) and
+//! workgroup-memory kernel (`shaders/rollout.wgsl`, `predict_cov` and `joint_update`) and
 //! so as the CPU mirror: `tests/gpu_rollout.rs` checks the bits.
 
 use std::fmt::Write;
@@ -147,7 +147,7 @@ pub fn source() -> String {
 
     // The rank-3 update of the tile from the raw gains `wbt` and the shared coefficients,
     // received negated (`n10 = −coef10`, …, `ninv0 = −1/s0`, …: a negation is exact, so
-    // `fma(n10, x, y)` is `landmark_update`'s `fma(-coef10, x, y)` and `b · ninv` its
+    // `fma(n10, x, y)` is `joint_update`'s `fma(-coef10, x, y)` and `b · ninv` its
     // `−(b · inv)` bit for bit): rows' corrected gains c_c = −(b_c · 1/s_c), columns'
     // corrected b_c, then per entry p ← fma(c2, b2, fma(c1, b1, fma(c0, b0, p))).
     s.push_str(
