@@ -251,7 +251,9 @@ fn the_rollout_budget_caps_every_sector() {
 #[test]
 fn the_robustness_studies_parse_and_the_ci_one_runs() {
     use ceslam::study::spec::StudySpec;
-    let examples = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples");
+    let examples = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("examples")
+        .join("specs");
     for (name, runs) in [
         ("robust.toml", 480),
         ("robust-expected.toml", 240),
