@@ -13,7 +13,10 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use serde::Serialize;
+use sha2::{Digest, Sha256};
 
+use crate::config::keys::{get_path, leaf_keys};
+use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::fsio::{self, Lock};
 use crate::mission::{MissionReport, Run, RunSummary};
@@ -647,9 +650,73 @@ fn try_claim(dir: &Path, empty_ok: bool) -> Result<Option<RunFolder>> {
     }))
 }
 
+/// The default run folder's name (under `runs/`, with `-2`, `-3`, … appended by
+/// [`claim_folder`] when taken): `<cost>-seed<seed>`, then the keys away from their defaults
+/// other than `seed` and `planner.cost`. At most three of them whose values are plain words or
+/// numbers are written out, `-<key>-<value>` each under the key's last name, in key order
+/// (`tuo-seed1`, `tcm-seed3-rollout-sampled-samples-8`); any other set of keys is a short hash
+/// `-h<8 hex digits>` (the first 32 bits of SHA-256 of their `key = value` lines, in key
+/// order). Equal configurations get equal names and configurations that differ in any key get
+/// different ones (when both are hashed, up to a 1 in 2³² collision).
+pub fn default_run_name(config: &Config) -> String {
+    let base = format!("{}-seed{}", config.planner.cost, config.seed);
+    let value = config.to_value();
+    let defaults = Config::default().to_value();
+    let mut keys = leaf_keys(&defaults);
+    keys.sort();
+    let changed: Vec<(&String, &toml::Value)> = keys
+        .iter()
+        .filter(|k| *k != "seed" && *k != "planner.cost")
+        .filter_map(|k| {
+            let v = get_path(&value, k)?;
+            (get_path(&defaults, k) != Some(v)).then_some((k, v))
+        })
+        .collect();
+    if changed.is_empty() {
+        return base;
+    }
+    let last = |k: &str| k.rsplit('.').next().unwrap_or(k).to_string();
+    let plain = |s: &str| !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '.');
+    let readable: Option<Vec<String>> = changed
+        .iter()
+        .map(|(k, v)| {
+            let text = match v {
+                toml::Value::String(s) => s.clone(),
+                toml::Value::Integer(i) => i.to_string(),
+                toml::Value::Float(x) => format!("{x}"),
+                toml::Value::Boolean(b) => b.to_string(),
+                _ => return None,
+            };
+            let unique = keys.iter().filter(|o| last(o) == last(k)).count() == 1;
+            (unique && plain(&text)).then(|| format!("{}-{text}", last(k)))
+        })
+        .collect();
+    match readable {
+        Some(parts)
+            if parts.len() <= 3 && parts.iter().map(|p| p.len() + 1).sum::<usize>() <= 48 =>
+        {
+            format!("{base}-{}", parts.join("-"))
+        }
+        _ => {
+            let lines: String = changed
+                .iter()
+                .map(|(k, v)| format!("{k} = {v}\n"))
+                .collect();
+            let digest = Sha256::digest(lines.as_bytes());
+            format!(
+                "{base}-h{}",
+                digest[..4]
+                    .iter()
+                    .map(|b| format!("{b:02x}"))
+                    .collect::<String>()
+            )
+        }
+    }
+}
+
 /// Claims a fresh run folder before the work: `out` itself if given (it must not exist or be
 /// an empty folder; not a symbolic link; a trailing `/` is ignored), else
-/// `runs/seed-<seed>-<cost>-<rollout>` with `-2`, `-3`, … appended until one is free. A
+/// `runs/<report_name>` ([`default_run_name`]) with `-2`, `-3`, … appended until one is free. A
 /// folder another live run is writing is never shared: `out` is refused naming its holder, a
 /// default name is skipped.
 pub fn claim_folder(out: Option<&Path>, report_name: &str) -> Result<RunFolder> {
@@ -820,4 +887,91 @@ pub fn summary_table(report: &MissionReport, timing: &Timing) -> String {
         timing.wall_s, timing.rollouts, timing.rollouts_per_s
     );
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn named(sets: &[&str]) -> String {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        default_run_name(&Config::default().with_sets(&sets).unwrap())
+    }
+
+    /// The defaults give `<cost>-seed<seed>`; a few plain keys are written out under their
+    /// last names, in key order; anything else is a hash.
+    #[test]
+    fn default_run_names_name_every_key_away_from_its_default() {
+        assert_eq!(named(&[]), "tuo-seed1");
+        assert_eq!(named(&["seed=42", "planner.cost=tcm"]), "tcm-seed42");
+        assert_eq!(
+            named(&["planner.rollout=sampled", "planner.candidates=200"]),
+            "tuo-seed1-candidates-200-rollout-sampled"
+        );
+        assert_eq!(
+            named(&["planner.warm_start=true"]),
+            "tuo-seed1-warm_start-true"
+        );
+        assert_eq!(
+            named(&["planner.elite_fraction=0.2"]),
+            "tuo-seed1-elite_fraction-0.2"
+        );
+        // A key set to its default is not named.
+        assert_eq!(named(&["planner.candidates=1000"]), "tuo-seed1");
+        // Arrays, keys whose last name two sections share, more than three keys, and values
+        // that are not plain words or numbers are hashed: `-h` and 8 hex digits.
+        for sets in [
+            &["truth.process_sigma=[0,0,0,0,0]"][..],
+            &[
+                "filter.gate_probability=0.99",
+                "truth.measurement_sigma[0]=0.01",
+            ],
+            &[
+                "planner.candidates=200",
+                "planner.iterations=3",
+                "planner.samples=8",
+                "landmarks.count=10",
+            ],
+        ] {
+            let name = named(sets);
+            let hash = name
+                .strip_prefix("tuo-seed1-h")
+                .unwrap_or_else(|| panic!("{name}"));
+            assert!(
+                hash.len() == 8 && hash.chars().all(|c| c.is_ascii_hexdigit()),
+                "{name}"
+            );
+        }
+    }
+
+    /// Equal configurations get equal names whatever the order their keys were set in;
+    /// configurations differing in one key get different names, readable or hashed.
+    #[test]
+    fn default_run_names_are_deterministic_and_tell_configurations_apart() {
+        assert_eq!(
+            named(&["planner.candidates=200", "planner.iterations=3"]),
+            named(&["planner.iterations=3", "planner.candidates=200"])
+        );
+        let many = [
+            "planner.iterations=3",
+            "planner.samples=8",
+            "landmarks.count=10",
+        ];
+        let mut seen = std::collections::BTreeSet::new();
+        for one in [
+            "planner.candidates=200",
+            "planner.candidates=201",
+            "planner.tolerance=0.01",
+            "truth.process_sigma[1]=0.001",
+            "filter.process_sigma[1]=0.001",
+            "orbit.d_min=16",
+        ] {
+            for base in [&[][..], &many[..]] {
+                let mut sets = base.to_vec();
+                sets.push(one);
+                assert!(seen.insert(named(&sets)), "{sets:?} named like another");
+            }
+        }
+        assert_eq!(seen.len(), 12);
+    }
 }

@@ -344,10 +344,12 @@ fn seeds_above_2_pow_63_are_refused_before_the_work_and_the_largest_runs() {
 #[test]
 fn concurrent_runs_with_one_default_folder_each_get_their_own_complete_folder() {
     let dir = temp_dir("concurrent");
+    // The three runs of a round have one configuration, so one default name to race for; the
+    // rounds differ in one key, so in their names.
     for round in 0..3 {
         let children: Vec<_> = (0..3)
-            .map(|i| {
-                let candidates = (10 + i).to_string();
+            .map(|_| {
+                let candidates = (10 + round).to_string();
                 Command::new(env!("CARGO_BIN_EXE_ceslam"))
                     .args([
                         "run",
@@ -375,10 +377,10 @@ fn concurrent_runs_with_one_default_folder_each_get_their_own_complete_folder() 
         }
     }
     let runs = dir.join("runs");
-    let mut expected: Vec<String> = (1..=9)
-        .map(|k| match k {
-            1 => "seed-1-tuo-expected".to_string(),
-            k => format!("seed-1-tuo-expected-{k}"),
+    let mut expected: Vec<String> = (10..=12)
+        .flat_map(|c| {
+            let base = format!("tuo-seed1-candidates-{c}-iterations-1");
+            [base.clone(), format!("{base}-2"), format!("{base}-3")]
         })
         .collect();
     expected.sort();
@@ -403,6 +405,47 @@ fn concurrent_runs_with_one_default_folder_each_get_their_own_complete_folder() 
     }
     seen.sort();
     assert_eq!(seen, [10, 10, 10, 11, 11, 11, 12, 12, 12]);
+}
+
+/// The default folder is named from the configuration: the same configuration the same name
+/// (a second run takes `-2`), one key changed another name, a hashed name for many keys.
+#[test]
+fn default_run_folders_are_named_from_the_keys_away_from_their_defaults() {
+    let dir = temp_dir("names");
+    let folder = |extra: &[&str]| {
+        let out = ceslam(&dir, &run_args(extra));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let stdout = String::from_utf8(out.stdout).unwrap();
+        stdout
+            .lines()
+            .find_map(|l| l.strip_prefix("run folder: "))
+            .unwrap_or_else(|| panic!("no run folder line: {stdout}"))
+            .to_string()
+    };
+    let base = "runs/tuo-seed1-candidates-10-iterations-1";
+    assert_eq!(folder(&[]), base);
+    assert_eq!(folder(&[]), format!("{base}-2"));
+    assert_eq!(
+        folder(&["--seed", "3"]),
+        "runs/tuo-seed3-candidates-10-iterations-1"
+    );
+    assert_eq!(
+        folder(&["--set", "planner.tolerance=0.01"]),
+        format!("{base}-tolerance-0.01")
+    );
+    let hashed = folder(&["--set", "truth.process_sigma=[0,0,0,0,0]"]);
+    let hash = hashed.strip_prefix("runs/tuo-seed1-h").unwrap();
+    assert!(
+        hash.len() == 8 && hash.chars().all(|c| c.is_ascii_hexdigit()),
+        "{hashed}"
+    );
+    for name in [base, &hashed] {
+        assert_complete_run(&dir.join(name));
+    }
 }
 
 /// A pid that no process has now (a child that ran and was reaped).

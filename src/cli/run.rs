@@ -56,7 +56,8 @@ pub struct RunArgs {
     /// Arithmetic of the CPU evaluator.
     #[arg(long, default_value_t = Precision::F64, value_parser = choice::<Precision>(Precision::NAMES))]
     precision: Precision,
-    /// Run folder (must not exist or be empty); default `runs/seed-<seed>-<cost>-<rollout>[-k]`.
+    /// Run folder (must not exist or be empty); default `runs/<cost>-seed<seed>[-<keys>][-k]`,
+    /// named from every key away from its default (README, "Outputs").
     #[arg(long)]
     out: Option<PathBuf>,
     /// No progress bar and no summary table.
@@ -186,10 +187,7 @@ fn work_note(c: &Config) -> String {
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let config = args.config()?;
-    let name = format!(
-        "seed-{}-{}-{}",
-        config.seed, config.planner.cost, config.planner.rollout
-    );
+    let name = ceslam::output::default_run_name(&config);
     // Claimed before the work: a target that cannot be written fails now, not after the run.
     let folder = ceslam::output::claim_folder(args.out.as_deref(), &name).with_context(|| {
         match &args.out {
