@@ -7,7 +7,7 @@
 
 use crate::math;
 
-/// `ln Γ(a)`, `a > 0` (also the Student-t quantile's, `crate::study::stats`).
+/// `ln Γ(a)`, `a > 0`.
 pub fn ln_gamma(a: f64) -> f64 {
     const G: [f64; 9] = [
         0.999_999_999_999_809_9,
