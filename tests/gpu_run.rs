@@ -206,6 +206,7 @@ fn gpu_run_reproduces_the_cpu_run_replan_box_sampled() {
 /// The chance form through `--backend gpu` with box replans and a binding rollout budget:
 /// each replan's threshold is scaled to its horizon, on the device as on the CPU `f32` path.
 #[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn gpu_run_reproduces_the_cpu_run_replan_box_chance() {
     replan_box(
         "replan-chance",
