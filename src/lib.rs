@@ -5,8 +5,9 @@
 //!
 //! Layout: [`model`] (orbit, sensor, filter), [`planning`] (CE), [`eval`] (rollouts and the
 //! batch evaluators), [`mission`] (recognition and optimisation orbits), [`output`] (run
-//! folder files), [`fsio`] (atomic writes and lock files), [`config`], [`rng`], [`bench`](mod@bench)
-//! (benchmark workloads).
+//! folder files), [`fsio`] (atomic writes and lock files), [`config`], [`rng`], [`math`]
+//! (elementary functions with the same bits on every CPU), [`simd`] (the CPU's vector level),
+//! [`bench`](mod@bench) (benchmark workloads).
 //!
 //! # Quick start
 //!
