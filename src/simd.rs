@@ -79,6 +79,53 @@ impl Simd {
     }
 }
 
+/// Defines `fn $name`, which runs `$body` compiled for this CPU's level: for AVX-512 (with
+/// AVX2 and FMA), for AVX2 + FMA, or for the baseline, chosen per call from
+/// [`Simd::detected`]. `$body` must be `#[inline(always)]` (as the helpers it calls per
+/// element) so that each version is its own compilation of the whole loop; in a build for the
+/// baseline the `mul_add`s are then FMA instructions instead of `libm` calls and the loops may
+/// use wider vectors. `mul_add` is correctly rounded either way and Rust contracts no other
+/// operation, so every version gives the same bits (`tests/portable.rs` runs all three).
+macro_rules! multiversioned {
+    (
+        $(#[$meta:meta])*
+        $vis:vis fn $name:ident<$t:ident: $bound:path>($($arg:ident: $ty:ty),* $(,)?)
+            $(-> $ret:ty)? => $body:ident
+    ) => {
+        $(#[$meta])*
+        $vis fn $name<$t: $bound>($($arg: $ty),*) $(-> $ret)? {
+            /// The AVX-512 version.
+            ///
+            /// # Safety
+            /// The CPU must have AVX-512F, AVX2 and FMA.
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f,avx2,fma")]
+            unsafe fn avx512<$t: $bound>($($arg: $ty),*) $(-> $ret)? {
+                $body($($arg),*)
+            }
+            /// The AVX2 + FMA version.
+            ///
+            /// # Safety
+            /// The CPU must have AVX2 and FMA.
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2,fma")]
+            unsafe fn fma<$t: $bound>($($arg: $ty),*) $(-> $ret)? {
+                $body($($arg),*)
+            }
+            match $crate::simd::Simd::detected() {
+                // SAFETY: the CPU has the level's instructions (detected).
+                #[cfg(target_arch = "x86_64")]
+                $crate::simd::Simd::Avx512 => unsafe { avx512($($arg),*) },
+                // SAFETY: as above.
+                #[cfg(target_arch = "x86_64")]
+                $crate::simd::Simd::Avx2Fma => unsafe { fma($($arg),*) },
+                _ => $body($($arg),*),
+            }
+        }
+    };
+}
+pub(crate) use multiversioned;
+
 #[cfg(test)]
 mod tests {
     use super::*;

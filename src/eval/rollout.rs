@@ -24,7 +24,6 @@ use crate::model::orbit::{step_pose, POSE};
 use crate::model::params::Real;
 use crate::model::sensor::{in_azimuth, sight};
 use crate::rng::{NormalRun, Stream, Tuple};
-use crate::simd::Simd;
 
 /// Per-thread working memory of rollouts, sized for one sector's state. The covariance is
 /// kept in the padded layout ([`Layout::padded`]), and it and the landmark update's scratch
@@ -111,58 +110,20 @@ fn actuation<T: Real>(d: &SectorData<T>, eta: &[T]) -> Option<T> {
     Some(T::of(0.5) * d.actuation_weight * sum)
 }
 
-/// The expected rollout: no noise, visibility on the nominal path, covariance through the
-/// EKF's predict and updates (TCM only: TUO needs visibility alone).
-///
-/// Compiled also for AVX2 + FMA and for AVX-512, and the version for this CPU runs
-/// ([`Simd::detected`]), as [`tuo_sample`] is: in a build for the baseline the `mul_add`s
-/// of the heading are then FMA instructions instead of `libm` calls and the landmark loop may
-/// use wider vectors. `mul_add` is correctly rounded either way, so the bits are the same.
-pub fn expected<T: Real>(
-    d: &SectorData<T>,
-    cost: CostKind,
-    eta: &[T],
-    s: &mut Scratch<T>,
-) -> RolloutCost<T> {
-    match Simd::detected() {
-        // SAFETY: the CPU has the level's instructions (detected).
-        #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => unsafe { expected_avx512(d, cost, eta, s) },
-        // SAFETY: as above.
-        #[cfg(target_arch = "x86_64")]
-        Simd::Avx2Fma => unsafe { expected_fma(d, cost, eta, s) },
-        _ => expected_body(d, cost, eta, s),
-    }
-}
-
-/// [`expected`] compiled for AVX-512.
-///
-/// # Safety
-/// The CPU must have AVX-512F, AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn expected_avx512<T: Real>(
-    d: &SectorData<T>,
-    cost: CostKind,
-    eta: &[T],
-    s: &mut Scratch<T>,
-) -> RolloutCost<T> {
-    expected_body(d, cost, eta, s)
-}
-
-/// [`expected`] compiled for AVX2 and FMA.
-///
-/// # Safety
-/// The CPU must have AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn expected_fma<T: Real>(
-    d: &SectorData<T>,
-    cost: CostKind,
-    eta: &[T],
-    s: &mut Scratch<T>,
-) -> RolloutCost<T> {
-    expected_body(d, cost, eta, s)
+crate::simd::multiversioned! {
+    /// The expected rollout: no noise, visibility on the nominal path, covariance through the
+    /// EKF's predict and updates (TCM only: TUO needs visibility alone).
+    ///
+    /// Compiled also for AVX2 + FMA and for AVX-512, and the version for this CPU runs
+    /// ([`Simd::detected`](crate::simd::Simd::detected)), as [`tuo_sample`] is: in a build for the baseline the `mul_add`s
+    /// of the heading are then FMA instructions instead of `libm` calls and the landmark loop may
+    /// use wider vectors. `mul_add` is correctly rounded either way, so the bits are the same.
+    pub fn expected<T: Real>(
+        d: &SectorData<T>,
+        cost: CostKind,
+        eta: &[T],
+        s: &mut Scratch<T>,
+    ) -> RolloutCost<T> => expected_body
 }
 
 /// The body of [`expected`], inlined into each version.

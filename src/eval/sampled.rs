@@ -30,7 +30,6 @@ use crate::model::sensor::{in_azimuth, sight};
 use crate::rng::{
     box_muller, box_muller_first, key_of, philox_many, uniform_co, uniform_oc, Stream, Tuple,
 };
-use crate::simd::Simd;
 
 mod approx;
 
@@ -315,75 +314,31 @@ impl<T: Real> ExactPose<T> {
     }
 }
 
-/// One sample's terminal TUO cost (minus the landmark-steps seen) and the count: bit for bit
-/// what [`super::rollout::sample_terminal_reference`] returns for [`crate::config::CostKind::Tuo`].
-///
-/// The truth's landmarks are drawn exactly (the reference's normals and `L z`). Its pose is
-/// run on the approximations of `approx` (Box-Muller's normals and the heading's `sin_cos`
-/// in vector loops instead of `libm`), with a running bound of its error against the
-/// reference's pose (`PoseError`); the screen widens its margins by that bound ([`Slack`])
-/// and every landmark it is then unsure of is decided by the reference's test on the exact
-/// pose (`ExactPose`, computed up to that step on first need).
-///
-/// The whole rollout is compiled also for AVX2 + FMA and for AVX-512 and the version for this
-/// CPU runs ([`Simd::detected`]): in a build for the baseline the screen then runs 4 or 8
-/// `f64` lanes instead of SSE2's 2, and the `mul_add`s of `L z`, of the pose and of the
-/// approximations are FMA instructions instead of `libm` calls. `mul_add` is correctly
-/// rounded either way and Rust contracts nothing else, so every version gives the same bits.
-pub fn tuo_sample<T: Real>(
-    d: &SectorData<T>,
-    screen: &Screen,
-    key: (u64, u32, u32, u32),
-    sample: u32,
-    eta: &[T],
-    s: &mut TruthScratch<T>,
-    draws: Draws,
-) -> RolloutCost<T> {
-    match Simd::detected() {
-        // SAFETY: the CPU has the level's instructions (detected).
-        #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => unsafe { tuo_sample_avx512(d, screen, key, sample, eta, s, draws) },
-        // SAFETY: as above.
-        #[cfg(target_arch = "x86_64")]
-        Simd::Avx2Fma => unsafe { tuo_sample_fma(d, screen, key, sample, eta, s, draws) },
-        _ => tuo_sample_body(d, screen, key, sample, eta, s, draws),
-    }
-}
-
-/// [`tuo_sample`] compiled for AVX-512.
-///
-/// # Safety
-/// The CPU must have AVX-512F, AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn tuo_sample_avx512<T: Real>(
-    d: &SectorData<T>,
-    screen: &Screen,
-    key: (u64, u32, u32, u32),
-    sample: u32,
-    eta: &[T],
-    s: &mut TruthScratch<T>,
-    draws: Draws,
-) -> RolloutCost<T> {
-    tuo_sample_body(d, screen, key, sample, eta, s, draws)
-}
-
-/// [`tuo_sample`] compiled for AVX2 and FMA.
-///
-/// # Safety
-/// The CPU must have AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn tuo_sample_fma<T: Real>(
-    d: &SectorData<T>,
-    screen: &Screen,
-    key: (u64, u32, u32, u32),
-    sample: u32,
-    eta: &[T],
-    s: &mut TruthScratch<T>,
-    draws: Draws,
-) -> RolloutCost<T> {
-    tuo_sample_body(d, screen, key, sample, eta, s, draws)
+crate::simd::multiversioned! {
+    /// One sample's terminal TUO cost (minus the landmark-steps seen) and the count: bit for bit
+    /// what [`super::rollout::sample_terminal_reference`] returns for [`crate::config::CostKind::Tuo`].
+    ///
+    /// The truth's landmarks are drawn exactly (the reference's normals and `L z`). Its pose is
+    /// run on the approximations of `approx` (Box-Muller's normals and the heading's `sin_cos`
+    /// in vector loops instead of `libm`), with a running bound of its error against the
+    /// reference's pose (`PoseError`); the screen widens its margins by that bound ([`Slack`])
+    /// and every landmark it is then unsure of is decided by the reference's test on the exact
+    /// pose (`ExactPose`, computed up to that step on first need).
+    ///
+    /// The whole rollout is compiled also for AVX2 + FMA and for AVX-512 and the version for this
+    /// CPU runs ([`Simd::detected`](crate::simd::Simd::detected)): in a build for the baseline the screen then runs 4 or 8
+    /// `f64` lanes instead of SSE2's 2, and the `mul_add`s of `L z`, of the pose and of the
+    /// approximations are FMA instructions instead of `libm` calls. `mul_add` is correctly
+    /// rounded either way and Rust contracts nothing else, so every version gives the same bits.
+    pub fn tuo_sample<T: Real>(
+        d: &SectorData<T>,
+        screen: &Screen,
+        key: (u64, u32, u32, u32),
+        sample: u32,
+        eta: &[T],
+        s: &mut TruthScratch<T>,
+        draws: Draws,
+    ) -> RolloutCost<T> => tuo_sample_body
 }
 
 /// The body of [`tuo_sample`], inlined into each version (as are the helpers it calls per

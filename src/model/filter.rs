@@ -19,7 +19,6 @@ use super::kernel::{Landmark, BLOCK_ROWS};
 use super::orbit::{motion_jacobian, step_pose, POSE};
 use super::params::{wrap, Params, Real};
 use super::sensor::{jacobian_of, sight};
-use crate::simd::Simd;
 
 /// Offset of row `i` in the packed triangle.
 #[inline]
@@ -249,72 +248,28 @@ fn project<T: Real>(p: &[T], layout: &Layout, idx: &[usize; 8], h: &[[T; 8]; 3],
     }
 }
 
-/// One landmark's joint update (see the module docs) with the `H` rows `h` of `(r, a, e)` over
-/// the pose and the landmark slot at `base`. `scratch` has [`landmark_scratch`] entries.
-/// With `mean = Some((x, ν))` the mean moves by the innovations `ν = z − ẑ`.
-///
-/// Per entry the arithmetic is fixed (and mirrored by `shaders/rollout.wgsl`):
-/// `b_c[i] = fma(h_c7, P(i, idx_7), … fma(h_c0, P(i, idx_0), 0))`, then for `l < c`
-/// `b_c[i] = fma(−coef_cl, b_l[i], b_c[i])`, then the rank-3 pass of
-/// [`Kernels`](super::kernel::Kernels). How the loops are blocked does not change a bit.
-///
-/// The whole update is compiled also for AVX2 + FMA and for AVX-512 and the version for this
-/// CPU runs ([`Simd::detected`]): in a build for the baseline the scalar `mul_add`s of the
-/// corrections and of the mean are then FMA instructions, not libm calls (same bits).
-pub fn joint_update<T: Real>(
-    p: &mut [T],
-    layout: &Layout,
-    base: usize,
-    h: &[[T; 8]; 3],
-    var: &[T; 3],
-    scratch: &mut [T],
-    mean: Option<(&mut [T], [T; 3])>,
-) {
-    match Simd::detected() {
-        // SAFETY: the CPU has the level's instructions (detected).
-        #[cfg(target_arch = "x86_64")]
-        Simd::Avx512 => unsafe { joint_update_avx512(p, layout, base, h, var, scratch, mean) },
-        // SAFETY: as above.
-        #[cfg(target_arch = "x86_64")]
-        Simd::Avx2Fma => unsafe { joint_update_fma(p, layout, base, h, var, scratch, mean) },
-        _ => joint_update_body(p, layout, base, h, var, scratch, mean),
-    }
-}
-
-/// [`joint_update`] compiled for AVX-512.
-///
-/// # Safety
-/// The CPU must have AVX-512F, AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn joint_update_avx512<T: Real>(
-    p: &mut [T],
-    layout: &Layout,
-    base: usize,
-    h: &[[T; 8]; 3],
-    var: &[T; 3],
-    scratch: &mut [T],
-    mean: Option<(&mut [T], [T; 3])>,
-) {
-    joint_update_body(p, layout, base, h, var, scratch, mean);
-}
-
-/// [`joint_update`] compiled for AVX2 and FMA.
-///
-/// # Safety
-/// The CPU must have AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn joint_update_fma<T: Real>(
-    p: &mut [T],
-    layout: &Layout,
-    base: usize,
-    h: &[[T; 8]; 3],
-    var: &[T; 3],
-    scratch: &mut [T],
-    mean: Option<(&mut [T], [T; 3])>,
-) {
-    joint_update_body(p, layout, base, h, var, scratch, mean);
+crate::simd::multiversioned! {
+    /// One landmark's joint update (see the module docs) with the `H` rows `h` of `(r, a, e)` over
+    /// the pose and the landmark slot at `base`. `scratch` has [`landmark_scratch`] entries.
+    /// With `mean = Some((x, ν))` the mean moves by the innovations `ν = z − ẑ`.
+    ///
+    /// Per entry the arithmetic is fixed (and mirrored by `shaders/rollout.wgsl`):
+    /// `b_c[i] = fma(h_c7, P(i, idx_7), … fma(h_c0, P(i, idx_0), 0))`, then for `l < c`
+    /// `b_c[i] = fma(−coef_cl, b_l[i], b_c[i])`, then the rank-3 pass of
+    /// [`Kernels`](super::kernel::Kernels). How the loops are blocked does not change a bit.
+    ///
+    /// The whole update is compiled also for AVX2 + FMA and for AVX-512 and the version for this
+    /// CPU runs ([`Simd::detected`](crate::simd::Simd::detected)): in a build for the baseline the scalar `mul_add`s of the
+    /// corrections and of the mean are then FMA instructions, not libm calls (same bits).
+    pub fn joint_update<T: Real>(
+        p: &mut [T],
+        layout: &Layout,
+        base: usize,
+        h: &[[T; 8]; 3],
+        var: &[T; 3],
+        scratch: &mut [T],
+        mean: Option<(&mut [T], [T; 3])>,
+    ) => joint_update_body
 }
 
 /// The body of [`joint_update`], inlined into each version.
