@@ -180,6 +180,7 @@ mod tests {
             let (sf, cf) = sin_cos(xf);
             assert_eq!((sf, cf), (sin(xf), cos(xf)), "sin_cos({xf})");
             assert!((f64::from(sf) - sin(f64::from(xf))).abs() < 2.0 * f64::from(f32::EPSILON));
+            // f32: about 6e-8 relative at values below 4 (ln of at most 19.5), so 1e-6 is ~4 ulps.
             assert!((f64::from(ln(xf.abs() + 1.0)) - ln(f64::from(xf.abs() + 1.0))).abs() < 1e-6);
         }
     }

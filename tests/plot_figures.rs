@@ -42,6 +42,22 @@ fn ceslam_env(args: &[&str], envs: &[(&str, &str)]) -> (bool, String) {
 }
 
 /// The contents of every `<text>` element of an SVG file.
+/// Writes `spec` into `dir`, runs it into `dir/store` and draws the store's figures.
+fn plotted_study(dir: &Path, spec: &str) -> PathBuf {
+    let path = dir.join("spec.toml");
+    std::fs::write(&path, spec).unwrap();
+    let store = dir.join("store");
+    ceslam(&[
+        "study",
+        path.to_str().unwrap(),
+        "--out",
+        store.to_str().unwrap(),
+        "-q",
+    ]);
+    ceslam(&["plot", store.to_str().unwrap(), "-q"]);
+    store
+}
+
 fn svg_texts(path: &Path) -> Vec<String> {
     let svg = std::fs::read_to_string(path).unwrap();
     svg.split("<text")
@@ -297,23 +313,12 @@ fn run_figures_are_written_and_match_the_run_files() {
 #[test]
 fn study_figures_are_written_per_swept_key() {
     let dir = scratch("study");
-    let spec = dir.join("spec.toml");
-    std::fs::write(
-        &spec,
+    let store = plotted_study(
+        &dir,
         "kind = \"sector\"\nseeds = 3\nbackend = \"cpu\"\n[config]\nplanner.candidates = 40\nplanner.iterations = 3\n\
          [[sweep]]\nkey = \"planner.cost\"\nvalues = [\"tuo\", \"tcm\"]\n\
          [[sweep]]\nkey = \"planner.candidates\"\nvalues = [30, 60]\n",
-    )
-    .unwrap();
-    let store = dir.join("store");
-    ceslam(&[
-        "study",
-        spec.to_str().unwrap(),
-        "--out",
-        store.to_str().unwrap(),
-        "-q",
-    ]);
-    ceslam(&["plot", store.to_str().unwrap(), "-q"]);
+    );
     check_figure(&store.join("figures/vs_planner_cost"));
     check_figure(&store.join("figures/vs_planner_candidates"));
     // Constant metrics are left out, the others drawn.
@@ -375,25 +380,14 @@ fn budget_figure_draws_the_arms_at_their_rollouts() {
     use ceslam::plot::budget::{budget_figures, BudgetFigure, BUDGET_STEM};
     use ceslam::study::StoreData;
     let dir = scratch("budget");
-    let spec = dir.join("spec.toml");
-    std::fs::write(
-        &spec,
+    let store = plotted_study(
+        &dir,
         "kind = \"mission\"\nseeds = 2\nbackend = \"cpu\"\n[config]\nlandmarks.count = 8\n\
          planner.candidates = 12\nplanner.iterations = 3\n\
          [[sweep]]\nkey = \"planner.cost\"\nvalues = [\"tuo\", \"tcm\"]\n\
          [[sweep]]\nkey = \"planner.replan\"\nvalues = [\"sector\", \"box\"]\n\
          [[sweep]]\nkey = \"planner.rollout_budget\"\nvalues = [70, 200]\n",
-    )
-    .unwrap();
-    let store = dir.join("store");
-    ceslam(&[
-        "study",
-        spec.to_str().unwrap(),
-        "--out",
-        store.to_str().unwrap(),
-        "-q",
-    ]);
-    ceslam(&["plot", store.to_str().unwrap(), "-q"]);
+    );
     check_figure(&store.join("figures").join(BUDGET_STEM));
 
     // The figure's points are runs.csv's means, arm by arm.

@@ -67,14 +67,7 @@ pub fn merge(out: &Path, inputs: &[PathBuf]) -> Result<MergeReport> {
     let _lock = lock_new(out, "the merge target must not exist or be empty")?;
     let mut info = base.clone();
     info.shard = None;
-    let mut data = StoreData {
-        dir: out.to_path_buf(),
-        info,
-        runs,
-        history: Vec::new(),
-        costs: Vec::new(),
-        distribution: Vec::new(),
-    };
+    let mut data = StoreData::without_detail(out, info, runs);
     for &d in Detail::of(&data.info) {
         let rows = data.rows_mut(d);
         for s in &stores {

@@ -93,19 +93,24 @@ pub struct StoreData {
 }
 
 impl StoreData {
-    /// Reads a store without changing it; a torn last line is left out.
-    pub fn read(dir: &Path) -> Result<StoreData> {
-        let info = read_info(dir)?;
-        let runs = read_rows(dir, "runs.csv", &info.runs_header())?.1;
-        check_ids(dir, &info, &runs)?;
-        let mut data = StoreData {
+    /// A store's data with its runs and no per-iteration rows yet.
+    pub(crate) fn without_detail(dir: &Path, info: StoreInfo, runs: Vec<Vec<String>>) -> Self {
+        StoreData {
             dir: dir.to_path_buf(),
             info,
             runs,
             history: Vec::new(),
             costs: Vec::new(),
             distribution: Vec::new(),
-        };
+        }
+    }
+
+    /// Reads a store without changing it; a torn last line is left out.
+    pub fn read(dir: &Path) -> Result<StoreData> {
+        let info = read_info(dir)?;
+        let runs = read_rows(dir, "runs.csv", &info.runs_header())?.1;
+        check_ids(dir, &info, &runs)?;
+        let mut data = StoreData::without_detail(dir, info, runs);
         for &d in Detail::of(&data.info) {
             *data.rows_mut(d) = read_rows(dir, d.file(), &d.header())?.1;
         }
