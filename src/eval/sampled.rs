@@ -663,8 +663,10 @@ fn count_visible<T: Real>(
         let surely_out = (r2 > r2_out)
             | (e2 > tel2_out * rho2 + k2)
             | (flat & az_ok & ((dot <= -da) | (dot2 + k4 < caz2_out * rho2)));
-        seen += u32::from(surely_in);
-        unsure += u32::from(!surely_in & !surely_out);
+        // (Wrapping: no overflow check in the loop, which kept it scalar in the dev profile;
+        // the counts are at most the padded landmarks.)
+        seen = seen.wrapping_add(u32::from(surely_in));
+        unsure = unsure.wrapping_add(u32::from(!surely_in & !surely_out));
     }
     if unsure > 0 {
         // Rare: the same tests again, landmark by landmark, to flag the unsure ones. Written
