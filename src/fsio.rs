@@ -320,6 +320,7 @@ pub fn read_text_limited(path: &Path, what: &str, limit: u64) -> Result<String> 
 mod tests {
     use super::*;
 
+    /// A test's empty folder (each test removes it at its end; a failed one leaves it).
     fn scratch(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("ceslam-fsio-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
@@ -341,7 +342,8 @@ mod tests {
         );
         drop(a);
         assert!(!path.exists());
-        let _b = Lock::acquire(&path, "the store").unwrap();
+        drop(Lock::acquire(&path, "the store").unwrap());
+        std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]
@@ -349,11 +351,13 @@ mod tests {
         let d = scratch("stale");
         let path = d.join(LOCK_NAME);
         std::fs::write(&path, "pid 4000000\nhost elsewhere\n").unwrap();
-        let _a = Lock::acquire(&path, "x").unwrap();
+        let a = Lock::acquire(&path, "x").unwrap();
         assert_eq!(
             Holder::parse(&std::fs::read_to_string(&path).unwrap()),
             Some(Holder::me())
         );
+        drop(a);
+        std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]
@@ -370,6 +374,7 @@ mod tests {
         std::fs::write(d.join("notes.txt"), "keep").unwrap();
         assert!(!is_vacant(&d).unwrap());
         assert!(!is_vacant(&d.join("notes.txt")).unwrap());
+        std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]

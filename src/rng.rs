@@ -88,15 +88,23 @@ pub fn philox4x32_10_lanes(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANE
 
 /// The portable version of [`philox4x32_10_lanes`].
 pub fn philox_lanes_portable(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANES]; 4] {
+    philox_lanes(ctr, key)
+}
+
+/// [`philox4x32_10`] of `L` counters side by side (`c[w][l]`: word `w` of lane `l`), as plain
+/// loops over the lanes: compiled into a caller built for AVX2 or AVX-512 (it is
+/// `#[inline(always)]`), the lanes become vector registers.
+#[inline(always)]
+fn philox_lanes<const L: usize>(ctr: [[u32; L]; 4], key: [u32; 2]) -> [[u32; L]; 4] {
     let mut c = ctr;
     let mut k = key;
-    for round in 0..10 {
+    for round in 0..PHILOX_ROUNDS {
         if round > 0 {
             k[0] = k[0].wrapping_add(W0);
             k[1] = k[1].wrapping_add(W1);
         }
-        let mut next = [[0u32; LANES]; 4];
-        for l in 0..LANES {
+        let mut next = [[0u32; L]; 4];
+        for l in 0..L {
             let p0 = u64::from(M0) * u64::from(c[0][l]);
             let p1 = u64::from(M1) * u64::from(c[2][l]);
             next[0][l] = ((p1 >> 32) as u32) ^ c[1][l] ^ k[0];
@@ -187,6 +195,28 @@ pub fn philox_many(key: [u32; 2], ctr: &[[u32; 4]], out: &mut [[u32; 4]]) {
     }
 }
 
+/// [`philox_many`] for a caller that is compiled for wider vectors: `#[inline(always)]`, 16
+/// counters at a time in plain lane loops, so that inside an AVX-512 or AVX2 version of the
+/// caller ([`crate::simd::multiversioned!`]) they run in its vector registers without a call.
+/// The same integer operations, so the same words.
+#[inline(always)]
+pub fn philox_many_inline(key: [u32; 2], ctr: &[[u32; 4]], out: &mut [[u32; 4]]) {
+    const L: usize = 16;
+    assert_eq!(ctr.len(), out.len(), "one output block per counter");
+    for (cs, os) in ctr.chunks(L).zip(out.chunks_mut(L)) {
+        let mut soa = [[0u32; L]; 4];
+        for (l, c) in cs.iter().enumerate() {
+            for w in 0..4 {
+                soa[w][l] = c[w];
+            }
+        }
+        let r = philox_lanes(soa, key);
+        for (l, o) in os.iter_mut().enumerate() {
+            *o = [r[0][l], r[1][l], r[2][l], r[3][l]];
+        }
+    }
+}
+
 /// What a block of random numbers is for; the stream id sits in the top byte of `c3`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(u32)]
@@ -215,6 +245,7 @@ pub const STREAM_SHIFT: u32 = 24;
 pub const UNIFORM_SHIFT: u32 = 8;
 
 /// Splits a 64-bit seed into the Philox key.
+#[inline]
 pub fn key_of(seed: u64) -> [u32; 2] {
     [seed as u32, (seed >> 32) as u32]
 }
@@ -235,6 +266,7 @@ pub struct Tuple {
 impl Tuple {
     /// The tuple of one rollout step. Fields above 16 bits are a caller error (validated in
     /// the configuration); they are masked here so a bug cannot alias silently into `c0`.
+    #[inline]
     pub fn new(
         seed: u64,
         sector: u32,
@@ -254,6 +286,7 @@ impl Tuple {
     }
 
     /// The Philox counter of `block` in `stream` (what [`Tuple::block`] runs).
+    #[inline]
     pub fn counter(&self, stream: Stream, block: u32) -> [u32; 4] {
         debug_assert!(block <= MAX_BLOCK);
         [
@@ -284,11 +317,13 @@ impl Tuple {
 pub const TWO_M24: f32 = 1.0 / 16_777_216.0;
 
 /// Uniform in `[0, 1)` from the top 24 bits of a word (exact in `f32`).
+#[inline]
 pub fn uniform_co(w: u32) -> f32 {
     (w >> UNIFORM_SHIFT) as f32 * TWO_M24
 }
 
 /// Uniform in `(0, 1]` from the top 24 bits of a word (exact in `f32`; never 0, so `ln` is finite).
+#[inline]
 pub fn uniform_oc(w: u32) -> f32 {
     ((w >> UNIFORM_SHIFT) + 1) as f32 * TWO_M24
 }
@@ -509,12 +544,15 @@ mod tests {
     #[test]
     fn batched_philox_equals_scalar() {
         let t = Tuple::new(0x1234_5678_9abc, 7, 3, 911, 5, 42);
-        for count in [1usize, 7, 8, 9, 24, 101] {
+        for count in [1usize, 7, 8, 9, 15, 16, 17, 24, 101] {
             let ctr: Vec<[u32; 4]> = (0..count as u32)
                 .map(|b| t.counter(Stream::RolloutInit, b * 3 + 1))
                 .collect();
             let mut out = vec![[0u32; 4]; count];
             philox_many(t.key, &ctr, &mut out);
+            let mut inline = vec![[0u32; 4]; count];
+            philox_many_inline(t.key, &ctr, &mut inline);
+            assert_eq!(inline, out, "{count} counters");
             for (c, o) in ctr.iter().zip(&out) {
                 assert_eq!(*o, philox4x32_10(*c, t.key));
                 let mut soa = [[0u32; LANES]; 4];

@@ -2,6 +2,7 @@
 //! of the configuration gives a non-zero exit, an error naming the field, the value and the
 //! allowed range, no standard output and no run folder.
 
+mod common;
 use std::path::Path;
 use std::process::Command;
 
@@ -13,11 +14,8 @@ fn ceslam(dir: &Path, args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
-fn temp_dir(name: &str) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("ceslam-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn temp_dir(name: &str) -> common::Scratch {
+    common::Scratch::new("cli", name)
 }
 
 #[test]

@@ -1,6 +1,8 @@
 //! Same seed and configuration give byte-identical output files for any thread count (and
 //! `timing.json`, the wall-clock record, is the only file allowed to differ).
 
+mod common;
+
 use std::path::Path;
 use std::process::Command;
 
@@ -41,9 +43,7 @@ fn compare(name: &str, extra: &[&str]) {
 
 /// As [`compare`], with a configuration file of `toml` (and `replans.csv` compared too).
 fn compare_with(name: &str, toml: Option<&str>, extra: &[&str]) {
-    let dir = std::env::temp_dir().join(format!("ceslam-det-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::Scratch::new("det", name);
     let config = dir.join("config.toml");
     let mut extra = extra.to_vec();
     if let Some(text) = toml {

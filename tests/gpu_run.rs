@@ -55,11 +55,8 @@ fn assert_close(a: &serde_json::Value, b: &serde_json::Value, rel: f64, path: &s
     }
 }
 
-fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("ceslam-gpu-run-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn temp(name: &str) -> common::Scratch {
+    common::Scratch::new("gpu-run", name)
 }
 
 #[test]

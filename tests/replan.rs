@@ -9,6 +9,7 @@
     reason = "tests change a few fields of the defaults"
 )]
 
+mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -19,11 +20,8 @@ use ceslam::eval::Evaluator;
 use ceslam::mission::{Run, Scenario};
 use ceslam::planning::sector::{plan_sector, plan_with, warm_start, PlanOptions};
 
-fn temp(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("ceslam-replan-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn temp(name: &str) -> common::Scratch {
+    common::Scratch::new("replan", name)
 }
 
 fn run(dir: &Path, out: &str, args: &[&str]) -> PathBuf {

@@ -2,7 +2,8 @@
 //! (issue 8, items 8-10): every noise key refuses values outside its documented range with the
 //! key, the value and the range (exit 2, nothing written), the extremes it allows give no NaN.
 
-use std::path::{Path, PathBuf};
+mod common;
+use std::path::Path;
 use std::process::{Command, Output};
 
 fn ceslam(dir: &Path, args: &[&str]) -> Output {
@@ -13,11 +14,8 @@ fn ceslam(dir: &Path, args: &[&str]) -> Output {
         .unwrap()
 }
 
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("ceslam-robust-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn temp_dir(name: &str) -> common::Scratch {
+    common::Scratch::new("robust", name)
 }
 
 fn text(out: &Output) -> String {

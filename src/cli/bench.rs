@@ -90,6 +90,9 @@ struct Row {
     /// Sampled TUO on the CPU: `(fast, scalar reference)` sample-rollouts/s on one thread.
     #[serde(skip_serializing_if = "Option::is_none")]
     tuo_fast_and_reference_per_s: Option<(f64, f64)>,
+    /// Whether the binary was built with debug assertions (the dev profile): its rates are
+    /// then not a release build's.
+    debug_assertions: bool,
 }
 
 /// A batch cost that hands back recorded costs: the CE iteration's host work, timed alone.
@@ -141,6 +144,14 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         make_evaluator_with(args.backend, Precision::F64, args.threads, gpu)?;
     if let Some(why) = fallback {
         eprintln!("note: benchmarking the CPU path; {why}");
+    }
+    if cfg!(debug_assertions) {
+        // The dev profile is optimised but keeps overflow checks, which stop loops from
+        // vectorising (the sampled TUO screen ran scalar there, docs/PERFORMANCE.md).
+        eprintln!(
+            "warning: this binary is not a release build (debug assertions and overflow checks \
+             on): its rates are not those of the shipped code; measure with `cargo run --release -- bench`"
+        );
     }
     let adapter = evaluator.describe();
     let kind = evaluator.kind();
@@ -217,6 +228,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
                             .map(|p| gflops / p),
                         ce_iteration_over_evaluation: ce_s / eval_s,
                         tuo_fast_and_reference_per_s: fast_and_reference,
+                        debug_assertions: cfg!(debug_assertions),
                     });
                 }
             }

@@ -227,6 +227,7 @@ impl SectorData<f64> {
 }
 
 /// Where column `j` of an `n × n` lower triangle starts when stored by columns.
+#[inline]
 pub fn col_start(n: usize, j: usize) -> usize {
     j * n - j * j.saturating_sub(1) / 2
 }

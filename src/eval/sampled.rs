@@ -28,7 +28,7 @@ use crate::model::orbit::{step_pose, POSE};
 use crate::model::params::{Params, Real};
 use crate::model::sensor::{in_azimuth, sight};
 use crate::rng::{
-    box_muller, box_muller_first, key_of, philox_many, uniform_co, uniform_oc, Stream, Tuple,
+    box_muller, box_muller_first, key_of, philox_many_inline, uniform_co, uniform_oc, Stream, Tuple,
 };
 
 mod approx;
@@ -356,19 +356,22 @@ fn tuo_sample_body<T: Real>(
     let (seed, sector, iteration, candidate) = key;
     let (n, nl, steps) = (d.n, d.landmarks, d.steps);
     let init_blocks = n.div_ceil(4);
-    // Counters: the init's blocks, then two per step.
-    s.ctr.clear();
+    // Counters: the init's blocks, then two per step (indexed writes into buffers sized once,
+    // so that the loops are compiled into this version rather than called).
+    let blocks = init_blocks + 2 * steps;
+    s.ctr.resize(blocks, [0; 4]);
+    s.words.resize(blocks, [0; 4]);
     let init = Tuple::new(seed, sector, iteration, candidate, sample, 0);
-    s.ctr
-        .extend((0..init_blocks as u32).map(|b| init.counter(Stream::RolloutInit, b)));
-    for k in 0..steps {
-        let t = Tuple::new(seed, sector, iteration, candidate, sample, k as u32 + 1);
-        s.ctr.push(t.counter(Stream::RolloutStep, 0));
-        s.ctr.push(t.counter(Stream::RolloutStep, 1));
+    for (b, c) in s.ctr[..init_blocks].iter_mut().enumerate() {
+        *c = init.counter(Stream::RolloutInit, b as u32);
     }
-    s.words.resize(s.ctr.len(), [0; 4]);
+    for (k, c) in s.ctr[init_blocks..].chunks_exact_mut(2).enumerate() {
+        let t = Tuple::new(seed, sector, iteration, candidate, sample, k as u32 + 1);
+        c[0] = t.counter(Stream::RolloutStep, 0);
+        c[1] = t.counter(Stream::RolloutStep, 1);
+    }
     if draws == Draws::Philox {
-        philox_many(key_of(seed), &s.ctr, &mut s.words);
+        philox_many_inline(key_of(seed), &s.ctr, &mut s.words);
     }
     let widen = |x: f32| T::of(f64::from(x));
     // Normals of the init.
@@ -385,12 +388,15 @@ fn tuo_sample_body<T: Real>(
     // Truth x = x̂ + L z, column by column (per entry: fma over j = 0..=i, as the reference).
     s.truth.clear();
     s.truth.extend_from_slice(&d.x0);
+    let mut start = 0;
     for j in 0..n {
+        debug_assert_eq!(start, col_start(n, j));
         let zj = s.z[j];
-        let col = &d.chol_cols[col_start(n, j)..col_start(n, j) + n - j];
+        let col = &d.chol_cols[start..start + n - j];
         for (t, &l) in s.truth[j..n].iter_mut().zip(col) {
             *t = l.mul_add(zj, *t);
         }
+        start += n - j;
     }
     // Approximate step noise: Box-Muller's three pairs per step in one vector loop.
     // (The words leave the scratch for the rest of the rollout, so that it can be borrowed.)
@@ -399,25 +405,27 @@ fn tuo_sample_body<T: Real>(
     approx_step_normals(step_words, draws, s);
     // Landmarks by coordinate (they do not move).
     for (c, lm) in s.lm.iter_mut().enumerate() {
-        lm.clear();
-        lm.extend((0..nl).map(|i| s.truth[POSE + 3 * i + c]));
+        lm.resize(nl, T::zero());
+        for (i, x) in lm.iter_mut().enumerate() {
+            *x = s.truth[POSE + 3 * i + c];
+        }
     }
     s.flags.resize(nl, 0);
     let p = &d.params;
     s.frame.fill(p, &s.lm);
     // ω per step (the same on both poses) and the approximate heading before each step.
-    s.omega.clear();
+    s.omega.resize(steps, T::zero());
     let mut omega = d.omega0;
-    for k in 0..steps {
+    for (k, w) in s.omega.iter_mut().enumerate() {
         omega = eta[k / d.steps_per_box].mul_add(p.dt, omega);
-        s.omega.push(omega);
+        *w = omega;
     }
     let ndt = p.n * p.dt;
-    s.heading.clear();
+    s.heading.resize(steps, 0.0);
     let mut phi = s.truth[3];
-    for k in 0..steps {
-        s.heading.push(phi.f64());
-        phi = p.q_sigma[3].mul_add(T::of(s.noise[k][3]), phi + ndt);
+    for (h, v) in s.heading.iter_mut().zip(&s.noise[..steps]) {
+        *h = phi.f64();
+        phi = p.q_sigma[3].mul_add(T::of(v[3]), phi + ndt);
     }
     // The approximations hold for moderate headings; otherwise the exact pose throughout.
     let approximate = screen.enabled && s.heading.iter().all(|h| h.abs() <= approx::SIN_COS_MAX);
@@ -482,7 +490,6 @@ fn tuo_sample_body<T: Real>(
             )
         };
         let (sure, unsure) = count_visible(
-            p,
             screen,
             &mut axis,
             &screen_pose,
@@ -518,27 +525,28 @@ fn tuo_sample_body<T: Real>(
 #[inline(always)]
 fn approx_step_normals<T>(words: &[[u32; 4]], draws: Draws, s: &mut TruthScratch<T>) {
     let steps = words.len() / 2;
-    s.noise.clear();
+    s.noise.resize(steps, [0.0; POSE]);
     if draws == Draws::Zero {
-        s.noise.resize(steps, [0.0; POSE]);
+        s.noise.fill([0.0; POSE]);
         return;
     }
-    s.bm_u.clear();
-    s.bm_ang.clear();
-    for k in 0..steps {
-        let (a, b) = (words[2 * k], words[2 * k + 1]);
-        for (wu, wa) in [(a[0], a[1]), (a[2], a[3]), (b[0], b[1])] {
-            s.bm_u.push(f64::from(uniform_oc(wu)));
-            s.bm_ang
-                .push(f64::from(std::f32::consts::TAU * uniform_co(wa)));
+    // (Indexed writes into buffers sized once: no capacity check per element.)
+    let pairs = 3 * steps;
+    s.bm_u.resize(pairs, 0.0);
+    s.bm_ang.resize(pairs, 0.0);
+    for (k, w) in words.chunks_exact(2).enumerate() {
+        let (a, b) = (w[0], w[1]);
+        for (j, (wu, wa)) in [(a[0], a[1]), (a[2], a[3]), (b[0], b[1])].into_iter().enumerate() {
+            s.bm_u[3 * k + j] = f64::from(uniform_oc(wu));
+            s.bm_ang[3 * k + j] = f64::from(std::f32::consts::TAU * uniform_co(wa));
         }
     }
-    s.bm_cos.resize(s.bm_u.len(), 0.0);
-    s.bm_sin.resize(s.bm_u.len(), 0.0);
+    s.bm_cos.resize(pairs, 0.0);
+    s.bm_sin.resize(pairs, 0.0);
     approx::box_muller_many(&s.bm_u, &s.bm_ang, &mut s.bm_cos, &mut s.bm_sin);
-    for k in 0..steps {
+    for (k, v) in s.noise.iter_mut().enumerate() {
         let (c, sn) = (&s.bm_cos[3 * k..3 * k + 3], &s.bm_sin[3 * k..3 * k + 3]);
-        s.noise.push([c[0], sn[0], c[1], sn[1], c[2]]);
+        *v = [c[0], sn[0], c[1], sn[1], c[2]];
     }
 }
 
@@ -551,6 +559,8 @@ fn approx_step_normals<T>(words: &[[u32; 4]], draws: Draws, s: &mut TruthScratch
 pub struct Frame {
     a: [Vec<f64>; 3],
     lmax: f64,
+    /// The sensor's axes `î, ĵ, k̂` (rows of `R`) in `f64`.
+    rows: [[f64; 3]; 3],
 }
 
 /// Landmarks of [`Frame`] come in multiples of this (two AVX-512 or four AVX2 vectors of
@@ -565,19 +575,27 @@ impl Frame {
     #[inline(always)]
     fn fill<T: Real>(&mut self, p: &Params<T>, lm: &[Vec<T>; 3]) {
         let nl = lm[0].len();
-        let rows = [p.i_h, p.j_h, p.k_h].map(|r| r.map(|v| v.f64()));
-        self.lmax = 0.0;
-        for (a, row) in self.a.iter_mut().zip(&rows) {
-            a.clear();
-            a.extend((0..nl).map(|i| {
-                row[0] * lm[0][i].f64() + row[1] * lm[1][i].f64() + row[2] * lm[2][i].f64()
-            }));
-            a.resize(nl.next_multiple_of(PAD_TO), PAD_AT);
+        // (Plain indexed loops, no iterator adaptors: they are compiled into the caller's
+        // vector version instead of being called in the baseline's.)
+        let (x, y, z) = (&lm[0][..nl], &lm[1][..nl], &lm[2][..nl]);
+        let ax = [p.i_h, p.j_h, p.k_h];
+        for (r, row) in self.rows.iter_mut().zip(&ax) {
+            *r = [row[0].f64(), row[1].f64(), row[2].f64()];
         }
-        for ((x, y), z) in lm[0].iter().zip(&lm[1]).zip(&lm[2]) {
-            let l1 = x.f64().abs() + y.f64().abs() + z.f64().abs();
-            self.lmax = self.lmax.max(l1);
+        let padded = nl.next_multiple_of(PAD_TO);
+        for (a, row) in self.a.iter_mut().zip(&self.rows) {
+            a.resize(padded, PAD_AT);
+            let a = &mut a[..padded];
+            for i in 0..nl {
+                a[i] = row[0] * x[i].f64() + row[1] * y[i].f64() + row[2] * z[i].f64();
+            }
+            a[nl..].fill(PAD_AT);
         }
+        let mut lmax = 0.0f64;
+        for i in 0..nl {
+            lmax = lmax.max(x[i].f64().abs() + y[i].f64().abs() + z[i].f64().abs());
+        }
+        self.lmax = lmax;
     }
 }
 
@@ -594,7 +612,6 @@ impl Frame {
 /// the screen is the exact one.
 #[inline(always)]
 fn count_visible<T: Real>(
-    p: &Params<T>,
     screen: &Screen,
     axis: &mut Axis,
     pose: &[T; POSE],
@@ -615,8 +632,12 @@ fn count_visible<T: Real>(
     let (caz2_in, caz2_out, az_ok) = (axis.caz2_in, axis.caz2_out, axis.az_ok);
     let (tel2_in, tel2_out) = (screen.tel2_in, screen.tel2_out);
     let pos = [pose[0].f64(), pose[1].f64(), pose[2].f64()];
-    let rows = [p.i_h, p.j_h, p.k_h].map(|r| r.map(|v| v.f64()));
-    let rp = rows.map(|r| r[0] * pos[0] + r[1] * pos[1] + r[2] * pos[2]);
+    let rows = &frame.rows;
+    let rp = [
+        rows[0][0] * pos[0] + rows[0][1] * pos[1] + rows[0][2] * pos[2],
+        rows[1][0] * pos[0] + rows[1][1] * pos[1] + rows[1][2] * pos[2],
+        rows[2][0] * pos[0] + rows[2][1] * pos[1] + rows[2][2] * pos[2],
+    ];
     // The reference's `d = R (lm − p)` in `T` and this `R lm − R p` in `f64` each round by at
     // most `4 u` of `|lm|₁ + |p|₁` per component (`|R_cj| ≤ 1`): `√3 · 2 · 4 u ≤ 16 u` in the
     // norm, with `u` the larger unit roundoff.
@@ -798,7 +819,7 @@ mod tests {
                 let mut frame = Frame::default();
                 frame.fill(&p, lm);
                 let (mut seen, unsure) =
-                    count_visible(&p, &screen, axis, &screen_pose, slack, &frame, flags);
+                    count_visible(&screen, axis, &screen_pose, slack, &frame, flags);
                 if unsure {
                     for (i, &f) in flags.iter().enumerate() {
                         seen += u32::from(

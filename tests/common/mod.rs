@@ -61,3 +61,38 @@ pub(crate) fn gpu_listed(test: &str) -> bool {
     }
     usable
 }
+
+/// A test's scratch folder under the system's temporary folder, `ceslam-{suite}-{name}-{pid}`:
+/// emptied when made, removed when the test passes (dropped without a panic), kept when it
+/// fails so that its files can be read. Dereferences to its path.
+pub(crate) struct Scratch(std::path::PathBuf);
+
+impl Scratch {
+    pub(crate) fn new(suite: &str, name: &str) -> Scratch {
+        let dir = std::env::temp_dir().join(format!("ceslam-{suite}-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Scratch(dir)
+    }
+}
+
+impl std::ops::Deref for Scratch {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl AsRef<std::path::Path> for Scratch {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
