@@ -32,6 +32,7 @@ use crate::rng::{
 };
 
 mod approx;
+mod exact;
 
 /// Working memory of the fast path (one per thread, sized on first use; no allocation per
 /// draw or per rollout once warm).
@@ -39,6 +40,7 @@ mod approx;
 pub struct TruthScratch<T> {
     ctr: Vec<[u32; 4]>,
     words: Vec<[u32; 4]>,
+    init_normals: Vec<f32>,
     z: Vec<T>,
     truth: Vec<T>,
     lm: [Vec<T>; 3],
@@ -77,6 +79,7 @@ impl<T> Default for TruthScratch<T> {
         TruthScratch {
             ctr: Vec::new(),
             words: Vec::new(),
+            init_normals: Vec::new(),
             z: Vec::new(),
             truth: Vec::new(),
             lm: [Vec::new(), Vec::new(), Vec::new()],
@@ -374,16 +377,15 @@ fn tuo_sample_body<T: Real>(
         philox_many_inline(key_of(seed), &s.ctr, &mut s.words);
     }
     let widen = |x: f32| T::of(f64::from(x));
-    // Normals of the init.
+    // Normals of the init: Box-Muller's bits, in lanes (`exact`).
+    s.init_normals.resize(4 * init_blocks, 0.0);
+    match draws {
+        Draws::Philox => exact::box_muller_many(&s.words[..init_blocks], &mut s.init_normals),
+        Draws::Zero => s.init_normals.fill(0.0),
+    }
     s.z.resize(4 * init_blocks, T::zero());
-    for b in 0..init_blocks {
-        let z = match draws {
-            Draws::Philox => box_muller(s.words[b]),
-            Draws::Zero => [0.0; 4],
-        };
-        for (l, &v) in z.iter().enumerate() {
-            s.z[4 * b + l] = widen(v);
-        }
+    for (z, &v) in s.z.iter_mut().zip(&s.init_normals) {
+        *z = widen(v);
     }
     // Truth x = x̂ + L z, column by column (per entry: fma over j = 0..=i, as the reference).
     s.truth.clear();
@@ -536,7 +538,10 @@ fn approx_step_normals<T>(words: &[[u32; 4]], draws: Draws, s: &mut TruthScratch
     s.bm_ang.resize(pairs, 0.0);
     for (k, w) in words.chunks_exact(2).enumerate() {
         let (a, b) = (w[0], w[1]);
-        for (j, (wu, wa)) in [(a[0], a[1]), (a[2], a[3]), (b[0], b[1])].into_iter().enumerate() {
+        for (j, (wu, wa)) in [(a[0], a[1]), (a[2], a[3]), (b[0], b[1])]
+            .into_iter()
+            .enumerate()
+        {
             s.bm_u[3 * k + j] = f64::from(uniform_oc(wu));
             s.bm_ang[3 * k + j] = f64::from(std::f32::consts::TAU * uniform_co(wa));
         }

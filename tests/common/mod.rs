@@ -69,7 +69,8 @@ pub(crate) struct Scratch(std::path::PathBuf);
 
 impl Scratch {
     pub(crate) fn new(suite: &str, name: &str) -> Scratch {
-        let dir = std::env::temp_dir().join(format!("ceslam-{suite}-{name}-{}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("ceslam-{suite}-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         Scratch(dir)
