@@ -672,7 +672,7 @@ fn count_visible<T: Real>(
         &frame.a[1][..padded],
         &frame.a[2][..padded],
     );
-    let mut unsure = 0u32;
+    let mut unsure = false;
     for i in 0..padded {
         let (d0, d1, d2) = (ax[i] - rp[0], ay[i] - rp[1], az[i] - rp[2]);
         let rho2 = d0 * d0 + d1 * d1;
@@ -690,11 +690,11 @@ fn count_visible<T: Real>(
             | (e2 > tel2_out * rho2 + k2)
             | (flat & az_ok & ((dot <= -da) | (dot2 + k4 < caz2_out * rho2)));
         // (Wrapping: no overflow check in the loop, which kept it scalar in the dev profile;
-        // the counts are at most the padded landmarks.)
+        // the count is at most the padded landmarks. Of the unsure, only whether any is.)
         seen = seen.wrapping_add(u32::from(surely_in));
-        unsure = unsure.wrapping_add(u32::from(!surely_in & !surely_out));
+        unsure |= !surely_in & !surely_out;
     }
-    if unsure > 0 {
+    if unsure {
         // Rare: the same tests again, landmark by landmark, to flag the unsure ones. Written
         // out twice on purpose: one closure shared by both loops measured 4-15 % slower on
         // the sampled TUO bench (2026-12-14), the hot loop no longer compiled as tightly.
@@ -717,7 +717,7 @@ fn count_visible<T: Real>(
             flags[i] = u8::from(!surely_in & !surely_out);
         }
     }
-    (seen, unsure > 0)
+    (seen, unsure)
 }
 
 /// The reference's visibility test of one landmark.
