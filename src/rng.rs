@@ -197,7 +197,7 @@ pub fn philox_many(key: [u32; 2], ctr: &[[u32; 4]], out: &mut [[u32; 4]]) {
 
 /// [`philox_many`] for a caller that is compiled for wider vectors: `#[inline(always)]`, 16
 /// counters at a time in plain lane loops, so that inside an AVX-512 or AVX2 version of the
-/// caller ([`crate::simd::multiversioned!`]) they run in its vector registers without a call.
+/// caller (`simd::multiversioned!`) they run in its vector registers without a call.
 /// The same integer operations, so the same words.
 #[inline(always)]
 pub fn philox_many_inline(key: [u32; 2], ctr: &[[u32; 4]], out: &mut [[u32; 4]]) {

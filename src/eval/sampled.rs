@@ -6,8 +6,10 @@
 //! reference does this one normal and one landmark at a time, with two `atan2` and two `sqrt`
 //! per landmark-step. Here:
 //! - all Philox blocks of a sample (the init's `⌈n/4⌉`, the steps' two each) are generated in
-//!   one batch, 8 counters at a time ([`crate::rng::philox_many`]); Box-Muller is the same `f32`
-//!   code (for a step's second block only its first normal is needed and computed);
+//!   one batch, 16 counters at a time in the rollout's own vector registers
+//!   ([`crate::rng::philox_many_inline`]); the init's Box-Muller is `libm`'s algorithm in lanes
+//!   (`exact`, the same bits), the steps' is approximated with a certified bound (`approx`,
+//!   below; for a step's second block only its first normal is needed and computed);
 //! - `L z` runs down the columns of the factor ([`SectorData::chol_cols`]), with the same
 //!   fused multiply-adds per entry in the same order as the reference;
 //! - visibility is first decided by a certified screen over all landmarks at once: the sight
