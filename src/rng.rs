@@ -70,26 +70,7 @@ pub fn philox4x32_10(ctr: [u32; 4], key: [u32; 2]) -> [u32; 4] {
 }
 
 /// Counters [`philox_many`] runs side by side.
-pub const LANES: usize = 8;
-
-/// [`philox4x32_10`] of [`LANES`] counters under one key, as a structure of arrays (`c[w][l]`
-/// is word `w` of lane `l`): the same integer operations lane by lane. On CPUs with AVX2
-/// (detected at run time, [`crate::simd::Simd::detected`]) the lanes sit in one vector register
-/// per word (`philox_avx2`); otherwise a portable loop.
-#[inline]
-pub fn philox4x32_10_lanes(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANES]; 4] {
-    #[cfg(target_arch = "x86_64")]
-    if crate::simd::Simd::detected() >= crate::simd::Simd::Avx2Fma {
-        // SAFETY: the CPU has AVX2 (every level from `Avx2Fma` up includes it).
-        return unsafe { philox_avx2::lanes(ctr, key) };
-    }
-    philox_lanes_portable(ctr, key)
-}
-
-/// The portable version of [`philox4x32_10_lanes`].
-pub fn philox_lanes_portable(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANES]; 4] {
-    philox_lanes(ctr, key)
-}
+pub const LANES: usize = 16;
 
 /// [`philox4x32_10`] of `L` counters side by side (`c[w][l]`: word `w` of lane `l`), as plain
 /// loops over the lanes: compiled into a caller built for AVX2 or AVX-512 (it is
@@ -117,94 +98,16 @@ fn philox_lanes<const L: usize>(ctr: [[u32; L]; 4], key: [u32; 2]) -> [[u32; L];
     c
 }
 
-/// Philox rounds on 8 lanes of 32-bit words in AVX2 registers: `mul_epu32` forms the 64-bit
-/// products of the even lanes and, after a 32-bit shift, of the odd lanes; blends put their
-/// low and high halves back into lane order.
-#[cfg(target_arch = "x86_64")]
-mod philox_avx2 {
-    use super::{LANES, M0, M1, W0, W1};
-    use std::arch::x86_64::{
-        __m256i, _mm256_blend_epi32, _mm256_loadu_si256, _mm256_mul_epu32, _mm256_set1_epi32,
-        _mm256_srli_epi64, _mm256_storeu_si256, _mm256_xor_si256,
-    };
-
-    /// `(hi, lo)` 32-bit halves of `a · m` per lane.
-    #[target_feature(enable = "avx2")]
-    unsafe fn mulhilo(a: __m256i, m: __m256i) -> (__m256i, __m256i) {
-        let even = _mm256_mul_epu32(a, m);
-        let odd = _mm256_mul_epu32(_mm256_srli_epi64::<32>(a), m);
-        // lo: even products' low halves in even lanes, odd products' low halves in odd lanes.
-        let lo = _mm256_blend_epi32::<0b1010_1010>(
-            even,
-            std::arch::x86_64::_mm256_slli_epi64::<32>(odd),
-        );
-        let hi = _mm256_blend_epi32::<0b1010_1010>(_mm256_srli_epi64::<32>(even), odd);
-        (hi, lo)
-    }
-
-    /// See [`super::philox4x32_10_lanes`].
-    ///
-    /// # Safety
-    /// The CPU must support AVX2.
-    #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn lanes(ctr: [[u32; LANES]; 4], key: [u32; 2]) -> [[u32; LANES]; 4] {
-        let load = |w: &[u32; LANES]| _mm256_loadu_si256(w.as_ptr().cast());
-        let mut c = [load(&ctr[0]), load(&ctr[1]), load(&ctr[2]), load(&ctr[3])];
-        let m0 = _mm256_set1_epi32(M0 as i32);
-        let m1 = _mm256_set1_epi32(M1 as i32);
-        let mut k = key;
-        for round in 0..10 {
-            if round > 0 {
-                k[0] = k[0].wrapping_add(W0);
-                k[1] = k[1].wrapping_add(W1);
-            }
-            let (hi0, lo0) = mulhilo(c[0], m0);
-            let (hi1, lo1) = mulhilo(c[2], m1);
-            let k0 = _mm256_set1_epi32(k[0] as i32);
-            let k1 = _mm256_set1_epi32(k[1] as i32);
-            c = [
-                _mm256_xor_si256(_mm256_xor_si256(hi1, c[1]), k0),
-                lo1,
-                _mm256_xor_si256(_mm256_xor_si256(hi0, c[3]), k1),
-                lo0,
-            ];
-        }
-        let mut out = [[0u32; LANES]; 4];
-        for (o, v) in out.iter_mut().zip(c) {
-            _mm256_storeu_si256(o.as_mut_ptr().cast(), v);
-        }
-        out
-    }
-}
-
 /// The four words of every counter of `ctr` under `key` into `out` (as long as `ctr`),
-/// [`LANES`] counters at a time; bit for bit [`philox4x32_10`] of each.
+/// [`LANES`] counters at a time in plain lane loops; bit for bit [`philox4x32_10`] of each.
+/// `#[inline(always)]`, so that inside an AVX-512 or AVX2 version of its caller
+/// (`simd::multiversioned!`, the sampled TUO rollout) the lanes run in that version's vector
+/// registers without a call.
+#[inline(always)]
 pub fn philox_many(key: [u32; 2], ctr: &[[u32; 4]], out: &mut [[u32; 4]]) {
     assert_eq!(ctr.len(), out.len(), "one output block per counter");
     for (cs, os) in ctr.chunks(LANES).zip(out.chunks_mut(LANES)) {
         let mut soa = [[0u32; LANES]; 4];
-        for (l, c) in cs.iter().enumerate() {
-            for w in 0..4 {
-                soa[w][l] = c[w];
-            }
-        }
-        let r = philox4x32_10_lanes(soa, key);
-        for (l, o) in os.iter_mut().enumerate() {
-            *o = [r[0][l], r[1][l], r[2][l], r[3][l]];
-        }
-    }
-}
-
-/// [`philox_many`] for a caller that is compiled for wider vectors: `#[inline(always)]`, 16
-/// counters at a time in plain lane loops, so that inside an AVX-512 or AVX2 version of the
-/// caller (`simd::multiversioned!`) they run in its vector registers without a call.
-/// The same integer operations, so the same words.
-#[inline(always)]
-pub fn philox_many_inline(key: [u32; 2], ctr: &[[u32; 4]], out: &mut [[u32; 4]]) {
-    const L: usize = 16;
-    assert_eq!(ctr.len(), out.len(), "one output block per counter");
-    for (cs, os) in ctr.chunks(L).zip(out.chunks_mut(L)) {
-        let mut soa = [[0u32; L]; 4];
         for (l, c) in cs.iter().enumerate() {
             for w in 0..4 {
                 soa[w][l] = c[w];
@@ -544,28 +447,14 @@ mod tests {
     #[test]
     fn batched_philox_equals_scalar() {
         let t = Tuple::new(0x1234_5678_9abc, 7, 3, 911, 5, 42);
-        for count in [1usize, 7, 8, 9, 15, 16, 17, 24, 101] {
+        for count in [1usize, 7, 8, 9, 15, 16, 17, 24, 31, 32, 33, 101] {
             let ctr: Vec<[u32; 4]> = (0..count as u32)
                 .map(|b| t.counter(Stream::RolloutInit, b * 3 + 1))
                 .collect();
             let mut out = vec![[0u32; 4]; count];
             philox_many(t.key, &ctr, &mut out);
-            let mut inline = vec![[0u32; 4]; count];
-            philox_many_inline(t.key, &ctr, &mut inline);
-            assert_eq!(inline, out, "{count} counters");
             for (c, o) in ctr.iter().zip(&out) {
                 assert_eq!(*o, philox4x32_10(*c, t.key));
-                let mut soa = [[0u32; LANES]; 4];
-                for w in 0..4 {
-                    soa[w] = [c[w]; LANES];
-                    soa[w][3] ^= 0x5555_0000;
-                }
-                let (fast, portable) = (
-                    philox4x32_10_lanes(soa, t.key),
-                    philox_lanes_portable(soa, t.key),
-                );
-                assert_eq!(fast, portable);
-                assert_eq!([fast[0][0], fast[1][0], fast[2][0], fast[3][0]], *o);
                 assert_eq!(
                     box_muller_first(o[0], o[1]).to_bits(),
                     box_muller(*o)[0].to_bits()

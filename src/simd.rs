@@ -2,7 +2,7 @@
 //!
 //! The default build targets the baseline of its architecture (for x86-64: SSE2), so one
 //! binary runs on every machine of a cluster. The hot loops that gain from wider vectors
-//! ([`crate::model::kernel`], [`crate::rng::philox4x32_10_lanes`], the FMA probe of
+//! ([`crate::model::kernel`], the rollouts of [`crate::eval`], the FMA probe of
 //! [`crate::bench`](mod@crate::bench)) have versions compiled for the instruction sets below
 //! (`#[target_feature(enable = …)]`) and pick one per call from [`Simd::detected`]. Every
 //! version does the same correctly rounded operations per entry, so the choice never changes a

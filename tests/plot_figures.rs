@@ -2,6 +2,7 @@
 //! and PNG, and the figure data is the run's CSV data; subscripts, log-axis tick labels, the
 //! study sheets' choice of metrics and the SVG written without a font.
 
+mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -12,11 +13,17 @@ use ceslam::study::StoreData;
 
 const BIN: &str = env!("CARGO_BIN_EXE_ceslam");
 
-fn scratch(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("plot-{name}"));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// The figures `run --plots` and `ceslam plot` draw from a run folder (file stems).
+const RUN_FIGURES: [&str; 5] = [
+    "orbit",
+    "ce_sorted_costs",
+    "ce_min_max",
+    "visible",
+    "landmark_trace",
+];
+
+fn scratch(name: &str) -> common::Scratch {
+    common::Scratch::new("plot", name)
 }
 
 fn ceslam(args: &[&str]) {
@@ -134,25 +141,13 @@ fn run_figures_are_written_and_match_the_run_files() {
         "--plots",
     ]);
     let figs = run.join("figures");
-    for name in [
-        "orbit",
-        "ce_sorted_costs",
-        "ce_min_max",
-        "visible",
-        "landmark_trace",
-    ] {
+    for name in RUN_FIGURES {
         check_figure(&figs.join(name));
     }
     // `ceslam plot` draws the same files elsewhere.
     let other = dir.join("again");
     ceslam(&["plot", r, "--out", other.to_str().unwrap(), "-q"]);
-    for name in [
-        "orbit",
-        "ce_sorted_costs",
-        "ce_min_max",
-        "visible",
-        "landmark_trace",
-    ] {
+    for name in RUN_FIGURES {
         assert_eq!(
             std::fs::read(figs.join(format!("{name}.svg"))).unwrap(),
             std::fs::read(other.join(format!("{name}.svg"))).unwrap()
@@ -296,13 +291,7 @@ fn run_figures_are_written_and_match_the_run_files() {
         err.contains("warning") && err.contains("/nonexistent/DejaVuSans.ttf"),
         "{err}"
     );
-    for name in [
-        "orbit",
-        "ce_sorted_costs",
-        "ce_min_max",
-        "visible",
-        "landmark_trace",
-    ] {
+    for name in RUN_FIGURES {
         let svg = std::fs::read_to_string(bare.join(format!("{name}.svg"))).unwrap();
         assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
         assert!(svg.contains("<text"), "{name}");

@@ -7,7 +7,7 @@
 //! per landmark-step. Here:
 //! - all Philox blocks of a sample (the init's `⌈n/4⌉`, the steps' two each) are generated in
 //!   one batch, 16 counters at a time in the rollout's own vector registers
-//!   ([`crate::rng::philox_many_inline`]); the init's Box-Muller is `libm`'s algorithm in lanes
+//!   ([`crate::rng::philox_many`]); the init's Box-Muller is `libm`'s algorithm in lanes
 //!   (`exact`, the same bits), the steps' is approximated with a certified bound (`approx`,
 //!   below; for a step's second block only its first normal is needed and computed);
 //! - `L z` runs down the columns of the factor ([`SectorData::chol_cols`]), with the same
@@ -30,7 +30,7 @@ use crate::model::orbit::{step_pose, POSE};
 use crate::model::params::{Params, Real};
 use crate::model::sensor::{in_azimuth, sight};
 use crate::rng::{
-    box_muller, box_muller_first, key_of, philox_many_inline, uniform_co, uniform_oc, Stream, Tuple,
+    box_muller, box_muller_first, key_of, philox_many, uniform_co, uniform_oc, Stream, Tuple,
 };
 
 mod approx;
@@ -376,7 +376,7 @@ fn tuo_sample_body<T: Real>(
         c[1] = t.counter(Stream::RolloutStep, 1);
     }
     if draws == Draws::Philox {
-        philox_many_inline(key_of(seed), &s.ctr, &mut s.words);
+        philox_many(key_of(seed), &s.ctr, &mut s.words);
     }
     let widen = |x: f32| T::of(f64::from(x));
     // Normals of the init: Box-Muller's bits, in lanes (`exact`).
