@@ -179,13 +179,9 @@ mod tests {
     /// Whole blocks, short last chunks included, against [`box_muller`].
     #[test]
     fn blocks_give_box_mullers_normals() {
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state as u32
-        };
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let mut next = || rng.random::<u32>();
         for count in [0usize, 1, 7, 8, 9, 24, 33] {
             let mut words: Vec<[u32; 4]> = (0..count)
                 .map(|_| [next(), next(), next(), next()])
