@@ -109,7 +109,7 @@ struct Sector {
     cvar_worst: u32,
     iteration: u32,
     part_first: u32,
-    pad0: u32,
+    common_word: u32,
 }
 
 struct Chunk {
@@ -380,9 +380,13 @@ fn select_part(lc: u32) {
     sid = lo;
 }
 
-// The index of batch candidate `lc` among its own part's candidates (the Philox candidate
-// word, MODEL.md §9); the part must be selected.
+// The Philox candidate word of batch candidate `lc` (MODEL.md §9): its index among its own
+// part's candidates, or the part's common word when all its candidates draw the same paths
+// (`src/eval/mod.rs`, `Paths`); the part must be selected.
 fn key_candidate(lc: u32) -> u32 {
+    if (sectors[sid].common_word != OWN_PATHS) {
+        return sectors[sid].common_word;
+    }
     return chunk.cand_base + lc - sectors[sid].part_first;
 }
 
@@ -961,9 +965,10 @@ fn tuo_sampled(@builtin(global_invocation_id) gid: vec3<u32>) {
 // (src/eval/risk.rs): 0 the mean of the terminal costs; 1 the CVaR, the mean of the worst
 // `sectors[sid].cvar_worst` samples (larger cost, ties to the lower sample index), summed in sample
 // order, from the batch's copy of the terminal costs in `terminals` (K² + 2K loop iterations,
-// which the host keeps within the loop budget); 2 the chance form, minus the fraction of
-// samples whose landmark-steps reach `sectors[sid].chance_threshold` (counted in `cs.pad`, which
-// `prepare` clears).
+// which the host keeps within the loop budget); 2 the lexicographic chance form,
+// −(w · hits + Σ seen / K) with hits the samples whose landmark-steps reach
+// `sectors[sid].chance_threshold` (counted in `cs.pad`, which `prepare` clears) and
+// w = steps · landmarks + 1 = total_units − steps + 1.
 @compute @workgroup_size(SINGLE_WORKGROUP_SIZE)
 fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
     let lc = chunk.cand_first + gid.x;
@@ -1013,7 +1018,8 @@ fn finish(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
             costs[lc] = sum / f32(sectors[sid].cvar_worst) + cs.act;
         } else if (sectors[sid].risk == 2u) {
-            costs[lc] = -(f32(cs.pad) / f32(sectors[sid].samples)) + cs.act;
+            let per_hit = f32(sectors[sid].total_units - sectors[sid].steps + 1u);
+            costs[lc] = -(per_hit * f32(cs.pad) + cs.observed / f32(sectors[sid].samples)) + cs.act;
         } else {
             costs[lc] = cs.total / f32(sectors[sid].samples) + cs.act;
         }

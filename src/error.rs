@@ -107,6 +107,10 @@ pub enum Error {
         #[source]
         source: Option<Source>,
     },
+    /// `ceslam study compare` cannot compare what it was given (the message says what and what
+    /// is allowed).
+    #[error("study compare: {0}")]
+    Compare(String),
     /// A figure could not be drawn (missing or malformed input, or the drawing backend failed).
     #[error("plot: {0}")]
     Plot(String),

@@ -5,7 +5,7 @@
 //! (keyed by the global step), no control after recognition. The two share the recognition
 //! orbits exactly, so controlled against uncontrolled is a paired comparison.
 
-use crate::config::{Config, ReplanMode};
+use crate::config::{Config, CostKind, ReplanMode};
 use crate::error::Result;
 use crate::eval::problem::Belief;
 use crate::eval::{Evaluator, SectorProblem};
@@ -369,6 +369,19 @@ pub struct SectorRecord {
     pub observed_uncontrolled: u64,
     /// Rollouts the sector's planning ran.
     pub rollouts: u64,
+    /// Sampled mode: the CE best's and the null profile's costs on the fresh paths the choice
+    /// was made on (`NaN` in expected mode or when CE found nothing feasible).
+    pub fresh_best: f64,
+    /// The null profile's, likewise.
+    pub fresh_null: f64,
+    /// The cost the sector's (first) plan predicted for the profile it applied
+    /// ([`SectorPlan::predicted`]: on fresh paths in sampled mode).
+    pub predicted: f64,
+    /// The same objective over the executed sector: TUO, minus the landmark-steps observed plus
+    /// the actuation `½ R Σ_k η_k²`; TCM, the trace of the filter's covariance over the states
+    /// the plan started with (the pose and the landmarks mapped then) at the sector's end plus
+    /// the actuation.
+    pub realised: f64,
 }
 
 /// One plan of a sector under `planner.replan = "box"`, as written to `replans.csv`.
@@ -541,10 +554,18 @@ pub fn run_mission(
         let mut head: Option<SectorPlan> = None;
         let mut previous: Option<(CeOutcome, Vec<f64>)> = None;
         let (mut iterations, mut sector_rollouts, mut any_recovery) = (0u32, 0u64, false);
+        let start_dim = run.ekf.dim();
         for j in 0..plans {
             let horizon = boxes - j;
-            let problem =
-                SectorProblem::with_boxes(config, &scenario.params, sector, run.belief(), horizon)?;
+            let seen = run.observed(first, step);
+            let problem = SectorProblem::with_boxes(
+                config,
+                &scenario.params,
+                sector,
+                run.belief(),
+                horizon,
+                seen,
+            )?;
             let source = if j > 0 {
                 previous.as_ref().map(|p| (p, 1))
             } else if config.planner.warm_start {
@@ -634,6 +655,16 @@ pub fn run_mission(
             }
         }
         let plan = head.expect("a sector has at least one plan");
+        let observed_controlled = run.observed(first, step);
+        let actuation = 0.5
+            * config.planner.actuation_weight
+            * executed.iter().map(|e| e * e).sum::<f64>()
+            * f64::from(t.steps_per_box);
+        let realised = actuation
+            + match config.planner.cost {
+                CostKind::Tuo => -(observed_controlled as f64),
+                CostKind::Tcm => (0..start_dim).map(|i| run.ekf.p[at(i, i)]).sum(),
+            };
         let record = SectorRecord {
             orbit: index as u32 / t.sectors,
             sector,
@@ -644,9 +675,13 @@ pub fn run_mission(
             ce_iterations: iterations,
             converged: plan.ce.converged,
             profile: executed,
-            observed_controlled: run.observed(first, step),
+            observed_controlled,
             observed_uncontrolled: twin.observed(first, step),
             rollouts: sector_rollouts,
+            fresh_best: plan.fresh.map_or(f64::NAN, |f| f.best),
+            fresh_null: plan.fresh.map_or(f64::NAN, |f| f.null),
+            predicted: plan.predicted,
+            realised,
         };
         observer.sector_done(&record);
         ce.extend(plan.ce.history.into_iter().map(|iteration| CeRecord {

@@ -235,6 +235,16 @@ pub struct Summary {
     pub sectors_recovery: usize,
     /// Rollouts run.
     pub rollouts: u64,
+    /// Planned against realised, summed over the planned sectors (`sectors.csv`): the cost
+    /// each sector's plan predicted for the profile it applied.
+    #[serde(serialize_with = "json_number")]
+    pub predicted_cost: f64,
+    /// The same objective realised over the executed sectors.
+    #[serde(serialize_with = "json_number")]
+    pub realised_cost: f64,
+    /// `realised_cost − predicted_cost` (negative: better than planned).
+    #[serde(serialize_with = "json_number")]
+    pub realised_minus_predicted: f64,
 }
 
 impl Summary {
@@ -267,6 +277,8 @@ impl Summary {
         };
         let controlled = totals(&report.controlled);
         let uncontrolled = totals(&report.uncontrolled);
+        let predicted_cost = report.sectors.iter().map(|s| s.predicted).sum::<f64>();
+        let realised_cost = report.sectors.iter().map(|s| s.realised).sum::<f64>();
         Summary {
             seed: report.config.seed,
             cost: report.config.planner.cost.to_string(),
@@ -279,6 +291,9 @@ impl Summary {
             sectors_planned: report.sectors.len(),
             sectors_recovery: report.sectors.iter().filter(|s| s.recovery).count(),
             rollouts: report.rollouts,
+            predicted_cost,
+            realised_cost,
+            realised_minus_predicted: realised_cost - predicted_cost,
         }
     }
 }
@@ -326,6 +341,11 @@ pub fn sectors_csv(report: &MissionReport) -> String {
         "observed_controlled",
         "observed_uncontrolled",
         "rollouts",
+        "fresh_best",
+        "fresh_null",
+        "predicted",
+        "realised",
+        "realised_minus_predicted",
     ]
     .map(String::from)
     .to_vec();
@@ -344,6 +364,11 @@ pub fn sectors_csv(report: &MissionReport) -> String {
             s.observed_controlled.to_string(),
             s.observed_uncontrolled.to_string(),
             s.rollouts.to_string(),
+            f(s.fresh_best),
+            f(s.fresh_null),
+            f(s.predicted),
+            f(s.realised),
+            f(s.realised - s.predicted),
         ];
         row.extend(s.profile.iter().map(|&e| f(e)));
         csv_row(&mut out, &row);
@@ -874,6 +899,11 @@ pub fn summary_table(report: &MissionReport, timing: &Timing) -> String {
             s.sectors_recovery, s.sectors_planned
         );
     }
+    let _ = writeln!(
+        t,
+        "planned against realised ({} cost, summed over the sectors): predicted {:.4}, realised {:.4}, realised − predicted {:.4}",
+        s.cost, s.predicted_cost, s.realised_cost, s.realised_minus_predicted
+    );
     let _ = writeln!(t);
     let _ = writeln!(t, "time under observation (optimisation orbits, landmark-steps): controlled {} / uncontrolled {} = {:.3}", s.controlled.observed, s.uncontrolled.observed, s.observation_ratio);
     let _ = writeln!(

@@ -153,7 +153,7 @@ fn host_structs_match_wgsl_declarations() {
         cvar_worst,
         iteration,
         part_first,
-        pad0,
+        common_word,
     );
     let chunk = host_offsets!(
         ChunkUniform,

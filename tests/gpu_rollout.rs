@@ -31,7 +31,7 @@ use ceslam::eval::cpu::{score, CpuEvaluator, Precision};
 use ceslam::eval::gpu::{GpuEvaluator, GpuOptions, RolloutDetail};
 use ceslam::eval::problem::{SectorData, SectorProblem};
 use ceslam::eval::rollout::{sample_terminal, Scratch};
-use ceslam::eval::Evaluator;
+use ceslam::eval::{Evaluator, Paths, Request};
 use ceslam::mission::SectorStart;
 use ceslam::model::params::Real;
 use ceslam::planning::ce;
@@ -481,6 +481,67 @@ fn sampled_costs_match_cpu() {
     });
 }
 
+/// Common random numbers (`Paths::Common`): every candidate of a request draws the paths of
+/// the common word, so on the device each candidate's cost is, bit for bit, its cost scored
+/// alone as the first candidate of a request of its own (word 0), wherever it stands in the
+/// batch; and the costs agree with the CPU `f32` mirror's under the same word as the sampled
+/// costs do.
+#[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
+fn common_paths_match_alone_and_cpu() {
+    with_gpu("common_paths_match_alone_and_cpu", |ev| {
+        for (cost, landmarks, samples) in [(CostKind::Tuo, 12u32, 4u32), (CostKind::Tcm, 8, 2)] {
+            let c = config(91, landmarks, 50, cost, RolloutMode::Sampled, samples);
+            let p = problem(&c);
+            let count = 24;
+            let cands = candidates(&p, &c, count, 17);
+            let m = p.boxes;
+            let common = |ev: &mut dyn Evaluator, word: u32| {
+                let mut costs = vec![0.0; count];
+                ev.evaluate_many(&mut [Request {
+                    problem: &p,
+                    iteration: 3,
+                    paths: Paths::Common(word),
+                    candidates: &cands,
+                    costs: &mut costs,
+                }])
+                .unwrap();
+                costs
+            };
+            let gpu0 = common(ev, 0);
+            for i in 0..count {
+                let mut alone = [0.0];
+                ev.evaluate(&p, 3, &cands[i * m..(i + 1) * m], &mut alone)
+                    .unwrap();
+                assert_eq!(
+                    alone[0].to_bits(),
+                    gpu0[i].to_bits(),
+                    "{}: candidate {i} under word 0 differs from its own first-candidate cost",
+                    label(&p)
+                );
+            }
+            let gpu5 = common(ev, 5);
+            let mut cpu = CpuEvaluator::new(Precision::F32, 0).unwrap();
+            let cpu5 = common(&mut cpu, 5);
+            let off = gpu5
+                .iter()
+                .zip(&cpu5)
+                .filter(|(g, c)| g.is_finite() != c.is_finite() || rel(**g, **c) > TOL_F32)
+                .count();
+            println!(
+                "{}: common word 5, {off} of {count} candidates off the f32 mirror by more than {TOL_F32:e}",
+                label(&p)
+            );
+            assert!(
+                off <= flips_allowed(ev, count),
+                "{}: {off} of {count} candidates differ from the CPU f32 mirror",
+                label(&p)
+            );
+            assert_ne!(gpu0, gpu5, "another common word draws other paths");
+        }
+    });
+}
+
 /// Smallest eigenvalue, relative Frobenius distance to `reference`, and NaN-freedom of a packed
 /// `f32` covariance.
 fn psd_report(p: &[f32], reference: &[f64], n: usize) -> (f64, f64, f64) {
@@ -717,7 +778,6 @@ fn split_batches_give_identical_costs() {
 #[test]
 #[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn several_problems_in_one_dispatch_match_one_by_one() {
-    use ceslam::eval::Request;
     use ceslam::planning::sector::NULL_ITERATION;
     with_gpu("several_problems_in_one_dispatch_match_one_by_one", |ev| {
         let specs = [
@@ -773,6 +833,7 @@ fn several_problems_in_one_dispatch_match_one_by_one() {
                 .map(|((p, cands, it), costs)| Request {
                     problem: p,
                     iteration: *it,
+                    paths: Paths::Own,
                     candidates: cands,
                     costs,
                 })

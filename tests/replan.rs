@@ -284,7 +284,7 @@ fn the_robustness_studies_parse_and_the_ci_one_runs() {
 }
 
 /// A replan's horizon is the rest of its sector: `m − j` boxes and their steps, and the chance
-/// form's threshold scaled to it, `⌈τ (m − j)/m⌉`.
+/// form's threshold what is left to see, `τ` less the landmark-steps already seen (at least 0).
 #[test]
 fn a_replans_problem_covers_the_rest_of_the_sector() {
     use ceslam::config::{RiskForm, RolloutMode};
@@ -295,11 +295,16 @@ fn a_replans_problem_covers_the_rest_of_the_sector() {
     let scenario = Scenario::new(&config).unwrap();
     let mut run = Run::new(&config, &scenario);
     run.coast(&config, &scenario, 300);
-    for (boxes, threshold) in [(5, 151), (4, 121), (2, 61), (1, 31)] {
-        let p =
-            SectorProblem::with_boxes(&config, &scenario.params, 6, run.belief(), boxes).unwrap();
+    for (boxes, seen, threshold) in [(5, 0, 151), (4, 30, 121), (2, 100, 51), (1, 400, 0)] {
+        let p = SectorProblem::with_boxes(&config, &scenario.params, 6, run.belief(), boxes, seen)
+            .unwrap();
         assert_eq!(p.boxes, boxes);
         assert_eq!(p.f64.steps, 10 * boxes);
         assert_eq!(p.risk.threshold, threshold, "{boxes} boxes");
+        assert_eq!(
+            p.risk.per_hit as usize,
+            p.f64.steps * p.f64.landmarks + 1,
+            "{boxes} boxes"
+        );
     }
 }

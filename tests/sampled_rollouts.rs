@@ -230,6 +230,7 @@ fn risk_forms_fold_the_samples() {
                     form,
                     worst,
                     threshold,
+                    per_hit: (d.steps * d.landmarks + 1) as u32,
                 };
                 sampled_with(d, cost, &risk, key, samples, eta, s, Draws::Philox).cost
             };
@@ -262,11 +263,15 @@ fn risk_forms_fold_the_samples() {
                     n.sort();
                     n[n.len() / 2]
                 };
+                // The lexicographic chance form: w per sample at τ, then the mean count.
+                let w = (d.steps * d.landmarks + 1) as f64;
                 let chance = fold(RiskForm::Chance, 1, median, k, &mut s);
                 let hits = one.iter().filter(|o| o.1 >= median).count();
-                assert_eq!(chance, -(hits as f64) / f64::from(k));
-                assert_eq!(fold(RiskForm::Chance, 1, n0, 1, &mut s), -1.0);
-                assert_eq!(fold(RiskForm::Chance, 1, n0 + 1, 1, &mut s), 0.0);
+                let sum: f64 = one.iter().map(|o| f64::from(o.1)).sum();
+                assert_eq!(chance, -(w * hits as f64 + sum / f64::from(k)));
+                let n0 = f64::from(n0);
+                assert_eq!(fold(RiskForm::Chance, 1, n0 as u32, 1, &mut s), -(w + n0));
+                assert_eq!(fold(RiskForm::Chance, 1, n0 as u32 + 1, 1, &mut s), -n0);
             }
         }
     }
@@ -300,4 +305,57 @@ fn the_exact_pose_is_rarely_needed() {
     let share = s.exact_pose_share();
     println!("steps on the exact pose: f64 {share:.4}");
     assert!(share < 0.02, "{share}");
+}
+
+/// Common random numbers on the CPU path: under `Paths::Common(w)` every candidate draws the
+/// paths of word `w`, so a candidate's cost does not depend on where it stands in the batch and
+/// equals the cost of the same profile scored as candidate `w` of a batch with its own paths;
+/// with `Paths::Own` two copies of one profile at different places draw different paths. The
+/// same bits on one thread and on two.
+#[test]
+fn common_paths_key_every_candidate_alike() {
+    use ceslam::eval::cpu::{CpuEvaluator, Precision};
+    use ceslam::eval::{Evaluator, Paths, Request};
+    for cost in [CostKind::Tuo, CostKind::Tcm] {
+        let mut p = problem_for(false, cost);
+        p.samples = 3;
+        let m = p.boxes;
+        let mut rng = rand::rngs::StdRng::seed_from_u64(8);
+        let profile: Vec<f64> = (0..m).map(|_| rng.random_range(-0.02..0.02)).collect();
+        // Five copies of one profile.
+        let batch: Vec<f64> = (0..5).flat_map(|_| profile.clone()).collect();
+        let run = |ev: &mut CpuEvaluator, paths: Paths, cands: &[f64]| {
+            let mut costs = vec![0.0; cands.len() / m];
+            ev.evaluate_many(&mut [Request {
+                problem: &p,
+                iteration: 2,
+                paths,
+                candidates: cands,
+                costs: &mut costs,
+            }])
+            .unwrap();
+            costs
+        };
+        for threads in [1, 2] {
+            let mut ev = CpuEvaluator::new(Precision::F64, threads).unwrap();
+            let common = run(&mut ev, Paths::Common(3), &batch);
+            assert!(common[0].is_finite(), "{cost}: {common:?}");
+            assert!(
+                common.iter().all(|c| c.to_bits() == common[0].to_bits()),
+                "{cost}: {common:?}"
+            );
+            let own = run(&mut ev, Paths::Own, &batch);
+            assert_eq!(
+                own[3].to_bits(),
+                common[0].to_bits(),
+                "{cost}: word 3 is candidate 3's"
+            );
+            assert!(
+                own[1] != own[2] || own[2] != own[4],
+                "{cost}: own paths differ: {own:?}"
+            );
+            let other = run(&mut ev, Paths::Common(4), &batch);
+            assert_eq!(other[0].to_bits(), own[4].to_bits(), "{cost}");
+        }
+    }
 }

@@ -1,6 +1,7 @@
 //! The subcommands of the `ceslam` binary, one file each.
 
 pub mod bench;
+pub mod compare;
 pub mod plot;
 pub mod run;
 #[cfg(feature = "gpu")]

@@ -46,6 +46,10 @@ pub struct StudyArgs {
 
 #[derive(Subcommand)]
 enum StudyCommand {
+    /// Compare every arm of the stores with a reference arm, paired by seed: mean and median
+    /// differences with their intervals, Wilcoxon signed-rank and Holm-adjusted p-values,
+    /// wins/ties/losses; writes compare.csv and compare.json (see docs/STUDIES.md).
+    Compare(super::compare::CompareArgs),
     /// Join shard stores of one spec into one store (refuses duplicates and other specs).
     Merge {
         /// The merged store (must not exist or be empty).
@@ -109,6 +113,9 @@ fn default_out(spec: &Path, shard: Option<Shard>) -> PathBuf {
 }
 
 pub fn run(args: StudyArgs) -> anyhow::Result<()> {
+    if let Some(StudyCommand::Compare(compare)) = args.command {
+        return super::compare::run(compare, args.quiet);
+    }
     if let Some(StudyCommand::Merge { out, stores }) = args.command {
         let report = ceslam::study::merge(&out, &stores)?;
         if !args.quiet {

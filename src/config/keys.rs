@@ -227,6 +227,12 @@ impl Config {
             .entry("chance_threshold")
             .or_insert(toml::Value::Integer(i64::from(p.chance_threshold)));
         planner
+            .entry("common_noise")
+            .or_insert(toml::Value::Boolean(p.common_noise));
+        planner
+            .entry("feasibility")
+            .or_insert(toml::Value::String(p.feasibility.to_string()));
+        planner
             .entry("replan")
             .or_insert(toml::Value::String(p.replan.to_string()));
         let budget = i64::try_from(p.rollout_budget).unwrap_or(i64::MAX);

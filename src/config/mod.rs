@@ -102,6 +102,19 @@ pub enum ReplanMode {
     Box,
 }
 
+/// How a sampled rollout judges θ's bound ±θ_max (`planner.feasibility`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Feasibility {
+    /// On the nominal θ path (the belief's θ integrated with the candidate's rates), in both
+    /// modes: the paper's screen.
+    Mean,
+    /// Sampled mode: also on every sample's true θ path (process noise included); a candidate
+    /// is feasible only when no sample leaves ±θ_max.
+    Samples,
+}
+
+named!(Feasibility, "unknown feasibility rule", Feasibility::Mean => "mean", Feasibility::Samples => "samples");
 named!(ReplanMode, "unknown replan mode", ReplanMode::Sector => "sector", ReplanMode::Box => "box");
 named!(RiskForm, "unknown risk form", RiskForm::Mean => "mean", RiskForm::Cvar => "cvar", RiskForm::Chance => "chance");
 named!(CostKind, "unknown cost", CostKind::Tcm => "tcm", CostKind::Tuo => "tuo");
@@ -234,6 +247,14 @@ pub struct PlannerConfig {
     /// Chance form: landmark-steps a sample must see in the sector to count as a success.
     #[serde(skip_serializing_if = "is_default_chance_threshold")]
     pub chance_threshold: u32,
+    /// Sampled mode: every candidate of a CE iteration draws the same K noise paths (common
+    /// random numbers), so that candidates are ranked by their profiles, not their luck. Left
+    /// out of the written configuration at its default, as the risk keys.
+    #[serde(skip_serializing_if = "is_default_common_noise")]
+    pub common_noise: bool,
+    /// Sampled mode: where θ's bound is judged. Left out at its default.
+    #[serde(skip_serializing_if = "is_default_feasibility")]
+    pub feasibility: Feasibility,
     /// Candidates per CE iteration `N_traj`.
     pub candidates: u32,
     /// Largest number of CE iterations `N_CE`.
@@ -305,6 +326,17 @@ const DEFAULT_RISK: RiskForm = RiskForm::Mean;
 const DEFAULT_CVAR_ALPHA: f64 = 0.2;
 /// Default of `planner.chance_threshold`.
 const DEFAULT_CHANCE_THRESHOLD: u32 = 150;
+
+/// Default of `planner.common_noise`.
+pub const DEFAULT_COMMON_NOISE: bool = true;
+
+fn is_default_common_noise(v: &bool) -> bool {
+    *v == DEFAULT_COMMON_NOISE
+}
+
+fn is_default_feasibility(f: &Feasibility) -> bool {
+    *f == Feasibility::Mean
+}
 
 fn is_default_risk(r: &RiskForm) -> bool {
     *r == DEFAULT_RISK
@@ -415,6 +447,8 @@ impl Default for PlannerConfig {
             risk: DEFAULT_RISK,
             cvar_alpha: DEFAULT_CVAR_ALPHA,
             chance_threshold: DEFAULT_CHANCE_THRESHOLD,
+            common_noise: DEFAULT_COMMON_NOISE,
+            feasibility: Feasibility::Mean,
             candidates: 1000,
             iterations: 10,
             elite_fraction: 0.1,

@@ -207,6 +207,18 @@ pub(super) fn keys(c: &Config) -> Vec<Key> {
         ),
         k(
             "planner",
+            "common_noise",
+            toml_value(&p.common_noise),
+            "Sampled mode: every candidate of a CE iteration draws the same K noise paths (common random numbers); false: each candidate its own. The applied plan is chosen on fresh paths either way.",
+        ),
+        k(
+            "planner",
+            "feasibility",
+            toml_value(&p.feasibility),
+            "Sampled mode: \"mean\" judges |θ| <= theta_max on the nominal θ path; \"samples\" also on every sample's true θ path (a candidate is feasible only if no sample leaves the bound; the CPU path scores such sectors).",
+        ),
+        k(
+            "planner",
             "candidates",
             toml_value(&p.candidates),
             "Candidates per CE iteration N_traj, 2 to 16777216.",

@@ -9,7 +9,7 @@ use super::gpu::GpuEvaluator;
 pub use super::gpu::GpuOptions;
 use super::Evaluator;
 #[cfg(feature = "gpu")]
-use super::{EvaluatorKind, Request, SectorProblem};
+use super::{EvaluatorKind, Request};
 use crate::error::Result;
 
 /// The GPU evaluator's options in a build without the `gpu` feature: there are none.
@@ -119,21 +119,6 @@ impl Evaluator for AutoEvaluator {
         self.gpu.kind()
     }
 
-    fn evaluate(
-        &mut self,
-        problem: &SectorProblem,
-        iteration: u32,
-        candidates: &[f64],
-        costs: &mut [f64],
-    ) -> Result<()> {
-        self.evaluate_many(&mut [Request {
-            problem,
-            iteration,
-            candidates,
-            costs,
-        }])
-    }
-
     fn evaluate_many(&mut self, requests: &mut [Request<'_>]) -> Result<()> {
         let mut on_gpu = Vec::new();
         let mut on_cpu = Vec::new();
@@ -141,6 +126,7 @@ impl Evaluator for AutoEvaluator {
             let part = Request {
                 problem: r.problem,
                 iteration: r.iteration,
+                paths: r.paths,
                 candidates: r.candidates,
                 costs: &mut *r.costs,
             };

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use super::problem::{SectorData, SectorProblem};
 use super::rollout::{expected, sampled_with, RolloutCost, Scratch};
 use super::sampled::Draws;
-use super::{Evaluator, EvaluatorKind};
+use super::{Evaluator, EvaluatorKind, Paths, Request};
 use crate::config::RolloutMode;
 use crate::error::{Error, Result};
 use crate::model::params::Real;
@@ -74,6 +74,7 @@ fn batch<T: Real>(
     problem: &SectorProblem,
     d: &SectorData<T>,
     iteration: u32,
+    paths: Paths,
     candidates: &[f64],
     costs: &mut [f64],
 ) {
@@ -82,7 +83,9 @@ fn batch<T: Real>(
         || Scratch::<T>::new(d.n),
         |s, (c, out)| {
             let eta = &candidates[c * m..(c + 1) * m];
-            *out = score(problem, d, iteration, c as u32, eta, s).cost.f64();
+            *out = score(problem, d, iteration, paths.word(c as u32), eta, s)
+                .cost
+                .f64();
         },
     );
 }
@@ -107,23 +110,21 @@ impl Evaluator for CpuEvaluator {
         }
     }
 
-    fn evaluate(
-        &mut self,
-        problem: &SectorProblem,
-        iteration: u32,
-        candidates: &[f64],
-        costs: &mut [f64],
-    ) -> Result<()> {
-        assert_eq!(
-            candidates.len(),
-            costs.len() * problem.boxes,
-            "one row of `boxes` entries per cost"
-        );
+    fn evaluate_many(&mut self, requests: &mut [Request<'_>]) -> Result<()> {
         let precision = self.precision;
-        self.pool.install(|| match precision {
-            Precision::F64 => batch(problem, &problem.f64, iteration, candidates, costs),
-            Precision::F32 => batch(problem, &problem.f32, iteration, candidates, costs),
-        });
+        for r in requests.iter_mut() {
+            let (problem, iteration, paths) = (r.problem, r.iteration, r.paths);
+            assert_eq!(
+                r.candidates.len(),
+                r.costs.len() * problem.boxes,
+                "one row of `boxes` entries per cost"
+            );
+            let (candidates, costs) = (r.candidates, &mut *r.costs);
+            self.pool.install(|| match precision {
+                Precision::F64 => batch(problem, &problem.f64, iteration, paths, candidates, costs),
+                Precision::F32 => batch(problem, &problem.f32, iteration, paths, candidates, costs),
+            });
+        }
         Ok(())
     }
 }

@@ -10,7 +10,7 @@
 
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 
-use super::{Evaluator, EvaluatorKind, Request, SectorProblem};
+use super::{Evaluator, EvaluatorKind, Paths, Request, SectorProblem};
 use crate::error::{Error, Result};
 
 /// One waiting request, owning what the scoring thread needs.
@@ -18,6 +18,7 @@ struct Entry {
     ticket: u64,
     problem: Arc<SectorProblem>,
     iteration: u32,
+    paths: Paths,
     candidates: Vec<f64>,
     costs: Vec<f64>,
 }
@@ -104,6 +105,7 @@ impl Gather {
                 .map(|e| Request {
                     problem: &e.problem,
                     iteration: e.iteration,
+                    paths: e.paths,
                     candidates: &e.candidates,
                     costs: &mut e.costs,
                 })
@@ -166,21 +168,6 @@ impl Evaluator for GatherClient {
         self.gather.kind.clone()
     }
 
-    fn evaluate(
-        &mut self,
-        problem: &SectorProblem,
-        iteration: u32,
-        candidates: &[f64],
-        costs: &mut [f64],
-    ) -> Result<()> {
-        self.evaluate_many(&mut [Request {
-            problem,
-            iteration,
-            candidates,
-            costs,
-        }])
-    }
-
     fn evaluate_many(&mut self, requests: &mut [Request<'_>]) -> Result<()> {
         if requests.is_empty() {
             return Ok(());
@@ -191,6 +178,7 @@ impl Evaluator for GatherClient {
                 ticket: 0,
                 problem: self.shared(r.problem),
                 iteration: r.iteration,
+                paths: r.paths,
                 candidates: r.candidates.to_vec(),
                 costs: vec![0.0; r.costs.len()],
             })

@@ -7,7 +7,7 @@
 //! rollout only integrates θ, tests azimuths and (TCM) updates its covariance.
 
 use super::risk::Risk;
-use crate::config::{Config, CostKind, RolloutMode};
+use crate::config::{Config, CostKind, Feasibility, RolloutMode};
 use crate::error::{Error, Result};
 use crate::model::filter::{at, packed_len, row, slot_base};
 use crate::model::orbit::{motion_jacobian, step_pose, POSE};
@@ -87,6 +87,8 @@ pub struct SectorProblem {
     pub samples: u32,
     /// How the samples fold into a candidate's cost (sampled mode; the mean otherwise).
     pub risk: Risk,
+    /// Where θ's bound is judged (sampled mode; [`Feasibility::Mean`] otherwise).
+    pub feasibility: Feasibility,
     /// Boxes per sector: the candidate dimension.
     pub boxes: usize,
     /// The reference tables.
@@ -103,18 +105,27 @@ impl SectorProblem {
         sector: u32,
         belief: Belief<'_>,
     ) -> Result<Self> {
-        Self::with_boxes(config, params, sector, belief, config.timing.boxes as usize)
+        Self::with_boxes(
+            config,
+            params,
+            sector,
+            belief,
+            config.timing.boxes as usize,
+            0,
+        )
     }
 
     /// The problem of the last `boxes` boxes of a sector (a replan, `planner.replan = "box"`),
-    /// from the belief where they start. The chance form's threshold is scaled to the shorter
-    /// horizon: `⌈τ · boxes / timing.boxes⌉` (MODEL-DECISIONS.md, "Closed-loop replanning").
+    /// from the belief where they start, after `seen` landmark-steps were observed in the
+    /// sector's boxes already executed. The chance form's threshold is what is left to see:
+    /// `τ − seen`, at least 0 (MODEL-DECISIONS.md, "Closed-loop replanning").
     pub fn with_boxes(
         config: &Config,
         params: &Params<f64>,
         sector: u32,
         belief: Belief<'_>,
         boxes: usize,
+        seen: u64,
     ) -> Result<Self> {
         let n = belief.x.len();
         let landmarks = (n - POSE) / 3;
@@ -172,15 +183,16 @@ impl SectorProblem {
             samples: config.planner.samples,
             risk: match config.planner.rollout {
                 RolloutMode::Sampled => {
-                    let mut risk = Risk::of(&config.planner, config.planner.samples);
-                    if boxes != t.boxes as usize {
-                        risk.threshold = (u64::from(risk.threshold) * boxes as u64)
-                            .div_ceil(u64::from(t.boxes))
-                            as u32;
-                    }
+                    let mut risk =
+                        Risk::of(&config.planner, config.planner.samples, steps, landmarks);
+                    risk.threshold = u64::from(risk.threshold).saturating_sub(seen) as u32;
                     risk
                 }
                 RolloutMode::Expected => Risk::MEAN,
+            },
+            feasibility: match config.planner.rollout {
+                RolloutMode::Sampled => config.planner.feasibility,
+                RolloutMode::Expected => Feasibility::Mean,
             },
             boxes,
             f32: data.cast(),

@@ -8,8 +8,17 @@
 //!   the largest cost; ties are broken by sample index (the lower index counts as worse), which
 //!   decides membership only and cannot change the value. The chosen samples are summed in
 //!   sample order and divided by `m`, so at α = 1 the CVaR is the mean bit for bit;
-//! - chance (TUO): `−#{s : n_s ≥ τ} / K`, minus the fraction of samples that see at least
-//!   `τ = planner.chance_threshold` landmark-steps; minimising it maximises that fraction.
+//! - chance (TUO), lexicographic: `−(w · #{s : n_s ≥ τ} + Σ_s n_s / K)` with
+//!   `τ = planner.chance_threshold` and `w = steps · Ñ + 1`, one more than the most landmark-steps
+//!   a sample can see. The count of samples that see at least τ decides first (one more such
+//!   sample lowers the cost by `w`, more than any change of the mean count can raise it); among
+//!   profiles with the same count, the mean count `n̄` decides, as in the mean form. So the form
+//!   is the mean form plus a constant wherever τ does not separate the candidates (every sample
+//!   reaches it, or none does), and the actuation term weighs against landmark-steps as it does
+//!   there. (The plain `−#{s : n_s ≥ τ} / K` was flat wherever τ was easy or out of reach, so the
+//!   null profile, with no actuation, beat every profile that moved.) In `f32` the products and
+//!   sums are exact below 2²⁴ (`w · K` at most 16,777,216 in any sector of the default mission's
+//!   size); beyond, the CPU mirror and the shader round alike.
 //!
 //! The planner adds the actuation term `½ R Σ η²` to each form.
 
@@ -25,6 +34,8 @@ pub struct Risk {
     pub worst: u32,
     /// Chance: landmark-steps a sample must see.
     pub threshold: u32,
+    /// Chance: the weight `w` of one sample that reaches the threshold, `steps · Ñ + 1`.
+    pub per_hit: u32,
 }
 
 impl Risk {
@@ -33,14 +44,18 @@ impl Risk {
         form: RiskForm::Mean,
         worst: 1,
         threshold: 0,
+        per_hit: 1,
     };
 
-    /// The fold of `planner` for `samples` samples per candidate.
-    pub fn of(planner: &PlannerConfig, samples: u32) -> Risk {
+    /// The fold of `planner` for `samples` samples per candidate, in a sector of `steps`
+    /// filter steps with `landmarks` mapped landmarks.
+    pub fn of(planner: &PlannerConfig, samples: u32, steps: usize, landmarks: usize) -> Risk {
         Risk {
             form: planner.risk,
             worst: cvar_count(planner.cvar_alpha, samples),
             threshold: planner.chance_threshold,
+            per_hit: u32::try_from(steps.saturating_mul(landmarks).saturating_add(1))
+                .unwrap_or(u32::MAX),
         }
     }
 }
@@ -83,7 +98,8 @@ pub fn fold<T: Real>(risk: &Risk, terminal: &[T], seen: &[u32], order: &mut Vec<
         }
         RiskForm::Chance => {
             let hits = seen.iter().filter(|&&n| n >= risk.threshold).count();
-            -(T::of(hits as f64) / kt)
+            let sum = seen.iter().fold(T::zero(), |a, &n| a + T::of(f64::from(n)));
+            -(T::of(f64::from(risk.per_hit)) * T::of(hits as f64) + sum / kt)
         }
     }
 }
@@ -98,6 +114,7 @@ mod tests {
             form,
             worst,
             threshold,
+            per_hit: 21,
         }
     }
 
@@ -159,7 +176,7 @@ mod tests {
             assert_eq!(mean.to_bits(), all.to_bits());
             // The CVaR never lies below the mean.
             assert!(got >= mean - 1e-12);
-            // Chance: a fraction of K, counted directly.
+            // Chance: w per hit plus the mean count, counted directly (seen < 20 < w = 21).
             let tau = rng.random_range(0..20);
             let chance = fold(
                 &risk(RiskForm::Chance, 1, tau),
@@ -168,11 +185,37 @@ mod tests {
                 &mut order,
             );
             let hits = seen.iter().filter(|&&n| n >= tau).count();
-            assert_eq!(chance, -(hits as f64 / k as f64));
-            assert!((-1.0..=0.0).contains(&chance));
-            // `−chance · K` is the whole number of hits, up to the division's rounding.
-            let whole = -chance * k as f64;
-            assert!((whole - whole.round()).abs() < 1e-9 && whole.round() as usize == hits);
+            let mean_seen = seen.iter().map(|&n| f64::from(n)).sum::<f64>() / k as f64;
+            assert!((chance + 21.0 * hits as f64 + mean_seen).abs() < 1e-9);
+            // The count decides first: `⌊−chance / w⌋` is the number of hits.
+            assert_eq!((-chance / 21.0).floor() as usize, hits);
+        }
+    }
+
+    /// The lexicographic order: more samples at τ always win; at equal counts the larger mean
+    /// count wins; where every sample (or none) reaches τ, the form is the mean form plus a
+    /// constant, so it ranks profiles as the mean form does.
+    #[test]
+    fn chance_is_lexicographic_and_the_mean_form_where_tau_is_slack() {
+        let mut order = Vec::new();
+        let c = |tau, seen: &[u32]| {
+            let terminal: Vec<f64> = seen.iter().map(|&n| -f64::from(n)).collect();
+            fold(
+                &risk(RiskForm::Chance, 1, tau),
+                &terminal,
+                seen,
+                &mut Vec::new(),
+            )
+        };
+        // Two hits with little seen beat one hit with much seen.
+        assert!(c(10, &[10, 10, 0]) < c(10, &[20, 0, 20 - 11]));
+        // Same hits: the larger mean count wins.
+        assert!(c(10, &[12, 3]) < c(10, &[11, 3]));
+        // τ = 0 (every sample hits): the mean form minus w, bit for bit in f64 here.
+        for seen in [[3u32, 9, 4], [0, 0, 0], [19, 19, 1]] {
+            let terminal: Vec<f64> = seen.iter().map(|&n| -f64::from(n)).collect();
+            let mean = fold(&Risk::MEAN, &terminal, &seen, &mut order);
+            assert_eq!(c(0, &seen), -21.0 * 3.0 + mean);
         }
     }
 
@@ -185,11 +228,11 @@ mod tests {
             }
             assert_eq!(
                 fold(&risk(RiskForm::Chance, 1, 7), &[t], &[7], &mut order),
-                -1.0
+                -28.0
             );
             assert_eq!(
                 fold(&risk(RiskForm::Chance, 1, 8), &[t], &[7], &mut order),
-                0.0
+                -7.0
             );
         }
     }

@@ -1,9 +1,9 @@
 //! Planning one sector: the CE method over a sector's box accelerations, scored by an
 //! [`Evaluator`], with the null profile as the fallback (MODEL.md §8).
 
-use crate::config::Config;
+use crate::config::{Config, RolloutMode};
 use crate::error::Result;
-use crate::eval::{Evaluator, Request, SectorProblem};
+use crate::eval::{Evaluator, Paths, Request, SectorProblem};
 use crate::planning::ce::{
     cold_moments, minimise, BatchCost, CeObserver, CeOutcome, CeSettings, WarmStart,
 };
@@ -11,6 +11,11 @@ use crate::rng::MAX_FIELD;
 
 /// The iteration index that keys the null profile's random numbers (CE iterations stop below).
 pub const NULL_ITERATION: u32 = MAX_FIELD;
+
+/// The candidate word of the fresh paths on which a sampled plan's choice is made: at the null
+/// profile's iteration, where CE scores nothing but the null profile under word 0, so these K
+/// paths are new to both the CE best and the null profile.
+pub const FRESH_WORD: u32 = 1;
 
 /// A sector's plan.
 #[derive(Clone, Debug)]
@@ -23,8 +28,24 @@ pub struct SectorPlan {
     pub applied: Vec<f64>,
     /// Whether the CE best was applied.
     pub used_ce: bool,
-    /// Rollouts run (null profile included).
+    /// Sampled mode: the CE best and the null profile scored again, both on the same K fresh
+    /// paths ([`FRESH_WORD`]), on which the choice was made (`None` in expected mode, where a
+    /// cost has no noise, and when CE found nothing feasible).
+    pub fresh: Option<Fresh>,
+    /// The cost predicted for the applied profile: its fresh cost in sampled mode, else its
+    /// CE or null cost.
+    pub predicted: f64,
+    /// Rollouts run (null profile and the fresh scores included).
     pub rollouts: u64,
+}
+
+/// The costs of a sampled plan's choice, on fresh paths.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Fresh {
+    /// The CE best's cost.
+    pub best: f64,
+    /// The null profile's cost.
+    pub null: f64,
 }
 
 /// Binds an evaluator to one sector as a [`BatchCost`]; the null profile is scored beside
@@ -40,6 +61,8 @@ pub struct SectorCost<'a> {
     pub null_iteration: u32,
     /// The null profile's cost, once scored.
     pub null_cost: Option<f64>,
+    /// The paths the candidates of a CE batch draw (`planner.common_noise`).
+    pub paths: Paths,
 }
 
 impl SectorCost<'_> {
@@ -60,23 +83,24 @@ impl SectorCost<'_> {
 impl BatchCost for SectorCost<'_> {
     fn cost_batch(&mut self, iteration: u32, candidates: &[f64], costs: &mut [f64]) -> Result<()> {
         self.rollouts += costs.len() as u64 * self.problem.rollouts_per_candidate();
+        let batch = Request {
+            problem: self.problem,
+            iteration,
+            paths: self.paths,
+            candidates,
+            costs,
+        };
         if self.null_cost.is_some() {
-            return self
-                .evaluator
-                .evaluate(self.problem, iteration, candidates, costs);
+            return self.evaluator.evaluate_many(&mut [batch]);
         }
         let zeros = vec![0.0; self.problem.boxes];
         let mut null = [0.0];
         self.evaluator.evaluate_many(&mut [
-            Request {
-                problem: self.problem,
-                iteration,
-                candidates,
-                costs,
-            },
+            batch,
             Request {
                 problem: self.problem,
                 iteration: self.null_iteration,
+                paths: Paths::Own,
                 candidates: &zeros,
                 costs: &mut null,
             },
@@ -189,12 +213,18 @@ pub fn plan_with(
 ) -> Result<SectorPlan> {
     let m = problem.boxes;
     let zeros = vec![0.0; m];
+    let sampled = problem.mode == RolloutMode::Sampled;
     let mut cost = SectorCost {
         problem,
         evaluator,
         rollouts: problem.rollouts_per_candidate(),
         null_iteration: NULL_ITERATION - options.replan,
         null_cost: None,
+        paths: if sampled && config.planner.common_noise {
+            Paths::Common(0)
+        } else {
+            Paths::Own
+        },
     };
     let mut ce_settings = settings_for(config, problem.sector, m);
     ce_settings.key_offset = options.replan * config.planner.iterations;
@@ -203,19 +233,54 @@ pub fn plan_with(
     }
     ce_settings.warm = options.warm.clone();
     let ce = minimise(&ce_settings, &mut cost, observer)?;
-    let null = [cost.null_cost()?];
+    let null = cost.null_cost()?;
+    // Sampled mode: the best of all iterations was chosen for its low score on the paths it
+    // was scored on (the winner's curse), and the null profile was scored on other paths; the
+    // choice between them is made on K fresh paths that both draw.
+    let fresh = match (&ce.best, sampled) {
+        (Some(best), true) => {
+            let mut pair = best.clone();
+            pair.extend_from_slice(&zeros);
+            let mut costs = [0.0; 2];
+            cost.evaluator.evaluate_many(&mut [Request {
+                problem,
+                iteration: cost.null_iteration,
+                paths: Paths::Common(FRESH_WORD),
+                candidates: &pair,
+                costs: &mut costs,
+            }])?;
+            cost.rollouts += 2 * problem.rollouts_per_candidate();
+            Some(Fresh {
+                best: costs[0],
+                null: costs[1],
+            })
+        }
+        _ => None,
+    };
     let rollouts = cost.rollouts;
-    let used_ce = ce.best.is_some() && ce.best_cost < null[0];
+    let used_ce = match fresh {
+        // Both infeasible on the fresh paths: the CE scores decide.
+        Some(f) if f.best.is_finite() || f.null.is_finite() => f.best < f.null,
+        _ => ce.best.is_some() && ce.best_cost < null,
+    };
+    let predicted = match (fresh, used_ce) {
+        (Some(f), true) => f.best,
+        (Some(f), false) => f.null,
+        (None, true) => ce.best_cost,
+        (None, false) => null,
+    };
     let applied = if used_ce {
         ce.best.clone().expect("checked")
     } else {
         zeros
     };
     Ok(SectorPlan {
-        null_cost: null[0],
+        null_cost: null,
         ce,
         applied,
         used_ce,
+        fresh,
+        predicted,
         rollouts,
     })
 }

@@ -10,6 +10,7 @@
 
 pub mod budget;
 pub mod data;
+pub mod forest;
 pub mod frame;
 pub mod run;
 pub mod study;
@@ -238,8 +239,17 @@ pub fn plot_dir_with(dir: &Path, out: Option<&Path>, opts: &PlotOptions) -> Resu
                 dir.display()
             )));
         }
-        let mut files = study::study_figures_with(dir, out, opts.metrics.as_deref())?;
         let data = crate::study::StoreData::read(dir)?;
+        let compared = dir.join("compare.csv").exists();
+        let mut files = if data.info.axes.is_empty() && compared {
+            // A store without axes has nothing to draw against but its comparison.
+            Vec::new()
+        } else {
+            study::study_figures_with(dir, out, opts.metrics.as_deref())?
+        };
+        if compared {
+            files.extend(forest::forest_figure(dir, &figure_dir(dir, out)?)?);
+        }
         match budget::no_budget_figure(&data) {
             None => files.extend(budget::budget_figures_of(&data, out)?),
             Some(why) => eprintln!(

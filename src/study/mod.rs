@@ -9,6 +9,8 @@
 //! deterministic for any thread count), so the order runs finish in, the number of workers and
 //! the sharding change nothing but the wall time.
 
+pub mod compare;
+pub mod paired;
 pub mod runs;
 pub mod spec;
 pub mod stats;

@@ -12,7 +12,7 @@ use crate::planning::sector::plan_sector;
 use super::spec::StudyKind;
 
 /// Metric columns of a mission study, in `runs.csv` order.
-pub const MISSION_METRICS: [&str; 19] = [
+pub const MISSION_METRICS: [&str; 22] = [
     "tuo_controlled",
     "tuo_uncontrolled",
     "observation_ratio",
@@ -32,6 +32,9 @@ pub const MISSION_METRICS: [&str; 19] = [
     "sectors_planned",
     "ce_iterations",
     "rollouts",
+    "predicted_cost",
+    "realised_cost",
+    "realised_minus_predicted",
 ];
 
 /// Metric columns of a sector study, in `runs.csv` order.
@@ -158,6 +161,9 @@ fn mission_metrics(config: &Config, evaluator: &mut dyn Evaluator) -> Result<Vec
         s.sectors_planned as f64,
         f64::from(iterations),
         s.rollouts as f64,
+        s.predicted_cost,
+        s.realised_cost,
+        s.realised_minus_predicted,
     ])
 }
 

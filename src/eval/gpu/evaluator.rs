@@ -9,12 +9,14 @@ use bytemuck::Pod;
 
 use super::buffers::Grow;
 use super::device::unusable;
-use super::layout::{div_ceil, BindingKind, BINDINGS, CAND_BYTES, CHUNK_BYTES, SECTOR_BYTES};
+use super::layout::{
+    div_ceil, BindingKind, BINDINGS, CAND_BYTES, CHUNK_BYTES, OWN_PATHS, SECTOR_BYTES,
+};
 use super::*;
 use crate::config::{CostKind, RiskForm, RolloutMode};
 use crate::error::{Error, Result};
 use crate::eval::problem::SectorProblem;
-use crate::eval::{Evaluator, EvaluatorKind, Request};
+use crate::eval::{Evaluator, EvaluatorKind, Paths, Request};
 use crate::model::orbit::POSE;
 
 /// How [`GpuEvaluator::new`] picks and uses a device.
@@ -697,6 +699,10 @@ impl GpuEvaluator {
         let mut next_first = 0u64;
         for (u, r) in uniforms.iter_mut().zip(parts.iter()) {
             u.iteration = r.iteration;
+            u.common_word = match r.paths {
+                Paths::Own => OWN_PATHS,
+                Paths::Common(w) => w,
+            };
             u.part_first = next_first as u32;
             next_first += r.costs.len() as u64;
         }
@@ -1034,6 +1040,7 @@ impl GpuEvaluator {
         let mut part = [Request {
             problem,
             iteration,
+            paths: Paths::Own,
             candidates,
             costs,
         }];
@@ -1142,7 +1149,7 @@ fn push_tables(
         cvar_worst: problem.risk.worst,
         iteration: 0,
         part_first: 0,
-        pad0: 0,
+        common_word: OWN_PATHS,
     })
 }
 
@@ -1204,22 +1211,6 @@ impl Evaluator for GpuEvaluator {
         }
     }
 
-    fn evaluate(
-        &mut self,
-        problem: &SectorProblem,
-        iteration: u32,
-        candidates: &[f64],
-        costs: &mut [f64],
-    ) -> Result<()> {
-        let mut part = [Request {
-            problem,
-            iteration,
-            candidates,
-            costs,
-        }];
-        self.run(&mut part, None)
-    }
-
     fn evaluate_many(&mut self, requests: &mut [Request<'_>]) -> Result<()> {
         // Requests that share a dispatch key run together, in the order they came.
         let mut keys: Vec<DispatchKey> = Vec::new();
@@ -1243,6 +1234,7 @@ impl Evaluator for GpuEvaluator {
             groups[g].push(Request {
                 problem: r.problem,
                 iteration: r.iteration,
+                paths: r.paths,
                 candidates: r.candidates,
                 costs: &mut *r.costs,
             });

@@ -36,6 +36,8 @@ macro_rules! u32_const {
     };
 }
 
+/// [`SectorUniform::common_word`] of a part whose candidates draw their own paths.
+pub(super) const OWN_PATHS: u32 = u32::MAX;
 /// Size of the uniform `Sector` in bytes.
 pub(super) const SECTOR_BYTES: u64 = std::mem::size_of::<SectorUniform>() as u64;
 /// Size of the uniform `Chunk` in bytes.
@@ -128,8 +130,9 @@ pub struct SectorUniform {
     pub iteration: u32,
     /// Index, among the dispatch's candidates, of the part's first candidate.
     pub part_first: u32,
-    /// Padding.
-    pub pad0: u32,
+    /// The candidate word every candidate of the part draws under ([`crate::eval::Paths`]),
+    /// [`OWN_PATHS`] for each candidate its own.
+    pub common_word: u32,
 }
 
 /// How the kernels bind a buffer (`@group(0)`), host side of the shader's declarations.
@@ -732,6 +735,7 @@ impl KernelLayout {
             u32_const!(UNIFORM_SHIFT),
             u32_const!(MAX_FIELD),
             u32_const!(MAX_BLOCK),
+            u32_const!(hex OWN_PATHS),
             ("STREAM_STEP", format!("{}u", Stream::RolloutStep as u32)),
             ("STREAM_INIT", format!("{}u", Stream::RolloutInit as u32)),
             u32_const!(hex PHILOX_M0),
