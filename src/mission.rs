@@ -5,7 +5,7 @@
 //! (keyed by the global step), no control after recognition. The two share the recognition
 //! orbits exactly, so controlled against uncontrolled is a paired comparison.
 
-use crate::config::{Config, CostKind, ReplanMode};
+use crate::config::{Config, CostKind, ReplanMode, RiskForm};
 use crate::error::Result;
 use crate::eval::problem::Belief;
 use crate::eval::{Evaluator, SectorProblem};
@@ -378,7 +378,8 @@ pub struct SectorRecord {
     /// ([`SectorPlan::predicted`]: on fresh paths in sampled mode).
     pub predicted: f64,
     /// The same objective over the executed sector: TUO, minus the landmark-steps observed plus
-    /// the actuation `½ R Σ_k η_k²`; TCM, the trace of the filter's covariance over the states
+    /// the actuation `½ R Σ_k η_k²` (the chance form also minus `w` when the sector reached τ:
+    /// the executed path is one sample); TCM, the trace of the filter's covariance over the states
     /// the plan started with (the pose and the landmarks mapped then) at the sector's end plus
     /// the actuation.
     pub realised: f64,
@@ -555,6 +556,7 @@ pub fn run_mission(
         let mut previous: Option<(CeOutcome, Vec<f64>)> = None;
         let (mut iterations, mut sector_rollouts, mut any_recovery) = (0u32, 0u64, false);
         let start_dim = run.ekf.dim();
+        let mut head_risk = None;
         for j in 0..plans {
             let horizon = boxes - j;
             let seen = run.observed(first, step);
@@ -566,6 +568,9 @@ pub fn run_mission(
                 horizon,
                 seen,
             )?;
+            if j == 0 {
+                head_risk = Some(problem.risk);
+            }
             let source = if j > 0 {
                 previous.as_ref().map(|p| (p, 1))
             } else if config.planner.warm_start {
@@ -660,9 +665,18 @@ pub fn run_mission(
             * config.planner.actuation_weight
             * executed.iter().map(|e| e * e).sum::<f64>()
             * f64::from(t.steps_per_box);
+        // The chance form's realised value: one path, so its count of paths at τ is 0 or 1.
+        let reached = match head_risk {
+            Some(r)
+                if r.form == RiskForm::Chance && observed_controlled >= u64::from(r.threshold) =>
+            {
+                f64::from(r.per_hit)
+            }
+            _ => 0.0,
+        };
         let realised = actuation
             + match config.planner.cost {
-                CostKind::Tuo => -(observed_controlled as f64),
+                CostKind::Tuo => -(observed_controlled as f64) - reached,
                 CostKind::Tcm => (0..start_dim).map(|i| run.ekf.p[at(i, i)]).sum(),
             };
         let record = SectorRecord {

@@ -106,18 +106,22 @@ fn chance_form_matches_the_cpu_mirror() {
             flipped += 1;
             continue;
         }
-        // Both are −(hits/K) + ½RΣη² in f32; the GPU's hits are its own counts.
+        // Both are the lexicographic −(w · hits + Σ seen / K) + ½RΣη² in f32, with
+        // w = steps · landmarks + 1; the GPU's hits and counts are its own.
         let hits = gpu_seen.iter().filter(|&&n| n >= threshold).count();
         let fraction = -(hits as f64 / 4.0);
+        let w = (p.f32.steps * p.f32.landmarks + 1) as f64;
+        let lexicographic =
+            -(w * hits as f64 + gpu_seen.iter().map(|&n| f64::from(n)).sum::<f64>() / 4.0);
         assert!(
-            (gpu_costs[c] - cpu_costs[c]).abs() <= 1e-6,
+            (gpu_costs[c] - cpu_costs[c]).abs() <= 1e-6 * cpu_costs[c].abs(),
             "candidate {c}: gpu {} cpu {}",
             gpu_costs[c],
             cpu_costs[c]
         );
         assert!(
-            (gpu_costs[c] - fraction).abs() < 0.05,
-            "{} {fraction}",
+            (gpu_costs[c] - lexicographic).abs() < 0.05,
+            "{} {lexicographic}",
             gpu_costs[c]
         );
         fractions.push(fraction);

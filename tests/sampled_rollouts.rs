@@ -16,7 +16,7 @@
     reason = "tests change a few fields of the defaults"
 )]
 
-use ceslam::config::{Config, CostKind, RolloutMode};
+use ceslam::config::{Config, CostKind, Feasibility, RolloutMode};
 use ceslam::eval::problem::{SectorData, SectorProblem};
 use ceslam::eval::risk::Risk;
 use ceslam::eval::rollout::{
@@ -182,7 +182,17 @@ fn zero_draws_match<T: Real>(p: &SectorProblem, d: &SectorData<T>, cost: CostKin
         let eta: Vec<T> = eta.iter().map(|&e| T::of(e)).collect();
         let key = (p.seed, p.sector, 0, c as u32);
         let exp = expected(d, cost, &eta, &mut s);
-        let zero = sampled_with(d, cost, &Risk::MEAN, key, 2, &eta, &mut s, Draws::Zero);
+        let zero = sampled_with(
+            d,
+            cost,
+            &Risk::MEAN,
+            Feasibility::Mean,
+            key,
+            2,
+            &eta,
+            &mut s,
+            Draws::Zero,
+        );
         if exp.cost.f64().to_bits() != zero.cost.f64().to_bits() || exp.observed != zero.observed {
             println!("{cost} candidate {c}: expected {exp:?}, zero draws {zero:?}");
             mismatches += 1;
@@ -232,7 +242,18 @@ fn risk_forms_fold_the_samples() {
                     threshold,
                     per_hit: (d.steps * d.landmarks + 1) as u32,
                 };
-                sampled_with(d, cost, &risk, key, samples, eta, s, Draws::Philox).cost
+                sampled_with(
+                    d,
+                    cost,
+                    &risk,
+                    Feasibility::Mean,
+                    key,
+                    samples,
+                    eta,
+                    s,
+                    Draws::Philox,
+                )
+                .cost
             };
             let mean = fold(RiskForm::Mean, 1, 0, k, &mut s);
             assert_eq!(
@@ -357,5 +378,78 @@ fn common_paths_key_every_candidate_alike() {
             let other = run(&mut ev, Paths::Common(4), &batch);
             assert_eq!(other[0].to_bits(), own[4].to_bits(), "{cost}");
         }
+    }
+}
+
+/// `planner.feasibility = "samples"`: the θ path it judges is the reference's (the final θ of
+/// [`sample_theta`] equals, bit for bit, the truth the reference TCM sample ended with, for both
+/// precisions), and a candidate is infeasible exactly when one of its samples leaves ±θ_max,
+/// which with θ_max set between the samples' extremes happens for some K and not for fewer.
+#[test]
+fn sample_feasibility_judges_the_references_theta() {
+    use ceslam::eval::rollout::{sample_leaves_bound, sample_theta};
+    let p = problem_for(false, CostKind::Tcm);
+    let m = p.boxes;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(21);
+    for c in 0..6u32 {
+        let eta: Vec<f64> = (0..m).map(|_| rng.random_range(-0.05..0.05)).collect();
+        let key = (p.seed, p.sector, 4, c);
+        let d = &p.f64;
+        let mut s = Scratch::new(d.n);
+        for sample in 0..3 {
+            sample_terminal_reference(d, CostKind::Tcm, key, sample, &eta, &mut s, Draws::Philox);
+            let (theta, largest) = sample_theta(d, key, sample, &eta, Draws::Philox);
+            assert_eq!(theta.to_bits(), s.truth()[4].to_bits(), "candidate {c} sample {sample}");
+            assert!(largest >= theta.abs());
+        }
+        let d32 = &p.f32;
+        let eta32: Vec<f32> = eta.iter().map(|&e| e as f32).collect();
+        let mut s32 = Scratch::new(d32.n);
+        sample_terminal_reference(d32, CostKind::Tcm, key, 1, &eta32, &mut s32, Draws::Philox);
+        let (theta32, _) = sample_theta(d32, key, 1, &eta32, Draws::Philox);
+        assert_eq!(theta32.to_bits(), s32.truth()[4].to_bits(), "f32, candidate {c}");
+    }
+    // A bound between the samples' largest |θ|: infeasible under "samples" once a sample above
+    // it is among the K, feasible under "mean" (the nominal path stays inside).
+    let mut d = p.f64.clone();
+    let eta = vec![0.0; m];
+    let key = (p.seed, p.sector, 0, 0);
+    let largest: Vec<f64> = (0..8)
+        .map(|sample| sample_theta(&d, key, sample, &eta, Draws::Philox).1)
+        .collect();
+    let first_above = |bound: f64| largest.iter().position(|&l| l > bound);
+    let mut sorted = largest.clone();
+    sorted.sort_by(f64::total_cmp);
+    let bound = 0.5 * (sorted[3] + sorted[4]);
+    d.params.theta_max = bound;
+    let k_needed = first_above(bound).unwrap() as u32 + 1;
+    let mut s = Scratch::new(d.n);
+    for k in 1..=8u32 {
+        let leaves = (0..k).any(|sample| sample_leaves_bound(&d, key, sample, &eta, Draws::Philox));
+        assert_eq!(leaves, k >= k_needed, "K = {k}");
+        let samples = sampled_with(
+            &d,
+            CostKind::Tcm,
+            &Risk::MEAN,
+            Feasibility::Samples,
+            key,
+            k,
+            &eta,
+            &mut s,
+            Draws::Philox,
+        );
+        assert_eq!(samples.cost.is_infinite(), k >= k_needed, "K = {k}");
+        let mean = sampled_with(
+            &d,
+            CostKind::Tcm,
+            &Risk::MEAN,
+            Feasibility::Mean,
+            key,
+            k,
+            &eta,
+            &mut s,
+            Draws::Philox,
+        );
+        assert!(mean.cost.is_finite(), "K = {k}: the nominal path stays inside");
     }
 }

@@ -61,6 +61,7 @@ pub fn score<T: Real>(
             d,
             problem.cost,
             &problem.risk,
+            problem.feasibility,
             (problem.seed, problem.sector, iteration, candidate),
             problem.samples,
             &eta,

@@ -14,7 +14,7 @@
 use super::problem::SectorData;
 use super::risk::{fold, Risk};
 use super::sampled::{tuo_sample, Draws, Screen, TruthScratch};
-use crate::config::CostKind;
+use crate::config::{CostKind, Feasibility};
 use crate::model::filter::{
     joint_update, landmark_scratch, measurement_update, predict, predict_cov, slot_base, trace,
     Layout,
@@ -57,6 +57,12 @@ impl<T: Real> Scratch<T> {
             order: Vec::new(),
             layout,
         }
+    }
+
+    /// The true state the last sampled TCM rollout ([`sample_terminal_reference`]) ended with
+    /// (tests).
+    pub fn truth(&self) -> &[T] {
+        &self.truth
     }
 
     /// The covariance the last TCM rollout ended with, as a canonical packed triangle
@@ -183,6 +189,61 @@ fn expected_body<T: Real>(
     }
 }
 
+/// Whether sample `sample`'s true θ leaves ±θ_max at any step of the sector
+/// (`planner.feasibility = "samples"`): [`sample_theta`]'s largest `|θ|` above θ_max.
+pub fn sample_leaves_bound<T: Real>(
+    d: &SectorData<T>,
+    key: (u64, u32, u32, u32),
+    sample: u32,
+    eta: &[T],
+    draws: Draws,
+) -> bool {
+    sample_theta(d, key, sample, eta, draws).1 > d.params.theta_max
+}
+
+/// Sample `sample`'s true θ at the sector's end and its largest `|θ|` over the sector's steps.
+/// It is the reference's θ, bit for bit: the truth's initial θ from `x̂ + L z` (row 4 of `L`,
+/// `fma` over `j = 0..=4` in order), then per step `θ + ω δt` ([`step_pose`]) and the process
+/// noise `σ_θ n₄` ([`sample_terminal_reference`]'s normals), so it is the θ path the sample's
+/// visibility is decided on.
+pub fn sample_theta<T: Real>(
+    d: &SectorData<T>,
+    key: (u64, u32, u32, u32),
+    sample: u32,
+    eta: &[T],
+    draws: Draws,
+) -> (T, T) {
+    let (seed, sector, iteration, candidate) = key;
+    let normal = |run: &mut NormalRun, j: u32| match draws {
+        Draws::Philox => T::of(f64::from(run.get(j))),
+        Draws::Zero => T::zero(),
+    };
+    let mut init = NormalRun::new(
+        Tuple::new(seed, sector, iteration, candidate, sample, 0),
+        Stream::RolloutInit,
+    );
+    let mut theta = d.x0[4];
+    for j in 0..POSE {
+        theta = d.chol[4 * 5 / 2 + j].mul_add(normal(&mut init, j as u32), theta);
+    }
+    let (dt, q) = (d.params.dt, d.params.q_sigma[4]);
+    let mut omega = d.omega0;
+    let mut largest = T::zero();
+    for k in 0..d.steps {
+        omega = eta[k / d.steps_per_box].mul_add(dt, omega);
+        let mut noise = NormalRun::new(
+            Tuple::new(seed, sector, iteration, candidate, sample, k as u32 + 1),
+            Stream::RolloutStep,
+        );
+        theta = theta + omega * dt;
+        theta = q.mul_add(normal(&mut noise, 4), theta);
+        if theta.abs() > largest {
+            largest = theta.abs();
+        }
+    }
+    (theta, largest)
+}
+
 /// The sampled rollout: `samples` truths drawn from `N(x̂, P)`, each run beside its EKF with
 /// process and measurement noise of the filter's model; visibility on the sampled truth. The
 /// cost is the mean over samples. TUO does not run the EKF (its cost needs the truth alone).
@@ -194,11 +255,23 @@ pub fn sampled<T: Real>(
     eta: &[T],
     s: &mut Scratch<T>,
 ) -> RolloutCost<T> {
-    sampled_with(d, cost, &Risk::MEAN, key, samples, eta, s, Draws::Philox)
+    sampled_with(
+        d,
+        cost,
+        &Risk::MEAN,
+        Feasibility::Mean,
+        key,
+        samples,
+        eta,
+        s,
+        Draws::Philox,
+    )
 }
 
-/// [`sampled`] with the samples folded by `risk` ([`super::risk`]) and a choice of draws:
-/// [`Draws::Zero`] is the test hook that replaces every normal by zero.
+/// [`sampled`] with the samples folded by `risk` ([`super::risk`]), θ's bound judged as
+/// `feasibility` says (with [`Feasibility::Samples`] a candidate one of whose samples leaves
+/// ±θ_max is infeasible, [`sample_leaves_bound`]), and a choice of draws: [`Draws::Zero`] is the
+/// test hook that replaces every normal by zero.
 #[expect(
     clippy::too_many_arguments,
     reason = "the rollout's inputs, kept apart as in `sampled`"
@@ -207,6 +280,7 @@ pub fn sampled_with<T: Real>(
     d: &SectorData<T>,
     cost: CostKind,
     risk: &Risk,
+    feasibility: Feasibility,
     key: (u64, u32, u32, u32),
     samples: u32,
     eta: &[T],
@@ -216,6 +290,11 @@ pub fn sampled_with<T: Real>(
     let Some(act) = actuation(d, eta) else {
         return RolloutCost::infeasible();
     };
+    if feasibility == Feasibility::Samples
+        && (0..samples).any(|sample| sample_leaves_bound(d, key, sample, eta, draws))
+    {
+        return RolloutCost::infeasible();
+    }
     let screen = Screen::new(&d.params);
     let mut observed = T::zero();
     s.terminal.clear();

@@ -61,6 +61,57 @@ impl Stats {
     }
 }
 
+/// The tails of a metric across seeds: percentiles and the mean of the worst tenth.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tails {
+    /// 10th percentile of the finite values (linear interpolation between order statistics,
+    /// Hyndman and Fan's type 7, as numpy's and pandas' default; `NaN` when none).
+    pub p10: f64,
+    /// The median, likewise.
+    pub p50: f64,
+    /// 90th percentile.
+    pub p90: f64,
+    /// Mean of the worst `⌈n/10⌉` finite values: the largest where lower is better, the
+    /// smallest where higher is better (`NaN` for a metric without a direction, or none).
+    pub worst10_mean: f64,
+}
+
+impl Tails {
+    /// The tails of the finite entries of `values`; `lower_is_better` gives the direction of
+    /// "worst" (`None`: no direction).
+    pub fn of(values: &[f64], lower_is_better: Option<bool>) -> Tails {
+        let mut xs: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+        xs.sort_by(f64::total_cmp);
+        let n = xs.len();
+        let worst10_mean = match (lower_is_better, n) {
+            (None, _) | (_, 0) => f64::NAN,
+            (Some(lower), _) => {
+                let m = n.div_ceil(10);
+                let worst = if lower { &xs[n - m..] } else { &xs[..m] };
+                worst.iter().sum::<f64>() / m as f64
+            }
+        };
+        Tails {
+            p10: percentile(&xs, 0.1),
+            p50: percentile(&xs, 0.5),
+            p90: percentile(&xs, 0.9),
+            worst10_mean,
+        }
+    }
+}
+
+/// The `q` quantile of an ascending slice by linear interpolation between order statistics
+/// (type 7): at `h = q (n − 1)`, `x_⌊h⌋ + (h − ⌊h⌋)(x_⌊h⌋+1 − x_⌊h⌋)`; `NaN` when empty.
+pub fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let h = q * (sorted.len() - 1) as f64;
+    let lo = h.floor() as usize;
+    let hi = (lo + 1).min(sorted.len() - 1);
+    sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
+}
+
 /// The `p` quantile of Student's t with `df > 0` degrees of freedom (`NaN` outside
 /// `0 < p < 1` or for a `df` that is not positive).
 pub fn t_quantile(p: f64, df: f64) -> f64 {
@@ -129,6 +180,24 @@ mod tests {
         assert_eq!(one.n, 1);
         assert_eq!(one.mean, 4.0);
         assert!(one.std.is_nan() && one.lo.is_nan());
+    }
+
+    /// Against numpy's `percentile` (default, linear) on 1..=11 and on an even count, and the
+    /// worst tenth by hand.
+    #[test]
+    fn tails_match_numpy_and_direction() {
+        let xs: Vec<f64> = (1..=11).map(f64::from).collect();
+        let t = Tails::of(&xs, Some(true));
+        assert_eq!((t.p10, t.p50, t.p90), (2.0, 6.0, 10.0));
+        // ⌈11/10⌉ = 2 worst: the two largest where lower is better, the two smallest else.
+        assert_eq!(t.worst10_mean, 10.5);
+        assert_eq!(Tails::of(&xs, Some(false)).worst10_mean, 1.5);
+        assert!(Tails::of(&xs, None).worst10_mean.is_nan());
+        // numpy.percentile([3, 1, 4, 1, 5, 9], [10, 50, 90]) = [1.0, 3.5, 7.0]
+        let t = Tails::of(&[3.0, 1.0, 4.0, 1.0, 5.0, 9.0, f64::NAN, f64::INFINITY], None);
+        assert_eq!((t.p10, t.p50, t.p90), (1.0, 3.5, 7.0));
+        let t = Tails::of(&[], Some(true));
+        assert!(t.p10.is_nan() && t.worst10_mean.is_nan());
     }
 
     #[test]

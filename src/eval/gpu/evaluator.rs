@@ -13,7 +13,7 @@ use super::layout::{
     div_ceil, BindingKind, BINDINGS, CAND_BYTES, CHUNK_BYTES, OWN_PATHS, SECTOR_BYTES,
 };
 use super::*;
-use crate::config::{CostKind, RiskForm, RolloutMode};
+use crate::config::{CostKind, Feasibility, RiskForm, RolloutMode};
 use crate::error::{Error, Result};
 use crate::eval::problem::SectorProblem;
 use crate::eval::{Evaluator, EvaluatorKind, Paths, Request};
@@ -408,6 +408,12 @@ impl GpuEvaluator {
     /// default, the register-tiled kernel where it fits and the device-memory kernel
     /// elsewhere. Fails, naming the limit and the largest map that fits, when none does.
     pub fn layout(&self, problem: &SectorProblem) -> Result<KernelLayout> {
+        if problem.feasibility == Feasibility::Samples {
+            return Err(Error::Gpu(
+                "planner.feasibility = \"samples\" (every sample's θ path judged) has no GPU kernel; the CPU path scores it"
+                    .into(),
+            ));
+        }
         let base = KernelLayout::of(problem);
         let candidates: Vec<TcmVariant> = match (base.tcm(), self.options.tcm) {
             (false, _) => vec![TcmVariant::Workgroup],
