@@ -658,3 +658,91 @@ fn a_lower_confidence_level_gives_narrower_intervals_of_the_t_width() {
     }
     assert!(checked > 10, "only {checked} metrics varied between seeds");
 }
+
+/// Two named arms (expected and sampled rollouts) × a sweep of ρ × 2 seeds of the short TUO
+/// missions of [`SPEC`]: 8 runs.
+const ARMS_SPEC: &str = "kind = \"mission\"\nseeds = 2\nbackend = \"cpu\"\n\
+[config]\nplanner.cost = \"tuo\"\nplanner.candidates = 50\nplanner.iterations = 2\n\
+[[arm]]\nname = \"expected\"\nset = { \"planner.rollout\" = \"expected\" }\n\
+[[arm]]\nname = \"sampled-2\"\nset = { \"planner.rollout\" = \"sampled\", \"planner.samples\" = 2 }\n\
+[[sweep]]\nkey = \"planner.elite_fraction\"\nvalues = [0.1, 0.2]\n";
+
+#[test]
+fn a_study_of_named_arms_has_an_arm_column_and_its_shards_merge_to_it() {
+    let dir = scratch("arms");
+    let spec = write_spec(&dir, ARMS_SPEC);
+    let whole = dir.join("whole");
+    ok(&study(&spec, &whole, &[]));
+    let runs = rows(&whole.join("runs.csv"));
+    assert_complete(&runs, 8);
+    assert_eq!(
+        runs[0][..5],
+        ["run_id", "grid", "seed", "arm", "planner.elite_fraction"]
+    );
+    let arms: Vec<&str> = runs[1..].iter().map(|r| r[3].as_str()).collect();
+    assert_eq!(
+        arms,
+        ["expected"; 4]
+            .iter()
+            .chain(&["sampled-2"; 4])
+            .copied()
+            .collect::<Vec<_>>()
+    );
+    let rho: Vec<&str> = runs[1..].iter().map(|r| r[4].as_str()).collect();
+    assert_eq!(
+        rho,
+        ["0.1", "0.1", "0.2", "0.2", "0.1", "0.1", "0.2", "0.2"]
+    );
+    // The same seeds in both arms, and the arms' settings took effect: sampled rollouts
+    // cost 2 rollouts per candidate.
+    let col = |name: &str| runs[0].iter().position(|h| h == name).unwrap();
+    let rollouts = |r: &Vec<String>| -> f64 { r[col("rollouts")].parse().unwrap() };
+    for (e, s) in runs[1..5].iter().zip(&runs[5..9]) {
+        assert_eq!(e[col("seed")], s[col("seed")]);
+        assert!(rollouts(s) > rollouts(e), "{e:?} against {s:?}");
+    }
+    let aggregate = rows(&whole.join("aggregate.csv"));
+    assert_eq!(aggregate[0][..3], ["grid", "arm", "planner.elite_fraction"]);
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(whole.join("study.json")).unwrap()).unwrap();
+    assert_eq!(info["axes"][0]["key"], "arm");
+    assert_eq!(
+        info["axes"][0]["values"],
+        serde_json::json!(["expected", "sampled-2"])
+    );
+    assert_eq!(info["arms"][1]["name"], "sampled-2");
+    assert_eq!(info["arms"][1]["set"]["planner.samples"], "2");
+    assert_eq!(info["identity"]["arms"][1]["set"]["planner.samples"], 2);
+    // A complete store resumes to itself; a --set of a key an arm sets is refused.
+    ok(&study(&spec, &whole, &["--resume"]));
+    refused(
+        &study(&spec, &dir.join("refused"), &["--set", "planner.samples=4"]),
+        &["`planner.samples` is set by arm `sampled-2`"],
+    );
+    assert!(!dir.join("refused").exists());
+    // Shards 0/2 and 1/2, merged, equal the single-process store.
+    let (s0, s1, merged) = (dir.join("s0"), dir.join("s1"), dir.join("merged"));
+    ok(&study(&spec, &s0, &["--shard", "0/2"]));
+    ok(&study(&spec, &s1, &["--shard", "1/2", "--jobs", "1"]));
+    ok(&ceslam(&[
+        "study",
+        "merge",
+        "--out",
+        merged.to_str().unwrap(),
+        s0.to_str().unwrap(),
+        s1.to_str().unwrap(),
+    ]));
+    let m = rows(&merged.join("runs.csv"));
+    assert_complete(&m, 8);
+    assert_eq!(without_wall(&m), without_wall(&runs));
+    for name in ["aggregate.csv", "study.json"] {
+        assert_eq!(
+            std::fs::read(merged.join(name)).unwrap(),
+            std::fs::read(whole.join(name)).unwrap(),
+            "{name}"
+        );
+    }
+    // The figures draw the arms as one of the axes.
+    ok(&ceslam(&["plot", merged.to_str().unwrap()]));
+    assert!(merged.join("figures").join("vs_arm.svg").exists());
+}

@@ -185,9 +185,13 @@ pub fn run(args: StudyArgs) -> anyhow::Result<()> {
     let outcome = outcome?;
     if !args.quiet {
         println!(
-            "ceslam study: {} kind, {} grid points × {} seeds = {} runs{}; ran {} in {:.1} s; store {} holds {}/{}{}",
+            "ceslam study: {} kind, {} grid points{} × {} seeds = {} runs{}; ran {} in {:.1} s; store {} holds {}/{}{}",
             spec.kind,
             spec.grid_points(),
+            match spec.arms.len() {
+                0 => String::new(),
+                n => format!(" ({n} arms)"),
+            },
             spec.seeds,
             spec.runs(),
             args.shard.map_or(String::new(), |s| format!(", shard {s}")),

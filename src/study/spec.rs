@@ -1,10 +1,13 @@
-//! The study spec: a base configuration, sweep axes over configuration keys, a seed count, a
-//! backend and the kind of run; its grid, run ids, shards and hash.
+//! The study spec: a base configuration, named arms, sweep axes over configuration keys, a seed
+//! count, a backend and the kind of run; its grid, run ids, shards and hash.
 //!
 //! The grid is the Cartesian product of the axes in the order the spec lists them, the first
-//! axis varying slowest. Grid point `g` runs the seeds `first_seed .. first_seed + seeds` (the
-//! same seeds at every point, so points are compared on common random numbers); run `id =
-//! g · seeds + s` has seed `first_seed + s`. Shard `i/n` holds the runs with `id % n == i`.
+//! axis varying slowest. Named arms (`[[arm]]` tables, each a name and the configuration keys
+//! it sets) are the first, slowest axis, keyed [`ARM_KEY`] and valued by the arms' names; a
+//! grid point's configuration is the base, then its arm's keys, then its sweep values. Grid
+//! point `g` runs the seeds `first_seed .. first_seed + seeds` (the same seeds at every point,
+//! so points are compared on common random numbers); run `id = g · seeds + s` has seed
+//! `first_seed + s`. Shard `i/n` holds the runs with `id % n == i`.
 
 use std::path::{Path, PathBuf};
 
@@ -34,6 +37,10 @@ pub const MAX_SEEDS: u32 = 1_000_000;
 
 /// Largest number of runs of a study (grid points × seeds; the store keeps a set of run ids).
 pub const MAX_RUNS: u64 = 10_000_000;
+
+/// The key of the arms' axis (the first axis of a spec with `[[arm]]` tables; its column in
+/// `runs.csv` and `aggregate.csv`).
+pub const ARM_KEY: &str = "arm";
 
 /// What each run of a study is.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -71,9 +78,19 @@ struct RawSpec {
     #[serde(default)]
     config: toml::Table,
     #[serde(default)]
+    arm: Vec<RawArm>,
+    #[serde(default)]
     sweep: Vec<RawAxis>,
     #[serde(default = "default_confidence")]
     confidence: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawArm {
+    name: Option<String>,
+    #[serde(default)]
+    set: toml::Table,
 }
 
 fn default_confidence() -> f64 {
@@ -114,6 +131,26 @@ pub struct Axis {
     pub values: Vec<toml::Value>,
 }
 
+/// One named arm: the configuration keys it sets over the base.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Arm {
+    /// Its name (letters, digits and `_ . + -`): its value on the [`ARM_KEY`] axis.
+    pub name: String,
+    /// The dotted keys it sets (`key[i]` elements included) and their values, made the key's
+    /// type as `--set` makes them (an integer where a number is wanted), in the order of the
+    /// `set` table (by key; no two keys of an arm write the same value, so the order does not
+    /// matter).
+    #[serde(serialize_with = "set_as_table")]
+    pub set: Vec<(String, toml::Value)>,
+}
+
+fn set_as_table<S: serde::Serializer>(
+    set: &[(String, toml::Value)],
+    s: S,
+) -> std::result::Result<S::Ok, S::Error> {
+    s.collect_map(set.iter().map(|(k, v)| (k, v)))
+}
+
 /// A parsed and validated study spec.
 #[derive(Clone, Debug)]
 pub struct StudySpec {
@@ -135,8 +172,13 @@ pub struct StudySpec {
     pub sector: u32,
     /// The base configuration (base file, then `[config]`), as TOML.
     pub base: toml::Value,
-    /// The sweep axes.
+    /// The grid's axes: the arms' axis ([`ARM_KEY`], the arms' names) first when the spec
+    /// has arms, then the sweep axes.
     pub axes: Vec<Axis>,
+    /// The named arms, in the spec's order (empty without `[[arm]]` tables).
+    pub arms: Vec<Arm>,
+    /// Each arm's configuration: the base with the arm's keys set (parallel to `arms`).
+    arm_bases: Vec<toml::Value>,
     /// Confidence level of the t intervals of `aggregate.csv` and the figures' bands
     /// (`0 < confidence < 1`, default [`super::stats::DEFAULT_CONFIDENCE`]).
     pub confidence: f64,
@@ -157,6 +199,9 @@ struct Identity<'a> {
     /// Left out at the default, so stores made before the key existed keep their hash.
     #[serde(skip_serializing_if = "is_default_confidence")]
     confidence: f64,
+    /// Left out without arms, so specs without arms keep their hash.
+    #[serde(skip_serializing_if = "<[Arm]>::is_empty")]
+    arms: &'a [Arm],
 }
 
 fn is_default_confidence(c: &f64) -> bool {
@@ -224,12 +269,36 @@ impl StudySpec {
         }
         merge_tables(&mut base, &toml::Value::Table(raw.config.clone()));
         let full = Config::default().to_value();
+        let mut arms = raw_arms(&raw.arm, &full).map_err(&err)?;
+        for a in &raw.sweep {
+            if a.key == ARM_KEY {
+                return Err(err(format!(
+                    "sweep key `{ARM_KEY}` is the arms' axis; allowed: configuration keys (name arms with [[arm]] tables, `name` and `set`)"
+                )));
+            }
+            for arm in &arms {
+                if let Some((k, _)) = arm.set.iter().find(|(k, _)| overlaps(k, &a.key)) {
+                    return Err(err(format!(
+                        "`{k}` is set by arm `{}` and swept (sweep key `{}`); allowed: a key either set by arms or swept, not both",
+                        arm.name, a.key
+                    )));
+                }
+            }
+        }
         for assignment in sets {
             let key = set_key(&mut base, &full, assignment)?;
             if raw.sweep.iter().any(|a| a.key == key) {
                 return Err(err(format!(
                     "--set {assignment}: `{key}` is a sweep key of the spec; allowed: keys the spec does not sweep"
                 )));
+            }
+            for arm in &arms {
+                if let Some((k, _)) = arm.set.iter().find(|(k, _)| overlaps(k, &key)) {
+                    return Err(err(format!(
+                        "--set {assignment}: `{k}` is set by arm `{}`; allowed: keys the spec's arms do not set and the spec does not sweep",
+                        arm.name
+                    )));
+                }
             }
         }
         let base_config = config_of(&base, &format!("{} [config]", path.display()))?;
@@ -242,6 +311,15 @@ impl StudySpec {
             )));
         }
         let mut axes = Vec::new();
+        if !arms.is_empty() {
+            axes.push(Axis {
+                key: ARM_KEY.to_string(),
+                values: arms
+                    .iter()
+                    .map(|a| toml::Value::String(a.name.clone()))
+                    .collect(),
+            });
+        }
         for a in &raw.sweep {
             let values = axis_values(a).map_err(&err)?;
             if a.key == "seed" {
@@ -271,17 +349,25 @@ impl StudySpec {
                 return Err(err(format!(
                     "sweep key `{}` is not a configuration key; allowed: {}",
                     a.key,
-                    leaf_keys(&base)
-                        .into_iter()
-                        .filter(|k| k != "seed")
-                        .collect::<Vec<_>>()
-                        .join(", ")
+                    allowed_keys(&full)
                 )));
             }
             axes.push(Axis {
                 key: a.key.clone(),
                 values,
             });
+        }
+        // Each arm's configuration: the base (with the swept keys it lacked added above), then
+        // the arm's keys, as `--set` writes them; each value is kept as the key's type.
+        let mut arm_bases = Vec::with_capacity(arms.len());
+        for arm in &mut arms {
+            let mut v = base.clone();
+            for (key, value) in &mut arm.set {
+                set_key(&mut v, &full, &format!("{key}={value}"))
+                    .map_err(|e| err(format!("arm `{}`: {}", arm.name, e.report())))?;
+                *value = get_path(&v, key).expect("set above").clone();
+            }
+            arm_bases.push(v);
         }
         let grid = axes
             .iter()
@@ -316,6 +402,8 @@ impl StudySpec {
             sector: raw.sector,
             base,
             axes,
+            arms,
+            arm_bases,
             confidence: raw.confidence,
         };
         if spec.kind == StudyKind::Sector && raw.sector >= base_config.timing.sectors {
@@ -327,7 +415,16 @@ impl StudySpec {
         }
         // Every grid point must be a valid configuration before anything runs.
         for g in 0..spec.grid_points() {
-            let c = spec.config(g, 0)?;
+            // With arms, the error names the grid point (so its arm): an arm's value may be
+            // refused only in combination with a swept one.
+            let c = spec.config(g, 0).map_err(|e| match spec.arms.is_empty() {
+                true => e,
+                false => err(format!(
+                    "grid point {g} ({}): {}",
+                    spec.point_text(g),
+                    e.report()
+                )),
+            })?;
             if spec.kind == StudyKind::Sector && spec.sector >= c.timing.sectors {
                 return Err(err(format!(
                     "grid point {g}: `sector` = {} but timing.sectors = {}",
@@ -369,27 +466,38 @@ impl StudySpec {
             .collect()
     }
 
+    /// Grid point `g`'s values, `key = label, …` (`arm = NAME` first with arms).
+    pub fn point_text(&self, g: u64) -> String {
+        self.axes
+            .iter()
+            .zip(self.labels(g))
+            .map(|(a, l)| format!("{} = {l}", a.key))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
     /// Grid point and seed of run `id`.
     pub fn run_of(&self, id: u64) -> (u64, u64) {
         let s = u64::from(self.seeds);
         (id / s, self.first_seed + id % s)
     }
 
-    /// The validated configuration of grid point `g` with seed `seed`.
+    /// The validated configuration of grid point `g` with seed `seed`: the base, then its
+    /// arm's keys, then its sweep values.
     pub fn config(&self, g: u64, seed: u64) -> Result<Config> {
-        let mut v = self.base.clone();
-        for (&i, a) in self.point(g).iter().zip(&self.axes) {
+        let point = self.point(g);
+        let arms = usize::from(!self.arms.is_empty());
+        let mut v = match arms {
+            0 => self.base.clone(),
+            _ => self.arm_bases[point[0]].clone(),
+        };
+        for (&i, a) in point.iter().zip(&self.axes).skip(arms) {
             *get_path_mut(&mut v, &a.key).expect("key checked at parse") = a.values[i].clone();
         }
         let name = format!(
             "{} grid point {g} ({})",
             self.path.display(),
-            self.axes
-                .iter()
-                .zip(self.labels(g))
-                .map(|(a, l)| format!("{} = {l}", a.key))
-                .collect::<Vec<_>>()
-                .join(", ")
+            self.point_text(g)
         );
         let mut c = config_of(&v, &name)?;
         c.seed = seed;
@@ -422,6 +530,7 @@ impl StudySpec {
             base: self.base_toml(),
             axes: &self.axes,
             confidence: self.confidence,
+            arms: &self.arms,
         })
         .expect("identity serialises")
     }
@@ -434,6 +543,113 @@ impl StudySpec {
             .iter()
             .map(|b| format!("{b:02x}"))
             .collect()
+    }
+}
+
+/// Every configuration key but `seed`, dotted, for the error of a key that is not one.
+fn allowed_keys(full: &toml::Value) -> String {
+    leaf_keys(full)
+        .into_iter()
+        .filter(|k| k != "seed")
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Whether two dotted keys write the same value: equal, or an array and one of its elements
+/// (`a.b` and `a.b[1]`).
+fn overlaps(a: &str, b: &str) -> bool {
+    fn split(k: &str) -> (&str, Option<&str>) {
+        let k = k.trim();
+        match k.split_once('[') {
+            Some((whole, index)) => (whole.trim(), Some(index.trim())),
+            None => (k, None),
+        }
+    }
+    let ((wa, ia), (wb, ib)) = (split(a), split(b));
+    wa == wb && (ia.is_none() || ib.is_none() || ia == ib)
+}
+
+/// Whether an arm's name is a plain word: letters, digits and `_ . + -` (no CSV quoting, and
+/// `arm=NAME` reads it back).
+fn plain_word(name: &str) -> bool {
+    !name.is_empty()
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '.' | '+' | '-'))
+}
+
+/// The `[[arm]]` tables checked: names present, plain and distinct; keys configuration keys
+/// (not `seed`), each once. Values are checked when they are set.
+fn raw_arms(raw: &[RawArm], full: &toml::Value) -> std::result::Result<Vec<Arm>, String> {
+    const NAMES: &str = "a name of letters, digits and `_`, `.`, `+`, `-`";
+    let mut arms: Vec<Arm> = Vec::with_capacity(raw.len());
+    for (i, a) in raw.iter().enumerate() {
+        let n = i + 1;
+        let name = match a.name.as_deref() {
+            None => {
+                return Err(format!(
+                    "arm {n} ([[arm]] table {n}) has no `name`; allowed: {NAMES}"
+                ))
+            }
+            Some("") => {
+                return Err(format!(
+                    "arm {n} ([[arm]] table {n}) has an empty `name`; allowed: {NAMES}"
+                ))
+            }
+            Some(s) => s,
+        };
+        if !plain_word(name) {
+            return Err(format!(
+                "arm {n}: name {name:?} is not a plain word; allowed: {NAMES} (no spaces, commas or quotes)"
+            ));
+        }
+        if let Some(j) = arms.iter().position(|b| b.name == name) {
+            return Err(format!(
+                "arm name `{name}` is used twice (arms {} and {n}); allowed: a different name per arm",
+                j + 1
+            ));
+        }
+        let mut set: Vec<(String, toml::Value)> = Vec::new();
+        flatten("", &a.set, &mut set);
+        for (k, (key, _)) in set.iter().enumerate() {
+            if key == "seed" {
+                return Err(format!(
+                    "arm `{name}` sets `seed`; allowed: keys other than `seed` (seeds come from `seeds` and `first_seed`)"
+                ));
+            }
+            if get_path(full, key).is_none_or(|v| v.is_table()) {
+                return Err(format!(
+                    "arm `{name}`: `set` key `{key}` is not a configuration key; allowed: {}",
+                    allowed_keys(full)
+                ));
+            }
+            if let Some((other, _)) = set[..k].iter().find(|(o, _)| overlaps(o, key)) {
+                return Err(format!(
+                    "arm `{name}` sets `{key}` twice (as `{other}` and `{key}`); allowed: each key once"
+                ));
+            }
+        }
+        arms.push(Arm {
+            name: name.to_string(),
+            set,
+        });
+    }
+    Ok(arms)
+}
+
+/// `table`'s leaves with their dotted keys (`{ planner = { samples = 8 } }` and
+/// `{ "planner.samples" = 8 }` both give `planner.samples`; arrays are leaves).
+fn flatten(prefix: &str, table: &toml::Table, out: &mut Vec<(String, toml::Value)>) {
+    for (k, v) in table {
+        let key = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        match v {
+            toml::Value::Table(t) => flatten(&key, t, out),
+            _ => out.push((key, v.clone())),
+        }
     }
 }
 
@@ -637,5 +853,251 @@ mod tests {
         assert_eq!(a.hash(), d.hash());
         assert_ne!(a.hash(), e.hash());
         assert_eq!(e.identity()["confidence"], 0.9);
+    }
+    /// Two arms (expected; sampled with 4 samples) crossed with a sweep of the candidates.
+    const ARMS: &str = "kind = \"mission\"\nseeds = 2\nfirst_seed = 3\n\
+        [config]\nplanner.candidates = 50\n\
+        [[arm]]\nname = \"expected\"\nset = { \"planner.rollout\" = \"expected\" }\n\
+        [[arm]]\nname = \"sampled-crn\"\nset = { \"planner.rollout\" = \"sampled\", \"planner.samples\" = 4 }\n\
+        [[sweep]]\nkey = \"planner.elite_fraction\"\nvalues = [0.1, 0.2]\n";
+
+    #[test]
+    fn arms_are_the_first_slowest_axis_crossed_with_the_sweep() {
+        let s = parse(ARMS).unwrap();
+        assert_eq!(s.arms.len(), 2);
+        assert_eq!(s.axes.len(), 2);
+        assert_eq!(s.axes[0].key, ARM_KEY);
+        assert_eq!(s.grid_points(), 4);
+        assert_eq!(s.runs(), 8);
+        assert_eq!(s.labels(0), ["expected", "0.1"]);
+        assert_eq!(s.labels(1), ["expected", "0.2"]);
+        assert_eq!(s.labels(2), ["sampled-crn", "0.1"]);
+        assert_eq!(s.labels(3), ["sampled-crn", "0.2"]);
+        assert_eq!(s.run_of(5), (2, 4));
+        let default_samples = Config::default().planner.samples;
+        assert_ne!(default_samples, 4);
+        for g in 0..4 {
+            let c = s.config(g, 9).unwrap();
+            let sampled = g >= 2;
+            assert_eq!(
+                c.planner.rollout,
+                if sampled {
+                    crate::config::RolloutMode::Sampled
+                } else {
+                    crate::config::RolloutMode::Expected
+                }
+            );
+            assert_eq!(c.planner.samples, if sampled { 4 } else { default_samples });
+            assert_eq!(c.planner.elite_fraction, [0.1, 0.2][g as usize % 2]);
+            assert_eq!(c.planner.candidates, 50, "the base is kept");
+            assert_eq!(c.seed, 9);
+        }
+        // The identity records the arms; the values as the key's type.
+        let id = s.identity();
+        assert_eq!(id["arms"][1]["name"], "sampled-crn");
+        assert_eq!(id["arms"][1]["set"]["planner.samples"], 4);
+        assert_eq!(id["axes"][0]["key"], "arm");
+        assert_eq!(id["axes"][0]["values"][1], "sampled-crn");
+    }
+
+    #[test]
+    fn arms_alone_nested_tables_arrays_elements_and_left_out_keys() {
+        let s = parse(
+            "kind = \"mission\"\nseeds = 1\n\
+             [[arm]]\nname = \"base\"\n\
+             [[arm]]\nname = \"cvar_0.25\"\n[arm.set]\nplanner.rollout = \"sampled\"\nplanner.risk = \"cvar\"\nplanner.cvar_alpha = 0.25\n\
+             \"planner.elite_fraction\" = 1\n\
+             [[arm]]\nname = \"noisy+\"\nset = { \"truth.measurement_sigma\" = [0.01, 0.01, 0.01], \"filter.measurement_sigma[1]\" = 0.03 }\n",
+        )
+        .unwrap();
+        assert_eq!(s.grid_points(), 3);
+        assert_eq!(s.labels(1), ["cvar_0.25"]);
+        let d = Config::default();
+        let c = s.config(0, 1).unwrap();
+        assert_eq!(c.planner.risk, d.planner.risk);
+        assert_eq!(c.truth.measurement_sigma, d.truth.measurement_sigma);
+        let c = s.config(1, 1).unwrap();
+        assert_eq!(c.planner.risk, crate::config::RiskForm::Cvar);
+        assert_eq!(c.planner.cvar_alpha, 0.25);
+        assert_eq!(c.planner.elite_fraction, 1.0);
+        // An integer where a number is wanted is a number, as with --set.
+        let set = &s.arms[1].set;
+        let keys: Vec<&str> = set.iter().map(|(k, _)| k.as_str()).collect();
+        assert_eq!(
+            keys,
+            [
+                "planner.cvar_alpha",
+                "planner.risk",
+                "planner.rollout",
+                "planner.elite_fraction"
+            ]
+        );
+        assert_eq!(set[3].1, toml::Value::Float(1.0));
+        let c = s.config(2, 1).unwrap();
+        assert_eq!(c.truth.measurement_sigma, [0.01; 3]);
+        let mut sigma = d.filter.measurement_sigma;
+        sigma[1] = 0.03;
+        assert_eq!(c.filter.measurement_sigma, sigma);
+        assert!(s.arms[0].set.is_empty());
+    }
+
+    #[test]
+    fn arm_errors_name_the_arm_and_what_is_allowed() {
+        let arm = |body: &str| format!("kind = \"mission\"\nseeds = 1\n{body}");
+        let cases: &[(&str, &[&str])] = &[
+            (
+                "[[arm]]\nset = { \"planner.samples\" = 4 }\n",
+                &["arm 1", "has no `name`", "letters, digits"],
+            ),
+            (
+                "[[arm]]\nname = \"a\"\n[[arm]]\nname = \"\"\n",
+                &["arm 2", "empty `name`", "letters, digits"],
+            ),
+            (
+                "[[arm]]\nname = \"a\"\n[[arm]]\nname = \"b\"\n[[arm]]\nname = \"a\"\n",
+                &["arm name `a` is used twice (arms 1 and 3)", "a different name per arm"],
+            ),
+            (
+                "[[arm]]\nname = \"two words\"\n",
+                &["\"two words\" is not a plain word", "`_`, `.`, `+`, `-`"],
+            ),
+            (
+                "[[arm]]\nname = \"a,b\"\n",
+                &["\"a,b\" is not a plain word"],
+            ),
+            (
+                "[[arm]]\nname = \"x\"\nset = { \"planner.candidatez\" = 4 }\n",
+                &[
+                    "arm `x`",
+                    "`planner.candidatez` is not a configuration key",
+                    "allowed: ",
+                    "planner.candidates",
+                    "planner.risk",
+                ],
+            ),
+            (
+                "[[arm]]\nname = \"x\"\nset = { planner = 4 }\n",
+                &["arm `x`", "`planner` is not a configuration key"],
+            ),
+            (
+                "[[arm]]\nname = \"x\"\nset = { seed = 4 }\n",
+                &["arm `x` sets `seed`", "`seeds` and `first_seed`"],
+            ),
+            (
+                "[[arm]]\nname = \"x\"\nset = { \"planner.samples\" = 4, planner = { samples = 5 } }\n",
+                &["arm `x` sets `planner.samples` twice", "each key once"],
+            ),
+            (
+                "[[arm]]\nname = \"x\"\nset = { \"filter.measurement_sigma\" = [0.1, 0.1, 0.1], \"filter.measurement_sigma[0]\" = 0.2 }\n",
+                &["arm `x` sets `filter.measurement_sigma[0]` twice"],
+            ),
+            (
+                "[[arm]]\nname = \"x\"\nset = { \"planner.candidates\" = 4 }\n\
+                 [[sweep]]\nkey = \"planner.candidates\"\nvalues = [10, 20]\n",
+                &["`planner.candidates` is set by arm `x` and swept", "not both"],
+            ),
+            (
+                "[[arm]]\nname = \"x\"\nset = { \"filter.measurement_sigma[1]\" = 0.02 }\n\
+                 [[sweep]]\nkey = \"filter.measurement_sigma\"\nvalues = [[0.1, 0.1, 0.1]]\n",
+                &["`filter.measurement_sigma[1]` is set by arm `x` and swept"],
+            ),
+            (
+                "[[arm]]\nname = \"x\"\n[[sweep]]\nkey = \"arm\"\nvalues = [\"x\"]\n",
+                &["sweep key `arm` is the arms' axis", "allowed: configuration keys"],
+            ),
+            (
+                "[[sweep]]\nkey = \"arm\"\nvalues = [\"x\"]\n",
+                &["sweep key `arm` is the arms' axis"],
+            ),
+            (
+                "[[arm]]\nname = \"x\"\nset = { \"planner.candidates\" = \"many\" }\n",
+                &["arm `x`", "planner.candidates", "many", "allowed: an integer"],
+            ),
+            (
+                "[[arm]]\nname = \"x\"\nset = { \"planner.elite_fraction\" = 1.5 }\n",
+                &["arm = x", "planner.elite_fraction", "1.5", "<= 1"],
+            ),
+            (
+                "[[arm]]\nname = \"x\"\nsets = { \"planner.samples\" = 4 }\n",
+                &["sets"],
+            ),
+        ];
+        for (body, needles) in cases {
+            let e = parse(&arm(body)).unwrap_err().report();
+            for n in *needles {
+                assert!(e.contains(n), "`{n}` not in: {e}\n(spec: {body})");
+            }
+        }
+    }
+
+    #[test]
+    fn a_set_of_a_key_an_arm_sets_is_refused() {
+        let sets = |s: &[&str]| -> Vec<String> { s.iter().map(|x| x.to_string()).collect() };
+        let e =
+            StudySpec::parse_with_sets(ARMS, Path::new("t.toml"), &sets(&["planner.samples=4"]))
+                .unwrap_err()
+                .to_string();
+        assert!(
+            e.contains("--set planner.samples=4")
+                && e.contains("`planner.samples` is set by arm `sampled-crn`"),
+            "{e}"
+        );
+        let e = StudySpec::parse_with_sets(
+            ARMS,
+            Path::new("t.toml"),
+            &sets(&["planner.elite_fraction=0.3"]),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("sweep key"), "{e}");
+        // A key no arm sets goes into the base of every arm.
+        let s =
+            StudySpec::parse_with_sets(ARMS, Path::new("t.toml"), &sets(&["planner.iterations=3"]))
+                .unwrap();
+        assert!((0..4).all(|g| s.config(g, 1).unwrap().planner.iterations == 3));
+    }
+
+    #[test]
+    fn specs_without_arms_keep_their_hash_and_arms_are_part_of_it() {
+        // Computed before arms existed: a spec without arms hashes as it did.
+        let a = parse("kind = \"mission\"\nseeds = 2\n").unwrap();
+        assert_eq!(
+            a.hash(),
+            "0e3b9b0bf64fc72ee73f4035c71478286dc2b423832c071f3540bc4d87d8f312"
+        );
+        let b = parse(
+            "kind = \"mission\"\nseeds = 3\nfirst_seed = 5\n[config]\nplanner.candidates = 50\n\
+             [[sweep]]\nkey = \"planner.rollout\"\nvalues = [\"expected\", \"sampled\"]\n\
+             [[sweep]]\nkey = \"planner.elite_fraction\"\nvalues = [0.1, 0.2]\n",
+        )
+        .unwrap();
+        assert_eq!(
+            b.hash(),
+            "4baf6dd3d752b530aff8860a5fa4fc6a87ea7c72ddb0a24ffa0006d37748cb7f"
+        );
+        assert!(a.identity().get("arms").is_none());
+        // Arms: their names, their order and their values count; the formatting does not.
+        let arms = parse(ARMS).unwrap();
+        let same = parse(&ARMS.replace(
+            "set = { \"planner.rollout\" = \"sampled\", \"planner.samples\" = 4 }",
+            "set.planner.rollout = \"sampled\"\nset.planner.samples = 4",
+        ))
+        .unwrap();
+        assert_eq!(arms.hash(), same.hash());
+        for changed in [
+            ARMS.replace("\"expected\" }", "\"sampled\" }"),
+            ARMS.replace("= 4", "= 8"),
+            ARMS.replace("sampled-crn", "sampled"),
+            ARMS.replace("name = \"expected\"", "name = \"expected2\""),
+        ] {
+            assert_ne!(arms.hash(), parse(&changed).unwrap().hash(), "{changed}");
+        }
+        // The arms in the other order.
+        let swapped = "kind = \"mission\"\nseeds = 2\nfirst_seed = 3\n\
+            [config]\nplanner.candidates = 50\n\
+            [[arm]]\nname = \"sampled-crn\"\nset = { \"planner.rollout\" = \"sampled\", \"planner.samples\" = 4 }\n\
+            [[arm]]\nname = \"expected\"\nset = { \"planner.rollout\" = \"expected\" }\n\
+            [[sweep]]\nkey = \"planner.elite_fraction\"\nvalues = [0.1, 0.2]\n";
+        assert_ne!(arms.hash(), parse(swapped).unwrap().hash());
     }
 }

@@ -5,9 +5,9 @@
 
 use std::collections::BTreeMap;
 
-use super::super::runs::parse_metric;
 use super::super::compare::metric_better;
 use super::super::paired::Better;
+use super::super::runs::parse_metric;
 use super::super::stats::{percent, Stats, Tails};
 use super::info::StoreInfo;
 use super::rows::csv_line;
@@ -48,8 +48,17 @@ pub fn aggregate_csv(info: &StoreInfo, runs: &[Vec<String>]) -> Vec<u8> {
             fields.push(name.clone());
             fields.push(s.n.to_string());
             fields.extend(
-                [s.mean, s.std, s.lo, s.hi, t.p10, t.p50, t.p90, t.worst10_mean]
-                    .map(|v| format!("{v}")),
+                [
+                    s.mean,
+                    s.std,
+                    s.lo,
+                    s.hi,
+                    t.p10,
+                    t.p50,
+                    t.p90,
+                    t.worst10_mean,
+                ]
+                .map(|v| format!("{v}")),
             );
             out.extend(csv_line(&fields));
         }

@@ -1,5 +1,6 @@
 //! `study.json`: what a store holds ([`StoreInfo`]), read and checked against the spec.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -49,6 +50,16 @@ pub struct AxisInfo {
     pub values: Vec<String>,
 }
 
+/// One named arm as recorded in `study.json`: its name (its value on the `arm` axis) and the
+/// configuration keys it sets, with their values' labels (as the CSV files write values).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ArmInfo {
+    /// The arm's name.
+    pub name: String,
+    /// Dotted key → value label, e.g. `"planner.samples": "16"`.
+    pub set: BTreeMap<String, String>,
+}
+
 /// `study.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StoreInfo {
@@ -76,8 +87,12 @@ pub struct StoreInfo {
     pub runs: u64,
     /// The shard this store holds (`null`: the whole study).
     pub shard: Option<Shard>,
-    /// The sweep axes.
+    /// The grid's axes (with arms, the `arm` axis first, valued by the arms' names).
     pub axes: Vec<AxisInfo>,
+    /// The named arms and the keys each sets (absent in stores of specs without arms, and in
+    /// stores made before arms existed).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub arms: Vec<ArmInfo>,
     /// Metric columns of `runs.csv`.
     pub metrics: Vec<String>,
     /// Sector stores: whether the store keeps `costs.csv` and `distribution.csv` (the sorted
@@ -93,7 +108,8 @@ pub struct StoreInfo {
     pub spec_path: String,
     /// The spec's text.
     pub spec_text: String,
-    /// What the hash covers (the base configuration, axes, seeds, kind, backend, precision).
+    /// What the hash covers (the base configuration, axes, arms, seeds, kind, backend,
+    /// precision).
     pub identity: serde_json::Value,
 }
 
@@ -133,6 +149,18 @@ impl StoreInfo {
                         .values
                         .iter()
                         .map(super::super::spec::value_label)
+                        .collect(),
+                })
+                .collect(),
+            arms: spec
+                .arms
+                .iter()
+                .map(|a| ArmInfo {
+                    name: a.name.clone(),
+                    set: a
+                        .set
+                        .iter()
+                        .map(|(k, v)| (k.clone(), super::super::spec::value_label(v)))
                         .collect(),
                 })
                 .collect(),

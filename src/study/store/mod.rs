@@ -33,7 +33,7 @@ use crate::fsio::{self, Lock, Vacancy};
 
 pub use aggregate::{aggregate_csv, aggregate_header};
 pub use append::Store;
-pub use info::{AxisInfo, Shard, StoreInfo};
+pub use info::{ArmInfo, AxisInfo, Shard, StoreInfo};
 pub use merge::{merge, MergeReport};
 pub use rows::{csv_line, history_header, Detail, StoreData};
 
