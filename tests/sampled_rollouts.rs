@@ -399,7 +399,11 @@ fn sample_feasibility_judges_the_references_theta() {
         for sample in 0..3 {
             sample_terminal_reference(d, CostKind::Tcm, key, sample, &eta, &mut s, Draws::Philox);
             let (theta, largest) = sample_theta(d, key, sample, &eta, Draws::Philox);
-            assert_eq!(theta.to_bits(), s.truth()[4].to_bits(), "candidate {c} sample {sample}");
+            assert_eq!(
+                theta.to_bits(),
+                s.truth()[4].to_bits(),
+                "candidate {c} sample {sample}"
+            );
             assert!(largest >= theta.abs());
         }
         let d32 = &p.f32;
@@ -407,7 +411,11 @@ fn sample_feasibility_judges_the_references_theta() {
         let mut s32 = Scratch::new(d32.n);
         sample_terminal_reference(d32, CostKind::Tcm, key, 1, &eta32, &mut s32, Draws::Philox);
         let (theta32, _) = sample_theta(d32, key, 1, &eta32, Draws::Philox);
-        assert_eq!(theta32.to_bits(), s32.truth()[4].to_bits(), "f32, candidate {c}");
+        assert_eq!(
+            theta32.to_bits(),
+            s32.truth()[4].to_bits(),
+            "f32, candidate {c}"
+        );
     }
     // A bound between the samples' largest |θ|: infeasible under "samples" once a sample above
     // it is among the K, feasible under "mean" (the nominal path stays inside).
@@ -450,6 +458,9 @@ fn sample_feasibility_judges_the_references_theta() {
             &mut s,
             Draws::Philox,
         );
-        assert!(mean.cost.is_finite(), "K = {k}: the nominal path stays inside");
+        assert!(
+            mean.cost.is_finite(),
+            "K = {k}: the nominal path stays inside"
+        );
     }
 }

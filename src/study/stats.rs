@@ -194,7 +194,10 @@ mod tests {
         assert_eq!(Tails::of(&xs, Some(false)).worst10_mean, 1.5);
         assert!(Tails::of(&xs, None).worst10_mean.is_nan());
         // numpy.percentile([3, 1, 4, 1, 5, 9], [10, 50, 90]) = [1.0, 3.5, 7.0]
-        let t = Tails::of(&[3.0, 1.0, 4.0, 1.0, 5.0, 9.0, f64::NAN, f64::INFINITY], None);
+        let t = Tails::of(
+            &[3.0, 1.0, 4.0, 1.0, 5.0, 9.0, f64::NAN, f64::INFINITY],
+            None,
+        );
         assert_eq!((t.p10, t.p50, t.p90), (1.0, 3.5, 7.0));
         let t = Tails::of(&[], Some(true));
         assert!(t.p10.is_nan() && t.worst10_mean.is_nan());
