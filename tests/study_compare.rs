@@ -254,6 +254,35 @@ fn compare_matches_an_independent_computation() {
     .unwrap();
     assert_eq!(json["reference"], "planner.elite_fraction=0.1");
     assert_eq!(json["rows"].as_array().unwrap().len(), 4);
+    // aggregate.csv's tails: type-7 percentiles (numpy's default) and the worst tenth, here the
+    // single lowest of six seeds of a higher-is-better count.
+    let (ah, agg) = table(&Path::new(&store).join("aggregate.csv"));
+    let row = agg
+        .iter()
+        .find(|r| {
+            r[col(&ah, "planner.elite_fraction")] == "0.1"
+                && r[col(&ah, "metric")] == "observed_controlled"
+        })
+        .unwrap();
+    let mut xs: Vec<f64> = runs
+        .iter()
+        .filter(|r| r[col(&rh, "planner.elite_fraction")] == "0.1")
+        .map(|r| r[col(&rh, "observed_controlled")].parse().unwrap())
+        .collect();
+    xs.sort_by(f64::total_cmp);
+    let type7 = |q: f64| {
+        let h = q * 5.0;
+        let lo = h.floor() as usize;
+        xs[lo] + (h - lo as f64) * (xs[(lo + 1).min(5)] - xs[lo])
+    };
+    for (c, want) in [
+        ("p10", type7(0.1)),
+        ("p50", type7(0.5)),
+        ("p90", type7(0.9)),
+        ("worst10_mean", xs[0]),
+    ] {
+        close(row[col(&ah, c)].parse().unwrap(), want, c);
+    }
     // The forest plot is drawn beside the store's other figures.
     ok(&ceslam(&["plot", &store]));
     assert!(Path::new(&store).join("figures/forest.svg").exists());

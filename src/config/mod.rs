@@ -728,6 +728,19 @@ mod tests {
             "chance",
             "tcm",
         );
+        check(
+            &|c| {
+                c.planner.rollout = RolloutMode::Expected;
+                c.planner.feasibility = Feasibility::Samples;
+            },
+            "planner.feasibility",
+            "samples",
+            "sampled",
+        );
+        let e = Config::from_toml("[planner]\nfeasibility = \"every\"\n", Path::new("f.toml"))
+            .unwrap_err()
+            .report();
+        assert!(e.contains("every") && e.contains("samples"), "{e}");
         // Unused, the threshold is not held against a small sector.
         let mut c = Config::default();
         c.landmarks.count = 1;

@@ -1,8 +1,9 @@
 //! [`Config::validate`]: every key's allowed range, checked before any work.
 
 use super::{
-    Config, CostKind, ReplanMode, RiskForm, RolloutMode, GATE_PROBABILITY_MIN, MAX_LANDMARK_STEPS,
-    MAX_NOISE_BETA, MAX_SEED, MAX_STEPS, SIGMA_ANGLE_MAX, SIGMA_ANGLE_MIN, SIGMA_LENGTH_MIN,
+    Config, CostKind, Feasibility, ReplanMode, RiskForm, RolloutMode, GATE_PROBABILITY_MIN,
+    MAX_LANDMARK_STEPS, MAX_NOISE_BETA, MAX_SEED, MAX_STEPS, SIGMA_ANGLE_MAX, SIGMA_ANGLE_MIN,
+    SIGMA_LENGTH_MIN,
 };
 use crate::error::{Error, Result};
 use crate::rng::MAX_FIELD;
@@ -92,6 +93,13 @@ impl Config {
                 "planner.risk",
                 p.risk,
                 "\"mean\" unless planner.rollout = \"sampled\" (the risk forms fold samples)",
+            ));
+        }
+        if p.feasibility == Feasibility::Samples && p.rollout != RolloutMode::Sampled {
+            return Err(Error::invalid(
+                "planner.feasibility",
+                p.feasibility,
+                "\"mean\" unless planner.rollout = \"sampled\" (\"samples\" judges the samples' θ paths)",
             ));
         }
         if p.risk == RiskForm::Chance && p.cost != CostKind::Tuo {

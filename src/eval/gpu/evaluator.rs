@@ -410,7 +410,7 @@ impl GpuEvaluator {
     pub fn layout(&self, problem: &SectorProblem) -> Result<KernelLayout> {
         if problem.feasibility == Feasibility::Samples {
             return Err(Error::Gpu(
-                "planner.feasibility = \"samples\" (every sample's θ path judged) has no GPU kernel; the CPU path scores it"
+                "planner.feasibility = \"samples\" (every sample's θ path judged) has no GPU kernel; `--backend auto` scores such sectors on the CPU path, `--backend cpu` every sector"
                     .into(),
             ));
         }
