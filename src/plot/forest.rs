@@ -168,6 +168,8 @@ impl Figure for Forest {
                         "p {}  {}/{}/{}",
                         if r.holm_p.is_nan() {
                             "-".to_string()
+                        } else if r.holm_p < 0.001 {
+                            "< 0.001".to_string()
                         } else {
                             format!("{:.3}", r.holm_p)
                         },
