@@ -17,7 +17,8 @@
 //!   `n ≤ EXACT_MAX` (coverage at least `c` for continuous data), from the normal
 //!   approximation with continuity correction above (`k − 1 = ⌊n(n+1)/4 − 1/2 − z σ⌋`,
 //!   `z = Φ⁻¹((1 + c)/2)`, `σ² = n(n+1)(2n+1)/24`; coverage about `c`). All `n` differences,
-//!   zeros included, enter the Walsh averages; memory and time are `O(n²)`;
+//!   zeros included, enter the Walsh averages; memory and time are `O(n²)`, so beyond
+//!   [`HL_MAX`] pairs the three are `NaN`;
 //! - the two-sided Wilcoxon signed-rank test of `d` symmetric about 0 ([`wilcoxon_signed_rank`]);
 //! - wins, ties and losses of the arm, pair by pair, by the metric's [`Better`] direction;
 //! - the reference's mean over the pairs used and the mean difference relative to it.
@@ -105,6 +106,11 @@ pub struct Paired {
     pub rel_diff: f64,
 }
 
+/// The most pairs for which the Hodges–Lehmann estimate and interval are computed: their
+/// `n(n + 1)/2` Walsh averages are formed and sorted (5,000 pairs: 12.5 million values, 100 MB);
+/// beyond, those three fields are `NaN` (the median, its interval and the test still are).
+pub const HL_MAX: usize = 5_000;
+
 /// The largest number of (non-zero) differences for which the signed-rank p-value and the
 /// Hodges–Lehmann interval use the exact distribution; above it, the normal approximation.
 pub const EXACT_MAX: usize = 50;
@@ -170,9 +176,17 @@ pub fn paired(arm: &[f64], reference: &[f64], confidence: f64, better: Better) -
         None => (f64::NAN, f64::NAN),
     };
 
-    let walsh = walsh_averages(&d);
+    // The Walsh averages take n(n + 1)/2 values: beyond HL_MAX pairs they are not formed.
+    let walsh = if n <= HL_MAX {
+        walsh_averages(&d)
+    } else {
+        Vec::new()
+    };
     let hl_diff = median_of_sorted(&walsh);
-    let (hl_lo, hl_hi) = match valid.then(|| hl_rank(n, confidence, EXACT_MAX)).flatten() {
+    let (hl_lo, hl_hi) = match (valid && n <= HL_MAX)
+        .then(|| hl_rank(n, confidence, EXACT_MAX))
+        .flatten()
+    {
         Some(k) => (walsh[k - 1], walsh[walsh.len() - k]),
         None => (f64::NAN, f64::NAN),
     };
@@ -815,6 +829,19 @@ mod tests {
             let approx = n as f64 / 2.0 - 0.5 - 1.959_964 * (n as f64).sqrt() / 2.0 + 1.0;
             assert!((k - approx).abs() <= 1.5, "n {n}: {k} vs {approx}");
         }
+    }
+
+    #[test]
+    fn hodges_lehmann_is_left_out_beyond_its_bound() {
+        let n = HL_MAX + 1;
+        let arm: Vec<f64> = (0..n).map(|i| (i % 7) as f64).collect();
+        let reference = vec![3.0; n];
+        let p = paired(&arm, &reference, 0.95, Better::Lower);
+        assert_eq!(p.n, n);
+        assert!(p.hl_diff.is_nan() && p.hl_lo.is_nan() && p.hl_hi.is_nan());
+        assert!(p.median_lo.is_finite() && p.wilcoxon_p.is_finite() && p.ci_lo.is_finite());
+        let small = paired(&arm[..HL_MAX], &reference[..HL_MAX], 0.95, Better::Lower);
+        assert!(small.hl_diff.is_finite() && small.hl_lo.is_finite());
     }
 
     #[test]
