@@ -13,6 +13,11 @@
 //!   exist, is empty, or holds only leftovers of an interrupted write (`*.tmp` files, a lock
 //!   file) counts as new; [`clear_leftovers`] removes those leftovers.
 //! - [`create_locked`]: makes a folder (its entry `fsync`ed) and takes the lock file inside it.
+//! - [`open_nofollow`] / [`refuse_symlink`]: every file this tool creates or writes (lock files,
+//!   `.tmp` files, atomic writes' targets, appended tables, `<dir>.partial`) is refused where a
+//!   symbolic link stands in its place, never written through: the link is checked with
+//!   `lstat` first and the file opened with `O_NOFOLLOW` (on Linux), so a link made between the
+//!   check and the open fails too.
 
 use std::fs::{File, OpenOptions, TryLockError};
 use std::io::{Read as _, Write as _};
@@ -26,6 +31,67 @@ pub const LOCK_NAME: &str = ".lock";
 /// An [`Error::Io`] reading `cannot {what} {path}`.
 pub fn io_err(what: &str, p: &Path, e: std::io::Error) -> Error {
     Error::io(format!("cannot {what} {}", p.display()), e)
+}
+
+/// `O_NOFOLLOW` of `open(2)` on Linux x86-64 and aarch64 (`0o400000`, `<asm-generic/fcntl.h>`;
+/// other architectures use other values, so they rely on the `lstat` check alone): an open of
+/// a symbolic link fails with `ELOOP` instead of following it. The crate has no `libc`
+/// dependency for this one constant.
+#[cfg(all(
+    target_os = "linux",
+    any(target_arch = "x86_64", target_arch = "aarch64")
+))]
+const O_NOFOLLOW: i32 = 0o400000;
+
+/// An [`Error::Io`] saying that `path` is a symbolic link that this tool will not write
+/// through (naming its target where it can be read).
+pub fn symlink_err(path: &Path) -> Error {
+    let target = std::fs::read_link(path)
+        .map_or_else(|_| String::new(), |t| format!(" (to {})", t.display()));
+    Error::io(
+        format!("cannot write {}", path.display()),
+        std::io::Error::other(format!(
+            "it is a symbolic link{target}, and ceslam will not write through a symbolic link; \
+             remove the link or choose another path"
+        )),
+    )
+}
+
+/// Whether `path` itself (not what it points to) is a symbolic link.
+fn is_symlink(path: &Path) -> bool {
+    std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink())
+}
+
+/// Refuses `path` ([`symlink_err`]) when a symbolic link stands there, dangling or not.
+pub fn refuse_symlink(path: &Path) -> Result<()> {
+    if is_symlink(path) {
+        Err(symlink_err(path))
+    } else {
+        Ok(())
+    }
+}
+
+/// Opens `path` with `options` and never through a symbolic link: one in its place is refused
+/// ([`symlink_err`]) before the open, and (on Linux) the open itself carries `O_NOFOLLOW`, so a
+/// link made in between fails too. `what` names the step in other errors (`cannot {what}
+/// {path}`).
+pub fn open_nofollow(options: &mut OpenOptions, path: &Path, what: &str) -> Result<File> {
+    refuse_symlink(path)?;
+    #[cfg(all(
+        target_os = "linux",
+        any(target_arch = "x86_64", target_arch = "aarch64")
+    ))]
+    {
+        use std::os::unix::fs::OpenOptionsExt as _;
+        options.custom_flags(O_NOFOLLOW);
+    }
+    options.open(path).map_err(|e| {
+        if is_symlink(path) {
+            symlink_err(path)
+        } else {
+            io_err(what, path, e)
+        }
+    })
 }
 
 /// `fsync`s a folder, so that a rename or a new entry in it survives a power loss.
@@ -48,20 +114,39 @@ pub fn parent_of(path: &Path) -> &Path {
     }
 }
 
+/// Opens `path` for writing, created or truncated, never through a symbolic link
+/// ([`open_nofollow`]).
+fn create_nofollow(path: &Path) -> Result<File> {
+    open_nofollow(
+        OpenOptions::new().write(true).create(true).truncate(true),
+        path,
+        "create",
+    )
+}
+
 /// Writes `bytes` to a new file `path` and `fsync`s it (not atomic: for files inside a folder
-/// that is renamed into place as a whole).
+/// that is renamed into place as a whole). A symbolic link at `path` is refused.
 pub fn write_synced(path: &Path, bytes: &[u8]) -> Result<()> {
-    let mut f = File::create(path).map_err(|e| io_err("create", path, e))?;
+    let mut f = create_nofollow(path)?;
     f.write_all(bytes).map_err(|e| io_err("write", path, e))?;
     f.sync_all().map_err(|e| io_err("sync", path, e))
 }
 
 /// Writes `path` whole: into `path.tmp`, `fsync`, rename, `fsync` the folder. A failed write
-/// removes its `.tmp` file.
+/// removes the `.tmp` file it made. A symbolic link at `path` or at `path.tmp` is refused
+/// (the rename would replace a link at `path`, not write through it, but a link there is
+/// never this tool's file): nothing is written and the link is left as it is.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    refuse_symlink(path)?;
     let tmp = PathBuf::from(format!("{}.tmp", path.display()));
-    let result = write_synced(&tmp, bytes)
+    let mut f = create_nofollow(&tmp)?;
+    let result = f
+        .write_all(bytes)
+        .map_err(|e| io_err("write", &tmp, e))
+        .and_then(|()| f.sync_all().map_err(|e| io_err("sync", &tmp, e)))
+        .and_then(|()| refuse_symlink(path))
         .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| io_err("rename", path, e)));
+    drop(f);
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
@@ -210,9 +295,10 @@ pub struct Lock {
     file: Option<File>,
 }
 
+/// Whether the open file `a` is the file at `path` itself (a symbolic link there is not).
 fn same_file(a: &File, path: &Path) -> bool {
     use std::os::unix::fs::MetadataExt as _;
-    match (a.metadata(), std::fs::metadata(path)) {
+    match (a.metadata(), std::fs::symlink_metadata(path)) {
         (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
         _ => false,
     }
@@ -220,16 +306,19 @@ fn same_file(a: &File, path: &Path) -> bool {
 
 impl Lock {
     /// Takes the lock file `path` for `what` (named in the error): refused with an error naming
-    /// the holder's pid and host while a live process holds it; a stale lock is taken over.
+    /// the holder's pid and host while a live process holds it; a stale lock is taken over. A
+    /// symbolic link at `path` is refused ([`open_nofollow`]), its target left untouched.
     pub fn acquire(path: &Path, what: &str) -> Result<Lock> {
         for _ in 0..8 {
-            let mut file = OpenOptions::new()
-                .read(true)
-                .write(true)
-                .create(true)
-                .truncate(false)
-                .open(path)
-                .map_err(|e| io_err("create the lock file", path, e))?;
+            let mut file = open_nofollow(
+                OpenOptions::new()
+                    .read(true)
+                    .write(true)
+                    .create(true)
+                    .truncate(false),
+                path,
+                "create the lock file",
+            )?;
             let held = match file.try_lock() {
                 Ok(()) => false,
                 Err(TryLockError::WouldBlock) => true,
@@ -374,6 +463,60 @@ mod tests {
         std::fs::write(d.join("notes.txt"), "keep").unwrap();
         assert!(!is_vacant(&d).unwrap());
         assert!(!is_vacant(&d.join("notes.txt")).unwrap());
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn symbolic_links_are_refused_never_written_through() {
+        use std::os::unix::fs::symlink;
+        let d = scratch("links");
+        let precious = d.join("precious.txt");
+        std::fs::write(&precious, "keep").unwrap();
+        let refused = |e: Error, name: &str| {
+            let e = e.to_string();
+            assert!(
+                e.contains(&format!("{name}: it is a symbolic link"))
+                    && e.contains("will not write through"),
+                "{e}"
+            );
+        };
+        // The lock file, an atomic write's target and its `.tmp`, a synced file, an append.
+        symlink(&precious, d.join(LOCK_NAME)).unwrap();
+        refused(
+            Lock::acquire(&d.join(LOCK_NAME), "x").unwrap_err(),
+            LOCK_NAME,
+        );
+        symlink(&precious, d.join("study.json")).unwrap();
+        refused(
+            write_atomic(&d.join("study.json"), b"{}").unwrap_err(),
+            "study.json",
+        );
+        assert!(!d.join("study.json.tmp").exists());
+        symlink(&precious, d.join("runs.csv.tmp")).unwrap();
+        refused(
+            write_atomic(&d.join("runs.csv"), b"x").unwrap_err(),
+            "runs.csv.tmp",
+        );
+        assert!(!d.join("runs.csv").exists() && is_symlink(&d.join("runs.csv.tmp")));
+        symlink(&precious, d.join("summary.json")).unwrap();
+        refused(
+            write_synced(&d.join("summary.json"), b"{}").unwrap_err(),
+            "summary.json",
+        );
+        let mut append = OpenOptions::new();
+        append.append(true);
+        refused(
+            open_nofollow(&mut append, &d.join("summary.json"), "open").unwrap_err(),
+            "summary.json",
+        );
+        // A dangling link is refused too (nothing is made through it).
+        symlink(d.join("made"), d.join("dangling")).unwrap();
+        refused(
+            write_synced(&d.join("dangling"), b"x").unwrap_err(),
+            "dangling",
+        );
+        assert!(!d.join("made").exists());
+        assert_eq!(std::fs::read_to_string(&precious).unwrap(), "keep");
         std::fs::remove_dir_all(&d).unwrap();
     }
 

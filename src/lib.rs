@@ -49,6 +49,7 @@
 
 pub mod bench;
 pub mod config;
+pub mod diff;
 pub mod error;
 pub mod eval;
 pub mod fsio;

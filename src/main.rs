@@ -32,6 +32,8 @@ enum Command {
     /// Print the effective configuration (the defaults, `-c FILE`, then `--set`), one comment
     /// per key.
     Config(cli::ConfigArgs),
+    /// Compare two run folders file by file and column by column (exit 0 equal, 1 differ).
+    Diff(cli::diff::DiffArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -52,6 +54,7 @@ fn main() -> std::process::ExitCode {
         Command::Bench(args) => cli::bench::bench(args),
         Command::Adapters => cli::adapters(),
         Command::Config(args) => cli::config(&args),
+        Command::Diff(args) => return cli::diff::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

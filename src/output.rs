@@ -640,13 +640,13 @@ fn bad_out(dir: &Path, allowed: &str) -> Error {
     Error::invalid("--out", dir.display(), allowed)
 }
 
-/// `<parent>/<name><suffix>`.
+/// `<parent>/<name><suffix>` (`<name><suffix>` for a bare name, as the user wrote it).
 fn sibling(dir: &Path, suffix: &str) -> PathBuf {
     let name = dir
         .file_name()
         .expect("checked by the caller")
         .to_string_lossy();
-    fsio::parent_of(dir).join(format!("{name}{suffix}"))
+    dir.with_file_name(format!("{name}{suffix}"))
 }
 
 /// Whether `dir` is free for a run folder: absent, or (with `empty_ok`) an empty folder (a run
@@ -662,7 +662,8 @@ fn free(dir: &Path, empty_ok: bool) -> Result<bool> {
 
 /// Takes the lock of `dir` and makes `<dir>.partial` (a `.partial` left by a killed run is
 /// removed first: its lock was stale). `Ok(None)`: `dir` is taken (locked by a live run, or
-/// present and not allowed).
+/// present and not allowed). A symbolic link at `<dir>.lock` or `<dir>.partial` is refused
+/// ([`fsio::symlink_err`]), never followed, removed or skipped.
 fn try_claim(dir: &Path, empty_ok: bool) -> Result<Option<RunFolder>> {
     let parent = fsio::parent_of(dir);
     std::fs::create_dir_all(parent).map_err(|e| io_err("create the folder", parent, e))?;
@@ -678,6 +679,9 @@ fn try_claim(dir: &Path, empty_ok: bool) -> Result<Option<RunFolder>> {
         return Ok(None);
     }
     let partial = sibling(dir, ".partial");
+    // A symbolic link in its place is refused, not removed or followed: it is not a leftover
+    // of this tool.
+    fsio::refuse_symlink(&partial)?;
     if std::fs::symlink_metadata(&partial).is_ok() {
         std::fs::remove_dir_all(&partial).map_err(|e| io_err("clear", &partial, e))?;
     }
@@ -839,6 +843,7 @@ pub fn write_run(
         fsio::write_synced(&partial.join(name), text.as_bytes())?;
     }
     fsio::sync_dir(&partial)?;
+    fsio::refuse_symlink(&dir)?;
     if dir.is_dir() {
         // An empty folder given with --out.
         std::fs::remove_dir(&dir).map_err(|e| io_err("replace", &dir, e))?;

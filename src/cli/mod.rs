@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod compare;
+pub mod diff;
 pub mod plot;
 pub mod run;
 #[cfg(feature = "gpu")]
@@ -29,6 +30,25 @@ where
             return Err(format!("out of range; {rule}"));
         }
         T::try_from(v).map_err(|_| format!("out of range; {rule}"))
+    }
+}
+
+/// A clap parser for a number flag whose range the configuration checks (it names the key;
+/// `rule` is that range, for this parser's own message). Any text Rust reads as an `f64` is
+/// taken, so `-inf`, `inf` and `nan` reach it rather than clap reading `-inf` as an unknown
+/// flag (the flag also needs `allow_hyphen_values`); a value that is not a finite number, or
+/// not a number at all, is refused here naming `rule`.
+pub fn number(rule: &'static str) -> impl Fn(&str) -> Result<f64, String> + Clone + Send + Sync {
+    move |s: &str| {
+        let v: f64 = s
+            .trim()
+            .parse()
+            .map_err(|_| format!("not a number; allowed: {rule}"))?;
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(format!("not a finite number; allowed: {rule}"))
+        }
     }
 }
 

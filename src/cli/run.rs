@@ -16,7 +16,10 @@ use ceslam::mission::{run_mission, MissionObserver, SectorRecord};
 use ceslam::planning::ce::CeIteration;
 use ceslam::Config;
 
-use super::{choice, integer, ConfigArgs, Estimate, MAX_THREADS};
+use super::{choice, integer, number, ConfigArgs, Estimate, MAX_THREADS};
+
+/// What `--elite-fraction` allows (the rule `planner.elite_fraction`'s check names too).
+const ELITE_FRACTION_RULE: &str = "0 < elite_fraction <= 1 (`planner.elite_fraction`)";
 
 #[derive(Args)]
 pub struct RunArgs {
@@ -40,8 +43,8 @@ pub struct RunArgs {
     /// Largest number of CE iterations (`planner.iterations`; old name `--ce-iterations`).
     #[arg(long, alias = "ce-iterations", allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
     iterations: Option<u32>,
-    /// Elite fraction ρ (`planner.elite_fraction`).
-    #[arg(long, allow_negative_numbers = true)]
+    /// Elite fraction ρ (`planner.elite_fraction`), 0 < ρ <= 1.
+    #[arg(long, allow_hyphen_values = true, value_parser = number(ELITE_FRACTION_RULE))]
     elite_fraction: Option<f64>,
     /// Optimisation orbits (`mission.optimisation_orbits`; short name `--orbits`).
     #[arg(long, alias = "orbits", allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
@@ -143,7 +146,8 @@ impl MissionObserver for Progress {
     }
 }
 
-/// Upper bounds of a run's work: filter steps per twin, rollouts, steps per rollout.
+/// Upper bounds of a run's work: filter steps per twin, rollouts, steps per rollout
+/// (saturating: the largest valid configurations exceed `u64`).
 fn work(c: &Config) -> (u64, u64, u64) {
     let (t, m, p) = (&c.timing, &c.mission, &c.planner);
     let per_sector = u64::from(t.boxes) * u64::from(t.steps_per_box);
@@ -152,11 +156,14 @@ fn work(c: &Config) -> (u64, u64, u64) {
         RolloutMode::Sampled => u64::from(p.samples),
         RolloutMode::Expected => 1,
     };
-    let rollouts = u64::from(m.optimisation_orbits)
-        * u64::from(t.sectors)
-        * u64::from(p.iterations)
-        * u64::from(p.candidates)
-        * samples;
+    let rollouts = [
+        u64::from(t.sectors),
+        u64::from(p.iterations),
+        u64::from(p.candidates),
+        samples,
+    ]
+    .into_iter()
+    .fold(u64::from(m.optimisation_orbits), u64::saturating_mul);
     (
         orbits * u64::from(t.sectors) * per_sector,
         rollouts,
@@ -164,23 +171,47 @@ fn work(c: &Config) -> (u64, u64, u64) {
     )
 }
 
-/// Whether to say up front how large the run is: no progress bar shows it, and the work is
-/// large (the rollouts' steps, weighted by the state size for TCM, or the filter's steps by
-/// the landmarks).
-fn progress_bar_absent_and_large(c: &Config, no_bar: bool) -> bool {
-    let (steps, rollouts, per) = work(c);
-    let n = 5 + 3 * u64::from(c.landmarks.count);
-    let weight = match c.planner.cost {
-        CostKind::Tcm => n / 10,
-        CostKind::Tuo => 1,
+/// Flops of one visibility test of a landmark in a TUO rollout step (range, azimuth and
+/// elevation against the field of view): a rough count, the note needs no more.
+const TUO_TEST_FLOPS: f64 = 8.0;
+
+/// A run is large, and says so before the work, from this many flops on (about 20 s or more
+/// on one core).
+const LARGE_RUN_FLOPS: f64 = 2e11;
+
+/// An upper bound of a run's arithmetic, in flops ([`ceslam::eval::flops`]): the filter's
+/// steps (a predict and up to one update per landmark each step, the updates quadratic in the
+/// state; the recognition orbits once, the optimisation orbits for each twin) and the
+/// rollouts' steps (TCM: the same on the rollout's covariance; TUO: a visibility test of every
+/// landmark each step, so it too grows with the map).
+fn run_flops(c: &Config) -> f64 {
+    use ceslam::eval::flops::{joint_update, predict};
+    let (_, rollouts, per) = work(c);
+    let t = &c.timing;
+    let per_orbit = f64::from(t.sectors) * per as f64;
+    let filter_steps = (f64::from(c.mission.recognition_orbits)
+        + 2.0 * f64::from(c.mission.optimisation_orbits))
+        * per_orbit;
+    let landmarks = u64::from(c.landmarks.count);
+    let n = 5 + 3 * landmarks;
+    let ekf_step = predict(n) as f64 + landmarks as f64 * joint_update(n) as f64;
+    let rollout_step = match c.planner.cost {
+        CostKind::Tcm => ekf_step,
+        CostKind::Tuo => TUO_TEST_FLOPS * landmarks as f64,
     };
-    no_bar && (rollouts * per * weight.max(1) >= 10_000_000 || steps * n >= 10_000_000)
+    filter_steps * ekf_step + rollouts as f64 * per as f64 * rollout_step
+}
+
+/// Whether to say up front how large the run is: no progress bar shows it, and the work is
+/// large ([`run_flops`], with either cost: the filter's updates alone make a large map slow).
+fn progress_bar_absent_and_large(c: &Config, no_bar: bool) -> bool {
+    no_bar && run_flops(c) >= LARGE_RUN_FLOPS
 }
 
 fn work_note(c: &Config) -> String {
     let (steps, rollouts, per) = work(c);
     format!(
-        "note: a large run: {steps} filter steps per twin with {} landmarks, up to {rollouts} rollouts of {per} steps ({} cost); an estimate of the time left follows the first CE iteration",
+        "note: a large run: {steps} filter steps per twin with {} landmarks, up to {rollouts} rollouts of {per} steps ({} cost); an estimate of the time left follows the first CE iteration (after the recognition orbits)",
         c.landmarks.count, c.planner.cost
     )
 }

@@ -25,7 +25,7 @@ pub struct StudyArgs {
     #[arg(long)]
     resume: bool,
     /// Run only part `i` of `n` of the grid: the runs with `id % n == i` (0 <= i < n).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true, value_parser = shard)]
     shard: Option<Shard>,
     /// Runs at a time (0: one per core with the CPU backend, up to 32 on a GPU, whose CE
     /// batches are then scored together, 1 for `auto` without a GPU), at most 1024.
@@ -59,6 +59,16 @@ enum StudyCommand {
         #[arg(required = true)]
         stores: Vec<PathBuf>,
     },
+}
+
+/// The clap parser of `--shard i/n`: [`Shard`]'s own, with a value that starts with `-` (which
+/// clap would read as an unknown flag without `allow_hyphen_values`) named a negative number.
+fn shard(s: &str) -> Result<Shard, String> {
+    let t = s.trim();
+    if t.starts_with('-') && t[1..].starts_with(|c: char| c.is_ascii_digit()) {
+        return Err("a negative number; allowed: i/n with integers 0 <= i < n (e.g. 0/4)".into());
+    }
+    t.parse()
 }
 
 struct Progress {

@@ -66,6 +66,156 @@ pub fn leaf_keys(v: &toml::Value) -> Vec<String> {
     out
 }
 
+/// What ends every unknown-key error, in place of the list of keys.
+pub const EVERY_KEY: &str = "`ceslam config` lists every key";
+
+/// Most suggestions an unknown-key error makes.
+const MAX_SUGGESTIONS: usize = 3;
+
+/// The optimal-string-alignment (restricted Damerau-Levenshtein) distance of two strings, in
+/// characters: insertions, deletions, substitutions and swaps of two neighbours count one each.
+pub fn edit_distance(a: &str, b: &str) -> usize {
+    let (a, b): (Vec<char>, Vec<char>) = (a.chars().collect(), b.chars().collect());
+    // Three rows of the table: two back (for swaps), one back and the current one.
+    let mut before: Vec<usize> = vec![0; b.len() + 1];
+    let mut prev: Vec<usize> = (0..=b.len()).collect();
+    let mut cur: Vec<usize> = vec![0; b.len() + 1];
+    for i in 1..=a.len() {
+        cur[0] = i;
+        for j in 1..=b.len() {
+            let cost = usize::from(a[i - 1] != b[j - 1]);
+            let mut d = (prev[j] + 1).min(cur[j - 1] + 1).min(prev[j - 1] + cost);
+            if i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1] {
+                d = d.min(before[j - 2] + 1);
+            }
+            cur[j] = d;
+        }
+        std::mem::swap(&mut before, &mut prev);
+        std::mem::swap(&mut prev, &mut cur);
+    }
+    prev[b.len()]
+}
+
+/// How many edits a name of this many characters may be away from a key and still be
+/// suggested: a third of its length, at least one (`risc` → `risk`, `candidate` → `candidates`).
+fn edit_budget(name: &str) -> usize {
+    name.chars().count().max(3) / 3
+}
+
+/// The keys of `full` closest to `key` (a dotted key that is not one, maybe with an `[i]`),
+/// best first, at most three, none of `except`: the same last segment in another section
+/// (`mission.candidates` → `planner.candidates`), or a last segment within a third of its length
+/// in edits in the same or a nearby section (`planner.candidat` → `planner.candidates`,
+/// `planer.cost` → `planner.cost`); letter case is ignored. An `[i]` is kept on a suggestion that
+/// is an array with an element `i`. Empty when nothing is close.
+pub fn suggest_keys(key: &str, full: &toml::Value, except: &[&str]) -> Vec<String> {
+    let key = key.trim();
+    let (whole, index) = match key.strip_suffix(']').and_then(|k| k.rsplit_once('[')) {
+        Some((w, i)) => (w, i.trim().parse::<usize>().ok()),
+        None => (key, None),
+    };
+    let lower = whole.to_lowercase();
+    let (section, leaf) = lower.rsplit_once('.').unwrap_or(("", lower.as_str()));
+    let mut scored: Vec<(usize, usize, String)> = Vec::new();
+    for (order, k) in leaf_keys(full).into_iter().enumerate() {
+        if except.contains(&k.as_str()) {
+            continue;
+        }
+        let (k_section, k_leaf) = k.rsplit_once('.').unwrap_or(("", k.as_str()));
+        let d_leaf = edit_distance(leaf, &k_leaf.to_lowercase());
+        let d_section = edit_distance(section, &k_section.to_lowercase());
+        let score = if d_leaf == 0 {
+            // The same last segment: the right key in the wrong section (or without one).
+            Some(d_section.min(1))
+        } else if d_leaf > edit_budget(leaf) {
+            None
+        } else if section.is_empty() {
+            Some(d_leaf + usize::from(!k_section.is_empty()))
+        } else if d_section <= edit_budget(section) {
+            Some(d_leaf + d_section)
+        } else {
+            None
+        };
+        if let Some(score) = score {
+            let name = match index {
+                Some(i)
+                    if get_path(full, &k)
+                        .and_then(|v| v.as_array())
+                        .is_some_and(|a| i < a.len()) =>
+                {
+                    format!("{k}[{i}]")
+                }
+                _ => k.clone(),
+            };
+            scored.push((score, order, name));
+        }
+    }
+    scored.sort();
+    scored
+        .into_iter()
+        .map(|(_, _, k)| k)
+        .take(MAX_SUGGESTIONS)
+        .collect()
+}
+
+/// `` `a` ``, `` `a` or `b` ``, `` `a`, `b` or `c` ``.
+fn or_list(keys: &[String]) -> String {
+    let quoted: Vec<String> = keys.iter().map(|k| format!("`{k}`")).collect();
+    match quoted.split_last() {
+        None => String::new(),
+        Some((last, [])) => last.clone(),
+        Some((last, rest)) => format!("{} or {last}", rest.join(", ")),
+    }
+}
+
+/// The end of the error of a `key` that names no value of `full` (every configuration key:
+/// `Config::default().to_value()`), to follow "`key` is not a configuration key": why, where
+/// that can be told (`: it is a section (e.g. `planner.cost`)`, `: `filter.measurement_sigma`
+/// has 3 elements, [0] to [2]`), else `; did you mean `planner.candidates`?` with up to three
+/// [`suggest_keys`] (none of `except`), then always [`EVERY_KEY`] instead of the list.
+pub fn unknown_key_hint(key: &str, full: &toml::Value, except: &[&str]) -> String {
+    let key = key.trim();
+    if let Some(t) = get_path(full, key).and_then(|v| v.as_table()) {
+        let example = t
+            .keys()
+            .next()
+            .map_or(String::new(), |k| format!(" (e.g. `{key}.{k}`)"));
+        return format!(": it is a section{example}; {EVERY_KEY}");
+    }
+    if let Some((parts, Some(i))) = split_key(key) {
+        let whole = parts.join(".");
+        match get_path(full, &whole) {
+            Some(toml::Value::Array(a)) if !a.is_empty() => {
+                return format!(
+                    ": `{whole}` has {} elements, [0] to [{}], not [{i}]; {EVERY_KEY}",
+                    a.len(),
+                    a.len() - 1
+                )
+            }
+            Some(v) if !v.is_table() => return format!(": `{whole}` is not an array; {EVERY_KEY}"),
+            _ => {}
+        }
+    }
+    let close = suggest_keys(key, full, except);
+    if close.is_empty() {
+        format!("; {EVERY_KEY}")
+    } else {
+        format!("; did you mean {}? {EVERY_KEY}", or_list(&close))
+    }
+}
+
+/// The first leaf of `v` that is not a configuration key of `full`, with the error's hint
+/// ([`unknown_key_hint`]).
+fn first_unknown_key(v: &toml::Value, full: &toml::Value) -> Option<(String, String)> {
+    leaf_keys(v)
+        .into_iter()
+        .find(|k| get_path(full, k).is_none_or(|s| s.is_table()))
+        .map(|k| {
+            let hint = unknown_key_hint(&k, full, &[]);
+            (k, hint)
+        })
+}
+
 /// `over`'s keys written over `base`'s, tables merged key by key.
 pub fn merge_tables(base: &mut toml::Value, over: &toml::Value) {
     match (base, over) {
@@ -162,8 +312,8 @@ pub fn set_key(v: &mut toml::Value, full: &toml::Value, assignment: &str) -> Res
             key,
             text.trim(),
             &format!(
-                "a configuration key (`{key}` is not one): {}",
-                leaf_keys(full).join(", ")
+                "a configuration key (`{key}` is not one){}",
+                unknown_key_hint(key, full, &[])
             ),
         ));
     };
@@ -200,6 +350,14 @@ pub fn config_of(v: &toml::Value, name: &str) -> Result<Config> {
         if c.validate().is_ok() {
             return Ok(c);
         }
+    }
+    // An unknown key is named with the keys close to it (serde would list its section's).
+    if let Some((key, hint)) = first_unknown_key(v, &Config::default().to_value()) {
+        return Err(Error::ConfigParse {
+            path: PathBuf::from(name),
+            source: format!("`{key}` is not a configuration key{hint}").into(),
+            key: Some(key),
+        });
     }
     let text = toml::to_string(v).map_err(|e| Error::ConfigParse {
         path: PathBuf::from(name),
@@ -339,6 +497,68 @@ mod tests {
         let m = e(&["truth.process_sigma=[0, 0]"]);
         assert!(m.contains("exactly 5"), "{m}");
         let m = e(&["planner=3"]);
-        assert!(m.contains("not one"), "{m}");
+        assert!(m.contains("not one") && m.contains("a section"), "{m}");
+        let m = e(&["filter.measurement_sigma[3]=0.1"]);
+        assert!(m.contains("has 3 elements, [0] to [2]"), "{m}");
+    }
+
+    #[test]
+    fn edit_distance_counts_insertions_deletions_substitutions_and_swaps() {
+        assert_eq!(edit_distance("", ""), 0);
+        assert_eq!(edit_distance("risk", "risk"), 0);
+        assert_eq!(edit_distance("risc", "risk"), 1);
+        assert_eq!(edit_distance("candidate", "candidates"), 1);
+        assert_eq!(edit_distance("candidatess", "candidates"), 1);
+        assert_eq!(edit_distance("cnadidates", "candidates"), 1);
+        assert_eq!(edit_distance("", "abc"), 3);
+        assert_eq!(edit_distance("kitten", "sitting"), 3);
+        assert_eq!(edit_distance("ca", "abc"), 3);
+    }
+
+    #[test]
+    fn unknown_keys_get_the_closest_keys_and_never_the_list() {
+        let full = Config::default().to_value();
+        let s = |k: &str| suggest_keys(k, &full, &[]);
+        assert_eq!(s("planner.candidate"), ["planner.candidates"]);
+        assert_eq!(s("planner.risc"), ["planner.risk"]);
+        assert_eq!(s("Planner.Candidates"), ["planner.candidates"]);
+        assert_eq!(s("planer.cost"), ["planner.cost"]);
+        assert_eq!(s("mission.candidates"), ["planner.candidates"]);
+        assert_eq!(s("candidates"), ["planner.candidates"]);
+        let mut both = s("planner.process_sigma");
+        both.sort();
+        assert_eq!(both, ["filter.process_sigma", "truth.process_sigma"]);
+        assert_eq!(
+            s("filter.measurment_sigma[1]"),
+            ["filter.measurement_sigma[1]"]
+        );
+        assert!(s("zzz.qqqqqq").is_empty());
+        assert!(s("planner.xyzzy").is_empty());
+        assert!(s("sed").contains(&"seed".to_string()));
+        assert!(suggest_keys("sed", &full, &["seed"]).is_empty());
+        assert!(s("planner.candidat").len() <= MAX_SUGGESTIONS);
+        for key in ["planner.candidate", "zzz.qqqqqq", "planner"] {
+            let m = set(&[&format!("{key}=5")]).unwrap_err().to_string();
+            assert!(m.ends_with(EVERY_KEY), "{m}");
+            assert!(m.contains(&format!("`{key}`")), "{m}");
+            assert!(m.len() < 300, "{} characters: {m}", m.len());
+            assert!(!m.contains("orbit.mean_motion"), "{m}");
+        }
+        let m = set(&["planner.candidate=5"]).unwrap_err().to_string();
+        assert!(m.contains("did you mean `planner.candidates`?"), "{m}");
+    }
+
+    #[test]
+    fn config_values_with_unknown_keys_name_the_closest() {
+        let mut v = Config::default().to_value();
+        let planner = v.get_mut("planner").unwrap().as_table_mut().unwrap();
+        planner.insert("candidate".into(), toml::Value::Integer(5));
+        let e = config_of(&v, "spec.toml [config]").unwrap_err().report();
+        assert!(
+            e.contains("key `planner.candidate`")
+                && e.contains("did you mean `planner.candidates`?")
+                && e.ends_with(EVERY_KEY),
+            "{e}"
+        );
     }
 }

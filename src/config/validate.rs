@@ -32,17 +32,17 @@ impl Config {
         if o.d_min > o.d_max {
             return Err(Error::invalid(
                 "orbit.d_min",
-                o.d_min,
-                &format!("d_min <= d_max (d_max = {})", o.d_max),
+                readable(o.d_min),
+                &format!("d_min <= d_max (d_max = {})", bound(o.d_max)),
             ));
         }
         if o.d_min < o.d_max / 2.0 {
             return Err(Error::invalid(
                 "orbit.d_min",
-                o.d_min,
+                readable(o.d_min),
                 &format!(
                     "d_min >= d_max/2 = {} (a closed CW ellipse through the target)",
-                    o.d_max / 2.0
+                    bound(o.d_max / 2.0)
                 ),
             ));
         }
@@ -173,8 +173,8 @@ fn left_open(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
     } else {
         Err(Error::invalid(
             field,
-            v,
-            &format!("{lo} < {} <= {hi}", short(field)),
+            readable(v),
+            &format!("{} < {} <= {}", bound(lo), short(field), bound(hi)),
         ))
     }
 }
@@ -187,8 +187,8 @@ fn closed(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
     } else {
         Err(Error::invalid(
             field,
-            v,
-            &format!("{lo} <= {} <= {hi}", short(field)),
+            readable(v),
+            &format!("{} <= {} <= {}", bound(lo), short(field), bound(hi)),
         ))
     }
 }
@@ -202,7 +202,7 @@ fn finite(field: &str, v: f64) -> Result<()> {
     if v.is_finite() {
         Ok(())
     } else {
-        Err(Error::invalid(field, v, "a finite number"))
+        Err(Error::invalid(field, readable(v), "a finite number"))
     }
 }
 
@@ -210,7 +210,7 @@ fn positive(field: &str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(Error::invalid(field, v, "a finite number > 0"))
+        Err(Error::invalid(field, readable(v), "a finite number > 0"))
     }
 }
 
@@ -218,7 +218,7 @@ fn non_negative(field: &str, v: f64) -> Result<()> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(Error::invalid(field, v, "a finite number >= 0"))
+        Err(Error::invalid(field, readable(v), "a finite number >= 0"))
     }
 }
 
@@ -226,7 +226,11 @@ fn open_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
     if v.is_finite() && v > lo && v < hi {
         Ok(())
     } else {
-        Err(Error::invalid(field, v, &format!("{lo} < value < {hi}")))
+        Err(Error::invalid(
+            field,
+            readable(v),
+            &format!("{} < value < {}", bound(lo), bound(hi)),
+        ))
     }
 }
 
@@ -248,6 +252,17 @@ fn readable(v: f64) -> String {
         format!("{v:e}")
     } else {
         format!("{v}")
+    }
+}
+
+/// A bound in a rule: Rust's shortest round-trip digits, as a plain decimal while that stays
+/// short (`0.0000292`, `29.2`), else in exponent form (`1e300`, not 301 digits; `1e-300`).
+fn bound(v: f64) -> String {
+    let plain = format!("{v}");
+    if plain.len() <= 16 {
+        plain
+    } else {
+        format!("{v:e}")
     }
 }
 
@@ -292,8 +307,11 @@ impl Config {
         if warm && !(p.sigma_floor > 0.0 && p.sigma_floor <= self.sensor.a_max) {
             return Err(Error::invalid(
                 "planner.sigma_floor",
-                p.sigma_floor,
-                &format!("0 < sigma_floor <= sensor.a_max = {}", self.sensor.a_max),
+                readable(p.sigma_floor),
+                &format!(
+                    "0 < sigma_floor <= sensor.a_max = {}",
+                    bound(self.sensor.a_max)
+                ),
             ));
         }
         // At most `candidates` are used (a batch holds no more), so a small batch with the
@@ -303,7 +321,7 @@ impl Config {
         if !(0.0..=MAX_NOISE_BETA).contains(&p.noise_beta) {
             return Err(Error::invalid(
                 "planner.noise_beta",
-                p.noise_beta,
+                readable(p.noise_beta),
                 &format!("0 <= noise_beta <= {MAX_NOISE_BETA} (0 = white noise)"),
             ));
         }
@@ -396,7 +414,7 @@ fn sigmas(field: &str, v: &[f64], units: &[Unit], zero_ok: bool, d_max: f64) -> 
         if !ok {
             // Six significant digits: `1e-6 · 29.2` reads 0.0000292, not 0.000029199999999999998.
             let round = |x: f64| format!("{x:.5e}").parse::<f64>().unwrap_or(x);
-            let (lo, hi) = (round(lo), round(hi));
+            let (lo, hi) = (bound(round(lo)), bound(round(hi)));
             let rule = if zero_ok {
                 format!("value >= 0: 0 (no noise) or from {lo} to {hi} ({what})")
             } else {
@@ -463,6 +481,20 @@ mod tests {
             let got = message(f).expect("refused");
             assert!(got.ends_with(want), "{got}\nwanted {want}");
         }
+        // Huge values and bounds in exponent form, not hundreds of digits; short ones plain.
+        let got = message(|c| (c.orbit.d_max, c.orbit.d_min) = (1e300, 1e300)).unwrap();
+        assert!(
+            got.ends_with("from 1e294 to 1e300 (a length: 1e-6·d_max to d_max)"),
+            "{got}"
+        );
+        let got = message(|c| c.orbit.d_max = 1e300).unwrap();
+        assert!(got.contains("d_max/2 = 5e299 ("), "{got}");
+        let got = message(|c| c.sensor.psi0_deg = -1e300).unwrap();
+        assert!(got.contains("= -1e300; allowed: -360 <="), "{got}");
+        assert_eq!(
+            (bound(0.0000292), bound(29.2), bound(1e16)),
+            ("0.0000292".into(), "29.2".into(), "1e16".into())
+        );
         // The bounds themselves are allowed where the rule says so.
         for f in [
             &(|c: &mut Config| c.sensor.theta_max_deg = 180.0) as &dyn Fn(&mut Config),

@@ -14,7 +14,9 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::config::keys::{config_of, get_path, get_path_mut, leaf_keys, merge_tables, set_key};
+use crate::config::keys::{
+    config_of, get_path, get_path_mut, merge_tables, set_key, unknown_key_hint,
+};
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::eval::backend::Backend;
@@ -347,9 +349,9 @@ impl StudySpec {
             }
             if get_path(&base, &a.key).is_none() {
                 return Err(err(format!(
-                    "sweep key `{}` is not a configuration key; allowed: {}",
+                    "sweep key `{}` is not a configuration key{}",
                     a.key,
-                    allowed_keys(&full)
+                    unknown_key_hint(&a.key, &full, &["seed"])
                 )));
             }
             axes.push(Axis {
@@ -546,15 +548,6 @@ impl StudySpec {
     }
 }
 
-/// Every configuration key but `seed`, dotted, for the error of a key that is not one.
-fn allowed_keys(full: &toml::Value) -> String {
-    leaf_keys(full)
-        .into_iter()
-        .filter(|k| k != "seed")
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
 /// Whether two dotted keys write the same value: equal, or an array and one of its elements
 /// (`a.b` and `a.b[1]`).
 fn overlaps(a: &str, b: &str) -> bool {
@@ -619,8 +612,8 @@ fn raw_arms(raw: &[RawArm], full: &toml::Value) -> std::result::Result<Vec<Arm>,
             }
             if get_path(full, key).is_none_or(|v| v.is_table()) {
                 return Err(format!(
-                    "arm `{name}`: `set` key `{key}` is not a configuration key; allowed: {}",
-                    allowed_keys(full)
+                    "arm `{name}`: `set` key `{key}` is not a configuration key{}",
+                    unknown_key_hint(key, full, &["seed"])
                 ));
             }
             if let Some((other, _)) = set[..k].iter().find(|(o, _)| overlaps(o, key)) {
@@ -970,9 +963,8 @@ mod tests {
                 &[
                     "arm `x`",
                     "`planner.candidatez` is not a configuration key",
-                    "allowed: ",
-                    "planner.candidates",
-                    "planner.risk",
+                    "did you mean `planner.candidates`?",
+                    "`ceslam config` lists every key",
                 ],
             ),
             (

@@ -131,7 +131,7 @@ pub struct SectorUniform {
     /// Index, among the dispatch's candidates, of the part's first candidate.
     pub part_first: u32,
     /// The candidate word every candidate of the part draws under ([`crate::eval::Paths`]),
-    /// [`OWN_PATHS`] for each candidate its own.
+    /// `OWN_PATHS` (`u32::MAX`) for each candidate its own.
     pub common_word: u32,
 }
 

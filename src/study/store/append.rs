@@ -48,20 +48,20 @@ fn check_target(dir: &Path, resume: bool) -> Result<()> {
     require_vacant(dir, NOT_A_STORE)
 }
 
-/// Opens `path` for appending after cutting it to `len` bytes; writes `header` if empty.
+/// Opens `path` for appending after cutting it to `len` bytes; writes `header` if empty. A
+/// symbolic link at `path` is refused ([`fsio::open_nofollow`]), never cut or appended to.
 fn open_append(path: &Path, len: u64, header: &[String]) -> Result<File> {
-    let f = OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .read(true)
-        .write(true)
-        .open(path)
-        .map_err(|e| io_err("open", path, e))?;
+    let f = fsio::open_nofollow(
+        OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .read(true)
+            .write(true),
+        path,
+        "open",
+    )?;
     f.set_len(len).map_err(|e| io_err("truncate", path, e))?;
-    let mut f = OpenOptions::new()
-        .append(true)
-        .open(path)
-        .map_err(|e| io_err("open", path, e))?;
+    let mut f = fsio::open_nofollow(OpenOptions::new().append(true), path, "open")?;
     if len == 0 {
         f.write_all(&csv_line(header))
             .and_then(|()| f.sync_data())

@@ -1,0 +1,910 @@
+//! `ceslam diff`: two run folders compared file by file and column by column, the check that a
+//! run on one evaluator (a GPU) gives the run of another (the CPU path in `f32`).
+//!
+//! Each file of [`RUN_FILES`] present in either folder is compared: a CSV file column by column
+//! (matched by name) and row by row (in order), `summary.json` leaf by leaf (its dotted keys are
+//! the columns, of one row each), `config.toml` key by key (every key of the configuration,
+//! those left out at their defaults included, so that a key written at its default equals a key
+//! left out). `timing.json` is not compared (it holds wall times), nor `summary.json`'s build
+//! keys [`BUILD_KEYS`] (a different build is a note, not a difference).
+//!
+//! A column is *numeric* when every value of it in both files is a number and at least one is
+//! not written as an integer (`0.5`, `1e-3`, `inf`, `NaN`); two numbers are equal within a
+//! [`Tolerance`]. Every other column is *discrete* (integers, booleans, strings: `visible`,
+//! `applied`, `phase`, `first_seen_step`, ids; every key of `config.toml`) and its values must be
+//! the same text. A file, column or key in one folder only, and CSV files with different numbers
+//! of rows, are differences of *shape* ([`Shape`]); of such files the common rows are compared.
+
+use std::io::ErrorKind;
+use std::path::{Path, PathBuf};
+
+use crate::config::Config;
+use crate::error::{Error, Result};
+
+/// The files of a run folder that are compared, in this order; a file in neither folder
+/// (`replans.csv` without box replanning) is skipped.
+pub const RUN_FILES: [&str; 9] = [
+    "summary.json",
+    "config.toml",
+    "sectors.csv",
+    "replans.csv",
+    "ce_history.csv",
+    "ce_costs.csv",
+    "trajectory.csv",
+    "landmarks.csv",
+    "measurements.csv",
+];
+
+/// Keys of `summary.json` that name the build, not the result: not compared (a note says when
+/// they differ).
+pub const BUILD_KEYS: [&str; 2] = ["ceslam_version", "git_commit"];
+
+/// Most text files read whole (`summary.json`, `config.toml`), bytes.
+const MAX_TEXT_BYTES: u64 = 16 << 20;
+
+/// Differing rows of a discrete column shown in the report.
+const SAMPLES: usize = 3;
+
+/// How close two numbers must be to be equal: `|a − b| <= atol + rtol·max(|a|, |b|)`; `NaN`
+/// equals `NaN` and an infinity the same infinity.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tolerance {
+    /// Relative tolerance (default 1e-6).
+    pub rtol: f64,
+    /// Absolute tolerance (default 0).
+    pub atol: f64,
+}
+
+impl Default for Tolerance {
+    fn default() -> Self {
+        Tolerance {
+            rtol: 1e-6,
+            atol: 0.0,
+        }
+    }
+}
+
+impl Tolerance {
+    /// Whether `a` and `b` are equal within this tolerance.
+    pub fn equal(&self, a: f64, b: f64) -> bool {
+        if a.is_nan() || b.is_nan() {
+            return a.is_nan() && b.is_nan();
+        }
+        if a == b {
+            return true;
+        }
+        if a.is_infinite() || b.is_infinite() {
+            return false;
+        }
+        (a - b).abs() <= self.atol + self.rtol * a.abs().max(b.abs())
+    }
+}
+
+/// The absolute and relative difference of two numbers (`|a − b|` and `|a − b| / max(|a|, |b|)`):
+/// zero for equal numbers, both NaNs or the same infinity, infinite where one is `NaN` or
+/// infinite and the other is not the same.
+pub fn difference(a: f64, b: f64) -> (f64, f64) {
+    if (a.is_nan() && b.is_nan()) || a == b {
+        return (0.0, 0.0);
+    }
+    if a.is_nan() || b.is_nan() || a.is_infinite() || b.is_infinite() {
+        return (f64::INFINITY, f64::INFINITY);
+    }
+    let abs = (a - b).abs();
+    (abs, abs / a.abs().max(b.abs()))
+}
+
+/// One row where two values differ: its line in the file (the header is line 1; none for a key
+/// of `summary.json` or `config.toml`) and the two values as written.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sample {
+    /// Line of the file, 1 the header.
+    pub line: Option<u64>,
+    /// The first folder's value.
+    pub a: String,
+    /// The second folder's value.
+    pub b: String,
+}
+
+/// What a numeric column's values differ by.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Numeric {
+    /// Rows outside the tolerance.
+    pub outside: u64,
+    /// Largest `|a − b|` (infinite for `NaN` against a number, or unlike infinities).
+    pub max_abs: f64,
+    /// The row of the largest `|a − b|`.
+    pub max_abs_at: Option<Sample>,
+    /// Largest `|a − b| / max(|a|, |b|)`.
+    pub max_rel: f64,
+    /// The row of the largest relative difference.
+    pub max_rel_at: Option<Sample>,
+}
+
+/// How a column's values are compared, and what they differ by.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Kind {
+    /// Numbers, equal within the tolerance.
+    Numeric(Numeric),
+    /// Integers, booleans or strings, equal when written the same.
+    Discrete,
+}
+
+/// One compared column: a CSV column, or a dotted key of `summary.json` or `config.toml`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Column {
+    /// The file, e.g. `trajectory.csv`.
+    pub file: String,
+    /// The column's name or the dotted key.
+    pub name: String,
+    /// Rows compared (those both files have).
+    pub rows: u64,
+    /// Rows whose values are not written the same.
+    pub text_differ: u64,
+    /// The first rows whose values are not written the same (at most three).
+    pub first: Vec<Sample>,
+    /// Numeric or discrete.
+    pub kind: Kind,
+}
+
+impl Column {
+    /// Rows that count as different: outside the tolerance (numeric) or not the same (discrete).
+    pub fn differing(&self) -> u64 {
+        match &self.kind {
+            Kind::Numeric(n) => n.outside,
+            Kind::Discrete => self.text_differ,
+        }
+    }
+
+    /// How different: the largest relative difference (numeric), the fraction of rows that
+    /// differ (discrete); the report lists the most different first.
+    pub fn score(&self) -> f64 {
+        match &self.kind {
+            Kind::Numeric(n) => n.max_rel,
+            Kind::Discrete => self.text_differ as f64 / self.rows.max(1) as f64,
+        }
+    }
+}
+
+/// A difference of shape between the two folders.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Shape {
+    /// A file in one folder only.
+    File {
+        /// The file.
+        file: String,
+        /// Whether it is in the first folder (else in the second).
+        in_a: bool,
+    },
+    /// A column (or a key of `summary.json`, `config.toml`) in one file only.
+    Column {
+        /// The file.
+        file: String,
+        /// The column or dotted key.
+        name: String,
+        /// Whether it is in the first folder's file (else in the second's).
+        in_a: bool,
+    },
+    /// A CSV file with another number of rows (the common rows are compared).
+    Rows {
+        /// The file.
+        file: String,
+        /// Data rows in the first folder's file.
+        a: u64,
+        /// Data rows in the second folder's file.
+        b: u64,
+    },
+}
+
+/// Two run folders compared: [`diff_runs`].
+#[derive(Clone, Debug)]
+pub struct Diff {
+    /// The first folder.
+    pub a: PathBuf,
+    /// The second folder.
+    pub b: PathBuf,
+    /// The tolerance of the numeric columns.
+    pub tolerance: Tolerance,
+    /// Files compared (in both folders).
+    pub files: usize,
+    /// Every compared column, in file and column order.
+    pub columns: Vec<Column>,
+    /// Differences of shape.
+    pub shapes: Vec<Shape>,
+    /// What was not compared and differs (the build keys of `summary.json`).
+    pub notes: Vec<String>,
+}
+
+impl Diff {
+    /// Whether every value is written the same and nothing differs in shape.
+    pub fn identical(&self) -> bool {
+        self.shapes.is_empty() && self.columns.iter().all(|c| c.text_differ == 0)
+    }
+
+    /// Whether the runs are equal: nothing differs in shape, every numeric value is within the
+    /// tolerance and every discrete value is the same (`ceslam diff`'s exit status 0).
+    pub fn equal(&self) -> bool {
+        self.shapes.is_empty() && self.columns.iter().all(|c| c.differing() == 0)
+    }
+
+    /// Values compared, over every column.
+    pub fn values(&self) -> u64 {
+        self.columns.iter().map(|c| c.rows).sum()
+    }
+
+    /// The columns that differ, most different first ([`Column::score`]; ties in file order).
+    pub fn differing(&self) -> Vec<&Column> {
+        let mut d: Vec<&Column> = self.columns.iter().filter(|c| c.differing() > 0).collect();
+        d.sort_by(|x, y| y.score().total_cmp(&x.score()));
+        d
+    }
+
+    /// What `ceslam diff` prints: one line when the runs are equal (`identical: …`, or `equal
+    /// within rtol …` with the largest difference), else `differ: …`, the differences of shape
+    /// and a table of the columns that differ, most different first.
+    pub fn report(&self) -> String {
+        let (a, b) = (self.a.display(), self.b.display());
+        let tol = format!(
+            "rtol {}, atol {}",
+            short(self.tolerance.rtol),
+            short(self.tolerance.atol)
+        );
+        let counts = format!(
+            "{} files, {} values; timing.json is not compared",
+            self.files,
+            self.values()
+        );
+        let mut out = String::new();
+        if self.identical() {
+            out.push_str(&format!("identical: {a} and {b} ({counts})\n"));
+        } else if self.equal() {
+            let largest = self
+                .columns
+                .iter()
+                .filter_map(|c| match &c.kind {
+                    Kind::Numeric(n) if n.max_rel > 0.0 => Some((c, n)),
+                    _ => None,
+                })
+                .max_by(|x, y| x.1.max_rel.total_cmp(&y.1.max_rel));
+            let most = largest.map_or(String::new(), |(c, n)| {
+                format!(
+                    "; the largest relative difference {:.3e} in {} `{}`{}",
+                    n.max_rel,
+                    c.file,
+                    c.name,
+                    at_line(n.max_rel_at.as_ref())
+                )
+            });
+            out.push_str(&format!(
+                "equal within {tol}: {a} and {b} ({counts}{most})\n"
+            ));
+        } else {
+            let differing = self.differing();
+            out.push_str(&format!(
+                "differ: {a} and {b}: {} of {} columns{} ({tol}; timing.json is not compared)\n",
+                differing.len(),
+                self.columns.len(),
+                match self.shapes.len() {
+                    0 => String::new(),
+                    1 => ", 1 difference of shape".to_string(),
+                    n => format!(", {n} differences of shape"),
+                }
+            ));
+            for s in &self.shapes {
+                let side = |in_a: bool| if in_a { &a } else { &b };
+                let line = match s {
+                    Shape::File { file, in_a } => format!("{file}: only in {}", side(*in_a)),
+                    Shape::Column { file, name, in_a } => {
+                        format!("{file}: `{name}` only in {}", side(*in_a))
+                    }
+                    Shape::Rows { file, a: ra, b: rb } => format!(
+                        "{file}: {ra} rows against {rb}; the first {} compared",
+                        ra.min(rb)
+                    ),
+                };
+                out.push_str(&format!("  {line}\n"));
+            }
+            if !differing.is_empty() {
+                out.push('\n');
+                out.push_str(&table(&differing));
+            }
+        }
+        for n in &self.notes {
+            out.push_str(&format!("note: {n}\n"));
+        }
+        out
+    }
+}
+
+/// A tolerance as a person writes it: `0`, `0.5`, `1e-6`.
+fn short(x: f64) -> String {
+    if x != 0.0 && !(1e-3..1e6).contains(&x.abs()) {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
+}
+
+/// ` line N` where there is a line.
+fn at_line(s: Option<&Sample>) -> String {
+    s.and_then(|s| s.line)
+        .map_or(String::new(), |l| format!(" line {l}"))
+}
+
+/// A value for the table: at most 24 characters.
+fn clip(s: &str) -> String {
+    const MAX: usize = 24;
+    if s.chars().count() <= MAX {
+        s.to_string()
+    } else {
+        let head: String = s.chars().take(MAX - 1).collect();
+        format!("{head}…")
+    }
+}
+
+/// The table of the columns that differ.
+fn table(columns: &[&Column]) -> String {
+    let line = |s: Option<&Sample>| {
+        s.and_then(|s| s.line)
+            .map_or("-".to_string(), |l| l.to_string())
+    };
+    let mut rows: Vec<[String; 10]> = vec![[
+        "file",
+        "column",
+        "kind",
+        "differ",
+        "max |a-b|",
+        "line",
+        "max rel",
+        "line",
+        "a",
+        "b",
+    ]
+    .map(String::from)];
+    let mut tails = vec![String::new()];
+    for c in columns {
+        let differ = format!("{}/{}", c.differing(), c.rows);
+        let (kind, abs, abs_line, rel, rel_line, shown) = match &c.kind {
+            Kind::Numeric(n) => (
+                "numeric",
+                format!("{:.3e}", n.max_abs),
+                line(n.max_abs_at.as_ref()),
+                format!("{:.3e}", n.max_rel),
+                line(n.max_rel_at.as_ref()),
+                n.max_abs_at.clone(),
+            ),
+            Kind::Discrete => (
+                "discrete",
+                "-".to_string(),
+                line(c.first.first()),
+                "-".to_string(),
+                "-".to_string(),
+                c.first.first().cloned(),
+            ),
+        };
+        let (va, vb) = shown.map_or((String::new(), String::new()), |s| (clip(&s.a), clip(&s.b)));
+        rows.push([
+            c.file.clone(),
+            c.name.clone(),
+            kind.to_string(),
+            differ,
+            abs,
+            abs_line,
+            rel,
+            rel_line,
+            va,
+            vb,
+        ]);
+        let more: Vec<String> = c
+            .first
+            .iter()
+            .skip(1)
+            .filter_map(|s| s.line)
+            .map(|l| l.to_string())
+            .collect();
+        tails.push(if matches!(c.kind, Kind::Discrete) && !more.is_empty() {
+            let etc = if c.text_differ as usize > c.first.len() {
+                ", …"
+            } else {
+                ""
+            };
+            format!("also lines {}{etc}", more.join(", "))
+        } else {
+            String::new()
+        });
+    }
+    let mut width = [0usize; 10];
+    for r in &rows {
+        for (w, cell) in width.iter_mut().zip(r) {
+            *w = (*w).max(cell.chars().count());
+        }
+    }
+    // Numbers right-aligned, names and values left-aligned.
+    let right = [
+        false, false, false, true, true, true, true, true, false, false,
+    ];
+    let mut out = String::new();
+    for (r, tail) in rows.iter().zip(&tails) {
+        let mut line = String::new();
+        for (i, cell) in r.iter().enumerate() {
+            let pad = width[i] - cell.chars().count();
+            if i > 0 {
+                line.push_str("  ");
+            }
+            if right[i] {
+                line.push_str(&" ".repeat(pad));
+                line.push_str(cell);
+            } else {
+                line.push_str(cell);
+                line.push_str(&" ".repeat(pad));
+            }
+        }
+        if !tail.is_empty() {
+            line.push_str("  ");
+            line.push_str(tail);
+        }
+        out.push_str(line.trim_end());
+        out.push('\n');
+    }
+    out
+}
+
+/// Whether a value is written as an integer (`-12`), which keeps a column discrete.
+fn integer_literal(s: &str) -> bool {
+    let digits = s.strip_prefix(['-', '+']).unwrap_or(s);
+    !digits.is_empty() && digits.bytes().all(|c| c.is_ascii_digit())
+}
+
+/// A column's comparison as its rows come.
+struct Accumulator {
+    /// Compared as text only (the keys of `config.toml`).
+    exact: bool,
+    rows: u64,
+    text_differ: u64,
+    first: Vec<Sample>,
+    /// Every value so far a number (or empty).
+    numbers: bool,
+    /// Some value written otherwise than as an integer.
+    float: bool,
+    numeric: Numeric,
+}
+
+impl Accumulator {
+    fn new(exact: bool) -> Self {
+        Accumulator {
+            exact,
+            rows: 0,
+            text_differ: 0,
+            first: Vec::new(),
+            numbers: true,
+            float: false,
+            numeric: Numeric {
+                outside: 0,
+                max_abs: 0.0,
+                max_abs_at: None,
+                max_rel: 0.0,
+                max_rel_at: None,
+            },
+        }
+    }
+
+    fn push(&mut self, line: Option<u64>, a: &str, b: &str, tol: &Tolerance) {
+        self.rows += 1;
+        let same = a == b;
+        let sample = || Sample {
+            line,
+            a: a.to_string(),
+            b: b.to_string(),
+        };
+        if !same {
+            self.text_differ += 1;
+            if self.first.len() < SAMPLES {
+                self.first.push(sample());
+            }
+        }
+        if !self.numbers || self.exact {
+            return;
+        }
+        // An empty field equals only an empty field.
+        let number = |s: &str| {
+            if s.is_empty() {
+                Some(None)
+            } else {
+                s.parse::<f64>().ok().map(Some)
+            }
+        };
+        let (Some(x), Some(y)) = (number(a), number(b)) else {
+            self.numbers = false;
+            return;
+        };
+        self.float |=
+            (!a.is_empty() && !integer_literal(a)) || (!b.is_empty() && !integer_literal(b));
+        if same {
+            return;
+        }
+        let (abs, rel, inside) = match (x, y) {
+            (Some(x), Some(y)) => {
+                let (abs, rel) = difference(x, y);
+                (abs, rel, tol.equal(x, y))
+            }
+            _ => (f64::INFINITY, f64::INFINITY, false),
+        };
+        if !inside {
+            self.numeric.outside += 1;
+        }
+        if abs > self.numeric.max_abs {
+            self.numeric.max_abs = abs;
+            self.numeric.max_abs_at = Some(sample());
+        }
+        if rel > self.numeric.max_rel {
+            self.numeric.max_rel = rel;
+            self.numeric.max_rel_at = Some(sample());
+        }
+    }
+
+    fn finish(self, file: &str, name: &str) -> Column {
+        let kind = if !self.exact && self.numbers && self.float {
+            Kind::Numeric(self.numeric)
+        } else {
+            Kind::Discrete
+        };
+        Column {
+            file: file.to_string(),
+            name: name.to_string(),
+            rows: self.rows,
+            text_differ: self.text_differ,
+            first: self.first,
+            kind,
+        }
+    }
+}
+
+/// An [`Error::Io`] of `ceslam diff` about `path`.
+fn bad(path: &Path, kind: ErrorKind, message: String) -> Error {
+    Error::io(
+        format!("cannot compare {}", path.display()),
+        std::io::Error::new(kind, message),
+    )
+}
+
+/// Checks that `dir` is a run folder (a folder with a `summary.json`).
+fn check_run_folder(dir: &Path) -> Result<()> {
+    const WHAT: &str =
+        "a run folder is what `ceslam run` writes: summary.json, config.toml and its CSV files";
+    let meta = std::fs::metadata(dir).map_err(|e| bad(dir, e.kind(), format!("{e} ({WHAT})")))?;
+    if !meta.is_dir() {
+        return Err(bad(
+            dir,
+            ErrorKind::InvalidInput,
+            format!("not a folder ({WHAT})"),
+        ));
+    }
+    if !dir.join("summary.json").is_file() {
+        let what = if dir.join("study.json").is_file() {
+            format!(
+                "a study store, not a run folder ({WHAT}; `ceslam study compare` compares stores)"
+            )
+        } else {
+            format!("not a run folder: it has no summary.json ({WHAT})")
+        };
+        return Err(bad(dir, ErrorKind::InvalidInput, what));
+    }
+    Ok(())
+}
+
+/// Compares the run folders `a` and `b` (as `ceslam run` writes them), numbers within
+/// `tolerance`. An error (exit status 2 of `ceslam diff`) for a path that is not a run folder
+/// (no `summary.json`) or a file that cannot be read or parsed.
+pub fn diff_runs(a: &Path, b: &Path, tolerance: Tolerance) -> Result<Diff> {
+    check_run_folder(a)?;
+    check_run_folder(b)?;
+    let mut diff = Diff {
+        a: a.to_path_buf(),
+        b: b.to_path_buf(),
+        tolerance,
+        files: 0,
+        columns: Vec::new(),
+        shapes: Vec::new(),
+        notes: Vec::new(),
+    };
+    for file in RUN_FILES {
+        let (pa, pb) = (a.join(file), b.join(file));
+        match (pa.exists(), pb.exists()) {
+            (false, false) => continue,
+            (true, false) | (false, true) => {
+                diff.shapes.push(Shape::File {
+                    file: file.to_string(),
+                    in_a: pa.exists(),
+                });
+                continue;
+            }
+            (true, true) => {}
+        }
+        diff.files += 1;
+        if file.ends_with(".csv") {
+            diff_csv(file, &pa, &pb, &mut diff)?;
+        } else {
+            let (la, lb) = if file == "summary.json" {
+                (json_leaves(&pa)?, json_leaves(&pb)?)
+            } else {
+                (toml_leaves(&pa)?, toml_leaves(&pb)?)
+            };
+            diff_leaves(file, la, lb, file == "config.toml", &mut diff);
+        }
+    }
+    Ok(diff)
+}
+
+/// A text file read whole (at most [`MAX_TEXT_BYTES`]).
+fn read_text(path: &Path) -> Result<String> {
+    crate::fsio::read_text_limited(path, "run file", MAX_TEXT_BYTES)
+}
+
+/// The leaves of `summary.json`: dotted keys (`controlled.observed`, array elements as `[i]`)
+/// and their values as written.
+fn json_leaves(path: &Path) -> Result<Vec<(String, String)>> {
+    fn walk(prefix: String, v: &serde_json::Value, out: &mut Vec<(String, String)>) {
+        match v {
+            serde_json::Value::Object(m) => {
+                for (k, x) in m {
+                    let key = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    walk(key, x, out);
+                }
+            }
+            serde_json::Value::Array(a) => {
+                for (i, x) in a.iter().enumerate() {
+                    walk(format!("{prefix}[{i}]"), x, out);
+                }
+            }
+            serde_json::Value::String(s) => out.push((prefix, s.clone())),
+            other => out.push((prefix, other.to_string())),
+        }
+    }
+    let text = read_text(path)?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| bad(path, ErrorKind::InvalidData, format!("not valid JSON: {e}")))?;
+    let mut out = Vec::new();
+    walk(String::new(), &v, &mut out);
+    Ok(out)
+}
+
+/// The leaves of `config.toml`: every configuration key (those left out at their defaults
+/// included) where it parses as this version's configuration, else its own keys; array
+/// elements as `[i]`.
+fn toml_leaves(path: &Path) -> Result<Vec<(String, String)>> {
+    fn walk(prefix: String, v: &toml::Value, out: &mut Vec<(String, String)>) {
+        match v {
+            toml::Value::Table(t) => {
+                for (k, x) in t {
+                    let key = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    walk(key, x, out);
+                }
+            }
+            toml::Value::Array(a) => {
+                for (i, x) in a.iter().enumerate() {
+                    walk(format!("{prefix}[{i}]"), x, out);
+                }
+            }
+            toml::Value::String(s) => out.push((prefix, s.clone())),
+            other => out.push((prefix, other.to_string())),
+        }
+    }
+    let text = read_text(path)?;
+    let v = match Config::from_toml(&text, path) {
+        Ok(c) => c.to_value(),
+        Err(_) => toml::from_str::<toml::Value>(&text).map_err(|e| {
+            bad(
+                path,
+                ErrorKind::InvalidData,
+                format!("not valid TOML: {}", e.to_string().trim_end()),
+            )
+        })?,
+    };
+    let mut out = Vec::new();
+    walk(String::new(), &v, &mut out);
+    Ok(out)
+}
+
+/// Compares two files' keys, each a column of one row.
+fn diff_leaves(
+    file: &str,
+    a: Vec<(String, String)>,
+    b: Vec<(String, String)>,
+    exact: bool,
+    diff: &mut Diff,
+) {
+    let tol = diff.tolerance;
+    let b_map: std::collections::HashMap<&str, &str> =
+        b.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
+    let a_keys: std::collections::HashSet<&str> = a.iter().map(|(k, _)| k.as_str()).collect();
+    for (key, va) in &a {
+        let build = file == "summary.json" && BUILD_KEYS.contains(&key.as_str());
+        match b_map.get(key.as_str()) {
+            Some(vb) if build => {
+                if va != vb {
+                    diff.notes.push(format!(
+                        "{file} `{key}` differs ({va} against {vb}): another build, not compared"
+                    ));
+                }
+            }
+            Some(vb) => {
+                let mut acc = Accumulator::new(exact);
+                acc.push(None, va, vb, &tol);
+                diff.columns.push(acc.finish(file, key));
+            }
+            None if build => {}
+            None => diff.shapes.push(Shape::Column {
+                file: file.to_string(),
+                name: key.clone(),
+                in_a: true,
+            }),
+        }
+    }
+    for (key, _) in &b {
+        let build = file == "summary.json" && BUILD_KEYS.contains(&key.as_str());
+        if !build && !a_keys.contains(key.as_str()) {
+            diff.shapes.push(Shape::Column {
+                file: file.to_string(),
+                name: key.clone(),
+                in_a: false,
+            });
+        }
+    }
+}
+
+/// A CSV reader of a run file.
+fn csv_reader(path: &Path) -> Result<csv::Reader<std::fs::File>> {
+    let file = std::fs::File::open(path).map_err(|e| crate::fsio::io_err("read", path, e))?;
+    Ok(csv::ReaderBuilder::new()
+        .has_headers(true)
+        .from_reader(file))
+}
+
+/// A CSV error as an error of `ceslam diff`.
+fn csv_error(path: &Path, e: csv::Error) -> Error {
+    bad(
+        path,
+        ErrorKind::InvalidData,
+        format!("not a readable CSV file: {e}"),
+    )
+}
+
+/// Compares two CSV files column by column (by name) and row by row (in order).
+fn diff_csv(file: &str, pa: &Path, pb: &Path, diff: &mut Diff) -> Result<()> {
+    let tol = diff.tolerance;
+    let (mut ra, mut rb) = (csv_reader(pa)?, csv_reader(pb)?);
+    let ha = ra.headers().map_err(|e| csv_error(pa, e))?.clone();
+    let hb = rb.headers().map_err(|e| csv_error(pb, e))?.clone();
+    let mut pairs: Vec<(usize, usize, Accumulator)> = Vec::new();
+    for (i, name) in ha.iter().enumerate() {
+        match hb.iter().position(|n| n == name) {
+            Some(j) => pairs.push((i, j, Accumulator::new(false))),
+            None => diff.shapes.push(Shape::Column {
+                file: file.to_string(),
+                name: name.to_string(),
+                in_a: true,
+            }),
+        }
+    }
+    for name in hb.iter().filter(|n| !ha.iter().any(|m| m == *n)) {
+        diff.shapes.push(Shape::Column {
+            file: file.to_string(),
+            name: name.to_string(),
+            in_a: false,
+        });
+    }
+    let (mut xa, mut xb) = (csv::StringRecord::new(), csv::StringRecord::new());
+    let (mut na, mut nb) = (0u64, 0u64);
+    loop {
+        let more_a = ra.read_record(&mut xa).map_err(|e| csv_error(pa, e))?;
+        let more_b = rb.read_record(&mut xb).map_err(|e| csv_error(pb, e))?;
+        na += u64::from(more_a);
+        nb += u64::from(more_b);
+        match (more_a, more_b) {
+            (true, true) => {
+                let line = xa.position().map(|p| p.line());
+                for (i, j, acc) in &mut pairs {
+                    acc.push(
+                        line,
+                        xa.get(*i).unwrap_or(""),
+                        xb.get(*j).unwrap_or(""),
+                        &tol,
+                    );
+                }
+            }
+            (false, false) => break,
+            // One file is longer: count its rows.
+            (true, false) => {
+                while ra.read_record(&mut xa).map_err(|e| csv_error(pa, e))? {
+                    na += 1;
+                }
+                break;
+            }
+            (false, true) => {
+                while rb.read_record(&mut xb).map_err(|e| csv_error(pb, e))? {
+                    nb += 1;
+                }
+                break;
+            }
+        }
+    }
+    if na != nb {
+        diff.shapes.push(Shape::Rows {
+            file: file.to_string(),
+            a: na,
+            b: nb,
+        });
+    }
+    for (i, _, acc) in pairs {
+        diff.columns.push(acc.finish(file, &ha[i]));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tolerance_follows_the_rule_with_nan_and_infinities() {
+        let t = Tolerance::default();
+        assert!(t.equal(1.0, 1.0 + 1e-7));
+        assert!(!t.equal(1.0, 1.0 + 1e-5));
+        assert!(t.equal(f64::NAN, f64::NAN));
+        assert!(!t.equal(f64::NAN, 1.0));
+        assert!(t.equal(f64::INFINITY, f64::INFINITY));
+        assert!(!t.equal(f64::INFINITY, f64::NEG_INFINITY));
+        assert!(!t.equal(f64::INFINITY, 1e300));
+        assert!(!t.equal(0.0, 1e-300));
+        let a = Tolerance {
+            rtol: 0.0,
+            atol: 0.5,
+        };
+        assert!(a.equal(0.0, 0.5) && !a.equal(0.0, 0.51));
+        assert_eq!(difference(2.0, 1.0), (1.0, 0.5));
+        assert_eq!(difference(f64::NAN, f64::NAN), (0.0, 0.0));
+        assert_eq!(difference(f64::NAN, 0.0).0, f64::INFINITY);
+    }
+
+    #[test]
+    fn columns_are_numeric_only_with_a_non_integer_value() {
+        let t = Tolerance::default();
+        let column = |rows: &[(&str, &str)]| {
+            let mut acc = Accumulator::new(false);
+            for (i, (a, b)) in rows.iter().enumerate() {
+                acc.push(Some(i as u64 + 2), a, b, &t);
+            }
+            acc.finish("f.csv", "c")
+        };
+        let c = column(&[("1", "1"), ("2", "3")]);
+        assert_eq!((c.kind.clone(), c.differing()), (Kind::Discrete, 1));
+        let c = column(&[
+            ("1", "1"),
+            ("0.5", "0.5000001"),
+            ("NaN", "NaN"),
+            ("inf", "inf"),
+        ]);
+        assert!(matches!(c.kind, Kind::Numeric(_)));
+        assert_eq!((c.differing(), c.text_differ), (0, 1));
+        let c = column(&[("0.5", "0.6"), ("1.0", "NaN"), ("true", "true")]);
+        assert_eq!((c.kind.clone(), c.differing()), (Kind::Discrete, 2));
+        let c = column(&[("0.5", "0.6"), ("1.0", "2.0")]);
+        let Kind::Numeric(n) = &c.kind else {
+            panic!("{c:?}")
+        };
+        assert_eq!(n.outside, 2);
+        assert_eq!(n.max_abs, 1.0);
+        assert_eq!(n.max_abs_at.as_ref().unwrap().line, Some(3));
+        assert_eq!(n.max_rel, 0.5);
+        let c = column(&[("", ""), ("0.5", "")]);
+        assert_eq!(c.differing(), 1);
+    }
+}
