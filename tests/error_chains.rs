@@ -22,23 +22,42 @@ fn source(e: &Error) -> &(dyn std::error::Error + 'static) {
 
 #[test]
 fn a_toml_error_is_the_source_of_a_configuration_error() {
-    let e = Config::from_toml("[planner]\ncandidatez = 3\n", Path::new("f.toml")).unwrap_err();
+    let e = Config::from_toml("[planner]\ncandidates = [3\n", Path::new("f.toml")).unwrap_err();
     assert!(matches!(e, Error::ConfigParse { .. }), "{e:?}");
     let toml = source(&e);
     assert!(toml.downcast_ref::<toml::de::Error>().is_some(), "{toml:?}");
     // The message says where, the source what; the report joins them, each once.
     let (message, detail) = (e.to_string(), toml.to_string());
-    assert_eq!(
-        message,
-        "cannot read configuration f.toml: key `planner.candidatez`"
+    assert!(
+        message.starts_with("cannot read configuration f.toml"),
+        "{message}"
     );
-    assert!(detail.contains("unknown field `candidatez`"), "{detail}");
     let report = e.report();
     assert_eq!(report, format!("{message}: {}", detail.trim_end()));
-    assert_eq!(report.matches("unknown field").count(), 1, "{report}");
     // What the binary prints (anyhow's `{:#}`) is the same chain.
     let printed = format!("{:#}", anyhow::Error::from(e));
     assert_eq!(printed.trim_end(), report);
+}
+
+/// An unknown key is the one parse error the tool explains itself: the closest keys instead of
+/// the parser's list of the section's fields, once.
+#[test]
+fn an_unknown_key_is_named_with_the_closest_keys() {
+    let e = Config::from_toml("[planner]\ncandidatez = 3\n", Path::new("f.toml")).unwrap_err();
+    assert!(matches!(e, Error::ConfigParse { .. }), "{e:?}");
+    assert_eq!(
+        e.to_string(),
+        "cannot read configuration f.toml: key `planner.candidatez`"
+    );
+    let report = e.report();
+    assert!(
+        report.ends_with(
+            "unknown field `candidatez`; did you mean `planner.candidates`? `ceslam config` lists every key"
+        ),
+        "{report}"
+    );
+    assert_eq!(report.matches("unknown field").count(), 1, "{report}");
+    assert!(!report.contains("expected one of"), "{report}");
 }
 
 #[test]

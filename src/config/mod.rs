@@ -543,10 +543,27 @@ impl Config {
 
     /// Parses and validates configuration text; `path` only names it in errors.
     pub fn from_toml(text: &str, path: &Path) -> Result<Config> {
-        let config: Config = toml::from_str(text).map_err(|e| Error::ConfigParse {
-            path: path.to_path_buf(),
-            key: toml_key(text, &e),
-            source: Box::new(e),
+        let config: Config = toml::from_str(text).map_err(|e| {
+            let key = toml_key(text, &e);
+            // An unknown key: the closest keys instead of serde's list of the section's fields.
+            let unknown = e.message().strip_prefix("unknown field `").and_then(|m| {
+                let field = m.split('`').next()?;
+                let key = key.as_deref()?;
+                let hint = keys::unknown_key_hint(key, &Config::default().to_value(), &[]);
+                Some(format!(
+                    "unknown field `{field}`{}",
+                    hint.strip_prefix(';')
+                        .map_or(hint.clone(), |h| format!(";{h}"))
+                ))
+            });
+            Error::ConfigParse {
+                path: path.to_path_buf(),
+                key,
+                source: match unknown {
+                    Some(message) => message.into(),
+                    None => Box::new(e),
+                },
+            }
         })?;
         config.validate()?;
         Ok(config)
