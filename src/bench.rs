@@ -191,8 +191,8 @@ fn fma_probe_loop(iterations: u64) -> f64 {
 /// ([`crate::eval::rollout::sample_terminal_reference`], one normal and one landmark at a time,
 /// the rollout of the code before the fast path), over the workload's candidates and `samples`
 /// samples each, in `f64`, in alternating windows of at least `min_time` (best of three each),
-/// so that both see the same machine. The ratio is issue 11's "7× today's rate" measured in one
-/// run.
+/// so that both see the same machine: the fast path's speed-up over the reference, measured in
+/// one run.
 pub fn tuo_fast_and_reference(
     w: &Workload,
     samples: u32,

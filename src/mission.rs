@@ -605,7 +605,7 @@ pub fn run_mission(
             rollouts += plan.rollouts;
             sector_rollouts += plan.rollouts;
             iterations += plan.ce.history.len() as u32;
-            // Nothing feasible: steer θ back inside ±θ_max instead of coasting on (issue 8, item 9).
+            // Nothing feasible: steer θ back inside ±θ_max instead of coasting on past the bound.
             let recovery = !plan.null_cost.is_finite() && !plan.ce.best_cost.is_finite();
             any_recovery |= recovery;
             let applied = if recovery {

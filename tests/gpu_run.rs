@@ -240,6 +240,7 @@ fn gpu_run_reproduces_the_cpu_run_replan_box() {
         "replan",
         "[planner]\nreplan = \"box\"\nwarm_start = true\nnoise_beta = 1.0\ncandidates = 128\niterations = 3\n[mission]\noptimisation_orbits = 2\n",
         12,
+        None,
     );
 }
 
@@ -252,11 +253,13 @@ fn gpu_run_reproduces_the_cpu_run_replan_box_sampled() {
         "replan-sampled",
         "[landmarks]\ncount = 10\n[planner]\nrollout = \"sampled\"\nsamples = 2\nrisk = \"cvar\"\nreplan = \"box\"\ncandidates = 32\niterations = 2\n",
         6,
+        Some(2),
     );
 }
 
 /// The chance form through `--backend gpu` with box replans and a binding rollout budget:
-/// each replan's threshold is scaled to its horizon, on the device as on the CPU `f32` path.
+/// each replan's threshold is what is left of τ after its executed boxes, on the device as on
+/// the CPU `f32` path.
 #[test]
 #[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn gpu_run_reproduces_the_cpu_run_replan_box_chance() {
@@ -264,10 +267,13 @@ fn gpu_run_reproduces_the_cpu_run_replan_box_chance() {
         "replan-chance",
         "[landmarks]\ncount = 10\n[planner]\nrollout = \"sampled\"\nsamples = 3\nrisk = \"chance\"\nchance_threshold = 40\nreplan = \"box\"\nrollout_budget = 600\ncandidates = 32\niterations = 3\n",
         6,
+        Some(3),
     );
 }
 
-fn replan_box(name: &str, toml: &str, sectors: usize) {
+/// Runs `toml` through `--backend gpu` and the CPU `f32` mirror and compares the run folders;
+/// `samples` is `planner.samples` of a sampled configuration (`None`: expected mode).
+fn replan_box(name: &str, toml: &str, sectors: usize, samples: Option<u32>) {
     if !gpu_available() {
         return;
     }
@@ -303,21 +309,12 @@ fn replan_box(name: &str, toml: &str, sectors: usize) {
         );
     }
     let read = |d: &Path, f: &str| std::fs::read_to_string(d.join(f)).unwrap();
-    let samples = if toml.contains("rollout = \"sampled\"") {
-        toml.split("samples = ")
-            .nth(1)
-            .and_then(|t| t.split('\n').next())
-            .and_then(|k| k.trim().parse().ok())
-            .unwrap()
-    } else {
-        1.0
-    };
-    if samples == 1.0 {
+    let Some(samples) = samples.map(f64::from) else {
         for file in ["sectors.csv", "summary.json"] {
             assert_eq!(read(&gpu, file), read(&cpu, file), "{file}");
         }
         return;
-    }
+    };
     assert_same_up_to_sample_flips(
         &read(&gpu, "sectors.csv"),
         &read(&cpu, "sectors.csv"),

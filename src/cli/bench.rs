@@ -266,7 +266,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
 /// Sampled against expected, per cost, landmark count and batch: TUO's rate per
 /// sample-rollout against a third of the expected rate, TCM's time per candidate against
 /// 1.3 × K expected rollouts; on the CPU also TUO's fast path against its scalar reference
-/// (the code before the fast path) on one thread, against issue 11's 7×.
+/// (the scalar one-normal, one-landmark rollout) on one thread, against a 7× speed-up.
 fn print_targets(rows: &[Row], samples: u32) {
     for s in rows.iter().filter(|r| r.rollout == "sampled") {
         if let Some((fast, reference)) = s.tuo_fast_and_reference_per_s {

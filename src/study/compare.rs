@@ -101,80 +101,13 @@ pub struct Row {
     pub metric: String,
     /// `lower` or `higher`: which way is better.
     pub better: &'static str,
+    /// The arm's mean over the pairs (`ref_mean + mean_diff`).
+    pub arm_mean: f64,
     /// The statistics of the paired differences.
     #[serde(flatten)]
-    pub stats: PairedRow,
+    pub stats: Paired,
     /// Holm-adjusted Wilcoxon p-value over the arms compared on this metric.
     pub holm_p: f64,
-}
-
-/// [`Paired`] as written (the same fields, the arm's mean added).
-#[derive(Clone, Debug, Serialize)]
-pub struct PairedRow {
-    /// Pairs used.
-    pub n: usize,
-    /// Pairs left out for a non-finite value.
-    pub dropped: usize,
-    /// The reference's mean over the pairs.
-    pub ref_mean: f64,
-    /// The arm's mean over the pairs.
-    pub arm_mean: f64,
-    /// Mean difference, arm − reference.
-    pub mean_diff: f64,
-    /// Its t interval.
-    pub ci_lo: f64,
-    /// Its t interval's upper end.
-    pub ci_hi: f64,
-    /// Median difference.
-    pub median_diff: f64,
-    /// Its sign-test interval.
-    pub median_lo: f64,
-    /// Its sign-test interval's upper end.
-    pub median_hi: f64,
-    /// Hodges–Lehmann estimate.
-    pub hl_diff: f64,
-    /// Its Wilcoxon interval.
-    pub hl_lo: f64,
-    /// Its Wilcoxon interval's upper end.
-    pub hl_hi: f64,
-    /// Two-sided Wilcoxon signed-rank p-value.
-    pub wilcoxon_p: f64,
-    /// Whether the p-value is exact.
-    pub wilcoxon_exact: bool,
-    /// Seeds where the arm is better.
-    pub wins: usize,
-    /// Seeds where they are equal.
-    pub ties: usize,
-    /// Seeds where the arm is worse.
-    pub losses: usize,
-    /// `mean_diff / |ref_mean|`.
-    pub rel_diff: f64,
-}
-
-impl PairedRow {
-    fn of(p: &Paired) -> PairedRow {
-        PairedRow {
-            n: p.n,
-            dropped: p.dropped,
-            ref_mean: p.ref_mean,
-            arm_mean: p.ref_mean + p.mean_diff,
-            mean_diff: p.mean_diff,
-            ci_lo: p.ci_lo,
-            ci_hi: p.ci_hi,
-            median_diff: p.median_diff,
-            median_lo: p.median_lo,
-            median_hi: p.median_hi,
-            hl_diff: p.hl_diff,
-            hl_lo: p.hl_lo,
-            hl_hi: p.hl_hi,
-            wilcoxon_p: p.wilcoxon_p,
-            wilcoxon_exact: p.wilcoxon_exact,
-            wins: p.wins,
-            ties: p.ties,
-            losses: p.losses,
-            rel_diff: p.rel_diff,
-        }
-    }
 }
 
 /// The columns of `compare.csv`, in order.
@@ -412,7 +345,8 @@ impl Comparison {
                         Better::Lower => "lower",
                         Better::Higher => "higher",
                     },
-                    stats: PairedRow::of(&p),
+                    arm_mean: p.ref_mean + p.mean_diff,
+                    stats: p,
                     holm_p: f64::NAN,
                 });
             }
@@ -444,7 +378,7 @@ impl Comparison {
                 s.n.to_string(),
                 s.dropped.to_string(),
                 format!("{}", s.ref_mean),
-                format!("{}", s.arm_mean),
+                format!("{}", r.arm_mean),
                 format!("{}", s.mean_diff),
                 format!("{}", s.ci_lo),
                 format!("{}", s.ci_hi),

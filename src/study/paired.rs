@@ -62,7 +62,7 @@ pub enum Better {
 
 /// Result of comparing one arm with the reference, paired by seed. Differences are
 /// arm − reference.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Paired {
     /// Pairs used: both values finite (pairs with `inf` or `NaN` on either side are left out).
     pub n: usize,
