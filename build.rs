@@ -1,6 +1,7 @@
 //! Records the git commit the binary is built from (`CESLAM_GIT_COMMIT`, "unknown" outside a
 //! git checkout or without git), written into `summary.json`, `timing.json` and `study.json`;
-//! and sets the `skip_gpu_tests` cfg where no GPU driver is found, so that the GPU tests are
+//! and sets the `skip_gpu_tests`, `skip_slurm_tests` and `skip_qemu_tests` cfgs where no GPU
+//! driver, no Slurm or no qemu user-mode emulator is found, so that the tests needing them are
 //! reported as ignored (README, "Tests").
 
 use std::path::{Path, PathBuf};
@@ -62,7 +63,46 @@ fn gpu_driver_found() -> bool {
     icd_dirs().iter().any(|d| has_manifest(d))
 }
 
+/// The folders searched for the programs a test needs: `PATH` as the build sees it.
+fn path_dirs() -> Vec<PathBuf> {
+    std::env::var_os("PATH")
+        .map(|p| std::env::split_paths(&p).collect())
+        .unwrap_or_default()
+}
+
+/// Whether `program` is an executable file in one of `PATH`'s folders.
+fn on_path(program: &str) -> bool {
+    use std::os::unix::fs::PermissionsExt;
+    path_dirs().iter().any(|d| {
+        std::fs::metadata(d.join(program)).is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+    })
+}
+
+/// Sets `cfg` (declared to the compiler) unless the tests it skips are required
+/// (`require` = `1`) or `found`.
+fn skip_unless(cfg: &str, require: &str, found: impl FnOnce() -> bool) {
+    println!("cargo::rustc-check-cfg=cfg({cfg})");
+    println!("cargo::rerun-if-env-changed={require}");
+    if std::env::var(require).as_deref() != Ok("1") && !found() {
+        println!("cargo::rustc-cfg={cfg}");
+    }
+}
+
 fn main() {
+    // The Slurm test and the emulated half of the portable-build test: ignored where `sbatch`
+    // or `qemu-x86_64` is not on PATH at build time, never with their `CESLAM_REQUIRE_*=1`.
+    // The standard program folders are watched, so that installing either rebuilds the tests
+    // (PATH itself is not: a changed PATH alone would rebuild the crate).
+    skip_unless("skip_slurm_tests", "CESLAM_REQUIRE_SLURM", || {
+        on_path("sbatch") && on_path("sinfo")
+    });
+    skip_unless("skip_qemu_tests", "CESLAM_REQUIRE_QEMU", || on_path("qemu-x86_64"));
+    for dir in ["/usr/bin", "/usr/local/bin"] {
+        if Path::new(dir).is_dir() {
+            println!("cargo::rerun-if-changed={dir}");
+        }
+    }
+
     // GPU tests: `skip_gpu_tests` marks them ignored where no driver is found, never with
     // `CESLAM_REQUIRE_GPU=1` (CI: a missing adapter must fail); `CESLAM_SKIP_GPU_TESTS=1`
     // ignores them anyway.

@@ -60,6 +60,13 @@ pub enum Error {
         /// The lock file.
         path: PathBuf,
     },
+    /// The work was asked to stop (a signal, or Ctrl-C in the Python binding) and stopped at a
+    /// safe point; `signal` is the signal number (2: SIGINT, 15: SIGTERM).
+    #[error("interrupted by signal {signal}")]
+    Interrupted {
+        /// The signal number of the request.
+        signal: i32,
+    },
     /// A numerical failure, e.g. a covariance that is not positive definite.
     #[error("numerical failure: {0}")]
     Numerical(String),

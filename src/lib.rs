@@ -53,6 +53,7 @@ pub mod diff;
 pub mod error;
 pub mod eval;
 pub mod fsio;
+pub mod interrupt;
 pub mod math;
 pub mod mission;
 pub mod model;

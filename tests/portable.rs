@@ -9,8 +9,9 @@
 //! folders but `timing.json` must be byte-identical, and `timing.json` must name the kernel
 //! level the emulated CPU allows.
 //!
-//! Without `qemu-x86_64` (Debian: `qemu-user`) the emulated runs are skipped with a message;
-//! `CESLAM_REQUIRE_QEMU=1` (set by `.ci/run`) makes that a failure.
+//! Where the build found no `qemu-x86_64` on PATH (Debian: `qemu-user`) the emulated test is
+//! reported as ignored; `CESLAM_REQUIRE_QEMU=1` (set by `.ci/run`) makes it run, and fail
+//! without qemu.
 
 #![cfg(all(target_arch = "x86_64", target_os = "linux"))]
 
@@ -106,35 +107,35 @@ fn simd_of(dir: &Path) -> String {
     json["simd"].as_str().unwrap().to_string()
 }
 
-fn qemu() -> Option<PathBuf> {
+/// `qemu-x86_64` on PATH (the test that needs it is ignored where the build found none).
+fn qemu() -> PathBuf {
     let found = std::env::var_os("PATH").and_then(|paths| {
         std::env::split_paths(&paths)
             .map(|p| p.join("qemu-x86_64"))
             .find(|p| p.is_file())
     });
-    if found.is_none() {
-        assert!(
-            std::env::var("CESLAM_REQUIRE_QEMU").as_deref() != Ok("1"),
-            "CESLAM_REQUIRE_QEMU=1 but qemu-x86_64 is not on PATH (Debian: apt install qemu-user)"
-        );
-        eprintln!(
-            "portable: emulated CPUs SKIPPED (no qemu-x86_64; Debian: apt install qemu-user)"
-        );
-    }
-    found
+    found.expect("qemu-x86_64 is not on PATH (Debian: apt install qemu-user)")
+}
+
+/// Runs each mission natively into `dir`, returning each mission's name and folder.
+fn native_runs(dir: &Path) -> Vec<(String, PathBuf)> {
+    MISSIONS
+        .iter()
+        .map(|(cost, rollout)| {
+            let name = format!("{cost}-{rollout}");
+            let native = dir.join(format!("{name}-native"));
+            let mut cmd = Command::new(BIN);
+            cmd.args(mission_args(cost, rollout, &native));
+            run(cmd, &format!("{name} natively"));
+            (name, native)
+        })
+        .collect()
 }
 
 #[test]
-fn one_binary_gives_the_same_run_folder_on_every_cpu() {
-    let dir = temp_dir("cpus");
-    let qemu = qemu();
-    for (cost, rollout) in MISSIONS {
-        let name = format!("{cost}-{rollout}");
-        let native = dir.join(format!("{name}-native"));
-        let mut cmd = Command::new(BIN);
-        cmd.args(mission_args(cost, rollout, &native));
-        run(cmd, &format!("{name} natively"));
-
+fn one_binary_gives_the_same_run_folder_with_glibc_s_cpu_functions_masked() {
+    let dir = temp_dir("glibc");
+    for ((cost, rollout), (name, native)) in MISSIONS.iter().zip(native_runs(&dir)) {
         let masked = dir.join(format!("{name}-glibc-masked"));
         let mut cmd = Command::new(BIN);
         cmd.args(mission_args(cost, rollout, &masked)).env(
@@ -146,11 +147,22 @@ fn one_binary_gives_the_same_run_folder_on_every_cpu() {
             &format!("{name} with glibc's per-CPU functions masked"),
         );
         assert_same_folder(&native, &masked, &format!("{name}, glibc masked"));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
 
-        let Some(qemu) = &qemu else { continue };
+#[test]
+#[cfg_attr(
+    skip_qemu_tests,
+    ignore = "qemu-x86_64 not on PATH at build time (Debian: apt install qemu-user)"
+)]
+fn one_binary_gives_the_same_run_folder_on_older_cpus_under_qemu() {
+    let dir = temp_dir("cpus");
+    let qemu = qemu();
+    for ((cost, rollout), (name, native)) in MISSIONS.iter().zip(native_runs(&dir)) {
         for (cpu, level) in [("Nehalem", "portable"), ("Haswell", "avx2+fma")] {
             let emulated = dir.join(format!("{name}-{cpu}"));
-            let mut cmd = Command::new(qemu);
+            let mut cmd = Command::new(&qemu);
             cmd.args(["-cpu", cpu, BIN])
                 .args(mission_args(cost, rollout, &emulated));
             run(cmd, &format!("{name} under qemu -cpu {cpu}"));

@@ -1,37 +1,37 @@
 //! A sharded study through the shipped Slurm job-array script, for real: submit, wait, merge
 //! (the dependent job), compare with the single-process study. Needs a running Slurm
-//! (`scripts/ci/slurm-up.sh`); skipped with a message when `sbatch` is missing, unless
-//! `CESLAM_REQUIRE_SLURM=1`, in which case that is a failure.
+//! (`scripts/ci/slurm-up.sh`). Reported as ignored where the build found no `sbatch` and
+//! `sinfo` on PATH, unless `CESLAM_REQUIRE_SLURM=1`; a Slurm that is installed but does not
+//! answer is a visible skip, or a failure with `CESLAM_REQUIRE_SLURM=1`.
 
-use std::io::Write as _;
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
 const BIN: &str = env!("CARGO_BIN_EXE_ceslam");
 
-fn slurm_available() -> bool {
+/// Whether the installed Slurm answers; if not, a failure with `CESLAM_REQUIRE_SLURM=1`, else
+/// a `SKIPPED` line past the harness's capture (Slurm installed but stopped).
+fn slurm_answers() -> bool {
     let ok = |cmd: &str, args: &[&str]| {
         Command::new(cmd)
             .args(args)
             .output()
             .is_ok_and(|o| o.status.success())
     };
-    let found = ok("sbatch", &["--version"]) && ok("sinfo", &["-h"]);
-    if !found {
+    let answers = ok("sbatch", &["--version"]) && ok("sinfo", &["-h"]);
+    if !answers {
         assert!(
             std::env::var("CESLAM_REQUIRE_SLURM").as_deref() != Ok("1"),
-            "CESLAM_REQUIRE_SLURM=1 but no working Slurm (sbatch, sinfo); run scripts/ci/slurm-up.sh"
+            "CESLAM_REQUIRE_SLURM=1 but Slurm does not answer (sbatch --version, sinfo -h); run scripts/ci/slurm-up.sh"
         );
-        // Straight to the process's standard error, past the test harness's capture, so the
-        // skip shows in a normal `cargo test`.
-        let _ = writeln!(
-            std::io::stderr(),
-            "SKIPPED study_slurm: no working Slurm (sbatch, sinfo); run scripts/ci/slurm-up.sh, \
-             or set CESLAM_REQUIRE_SLURM=1 to fail instead"
+        common::visible(
+            "study_slurm: SKIPPED (Slurm is installed but does not answer: start it with scripts/ci/slurm-up.sh)",
         );
     }
-    found
+    answers
 }
 
 fn csv_rows_without_wall(path: &Path) -> Vec<String> {
@@ -43,8 +43,12 @@ fn csv_rows_without_wall(path: &Path) -> Vec<String> {
 }
 
 #[test]
+#[cfg_attr(
+    skip_slurm_tests,
+    ignore = "sbatch and sinfo not on PATH at build time (scripts/ci/slurm-up.sh installs a one-node Slurm)"
+)]
 fn a_sharded_study_on_slurm_equals_the_single_process_study() {
-    if !slurm_available() {
+    if !slurm_answers() {
         return;
     }
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("study-slurm");
