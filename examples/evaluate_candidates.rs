@@ -4,7 +4,8 @@
 //! path runs in `f32`, so its costs agree with the CPU's to about 1e-4, not bit for bit).
 //!
 //! ```sh
-//! cargo run --release --example evaluate_candidates
+//! cargo run --release --example evaluate_candidates          # a hardware GPU if there is one
+//! cargo run --release --example evaluate_candidates -- gpu   # any adapter, software ones too
 //! ```
 //!
 //! Costs are TUO costs (minus the landmark-steps in view, plus actuation): lower is better,
@@ -17,6 +18,15 @@ use ceslam::mission::{Run, Scenario};
 use ceslam::Config;
 
 fn main() -> ceslam::Result<()> {
+    // `gpu`: any adapter, a software one (lavapipe) included; nothing: a hardware GPU or none.
+    let backend = match std::env::args().nth(1).as_deref() {
+        None => Backend::Auto,
+        Some("gpu") => Backend::Gpu,
+        Some(other) => {
+            eprintln!("evaluate_candidates: unknown argument `{other}`; allowed: `gpu` or nothing");
+            std::process::exit(2);
+        }
+    };
     let config = Config::default();
     let t = &config.timing;
 
@@ -48,7 +58,7 @@ fn main() -> ceslam::Result<()> {
     cpu.evaluate(&problem, 0, &candidates, &mut cpu_costs)?;
 
     // `auto`: a hardware GPU if there is one (never a software adapter such as lavapipe).
-    let (mut gpu, why_not) = make_evaluator(Backend::Auto, Precision::F32, 0)?;
+    let (mut gpu, why_not) = make_evaluator(backend, Precision::F32, 0)?;
     let gpu_costs = match gpu.kind() {
         EvaluatorKind::Gpu { .. } => {
             let mut costs = vec![0.0; profiles.len()];
@@ -72,7 +82,11 @@ fn main() -> ceslam::Result<()> {
     println!("CPU: {}", cpu.describe());
     match (&gpu_costs, why_not) {
         (Some(_), _) => println!("GPU: {}", gpu.describe()),
-        (None, Some(why)) => println!("GPU: not used; {why}"),
+        (None, Some(why)) => println!(
+            "GPU: not used ({}); run this example with the argument `gpu` to use any adapter, \
+             software ones included",
+            why.split(": choose").next().unwrap_or(&why)
+        ),
         (None, None) => println!("GPU: not used"),
     }
     Ok(())

@@ -47,10 +47,10 @@ for f in sorted(glob.glob(sys.argv[1] + "/*.json")):
     except Exception as e:
         print(f, "unreadable:", e); continue
     for r in rows:
-        frac = r.get("fraction_of_floor")
+        frac = r.get("fraction_of_peak")
         print(f"{f.split('/')[-1]:22s} {r['cost']} {r['rollout']:8s} L={r['landmarks']:3d} {r['candidates']:6d}: "
-              f"{r['rollouts_per_s']:12.1f} rollouts/s {r['gflops']:9.1f} GFLOP/s of floor "
-              f"{'-' if frac is None else f'{100*frac:.1f}%'} CE it/eval {r.get('ce_iteration_over_evaluation', float('nan')):.3f}")
+              f"{r['rollouts_per_s']:12.1f} rollouts/s {r['gflops']:9.1f} GFLOP/s of peak "
+              f"{'-' if frac is None else f'{100*frac:.1f}%'} CE iter/eval {r.get('ce_iteration_over_evaluation', float('nan')):.3f}")
 PY
 
 step "one paper optimisation orbit: run --orbits 2 minus --orbits 1 (TCM, 4,096 candidates, 10 iterations)"

@@ -41,6 +41,15 @@ pub enum Error {
         #[source]
         source: Source,
     },
+    /// A run folder that cannot be used as one (`--out` names an existing, non-empty folder, a
+    /// symbolic link, or a path without a name); says what it must be.
+    #[error("the run folder {path} cannot be used: it must be {allowed}")]
+    OutFolder {
+        /// The folder as given.
+        path: PathBuf,
+        /// What a run folder must be, in words.
+        allowed: String,
+    },
     /// A file or folder could not be read or written.
     /// (The OS error is a field, not a `source`, so that error chains print it once.)
     #[error("{context}: {error}")]

@@ -3,7 +3,7 @@
 //! `f64::sin` and its kin call the C library's `libm`. glibc's picks one of several builds of
 //! each function when the program starts, from the CPU's features (with and without FMA, say),
 //! and those builds round differently in the last bit on some inputs. So one `ceslam` binary,
-//! one seed, gave different run folders on two CPUs: measured on 2026-12-17 with a TUO mission
+//! one seed, gave different run folders on two CPUs: a TUO mission
 //! run natively (AVX-512) and with glibc told to use its non-FMA builds
 //! (`GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA`); `trajectory.csv` parted at the first
 //! optimisation step, while the vector kernels of [`crate::simd`] were the same in both.

@@ -158,10 +158,24 @@ impl Consistency {
     }
 }
 
-/// One stderr line per twin and NEES outside its 95% interval, or per twin whose gate rejected
-/// measurements; empty for a consistent run.
+/// The two-sided probability of [`consistency_warnings`]' intervals: a consistent filter's NEES
+/// falls outside one in 1,000 runs, so a warning is evidence, not the 1-in-20 chance of the
+/// 95% test kept in `summary.json`.
+pub const WARNING_LEVEL: f64 = 0.001;
+
+/// One stderr line per twin and NEES outside its two-sided 99.9% interval ([`WARNING_LEVEL`]),
+/// or per twin whose gate rejected measurements; empty for a consistent run. The 95% test of
+/// `summary.json` is not repeated here: a consistent filter fails one of a run's four NEES
+/// tests in about one run in five by chance.
 pub fn consistency_warnings(report: &MissionReport) -> Vec<String> {
+    use crate::model::chi2::quantile;
     let s = Summary::of(report);
+    let interval = |k: f64| {
+        (
+            quantile(WARNING_LEVEL / 2.0, k),
+            quantile(1.0 - WARNING_LEVEL / 2.0, k),
+        )
+    };
     let mut out = Vec::new();
     for (name, tw) in [
         ("controlled", &s.controlled),
@@ -169,31 +183,34 @@ pub fn consistency_warnings(report: &MissionReport) -> Vec<String> {
     ] {
         let c = &tw.consistency;
         let mut outside = Vec::new();
-        if !c.pose_inside {
+        let mut over = false;
+        let (plo, phi) = interval(POSE as f64);
+        if !(plo..=phi).contains(&tw.pose_nees) {
+            over |= tw.pose_nees > phi;
             outside.push(format!(
-                "pose NEES {:.4} outside [{:.3}, {:.3}] (5 dof)",
-                tw.pose_nees, c.pose_nees_interval[0], c.pose_nees_interval[1]
+                "pose NEES {:.4} outside [{plo:.3}, {phi:.3}] (5 dof)",
+                tw.pose_nees
             ));
         }
-        if !c.landmark_inside && c.landmark_dof > 0 {
-            outside.push(format!(
-                "landmark NEES {:.4} outside [{:.3}, {:.3}] ({} dof)",
-                tw.landmark_nees,
-                c.landmark_nees_interval[0],
-                c.landmark_nees_interval[1],
-                c.landmark_dof
-            ));
+        if c.landmark_dof > 0 {
+            let (llo, lhi) = interval(c.landmark_dof as f64);
+            if !(llo..=lhi).contains(&tw.landmark_nees) {
+                over |= tw.landmark_nees > lhi;
+                outside.push(format!(
+                    "landmark NEES {:.4} outside [{llo:.3}, {lhi:.3}] ({} dof)",
+                    tw.landmark_nees, c.landmark_dof
+                ));
+            }
         }
         if !outside.is_empty() {
-            let why = if tw.pose_nees > c.pose_nees_interval[1]
-                || tw.landmark_nees > c.landmark_nees_interval[1]
-            {
+            let why = if over {
                 "the filter is overconfident (errors larger than its covariance says)"
             } else {
                 "the filter is pessimistic (errors smaller than its covariance says)"
             };
             out.push(format!(
-                "the {name} filter is not consistent at the end of the run: {}; {why}",
+                "the {name} filter is not consistent at the end of the run: {} (the two-sided \
+                 99.9% interval: a consistent filter lands outside it in 1 run of 1,000); {why}",
                 outside.join(", ")
             ));
         }
@@ -637,7 +654,10 @@ impl Drop for RunFolder {
 }
 
 fn bad_out(dir: &Path, allowed: &str) -> Error {
-    Error::invalid("--out", dir.display(), allowed)
+    Error::OutFolder {
+        path: dir.to_path_buf(),
+        allowed: allowed.to_string(),
+    }
 }
 
 /// `<parent>/<name><suffix>` (`<name><suffix>` for a bare name, as the user wrote it).

@@ -377,7 +377,7 @@ fn concurrent_runs_with_one_default_folder_each_get_their_own_complete_folder() 
     let runs = dir.join("runs");
     let mut expected: Vec<String> = (10..=12)
         .flat_map(|c| {
-            let base = format!("tuo-seed1-candidates-{c}-iterations-1");
+            let base = format!("tuo-seed1-candidates-{c}-iterations-1-cpu");
             [base.clone(), format!("{base}-2"), format!("{base}-3")]
         })
         .collect();
@@ -424,24 +424,28 @@ fn default_run_folders_are_named_from_the_keys_away_from_their_defaults() {
             .unwrap_or_else(|| panic!("no run folder line: {stdout}"))
             .to_string()
     };
+    // `--backend cpu` (in FAST) ends every name in `-cpu`.
     let base = "runs/tuo-seed1-candidates-10-iterations-1";
-    assert_eq!(folder(&[]), base);
-    assert_eq!(folder(&[]), format!("{base}-2"));
+    assert_eq!(folder(&[]), format!("{base}-cpu"));
+    assert_eq!(folder(&[]), format!("{base}-cpu-2"));
     assert_eq!(
         folder(&["--seed", "3"]),
-        "runs/tuo-seed3-candidates-10-iterations-1"
+        "runs/tuo-seed3-candidates-10-iterations-1-cpu"
     );
     assert_eq!(
         folder(&["--set", "planner.tolerance=0.01"]),
-        format!("{base}-tolerance-0.01")
+        format!("{base}-tolerance-0.01-cpu")
     );
     let hashed = folder(&["--set", "truth.process_sigma=[0,0,0,0,0]"]);
-    let hash = hashed.strip_prefix("runs/tuo-seed1-h").unwrap();
+    let hash = hashed
+        .strip_prefix("runs/tuo-seed1-h")
+        .and_then(|h| h.strip_suffix("-cpu"))
+        .unwrap();
     assert!(
         hash.len() == 8 && hash.chars().all(|c| c.is_ascii_hexdigit()),
         "{hashed}"
     );
-    for name in [base, &hashed] {
+    for name in [&format!("{base}-cpu"), &hashed] {
         assert_complete_run(&dir.join(name));
     }
 }

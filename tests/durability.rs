@@ -1,4 +1,4 @@
-//! Durability of what the binary writes, seen from the outside (issue 8, items 5 and 12).
+//! Durability of what the binary writes, seen from the outside.
 //!
 //! - Item 12: the run folder's files and the folder itself are `fsync`ed before the rename of
 //!   `<out>.partial` to `<out>` (the step that marks the folder complete), and the parent folder

@@ -1,4 +1,4 @@
-//! Closed-loop replanning, warm starts and the rollout budget (issue 11, items 3-4):
+//! Closed-loop replanning, warm starts and the rollout budget:
 //! `replan = "sector"` written out is today's run byte for byte; in a noise-free run box
 //! replanning realises at least what each sector's first plan predicted; a warm-started CE
 //! whose batch holds the previous plan never returns a worse cost than that plan's; the
@@ -108,7 +108,7 @@ fn noise_free_box_replanning_realises_at_least_the_first_plans_prediction() {
     let dir = temp("noise-free");
     // A strong planner, and a weak one (20 candidates, 2 iterations, σ floored at a_max) where
     // only the kept previous plan holds the line: with keep_elites = 0 instead, seed 3 realises
-    // 92 landmark-steps fewer than predicted in one sector (checked by hand, 2026-12-14).
+    // 92 landmark-steps fewer than predicted in one sector (checked by hand).
     for (seed, planner) in [
         ("1", "candidates = 200\niterations = 5"),
         ("2", "candidates = 200\niterations = 5"),

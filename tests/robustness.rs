@@ -1,5 +1,5 @@
-//! Degenerate numbers, the sensor's recovery and the filter's consistency, through the binary
-//! (issue 8, items 8-10): every noise key refuses values outside its documented range with the
+//! Degenerate numbers, the sensor's recovery and the filter's consistency, through the binary:
+//! every noise key refuses values outside its documented range with the
 //! key, the value and the range (exit 2, nothing written), the extremes it allows give no NaN.
 
 mod common;
@@ -379,15 +379,26 @@ fn long_sector_mission_reports_its_consistency() {
                 .iter()
                 .filter(|l| l.contains("not consistent"))
                 .collect();
-            let outside = c["pose_inside"] == false || c["landmark_inside"] == false;
-            assert_eq!(inconsistent.len(), usize::from(outside), "{tw}: {err}");
+            // The warning's 99.9% interval is wider than summary.json's 95% one: a NEES it
+            // names is outside both, one inside the 95% interval is never named, and each
+            // interval it states holds the NEES it names outside.
+            assert!(inconsistent.len() <= 1, "{tw}: {err}");
             if let Some(l) = inconsistent.first() {
-                assert_eq!(l.contains("pose NEES"), c["pose_inside"] == false, "{l}");
-                assert_eq!(
-                    l.contains("landmark NEES"),
-                    c["landmark_inside"] == false,
-                    "{l}"
-                );
+                assert!(l.contains("99.9% interval"), "{l}");
+                for (what, nees, inside, lo95, hi95) in [
+                    ("pose NEES", pose, &c["pose_inside"], plo, phi),
+                    ("landmark NEES", lm, &c["landmark_inside"], llo, lhi),
+                ] {
+                    let Some(rest) = l.split(&format!("{what} ")).nth(1) else {
+                        continue;
+                    };
+                    assert_eq!(inside, false, "{l}");
+                    let bounds = rest.split_once('[').unwrap().1.split_once(']').unwrap().0;
+                    let (lo, hi) = bounds.split_once(", ").unwrap();
+                    let (lo, hi): (f64, f64) = (lo.parse().unwrap(), hi.parse().unwrap());
+                    assert!(lo < lo95 && hi > hi95, "{l}: [{lo}, {hi}] vs [{lo95}, {hi95}]");
+                    assert!(nees < lo || nees > hi, "{l}");
+                }
             }
             let rejected = t["gate_rejected"].as_u64().unwrap();
             let gate_line = lines.iter().any(|l| l.contains("innovation gate rejected"));

@@ -1,5 +1,5 @@
-//! `ceslam bench`: rollout throughput by backend, batch size, landmarks, cost and mode, against
-//! the floor (the machine's peak), as one table or JSON.
+//! `ceslam bench`: rollout throughput by backend, thread count, batch size, landmarks, cost and
+//! mode, against the machine's peak measured in the same run, as one table or JSON.
 
 use std::time::{Duration, Instant};
 
@@ -40,21 +40,21 @@ pub struct BenchArgs {
     /// Cost functions.
     #[arg(long, value_delimiter = ',', default_values_t = [CostKind::Tcm, CostKind::Tuo], value_parser = super::choice::<CostKind>(CostKind::NAMES))]
     cost: Vec<CostKind>,
-    /// Rollout modes (with both, the closing lines compare sampled against expected: the
-    /// issue-11 targets).
+    /// Rollout modes (with both, the closing lines give sampled's cost against expected's).
     #[arg(long, value_delimiter = ',', default_values_t = [RolloutMode::Expected, RolloutMode::Sampled], value_parser = super::choice::<RolloutMode>(RolloutMode::NAMES))]
     rollout: Vec<RolloutMode>,
     /// Samples per candidate in sampled mode.
     #[arg(long, default_value_t = 4)]
     samples: u32,
-    /// CPU threads (0: one per core).
-    #[arg(long, default_value_t = 0)]
-    threads: usize,
+    /// CPU thread counts, one set of rows each (0: one per core); e.g. `--threads 1,2` gives
+    /// the scaling from one thread to two.
+    #[arg(long, value_delimiter = ',', default_values_t = [0usize])]
+    threads: Vec<usize>,
     /// Least time measured per row, milliseconds.
     #[arg(long, default_value_t = 1000)]
     min_time_ms: u64,
-    /// The device's peak in GFLOP/s for the floor column; default: the CPU's measured f64 FMA
-    /// peak × threads, or a known GPU's f32 FMA peak.
+    /// The device's peak in GFLOP/s for the "of peak" column; default: the CPU's f64 FMA rate
+    /// measured in this run × threads, or a known GPU's published f32 FMA peak.
     #[arg(long)]
     peak_gflops: Option<f64>,
     /// Print JSON instead of the table.
@@ -74,8 +74,11 @@ pub struct BenchArgs {
 /// One row of the table.
 #[derive(Serialize)]
 struct Row {
+    /// The evaluator that ran: `cpu` or `gpu` (never `auto`).
     backend: String,
     adapter: String,
+    /// CPU worker threads (1 on the GPU path).
+    threads: usize,
     cost: String,
     rollout: String,
     candidates: usize,
@@ -83,9 +86,16 @@ struct Row {
     state_dim: usize,
     steps: usize,
     rollouts_per_s: f64,
+    /// Rollouts/s over `threads` × the same row's rate on the fewest threads measured, × that
+    /// count (1 for the fewest itself).
+    thread_efficiency: f64,
     gflops: f64,
-    covariance_gb_per_s: f64,
-    fraction_of_floor: Option<f64>,
+    /// TCM only: TUO has no covariance.
+    covariance_gb_per_s: Option<f64>,
+    /// GFLOP/s over the peak (TCM only: TUO's work is visibility tests, not flops).
+    fraction_of_peak: Option<f64>,
+    /// The peak of this row in GFLOP/s.
+    peak_gflops: Option<f64>,
     ce_iteration_over_evaluation: f64,
     /// Sampled TUO on the CPU: `(fast, scalar reference)` sample-rollouts/s on one thread.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -122,6 +132,19 @@ fn known_gpu_peak(adapter: &str) -> Option<f64> {
     }
 }
 
+/// The one-minute load average and the cores, when the machine is busy enough to lower the
+/// rates: a load of at least half a core before the bench starts.
+fn busy() -> Option<(f64, usize)> {
+    let load: f64 = std::fs::read_to_string("/proc/loadavg")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()?;
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    (load >= 0.5).then_some((load, cores))
+}
+
 pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     if args.shader_report {
         #[cfg(feature = "gpu")]
@@ -140,11 +163,6 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         Some(_) => anyhow::bail!("--tcm-kernel: {}", ceslam::eval::backend::NO_GPU_FEATURE),
         None => Default::default(),
     };
-    let (mut evaluator, fallback) =
-        make_evaluator_with(args.backend, Precision::F64, args.threads, gpu)?;
-    if let Some(why) = fallback {
-        eprintln!("note: benchmarking the CPU path; {why}");
-    }
     if cfg!(debug_assertions) {
         // The dev profile is optimised but keeps overflow checks, which stop loops from
         // vectorising (the sampled TUO screen ran scalar there, docs/PERFORMANCE.md).
@@ -153,83 +171,139 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
              on): its rates are not those of the shipped code; measure with `cargo run --release -- bench`"
         );
     }
-    let adapter = evaluator.describe();
-    let kind = evaluator.kind();
-    let on_cpu = matches!(kind, EvaluatorKind::Cpu { .. });
-    let peak = match (args.peak_gflops, &kind) {
-        (Some(p), _) => Some(p),
-        (None, EvaluatorKind::Cpu { .. }) => {
-            let threads = if args.threads == 0 {
-                std::thread::available_parallelism().map_or(1, |n| n.get())
-            } else {
-                args.threads
-            };
-            Some(f64_fma_peak(20_000_000) / 1e9 * threads as f64)
-        }
-        (None, EvaluatorKind::Gpu { adapter, .. }) => known_gpu_peak(adapter),
-    };
+    if let Some((load, cores)) = busy() {
+        eprintln!(
+            "warning: the machine is busy (load average {load:.2} on {cores} cores before the bench \
+             started): the rates and the peak probe are lower than on an idle machine; the \
+             fractions of peak, measured in the same run, suffer less"
+        );
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut thread_counts: Vec<usize> = args
+        .threads
+        .iter()
+        .map(|&t| if t == 0 { cores } else { t })
+        .collect();
+    thread_counts.dedup();
+    let mut per_core_peak = None;
     let min_time = Duration::from_millis(args.min_time_ms);
-    let mut rows = Vec::new();
-    for &landmarks in &args.landmarks {
-        for &cost in &args.cost {
-            for &mode in &args.rollout {
-                for &batch in &args.candidates {
-                    let w = Workload::with_config(
-                        &base,
-                        cost,
-                        mode,
-                        landmarks,
-                        args.samples,
-                        batch as usize,
-                    )?;
-                    let mut costs = vec![0.0; w.batch()];
-                    evaluator.evaluate(&w.problem, 0, &w.candidates, &mut costs)?; // warm-up
-                    let start = Instant::now();
-                    let mut reps = 0u32;
-                    while reps == 0 || start.elapsed() < min_time {
-                        evaluator.evaluate(&w.problem, 0, &w.candidates, &mut costs)?;
-                        reps += 1;
-                    }
-                    let eval_s = start.elapsed().as_secs_f64() / f64::from(reps);
-                    // A whole CE iteration is sampling, evaluation, sorting and the elite refit:
-                    // time the host part with the evaluation replaced by these costs.
-                    let mut config = base.clone();
-                    config.planner.candidates = batch;
-                    config.planner.iterations = 1;
-                    let ce = settings(&config, w.problem.sector);
-                    let start = Instant::now();
-                    let mut ce_reps = 0u32;
-                    while ce_reps == 0 || start.elapsed() < min_time / 4 {
-                        minimise(&ce, &mut Replay(&costs), &mut ())?;
-                        ce_reps += 1;
-                    }
-                    let host_s = start.elapsed().as_secs_f64() / f64::from(ce_reps);
-                    let ce_s = eval_s + host_s;
-                    let fast_and_reference =
-                        (on_cpu && cost == CostKind::Tuo && mode == RolloutMode::Sampled)
+    let mut rows: Vec<Row> = Vec::new();
+    let mut header = Vec::new();
+    for (t_index, &threads) in thread_counts.iter().enumerate() {
+        let (mut evaluator, fallback) =
+            make_evaluator_with(args.backend, Precision::F64, threads, gpu.clone())?;
+        if let Some(why) = &fallback {
+            eprintln!("note: benchmarking the CPU path; {why}");
+        }
+        let adapter = evaluator.describe();
+        let kind = evaluator.kind();
+        let on_cpu = matches!(kind, EvaluatorKind::Cpu { .. });
+        if !on_cpu && t_index > 0 {
+            // The GPU path has no thread count: one set of rows.
+            break;
+        }
+        let ran = if on_cpu { "cpu" } else { "gpu" };
+        let peak = match (args.peak_gflops, &kind) {
+            (Some(p), _) => Some(p),
+            (None, EvaluatorKind::Cpu { .. }) => {
+                let core =
+                    *per_core_peak.get_or_insert_with(|| f64_fma_peak(20_000_000) / 1e9);
+                Some(core * threads as f64)
+            }
+            (None, EvaluatorKind::Gpu { adapter, .. }) => known_gpu_peak(adapter),
+        };
+        header.push(format!(
+            "{ran}: {adapter}; peak {}",
+            match (peak, args.peak_gflops, on_cpu) {
+                (None, _, _) => "unknown (pass --peak-gflops)".to_string(),
+                (Some(p), Some(_), _) => format!("{p:.1} GFLOP/s (--peak-gflops)"),
+                (Some(p), None, true) => format!(
+                    "{p:.1} GFLOP/s (f64 FMA rate measured by a probe in this run: {:.1} per core × {threads} thread{})",
+                    p / threads as f64,
+                    if threads == 1 { "" } else { "s" }
+                ),
+                (Some(p), None, false) => format!("{p:.1} GFLOP/s (the card's published f32 FMA peak)"),
+            }
+        ));
+        for &landmarks in &args.landmarks {
+            for &cost in &args.cost {
+                for &mode in &args.rollout {
+                    for &batch in &args.candidates {
+                        let w = Workload::with_config(
+                            &base,
+                            cost,
+                            mode,
+                            landmarks,
+                            args.samples,
+                            batch as usize,
+                        )?;
+                        let mut costs = vec![0.0; w.batch()];
+                        evaluator.evaluate(&w.problem, 0, &w.candidates, &mut costs)?; // warm-up
+                        let start = Instant::now();
+                        let mut reps = 0u32;
+                        while reps == 0 || start.elapsed() < min_time {
+                            evaluator.evaluate(&w.problem, 0, &w.candidates, &mut costs)?;
+                            reps += 1;
+                        }
+                        let eval_s = start.elapsed().as_secs_f64() / f64::from(reps);
+                        // A whole CE iteration is sampling, evaluation, sorting and the elite
+                        // refit: time the host part with the evaluation replaced by these costs.
+                        let mut config = base.clone();
+                        config.planner.candidates = batch;
+                        config.planner.iterations = 1;
+                        let ce = settings(&config, w.problem.sector);
+                        let start = Instant::now();
+                        let mut ce_reps = 0u32;
+                        while ce_reps == 0 || start.elapsed() < min_time / 4 {
+                            minimise(&ce, &mut Replay(&costs), &mut ())?;
+                            ce_reps += 1;
+                        }
+                        let host_s = start.elapsed().as_secs_f64() / f64::from(ce_reps);
+                        let ce_s = eval_s + host_s;
+                        let fast_and_reference = (on_cpu
+                            && t_index == 0
+                            && cost == CostKind::Tuo
+                            && mode == RolloutMode::Sampled)
                             .then(|| tuo_fast_and_reference(&w, args.samples, min_time / 4));
-                    let rollouts = w.batch() as f64 * w.problem.rollouts_per_candidate() as f64;
-                    let gflops = w.flops() as f64 / eval_s / 1e9;
-                    let bytes = w.covariance_bytes(if on_cpu { 8 } else { 4 });
-                    rows.push(Row {
-                        backend: args.backend.to_string(),
-                        adapter: adapter.clone(),
-                        cost: cost.to_string(),
-                        rollout: mode.to_string(),
-                        candidates: w.batch(),
-                        landmarks: w.mapped,
-                        state_dim: w.problem.f64.n,
-                        steps: w.problem.f64.steps,
-                        rollouts_per_s: rollouts / eval_s,
-                        gflops,
-                        covariance_gb_per_s: bytes as f64 / eval_s / 1e9,
-                        fraction_of_floor: peak
-                            .filter(|_| cost == CostKind::Tcm)
-                            .map(|p| gflops / p),
-                        ce_iteration_over_evaluation: ce_s / eval_s,
-                        tuo_fast_and_reference_per_s: fast_and_reference,
-                        debug_assertions: cfg!(debug_assertions),
-                    });
+                        let rollouts =
+                            w.batch() as f64 * w.problem.rollouts_per_candidate() as f64;
+                        let rollouts_per_s = rollouts / eval_s;
+                        let gflops = w.flops() as f64 / eval_s / 1e9;
+                        let bytes = w.covariance_bytes(if on_cpu { 8 } else { 4 });
+                        let tcm = cost == CostKind::Tcm;
+                        // The same row on the fewest threads measured, for the scaling.
+                        let fewest = rows.iter().find(|r| {
+                            r.threads == thread_counts[0]
+                                && r.cost == cost.to_string()
+                                && r.rollout == mode.to_string()
+                                && r.candidates == w.batch()
+                                && r.landmarks == w.mapped
+                        });
+                        let thread_efficiency = fewest.map_or(1.0, |f| {
+                            rollouts_per_s * f.threads as f64
+                                / (f.rollouts_per_s * threads as f64)
+                        });
+                        rows.push(Row {
+                            backend: ran.to_string(),
+                            adapter: adapter.clone(),
+                            threads: if on_cpu { threads } else { 1 },
+                            cost: cost.to_string(),
+                            rollout: mode.to_string(),
+                            candidates: w.batch(),
+                            landmarks: w.mapped,
+                            state_dim: w.problem.f64.n,
+                            steps: w.problem.f64.steps,
+                            rollouts_per_s,
+                            thread_efficiency,
+                            gflops,
+                            covariance_gb_per_s: tcm.then(|| bytes as f64 / eval_s / 1e9),
+                            fraction_of_peak: peak.filter(|_| tcm).map(|p| gflops / p),
+                            peak_gflops: peak,
+                            ce_iteration_over_evaluation: ce_s / eval_s,
+                            tuo_fast_and_reference_per_s: fast_and_reference,
+                            debug_assertions: cfg!(debug_assertions),
+                        });
+                    }
                 }
             }
         }
@@ -238,48 +312,57 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&rows)?);
         return Ok(());
     }
+    for line in &header {
+        println!("{line}");
+    }
     println!(
-        "adapter: {adapter}; peak for the floor: {}",
-        peak.map_or("unknown (pass --peak-gflops)".to_string(), |p| format!(
-            "{p:.1} GFLOP/s"
-        ))
-    );
-    println!(
-        "{:<8} {:<5} {:<9} {:>10} {:>9} {:>5} {:>14} {:>10} {:>9} {:>9} {:>10}",
+        "{:<7} {:>7} {:<5} {:<9} {:>10} {:>9} {:>5} {:>14} {:>7} {:>10} {:>9} {:>8} {:>12}",
         "backend",
+        "threads",
         "cost",
         "rollout",
         "candidates",
         "landmarks",
         "steps",
         "rollouts/s",
+        "scaling",
         "GFLOP/s",
         "GB/s",
-        "of floor",
-        "CE it/eval"
+        "of peak",
+        "CE iter/eval"
     );
     print_rows(&rows);
-    print_targets(&rows, args.samples);
+    println!(
+        "scaling: rollouts/s per thread against the same row on {} thread{}; GFLOP/s and GB/s: \
+         by the flop and covariance-traffic model of the TCM update (TUO's work is visibility \
+         tests, not flops, and has no covariance: `-`); of peak: GFLOP/s over the peak above; \
+         CE iter/eval: a whole CE iteration (sampling, evaluation, sorting, elite refit) over the \
+         evaluation alone.",
+        thread_counts[0],
+        if thread_counts[0] == 1 { "" } else { "s" }
+    );
+    print_sampled_against_expected(&rows, args.samples);
     Ok(())
 }
 
-/// Sampled against expected, per cost, landmark count and batch: TUO's rate per
-/// sample-rollout against a third of the expected rate, TCM's time per candidate against
-/// 1.3 × K expected rollouts; on the CPU also TUO's fast path against its scalar reference
-/// (the scalar one-normal, one-landmark rollout) on one thread, against a 7× speed-up.
-fn print_targets(rows: &[Row], samples: u32) {
+/// Sampled against expected, per cost, thread count, landmark count and batch: TUO's rate per
+/// sample-rollout against the expected rate, TCM's time per candidate in expected rollouts;
+/// on the CPU also TUO's fast path against its scalar reference (the scalar one-normal,
+/// one-landmark rollout) on one thread.
+fn print_sampled_against_expected(rows: &[Row], samples: u32) {
     for s in rows.iter().filter(|r| r.rollout == "sampled") {
         if let Some((fast, reference)) = s.tuo_fast_and_reference_per_s {
-            let speedup = fast / reference;
             println!(
-                "sampled tuo ({} candidates, K = {samples}, one thread): fast path {fast:.0} sample-rollouts/s, scalar reference {reference:.0}/s: {speedup:.2}x (target >= 7x) {}",
+                "sampled tuo ({} candidates, K = {samples}, one thread): fast path {fast:.0} \
+                 sample-rollouts/s, scalar reference {reference:.0}/s: {:.2}x faster",
                 s.candidates,
-                if speedup >= 7.0 { "met" } else { "NOT met" }
+                fast / reference
             );
         }
         let Some(e) = rows.iter().find(|e| {
             e.rollout == "expected"
                 && e.cost == s.cost
+                && e.threads == s.threads
                 && e.candidates == s.candidates
                 && e.landmarks == s.landmarks
         }) else {
@@ -288,37 +371,37 @@ fn print_targets(rows: &[Row], samples: u32) {
         let ratio = e.rollouts_per_s / s.rollouts_per_s;
         if s.cost == "tuo" {
             println!(
-                "sampled tuo ({} candidates, K = {samples}): {:.0} sample-rollouts/s, expected {:.0}/s: {ratio:.2}x slower per rollout (target <= 3x) {}",
-                s.candidates,
-                s.rollouts_per_s,
-                e.rollouts_per_s,
-                if ratio <= 3.0 { "met" } else { "NOT met" }
+                "sampled tuo ({} candidates, K = {samples}, {} threads): {:.0} sample-rollouts/s \
+                 against expected {:.0}/s: {ratio:.2}x the time per rollout",
+                s.candidates, s.threads, s.rollouts_per_s, e.rollouts_per_s,
             );
         } else {
             println!(
-                "sampled tcm ({} candidates, K = {samples}): a candidate costs {ratio:.2} x K expected rollouts (target <= 1.3) {}",
-                s.candidates,
-                if ratio <= 1.3 { "met" } else { "NOT met" }
+                "sampled tcm ({} candidates, K = {samples}, {} threads): a candidate costs \
+                 {ratio:.2} x K expected rollouts",
+                s.candidates, s.threads
             );
         }
     }
 }
 
 fn print_rows(rows: &[Row]) {
+    let or_dash = |v: Option<String>| v.unwrap_or_else(|| "-".to_string());
     for r in rows {
         println!(
-            "{:<8} {:<5} {:<9} {:>10} {:>9} {:>5} {:>14.1} {:>10.2} {:>9.2} {:>9} {:>10.2}",
+            "{:<7} {:>7} {:<5} {:<9} {:>10} {:>9} {:>5} {:>14.1} {:>7} {:>10} {:>9} {:>8} {:>12.2}",
             r.backend,
+            r.threads,
             r.cost,
             r.rollout,
             r.candidates,
             r.landmarks,
             r.steps,
             r.rollouts_per_s,
-            r.gflops,
-            r.covariance_gb_per_s,
-            r.fraction_of_floor
-                .map_or("-".to_string(), |f| format!("{:.1}%", 100.0 * f)),
+            format!("{:.0}%", 100.0 * r.thread_efficiency),
+            or_dash(r.covariance_gb_per_s.map(|_| format!("{:.2}", r.gflops))),
+            or_dash(r.covariance_gb_per_s.map(|g| format!("{g:.2}"))),
+            or_dash(r.fraction_of_peak.map(|f| format!("{:.1}%", 100.0 * f))),
             r.ce_iteration_over_evaluation
         );
     }

@@ -33,6 +33,32 @@ where
     }
 }
 
+/// A clap parser for an integer flag that sets configuration key `key`, whose allowed range is
+/// `range` (the configuration's own, so the flag and the key say the same rule).
+pub fn key_integer(
+    key: &'static str,
+    range: (u32, u32),
+) -> impl Fn(&str) -> Result<u32, String> + Clone + Send + Sync {
+    move |s: &str| {
+        let (lo, hi) = range;
+        let rule = format!("allowed: an integer from {lo} to {hi} (`{key}`)");
+        let t = s.trim();
+        if t.starts_with('-') && t.len() > 1 && t[1..].chars().all(|c| c.is_ascii_digit()) {
+            return Err(format!("a negative number; {rule}"));
+        }
+        let digits = !t.is_empty() && t.chars().all(|c| c.is_ascii_digit());
+        let v: u64 = t.parse().map_err(|_| {
+            // All digits but no u64: too large, not malformed.
+            let why = if digits { "out of range" } else { "not an integer" };
+            format!("{why}; {rule}")
+        })?;
+        if !(u64::from(lo)..=u64::from(hi)).contains(&v) {
+            return Err(format!("out of range; {rule}"));
+        }
+        Ok(v as u32)
+    }
+}
+
 /// A clap parser for a number flag whose range the configuration checks (it names the key;
 /// `rule` is that range, for this parser's own message). Any text Rust reads as an `f64` is
 /// taken, so `-inf`, `inf` and `nan` reach it rather than clap reading `-inf` as an unknown

@@ -11,12 +11,13 @@ use indicatif::{ProgressBar, ProgressStyle};
 use ceslam::config::MAX_SEED;
 use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::backend::{make_evaluator, Backend};
+use ceslam::eval::EvaluatorKind;
 use ceslam::eval::cpu::Precision;
 use ceslam::mission::{run_mission, MissionObserver, SectorRecord};
 use ceslam::planning::ce::CeIteration;
 use ceslam::Config;
 
-use super::{choice, integer, number, ConfigArgs, Estimate, MAX_THREADS};
+use super::{choice, integer, key_integer, number, ConfigArgs, Estimate, MAX_THREADS};
 
 /// What `--elite-fraction` allows (the rule `planner.elite_fraction`'s check names too).
 const ELITE_FRACTION_RULE: &str = "0 < elite_fraction <= 1 (`planner.elite_fraction`)";
@@ -35,19 +36,19 @@ pub struct RunArgs {
     #[arg(long, value_parser = choice::<RolloutMode>(RolloutMode::NAMES))]
     rollout: Option<RolloutMode>,
     /// Monte Carlo samples per candidate (`planner.samples`).
-    #[arg(long, allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
+    #[arg(long, allow_negative_numbers = true, value_parser = key_integer("planner.samples", ceslam::config::SAMPLES))]
     samples: Option<u32>,
     /// Candidates per CE iteration (`planner.candidates`).
-    #[arg(long, allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
+    #[arg(long, allow_negative_numbers = true, value_parser = key_integer("planner.candidates", ceslam::config::CANDIDATES))]
     candidates: Option<u32>,
     /// Largest number of CE iterations (`planner.iterations`; old name `--ce-iterations`).
-    #[arg(long, alias = "ce-iterations", allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
+    #[arg(long, alias = "ce-iterations", allow_negative_numbers = true, value_parser = key_integer("planner.iterations", ceslam::config::ITERATIONS))]
     iterations: Option<u32>,
     /// Elite fraction ρ (`planner.elite_fraction`), 0 < ρ <= 1.
     #[arg(long, allow_hyphen_values = true, value_parser = number(ELITE_FRACTION_RULE))]
     elite_fraction: Option<f64>,
     /// Optimisation orbits (`mission.optimisation_orbits`; short name `--orbits`).
-    #[arg(long, alias = "orbits", allow_negative_numbers = true, value_parser = integer::<u32>(0, u32::MAX.into()))]
+    #[arg(long, alias = "orbits", allow_negative_numbers = true, value_parser = key_integer("mission.optimisation_orbits", ceslam::config::OPTIMISATION_ORBITS))]
     optimisation_orbits: Option<u32>,
     /// CPU threads (0: one per core), at most 1024.
     #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = integer::<usize>(0, MAX_THREADS))]
@@ -59,8 +60,9 @@ pub struct RunArgs {
     /// Arithmetic of the CPU evaluator.
     #[arg(long, default_value_t = Precision::F64, value_parser = choice::<Precision>(Precision::NAMES))]
     precision: Precision,
-    /// Run folder (must not exist or be empty); default `runs/<cost>-seed<seed>[-<keys>][-k]`,
-    /// named from every key away from its default (README, "Outputs").
+    /// Run folder (must not exist or be empty); default
+    /// `runs/<cost>-seed<seed>[-<keys>][-cpu|-gpu][-f32][-k]`, named from every key away from
+    /// its default and the evaluator flags away from theirs (README, "Outputs").
     #[arg(long)]
     out: Option<PathBuf>,
     /// No progress bar and no summary table.
@@ -69,6 +71,10 @@ pub struct RunArgs {
     /// Also draw the run's figures into `<run folder>/figures` (SVG and PNG).
     #[arg(long)]
     plots: bool,
+    /// Print `{"run_folder": ..., "summary": <summary.json>}` on stdout instead of the table and
+    /// the `run folder:` line (a script needs no parsing); with `-q`, nothing else is printed.
+    #[arg(long)]
+    json: bool,
 }
 
 impl RunArgs {
@@ -218,17 +224,21 @@ fn work_note(c: &Config) -> String {
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let config = args.config()?;
-    let name = ceslam::output::default_run_name(&config);
+    let name = run_name(&config, args.backend, args.precision);
     // Claimed before the work: a target that cannot be written fails now, not after the run.
     let folder = ceslam::output::claim_folder(args.out.as_deref(), &name).with_context(|| {
         match &args.out {
-            Some(out) => format!("--out {}: the run folder cannot be made", out.display()),
+            Some(out) => format!("--out {}", out.display()),
             None => "the run folder cannot be made".to_string(),
         }
     })?;
     let (mut evaluator, fallback) = make_evaluator(args.backend, args.precision, args.threads)?;
     if let (Some(why), false) = (fallback, args.quiet) {
         eprintln!("note: using the CPU path; {why}");
+    }
+    if let (EvaluatorKind::Gpu { adapter, software: true }, false) = (evaluator.kind(), args.quiet)
+    {
+        eprintln!("{}", software_adapter_note(&adapter, config.planner.cost));
     }
     let show = !args.quiet && std::io::stderr().is_terminal();
     let bar = show.then(|| {
@@ -266,13 +276,56 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     for warning in ceslam::output::consistency_warnings(&report) {
         eprintln!("warning: {warning}");
     }
-    if !args.quiet {
-        print!("{}", ceslam::output::summary_table(&report, &timing));
+    if args.json {
+        let summary = std::fs::read_to_string(dir.join("summary.json"))
+            .with_context(|| format!("reading back {}", dir.join("summary.json").display()))?;
+        let summary: serde_json::Value = serde_json::from_str(&summary)
+            .with_context(|| format!("reading back {}", dir.join("summary.json").display()))?;
+        let out = serde_json::json!({ "run_folder": dir.display().to_string(), "summary": summary });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        if !args.quiet {
+            print!("{}", ceslam::output::summary_table(&report, &timing));
+        }
+        // Also with --quiet: scripts find the folder (the default name may carry a suffix) here.
+        println!("run folder: {}", dir.display());
     }
-    // Also with --quiet: scripts find the folder (the default name may carry a suffix) here.
-    println!("run folder: {}", dir.display());
     if args.plots {
         ceslam::plot::run_figures(&dir, None).context("drawing the run's figures")?;
     }
     Ok(())
+}
+
+/// The line said when the GPU path runs on a software adapter: it runs on the CPU, far slower
+/// than the CPU path (ratios measured on the 2-core development machine, docs/PERFORMANCE.md).
+fn software_adapter_note(adapter: &str, cost: ceslam::config::CostKind) -> String {
+    let times = match cost {
+        ceslam::config::CostKind::Tcm => SOFTWARE_TCM_TIMES,
+        ceslam::config::CostKind::Tuo => SOFTWARE_TUO_TIMES,
+    };
+    format!(
+        "note: the GPU adapter `{adapter}` is a software one (it runs on the CPU): expect about \
+         {times}x the CPU path's time for this cost (`--backend cpu`, or `auto` without a \
+         hardware GPU, runs the CPU path)"
+    )
+}
+
+/// How many times the CPU path's time a TCM mission takes on lavapipe: 53x (269 s against 5.1 s,
+/// 40 candidates, 2 iterations) and 80x (450 s against 5.6 s, 100 candidates, 3 iterations).
+const SOFTWARE_TCM_TIMES: &str = "50-80";
+/// The same for TUO: 3.1x (4.5 s against 1.45 s, 40 candidates, 2 iterations).
+const SOFTWARE_TUO_TIMES: &str = "3";
+
+/// The default run-folder name: [`ceslam::output::default_run_name`] of the configuration, then
+/// the evaluator where it is not the default (`-gpu`, `-cpu`, `-f32`), so that runs that differ
+/// only in `--backend` or `--precision` are told apart by name.
+fn run_name(config: &Config, backend: Backend, precision: Precision) -> String {
+    let mut name = ceslam::output::default_run_name(config);
+    if backend != Backend::Auto {
+        name.push_str(&format!("-{backend}"));
+    }
+    if precision != Precision::F64 {
+        name.push_str(&format!("-{precision}"));
+    }
+    name
 }

@@ -17,6 +17,7 @@ mod template;
 mod validate;
 
 pub use template::{commented_toml, default_toml};
+pub use validate::{CANDIDATES, ITERATIONS, OPTIMISATION_ORBITS, SAMPLES};
 
 /// Which cost a rollout is scored by (MODEL.md §8).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

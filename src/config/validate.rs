@@ -76,7 +76,7 @@ impl Config {
         int_range("landmarks.count", l.count, 1, 1000)?;
         fraction("landmarks.cube_fraction", l.cube_fraction)?;
         self.validate_noise()?;
-        int_range("planner.samples", p.samples, 1, MAX_FIELD)?;
+        int_range("planner.samples", p.samples, SAMPLES.0, SAMPLES.1)?;
         fraction("planner.cvar_alpha", p.cvar_alpha)?;
         let most_seen = u64::from(t.boxes) * u64::from(t.steps_per_box) * u64::from(l.count);
         if p.risk == RiskForm::Chance && u64::from(p.chance_threshold) > most_seen {
@@ -109,8 +109,8 @@ impl Config {
                 "\"mean\" or \"cvar\" when planner.cost = \"tcm\" (the chance form counts landmark-steps)",
             ));
         }
-        int_range("planner.candidates", p.candidates, 2, 1 << 24)?;
-        int_range("planner.iterations", p.iterations, 1, MAX_FIELD - 1)?;
+        int_range("planner.candidates", p.candidates, CANDIDATES.0, CANDIDATES.1)?;
+        int_range("planner.iterations", p.iterations, ITERATIONS.0, ITERATIONS.1)?;
         fraction("planner.elite_fraction", p.elite_fraction)?;
         non_negative("planner.tolerance", p.tolerance)?;
         non_negative("planner.actuation_weight", p.actuation_weight)?;
@@ -119,8 +119,8 @@ impl Config {
         int_range(
             "mission.optimisation_orbits",
             m.optimisation_orbits,
-            0,
-            1000,
+            OPTIMISATION_ORBITS.0,
+            OPTIMISATION_ORBITS.1,
         )?;
         let (r, o, s) = (m.recognition_orbits, m.optimisation_orbits, t.sectors);
         let total_sectors = u64::from(r + o) * u64::from(s);
@@ -233,6 +233,15 @@ fn open_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<()> {
         ))
     }
 }
+
+/// The allowed range of `planner.candidates` (a batch's CE candidates).
+pub const CANDIDATES: (u32, u32) = (2, 1 << 24);
+/// The allowed range of `planner.iterations` (the iteration field of the random-number key).
+pub const ITERATIONS: (u32, u32) = (1, MAX_FIELD - 1);
+/// The allowed range of `planner.samples`.
+pub const SAMPLES: (u32, u32) = (1, MAX_FIELD);
+/// The allowed range of `mission.optimisation_orbits`.
+pub const OPTIMISATION_ORBITS: (u32, u32) = (0, 1000);
 
 fn int_range(field: &str, v: u32, lo: u32, hi: u32) -> Result<()> {
     if (lo..=hi).contains(&v) {

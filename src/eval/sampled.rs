@@ -699,7 +699,7 @@ fn count_visible<T: Real>(
     if unsure {
         // Rare: the same tests again, landmark by landmark, to flag the unsure ones. Written
         // out twice on purpose: one closure shared by both loops measured 4-15 % slower on
-        // the sampled TUO bench (2026-12-14), the hot loop no longer compiled as tightly.
+        // the sampled TUO bench, the hot loop no longer compiled as tightly.
         for i in 0..nl {
             let (d0, d1, d2) = (ax[i] - rp[0], ay[i] - rp[1], az[i] - rp[2]);
             let rho2 = d0 * d0 + d1 * d1;

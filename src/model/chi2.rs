@@ -128,6 +128,11 @@ mod tests {
             (0.025, 90.0, 65.646_6),
             (0.975, 90.0, 118.135_9),
             (0.99, 1.0, 6.634_897),
+            // The 99.9% intervals of the run's consistency warnings (SciPy's chi2.ppf).
+            (0.0005, 5.0, 0.158_137_5),
+            (0.9995, 5.0, 22.105_33),
+            (0.0005, 90.0, 52.275_78),
+            (0.9995, 90.0, 140.782_3),
         ];
         for (p, k, want) in table {
             let got = quantile(p, k);

@@ -97,3 +97,35 @@ impl Drop for Scratch {
         }
     }
 }
+
+/// The binary under test, run with `args` in folder `dir`; its output, whatever its status.
+pub(crate) fn ceslam_in(dir: &std::path::Path, args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_ceslam"))
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .unwrap()
+}
+
+/// [`ceslam_in`], failing the test (with both streams) unless the binary exits 0; its stdout.
+pub(crate) fn ceslam_ok(dir: &std::path::Path, args: &[&str]) -> String {
+    let out = ceslam_in(dir, args);
+    assert!(
+        out.status.success(),
+        "ceslam {}: {}\nstdout: {}\nstderr: {}",
+        args.join(" "),
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// [`ceslam_in`] expecting a refusal: exits `code`, writes nothing on stdout; its stderr.
+pub(crate) fn ceslam_refused(dir: &std::path::Path, args: &[&str], code: i32) -> String {
+    let out = ceslam_in(dir, args);
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(code), "ceslam {}: {stderr}", args.join(" "));
+    assert!(out.stdout.is_empty(), "ceslam {}: stdout {:?}", args.join(" "), String::from_utf8_lossy(&out.stdout));
+    stderr
+}
