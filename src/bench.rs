@@ -58,7 +58,7 @@ impl Workload {
         config.planner.cost = cost;
         config.planner.rollout = mode;
         config.planner.samples = samples;
-        let start = SectorStart::new(&config, 0)?;
+        let start = SectorStart::new(&config, SectorStart::first_planned(&config))?;
         let sector = start.global;
         let mut plan_config = config.clone();
         plan_config.planner.cost = CostKind::Tuo;

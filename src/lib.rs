@@ -57,6 +57,7 @@ pub mod interrupt;
 pub mod math;
 pub mod mission;
 pub mod model;
+mod named;
 pub mod output;
 pub mod planning;
 pub mod plot;

@@ -470,40 +470,58 @@ impl CeObserver for Forward<'_> {
     }
 }
 
-/// The mission flown, uncontrolled, up to the start of sector `sector` of the first
-/// optimisation orbit: the recognition orbits, then that orbit's sectors before `sector`. The
-/// state a sector study plans from (`sector = 0` is the mission's first planned sector exactly),
-/// and the one the benchmark workload and the evaluator tests plan from.
+/// The mission flown, uncontrolled, up to the start of a sector of the first optimisation orbit:
+/// the recognition orbits, then that orbit's sectors before it. The state a sector study plans
+/// from ([`SectorStart::first_planned`] is the mission's first planned sector exactly), and the
+/// one the benchmark workload and the evaluator tests plan from.
 #[derive(Clone, Debug)]
 pub struct SectorStart {
     /// The scenario of the configuration.
     pub scenario: Scenario,
     /// The run at the sector's start (truth, filter, the steps flown).
     pub run: Run,
-    /// The sector's global index, `recognition_orbits · sectors + sector`.
+    /// The sector, numbered from the mission's start (as `SectorStart::new` takes it).
     pub global: u32,
 }
 
 impl SectorStart {
-    /// Flies `config`'s mission up to sector `sector` (`0 <= sector < timing.sectors`) of the
-    /// first optimisation orbit.
-    pub fn new(config: &Config, sector: u32) -> Result<SectorStart> {
-        let t = &config.timing;
-        if sector >= t.sectors {
-            return Err(crate::error::Error::invalid(
-                "sector",
-                sector,
-                &format!("0 to timing.sectors − 1 = {}", t.sectors.saturating_sub(1)),
-            ));
+    /// The mission's first planned sector, `recognition_orbits · sectors`: sectors are numbered
+    /// from the mission's start, recognition sectors counted, as in `sectors.csv` and the
+    /// random-number keys.
+    pub fn first_planned(config: &Config) -> u32 {
+        config.mission.recognition_orbits * config.timing.sectors
+    }
+
+    /// Whether [`SectorStart::new`] takes `sector`: an error naming the allowed range if not.
+    pub fn check(config: &Config, sector: u32) -> Result<()> {
+        let first = Self::first_planned(config);
+        let last = first + config.timing.sectors.saturating_sub(1);
+        if (first..=last).contains(&sector) {
+            return Ok(());
         }
+        Err(crate::error::Error::invalid(
+            "sector",
+            sector,
+            &format!(
+                "{first} to {last}, a sector of the first optimisation orbit (sectors are \
+                 numbered from the mission's start, the {first} recognition sectors counted, as \
+                 in sectors.csv)"
+            ),
+        ))
+    }
+
+    /// Flies `config`'s mission up to the start of mission sector `sector`, one of the first
+    /// optimisation orbit's (from [`SectorStart::first_planned`] to it + `timing.sectors` − 1).
+    pub fn new(config: &Config, sector: u32) -> Result<SectorStart> {
+        Self::check(config, sector)?;
+        let t = &config.timing;
         let scenario = Scenario::new(config)?;
-        let global = config.mission.recognition_orbits * t.sectors + sector;
         let mut run = Run::new(config, &scenario);
-        run.coast(config, &scenario, global * t.boxes * t.steps_per_box);
+        run.coast(config, &scenario, sector * t.boxes * t.steps_per_box);
         Ok(SectorStart {
             scenario,
             run,
-            global,
+            global: sector,
         })
     }
 

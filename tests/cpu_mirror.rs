@@ -19,7 +19,7 @@ fn problem(seed: u64, cost: CostKind, mode: RolloutMode) -> (SectorProblem, Vec<
     config.planner.cost = cost;
     config.planner.rollout = mode;
     config.planner.samples = 4;
-    let start = SectorStart::new(&config, 0).unwrap();
+    let start = SectorStart::new(&config, SectorStart::first_planned(&config)).unwrap();
     let problem = start.problem(&config).unwrap();
     let mut ce = settings(&config, start.global);
     ce.candidates = 64;

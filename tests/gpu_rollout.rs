@@ -112,7 +112,7 @@ fn config(
 
 /// The sector after one recognition orbit, from the mission's own filter.
 fn problem(config: &Config) -> SectorProblem {
-    SectorStart::new(config, 0)
+    SectorStart::new(config, SectorStart::first_planned(config))
         .unwrap()
         .problem(config)
         .unwrap()

@@ -301,7 +301,7 @@ fn a_sector_study_records_the_cost_history_of_every_run() {
     let dir = scratch("sector");
     let spec = write_spec(
         &dir,
-        "kind = \"sector\"\nseeds = 2\nbackend = \"cpu\"\nsector = 1\n\
+        "kind = \"sector\"\nseeds = 2\nbackend = \"cpu\"\nsector = 7\n\
          [config]\nplanner.candidates = 60\nplanner.iterations = 4\nplanner.tolerance = 0.0\n\
          [[sweep]]\nkey = \"planner.elite_fraction\"\nvalues = [0.1, 0.3]\n",
     );

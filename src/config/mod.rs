@@ -14,84 +14,13 @@ use crate::error::{Error, Result};
 
 pub mod keys;
 mod template;
+mod to_model;
 mod validate;
 
 pub use template::{commented_toml, default_toml};
 pub use validate::{CANDIDATES, ITERATIONS, OPTIMISATION_ORBITS, SAMPLES};
-
-/// Which cost a rollout is scored by (MODEL.md §8).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum CostKind {
-    /// Trace of the final covariance plus actuation (Eq. 24).
-    Tcm,
-    /// Minus the landmarks under observation, summed over steps, plus actuation (Eqs. 25-26).
-    Tuo,
-}
-
-/// How a rollout treats noise (MODEL.md §9).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum RolloutMode {
-    /// No noise: zero innovations, visibility on the predicted state.
-    Expected,
-    /// Monte Carlo: `samples` truths drawn from the belief, with process and measurement noise.
-    Sampled,
-}
-
-/// How a candidate's sampled terminal costs are folded into its cost (MODEL-DECISIONS.md,
-/// "Risk-aware costs"). The actuation term is added after the fold.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum RiskForm {
-    /// The mean over the K samples.
-    Mean,
-    /// The mean of the worst `⌈αK⌉` samples (`α = planner.cvar_alpha`).
-    Cvar,
-    /// TUO only: minus the fraction of the K samples that see at least
-    /// `planner.chance_threshold` landmark-steps in the sector.
-    Chance,
-}
-
-/// A unit enum spelled by lowercase names: `Display` writes the name, `FromStr` reads it and
-/// names the allowed ones when it cannot (the command line parses these through `FromStr`).
-macro_rules! named {
-    ($t:ty, $what:literal, $($v:path => $n:literal),+) => {
-        impl $t {
-            /// The names, in declaration order.
-            pub const NAMES: &'static [&'static str] = &[$($n),+];
-
-            /// The name as written in the configuration file.
-            pub fn name(self) -> &'static str {
-                match self {
-                    $($v => $n),+
-                }
-            }
-        }
-
-        impl std::fmt::Display for $t {
-            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                f.write_str(self.name())
-            }
-        }
-
-        impl std::str::FromStr for $t {
-            type Err = String;
-
-            fn from_str(s: &str) -> std::result::Result<Self, String> {
-                match s {
-                    $($n => Ok($v),)+
-                    other => Err(format!(
-                        "{} `{other}`; allowed: {}",
-                        $what,
-                        <$t>::NAMES.join(", ")
-                    )),
-                }
-            }
-        }
-    };
-}
-pub(crate) use named;
+// The evaluators' choices, kept with the evaluators and named here too, where the keys are.
+pub use crate::eval::kinds::{CostKind, Feasibility, RiskForm, RolloutMode};
 
 /// When the mission replans (MODEL-DECISIONS.md, "Closed-loop replanning").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -103,23 +32,7 @@ pub enum ReplanMode {
     Box,
 }
 
-/// How a sampled rollout judges θ's bound ±θ_max (`planner.feasibility`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Feasibility {
-    /// On the nominal θ path (the belief's θ integrated with the candidate's rates), in both
-    /// modes: the paper's screen.
-    Mean,
-    /// Sampled mode: also on every sample's true θ path (process noise included); a candidate
-    /// is feasible only when no sample leaves ±θ_max.
-    Samples,
-}
-
-named!(Feasibility, "unknown feasibility rule", Feasibility::Mean => "mean", Feasibility::Samples => "samples");
-named!(ReplanMode, "unknown replan mode", ReplanMode::Sector => "sector", ReplanMode::Box => "box");
-named!(RiskForm, "unknown risk form", RiskForm::Mean => "mean", RiskForm::Cvar => "cvar", RiskForm::Chance => "chance");
-named!(CostKind, "unknown cost", CostKind::Tcm => "tcm", CostKind::Tuo => "tuo");
-named!(RolloutMode, "unknown rollout mode", RolloutMode::Expected => "expected", RolloutMode::Sampled => "sampled");
+crate::named::named!(ReplanMode, "unknown replan mode", ReplanMode::Sector => "sector", ReplanMode::Box => "box");
 
 /// The whole configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -35,7 +35,7 @@ pub enum Backend {
     Cpu,
 }
 
-crate::config::named!(Backend, "unknown backend", Backend::Auto => "auto", Backend::Gpu => "gpu", Backend::Cpu => "cpu");
+crate::named::named!(Backend, "unknown backend", Backend::Auto => "auto", Backend::Gpu => "gpu", Backend::Cpu => "cpu");
 
 /// Builds the evaluator for `backend`. `precision` and `threads` apply to the CPU path. In
 /// `auto` mode the reason a GPU was not used is returned beside the CPU evaluator.

@@ -8,7 +8,7 @@ use super::problem::{SectorData, SectorProblem};
 use super::rollout::{expected, sampled_with, RolloutCost, Scratch};
 use super::sampled::Draws;
 use super::{Evaluator, EvaluatorKind, Paths, Request};
-use crate::config::RolloutMode;
+use super::kinds::RolloutMode;
 use crate::error::{Error, Result};
 use crate::model::params::Real;
 
@@ -21,7 +21,7 @@ pub enum Precision {
     F32,
 }
 
-crate::config::named!(Precision, "unknown precision", Precision::F64 => "f64", Precision::F32 => "f32");
+crate::named::named!(Precision, "unknown precision", Precision::F64 => "f64", Precision::F32 => "f32");
 
 /// Rayon-parallel evaluator on a pool of its own.
 pub struct CpuEvaluator {

@@ -9,6 +9,7 @@ pub mod backend;
 pub mod cpu;
 pub mod flops;
 pub mod gather;
+pub mod kinds;
 #[cfg(feature = "gpu")]
 pub mod gpu;
 

@@ -7,7 +7,7 @@
 //! rollout only integrates θ, tests azimuths and (TCM) updates its covariance.
 
 use super::risk::Risk;
-use crate::config::{Config, CostKind, Feasibility, RolloutMode};
+use super::kinds::{CostKind, Feasibility, RiskForm, RolloutMode};
 use crate::error::{Error, Result};
 use crate::model::filter::{at, packed_len, row, slot_base};
 use crate::model::orbit::{motion_jacobian, step_pose, POSE};
@@ -97,30 +97,42 @@ pub struct SectorProblem {
     pub f32: SectorData<f32>,
 }
 
-impl SectorProblem {
-    /// Builds the sector's tables from the belief at its start.
-    pub fn new(
-        config: &Config,
-        params: &Params<f64>,
-        sector: u32,
-        belief: Belief<'_>,
-    ) -> Result<Self> {
-        Self::with_boxes(
-            config,
-            params,
-            sector,
-            belief,
-            config.timing.boxes as usize,
-            0,
-        )
-    }
+/// What of the configuration a sector problem is built from: the keys of `timing`, `planner`
+/// and `seed` that the rollouts read (`Config::problem_spec` makes one).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ProblemSpec {
+    /// The run's seed (`seed`): keys the random numbers of sampled rollouts.
+    pub seed: u64,
+    /// Boxes per sector (`timing.boxes`).
+    pub boxes: u32,
+    /// Filter steps per box (`timing.steps_per_box`).
+    pub steps_per_box: u32,
+    /// The cost (`planner.cost`).
+    pub cost: CostKind,
+    /// The rollout mode (`planner.rollout`).
+    pub rollout: RolloutMode,
+    /// Samples per candidate in sampled mode (`planner.samples`).
+    pub samples: u32,
+    /// Weight of the actuation term (`planner.actuation_weight`).
+    pub actuation_weight: f64,
+    /// The fold of sampled costs (`planner.risk`).
+    pub risk: RiskForm,
+    /// The CVaR level (`planner.cvar_alpha`).
+    pub cvar_alpha: f64,
+    /// The chance form's landmark-steps (`planner.chance_threshold`).
+    pub chance_threshold: u32,
+    /// θ's feasibility rule in sampled mode (`planner.feasibility`).
+    pub feasibility: Feasibility,
+}
 
-    /// The problem of the last `boxes` boxes of a sector (a replan, `planner.replan = "box"`),
-    /// from the belief where they start, after `seen` landmark-steps were observed in the
-    /// sector's boxes already executed. The chance form's threshold is what is left to see:
-    /// `τ − seen`, at least 0 (MODEL-DECISIONS.md, "Closed-loop replanning").
-    pub fn with_boxes(
-        config: &Config,
+impl SectorProblem {
+    /// The problem of the last `boxes` boxes of a sector (all of them for a plan at the
+    /// sector's start; fewer for a replan, `planner.replan = "box"`), from the belief where
+    /// they start, after `seen` landmark-steps were observed in the sector's boxes already
+    /// executed. The chance form's threshold is what is left to see: `τ − seen`, at least 0
+    /// (MODEL-DECISIONS.md, "Closed-loop replanning").
+    pub fn from_spec(
+        spec: &ProblemSpec,
         params: &Params<f64>,
         sector: u32,
         belief: Belief<'_>,
@@ -129,8 +141,7 @@ impl SectorProblem {
     ) -> Result<Self> {
         let n = belief.x.len();
         let landmarks = (n - POSE) / 3;
-        let t = &config.timing;
-        let steps_per_box = t.steps_per_box as usize;
+        let steps_per_box = spec.steps_per_box as usize;
         let steps = steps_per_box * boxes;
         let mut pose: Vec<f64> = belief.x[..POSE].to_vec();
         let mut g = Vec::with_capacity(steps);
@@ -152,7 +163,7 @@ impl SectorProblem {
                 h.extend(jacobian_of(params, &s));
             }
         }
-        let chol = match config.planner.rollout {
+        let chol = match spec.rollout {
             RolloutMode::Sampled => cholesky_packed(belief.p, n)?,
             RolloutMode::Expected => Vec::new(),
         };
@@ -167,7 +178,7 @@ impl SectorProblem {
             chol_cols: columns(&chol, n),
             chol,
             omega0: belief.omega,
-            actuation_weight: config.planner.actuation_weight,
+            actuation_weight: spec.actuation_weight,
             g,
             bearing,
             in_range,
@@ -176,22 +187,28 @@ impl SectorProblem {
         static NEXT_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
         Ok(SectorProblem {
             id: NEXT_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
-            seed: config.seed,
+            seed: spec.seed,
             sector,
-            cost: config.planner.cost,
-            mode: config.planner.rollout,
-            samples: config.planner.samples,
-            risk: match config.planner.rollout {
+            cost: spec.cost,
+            mode: spec.rollout,
+            samples: spec.samples,
+            risk: match spec.rollout {
                 RolloutMode::Sampled => {
-                    let mut risk =
-                        Risk::of(&config.planner, config.planner.samples, steps, landmarks);
+                    let mut risk = Risk::of(
+                        spec.risk,
+                        spec.cvar_alpha,
+                        spec.chance_threshold,
+                        spec.samples,
+                        steps,
+                        landmarks,
+                    );
                     risk.threshold = u64::from(risk.threshold).saturating_sub(seen) as u32;
                     risk
                 }
                 RolloutMode::Expected => Risk::MEAN,
             },
-            feasibility: match config.planner.rollout {
-                RolloutMode::Sampled => config.planner.feasibility,
+            feasibility: match spec.rollout {
+                RolloutMode::Sampled => spec.feasibility,
                 RolloutMode::Expected => Feasibility::Mean,
             },
             boxes,
@@ -200,7 +217,7 @@ impl SectorProblem {
         })
     }
 
-    /// The problem's identity: distinct for every problem built by [`SectorProblem::new`].
+    /// The problem's identity: distinct for every problem built.
     pub fn id(&self) -> u64 {
         self.id
     }

@@ -22,7 +22,7 @@
 //!
 //! The planner adds the actuation term `½ R Σ η²` to each form.
 
-use crate::config::{PlannerConfig, RiskForm};
+use super::kinds::RiskForm;
 use crate::model::params::Real;
 
 /// A fold of sampled terminal costs, with its integer parameters fixed per sector.
@@ -47,13 +47,21 @@ impl Risk {
         per_hit: 1,
     };
 
-    /// The fold of `planner` for `samples` samples per candidate, in a sector of `steps`
-    /// filter steps with `landmarks` mapped landmarks.
-    pub fn of(planner: &PlannerConfig, samples: u32, steps: usize, landmarks: usize) -> Risk {
+    /// The fold `form` (with its level `cvar_alpha` and the chance form's `chance_threshold`,
+    /// `planner.*`) for `samples` samples per candidate, in a sector of `steps` filter steps
+    /// with `landmarks` mapped landmarks.
+    pub fn of(
+        form: RiskForm,
+        cvar_alpha: f64,
+        chance_threshold: u32,
+        samples: u32,
+        steps: usize,
+        landmarks: usize,
+    ) -> Risk {
         Risk {
-            form: planner.risk,
-            worst: cvar_count(planner.cvar_alpha, samples),
-            threshold: planner.chance_threshold,
+            form,
+            worst: cvar_count(cvar_alpha, samples),
+            threshold: chance_threshold,
             per_hit: u32::try_from(steps.saturating_mul(landmarks).saturating_add(1))
                 .unwrap_or(u32::MAX),
         }

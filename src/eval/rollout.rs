@@ -14,7 +14,7 @@
 use super::problem::SectorData;
 use super::risk::{fold, Risk};
 use super::sampled::{tuo_sample, Draws, Screen, TruthScratch};
-use crate::config::{CostKind, Feasibility};
+use super::kinds::{CostKind, Feasibility};
 use crate::model::filter::{
     joint_update, landmark_scratch, measurement_update, predict, predict_cov, slot_base, trace,
     Layout,

@@ -321,7 +321,7 @@ impl<T: Real> ExactPose<T> {
 
 crate::simd::multiversioned! {
     /// One sample's terminal TUO cost (minus the landmark-steps seen) and the count: bit for bit
-    /// what [`super::rollout::sample_terminal_reference`] returns for [`crate::config::CostKind::Tuo`].
+    /// what [`super::rollout::sample_terminal_reference`] returns for [`super::kinds::CostKind::Tuo`].
     ///
     /// The truth's landmarks are drawn exactly (the reference's normals and `L z`). Its pose is
     /// run on the approximations of `approx` (Box-Muller's normals and the heading's `sin_cos`

@@ -26,7 +26,7 @@
 use std::collections::HashMap;
 
 use super::gpu::{KernelLayout, TcmVariant, WORKGROUP_SIZE};
-use crate::config::{CostKind, RolloutMode};
+use super::kinds::{CostKind, RolloutMode};
 use crate::error::{Error, Result};
 
 // SPIR-V opcodes read here.

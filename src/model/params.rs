@@ -1,4 +1,5 @@
-//! The model's constants, derived once from the configuration, in either precision.
+//! The model's constants, in either precision (`Params::from_config`, in `config`, derives them
+//! from a configuration).
 
 use num_traits::Float;
 
@@ -6,8 +7,6 @@ use super::kernel::Kernels;
 
 use crate::math::Elementary;
 
-use crate::config::Config;
-use crate::error::{Error, Result};
 
 /// The floating-point types the model runs in: `f64` (reference) and `f32` (GPU mirror).
 pub trait Real:
@@ -79,49 +78,6 @@ pub struct Params<T> {
 }
 
 impl Params<f64> {
-    /// Derives the constants from a validated configuration (MODEL.md §1-2).
-    pub fn from_config(c: &Config) -> Result<Self> {
-        let alpha = c.orbit.d_max / 2.0;
-        let b2 = c.orbit.d_min * c.orbit.d_min - alpha * alpha;
-        // β = 0 (d_min = d_max/2) is the flat ellipse in the radial/along-track plane.
-        if b2.is_nan() || b2 < 0.0 {
-            return Err(Error::invalid(
-                "orbit.d_min",
-                c.orbit.d_min,
-                &format!("d_max/2 <= d_min <= d_max (d_max = {})", c.orbit.d_max),
-            ));
-        }
-        let beta = b2.sqrt();
-        let n = c.orbit.mean_motion;
-        let period = std::f64::consts::TAU / n;
-        let t = &c.timing;
-        let dt = period / f64::from(t.sectors * t.boxes * t.steps_per_box);
-        // x(0) = (0, 2α, 0), ẋ(0) = (α n, 0, β n): n̂ ∝ x(0) × ẋ(0) = (2αβn, 0, −2α²n).
-        let s = (alpha * alpha + beta * beta).sqrt();
-        let i_h = [0.0, 1.0, 0.0];
-        let k_h = [beta / s, 0.0, -alpha / s];
-        let j_h = cross(k_h, i_h);
-        let f = &c.filter;
-        Ok(Params {
-            n,
-            alpha,
-            beta,
-            dt,
-            i_h,
-            j_h,
-            k_h,
-            range: c.sensor.range,
-            half_az: c.sensor.half_fov_azimuth_deg.to_radians(),
-            half_el: c.sensor.half_fov_elevation_deg.to_radians(),
-            psi0: c.sensor.psi0_deg.to_radians(),
-            theta_max: c.sensor.theta_max_deg.to_radians(),
-            q: f.process_sigma.map(|s| s * s),
-            q_sigma: f.process_sigma,
-            r: f.measurement_sigma.map(|s| s * s),
-            r_sigma: f.measurement_sigma,
-        })
-    }
-
     /// The same constants rounded to precision `T`.
     pub fn cast<T: Real>(&self) -> Params<T> {
         let v3 = |a: [f64; 3]| a.map(T::of);

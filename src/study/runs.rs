@@ -112,8 +112,8 @@ pub struct RunResult {
     pub wall_s: f64,
 }
 
-/// Runs `config` as a run of `kind` (`sector`: the sector of the first optimisation orbit
-/// planned, the sectors before it run uncontrolled).
+/// Runs `config` as a run of `kind` (`sector`: the sector planned, numbered from the mission's
+/// start; the sectors before it run uncontrolled).
 pub fn execute(
     kind: StudyKind,
     sector: u32,

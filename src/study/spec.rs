@@ -74,8 +74,7 @@ struct RawSpec {
     backend: Backend,
     #[serde(default = "f64_name")]
     precision: String,
-    #[serde(default)]
-    sector: u32,
+    sector: Option<u32>,
     base: Option<String>,
     #[serde(default)]
     config: toml::Table,
@@ -170,8 +169,9 @@ pub struct StudySpec {
     pub backend: Backend,
     /// Arithmetic of the CPU evaluator.
     pub precision: Precision,
-    /// Sector kind: the sector of the first optimisation orbit that is planned.
-    pub sector: u32,
+    /// Sector kind: the sector planned, numbered from the mission's start as in `sectors.csv`
+    /// (one of the first optimisation orbit's); `None`: the first planned sector.
+    pub sector: Option<u32>,
     /// The base configuration (base file, then `[config]`), as TOML.
     pub base: toml::Value,
     /// The grid's axes: the arms' axis ([`ARM_KEY`], the arms' names) first when the spec
@@ -303,7 +303,8 @@ impl StudySpec {
                 }
             }
         }
-        let base_config = config_of(&base, &format!("{} [config]", path.display()))?;
+        // The base configuration must be valid on its own (each grid point is checked below).
+        config_of(&base, &format!("{} [config]", path.display()))?;
         let last_seed = raw.first_seed.checked_add(u64::from(raw.seeds) - 1);
         if last_seed.is_none_or(|s| s > crate::config::MAX_SEED) {
             return Err(err(format!(
@@ -408,13 +409,6 @@ impl StudySpec {
             arm_bases,
             confidence: raw.confidence,
         };
-        if spec.kind == StudyKind::Sector && raw.sector >= base_config.timing.sectors {
-            return Err(err(format!(
-                "`sector` = {}; allowed: 0 to timing.sectors − 1 = {}",
-                raw.sector,
-                base_config.timing.sectors - 1
-            )));
-        }
         // Every grid point must be a valid configuration before anything runs.
         for g in 0..spec.grid_points() {
             // With arms, the error names the grid point (so its arm): an arm's value may be
@@ -427,14 +421,21 @@ impl StudySpec {
                     e.report()
                 )),
             })?;
-            if spec.kind == StudyKind::Sector && spec.sector >= c.timing.sectors {
-                return Err(err(format!(
-                    "grid point {g}: `sector` = {} but timing.sectors = {}",
-                    spec.sector, c.timing.sectors
-                )));
+            if spec.kind == StudyKind::Sector {
+                let sector = spec.planned_sector(&c);
+                crate::mission::SectorStart::check(&c, sector).map_err(|e| {
+                    err(format!("grid point {g}: `sector` = {sector}: {}", e.report()))
+                })?;
             }
         }
         Ok(spec)
+    }
+
+    /// The sector a sector study plans under `config`: the spec's `sector`, else the mission's
+    /// first planned sector.
+    pub fn planned_sector(&self, config: &crate::Config) -> u32 {
+        self.sector
+            .unwrap_or_else(|| crate::mission::SectorStart::first_planned(config))
     }
 
     /// Number of grid points (1 without axes).
@@ -528,7 +529,8 @@ impl StudySpec {
             first_seed: self.first_seed,
             backend: self.backend,
             precision: self.precision_name(),
-            sector: self.sector,
+            // As written (0 when absent): the hash of a spec is what its text says.
+            sector: self.sector.unwrap_or(0),
             base: self.base_toml(),
             axes: &self.axes,
             confidence: self.confidence,
@@ -815,10 +817,18 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("first_seed"), "{e}");
-        let e = parse("kind = \"sector\"\nseeds = 1\nsector = 6\n")
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("`sector` = 6"), "{e}");
+        // Sectors are numbered from the mission's start: 0 to 5 are the recognition orbit's, 12
+        // the second optimisation orbit's.
+        for bad in [0, 5, 12] {
+            let e = parse(&format!("kind = \"sector\"\nseeds = 1\nsector = {bad}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains(&format!("`sector` = {bad}")) && e.contains("6 to 11"),
+                "{e}"
+            );
+        }
+        assert!(parse("kind = \"sector\"\nseeds = 1\nsector = 11\n").is_ok());
         for bad in ["0", "1", "1.5", "-0.2", "nan"] {
             let e = parse(&format!(
                 "kind = \"mission\"\nseeds = 1\nconfidence = {bad}\n"

@@ -6,7 +6,7 @@ use std::fmt;
 use std::sync::{Arc, Mutex};
 
 use super::*;
-use crate::config::{CostKind, RolloutMode};
+use crate::eval::kinds::{CostKind, RolloutMode};
 use crate::error::{Error, Result};
 use crate::model::orbit::POSE;
 

@@ -13,7 +13,7 @@ use super::layout::{
     div_ceil, BindingKind, BINDINGS, CAND_BYTES, CHUNK_BYTES, OWN_PATHS, SECTOR_BYTES,
 };
 use super::*;
-use crate::config::{CostKind, Feasibility, RiskForm, RolloutMode};
+use crate::eval::kinds::{CostKind, Feasibility, RiskForm, RolloutMode};
 use crate::error::{Error, Result};
 use crate::eval::problem::SectorProblem;
 use crate::eval::{Evaluator, EvaluatorKind, Paths, Request};
