@@ -334,12 +334,7 @@ impl Lock {
                 }
             };
             if held {
-                let mut text = String::new();
-                let _ = file.read_to_string(&mut text);
-                let holder = Holder::parse(&text).map_or_else(
-                    || "another process (it has not written its pid yet)".to_string(),
-                    |h| format!("pid {} on host {}", h.pid, h.host),
-                );
+                let holder = holder_of(&mut file);
                 return Err(Error::Locked {
                     what: what.to_string(),
                     holder,
@@ -371,6 +366,52 @@ impl Lock {
     pub fn path(&self) -> &Path {
         &self.path
     }
+}
+
+/// The holder a held lock file names, in words.
+fn holder_of(file: &mut File) -> String {
+    let mut text = String::new();
+    let _ = file.read_to_string(&mut text);
+    describe_holder(&text)
+}
+
+/// The holder the text of a lock file names, in words.
+fn describe_holder(text: &str) -> String {
+    Holder::parse(text).map_or_else(
+        || "another process (it has not written its pid yet)".to_string(),
+        |h| format!("pid {} on host {}", h.pid, h.host),
+    )
+}
+
+/// Who holds the lock file `path` now, in words, found without taking the lock, writing or
+/// making the file: `None` where there is no lock file or no live process holds it (the lock
+/// of a killed holder is stale). A reader uses it to refuse a folder that a live writer is
+/// still changing.
+pub fn lock_holder(path: &Path) -> Result<Option<String>> {
+    if std::fs::symlink_metadata(path).is_err() {
+        return Ok(None);
+    }
+    let mut file = match open_nofollow(OpenOptions::new().read(true), path, "read the lock file") {
+        Ok(f) => f,
+        // Released (and removed) by its holder since the look.
+        Err(_) if std::fs::symlink_metadata(path).is_err() => return Ok(None),
+        Err(e) => return Err(e),
+    };
+    let mut text = String::new();
+    let _ = file.read_to_string(&mut text);
+    let held = match file.try_lock_shared() {
+        Ok(()) => false,
+        Err(TryLockError::WouldBlock) => true,
+        Err(TryLockError::Error(_)) => {
+            // No flock on this file system: the pid and host decide, as in [`Lock::acquire`].
+            match Holder::parse(&text) {
+                Some(h) if h == Holder::me() => false,
+                Some(h) => h.host != host_name() || pid_alive(h.pid),
+                None => false,
+            }
+        }
+    };
+    Ok(held.then(|| describe_holder(&text)))
 }
 
 impl Drop for Lock {

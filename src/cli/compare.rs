@@ -37,6 +37,11 @@ pub fn run(args: CompareArgs, quiet: bool) -> anyhow::Result<()> {
         .iter()
         .map(|s| StoreData::read(s))
         .collect::<ceslam::error::Result<Vec<_>>>()?;
+    for s in &stores {
+        if let Some(note) = s.integrity.note(&s.dir) {
+            eprintln!("note: {note}");
+        }
+    }
     let comparison = Comparison::new(&stores, &reference, &args.metrics)?;
     let out = args.out.unwrap_or_else(|| args.stores[0].clone());
     std::fs::create_dir_all(&out).map_err(|e| {

@@ -26,6 +26,13 @@ pub struct PlotArgs {
 }
 
 pub fn run(args: PlotArgs) -> anyhow::Result<()> {
+    // A study store is checked first: one that does not check out is refused, one without
+    // digests is named unverified.
+    if args.dir.join("study.json").exists() {
+        if let Some(note) = ceslam::study::verify_store(&args.dir)?.note(&args.dir) {
+            eprintln!("note: {note}");
+        }
+    }
     let opts = ceslam::plot::PlotOptions {
         metrics: args.metrics,
         paper_sign: args.paper_sign,

@@ -128,6 +128,11 @@ pub fn run(args: StudyArgs) -> anyhow::Result<()> {
     }
     if let Some(StudyCommand::Merge { out, stores }) = args.command {
         let report = ceslam::study::merge(&out, &stores)?;
+        for dir in &report.unverified {
+            if let Some(note) = ceslam::study::Integrity::Unverified.note(dir) {
+                eprintln!("note: {note}; so is the merged store");
+            }
+        }
         if !args.quiet {
             println!(
                 "merged {} stores into {}: {} runs{}",

@@ -21,7 +21,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc;
 
 pub use spec::{StudyKind, StudySpec};
-pub use store::{merge, MergeReport, Shard, Store, StoreData};
+pub use store::{merge, verify_store, Integrity, MergeReport, Shard, Store, StoreData};
 
 use crate::error::Result;
 use crate::eval::backend::{make_evaluator, Backend};
@@ -103,6 +103,9 @@ pub fn run_study(
     observer: &mut dyn StudyObserver,
 ) -> Result<StudyOutcome> {
     let mut store = Store::open(dir, spec, options.shard, options.resume)?;
+    if let Some(note) = store.integrity().note(dir) {
+        observer.note(&note);
+    }
     let pending = store.pending();
     let part = pending.len() + store.done();
     observer.started(pending.len(), store.done(), part);

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use super::super::runs::{format_metric, RunResult};
 use super::super::spec::StudySpec;
 use super::info::{read_info, refuse_foreign, Shard, StoreInfo};
+use super::integrity::{check_rows, run_digest, Integrity};
 use super::rows::{
     check_ids, csv_line, drop_repeats, read_rows, table, write_sorted, Detail, StoreData,
 };
@@ -24,6 +25,8 @@ pub struct Store {
     runs: File,
     /// The per-iteration tables of a sector store, open for appending.
     details: Vec<(Detail, File)>,
+    /// Whether the store's digests were checked when it was opened.
+    integrity: Integrity,
     /// Held while the store is open: a second process on the same store is refused.
     _lock: Lock,
 }
@@ -85,16 +88,17 @@ impl Store {
             check_target(dir, resume)?;
             // A kill while the store was made leaves only `study.json.tmp`: a new store.
             fsio::clear_leftovers(dir)?;
-            let json = serde_json::to_string_pretty(&info).expect("info serialises") + "\n";
-            write_atomic(&dir.join("study.json"), json.as_bytes())?;
+            write_atomic(&dir.join("study.json"), info.json().as_bytes())?;
         } else {
             if !resume {
                 return Err(store_err(dir, EXISTS));
             }
             let found = read_info(dir)?;
             refuse_foreign(dir, &found, &info)?;
-            // A store made before `costs.csv` and `distribution.csv` goes on without them.
+            // A store made before `costs.csv` and `distribution.csv`, or before digests, goes
+            // on without them.
             info.ce_detail = found.ce_detail;
+            info.digests = found.digests;
             if found.shard != shard {
                 let show =
                     |s: Option<Shard>| s.map_or("the whole study".into(), |s| format!("shard {s}"));
@@ -104,18 +108,11 @@ impl Store {
                 ));
             }
         }
-        let (mut len, mut rows) = read_rows(dir, "runs.csv", &info.runs_header())?;
+        let (mut len, rows) = read_rows(dir, "runs.csv", &info.runs_header())?;
         let repaired = drop_repeats(dir, &rows)?;
-        if repaired.len() != rows.len() {
-            let bytes = table(&info.runs_header(), &repaired);
-            write_atomic(&dir.join("runs.csv"), &bytes)?;
-            (len, rows) = (bytes.len() as u64, repaired);
-        }
-        let done = check_ids(dir, &info, &rows)?;
-        let runs = open_append(&dir.join("runs.csv"), len, &info.runs_header())?;
-        let mut details = Vec::new();
+        let done = check_ids(dir, &info, &repaired)?;
+        let mut tables = Vec::new();
         for &d in Detail::of(&info) {
-            let path = dir.join(d.file());
             let (dlen, drows) = read_rows(dir, d.file(), &d.header())?;
             // Rows of committed runs, each once (a store written by two processes before the
             // lock existed may hold a run's rows twice).
@@ -126,7 +123,24 @@ impl Store {
                 .filter(|r| seen.insert(r.to_vec()))
                 .cloned()
                 .collect();
-            let len = if kept.len() == drows.len() {
+            tables.push((d, dlen, kept.len() == drows.len(), kept));
+        }
+        // Checked before anything is repaired: a store that does not check out is left as it is.
+        let view: Vec<(Detail, &[Vec<String>])> = tables
+            .iter()
+            .map(|(d, _, _, k)| (*d, k.as_slice()))
+            .collect();
+        let integrity = check_rows(dir, &info, &repaired, &view)?;
+        if repaired.len() != rows.len() {
+            let bytes = table(&info.runs_header(), &repaired);
+            write_atomic(&dir.join("runs.csv"), &bytes)?;
+            len = bytes.len() as u64;
+        }
+        let runs = open_append(&dir.join("runs.csv"), len, &info.runs_header())?;
+        let mut details = Vec::new();
+        for (d, dlen, unchanged, kept) in tables {
+            let path = dir.join(d.file());
+            let len = if unchanged {
                 dlen
             } else {
                 let bytes = table(&d.header(), &kept);
@@ -141,6 +155,7 @@ impl Store {
             done,
             runs,
             details,
+            integrity,
             _lock: lock,
         })
     }
@@ -158,6 +173,12 @@ impl Store {
             .collect()
     }
 
+    /// Whether the store's digests were checked when it was opened ([`Integrity::Unverified`]:
+    /// a store made before stores carried them, continued without them).
+    pub fn integrity(&self) -> Integrity {
+        self.integrity
+    }
+
     /// Runs finished.
     pub fn done(&self) -> usize {
         self.done.len()
@@ -166,17 +187,23 @@ impl Store {
     /// Appends a finished run (its per-iteration tables first, then its row, each `fsync`ed).
     pub fn append(&mut self, spec: &StudySpec, r: &RunResult) -> Result<()> {
         let (g, seed) = spec.run_of(r.id);
+        let mut written = Vec::new();
         for (d, file) in &mut self.details {
-            let mut bytes = Vec::new();
-            for row in d.of_run(r) {
-                let mut fields = vec![r.id.to_string()];
-                fields.extend(row.iter().map(|v| format!("{v}")));
-                bytes.extend(csv_line(&fields));
-            }
+            let rows: Vec<Vec<String>> = d
+                .of_run(r)
+                .iter()
+                .map(|row| {
+                    let mut fields = vec![r.id.to_string()];
+                    fields.extend(row.iter().map(|v| format!("{v}")));
+                    fields
+                })
+                .collect();
+            let bytes: Vec<u8> = rows.iter().flat_map(|f| csv_line(f)).collect();
             let path = self.dir.join(d.file());
             file.write_all(&bytes)
                 .and_then(|()| file.sync_data())
                 .map_err(|e| io_err("write", &path, e))?;
+            written.push((*d, rows));
         }
         let mut fields = vec![r.id.to_string(), g.to_string(), seed.to_string()];
         fields.extend(spec.labels(g));
@@ -186,6 +213,9 @@ impl Store {
                 .zip(&self.info.metrics)
                 .map(|(&v, name)| format_metric(name, v)),
         );
+        if self.info.carries_digests() {
+            fields.push(run_digest(&self.info.spec_hash, &fields, &written));
+        }
         fields.push(format!("{}", r.wall_s));
         let path = self.dir.join("runs.csv");
         self.runs

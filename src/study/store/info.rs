@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::super::runs::metric_names;
 use super::super::spec::{StudyKind, StudySpec, FORMAT};
+use super::integrity::{check_info, check_info_text, info_digests, DIGEST_COLUMN};
 use super::{store_err, store_err_from};
 use crate::error::{Error, Result};
 
@@ -111,6 +112,11 @@ pub struct StoreInfo {
     /// What the hash covers (the base configuration, axes, arms, seeds, kind, backend,
     /// precision).
     pub identity: serde_json::Value,
+    /// Key → SHA-256 of the key's value, for every other key of `study.json`
+    /// ([`super::integrity`]). Present in stores whose `runs.csv` rows carry a digest; absent in
+    /// stores made before digests existed, which are read as unverified and go on without them.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub digests: BTreeMap<String, String>,
 }
 
 fn default_confidence() -> f64 {
@@ -173,7 +179,27 @@ impl StoreInfo {
             spec_path: spec.path.display().to_string(),
             spec_text: spec.text.clone(),
             identity: spec.identity(),
+            digests: BTreeMap::new(),
         }
+        .sealed()
+    }
+
+    /// This description with its `digests` computed from its other fields.
+    pub fn sealed(mut self) -> StoreInfo {
+        self.digests.clear();
+        let text = serde_json::to_string_pretty(&self).expect("info serialises");
+        self.digests = info_digests(&text);
+        self
+    }
+
+    /// Whether the store carries digests (in `study.json` and a `digest` column in `runs.csv`).
+    pub fn carries_digests(&self) -> bool {
+        !self.digests.is_empty()
+    }
+
+    /// `study.json`'s text.
+    pub fn json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("info serialises") + "\n"
     }
 
     /// The run ids this store holds.
@@ -186,12 +212,16 @@ impl StoreInfo {
         let mut h: Vec<String> = ["run_id", "grid", "seed"].map(String::from).to_vec();
         h.extend(self.axes.iter().map(|a| a.key.clone()));
         h.extend(self.metrics.iter().cloned());
+        if self.carries_digests() {
+            h.push(DIGEST_COLUMN.into());
+        }
         h.push("wall_s".into());
         h
     }
 }
 
-/// Reads and checks `study.json` of the store `dir`.
+/// Reads and checks `study.json` of the store `dir`: its digests (where it has them) and the
+/// agreement of its counts ([`super::integrity`]).
 pub(super) fn read_info(dir: &Path) -> Result<StoreInfo> {
     let path = dir.join("study.json");
     if !path.exists() {
@@ -199,6 +229,7 @@ pub(super) fn read_info(dir: &Path) -> Result<StoreInfo> {
     }
     let text = std::fs::read_to_string(&path)
         .map_err(|e| Error::io(format!("cannot read {}", path.display()), e))?;
+    check_info_text(dir, &text)?;
     let info: StoreInfo = serde_json::from_str(&text)
         .map_err(|e| store_err_from(dir, "study.json is not a store description", e))?;
     if info.format != FORMAT {
@@ -210,6 +241,7 @@ pub(super) fn read_info(dir: &Path) -> Result<StoreInfo> {
             ),
         ));
     }
+    check_info(dir, &info)?;
     Ok(info)
 }
 

@@ -1,8 +1,10 @@
 //! The results store: one folder per study (or shard).
 //!
 //! - `study.json`: format version, spec hash, the spec's text and identity, grid size, axes,
-//!   metric names, shard. Written once, atomically, when the store is made.
-//! - `runs.csv`: one row per finished run, appended and `fsync`ed whole. A row is the commit of
+//!   metric names, shard, and the digest of each of these ([`integrity`]). Written once,
+//!   atomically, when the store is made.
+//! - `runs.csv`: one row per finished run, appended and `fsync`ed whole; its `digest` column
+//!   covers the row (`wall_s` aside) and the run's per-iteration rows. A row is the commit of
 //!   its run: a run whose row is not complete did not happen. On resume a torn last line (a
 //!   kill in the middle of a write) is cut off, finished ids are skipped and earlier rows are
 //!   left as they are, byte for byte. Once every run of the store is present the file is
@@ -17,12 +19,18 @@
 //!
 //! One job per file: [`info`] is `study.json` (and the spec check on resume), [`rows`] reads and
 //! writes the CSV tables, [`append`] is the open store that runs are appended to, [`aggregate`]
-//! computes `aggregate.csv`, [`merge`](mod@merge) joins shard stores. The atomic writes, the
-//! empty-folder test and the lock are [`crate::fsio`]'s, shared with the run folder.
+//! computes `aggregate.csv`, [`merge`](mod@merge) joins shard stores, [`integrity`] computes
+//! and checks the digests. The atomic writes, the empty-folder test and the lock are
+//! [`crate::fsio`]'s, shared with the run folder.
+//!
+//! Every reader checks what it reads ([`StoreData::read`], [`Store::open`] on resume): a row or
+//! a key of `study.json` that does not check out is refused, naming it. Stores written before
+//! digests existed are read as [`Integrity::Unverified`] and the reader says so.
 
 pub mod aggregate;
 pub mod append;
 pub mod info;
+pub mod integrity;
 pub mod merge;
 pub mod rows;
 
@@ -34,6 +42,7 @@ use crate::fsio::{self, Lock, Vacancy};
 pub use aggregate::{aggregate_csv, aggregate_header};
 pub use append::Store;
 pub use info::{ArmInfo, AxisInfo, Shard, StoreInfo};
+pub use integrity::Integrity;
 pub use merge::{merge, MergeReport};
 pub use rows::{csv_line, history_header, Detail, StoreData};
 
@@ -76,13 +85,8 @@ fn lock_store(dir: &Path) -> Result<Lock> {
     fsio::create_locked(dir, &format!("the study store {}", dir.display()))
 }
 
-/// Takes `dir` for a new store: vacant ([`require_vacant`], so nothing is made in a folder that
-/// is refused), made and locked, vacant again under the lock (another process may have made a
-/// store there meanwhile), its leftovers cleared.
-fn lock_new(dir: &Path, taken: &str) -> Result<Lock> {
-    require_vacant(dir, taken)?;
-    let lock = lock_store(dir)?;
-    require_vacant(dir, taken)?;
-    fsio::clear_leftovers(dir)?;
-    Ok(lock)
+/// Reads and checks the study store `dir` ([`StoreData::read`]): an error naming what does not
+/// check out, else whether its digests were verified.
+pub fn verify_store(dir: &Path) -> Result<Integrity> {
+    StoreData::read(dir).map(|d| d.integrity)
 }

@@ -8,6 +8,7 @@ use super::super::runs::{RunResult, COSTS_COLUMNS, DISTRIBUTION_COLUMNS, HISTORY
 use super::super::spec::StudyKind;
 use super::aggregate::aggregate_csv;
 use super::info::{read_info, StoreInfo};
+use super::integrity::{check_rows, Integrity};
 use super::{store_err, store_err_from};
 use crate::error::{Error, Result};
 use crate::fsio::write_atomic;
@@ -90,11 +91,15 @@ pub struct StoreData {
     pub costs: Vec<Vec<String>>,
     /// Rows of `distribution.csv` (sector studies with [`StoreInfo::ce_detail`]).
     pub distribution: Vec<Vec<String>>,
+    /// Whether the store's digests were checked ([`Integrity::Unverified`]: a store made
+    /// before stores carried them).
+    pub integrity: Integrity,
 }
 
 impl StoreData {
     /// A store's data with its runs and no per-iteration rows yet.
     pub(crate) fn without_detail(dir: &Path, info: StoreInfo, runs: Vec<Vec<String>>) -> Self {
+        let info_has_digests = info.carries_digests();
         StoreData {
             dir: dir.to_path_buf(),
             info,
@@ -102,10 +107,17 @@ impl StoreData {
             history: Vec::new(),
             costs: Vec::new(),
             distribution: Vec::new(),
+            integrity: if info_has_digests {
+                Integrity::Verified
+            } else {
+                Integrity::Unverified
+            },
         }
     }
 
-    /// Reads a store without changing it; a torn last line is left out.
+    /// Reads a store without changing it and checks it ([`super::integrity`]): a row or a key
+    /// of `study.json` that does not check out is refused, naming it; a torn last line is left
+    /// out.
     pub fn read(dir: &Path) -> Result<StoreData> {
         let info = read_info(dir)?;
         let runs = read_rows(dir, "runs.csv", &info.runs_header())?.1;
@@ -114,6 +126,11 @@ impl StoreData {
         for &d in Detail::of(&data.info) {
             *data.rows_mut(d) = read_rows(dir, d.file(), &d.header())?.1;
         }
+        let tables: Vec<(Detail, &[Vec<String>])> = Detail::of(&data.info)
+            .iter()
+            .map(|&d| (d, data.rows(d)))
+            .collect();
+        data.integrity = check_rows(dir, &data.info, &data.runs, &tables)?;
         Ok(data)
     }
 
