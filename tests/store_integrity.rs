@@ -271,12 +271,15 @@ fn refused_everywhere(spec: &Path, shard: &Path, out: &Path, other: &Path, needl
     assert_eq!(files(shard), before, "the refused store is left as it is");
 }
 
+/// A tampering: its name, the edit and what the refusal says.
+type Case<'a> = (&'a str, &'a dyn Fn(&Path), &'a [&'a str]);
+
 #[test]
 fn hand_edited_shards_are_refused_by_name() {
     let dir = Scratch::new("integrity", "tampered");
     let (spec, s0, s1) = shards(&dir);
     let out = dir.join("merged");
-    let cases: [(&str, &dyn Fn(&Path), &[&str]); 6] = [
+    let cases: [Case; 6] = [
         (
             "metric",
             &|p| {

@@ -204,15 +204,18 @@ pub(super) fn run_digest(
     sha256_hex(&bytes)
 }
 
+/// A per-iteration table's rows, grouped by run id.
+type ByRun<'a> = BTreeMap<u64, Vec<&'a Vec<String>>>;
+
 /// The rows of each per-iteration table, grouped by run id (file order kept within a run); a
 /// row whose run id is not an integer is refused.
 pub(super) fn detail_by_run<'a>(
     dir: &Path,
     tables: &'a [(Detail, &'a [Vec<String>])],
-) -> Result<Vec<(Detail, BTreeMap<u64, Vec<&'a Vec<String>>>)>> {
+) -> Result<Vec<(Detail, ByRun<'a>)>> {
     let mut out = Vec::new();
     for &(d, rows) in tables {
-        let mut by: BTreeMap<u64, Vec<&Vec<String>>> = BTreeMap::new();
+        let mut by: ByRun<'a> = BTreeMap::new();
         for r in rows {
             let id = r[0].parse().map_err(|_| {
                 store_err(
