@@ -52,7 +52,8 @@ enum StudyCommand {
     Compare(super::compare::CompareArgs),
     /// Join shard stores of one spec into one store (refuses duplicates and other specs).
     Merge {
-        /// The merged store (must not exist or be empty).
+        /// The merged store (must not exist or be empty; built beside it and renamed into
+        /// place, so a killed or failed merge leaves it as it was: run the same merge again).
         #[arg(long)]
         out: PathBuf,
         /// The shard stores.
