@@ -6,13 +6,7 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-fn ceslam(dir: &Path, args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_ceslam"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .unwrap()
-}
+use common::ceslam_in as ceslam;
 
 fn temp_dir(name: &str) -> common::Scratch {
     common::Scratch::new("cli", name)

@@ -4,7 +4,6 @@
 mod common;
 
 use std::path::Path;
-use std::process::Command;
 
 const FILES: [&str; 8] = [
     "summary.json",
@@ -29,12 +28,7 @@ fn run(dir: &Path, out: &str, threads: &str, extra: &[&str]) {
         threads,
     ];
     args.extend_from_slice(extra);
-    let status = Command::new(env!("CARGO_BIN_EXE_ceslam"))
-        .args(&args)
-        .current_dir(dir)
-        .status()
-        .unwrap();
-    assert!(status.success(), "{args:?}");
+    common::ceslam_ok(dir, &args);
 }
 
 fn compare(name: &str, extra: &[&str]) {

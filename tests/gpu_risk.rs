@@ -5,7 +5,6 @@
 
 use ceslam::config::{Config, CostKind, RiskForm, RolloutMode};
 use ceslam::eval::cpu::{CpuEvaluator, Precision};
-use ceslam::eval::gpu::GpuEvaluator;
 use ceslam::eval::problem::SectorProblem;
 use ceslam::eval::rollout::{sample_terminal, Scratch};
 use ceslam::eval::Evaluator;
@@ -14,9 +13,7 @@ use rand::{Rng, SeedableRng};
 
 mod common;
 
-fn gpu(test: &str) -> Option<GpuEvaluator> {
-    common::gpu_evaluator(test)
-}
+use common::gpu_evaluator as gpu;
 
 /// Sampled TUO with 12 landmarks, 10-step sectors, K = 4, after one recognition orbit.
 fn problem(risk: RiskForm, threshold: u32) -> SectorProblem {

@@ -7,7 +7,6 @@
 //! summaries are compared within 1e-3 relative.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 mod common;
 
@@ -18,16 +17,7 @@ fn gpu_available() -> bool {
 fn run(dir: &Path, out: &str, args: &[&str]) -> PathBuf {
     let mut all = vec!["run", "--quiet", "--seed", "3", "--out", out];
     all.extend_from_slice(args);
-    let o = Command::new(env!("CARGO_BIN_EXE_ceslam"))
-        .args(&all)
-        .current_dir(dir)
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "{all:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    common::ceslam_ok(dir, &all);
     dir.join(out)
 }
 
@@ -206,11 +196,7 @@ fn gpu_study_scores_runs_together_with_the_same_results() {
     let study = |out: &str, extra: &[&str]| -> (Vec<String>, String) {
         let mut args = vec!["study", spec.to_str().unwrap(), "--out", out];
         args.extend_from_slice(extra);
-        let o = Command::new(env!("CARGO_BIN_EXE_ceslam"))
-            .args(&args)
-            .current_dir(&dir)
-            .output()
-            .unwrap();
+        let o = common::ceslam_in(&dir, &args);
         let err = String::from_utf8_lossy(&o.stderr).to_string();
         assert!(o.status.success(), "{args:?}: {err}");
         let text = std::fs::read_to_string(dir.join(out).join("runs.csv")).unwrap();

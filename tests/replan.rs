@@ -11,7 +11,6 @@
 
 mod common;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use ceslam::config::{Config, CostKind};
 use ceslam::eval::cpu::{CpuEvaluator, Precision};
@@ -31,16 +30,7 @@ fn run(dir: &Path, out: &str, args: &[&str]) -> PathBuf {
 fn run_seedless(dir: &Path, out: &str, args: &[&str]) -> PathBuf {
     let mut all = vec!["run", "--quiet", "--out", out];
     all.extend_from_slice(args);
-    let o = Command::new(env!("CARGO_BIN_EXE_ceslam"))
-        .args(&all)
-        .current_dir(dir)
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "{all:?}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    common::ceslam_ok(dir, &all);
     dir.join(out)
 }
 
@@ -266,13 +256,10 @@ fn the_robustness_studies_parse_and_the_ci_one_runs() {
         }
     }
     let dir = temp("study");
-    let o = Command::new(env!("CARGO_BIN_EXE_ceslam"))
-        .args(["study", examples.join("robust-ci.toml").to_str().unwrap()])
-        .args(["--out", "store"])
-        .current_dir(&dir)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    common::ceslam_ok(
+        &dir,
+        &["study", examples.join("robust-ci.toml").to_str().unwrap(), "--out", "store"],
+    );
     let rows = csv(&dir.join("store/runs.csv"));
     assert_eq!(rows.len(), 8);
     for r in &rows {

@@ -4,15 +4,7 @@
 
 mod common;
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn ceslam(dir: &Path, args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ceslam"))
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .unwrap()
-}
+use std::process::Output;
 
 fn temp_dir(name: &str) -> common::Scratch {
     common::Scratch::new("robust", name)
@@ -36,7 +28,7 @@ fn run_toml(dir: &Path, name: &str, toml: &str, extra: &[&str]) -> (Output, serd
         out_dir.to_str().unwrap(),
     ];
     args.extend_from_slice(extra);
-    let out = ceslam(dir, &args);
+    let out = common::ceslam_in(dir, &args);
     assert!(out.status.success(), "{name}: {}", text(&out));
     let summary = std::fs::read_to_string(out_dir.join("summary.json")).unwrap();
     (out, serde_json::from_str(&summary).unwrap())
@@ -111,7 +103,7 @@ fn noise_keys_outside_their_range_are_refused() {
         let cfg = dir.join(format!("c{i}.toml"));
         std::fs::write(&cfg, toml).unwrap();
         let out_dir = dir.join(format!("out{i}"));
-        let out = ceslam(
+        let out = common::ceslam_in(
             &dir,
             &[
                 "run",
@@ -217,7 +209,7 @@ fn theta_outside(dir: &Path, theta_max: f64) -> Vec<(u32, bool, bool)> {
 fn the_sensor_comes_back_inside_its_bound() {
     let dir = temp_dir("recovery");
     let out_dir = dir.join("run");
-    let out = ceslam(
+    let out = common::ceslam_in(
         &dir,
         &[
             "run",
@@ -276,7 +268,7 @@ fn gate_probability_outside_its_range_is_refused() {
     ] {
         let cfg = dir.join("g.toml");
         std::fs::write(&cfg, format!("[filter]\ngate_probability = {value}\n")).unwrap();
-        let out = ceslam(&dir, &["run", "-q", "-c", cfg.to_str().unwrap()]);
+        let out = common::ceslam_in(&dir, &["run", "-q", "-c", cfg.to_str().unwrap()]);
         let err = text(&out);
         assert_eq!(out.status.code(), Some(2), "{value}: {err}");
         for n in [
