@@ -1,7 +1,7 @@
 //! Records the git commit the binary is built from (`CESLAM_GIT_COMMIT`, "unknown" outside a
 //! git checkout or without git), written into `summary.json`, `timing.json` and `study.json`;
-//! and sets the `skip_gpu_tests`, `skip_slurm_tests` and `skip_qemu_tests` cfgs where no GPU
-//! driver, no Slurm or no qemu user-mode emulator is found, so that the tests needing them are
+//! and sets the `skip_gpu_tests`, `skip_slurm_tests`, `skip_qemu_tests` and `skip_strace_tests`
+//! cfgs where no GPU driver, no Slurm, no qemu user-mode emulator or no strace is found, so that the tests needing them are
 //! reported as ignored (README, "Tests").
 
 use std::path::{Path, PathBuf};
@@ -89,14 +89,15 @@ fn skip_unless(cfg: &str, require: &str, found: impl FnOnce() -> bool) {
 }
 
 fn main() {
-    // The Slurm test and the emulated half of the portable-build test: ignored where `sbatch`
-    // or `qemu-x86_64` is not on PATH at build time, never with their `CESLAM_REQUIRE_*=1`.
+    // The Slurm test, the emulated half of the portable-build test and the traced durability
+    // tests: ignored where `sbatch`, `qemu-x86_64` or `strace` is not on PATH at build time, never with their `CESLAM_REQUIRE_*=1`.
     // The standard program folders are watched, so that installing either rebuilds the tests
     // (PATH itself is not: a changed PATH alone would rebuild the crate).
     skip_unless("skip_slurm_tests", "CESLAM_REQUIRE_SLURM", || {
         on_path("sbatch") && on_path("sinfo")
     });
     skip_unless("skip_qemu_tests", "CESLAM_REQUIRE_QEMU", || on_path("qemu-x86_64"));
+    skip_unless("skip_strace_tests", "CESLAM_REQUIRE_STRACE", || on_path("strace"));
     for dir in ["/usr/bin", "/usr/local/bin"] {
         if Path::new(dir).is_dir() {
             println!("cargo::rerun-if-changed={dir}");

@@ -6,7 +6,8 @@
 //!   `.tmp` synced before its rename, the store folder after it, each appended row synced
 //!   before the next). Observed by running the binary under `strace -f -y` and reading the
 //!   order of its `write`, `fsync`/`fdatasync`, `rename` and `mkdir` calls. Without a working
-//!   `strace` these tests print `SKIPPED`, and fail when `CESLAM_REQUIRE_STRACE=1` (`.ci/run`).
+//!   `strace` on PATH at build time these tests are reported as ignored; where it is there but
+//!   cannot trace (a sandbox) they print `SKIPPED`, and fail when `CESLAM_REQUIRE_STRACE=1` (`.ci/run`).
 //! - Item 5: a valid run (and study) that takes minutes prints an estimate of its time within
 //!   seconds, long before its end; killed then, it leaves no folder that looks complete.
 
@@ -229,6 +230,10 @@ fn assert_atomic(calls: &[Call], path: &Path) -> usize {
 }
 
 #[test]
+#[cfg_attr(
+    skip_strace_tests,
+    ignore = "strace not on PATH at build time (Debian: apt install strace)"
+)]
 fn a_run_folder_is_fsynced_before_the_rename_that_marks_it_complete() {
     if !strace_works("a_run_folder_is_fsynced_before_the_rename_that_marks_it_complete") {
         return;
@@ -305,6 +310,10 @@ fn a_run_folder_is_fsynced_before_the_rename_that_marks_it_complete() {
 }
 
 #[test]
+#[cfg_attr(
+    skip_strace_tests,
+    ignore = "strace not on PATH at build time (Debian: apt install strace)"
+)]
 fn a_study_stores_files_are_fsynced_before_their_renames_and_each_row_before_the_next() {
     let test = "a_study_stores_files_are_fsynced_before_their_renames_and_each_row_before_the_next";
     if !strace_works(test) {
