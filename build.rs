@@ -74,7 +74,8 @@ fn path_dirs() -> Vec<PathBuf> {
 fn on_path(program: &str) -> bool {
     use std::os::unix::fs::PermissionsExt;
     path_dirs().iter().any(|d| {
-        std::fs::metadata(d.join(program)).is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+        std::fs::metadata(d.join(program))
+            .is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
     })
 }
 
@@ -96,8 +97,12 @@ fn main() {
     skip_unless("skip_slurm_tests", "CESLAM_REQUIRE_SLURM", || {
         on_path("sbatch") && on_path("sinfo")
     });
-    skip_unless("skip_qemu_tests", "CESLAM_REQUIRE_QEMU", || on_path("qemu-x86_64"));
-    skip_unless("skip_strace_tests", "CESLAM_REQUIRE_STRACE", || on_path("strace"));
+    skip_unless("skip_qemu_tests", "CESLAM_REQUIRE_QEMU", || {
+        on_path("qemu-x86_64")
+    });
+    skip_unless("skip_strace_tests", "CESLAM_REQUIRE_STRACE", || {
+        on_path("strace")
+    });
     for dir in ["/usr/bin", "/usr/local/bin"] {
         if Path::new(dir).is_dir() {
             println!("cargo::rerun-if-changed={dir}");

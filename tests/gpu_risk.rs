@@ -42,7 +42,10 @@ fn problem_with(
     c.planner.cvar_alpha = alpha;
     c.planner.chance_threshold = threshold;
     c.validate().unwrap();
-    SectorStart::new(&c, SectorStart::first_planned(&c)).unwrap().problem(&c).unwrap()
+    SectorStart::new(&c, SectorStart::first_planned(&c))
+        .unwrap()
+        .problem(&c)
+        .unwrap()
 }
 
 #[test]

@@ -258,7 +258,12 @@ fn the_robustness_studies_parse_and_the_ci_one_runs() {
     let dir = temp("study");
     common::ceslam_ok(
         &dir,
-        &["study", examples.join("robust-ci.toml").to_str().unwrap(), "--out", "store"],
+        &[
+            "study",
+            examples.join("robust-ci.toml").to_str().unwrap(),
+            "--out",
+            "store",
+        ],
     );
     let rows = csv(&dir.join("store/runs.csv"));
     assert_eq!(rows.len(), 8);

@@ -388,7 +388,10 @@ fn long_sector_mission_reports_its_consistency() {
                     let bounds = rest.split_once('[').unwrap().1.split_once(']').unwrap().0;
                     let (lo, hi) = bounds.split_once(", ").unwrap();
                     let (lo, hi): (f64, f64) = (lo.parse().unwrap(), hi.parse().unwrap());
-                    assert!(lo < lo95 && hi > hi95, "{l}: [{lo}, {hi}] vs [{lo95}, {hi95}]");
+                    assert!(
+                        lo < lo95 && hi > hi95,
+                        "{l}: [{lo}, {hi}] vs [{lo95}, {hi95}]"
+                    );
                     assert!(nees < lo || nees > hi, "{l}");
                 }
             }

@@ -64,11 +64,31 @@ fn json_prints_the_run_folder_and_its_summary() {
 fn count_flags_state_the_configuration_s_rule() {
     let dir = common::Scratch::new("run_output", "flags");
     for (flag, value, rule) in [
-        ("--candidates", "-1", "an integer from 2 to 16777216 (`planner.candidates`)"),
-        ("--candidates", "1", "an integer from 2 to 16777216 (`planner.candidates`)"),
-        ("--iterations", "-3", "an integer from 1 to 65534 (`planner.iterations`)"),
-        ("--samples", "99999999999999999999999", "an integer from 1 to 65535 (`planner.samples`)"),
-        ("--orbits", "1.5", "an integer from 0 to 1000 (`mission.optimisation_orbits`)"),
+        (
+            "--candidates",
+            "-1",
+            "an integer from 2 to 16777216 (`planner.candidates`)",
+        ),
+        (
+            "--candidates",
+            "1",
+            "an integer from 2 to 16777216 (`planner.candidates`)",
+        ),
+        (
+            "--iterations",
+            "-3",
+            "an integer from 1 to 65534 (`planner.iterations`)",
+        ),
+        (
+            "--samples",
+            "99999999999999999999999",
+            "an integer from 1 to 65535 (`planner.samples`)",
+        ),
+        (
+            "--orbits",
+            "1.5",
+            "an integer from 0 to 1000 (`mission.optimisation_orbits`)",
+        ),
     ] {
         let err = common::ceslam_refused(&dir, &["run", flag, value], 2);
         assert!(err.contains(rule), "{flag} {value}: {err}");
@@ -89,7 +109,10 @@ fn an_occupied_out_folder_is_said_as_such() {
         "{err}"
     );
     assert!(!err.contains("invalid configuration"), "{err}");
-    assert_eq!(std::fs::read_to_string(dir.join("taken/notes.txt")).unwrap(), "mine");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("taken/notes.txt")).unwrap(),
+        "mine"
+    );
 }
 
 #[test]
@@ -119,7 +142,9 @@ fn bench_rows_say_what_ran_and_how_it_scales_over_threads() {
     // With `auto` and no hardware GPU the CPU path runs, and the rows say so.
     let cpu: Vec<&serde_json::Value> = rows.iter().filter(|r| r["backend"] == "cpu").collect();
     if cpu.is_empty() {
-        return common::visible("bench_rows…: a hardware GPU ran `auto`; the thread rows are the CPU path's");
+        return common::visible(
+            "bench_rows…: a hardware GPU ran `auto`; the thread rows are the CPU path's",
+        );
     }
     assert!(rows.iter().all(|r| r["backend"] != "auto"));
     assert_eq!(cpu.len(), 4, "{json}");
@@ -144,7 +169,10 @@ fn bench_rows_say_what_ran_and_how_it_scales_over_threads() {
         assert_eq!(r["fraction_of_peak"].is_null(), !tcm, "{r}");
         if tcm {
             let want = r["gflops"].as_f64().unwrap() / (10.0 * 1.0);
-            assert!((r["fraction_of_peak"].as_f64().unwrap() - want).abs() < 1e-12, "{r}");
+            assert!(
+                (r["fraction_of_peak"].as_f64().unwrap() - want).abs() < 1e-12,
+                "{r}"
+            );
         }
     }
     let table = common::ceslam_ok(&dir, &args);

@@ -206,8 +206,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         let peak = match (args.peak_gflops, &kind) {
             (Some(p), _) => Some(p),
             (None, EvaluatorKind::Cpu { .. }) => {
-                let core =
-                    *per_core_peak.get_or_insert_with(|| f64_fma_peak(20_000_000) / 1e9);
+                let core = *per_core_peak.get_or_insert_with(|| f64_fma_peak(20_000_000) / 1e9);
                 Some(core * threads as f64)
             }
             (None, EvaluatorKind::Gpu { adapter, .. }) => known_gpu_peak(adapter),
@@ -265,8 +264,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
                             && cost == CostKind::Tuo
                             && mode == RolloutMode::Sampled)
                             .then(|| tuo_fast_and_reference(&w, args.samples, min_time / 4));
-                        let rollouts =
-                            w.batch() as f64 * w.problem.rollouts_per_candidate() as f64;
+                        let rollouts = w.batch() as f64 * w.problem.rollouts_per_candidate() as f64;
                         let rollouts_per_s = rollouts / eval_s;
                         let gflops = w.flops() as f64 / eval_s / 1e9;
                         let bytes = w.covariance_bytes(if on_cpu { 8 } else { 4 });
@@ -280,8 +278,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
                                 && r.landmarks == w.mapped
                         });
                         let thread_efficiency = fewest.map_or(1.0, |f| {
-                            rollouts_per_s * f.threads as f64
-                                / (f.rollouts_per_s * threads as f64)
+                            rollouts_per_s * f.threads as f64 / (f.rollouts_per_s * threads as f64)
                         });
                         rows.push(Row {
                             backend: ran.to_string(),

@@ -49,7 +49,11 @@ pub fn key_integer(
         let digits = !t.is_empty() && t.chars().all(|c| c.is_ascii_digit());
         let v: u64 = t.parse().map_err(|_| {
             // All digits but no u64: too large, not malformed.
-            let why = if digits { "out of range" } else { "not an integer" };
+            let why = if digits {
+                "out of range"
+            } else {
+                "not an integer"
+            };
             format!("{why}; {rule}")
         })?;
         if !(u64::from(lo)..=u64::from(hi)).contains(&v) {

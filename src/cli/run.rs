@@ -11,8 +11,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use ceslam::config::MAX_SEED;
 use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::backend::{make_evaluator, Backend};
-use ceslam::eval::EvaluatorKind;
 use ceslam::eval::cpu::Precision;
+use ceslam::eval::EvaluatorKind;
 use ceslam::mission::{run_mission, MissionObserver, SectorRecord};
 use ceslam::planning::ce::CeIteration;
 use ceslam::Config;
@@ -236,7 +236,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if let (Some(why), false) = (fallback, args.quiet) {
         eprintln!("note: using the CPU path; {why}");
     }
-    if let (EvaluatorKind::Gpu { adapter, software: true }, false) = (evaluator.kind(), args.quiet)
+    if let (
+        EvaluatorKind::Gpu {
+            adapter,
+            software: true,
+        },
+        false,
+    ) = (evaluator.kind(), args.quiet)
     {
         eprintln!("{}", software_adapter_note(&adapter, config.planner.cost));
     }
@@ -281,7 +287,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             .with_context(|| format!("reading back {}", dir.join("summary.json").display()))?;
         let summary: serde_json::Value = serde_json::from_str(&summary)
             .with_context(|| format!("reading back {}", dir.join("summary.json").display()))?;
-        let out = serde_json::json!({ "run_folder": dir.display().to_string(), "summary": summary });
+        let out =
+            serde_json::json!({ "run_folder": dir.display().to_string(), "summary": summary });
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         if !args.quiet {

@@ -109,8 +109,18 @@ impl Config {
                 "\"mean\" or \"cvar\" when planner.cost = \"tcm\" (the chance form counts landmark-steps)",
             ));
         }
-        int_range("planner.candidates", p.candidates, CANDIDATES.0, CANDIDATES.1)?;
-        int_range("planner.iterations", p.iterations, ITERATIONS.0, ITERATIONS.1)?;
+        int_range(
+            "planner.candidates",
+            p.candidates,
+            CANDIDATES.0,
+            CANDIDATES.1,
+        )?;
+        int_range(
+            "planner.iterations",
+            p.iterations,
+            ITERATIONS.0,
+            ITERATIONS.1,
+        )?;
         fraction("planner.elite_fraction", p.elite_fraction)?;
         non_negative("planner.tolerance", p.tolerance)?;
         non_negative("planner.actuation_weight", p.actuation_weight)?;

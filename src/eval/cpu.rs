@@ -4,11 +4,11 @@
 
 use rayon::prelude::*;
 
+use super::kinds::RolloutMode;
 use super::problem::{SectorData, SectorProblem};
 use super::rollout::{expected, sampled_with, RolloutCost, Scratch};
 use super::sampled::Draws;
 use super::{Evaluator, EvaluatorKind, Paths, Request};
-use super::kinds::RolloutMode;
 use crate::error::{Error, Result};
 use crate::model::params::Real;
 

@@ -38,7 +38,6 @@ pub enum RiskForm {
     Chance,
 }
 
-
 /// How a sampled rollout judges θ's bound ±θ_max (`planner.feasibility`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

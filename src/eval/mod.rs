@@ -9,9 +9,9 @@ pub mod backend;
 pub mod cpu;
 pub mod flops;
 pub mod gather;
-pub mod kinds;
 #[cfg(feature = "gpu")]
 pub mod gpu;
+pub mod kinds;
 
 pub mod problem;
 pub mod risk;

@@ -6,8 +6,8 @@
 //! elevation test, and its `H` rows are tabulated once per sector here, and every candidate's
 //! rollout only integrates θ, tests azimuths and (TCM) updates its covariance.
 
-use super::risk::Risk;
 use super::kinds::{CostKind, Feasibility, RiskForm, RolloutMode};
+use super::risk::Risk;
 use crate::error::{Error, Result};
 use crate::model::filter::{at, packed_len, row, slot_base};
 use crate::model::orbit::{motion_jacobian, step_pose, POSE};

@@ -11,10 +11,10 @@
 //! candidate's rates, the same in both modes. The actuation cost is `Σ_k ½ R η_k²` over the
 //! sector's filter steps.
 
+use super::kinds::{CostKind, Feasibility};
 use super::problem::SectorData;
 use super::risk::{fold, Risk};
 use super::sampled::{tuo_sample, Draws, Screen, TruthScratch};
-use super::kinds::{CostKind, Feasibility};
 use crate::model::filter::{
     joint_update, landmark_scratch, measurement_update, predict, predict_cov, slot_base, trace,
     Layout,

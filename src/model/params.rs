@@ -7,7 +7,6 @@ use super::kernel::Kernels;
 
 use crate::math::Elementary;
 
-
 /// The floating-point types the model runs in: `f64` (reference) and `f32` (GPU mirror).
 pub trait Real:
     Float + Elementary + Kernels + Send + Sync + std::fmt::Debug + std::iter::Sum + 'static

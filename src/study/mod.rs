@@ -167,7 +167,13 @@ pub fn run_study(
                         let Some(&id) = pending.get(i) else { break };
                         let (g, seed) = spec.run_of(id);
                         let result = spec.config(g, seed).and_then(|c| {
-                            runs::execute(spec.kind, spec.planned_sector(&c), id, &c, evaluator.as_mut())
+                            runs::execute(
+                                spec.kind,
+                                spec.planned_sector(&c),
+                                id,
+                                &c,
+                                evaluator.as_mut(),
+                            )
                         });
                         if tx.send(Message::Done(result)).is_err() {
                             break;

@@ -424,7 +424,10 @@ impl StudySpec {
             if spec.kind == StudyKind::Sector {
                 let sector = spec.planned_sector(&c);
                 crate::mission::SectorStart::check(&c, sector).map_err(|e| {
-                    err(format!("grid point {g}: `sector` = {sector}: {}", e.report()))
+                    err(format!(
+                        "grid point {g}: `sector` = {sector}: {}",
+                        e.report()
+                    ))
                 })?;
             }
         }

@@ -125,7 +125,17 @@ pub(crate) fn ceslam_ok(dir: &std::path::Path, args: &[&str]) -> String {
 pub(crate) fn ceslam_refused(dir: &std::path::Path, args: &[&str], code: i32) -> String {
     let out = ceslam_in(dir, args);
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert_eq!(out.status.code(), Some(code), "ceslam {}: {stderr}", args.join(" "));
-    assert!(out.stdout.is_empty(), "ceslam {}: stdout {:?}", args.join(" "), String::from_utf8_lossy(&out.stdout));
+    assert_eq!(
+        out.status.code(),
+        Some(code),
+        "ceslam {}: {stderr}",
+        args.join(" ")
+    );
+    assert!(
+        out.stdout.is_empty(),
+        "ceslam {}: stdout {:?}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stdout)
+    );
     stderr
 }

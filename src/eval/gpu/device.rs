@@ -6,8 +6,8 @@ use std::fmt;
 use std::sync::{Arc, Mutex};
 
 use super::*;
-use crate::eval::kinds::{CostKind, RolloutMode};
 use crate::error::{Error, Result};
+use crate::eval::kinds::{CostKind, RolloutMode};
 use crate::model::orbit::POSE;
 
 /// One adapter as `ceslam adapters` lists it, with the limits this evaluator relies on.

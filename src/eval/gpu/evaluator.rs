@@ -13,8 +13,8 @@ use super::layout::{
     div_ceil, BindingKind, BINDINGS, CAND_BYTES, CHUNK_BYTES, OWN_PATHS, SECTOR_BYTES,
 };
 use super::*;
-use crate::eval::kinds::{CostKind, Feasibility, RiskForm, RolloutMode};
 use crate::error::{Error, Result};
+use crate::eval::kinds::{CostKind, Feasibility, RiskForm, RolloutMode};
 use crate::eval::problem::SectorProblem;
 use crate::eval::{Evaluator, EvaluatorKind, Paths, Request};
 use crate::model::orbit::POSE;

@@ -8,8 +8,8 @@ use std::hash::{Hash, Hasher};
 use bytemuck::{Pod, Zeroable};
 
 use super::*;
-use crate::eval::kinds::{CostKind, RolloutMode};
 use crate::error::{Error, Result};
+use crate::eval::kinds::{CostKind, RolloutMode};
 use crate::eval::problem::{SectorProblem, H_ROW, H_STRIDE};
 use crate::model::orbit::POSE;
 use crate::rng::{
