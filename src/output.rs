@@ -822,6 +822,27 @@ pub fn write_run(
     report: &MissionReport,
     timing: &Timing,
 ) -> Result<PathBuf> {
+    let files = run_files(report, timing);
+    let (dir, partial) = (folder.dir.clone(), folder.partial.clone());
+    for (name, text) in files {
+        fsio::write_synced(&partial.join(name), text.as_bytes())?;
+    }
+    fsio::sync_dir(&partial)?;
+    fsio::refuse_symlink(&dir)?;
+    if dir.is_dir() {
+        // An empty folder given with --out.
+        std::fs::remove_dir(&dir).map_err(|e| io_err("replace", &dir, e))?;
+    }
+    std::fs::rename(&partial, &dir).map_err(|e| io_err("finish", &dir, e))?;
+    folder.finished = true;
+    fsio::sync_dir(fsio::parent_of(&dir))?;
+    Ok(dir)
+}
+
+/// Every file of a run folder as `(name, text)`, in the order [`write_run`] writes them: what
+/// the folder holds, for a program that wants the tables without writing them (the Python
+/// binding).
+pub fn run_files(report: &MissionReport, timing: &Timing) -> Vec<(&'static str, String)> {
     let summary = built_json(&Summary::of(report));
     let timing = built_json(timing);
     let mut files = vec![
@@ -838,20 +859,7 @@ pub fn write_run(
     if report.config.planner.replan == crate::config::ReplanMode::Box {
         files.push(("replans.csv", replans_csv(report)));
     }
-    let (dir, partial) = (folder.dir.clone(), folder.partial.clone());
-    for (name, text) in files {
-        fsio::write_synced(&partial.join(name), text.as_bytes())?;
-    }
-    fsio::sync_dir(&partial)?;
-    fsio::refuse_symlink(&dir)?;
-    if dir.is_dir() {
-        // An empty folder given with --out.
-        std::fs::remove_dir(&dir).map_err(|e| io_err("replace", &dir, e))?;
-    }
-    std::fs::rename(&partial, &dir).map_err(|e| io_err("finish", &dir, e))?;
-    folder.finished = true;
-    fsio::sync_dir(fsio::parent_of(&dir))?;
-    Ok(dir)
+    files
 }
 
 /// The summary table printed after a run.
