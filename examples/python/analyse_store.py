@@ -57,7 +57,7 @@ def main():
     axes = [a["key"] for a in store.study.get("axes", [])] or [
         c for c in runs.columns if "." in c
     ]
-    metrics = [c for c in runs.select_dtypes("number").columns if c not in axes and c not in ("run_id", "seed")]
+    metrics = [c for c in runs.select_dtypes("number").columns if c not in axes and c not in ("run_id", "grid", "seed", "wall_s")]
     metric = args.metric or metrics[0]
     if metric not in runs.columns:
         raise SystemExit(f"--metric {metric}: not a column of runs.csv; allowed: {', '.join(metrics)}")

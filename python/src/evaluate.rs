@@ -148,7 +148,7 @@ impl SectorProblem {
         }
         let mut out = vec![0.0; ce.candidates * m];
         ce.sample(iteration, &mu, &sigma, &mut out);
-        Ok(out.into_pyarray(py).reshape([ce.candidates, m])?)
+        out.into_pyarray(py).reshape([ce.candidates, m])
     }
 
     /// The candidate batch of `ceslam bench` for this problem's configuration: a TUO plan of
@@ -177,7 +177,7 @@ impl SectorProblem {
             })
             .map_err(to_py)?;
         let m = w.problem.boxes;
-        Ok(w.candidates.into_pyarray(py).reshape([batch, m])?)
+        w.candidates.into_pyarray(py).reshape([batch, m])
     }
 
     fn __repr__(&self) -> String {

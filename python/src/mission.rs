@@ -256,7 +256,7 @@ pub(crate) fn minimise_native<'py>(
     history.set_item("elites", count(&|r| r.elites as i64).into_pyarray(py))?;
     let rows = |f: &dyn Fn(&CeIteration) -> &Vec<f64>, width: usize| -> PyResult<_> {
         let flat: Vec<f64> = h.iter().flat_map(|r| f(r).iter().copied()).collect();
-        Ok(flat.into_pyarray(py).reshape([h.len(), width])?)
+        flat.into_pyarray(py).reshape([h.len(), width])
     };
     history.set_item("mu", rows(&|r| &r.mu, m)?)?;
     history.set_item("sigma", rows(&|r| &r.sigma, m)?)?;
