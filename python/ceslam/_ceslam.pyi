@@ -51,7 +51,7 @@ class SectorProblem:
     """One sector of the first optimisation orbit, after the recognition orbits."""
 
     def __init__(
-        self, config: Optional[Config] = None, seed: Optional[int] = None, sector: int = 0
+        self, config: Optional[Config] = None, seed: Optional[int] = None, sector: Optional[int] = None
     ) -> None: ...
     @property
     def boxes(self) -> int:
@@ -66,7 +66,7 @@ class SectorProblem:
     def seed(self) -> int: ...
     @property
     def sector(self) -> int:
-        """The global sector index (recognition sectors included)."""
+        """The sector, numbered from the mission's start (recognition sectors counted), as in sectors.csv."""
     @property
     def landmarks(self) -> int:
         """Landmarks mapped at the sector's start."""

@@ -23,8 +23,9 @@ use ceslam::rng::MAX_FIELD;
 use crate::config::Config;
 use crate::errors::{invalid, to_py};
 
-/// One sector's planning problem: the mission flown uncontrolled up to sector `sector` of the
-/// first optimisation orbit, and the sector's rollout tables from the filter's belief there.
+/// One sector's planning problem: the mission flown uncontrolled up to sector `sector` (one of
+/// the first optimisation orbit's), and the sector's rollout tables from the filter's belief
+/// there.
 #[pyclass(module = "ceslam._ceslam", frozen)]
 pub(crate) struct SectorProblem {
     pub(crate) config: ceslam::Config,
@@ -33,20 +34,23 @@ pub(crate) struct SectorProblem {
 
 #[pymethods]
 impl SectorProblem {
-    /// The sector `sector` (0 to `timing.sectors - 1`) of the first optimisation orbit under
-    /// `config` (default: `Config()`), with `seed` in place of the configuration's if given.
+    /// Mission sector `sector` under `config` (default: `Config()`), with `seed` in place of the
+    /// configuration's if given. Sectors are numbered from the mission's start, the recognition
+    /// sectors counted, as in `sectors.csv`; `sector` must be one of the first optimisation
+    /// orbit's (6 to 11 by default), and defaults to the first planned one.
     #[new]
-    #[pyo3(signature = (config = None, seed = None, sector = 0))]
+    #[pyo3(signature = (config = None, seed = None, sector = None))]
     fn new(
         py: Python<'_>,
         config: Option<&Config>,
         seed: Option<u64>,
-        sector: u32,
+        sector: Option<u32>,
     ) -> PyResult<Self> {
         let mut config = config.map_or_else(ceslam::Config::default, |c| c.inner.clone());
         if let Some(seed) = seed {
             config = config.with_sets(&[format!("seed={seed}")]).map_err(to_py)?;
         }
+        let sector = sector.unwrap_or_else(|| SectorStart::first_planned(&config));
         let problem = py
             .detach(|| SectorStart::new(&config, sector)?.problem(&config))
             .map_err(to_py)?;

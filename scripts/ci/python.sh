@@ -19,7 +19,7 @@ fi
 
 # The binary the tests compare with, from the same target dir.
 cargo build --release --quiet
-cargo clippy --release --quiet -p ceslam-python -- -D warnings
+cargo clippy --quiet -p ceslam-python -- -D warnings
 
 # Build the wheel and install it (not `maturin develop`: the installed wheel is what a user
 # gets from the README's command).
