@@ -153,7 +153,38 @@ impl Config {
                 &format!("at most {MAX_LANDMARK_STEPS} (the measurements are kept in memory)"),
             ));
         }
-        Ok(())
+        self.validate_times(steps)
+    }
+
+    /// The times derived from `orbit.mean_motion` and the step counts, computed as the model
+    /// computes them: the period `2π/n`, the step `δt = period / (sectors × boxes ×
+    /// steps_per_box)` and the mission's length `steps × δt` must be finite and `δt` positive.
+    /// A mean motion that passes as a positive number (5e-324) can still have an infinite
+    /// period, which would make every pose after the first step inf or NaN.
+    fn validate_times(&self, steps: u64) -> Result<()> {
+        let n = self.orbit.mean_motion;
+        let t = &self.timing;
+        let per_orbit = t.sectors * t.boxes * t.steps_per_box;
+        let period = std::f64::consts::TAU / n;
+        let dt = period / f64::from(per_orbit);
+        let length = steps as f64 * dt;
+        if period.is_finite() && dt.is_finite() && dt > 0.0 && length.is_finite() {
+            return Ok(());
+        }
+        let orbits = steps as f64 / f64::from(per_orbit);
+        // The least mean motion whose mission length stays below the largest float.
+        let least = std::f64::consts::TAU * orbits.max(1.0) / f64::MAX;
+        Err(Error::invalid(
+            "orbit.mean_motion",
+            readable(n),
+            &format!(
+                "a mean motion whose derived times are finite, n > about {} rad/s here; it gives the period 2π/n = {} s, the step δt = period / {per_orbit} steps per orbit = {} s and the mission's {steps} steps = {} s",
+                format!("{:.2e}", least * 1.01),
+                readable(period),
+                readable(dt),
+                readable(length)
+            ),
+        ))
     }
 }
 
@@ -505,5 +536,22 @@ mod tests {
         ] {
             assert_eq!(message(f), None);
         }
+    }
+
+    /// A positive mean motion whose period, step or mission length overflows is refused, with
+    /// the derived value that overflows; one just inside the range is allowed.
+    #[test]
+    fn a_mean_motion_whose_times_overflow_is_refused() {
+        let got = message(|c| c.orbit.mean_motion = 5e-324).expect("refused");
+        assert!(
+            got.contains("`orbit.mean_motion` = 5e-324; allowed: a mean motion whose derived times are finite")
+                && got.contains("period 2π/n = inf s"),
+            "{got}"
+        );
+        // The defaults fly 2 orbits: a period of 1.3e308 s is finite, the mission's 2.5e308 s not.
+        let got = message(|c| c.orbit.mean_motion = 5e-308).expect("refused");
+        assert!(got.contains("steps = inf s"), "{got}");
+        assert_eq!(message(|c| c.orbit.mean_motion = 1e-307), None);
+        assert_eq!(message(|c| c.orbit.mean_motion = 1e300), None);
     }
 }
