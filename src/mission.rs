@@ -6,11 +6,12 @@
 //! orbits exactly, so controlled against uncontrolled is a paired comparison.
 
 use crate::config::{Config, CostKind, ReplanMode, RiskForm};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::eval::problem::Belief;
 use crate::eval::{Evaluator, SectorProblem};
 use crate::model::ekf::Ekf;
 use crate::model::filter::at;
+use crate::model::finite::first_non_finite;
 use crate::model::orbit::{initial_pose, step_pose, POSE};
 use crate::model::params::Params;
 use crate::model::sensor::visible;
@@ -187,6 +188,39 @@ impl Run {
         let last = self.steps.last().map_or(0, |s| s.step);
         for step in last + 1..=last + steps {
             self.advance(config, scenario, step, 0.0);
+        }
+    }
+
+    /// [`Run::coast`], stopped with an error by a pending stop request
+    /// ([`crate::interrupt::check`]) before any step, or by a non-finite number
+    /// ([`Run::check_finite`]) after one.
+    pub fn coast_checked(
+        &mut self,
+        config: &Config,
+        scenario: &Scenario,
+        steps: u32,
+        twin: &str,
+    ) -> Result<()> {
+        let last = self.steps.last().map_or(0, |s| s.step);
+        for step in last + 1..=last + steps {
+            crate::interrupt::check()?;
+            self.advance(config, scenario, step, 0.0);
+            self.check_finite(twin, step, scenario.params.dt)?;
+        }
+        Ok(())
+    }
+
+    /// [`Error::Numerical`] naming `twin`, the step and the quantity when the true pose, the
+    /// filter's mean or its covariance's diagonal holds a non-finite number after step `step`
+    /// ([`first_non_finite`]): a run that left floating-point range stops there instead of
+    /// writing inf and NaN for the rest of the mission.
+    pub fn check_finite(&self, twin: &str, step: u32, dt: f64) -> Result<()> {
+        match first_non_finite(&self.truth, &self.ekf) {
+            None => Ok(()),
+            Some(found) => Err(Error::Numerical(format!(
+                "{twin} left floating-point range at step {step} (t = {} s): {found}",
+                f64::from(step) * dt
+            ))),
         }
     }
 
@@ -499,7 +533,12 @@ impl SectorStart {
         let scenario = Scenario::new(config)?;
         let global = config.mission.recognition_orbits * t.sectors + sector;
         let mut run = Run::new(config, &scenario);
-        run.coast(config, &scenario, global * t.boxes * t.steps_per_box);
+        run.coast_checked(
+            config,
+            &scenario,
+            global * t.boxes * t.steps_per_box,
+            "the run",
+        )?;
         Ok(SectorStart {
             scenario,
             run,
@@ -531,7 +570,7 @@ pub fn run_mission(
     let mut run = Run::new(config, &scenario);
     let first_sector = config.mission.recognition_orbits * t.sectors;
     let mut step = first_sector * steps_per_sector;
-    run.coast(config, &scenario, step);
+    run.coast_checked(config, &scenario, step, "the run (recognition orbits)")?;
     let first_optimisation_step = step + 1;
     let mut twin = run.clone();
     let planned = (config.mission.optimisation_orbits * t.sectors) as usize;
@@ -547,6 +586,7 @@ pub fn run_mission(
     // Per sector position: the first plan one orbit earlier and what it applied (warm_start).
     let mut last_orbit: Vec<Option<(CeOutcome, Vec<f64>)>> = vec![None; t.sectors as usize];
     for index in 0..planned {
+        crate::interrupt::check()?;
         let sector = first_sector + index as u32;
         observer.sector_started(index, planned);
         let first = step + 1;
@@ -631,6 +671,8 @@ pub fn run_mission(
                     applied[(k / t.steps_per_box) as usize],
                 );
                 twin.advance(config, &scenario, step, 0.0);
+                run.check_finite("the controlled run", step, scenario.params.dt)?;
+                twin.check_finite("the uncontrolled run", step, scenario.params.dt)?;
             }
             executed.extend_from_slice(&applied[..run_boxes]);
             if plans > 1 {

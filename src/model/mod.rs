@@ -6,6 +6,7 @@
 pub mod chi2;
 pub mod ekf;
 pub mod filter;
+pub mod finite;
 pub mod kernel;
 pub mod orbit;
 pub mod params;
