@@ -7,6 +7,7 @@ pub mod plot;
 pub mod run;
 #[cfg(feature = "gpu")]
 pub mod shader_report;
+pub mod signals;
 pub mod study;
 
 /// Largest `--threads` (and `--jobs`, and `--jobs` × `--threads`): more threads than this only

@@ -1,7 +1,7 @@
 //! `ceslam run`: a mission and its uncontrolled twin, the run folder and the summary table.
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
@@ -216,7 +216,23 @@ fn work_note(c: &Config) -> String {
     )
 }
 
+/// The error of a run that ended before its folder was written: a stop request or a
+/// numerical failure says that nothing was written (the [`ceslam::output::RunFolder`] removes
+/// `<dir>.partial` and `<dir>.lock` as the error leaves [`run`]); other errors pass unchanged.
+fn unfinished(e: ceslam::Error, dir: &Path) -> anyhow::Error {
+    let d = dir.display();
+    let what = match &e {
+        ceslam::Error::Interrupted { .. } => "the run did not finish",
+        ceslam::Error::Numerical(_) => "the run cannot go on",
+        _ => return e.into(),
+    };
+    anyhow::Error::new(e).context(format!(
+        "{what}; no run folder was written ({d}.partial and {d}.lock removed)"
+    ))
+}
+
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    super::signals::install();
     let config = args.config()?;
     let name = ceslam::output::default_run_name(&config);
     // Claimed before the work: a target that cannot be written fails now, not after the run.
@@ -248,11 +264,15 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         total: 0,
     };
     let start = Instant::now();
-    let report = run_mission(&config, evaluator.as_mut(), &mut progress)?;
+    let report = run_mission(&config, evaluator.as_mut(), &mut progress);
     let wall_s = start.elapsed().as_secs_f64();
     if let Some(bar) = &progress.bar {
         bar.finish_and_clear();
     }
+    // A request that came after the last safe point still stops the run before the write.
+    let report = report
+        .and_then(|r| ceslam::interrupt::check().map(|()| r))
+        .map_err(|e| unfinished(e, folder.dir()))?;
     let timing = ceslam::output::Timing {
         evaluator: report.evaluator.clone(),
         simd: ceslam::simd::Simd::detected().name(),
@@ -272,7 +292,17 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     // Also with --quiet: scripts find the folder (the default name may carry a suffix) here.
     println!("run folder: {}", dir.display());
     if args.plots {
-        ceslam::plot::run_figures(&dir, None).context("drawing the run's figures")?;
+        let d = dir.display();
+        if let Err(e) = ceslam::interrupt::check() {
+            return Err(anyhow::Error::new(e).context(format!(
+                "the run folder {d} is complete; its figures were not drawn (`ceslam plot {d}` draws them)"
+            )));
+        }
+        ceslam::plot::run_figures(&dir, None).with_context(|| {
+            format!(
+                "the run folder {d} is complete, but a figure could not be drawn; once the cause is fixed, `ceslam plot {d}` draws them all"
+            )
+        })?;
     }
     Ok(())
 }

@@ -77,6 +77,10 @@ struct Progress {
     estimate: Estimate,
     ran: usize,
     pending: usize,
+    /// Runs the store held when the study started.
+    held: usize,
+    /// Runs in the store's part of the grid.
+    part: usize,
 }
 
 impl StudyObserver for Progress {
@@ -88,6 +92,7 @@ impl StudyObserver for Progress {
             bar.set_length(pending as u64);
         }
         self.pending = pending;
+        (self.held, self.part) = (done, part);
         self.estimate = Estimate::new("run");
     }
     fn run_done(&mut self, _result: &RunResult) {
@@ -109,6 +114,21 @@ impl StudyObserver for Progress {
             }
         }
     }
+}
+
+/// The command that continues the study: the same spec, store, `--set`s and shard.
+fn resume_command(spec: &Path, out: &Path, sets: &[String], shard: Option<Shard>) -> String {
+    let mut words = vec![
+        "ceslam study".to_string(),
+        spec.display().to_string(),
+        format!("--out {}", out.display()),
+    ];
+    words.extend(sets.iter().map(|s| format!("--set {s}")));
+    if let Some(s) = shard {
+        words.push(format!("--shard {s}"));
+    }
+    words.push("--resume".to_string());
+    words.join(" ")
 }
 
 fn default_out(spec: &Path, shard: Option<Shard>) -> PathBuf {
@@ -147,6 +167,7 @@ pub fn run(args: StudyArgs) -> anyhow::Result<()> {
         }
         return Ok(());
     }
+    super::signals::install();
     let Some(spec_path) = args.spec else {
         anyhow::bail!("give a study spec (ceslam study SPEC.toml) or `ceslam study merge`");
     };
@@ -180,6 +201,8 @@ pub fn run(args: StudyArgs) -> anyhow::Result<()> {
         estimate: Estimate::new("run"),
         ran: 0,
         pending: 0,
+        held: 0,
+        part: 0,
     };
     let options = StudyOptions {
         shard: args.shard,
@@ -192,7 +215,18 @@ pub fn run(args: StudyArgs) -> anyhow::Result<()> {
     if let Some(bar) = &progress.bar {
         bar.finish_and_clear();
     }
-    let outcome = outcome?;
+    let outcome = match outcome {
+        Err(e @ ceslam::Error::Interrupted { .. }) => {
+            return Err(anyhow::Error::new(e).context(format!(
+                "the store {} holds {} of its {} runs, each complete; `{}` runs the rest",
+                out.display(),
+                progress.held + progress.ran,
+                progress.part,
+                resume_command(&spec_path, &out, &args.sets, args.shard)
+            )))
+        }
+        other => other?,
+    };
     if !args.quiet {
         println!(
             "ceslam study: {} kind, {} grid points{} × {} seeds = {} runs{}; ran {} in {:.1} s; store {} holds {}/{}{}",

@@ -306,7 +306,8 @@ fn elites_into(costs: &[f64], count: usize, order: &mut Vec<usize>) -> Vec<usize
         .collect()
 }
 
-/// Minimises `cost` with the CE method.
+/// Minimises `cost` with the CE method. A stop request ([`crate::interrupt`]) ends it with
+/// [`crate::Error::Interrupted`] before the next iteration.
 pub fn minimise(
     settings: &CeSettings,
     cost: &mut dyn BatchCost,
@@ -330,6 +331,8 @@ pub fn minimise(
     let mut converged = false;
     let mut last_elites: Vec<Vec<f64>> = Vec::new();
     for iteration in 0..settings.iterations {
+        // A safe point: nothing of this plan has been handed out yet.
+        crate::interrupt::check()?;
         settings.sample(iteration, &mu, &sigma, &mut candidates);
         if iteration == 0 {
             if let Some(w) = &settings.warm {

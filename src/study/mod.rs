@@ -95,7 +95,10 @@ pub fn workers(backend: Backend, options: &StudyOptions, pending: usize) -> (usi
 
 /// Runs the pending runs of the store at `dir` for `spec` (making the store if needed), then,
 /// once the store is complete, sorts it and writes `aggregate.csv`. A failed run stops the
-/// study after the runs in flight; finished runs stay in the store.
+/// study after the runs in flight; finished runs stay in the store. A stop request
+/// ([`crate::interrupt`]) stops every run at its next safe point and returns
+/// [`crate::Error::Interrupted`]: the store keeps the runs written before it, and a resumed
+/// study runs the rest.
 pub fn run_study(
     spec: &StudySpec,
     dir: &Path,
@@ -160,6 +163,12 @@ pub fn run_study(
                         },
                     };
                     while !stop.load(Ordering::Relaxed) {
+                        // Between runs: a stop request takes no new run (the runs in flight
+                        // stop at their own next safe point).
+                        if let Err(e) = crate::interrupt::check() {
+                            let _ = tx.send(Message::Done(Err(e)));
+                            break;
+                        }
                         let i = next.fetch_add(1, Ordering::Relaxed);
                         let Some(&id) = pending.get(i) else { break };
                         let (g, seed) = spec.run_of(id);

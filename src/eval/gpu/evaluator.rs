@@ -738,6 +738,9 @@ impl GpuEvaluator {
         let cand_cap = cand_cap.min(u64::from(u32::MAX) / k).max(1);
         let mut c0 = 0u64;
         while c0 < total {
+            // Between candidate batches (each submitted and read back on its own): a long
+            // evaluation stops here when asked to, instead of at the end of the CE iteration.
+            crate::interrupt::check()?;
             let cn = (total - c0).min(cand_cap);
             let rollouts = cn * k;
             let rn_max = rollouts.min(roll_cap);
