@@ -38,7 +38,9 @@ pub enum Backend {
 crate::config::named!(Backend, "unknown backend", Backend::Auto => "auto", Backend::Gpu => "gpu", Backend::Cpu => "cpu");
 
 /// Builds the evaluator for `backend`. `precision` and `threads` apply to the CPU path. In
-/// `auto` mode the reason a GPU was not used is returned beside the CPU evaluator.
+/// `auto` mode the reason a GPU was not used is returned beside the CPU evaluator; an invalid
+/// `WGPU_BACKEND` or a `WGPU_ADAPTER_NAME` that matches no adapter is an error in every mode
+/// that may use the GPU.
 pub fn make_evaluator(
     backend: Backend,
     precision: Precision,
@@ -75,26 +77,31 @@ pub fn make_evaluator_with(
             })?),
             None,
         )),
+        // An invalid choice in the environment is refused, not replaced by the CPU path: the
+        // user asked for an adapter, and a note (silent under --quiet) would be easy to miss.
         #[cfg(feature = "gpu")]
-        Backend::Auto => match GpuEvaluator::new(GpuOptions {
-            allow_software: false,
-            ..gpu
-        }) {
-            Ok(gpu) => Ok((
-                Box::new(AutoEvaluator {
-                    gpu,
-                    cpu: None,
-                    precision,
-                    threads,
-                    said: Vec::new(),
-                }),
-                None,
-            )),
-            Err(e) => Ok((
-                Box::new(CpuEvaluator::new(precision, threads)?),
-                Some(e.to_string()),
-            )),
-        },
+        Backend::Auto => {
+            super::gpu::check_env_choice()?;
+            match GpuEvaluator::new(GpuOptions {
+                allow_software: false,
+                ..gpu
+            }) {
+                Ok(gpu) => Ok((
+                    Box::new(AutoEvaluator {
+                        gpu,
+                        cpu: None,
+                        precision,
+                        threads,
+                        said: Vec::new(),
+                    }),
+                    None,
+                )),
+                Err(e) => Ok((
+                    Box::new(CpuEvaluator::new(precision, threads)?),
+                    Some(e.to_string()),
+                )),
+            }
+        }
     }
 }
 

@@ -247,6 +247,63 @@ pub fn backends_from_env() -> Result<wgpu::Backends> {
     Ok(backends)
 }
 
+/// The adapter name `WGPU_ADAPTER_NAME` asks for (any part of the name, case ignored), `None`
+/// when it is unset or empty; a value that is not valid Unicode is refused (it could match no
+/// adapter name).
+pub fn adapter_name_from_env() -> Result<Option<String>> {
+    match std::env::var("WGPU_ADAPTER_NAME") {
+        Ok(v) if v.is_empty() => Ok(None),
+        Ok(v) => Ok(Some(v)),
+        Err(std::env::VarError::NotPresent) => Ok(None),
+        Err(std::env::VarError::NotUnicode(v)) => Err(Error::Gpu(format!(
+            "WGPU_ADAPTER_NAME={v:?} is not valid Unicode; allowed: a part of an adapter's name (`ceslam adapters` lists them), or unset for any"
+        ))),
+    }
+}
+
+/// The adapters whose name contains `wanted` (case ignored; all of them for `None`). A name
+/// that matches none is an error naming the variable, its value and the adapters there are.
+fn named<'a>(
+    adapters: &'a [wgpu::Adapter],
+    wanted: Option<&str>,
+    backends: wgpu::Backends,
+) -> Result<Vec<&'a wgpu::Adapter>> {
+    let Some(w) = wanted else {
+        return Ok(adapters.iter().collect());
+    };
+    let lower = w.to_lowercase();
+    let pool: Vec<&wgpu::Adapter> = adapters
+        .iter()
+        .filter(|a| a.get_info().name.to_lowercase().contains(&lower))
+        .collect();
+    if pool.is_empty() {
+        let found = if adapters.is_empty() {
+            "none".to_string()
+        } else {
+            adapters.iter().map(one_line).collect::<Vec<_>>().join("; ")
+        };
+        return Err(Error::Gpu(format!(
+            "WGPU_ADAPTER_NAME=\"{w}\" matches no adapter; allowed: a part of the name (case ignored) of one of the adapters on the backends {}: {found}",
+            backend_names(backends)
+        )));
+    }
+    Ok(pool)
+}
+
+/// Checks the adapter choice of the environment (`WGPU_BACKEND`, `WGPU_ADAPTER_NAME`) without
+/// opening a device: an unknown backend name, or an adapter name that matches no adapter, is
+/// an error naming the variable, its value and what is allowed. `--backend auto` calls it
+/// first so that such a choice is refused instead of ending on the CPU path unseen.
+pub fn check_env_choice() -> Result<()> {
+    backends_from_env()?;
+    if let Some(wanted) = adapter_name_from_env()? {
+        let (instance, backends) = instance()?;
+        let adapters = pollster::block_on(instance.enumerate_adapters(backends));
+        named(&adapters, Some(&wanted), backends)?;
+    }
+    Ok(())
+}
+
 /// The backends of `b` in words: "Vulkan, Metal, DX12".
 fn backend_names(b: wgpu::Backends) -> String {
     let all = [
@@ -319,30 +376,13 @@ pub(super) fn one_line(a: &wgpu::Adapter) -> String {
 /// `WGPU_ADAPTER_NAME` (case-insensitive; any when unset), software ones only with
 /// `allow_software`, hardware before software, discrete before integrated, native APIs before GL.
 pub(super) fn select_adapter(options: &GpuOptions) -> Result<(wgpu::Instance, wgpu::Adapter)> {
+    let wanted = adapter_name_from_env()?;
     let (instance, backends) = instance()?;
     let adapters = pollster::block_on(instance.enumerate_adapters(backends));
     let found = || adapters.iter().map(one_line).collect::<Vec<_>>().join("; ");
+    let mut pool = named(&adapters, wanted.as_deref(), backends)?;
     if adapters.is_empty() {
         return Err(Error::Gpu(no_adapter_help(backends)));
-    }
-    let wanted = std::env::var("WGPU_ADAPTER_NAME")
-        .ok()
-        .map(|s| s.to_lowercase());
-    let mut pool: Vec<&wgpu::Adapter> = adapters
-        .iter()
-        .filter(|a| {
-            wanted
-                .as_ref()
-                .is_none_or(|w| a.get_info().name.to_lowercase().contains(w))
-        })
-        .collect();
-    if let Some(w) = &wanted {
-        if pool.is_empty() {
-            return Err(Error::Gpu(format!(
-                "WGPU_ADAPTER_NAME=\"{w}\" matches no adapter; found: {}",
-                found()
-            )));
-        }
     }
     if !options.allow_software {
         pool.retain(|a| a.get_info().device_type != wgpu::DeviceType::Cpu);

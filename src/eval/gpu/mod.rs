@@ -53,8 +53,8 @@ mod layout;
 pub mod tcm_tiles;
 
 pub use device::{
-    backends_from_env, list_adapters, no_adapter_help, probe_loop, AdapterReport, GpuContext,
-    LOOP_PROBE_SOURCE,
+    adapter_name_from_env, backends_from_env, check_env_choice, list_adapters, no_adapter_help,
+    probe_loop, AdapterReport, GpuContext, LOOP_PROBE_SOURCE,
 };
 pub use evaluator::{
     default_pipeline_cache_dir, GpuEvaluator, GpuOptions, PipelineCacheDir, RolloutDetail,
