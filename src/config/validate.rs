@@ -173,13 +173,12 @@ impl Config {
         }
         let orbits = steps as f64 / f64::from(per_orbit);
         // The least mean motion whose mission length stays below the largest float.
-        let least = std::f64::consts::TAU * orbits.max(1.0) / f64::MAX;
+        let least = std::f64::consts::TAU * orbits.max(1.0) / f64::MAX * 1.01;
         Err(Error::invalid(
             "orbit.mean_motion",
             readable(n),
             &format!(
-                "a mean motion whose derived times are finite, n > about {} rad/s here; it gives the period 2π/n = {} s, the step δt = period / {per_orbit} steps per orbit = {} s and the mission's {steps} steps = {} s",
-                format!("{:.2e}", least * 1.01),
+                "a mean motion whose derived times are finite, n > about {least:.2e} rad/s here; it gives the period 2π/n = {} s, the step δt = period / {per_orbit} steps per orbit = {} s and the mission's {steps} steps = {} s",
                 readable(period),
                 readable(dt),
                 readable(length)
