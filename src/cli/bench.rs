@@ -161,7 +161,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     #[cfg(not(feature = "gpu"))]
     let gpu = match args.tcm_kernel {
         Some(_) => anyhow::bail!("--tcm-kernel: {}", ceslam::eval::backend::NO_GPU_FEATURE),
-        None => Default::default(),
+        None => ceslam::eval::backend::GpuOptions::default(),
     };
     if cfg!(debug_assertions) {
         // The dev profile is optimised but keeps overflow checks, which stop loops from
@@ -190,6 +190,10 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     let mut rows: Vec<Row> = Vec::new();
     let mut header = Vec::new();
     for (t_index, &threads) in thread_counts.iter().enumerate() {
+        #[allow(
+            clippy::clone_on_copy,
+            reason = "GpuOptions is Copy only without the gpu feature"
+        )]
         let (mut evaluator, fallback) =
             make_evaluator_with(args.backend, Precision::F64, threads, gpu.clone())?;
         if let Some(why) = &fallback {
