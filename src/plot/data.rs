@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use super::check;
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::model::ekf::Ekf;
@@ -24,6 +25,7 @@ pub struct Table {
 impl Table {
     /// Reads a CSV file.
     pub fn read(path: &Path) -> Result<Table> {
+        super::check::complete_lines(path)?;
         let mut r = csv::Reader::from_path(path).map_err(|e| Error::PlotCsv {
             context: format!("cannot read {}", path.display()),
             source: e,
@@ -147,9 +149,11 @@ pub struct RunData {
 }
 
 impl RunData {
-    /// Reads a run folder.
+    /// Reads a run folder, refusing one whose files are truncated or disagree (see
+    /// [`check`](super::check)).
     pub fn read(dir: &Path) -> Result<RunData> {
-        let config = Config::from_file(&dir.join("config.toml"))?;
+        let summary = check::RunSummary::read(dir)?;
+        let config = check::run_config(dir, &summary)?;
         let params = Params::from_config(&config)?;
         let lm = Table::read(&dir.join("landmarks.csv"))?;
         let (runs, ids) = (lm.texts("run")?, lm.numbers("id")?);
@@ -189,6 +193,26 @@ impl RunData {
             h.numbers("null_cost")?,
         );
         let costs = Table::read(&dir.join("ce_costs.csv"))?;
+        let sectors = Table::read(&dir.join("sectors.csv"))?;
+        let replans_path = dir.join("replans.csv");
+        let replans = if replans_path.exists() {
+            Some(Table::read(&replans_path)?)
+        } else {
+            None
+        };
+        check::run_tables(
+            &summary,
+            &config,
+            &check::RunTables {
+                sectors: &sectors,
+                replans: replans.as_ref(),
+                history: &h,
+                costs: &costs,
+                trajectory: &traj,
+                measurements: &meas,
+                landmarks: &lm,
+            },
+        )?;
         let mut sorted: std::collections::BTreeMap<(u32, u32), Vec<f64>> = Default::default();
         for ((s, it), c) in costs
             .numbers("sector")?

@@ -9,6 +9,7 @@
 //! warning says which font is missing and how to install it; the PNG files are left out.
 
 pub mod budget;
+pub mod check;
 pub mod data;
 pub mod forest;
 pub mod frame;
@@ -240,6 +241,7 @@ pub fn plot_dir_with(dir: &Path, out: Option<&Path>, opts: &PlotOptions) -> Resu
             )));
         }
         let data = crate::study::StoreData::read(dir)?;
+        check::store(&data)?;
         let compared = dir.join("compare.csv").exists();
         let mut files = if data.info.axes.is_empty() && compared {
             // A store without axes has nothing to draw against but its comparison.
