@@ -464,3 +464,136 @@ fn budget_figure_draws_the_arms_at_their_rollouts() {
         .join(format!("{BUDGET_STEM}.svg"))
         .exists());
 }
+
+/// Runs `ceslam plot DIR` and asserts it is refused: non-zero exit, a message naming `file`
+/// and containing `says`, and no figure drawn.
+fn refused(dir: &Path, file: &str, says: &str) {
+    let out = Command::new(BIN)
+        .args(["plot", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{file}: plotted anyway");
+    assert!(err.contains(file) && err.contains(says), "{file}: {err}");
+    assert!(!dir.join("figures").exists(), "{file}: figures drawn");
+    assert!(out.stdout.is_empty(), "{file}: files listed");
+}
+
+/// A copy of `from` as `to` (flat folders only).
+fn copy_dir(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        if e.file_type().unwrap().is_file() {
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+    }
+}
+
+/// Rewrites `path` with its first `keep` bytes.
+fn cut(path: &Path, keep: usize) {
+    let b = std::fs::read(path).unwrap();
+    std::fs::write(path, &b[..keep]).unwrap();
+}
+
+/// `path`'s first `lines` lines, each with its line end.
+fn cut_lines(path: &Path, lines: usize) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let keep: usize = text.split_inclusive('\n').take(lines).map(str::len).sum();
+    cut(path, keep);
+}
+
+fn line_count(path: &Path) -> usize {
+    std::fs::read_to_string(path).unwrap().lines().count()
+}
+
+#[test]
+fn truncated_run_files_are_refused_naming_the_file() {
+    let dir = scratch("truncated");
+    let run = dir.join("run");
+    ceslam(&[
+        "run",
+        "-q",
+        "--backend",
+        "cpu",
+        "--candidates",
+        "30",
+        "--ce-iterations",
+        "3",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    let fresh = |name: &str| {
+        let d = dir.join(name);
+        copy_dir(&run, &d);
+        d
+    };
+    // sectors.csv without its last sector (a cut at a line end).
+    let d = fresh("sectors");
+    let f = d.join("sectors.csv");
+    cut_lines(&f, line_count(&f) - 1);
+    refused(&d, "sectors.csv", "summary.json (sectors_planned) says 6");
+    // ce_costs.csv cut mid-line, and cut at a line end.
+    let d = fresh("costs-mid");
+    let f = d.join("ce_costs.csv");
+    cut(&f, std::fs::metadata(&f).unwrap().len() as usize - 5);
+    refused(&d, "ce_costs.csv", "ends mid-line");
+    let d = fresh("costs-lines");
+    let f = d.join("ce_costs.csv");
+    cut_lines(&f, line_count(&f) - 40);
+    refused(&d, "ce_costs.csv", "ce_history.csv's `candidates` says");
+    // summary.json cut mid-way (and then at a line end, no longer whole JSON).
+    let d = fresh("summary");
+    let f = d.join("summary.json");
+    cut(&f, std::fs::metadata(&f).unwrap().len() as usize / 2);
+    refused(&d, "summary.json", "ends mid-line");
+    let d = fresh("summary-lines");
+    let f = d.join("summary.json");
+    cut_lines(&f, line_count(&f) / 2);
+    refused(&d, "summary.json", "not a whole JSON object");
+    // config.toml cut at a line end before its [mission] section: it still parses, with the
+    // lost keys at their defaults, so the missing keys are what gives it away.
+    let d = fresh("config");
+    let f = d.join("config.toml");
+    let text = std::fs::read_to_string(&f).unwrap();
+    cut(&f, text.find("[mission]").unwrap());
+    refused(&d, "config.toml", "mission.optimisation_orbits");
+    // A config.toml of another run (another seed) disagrees with the summary.
+    let d = fresh("config-seed");
+    let f = d.join("config.toml");
+    let text = std::fs::read_to_string(&f).unwrap();
+    std::fs::write(&f, text.replacen("seed = 1\n", "seed = 2\n", 1)).unwrap();
+    refused(&d, "config.toml", "summary.json says 1");
+    // measurements.csv short of its last rows disagrees with trajectory.csv's `visible`.
+    let d = fresh("measurements");
+    let f = d.join("measurements.csv");
+    cut_lines(&f, line_count(&f) - 3);
+    refused(&d, "measurements.csv", "trajectory.csv's `visible`");
+    // The untouched folder still plots.
+    ceslam(&["plot", run.to_str().unwrap(), "-q"]);
+}
+
+#[test]
+fn a_store_short_of_runs_or_comparisons_is_refused() {
+    let dir = scratch("short-store");
+    let published = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/studies/robust-tcm-arms");
+    let d = dir.join("runs");
+    copy_dir(&published, &d);
+    let f = d.join("runs.csv");
+    cut_lines(&f, line_count(&f) - 2);
+    refused(
+        &d,
+        "runs.csv",
+        "study.json lists 420 (7 grid points × 60 seeds)",
+    );
+    let d = dir.join("torn");
+    copy_dir(&published, &d);
+    let f = d.join("runs.csv");
+    cut(&f, std::fs::metadata(&f).unwrap().len() as usize - 10);
+    refused(&d, "runs.csv", "ends mid-line");
+    let d = dir.join("compare");
+    copy_dir(&published, &d);
+    let f = d.join("compare.csv");
+    cut_lines(&f, line_count(&f) - 1);
+    refused(&d, "compare.csv", "compare.json holds 24");
+}
