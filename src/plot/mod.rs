@@ -8,11 +8,42 @@
 //! the font the SVG files are still written (their text is set by the viewer's font) and a
 //! warning says which font is missing and how to install it; the PNG files are left out.
 
+// Chart helpers shared by the figure modules (textual scope: defined before them).
+/// Configures the mesh of `$chart` with tick labels from `ticks::label` over `$xt`, `$yt`.
+macro_rules! mesh {
+    ($chart:ident, $xt:expr, $yt:expr) => {{
+        let (xt, yt): (&[f64], &[f64]) = ($xt, $yt);
+        $chart
+            .configure_mesh()
+            .light_line_style(TRANSPARENT)
+            .bold_line_style(BLACK.mix(0.08))
+            .x_label_formatter(&|x| ticks::label(*x, xt))
+            .y_label_formatter(&|y| ticks::label(*y, yt))
+            .label_style((FONT, TICK))
+            .draw()?;
+    }};
+}
+
+/// Builds a chart on a laid-out frame with the given ranges (any ranged coordinates).
+macro_rules! chart_on {
+    ($laid:expr, $x:expr, $y:expr) => {
+        ChartBuilder::on(&$laid.area)
+            .margin_top(8)
+            .margin_left(6)
+            .margin_right($laid.right)
+            .x_label_area_size($laid.x_label_area)
+            .y_label_area_size($laid.y_label_area)
+            .build_cartesian_2d($x, $y)?
+    };
+}
+
 pub mod budget;
+pub mod ce;
 pub mod check;
 pub mod data;
 pub mod forest;
 pub mod frame;
+pub mod orbit;
 pub mod run;
 pub mod study;
 pub mod svg;
@@ -183,6 +214,11 @@ pub fn panels<DB: DrawingBackend>(
         .into_iter()
         .take(n)
         .collect())
+}
+
+/// Tick labels of `t`, each with the decimals the spacing needs.
+pub fn labels(t: &[f64]) -> Vec<String> {
+    t.iter().map(|&v| ticks::label(v, t)).collect()
 }
 
 /// `[lo, hi]` of the finite values, widened by 5% (and to a unit interval when flat).
