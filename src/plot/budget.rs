@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use super::{figure_dir, panels, save, span, DrawResult, Figure, FONT, PALETTE};
+use super::frame::{Entry, Frame, Mark, TICK};
+use super::{figure_dir, labels, panels, save, span, ticks, DrawResult, Figure, FONT, PALETTE};
 use crate::error::{Error, Result};
 use crate::study::runs::parse_metric;
 use crate::study::stats::Stats;
@@ -190,7 +191,7 @@ impl BudgetFigure {
 
 impl Figure for BudgetFigure {
     fn size(&self) -> (u32, u32) {
-        (1100 * self.panels.len().max(1) as u32, 760)
+        (900 * self.panels.len().max(1) as u32, 620)
     }
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
         let areas = panels(
@@ -214,23 +215,52 @@ impl Figure for BudgetFigure {
             if !x0.is_finite() {
                 (x0, x1) = (1.0, 10.0);
             }
-            // A quarter of a decade either side (and a decade at least in all).
-            let (x0, x1) = (x0 / 1.8, (x1 * 1.8).max(x0 * 10.0 / 1.8));
+            // A little room either side on the log axis, so the ticks (1-2-5 or 1…9 times
+            // the powers of ten) fall near the data.
+            let (x0, x1) = (x0 / 1.25, x1 * 1.25);
+            let xt = ticks::log(x0, x1);
             let (y0, y1) = span(pts().flat_map(|p| [p.metric.mean, p.metric.lo, p.metric.hi]));
+            let yt = ticks::linear(y0, y1, 6);
             let (what, unit) = realised_metric(cost);
-            let mut chart = ChartBuilder::on(area)
-                .caption(format!("{} cost: {what}", cost.to_uppercase()), (FONT, 18))
-                .margin(12)
-                .x_label_area_size(48)
-                .y_label_area_size(80)
-                .build_cartesian_2d((x0..x1).log_scale(), y0..y1)?;
+            let legend: Vec<Entry> = series
+                .iter()
+                .enumerate()
+                .map(|(k, s)| {
+                    let name = if s.label.is_empty() {
+                        metric.to_string()
+                    } else {
+                        s.label.clone()
+                    };
+                    Entry::new(name, Mark::LineDot(PALETTE[k % PALETTE.len()]))
+                })
+                .collect();
+            let frame = Frame {
+                caption: format!("{} cost: {what}", cost.to_uppercase()),
+                x_desc: "rollouts per mission (mean; log scale)".into(),
+                y_desc: unit.into(),
+                y_labels: labels(&yt),
+                x_labels: labels(&xt),
+                legend,
+                right: 0,
+            };
+            let laid = frame.lay(area)?;
+            let mut chart = ChartBuilder::on(&laid.area)
+                .margin_top(8)
+                .margin_left(6)
+                .margin_right(laid.right)
+                .x_label_area_size(laid.x_label_area)
+                .y_label_area_size(laid.y_label_area)
+                .build_cartesian_2d(
+                    ticks::Ticked::log(x0..x1, xt.clone()),
+                    ticks::Ticked::linear(y0..y1, yt.clone()),
+                )?;
             chart
                 .configure_mesh()
-                .light_line_style(WHITE.mix(0.0))
-                .x_desc("rollouts per mission (mean; log scale)")
-                .y_desc(unit)
-                .label_style((FONT, 13))
-                .x_label_formatter(&|x: &f64| format!("{x:.0}"))
+                .light_line_style(TRANSPARENT)
+                .bold_line_style(BLACK.mix(0.08))
+                .x_label_formatter(&|x| ticks::label(*x, &xt))
+                .y_label_formatter(&|y| ticks::label(*y, &yt))
+                .label_style((FONT, TICK))
                 .draw()?;
             for (k, s) in series.iter().enumerate() {
                 let c = PALETTE[k % PALETTE.len()];
@@ -254,30 +284,8 @@ impl Figure for BudgetFigure {
                 if line.len() >= 2 {
                     chart.draw_series(LineSeries::new(line.clone(), c.stroke_width(2)))?;
                 }
-                let legend = if s.label.is_empty() {
-                    metric.to_string()
-                } else {
-                    s.label.clone()
-                };
-                let points = line.iter().map(|&p| Circle::new(p, 5, c.filled()));
-                chart
-                    .draw_series(points)?
-                    .label(legend)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3))
-                    });
+                chart.draw_series(line.iter().map(|&p| Circle::new(p, 5, c.filled())))?;
             }
-            chart
-                .configure_series_labels()
-                .label_font((FONT, 12))
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .position(if *cost == "tcm" {
-                    SeriesLabelPosition::UpperRight
-                } else {
-                    SeriesLabelPosition::LowerRight
-                })
-                .draw()?;
         }
         Ok(())
     }

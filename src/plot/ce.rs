@@ -6,8 +6,9 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::data::RunData;
-use super::frame::{Entry, Frame, Mark, TICK};
+use super::frame::{self, Entry, Frame, Mark, DESC, TICK};
 use super::run::Sign;
+use super::text::{self, Align};
 use super::{labels, panels, span, ticks, DrawResult, Figure, FONT, PALETTE};
 use crate::config::CostKind;
 
@@ -50,18 +51,88 @@ pub struct SortedCosts<'a>(pub &'a RunData, pub Sign);
 /// Rows of the heat map at most (ranks are pooled into this many bins beyond it).
 const HEAT_ROWS: usize = 100;
 
+/// The colour scale's range shared by every panel: the finite values of `costs` (all
+/// sectors' sorted costs and null costs, in the sign drawn); a flat set is widened by ½ either
+/// side, an empty one (no finite cost) is `[0, 1]`.
+pub fn shared_range(costs: impl IntoIterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = costs
+        .into_iter()
+        .filter(|c| c.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), c| {
+            (a.min(c), b.max(c))
+        });
+    if lo.is_finite() && hi > lo {
+        (lo, hi)
+    } else if lo.is_finite() {
+        (lo - 0.5, lo + 0.5)
+    } else {
+        (0.0, 1.0)
+    }
+}
+
+/// A panel's caption: the sector and its null cost, `∞` said as the null profile's being
+/// infeasible.
+pub fn sector_caption(sector: u32, null: f64) -> String {
+    if null.is_finite() {
+        format!(
+            "sector {sector}: null cost {}",
+            super::ticks::label(null, &[])
+        )
+    } else {
+        format!("sector {sector}: null cost ∞ (null profile infeasible)")
+    }
+}
+
+/// Width of the colour bar's column at the right of the figure.
+const BAR_COLUMN: u32 = 150;
+
+impl SortedCosts<'_> {
+    /// The colour range of the figure: [`shared_range`] over every sector.
+    pub fn range(&self) -> (f64, f64) {
+        let f = self.1.factor(self.0.config.planner.cost);
+        shared_range(
+            self.0
+                .ce
+                .iter()
+                .flat_map(|r| r.sorted.iter().chain([&r.null_cost]).map(move |c| f * c)),
+        )
+    }
+}
+
 impl Figure for SortedCosts<'_> {
     fn size(&self) -> (u32, u32) {
         let n = self.0.sectors().len();
         let cols = sector_cols(n) as u32;
-        (560 * cols, 60 + 460 * (n as u32).div_ceil(cols.max(1)))
+        (
+            520 * cols + BAR_COLUMN,
+            100 + 420 * (n as u32).div_ceil(cols.max(1)),
+        )
     }
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
         let kind = self.0.config.planner.cost;
         let f = self.1.factor(kind);
         let sectors = self.0.sectors();
+        let (c0, c1) = self.range();
+        let entries = vec![
+            Entry::new(
+                format!(
+                    "colour: {} (one scale for all sectors)",
+                    plain_cost(self.1, kind)
+                ),
+                Mark::Band(viridis(0.6).to_rgba()),
+            ),
+            Entry::new(
+                "infeasible candidate (cost ∞)",
+                Mark::Band(INFEASIBLE.to_rgba()),
+            ),
+        ];
+        let (w, h) = root.dim_in_pixel();
+        let lh = frame::legend_height(root, &entries);
+        frame::legend(root, &entries, h as i32 - 4)?;
+        let body = root.margin(0, lh + 8, 0, 0);
+        let (left, bar) = body.split_horizontally(w - BAR_COLUMN);
         let areas = panels(
-            root,
+            &left,
             &format!(
                 "Sorted CE cost vectors per iteration ({} cost; paper Fig. 6)",
                 self.0.config.planner.cost
@@ -69,25 +140,8 @@ impl Figure for SortedCosts<'_> {
             sectors.len(),
             sector_cols(sectors.len()),
         )?;
+        let norm = |c: f64| (c - c0) / (c1 - c0);
         for ((sector, rows), area) in sectors.iter().zip(&areas) {
-            let null = f * rows[0].null_cost;
-            let (c0, c1) = {
-                let (lo, hi) = rows
-                    .iter()
-                    .flat_map(|r| r.sorted.iter().map(|c| f * c))
-                    .chain([null])
-                    .filter(|c| c.is_finite())
-                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), c| {
-                        (a.min(c), b.max(c))
-                    });
-                if lo.is_finite() && hi > lo {
-                    (lo, hi)
-                } else if lo.is_finite() {
-                    (lo - 0.5, lo + 0.5)
-                } else {
-                    (0.0, 1.0)
-                }
-            };
             let its: Vec<f64> = rows.iter().map(|r| f64::from(r.iteration)).collect();
             let (i0, i1) = (
                 its.first().copied().unwrap_or(0.0) - 0.5,
@@ -95,31 +149,14 @@ impl Figure for SortedCosts<'_> {
             );
             let xt = ticks::integer(i0, i1, 10);
             let yt = ticks::linear(0.0, 100.0, 5);
-            let ct = ticks::linear(c0, c1, 6);
-            let bar_labels = labels(&ct);
-            let bar_w = 18
-                + 8
-                + bar_labels
-                    .iter()
-                    .map(|l| super::text::measure(area, l, TICK).0)
-                    .max()
-                    .unwrap_or(0)
-                + 10;
             let frame = Frame {
-                caption: format!("sector {sector}"),
+                caption: sector_caption(*sector, f * rows[0].null_cost),
                 x_desc: "CE iteration".into(),
                 y_desc: "rank in the sorted cost vector, % (0 = best)".into(),
                 y_labels: labels(&yt),
                 x_labels: labels(&xt),
-                legend: vec![
-                    Entry::new(
-                        format!("colour: {}", plain_cost(self.1, kind)),
-                        Mark::Band(viridis(0.6).to_rgba()),
-                    ),
-                    Entry::new("infeasible", Mark::Band(INFEASIBLE.to_rgba())),
-                    Entry::new("null cost (on the colour bar)", Mark::Line(RED)),
-                ],
-                right: bar_w,
+                legend: Vec::new(),
+                right: 0,
             };
             let laid = frame.lay(area)?;
             let mut chart = chart_on!(
@@ -128,7 +165,6 @@ impl Figure for SortedCosts<'_> {
                 ticks::Ticked::linear(0.0..100.0, yt.clone())
             );
             mesh!(chart, &xt, &yt);
-            let norm = |c: f64| (c - c0) / (c1 - c0);
             for r in rows {
                 let n = r.sorted.len();
                 if n == 0 {
@@ -151,38 +187,49 @@ impl Figure for SortedCosts<'_> {
                     Rectangle::new([(x - 0.5, y0), (x + 0.5, y1)], colour.filled())
                 }))?;
             }
-            // The colour bar, right of the plot area, with the null cost marked.
-            let (px, py) = chart.plotting_area().get_pixel_range();
-            let base = area.get_base_pixel();
-            let bx = px.end - base.0 + 12;
-            let (by0, by1) = (py.start - base.1, py.end - base.1);
-            let hgt = (by1 - by0).max(1);
-            for yy in by0..by1 {
-                let v = c1 - (c1 - c0) * f64::from(yy - by0) / f64::from(hgt);
-                area.draw(&Rectangle::new(
-                    [(bx, yy), (bx + 18, yy + 1)],
-                    viridis(norm(v)).filled(),
-                ))?;
-            }
-            area.draw(&Rectangle::new(
-                [(bx, by0), (bx + 18, by1)],
-                BLACK.stroke_width(1),
+        }
+        // The one colour bar, labelled with the cost, its ticks at the right.
+        let (_, bh) = bar.dim_in_pixel();
+        let (bx, by0, by1) = (16, 90, bh as i32 - 60);
+        text::draw(&bar, &short_cost(self.1, kind), (8, 50), DESC, Align::Left)?;
+        let unit = match kind {
+            CostKind::Tuo => "landmark-steps",
+            CostKind::Tcm => "length units²",
+        };
+        text::draw(&bar, unit, (8, 70), TICK, Align::Left)?;
+        let hgt = (by1 - by0).max(1);
+        for yy in by0..by1 {
+            let v = c1 - (c1 - c0) * f64::from(yy - by0) / f64::from(hgt);
+            bar.draw(&Rectangle::new(
+                [(bx, yy), (bx + 20, yy + 1)],
+                viridis(norm(v)).filled(),
             ))?;
-            let at = |v: f64| by0 + ((c1 - v) / (c1 - c0) * f64::from(hgt)).round() as i32;
-            for (v, l) in ct.iter().zip(&bar_labels) {
-                let y = at(*v);
-                area.draw(&PathElement::new(vec![(bx + 18, y), (bx + 23, y)], BLACK))?;
-                super::text::draw(area, l, (bx + 26, y), TICK, super::text::Align::Left)?;
-            }
-            if null.is_finite() {
-                let y = at(null);
-                area.draw(&PathElement::new(
-                    vec![(bx - 4, y), (bx + 22, y)],
-                    RED.stroke_width(3),
-                ))?;
-            }
+        }
+        bar.draw(&Rectangle::new(
+            [(bx, by0), (bx + 20, by1)],
+            BLACK.stroke_width(1),
+        ))?;
+        let ct = ticks::linear(c0, c1, 8);
+        let at = |v: f64| by0 + ((c1 - v) / (c1 - c0) * f64::from(hgt)).round() as i32;
+        for (v, l) in ct.iter().zip(labels(&ct)) {
+            let y = at(*v);
+            bar.draw(&PathElement::new(vec![(bx + 20, y), (bx + 25, y)], BLACK))?;
+            text::draw(&bar, &l, (bx + 28, y), TICK, Align::Left)?;
         }
         Ok(())
+    }
+}
+
+/// The cost's short name, for the colour bar's label.
+fn short_cost(sign: Sign, kind: CostKind) -> String {
+    let k = match kind {
+        CostKind::Tuo => "TUO",
+        CostKind::Tcm => "TCM",
+    };
+    if sign.factor(kind) < 0.0 {
+        format!("−J_{{{k}}}")
+    } else {
+        format!("J_{{{k}}}")
     }
 }
 
@@ -292,7 +339,11 @@ impl Figure for MinMax<'_> {
                 legend: vec![
                     Entry::new(low_name, Mark::LineDot(PALETTE[0])),
                     Entry::new(high_name, Mark::LineDot(RED)),
-                    Entry::new("null cost", Mark::Line(BLACK)),
+                    if null.is_finite() {
+                        Entry::new("null cost", Mark::Line(BLACK))
+                    } else {
+                        Entry::new("null cost ∞ (null profile infeasible): no line", Mark::Note)
+                    },
                 ],
                 right: 0,
             };

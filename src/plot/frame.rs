@@ -24,6 +24,10 @@ pub enum Mark {
     Ring(RGBColor),
     /// A line with a dot on it (a series with markers).
     LineDot(RGBColor),
+    /// A line over a band of its colour (a mean and its interval).
+    LineBand(RGBColor, bool),
+    /// No mark: the entry is a note (something not drawn, and why).
+    Note,
 }
 
 /// One legend entry.
@@ -236,5 +240,17 @@ fn mark<DB: DrawingBackend>(
         Mark::Band(c) => area.draw(&Rectangle::new([(x, y - 6), (x + 28, y + 6)], c.filled())),
         Mark::Dot(c) => area.draw(&Circle::new((x + 14, y), 5, c.filled())),
         Mark::Ring(c) => area.draw(&Circle::new((x + 14, y), 5, c.stroke_width(1))),
+        Mark::LineBand(c, dashed) => {
+            area.draw(&Rectangle::new(
+                [(x, y - 7), (x + 28, y + 7)],
+                c.mix(0.25).filled(),
+            ))?;
+            if dashed {
+                mark(area, Mark::Dashed(c), (x, y))
+            } else {
+                mark(area, Mark::LineDot(c), (x, y))
+            }
+        }
+        Mark::Note => Ok(()),
     }
 }

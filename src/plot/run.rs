@@ -83,10 +83,10 @@ impl Sign {
     pub fn describe(self, kind: CostKind) -> &'static str {
         match (self, kind) {
             (Sign::Paper, CostKind::Tuo) => {
-                "−J_{TUO}: time under observation less actuation (higher is better)"
+                "−J_{TUO}, landmark-steps: under observation less actuation (higher is better)"
             }
-            (_, CostKind::Tuo) => "cost J_{TUO} (lower is better)",
-            (_, CostKind::Tcm) => "cost J_{TCM} (lower is better)",
+            (_, CostKind::Tuo) => "cost J_{TUO}, landmark-steps (lower is better)",
+            (_, CostKind::Tcm) => "cost J_{TCM}, length units² (lower is better)",
         }
     }
 }

@@ -60,6 +60,8 @@ pub struct Panel {
     pub nonnegative: bool,
     /// Its series.
     pub series: Vec<Series>,
+    /// Values left out of the means for being infinite (an infeasible null profile's cost).
+    pub infinite: usize,
 }
 
 /// The figure of one swept key.
@@ -166,9 +168,73 @@ pub fn select_metrics(data: &StoreData, chosen: Option<&[String]>) -> Result<Vec
     }
 }
 
-/// Whether a metric cannot be negative.
+/// Whether a metric cannot be negative (costs can: TUO's are minus landmark-steps, and a
+/// realised cost can fall below its prediction).
 pub fn nonnegative(metric: &str) -> bool {
-    !matches!(metric, "null_cost" | "ce_best" | "improvement")
+    !matches!(
+        metric,
+        "null_cost"
+            | "ce_best"
+            | "improvement"
+            | "predicted_cost"
+            | "realised_cost"
+            | "realised_minus_predicted"
+    )
+}
+
+/// The range a metric's values lie in, `(lower, upper)`: 0 below for metrics that cannot be
+/// negative, 1 above for the yes-or-no metrics, the most sectors planned above for
+/// `sectors_applied` and `sectors_planned`, and `landmarks.count` above for the mapped
+/// landmarks (the largest swept value when it is swept).
+pub fn metric_bounds(data: &StoreData, metric: &str) -> (Option<f64>, Option<f64>) {
+    let lower = nonnegative(metric).then_some(0.0);
+    let most = |col: &str| {
+        data.column(col).map(|c| {
+            data.runs
+                .iter()
+                .map(|r| parse_metric(&r[c]))
+                .filter(|v| v.is_finite())
+                .fold(0.0, f64::max)
+        })
+    };
+    let upper = if BOOLEAN_METRICS.contains(&metric) {
+        Some(1.0)
+    } else if metric == "sectors_applied" || metric == "sectors_planned" {
+        most("sectors_planned")
+    } else if metric.starts_with("mapped") {
+        landmark_count(data)
+    } else {
+        None
+    };
+    (lower, upper)
+}
+
+/// The largest `landmarks.count` of a store: the largest swept value, else the base's, else
+/// the default 30 when the base leaves it out.
+fn landmark_count(data: &StoreData) -> Option<f64> {
+    if let Some(a) = data.info.axes.iter().find(|a| a.key == "landmarks.count") {
+        return a
+            .values
+            .iter()
+            .filter_map(|v| v.parse().ok())
+            .reduce(f64::max);
+    }
+    let base: toml::Table = data.info.identity["base"].as_str()?.parse().ok()?;
+    let count = base
+        .get("landmarks")
+        .and_then(|l| l.get("count"))
+        .and_then(|c| c.as_integer())
+        .map_or(
+            f64::from(crate::config::Config::default().landmarks.count),
+            |c| c as f64,
+        );
+    Some(count)
+}
+
+/// `v` clipped to `bounds` (an interval's end beyond what the metric can be).
+pub fn clip_to(v: f64, bounds: (Option<f64>, Option<f64>)) -> f64 {
+    let v = bounds.0.map_or(v, |lo| v.max(lo));
+    bounds.1.map_or(v, |hi| v.min(hi))
 }
 
 /// The cost metrics of a sector study, split by cost function when `planner.cost` is swept.
@@ -232,6 +298,7 @@ impl<'a> KeyFigure<'a> {
             .into_iter()
             .map(|(title, lines, cost)| {
                 let mut series = Vec::new();
+                let mut infinite = 0;
                 for (name, role) in &lines {
                     let Some(col) = data.column(name) else {
                         continue;
@@ -264,6 +331,7 @@ impl<'a> KeyFigure<'a> {
                             .entry(value_index(axis, &r[3 + axis]))
                             .or_default()
                             .push(parse_metric(&r[col]));
+                        infinite += usize::from(parse_metric(&r[col]).is_infinite());
                     }
                     // Colours by the combination's position in the grid, the same in every
                     // panel.
@@ -288,6 +356,7 @@ impl<'a> KeyFigure<'a> {
                     nonnegative: lines.iter().all(|(m, _)| nonnegative(m)),
                     metrics: lines.into_iter().map(|l| l.0).collect(),
                     series,
+                    infinite,
                 }
             })
             .collect();
@@ -302,35 +371,68 @@ impl<'a> KeyFigure<'a> {
             .collect()
     }
 
-    /// The figure-wide legend: a colour per combination of the other axes, a line style per
-    /// twin.
+    /// The series of every panel, `(group, role)`, in order: series `k` is drawn in
+    /// `PALETTE[k]`, the same in every panel.
+    pub fn series_keys(&self) -> Vec<(usize, Role)> {
+        let rank = |r: Role| match r {
+            Role::Single => 0,
+            Role::Controlled => 1,
+            Role::Uncontrolled => 2,
+        };
+        let mut keys: Vec<(usize, Role)> = self
+            .panels
+            .iter()
+            .flat_map(|p| p.series.iter().map(|s| (s.group, s.role)))
+            .collect();
+        keys.sort_by_key(|&(g, r)| (g, rank(r)));
+        keys.dedup();
+        keys
+    }
+
+    /// The colour of a series.
+    pub fn colour(&self, s: &Series) -> RGBColor {
+        let k = self
+            .series_keys()
+            .iter()
+            .position(|&key| key == (s.group, s.role))
+            .unwrap_or(0);
+        PALETTE[k % PALETTE.len()]
+    }
+
+    /// The figure-wide legend: every series with its colour, line style and band (its mean
+    /// and its interval).
     pub fn legend(&self) -> Vec<Entry> {
-        let mut groups: BTreeMap<usize, String> = BTreeMap::new();
-        let mut roles = (false, false);
+        let mut labels: BTreeMap<usize, String> = BTreeMap::new();
         for p in &self.panels {
             for s in &p.series {
-                if !s.label.is_empty() {
-                    groups.entry(s.group).or_insert_with(|| s.label.clone());
-                }
-                roles.0 |= s.role == Role::Controlled;
-                roles.1 |= s.role == Role::Uncontrolled;
+                labels.entry(s.group).or_insert_with(|| s.label.clone());
             }
         }
-        let mut v: Vec<Entry> = groups
+        let level = crate::study::stats::percent(self.data.info.confidence);
+        self.series_keys()
             .into_iter()
-            .map(|(g, l)| Entry::new(l, Mark::Line(PALETTE[g % PALETTE.len()])))
-            .collect();
-        if roles.0 {
-            v.push(Entry::new("controlled", Mark::LineDot(GREY)));
-        }
-        if roles.1 {
-            v.push(Entry::new("uncontrolled (ω_{θ} = 0)", Mark::Dashed(GREY)));
-        }
-        v
+            .enumerate()
+            .map(|(k, (g, role))| {
+                let twin = match role {
+                    Role::Single => "",
+                    Role::Controlled => "controlled",
+                    Role::Uncontrolled => "uncontrolled (ω_{θ} = 0)",
+                };
+                let label = labels.get(&g).map_or("", String::as_str);
+                let name = [label, twin]
+                    .into_iter()
+                    .filter(|x| !x.is_empty())
+                    .collect::<Vec<_>>()
+                    .join(", ");
+                let name = if name.is_empty() { "mean".into() } else { name };
+                Entry::new(
+                    format!("{name} (band: {level}% t interval)"),
+                    Mark::LineBand(PALETTE[k % PALETTE.len()], role == Role::Uncontrolled),
+                )
+            })
+            .collect()
     }
 }
-
-const GREY: RGBColor = RGBColor(90, 90, 90);
 
 fn unit(metric: &str) -> &'static str {
     if metric.starts_with("tuo") {
@@ -341,8 +443,10 @@ fn unit(metric: &str) -> &'static str {
         "length units"
     } else if metric == "wall_s" {
         "s"
+    } else if metric.starts_with("observed") {
+        "landmark-steps"
     } else if metric.contains("cost") || metric == "ce_best" || metric == "improvement" {
-        "cost"
+        "cost (TUO: landmark-steps; TCM: length units²)"
     } else if BOOLEAN_METRICS.contains(&metric) {
         "fraction of runs"
     } else if metric.contains("nees") || metric.contains("ratio") {
@@ -404,14 +508,7 @@ impl Figure for KeyFigure<'_> {
             xt.iter().map(|&v| ticks::label(v, &xt)).collect()
         };
         for (panel, area) in self.panels.iter().zip(&areas) {
-            let clip = |v: f64, m: &str| {
-                let v = if panel.nonnegative { v.max(0.0) } else { v };
-                if BOOLEAN_METRICS.contains(&m) {
-                    v.min(1.0)
-                } else {
-                    v
-                }
-            };
+            let clip = |v: f64, m: &str| clip_to(v, metric_bounds(self.data, m));
             let metric0 = panel.metrics[0].as_str();
             let (mut y0, y1) = span(
                 panel
@@ -423,14 +520,21 @@ impl Figure for KeyFigure<'_> {
             if panel.nonnegative {
                 y0 = y0.max(0.0);
             }
-            let integral = unit(metric0) == "count" && y1 - y0 >= 3.0;
+            let integral = matches!(unit(metric0), "count" | "landmark-steps") && y1 - y0 >= 3.0;
             let yt = if integral {
                 ticks::integer(y0, y1, 6)
             } else {
                 ticks::linear(y0, y1, 6)
             };
             let frame = Frame {
-                caption: panel.title.clone(),
+                caption: if panel.infinite > 0 {
+                    format!(
+                        "{} ({} runs ∞, infeasible: left out)",
+                        panel.title, panel.infinite
+                    )
+                } else {
+                    panel.title.clone()
+                },
                 x_desc: axis.key.clone(),
                 y_desc: unit(metric0).into(),
                 y_labels: yt.iter().map(|&v| ticks::label(v, &yt)).collect(),
@@ -473,7 +577,7 @@ impl Figure for KeyFigure<'_> {
                 .draw()?;
             let count = panel.series.len().max(1) as f64;
             for (k, s) in panel.series.iter().enumerate() {
-                let c = PALETTE[s.group % PALETTE.len()];
+                let c = self.colour(s);
                 let shift = if categorical {
                     0.3 * (k as f64 - (count - 1.0) / 2.0) / count
                 } else {
