@@ -15,6 +15,9 @@ use crate::model::params::dot;
 
 const GREEN: RGBColor = RGBColor(0, 150, 70);
 const GREY: RGBColor = RGBColor(150, 150, 150);
+/// A field of view in {H}: apex and the two far corners.
+type Triangle = [(f64, f64); 3];
+
 /// Never-seen landmarks: darker than the ghost so a hollow ring reads on the green.
 const NEVER: RGBColor = RGBColor(90, 90, 90);
 
@@ -145,7 +148,7 @@ impl<'a> OrbitFigure<'a> {
         mesh!(chart, &xt, &yt);
         chart.draw_series(LineSeries::new(path, BLACK.stroke_width(2)))?;
         let r = self.inset_half();
-        let fovs: Vec<([(f64, f64); 3], Option<[(f64, f64); 3]>)> = self
+        let fovs: Vec<(Triangle, Option<Triangle>)> = self
             .times
             .iter()
             .map(|&i| (self.fov(twin, i), ghost.map(|g| self.fov(g, i))))
