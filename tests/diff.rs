@@ -1,17 +1,12 @@
 //! `ceslam diff` through the binary: equal runs, runs that differ, tolerances and bad input.
 
 mod common;
+use common::ceslam;
 
 use std::path::{Path, PathBuf};
 use std::process::Output;
 use std::sync::OnceLock;
 
-fn ceslam(args: &[&str]) -> Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_ceslam"))
-        .args(args)
-        .output()
-        .unwrap()
-}
 
 /// A small run of `seed` into `dir/name`.
 fn run(dir: &Path, name: &str, seed: u64) -> PathBuf {

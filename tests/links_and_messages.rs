@@ -3,6 +3,7 @@
 //! TUO map says so before the work; bad flag values and huge bounds get readable messages.
 
 mod common;
+use common::{ceslam_in as ceslam, stdout_of_success as ok};
 
 use std::io::{BufRead as _, BufReader};
 use std::os::unix::fs::symlink;
@@ -26,13 +27,6 @@ const SMALL: [&str; 7] = [
     "2",
 ];
 
-fn ceslam(dir: &Path, args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .unwrap()
-}
 
 fn small_run(dir: &Path, out: &str) -> Output {
     let mut args = vec!["run"];
@@ -51,13 +45,6 @@ fn refused(out: &Output, needles: &[&str]) -> String {
     err
 }
 
-fn ok(out: &Output) {
-    assert!(
-        out.status.success(),
-        "ceslam failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
 
 fn is_link(p: &Path) -> bool {
     std::fs::symlink_metadata(p).is_ok_and(|m| m.file_type().is_symlink())

@@ -3,6 +3,7 @@
 //! study sheets' choice of metrics and the SVG written without a font.
 
 mod common;
+use common::ceslam_succeeds as ceslam;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -26,14 +27,6 @@ fn scratch(name: &str) -> common::Scratch {
     common::Scratch::new("plot", name)
 }
 
-fn ceslam(args: &[&str]) {
-    let out = Command::new(BIN).args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "ceslam {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
 
 /// Runs ceslam with `envs`; returns (success, stderr).
 fn ceslam_env(args: &[&str], envs: &[(&str, &str)]) -> (bool, String) {

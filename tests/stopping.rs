@@ -6,6 +6,7 @@
 //! `WGPU_ADAPTER_NAME` is refused under `--backend auto`.
 
 mod common;
+use common::ceslam_in as ceslam;
 
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
@@ -15,13 +16,6 @@ use common::Scratch;
 
 const BIN: &str = env!("CARGO_BIN_EXE_ceslam");
 
-fn ceslam(dir: &Path, args: &[&str]) -> Output {
-    Command::new(BIN)
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .unwrap()
-}
 
 /// Neither `<out>` nor `<out>.partial` nor `<out>.lock` exists under `dir`.
 fn nothing_left(dir: &Path, out: &str) {

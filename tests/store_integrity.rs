@@ -5,6 +5,7 @@
 //! stores written before digests existed are read and named unverified.
 
 mod common;
+use common::{ceslam, stderr_of_success as ok};
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -19,23 +20,11 @@ const SPEC: &str = "kind = \"mission\"\nseeds = 2\nbackend = \"cpu\"\n\
 [config]\nplanner.cost = \"tuo\"\nplanner.candidates = 50\nplanner.iterations = 2\n\
 [[sweep]]\nkey = \"planner.elite_fraction\"\nvalues = [0.1, 0.2]\n";
 
-fn ceslam(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().unwrap()
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "ceslam failed: {}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stderr).into_owned()
-}
 
 fn refused(out: &Output, needles: &[&str]) {
     let err = String::from_utf8_lossy(&out.stderr);

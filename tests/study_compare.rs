@@ -8,22 +8,11 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 mod common;
+use common::{ceslam, stdout_of_success as ok};
 
 const BIN: &str = env!("CARGO_BIN_EXE_ceslam");
 
-fn ceslam(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().unwrap()
-}
 
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "ceslam failed: {}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
 
 fn refused(out: &Output, needles: &[&str]) {
     let err = String::from_utf8_lossy(&out.stderr);

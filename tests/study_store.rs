@@ -1,6 +1,9 @@
 //! The study store through the binary: SIGKILL and resume, torn lines, shards and merge,
 //! refusal of changed specs and foreign stores, sector studies' CE history.
 
+mod common;
+use common::{ceslam, stdout_of_success as ok};
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -27,18 +30,7 @@ fn write_spec(dir: &Path, text: &str) -> PathBuf {
     p
 }
 
-fn ceslam(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).output().unwrap()
-}
 
-fn ok(out: &Output) {
-    assert!(
-        out.status.success(),
-        "ceslam failed: {}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
 
 fn refused(out: &Output, needles: &[&str]) {
     let err = String::from_utf8_lossy(&out.stderr);

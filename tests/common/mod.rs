@@ -98,6 +98,38 @@ impl Drop for Scratch {
     }
 }
 
+/// The binary under test, run with `args` in the test's own folder; its output, whatever its
+/// status.
+pub(crate) fn ceslam(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_ceslam"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// Fails the test (with both streams) unless `out` is a success; its stdout.
+pub(crate) fn stdout_of_success(out: &std::process::Output) -> String {
+    assert!(
+        out.status.success(),
+        "ceslam failed ({}): {}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// [`stdout_of_success`], returning the stderr instead (where the notes are).
+pub(crate) fn stderr_of_success(out: &std::process::Output) -> String {
+    stdout_of_success(out);
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// [`ceslam`] of `args`, failing the test unless it succeeds; its stdout.
+pub(crate) fn ceslam_succeeds(args: &[&str]) -> String {
+    stdout_of_success(&ceslam(args))
+}
+
 /// The binary under test, run with `args` in folder `dir`; its output, whatever its status.
 pub(crate) fn ceslam_in(dir: &std::path::Path, args: &[&str]) -> std::process::Output {
     std::process::Command::new(env!("CARGO_BIN_EXE_ceslam"))
