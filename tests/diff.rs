@@ -4,9 +4,7 @@ mod common;
 use common::ceslam;
 
 use std::path::{Path, PathBuf};
-use std::process::Output;
 use std::sync::OnceLock;
-
 
 /// A small run of `seed` into `dir/name`.
 fn run(dir: &Path, name: &str, seed: u64) -> PathBuf {

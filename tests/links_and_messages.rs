@@ -27,7 +27,6 @@ const SMALL: [&str; 7] = [
     "2",
 ];
 
-
 fn small_run(dir: &Path, out: &str) -> Output {
     let mut args = vec!["run"];
     args.extend_from_slice(&SMALL);
@@ -44,7 +43,6 @@ fn refused(out: &Output, needles: &[&str]) -> String {
     }
     err
 }
-
 
 fn is_link(p: &Path) -> bool {
     std::fs::symlink_metadata(p).is_ok_and(|m| m.file_type().is_symlink())

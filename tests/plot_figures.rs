@@ -27,7 +27,6 @@ fn scratch(name: &str) -> common::Scratch {
     common::Scratch::new("plot", name)
 }
 
-
 /// Runs ceslam with `envs`; returns (success, stderr).
 fn ceslam_env(args: &[&str], envs: &[(&str, &str)]) -> (bool, String) {
     let out = Command::new(BIN)

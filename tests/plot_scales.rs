@@ -49,5 +49,8 @@ fn bands_of_bounded_metrics_are_clipped_to_their_range() {
         clip_to(30.4, metric_bounds(&data, "mapped_controlled")),
         30.0
     );
-    assert_eq!(metric_bounds(&data, "realised_minus_predicted"), (None, None));
+    assert_eq!(
+        metric_bounds(&data, "realised_minus_predicted"),
+        (None, None)
+    );
 }

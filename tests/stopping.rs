@@ -9,13 +9,12 @@ mod common;
 use common::ceslam_in as ceslam;
 
 use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::Scratch;
 
 const BIN: &str = env!("CARGO_BIN_EXE_ceslam");
-
 
 /// Neither `<out>` nor `<out>.partial` nor `<out>.lock` exists under `dir`.
 fn nothing_left(dir: &Path, out: &str) {

@@ -20,11 +20,9 @@ const SPEC: &str = "kind = \"mission\"\nseeds = 2\nbackend = \"cpu\"\n\
 [config]\nplanner.cost = \"tuo\"\nplanner.candidates = 50\nplanner.iterations = 2\n\
 [[sweep]]\nkey = \"planner.elite_fraction\"\nvalues = [0.1, 0.2]\n";
 
-
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
-
 
 fn refused(out: &Output, needles: &[&str]) {
     let err = String::from_utf8_lossy(&out.stderr);

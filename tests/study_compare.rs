@@ -5,14 +5,10 @@
 //! the refusals (no such arm, unpaired seeds, unknown metrics, metrics without a direction).
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
 mod common;
 use common::{ceslam, stdout_of_success as ok};
-
-const BIN: &str = env!("CARGO_BIN_EXE_ceslam");
-
-
 
 fn refused(out: &Output, needles: &[&str]) {
     let err = String::from_utf8_lossy(&out.stderr);

@@ -30,8 +30,6 @@ fn write_spec(dir: &Path, text: &str) -> PathBuf {
     p
 }
 
-
-
 fn refused(out: &Output, needles: &[&str]) {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "expected a refusal, got {err}");
