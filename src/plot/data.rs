@@ -150,7 +150,7 @@ pub struct RunData {
 
 impl RunData {
     /// Reads a run folder, refusing one whose files are truncated or disagree (see
-    /// [`check`](super::check)).
+    /// [`check`]).
     pub fn read(dir: &Path) -> Result<RunData> {
         let summary = check::RunSummary::read(dir)?;
         let config = check::run_config(dir, &summary)?;
