@@ -72,11 +72,20 @@ fn path_dirs() -> Vec<PathBuf> {
 
 /// Whether `program` is an executable file in one of `PATH`'s folders.
 fn on_path(program: &str) -> bool {
+    path_dirs().iter().any(|d| executable(&d.join(program)))
+}
+
+/// Whether `path` is a file the user may execute.
+#[cfg(unix)]
+fn executable(path: &Path) -> bool {
     use std::os::unix::fs::PermissionsExt;
-    path_dirs().iter().any(|d| {
-        std::fs::metadata(d.join(program))
-            .is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
-    })
+    std::fs::metadata(path).is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+}
+
+/// Whether `path` (or `path.exe`) is a file.
+#[cfg(not(unix))]
+fn executable(path: &Path) -> bool {
+    path.is_file() || path.with_extension("exe").is_file()
 }
 
 /// Sets `cfg` (declared to the compiler) unless the tests it skips are required
