@@ -414,20 +414,23 @@ fn budget_figure_draws_the_arms_at_their_rollouts() {
         }
     }
 
-    // Without the `rollouts` column (study.json's metrics and runs.csv's column both):
-    // `ceslam plot` draws the rest and says why this figure is missing.
+    // Without the `rollouts` column (study.json's metrics and runs.csv's column both), as a
+    // store written before rows carried digests (none here either, so the edit is not a
+    // tampering): `ceslam plot` draws the rest and says why this figure is missing.
     let bare = dir.join("bare");
     std::fs::create_dir_all(&bare).unwrap();
     let mut info: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(store.join("study.json")).unwrap()).unwrap();
     let metrics = info["metrics"].as_array_mut().unwrap();
     metrics.retain(|m| m != "rollouts");
+    info.as_object_mut().unwrap().remove("digests");
     std::fs::write(bare.join("study.json"), info.to_string()).unwrap();
     let col = runs.col("rollouts").unwrap();
+    let digest = runs.col("digest").unwrap();
     let strip = |row: &[String]| {
         row.iter()
             .enumerate()
-            .filter(|&(i, _)| i != col)
+            .filter(|&(i, _)| i != col && i != digest)
             .map(|(_, f)| f.as_str())
             .collect::<Vec<_>>()
             .join(",")
