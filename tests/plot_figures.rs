@@ -414,9 +414,10 @@ fn budget_figure_draws_the_arms_at_their_rollouts() {
         }
     }
 
-    // Without the `rollouts` column (study.json's metrics and runs.csv's column both), as a
-    // store written before rows carried digests (none here either, so the edit is not a
-    // tampering): `ceslam plot` draws the rest and says why this figure is missing.
+    // Without the `rollouts` column (study.json's metrics and runs.csv's column both, and no
+    // digests, as a store written before them): a mission store's metrics are fixed by its
+    // kind, so the store is refused as inconsistent, naming the key and what it should hold,
+    // by the figures' reader and by `ceslam plot` alike, and nothing is drawn.
     let bare = dir.join("bare");
     std::fs::create_dir_all(&bare).unwrap();
     let mut info: serde_json::Value =
@@ -441,23 +442,18 @@ fn budget_figure_draws_the_arms_at_their_rollouts() {
     }
     std::fs::write(bare.join("runs.csv"), csv).unwrap();
     let err = budget_figures(&bare, None).unwrap_err().to_string();
-    assert!(err.contains("no `rollouts` column"), "{err}");
+    assert!(
+        err.contains("`metrics`") && err.contains("a mission store has"),
+        "{err}"
+    );
     let out = Command::new(BIN)
         .args(["plot", bare.to_str().unwrap(), "-q"])
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
-    assert!(
-        stderr.contains("no figure of cost against rollouts")
-            && stderr.contains("no `rollouts` column"),
-        "{stderr}"
-    );
-    check_figure(&bare.join("figures/vs_planner_cost"));
-    assert!(!bare
-        .join("figures")
-        .join(format!("{BUDGET_STEM}.svg"))
-        .exists());
+    assert!(!out.status.success(), "{stderr}");
+    assert!(stderr.contains("`metrics`"), "{stderr}");
+    assert!(!bare.join("figures").exists());
 }
 
 /// Runs `ceslam plot DIR` and asserts it is refused: non-zero exit, a message naming `file`
