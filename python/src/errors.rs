@@ -36,7 +36,8 @@ create_exception!(
 
 /// The Python exception of a library error: `ConfigError` for configuration and spec errors,
 /// `GpuError` for the GPU path, `StoreError` for stores, an `OSError` (the subclass of its
-/// kind) for files, `KeyboardInterrupt` for a stop request, `CeslamError` for the rest.
+/// kind) for files (`FileExistsError` for an `out` folder that cannot be a new run folder),
+/// `KeyboardInterrupt` for a stop request, `CeslamError` for the rest.
 pub(crate) fn to_py(e: ceslam::Error) -> PyErr {
     use ceslam::Error as E;
     let text = e.report();
@@ -53,6 +54,7 @@ pub(crate) fn to_py(e: ceslam::Error) -> PyErr {
             _ => PyOSError::new_err(text),
         },
         E::Locked { .. } => PyOSError::new_err(text),
+        E::OutFolder { .. } => PyFileExistsError::new_err(text),
         E::Interrupted { .. } => PyKeyboardInterrupt::new_err(text),
         _ => CeslamError::new_err(text),
     }

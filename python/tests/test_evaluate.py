@@ -124,7 +124,7 @@ def test_argument_errors(small_problem):
         ceslam.Evaluator("cpu", precision="f16")
     with pytest.raises(ceslam.ConfigError, match="auto, gpu, cpu"):
         ceslam.Evaluator("tpu")
-    with pytest.raises(ceslam.ConfigError, match="timing.sectors"):
+    with pytest.raises(ceslam.ConfigError, match="6 to 11"):
         ceslam.SectorProblem(config_of(SMALL), sector=10_000)
     with pytest.raises(ceslam.ConfigError, match="iteration"):
         ceslam.Evaluator("cpu").evaluate(p, p.sample(0), iteration=1 << 20)

@@ -78,7 +78,7 @@ def test_out_writes_the_run_folder(ceslam_bin, tmp):
             assert (tmp / "py" / name).read_bytes() == (folder / name).read_bytes(), name
     assert not (tmp / "py.partial").exists() and not (tmp / "py.lock").exists()
     # A folder that holds something is refused, as by the CLI, and left as it is.
-    with pytest.raises(ceslam.ConfigError, match="does not exist yet or is empty"):
+    with pytest.raises(FileExistsError, match="does not exist yet or is empty"):
         ceslam.run(config_of(SMALL), backend="cpu", out=tmp / "py")
     assert sorted(p.name for p in (tmp / "py").iterdir()) == names
 
@@ -116,7 +116,7 @@ def test_gil_is_released_during_a_run():
             ticks.append(time.perf_counter())
             time.sleep(0.005)
 
-    config = config_of({**SMALL, "planner.candidates": 400, "planner.iterations": 4})
+    config = config_of({**SMALL, "planner.candidates": 2000, "planner.iterations": 8})
     t = threading.Thread(target=ticker)
     t.start()
     start = time.perf_counter()
