@@ -15,7 +15,7 @@ import sys
 import ceslam
 
 c = ceslam.Config()
-for k, v in {"landmarks.count": 6, "planner.candidates": 400, "planner.iterations": 6}.items():
+for k, v in {"landmarks.count": 6, "planner.candidates": 4000, "planner.iterations": 20, "planner.tolerance": 0.0}.items():
     c.set(k, v)
 
 def progress(event, info):
