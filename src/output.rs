@@ -333,6 +333,19 @@ pub struct Timing {
     pub rollouts_per_s: f64,
 }
 
+impl Timing {
+    /// The timing of `report`'s mission, which took `wall_s` seconds, on this CPU.
+    pub fn of(report: &MissionReport, wall_s: f64) -> Timing {
+        Timing {
+            evaluator: report.evaluator.clone(),
+            simd: crate::simd::Simd::detected().name(),
+            wall_s,
+            rollouts: report.rollouts,
+            rollouts_per_s: report.rollouts as f64 / wall_s,
+        }
+    }
+}
+
 fn csv_row(out: &mut String, fields: &[String]) {
     out.push_str(&fields.join(","));
     out.push('\n');

@@ -149,13 +149,7 @@ pub(crate) fn run_native<'py>(
             &mut MissionProgress(progress_ref),
         )?;
         let wall_s = start.elapsed().as_secs_f64();
-        let timing = ceslam::output::Timing {
-            evaluator: report.evaluator.clone(),
-            simd: ceslam::simd::Simd::detected().name(),
-            wall_s,
-            rollouts: report.rollouts,
-            rollouts_per_s: report.rollouts as f64 / wall_s,
-        };
+        let timing = ceslam::output::Timing::of(&report, wall_s);
         // A stop asked for while the mission ran: the folder is not written (its claim is
         // released and `<out>.partial` removed when `folder` drops).
         ceslam::interrupt::check()?;

@@ -289,13 +289,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let report = report
         .and_then(|r| ceslam::interrupt::check().map(|()| r))
         .map_err(|e| unfinished(e, folder.dir()))?;
-    let timing = ceslam::output::Timing {
-        evaluator: report.evaluator.clone(),
-        simd: ceslam::simd::Simd::detected().name(),
-        wall_s,
-        rollouts: report.rollouts,
-        rollouts_per_s: report.rollouts as f64 / wall_s,
-    };
+    let timing = ceslam::output::Timing::of(&report, wall_s);
     let shown = folder.dir().display().to_string();
     let dir = ceslam::output::write_run(folder, &report, &timing)
         .with_context(|| format!("writing the run folder {shown}"))?;
