@@ -353,3 +353,89 @@ fn bind_group_layout_matches_the_shader() {
         assert_eq!(seen, host, "{layout:?}: declared bindings");
     }
 }
+
+/// `ceslam bench --shader-source KERNEL` prints, after one comment line naming the layout and
+/// its entry point, exactly the module a pipeline is created from, and that module is valid
+/// WGSL; an unknown kernel is refused with the allowed names (exit 2).
+#[test]
+fn shader_source_prints_the_pipelines_module() {
+    let cases = [
+        (
+            "tiles",
+            30u32,
+            RolloutMode::Expected,
+            CostKind::Tcm,
+            TcmVariant::Tiles,
+        ),
+        (
+            "global",
+            61,
+            RolloutMode::Sampled,
+            CostKind::Tcm,
+            TcmVariant::Global,
+        ),
+        (
+            "workgroup",
+            5,
+            RolloutMode::Expected,
+            CostKind::Tcm,
+            TcmVariant::Workgroup,
+        ),
+        (
+            "tuo",
+            30,
+            RolloutMode::Sampled,
+            CostKind::Tuo,
+            TcmVariant::Workgroup,
+        ),
+    ];
+    for (kernel, landmarks, mode, cost, variant) in cases {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_ceslam"))
+            .args(["bench", "--shader-source", kernel, "--landmarks"])
+            .arg(landmarks.to_string())
+            .args(["--rollout", &mode.to_string()])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{kernel}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let text = String::from_utf8(out.stdout).unwrap();
+        let (comment, module) = text.split_once('\n').unwrap();
+        let layout = KernelLayout {
+            n: 5 + 3 * landmarks,
+            landmarks,
+            cost,
+            mode,
+            variant,
+        };
+        assert!(
+            comment.starts_with("// ceslam bench --shader-source"),
+            "{comment}"
+        );
+        assert!(comment.contains(layout.rollout_entry()), "{comment}");
+        assert_eq!(
+            module,
+            layout.source(),
+            "{kernel}: not the pipeline's module"
+        );
+        let parsed = naga::front::wgsl::parse_str(module).expect("valid WGSL");
+        naga::valid::Validator::new(
+            naga::valid::ValidationFlags::all(),
+            naga::valid::Capabilities::empty(),
+        )
+        .validate(&parsed)
+        .unwrap_or_else(|e| panic!("{kernel}: {e:?}"));
+    }
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ceslam"))
+        .args(["bench", "--shader-source", "tile"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--shader-source tile") && err.contains("tiles, workgroup, global, tuo"),
+        "{err}"
+    );
+}

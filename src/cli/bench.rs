@@ -69,6 +69,12 @@ pub struct BenchArgs {
     /// from naga's SPIR-V, and the issue-bound fraction of the f32 FMA peak.
     #[arg(long)]
     shader_report: bool,
+    /// Print the complete WGSL module a pipeline is created from (the generated header and
+    /// the joined sources) instead, for KERNEL: a TCM kernel (tiles, workgroup, global) or
+    /// `tuo`, at the first of `--landmarks` and `--rollout`; no device needed. For naga or
+    /// any other counter: `ceslam bench --shader-source tiles > tiles.wgsl`.
+    #[arg(long, value_name = "KERNEL")]
+    shader_source: Option<String>,
 }
 
 /// One row of the table.
@@ -146,6 +152,16 @@ fn busy() -> Option<(f64, usize)> {
 }
 
 pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
+    if let Some(kernel) = &args.shader_source {
+        let (landmarks, mode) = (args.landmarks[0], args.rollout[0]);
+        #[cfg(feature = "gpu")]
+        return super::shader_report::print_source(kernel, landmarks, mode);
+        #[cfg(not(feature = "gpu"))]
+        anyhow::bail!(
+            "--shader-source {kernel} ({landmarks} landmarks, {mode}): {}",
+            ceslam::eval::backend::NO_GPU_FEATURE
+        );
+    }
     if args.shader_report {
         #[cfg(feature = "gpu")]
         return super::shader_report::print(&args.landmarks, args.json);

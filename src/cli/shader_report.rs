@@ -1,7 +1,48 @@
 //! `ceslam bench --shader-report`: the TCM kernels' cost per landmark update, from naga's
-//! SPIR-V, as a table or JSON (method: `docs/PERFORMANCE.md`).
+//! SPIR-V, as a table or JSON (method: `docs/PERFORMANCE.md`); and `--shader-source`, the
+//! WGSL module one kernel's pipeline is created from.
 
+use ceslam::config::{CostKind, RolloutMode};
+use ceslam::eval::gpu::{KernelLayout, TcmVariant};
 use ceslam::eval::shader_report::report;
+
+/// What `--shader-source` takes besides the TCM kernels' names.
+const TUO: &str = "tuo";
+
+/// Prints the complete WGSL module of `kernel` (a [`TcmVariant`] name or `tuo`) at
+/// `landmarks` landmarks in `mode`: a comment naming the layout and its entry point, then
+/// exactly the text the pipeline is created from.
+pub fn print_source(kernel: &str, landmarks: u32, mode: RolloutMode) -> anyhow::Result<()> {
+    let (cost, variant) = if kernel == TUO {
+        (CostKind::Tuo, TcmVariant::Workgroup)
+    } else {
+        let names: Vec<&str> = TcmVariant::ALL.iter().map(|v| v.name()).collect();
+        match kernel.parse::<TcmVariant>() {
+            Ok(v) => (CostKind::Tcm, v),
+            Err(_) => anyhow::bail!(
+                "--shader-source {kernel}: unknown kernel; allowed: {}, {TUO}",
+                names.join(", ")
+            ),
+        }
+    };
+    let n = landmarks
+        .checked_mul(3)
+        .and_then(|v| v.checked_add(5))
+        .ok_or_else(|| anyhow::anyhow!("--landmarks {landmarks}: too many for one state"))?;
+    let layout = KernelLayout {
+        n,
+        landmarks,
+        cost,
+        mode,
+        variant,
+    };
+    println!(
+        "// ceslam bench --shader-source {kernel}: {cost} {mode}, {landmarks} landmarks, entry point `{}`",
+        layout.rollout_entry()
+    );
+    print!("{}", layout.source());
+    Ok(())
+}
 
 pub fn print(landmarks: &[u32], json: bool) -> anyhow::Result<()> {
     let rows = report(landmarks)?;
