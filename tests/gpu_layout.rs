@@ -434,8 +434,10 @@ fn shader_source_prints_the_pipelines_module() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
+    let names: Vec<&str> = TcmVariant::ALL.iter().map(|v| v.name()).collect();
+    let allowed = format!("allowed: {}, tuo", names.join(", "));
     assert!(
-        err.contains("--shader-source tile") && err.contains("tiles, workgroup, global, tuo"),
+        err.contains("--shader-source tile: unknown kernel") && err.contains(&allowed),
         "{err}"
     );
 }
