@@ -8,21 +8,27 @@
 //!
 //! # Tolerances
 //! - GPU vs CPU `f32` mirror, relative `1e-4`: the two perform the same `f32` operations in
-//!   the same order; they differ only where the shader compiler contracts `a·b + c` into an
-//!   `fma` (SPIR-V without `NoContraction` allows it), in the device's `sin`, `cos`, `atan2`,
-//!   `log`, `sqrt` and division (sampled mode), each an ulp-level change per operation. The
-//!   measured worst cases are printed and recorded in `docs/PERFORMANCE.md`; `1e-4` is the
-//!   requirement of the issue and sits well above them.
+//!   the same order, but not with the same bits, on any adapter. Measured on lavapipe by
+//!   `tests/gpu_math.rs`: WGSL's `fma` is computed *unfused* there (`a·b` rounded, then `+ c`;
+//!   Vulkan allows it), so 35 % of its results differ from the mirror's fused `mul_add`, by up
+//!   to thousands of ulps under cancellation; `sin`, `cos`, `log` and `atan2` are within 1, 1,
+//!   5 and 347 ulp of the correctly rounded value (the C library's: 1 ulp) and differ from the
+//!   CPU's in 11 to 89 % of inputs; division and `sqrt` are correctly rounded (no difference).
+//!   A hardware driver fuses `fma` but may contract `a·b + c` (SPIR-V without `NoContraction`
+//!   allows it). Expected TCM, whose only device arithmetic is the fma chains, agrees to about
+//!   `1e-5` (printed; `docs/PERFORMANCE.md`); `1e-4` is the requirement of the issue.
 //! - GPU vs CPU `f64`, relative `1e-3`: adds the rounding of `f32` itself over a sector's
 //!   chain of rank-1 downdates (measured and printed likewise).
-//! - Adapters that may contract `a·b + c` into an fma (hardware drivers; see [`exact`]): the
-//!   checks of exact agreement (no flip in expected mode, identical elites and bits across
-//!   kernel variants) hold only on lavapipe; elsewhere a documented 1 % of edge flips and the
-//!   tolerances above apply.
-//! - Sampled mode: visibility is a discrete decision on a sampled truth; a landmark within an
-//!   ulp-level distance of the field-of-view edge can be seen on one path and not the other.
+//! - Bit identity holds between the GPU kernel variants on an adapter that compiles every
+//!   kernel's arithmetic alike (lavapipe, see [`exact`]); elsewhere the tolerances above apply.
+//! - Visibility and feasibility are discrete decisions on a θ (and, sampled, a truth) whose
+//!   last bits differ between the paths as above, so a landmark or a bound within an ulp-level
+//!   distance of the field-of-view edge or of ±θ_max can be decided apart, on every adapter.
 //!   Such *flips* are detected per rollout (the landmark-steps seen differ), counted, printed
-//!   and bounded; rollouts without a flip are compared at the tolerance above.
+//!   and bounded by [`EDGE_FLIPS`]; rollouts without a flip are compared at the tolerance above.
+//!   Measured: `ceslam run --backend gpu --cost tuo --rollout sampled --samples 4 --candidates
+//!   32 --iterations 2 --seed 3` against `--backend cpu --precision f32` gives 3 of 384 costs a
+//!   quarter landmark-step apart (one sample of four saw one landmark-step more).
 
 use std::sync::{Mutex, OnceLock};
 
@@ -49,27 +55,24 @@ static GPU: OnceLock<Mutex<Option<GpuEvaluator>>> = OnceLock::new();
 
 use common::visible;
 
-/// Whether the adapter is known to compile `a·b + c` as written (no contraction into an fma):
-/// Mesa's llvmpipe (lavapipe) is; a hardware driver may contract (SPIR-V from naga carries no
-/// `NoContraction`, and naga writes `fma()` as HLSL `mad()` on DX12). Exact agreement with the
-/// CPU `f32` mirror (no visibility flip, identical bits between kernel variants) is asserted
-/// only on such adapters; elsewhere up to [`EDGE_FLIPS`] of the candidates may see a landmark on
-/// the field-of-view edge differently, and bits agree within [`TOL_F32`].
+/// Whether the adapter is known to compile the same arithmetic to the same bits in every kernel
+/// (no contraction of `a·b + c`, the same `fma` everywhere): Mesa's llvmpipe (lavapipe) is; a
+/// hardware driver may contract one kernel's `a·b + c` and not another's (SPIR-V from naga
+/// carries no `NoContraction`, and naga writes `fma()` as HLSL `mad()` on DX12). Identical
+/// bits and elites between kernel variants are asserted only on such adapters. Against the CPU
+/// `f32` mirror no adapter gives bits (the module docs): costs agree within [`TOL_F32`] and up
+/// to [`EDGE_FLIPS`] of the rollouts may decide an edge apart, on every adapter.
 fn exact(ev: &GpuEvaluator) -> bool {
     let info = ev.context().info();
     info.device_type == wgpu::DeviceType::Cpu && info.name.contains("llvmpipe")
 }
 
-/// The fraction of candidates (or rollouts) allowed a field-of-view edge flip between the GPU
-/// and the CPU `f32` mirror on an adapter that may contract: 1 %, at least one.
+/// The fraction of candidates (or rollouts) allowed a field-of-view edge (or θ bound) flip
+/// between the GPU and the CPU `f32` mirror: 1 %, at least one.
 const EDGE_FLIPS: f64 = 0.01;
 
-fn flips_allowed(ev: &GpuEvaluator, items: usize) -> usize {
-    if exact(ev) {
-        0
-    } else {
-        ((EDGE_FLIPS * items as f64).ceil() as usize).max(1)
-    }
+fn flips_allowed(items: usize) -> usize {
+    ((EDGE_FLIPS * items as f64).ceil() as usize).max(1)
 }
 
 /// Runs `f` on the shared evaluator, or reports the skip (a failure with `CESLAM_REQUIRE_GPU=1`).
@@ -252,20 +255,22 @@ fn compare_expected(
     for c in 0..count {
         let (g, (r32, o32), (r64, o64)) = (gpu[c], f32c[c], f64c[c]);
         assert!(!g.is_nan(), "{what}: candidate {c} is NaN");
-        // Feasibility is the same f32 fma chain on both f32 paths.
-        assert_eq!(
-            g.is_infinite(),
-            r32.is_infinite(),
-            "{what}: candidate {c} feasibility: gpu {g}, f32 {r32}"
-        );
+        // Feasibility is the same f32 chain on both f32 paths, but θ's last bits can differ
+        // (the module docs): a candidate at ±θ_max to an ulp may be decided apart, counted as
+        // a flip.
+        if g.is_infinite() != r32.is_infinite() {
+            m.flips_gpu_f32 += 1;
+            continue;
+        }
         if g.is_infinite() {
             assert!(details[c].is_none());
             continue;
         }
         let seen = details[c].as_ref().expect("feasible rollout").seen;
-        // Expected mode decides visibility on the same tables and the same θ: no flips allowed.
+        // Expected mode decides visibility on the same tables and a θ equal to an ulp or so.
         if f64::from(seen) != o32 {
             m.flips_gpu_f32 += 1;
+            continue;
         }
         m.e32 = m.e32.max(rel(g, r32));
         if r64.is_finite() && o64 == o32 {
@@ -284,8 +289,7 @@ fn compare_expected(
         feasible * 2 > count,
         "{what}: too few feasible candidates ({feasible}) to test anything"
     );
-    // Same tables, same θ: no flip on an adapter that does not contract (lavapipe).
-    let allowed = flips_allowed(ev, count);
+    let allowed = flips_allowed(count);
     assert!(
         m.flips_gpu_f32 <= allowed,
         "{what}: the GPU saw other landmarks than the f32 mirror in {} candidates (allowed {allowed})",
@@ -533,7 +537,7 @@ fn common_paths_match_alone_and_cpu() {
                 label(&p)
             );
             assert!(
-                off <= flips_allowed(ev, count),
+                off <= flips_allowed(count),
                 "{}: {off} of {count} candidates differ from the CPU f32 mirror",
                 label(&p)
             );
