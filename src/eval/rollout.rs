@@ -15,6 +15,7 @@ use super::kinds::{CostKind, Feasibility};
 use super::problem::SectorData;
 use super::risk::{fold, Risk};
 use super::sampled::{tuo_sample, Draws, Screen, TruthScratch};
+use crate::model::blocked::{block_for, block_scratch, joint_update_block, Linearise, MAX_BLOCK};
 use crate::model::filter::{
     joint_update, landmark_scratch, measurement_update, predict, predict_cov, slot_base, trace,
     Layout,
@@ -28,12 +29,15 @@ use crate::rng::{NormalRun, Stream, Tuple};
 /// Per-thread working memory of rollouts, sized for one sector's state. The covariance is
 /// kept in the padded layout ([`Layout::padded`]), and it and the landmark update's scratch
 /// start on cache lines ([`Aligned`]): same arithmetic, no scalar loop tails, no vector load
-/// split across two lines.
+/// split across two lines. Kept across candidates and evaluations (the CPU evaluator holds one
+/// per worker thread): a rollout allocates nothing and zeroes nothing beyond the load of `P₀`.
 #[derive(Clone, Debug)]
 pub struct Scratch<T: Real> {
     layout: Layout,
+    block: usize,
     p: Aligned<T>,
     b: Aligned<T>,
+    eta: Vec<T>,
     x: Vec<T>,
     truth: Vec<T>,
     fast: TruthScratch<T>,
@@ -43,12 +47,26 @@ pub struct Scratch<T: Real> {
 }
 
 impl<T: Real> Scratch<T> {
-    /// Working memory for state dimension `n`.
+    /// Working memory for state dimension `n`, the expected TCM rollout's landmarks updated
+    /// in blocks of the size measured best for this CPU ([`block_for`]).
     pub fn new(n: usize) -> Self {
+        Self::with_block(n, block_for(crate::simd::Simd::detected()))
+    }
+
+    /// [`Scratch::new`] with blocks of `block` landmarks (1 to [`MAX_BLOCK`]; 1: one
+    /// [`joint_update`] per landmark). Every block size gives the same bits.
+    pub fn with_block(n: usize, block: usize) -> Self {
+        assert!(
+            (1..=MAX_BLOCK).contains(&block),
+            "1 to {MAX_BLOCK} landmarks per block"
+        );
         let layout = Layout::padded(n);
+        let b = landmark_scratch(&layout).max(block_scratch(&layout, block));
         Scratch {
             p: Aligned::zeroed(layout.len()),
-            b: Aligned::zeroed(landmark_scratch(&layout)),
+            b: Aligned::zeroed(b),
+            block,
+            eta: Vec::new(),
             x: vec![T::zero(); n],
             truth: vec![T::zero(); n],
             fast: TruthScratch::default(),
@@ -57,6 +75,27 @@ impl<T: Real> Scratch<T> {
             order: Vec::new(),
             layout,
         }
+    }
+
+    /// State dimension the scratch is sized for.
+    pub fn n(&self) -> usize {
+        self.layout.n()
+    }
+
+    /// Landmarks per block of the expected TCM rollout.
+    pub fn block(&self) -> usize {
+        self.block
+    }
+
+    /// The buffer [`crate::eval::cpu::score`] converts a candidate's accelerations into,
+    /// taken out of the scratch (put it back with [`Scratch::put_eta`] to keep its capacity).
+    pub fn take_eta(&mut self) -> Vec<T> {
+        std::mem::take(&mut self.eta)
+    }
+
+    /// Returns the buffer of [`Scratch::take_eta`].
+    pub fn put_eta(&mut self, eta: Vec<T>) {
+        self.eta = eta;
     }
 
     /// The true state the last sampled TCM rollout ([`sample_terminal_reference`]) ended with
@@ -151,6 +190,9 @@ fn expected_body<T: Real>(
     let mut omega = d.omega0;
     let mut theta = d.x0[4];
     let mut seen = 0u32;
+    // The visible landmarks of a step waiting for their block: slot bases and `H` rows.
+    let mut bases = [0usize; MAX_BLOCK];
+    let mut hs = [[[T::zero(); 8]; 3]; MAX_BLOCK];
     for k in 0..d.steps {
         let e = eta[k / d.steps_per_box];
         omega = e.mul_add(dt, omega);
@@ -158,12 +200,16 @@ fn expected_body<T: Real>(
         if tcm {
             predict_cov(&mut s.p, &s.layout, d.g[k], &d.params.q);
         }
+        let mut waiting = 0;
         for i in 0..nl {
             let j = k * nl + i;
             if d.in_range[j] && in_azimuth(&d.params, d.bearing[j], theta) {
                 seen += 1;
-                if tcm {
-                    let h = [d.h[3 * j], d.h[3 * j + 1], d.h[3 * j + 2]];
+                if !tcm {
+                    continue;
+                }
+                let h = [d.h[3 * j], d.h[3 * j + 1], d.h[3 * j + 2]];
+                if s.block == 1 {
                     joint_update(
                         &mut s.p,
                         &s.layout,
@@ -173,8 +219,22 @@ fn expected_body<T: Real>(
                         &mut s.b,
                         None,
                     );
+                    continue;
+                }
+                (bases[waiting], hs[waiting]) = (slot_base(i), h);
+                waiting += 1;
+                if waiting == s.block {
+                    let lin = Linearise::Given(&hs[..waiting]);
+                    let b = &bases[..waiting];
+                    joint_update_block(&mut s.p, &s.layout, b, &d.params.r, &mut s.b, lin);
+                    waiting = 0;
                 }
             }
+        }
+        if waiting > 0 {
+            let lin = Linearise::Given(&hs[..waiting]);
+            let b = &bases[..waiting];
+            joint_update_block(&mut s.p, &s.layout, b, &d.params.r, &mut s.b, lin);
         }
     }
     let observed = T::of(f64::from(seen));

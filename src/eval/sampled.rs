@@ -426,6 +426,10 @@ fn tuo_sample_body<T: Real>(
     }
     let ndt = p.n * p.dt;
     s.heading.resize(steps, 0.0);
+    // Sized whether or not this sample takes the approximations: a thread's scratch then stops
+    // growing after its first sample (no allocation in a later evaluation).
+    s.heading_sin.resize(steps, 0.0);
+    s.heading_cos.resize(steps, 0.0);
     let mut phi = s.truth[3];
     for (h, v) in s.heading.iter_mut().zip(&s.noise[..steps]) {
         *h = phi.f64();
@@ -434,8 +438,6 @@ fn tuo_sample_body<T: Real>(
     // The approximations hold for moderate headings; otherwise the exact pose throughout.
     let approximate = screen.enabled && s.heading.iter().all(|h| h.abs() <= approx::SIN_COS_MAX);
     if approximate {
-        s.heading_sin.resize(steps, 0.0);
-        s.heading_cos.resize(steps, 0.0);
         approx::sin_cos_many(&s.heading, &mut s.heading_sin, &mut s.heading_cos);
     }
     let mut pose = [T::zero(); POSE];

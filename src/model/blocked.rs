@@ -1,0 +1,440 @@
+//! Blocked landmark updates: the landmarks seen at one step applied `B` at a time with the
+//! bits of one at a time (docs/MODEL-DECISIONS.md §"Filter (§6)", the bullet "Blocked
+//! landmark updates: one order for every kernel"; the GPU's panel kernel follows the same
+//! text).
+//!
+//! Per block `ℓ_1 … ℓ_B`:
+//! 1. the *panel*: the `5 + 3B` columns the block's `H` rows touch (the pose's 5, each
+//!    landmark's 3), copied aside for every row `i < n`;
+//! 2. for `k = 1 … B` in order: the projection `b_c = P h_cᵀ` from the panel (the chain of
+//!    [`joint_update`](super::filter::joint_update)), the scalar chain (corrections, `s_c`,
+//!    `1/s_c`, in sampled mode the innovations and the mean), then ℓ_k's rank-3 step on the
+//!    panel columns still to be read (pose and `ℓ_{k+1} … ℓ_B`), each computed for its
+//!    *stored* entry `(q, j)`, `q ≥ j`, exactly as the pass computes it;
+//! 3. one pass over the stored triangle: every entry gets the `B` rank-3 steps in order, three
+//!    fused multiply-adds each, with the gains of every landmark loaded once per chunk of the
+//!    row (the register blocking that cuts the traffic of `P` to once per block).
+//!
+//! So every stored entry sees the fused multiply-adds of `B` single updates with the same
+//! operands in the same order: any `B` gives the bits of `B = 1`, which is
+//! [`joint_update`](super::filter::joint_update) (`tests::blocks_have_the_bits_of_single_updates`).
+//! The block size is the caller's choice ([`block_for`] gives the measured best per SIMD
+//! level), never part of the result.
+
+use super::filter::Layout;
+use super::orbit::POSE;
+use super::params::Real;
+use crate::simd::Simd;
+
+/// The largest block [`joint_update_block`] takes.
+pub const MAX_BLOCK: usize = 4;
+
+/// The block size measured fastest at `simd` (docs/PERFORMANCE.md, "Blocked landmark
+/// updates"): the bits are the same for every size.
+pub fn block_for(simd: Simd) -> usize {
+    match simd {
+        Simd::Portable => 1,
+        Simd::Avx2Fma | Simd::Avx512 => 4,
+    }
+}
+
+/// Scratch length [`joint_update_block`] needs for `layout` and blocks of up to `block`
+/// landmarks: the panel's `5 + 3·block` columns and the `3·block` gain vectors, each as long as
+/// the widest row (so that in an [`Aligned`](super::kernel::Aligned) scratch each starts on a
+/// cache line in the padded layout).
+pub fn block_scratch(layout: &Layout, block: usize) -> usize {
+    (POSE + 6 * block) * layout.max_width()
+}
+
+/// How the block's `H` rows are found.
+pub enum Linearise<'a, T> {
+    /// Known up front, one per landmark of the block (the expected rollout's: no mean moves).
+    Given(&'a [[[T; 8]; 3]]),
+    /// At the current mean `x`, which every landmark's update moves before the next one is
+    /// linearised (the sampled rollout's): `at(k, x)` gives landmark `k`'s `H` rows and its
+    /// innovation `ν = z − ẑ(x)`.
+    AtMean(
+        &'a mut [T],
+        &'a mut dyn FnMut(usize, &[T]) -> ([[T; 8]; 3], [T; 3]),
+    ),
+}
+
+/// The joint updates of the landmarks at slot bases `bases` (1 to [`MAX_BLOCK`] of them, in
+/// the order single updates would take them), with measurement variances `var`, as one block
+/// (see the module docs). `scratch` has [`block_scratch`]`(layout, bases.len())` entries or
+/// more. Runs the version compiled for this CPU's level ([`Simd::detected`]).
+pub fn joint_update_block<T: Real>(
+    p: &mut [T],
+    layout: &Layout,
+    bases: &[usize],
+    var: &[T; 3],
+    scratch: &mut [T],
+    lin: Linearise<'_, T>,
+) {
+    joint_update_block_on(Simd::detected(), p, layout, bases, var, scratch, lin);
+}
+
+/// [`joint_update_block`] in the version for `simd`, capped at this CPU's level (any `simd`
+/// is safe; tests run every level the CPU has).
+pub fn joint_update_block_on<T: Real>(
+    simd: Simd,
+    p: &mut [T],
+    layout: &Layout,
+    bases: &[usize],
+    var: &[T; 3],
+    scratch: &mut [T],
+    lin: Linearise<'_, T>,
+) {
+    /// The AVX-512 version.
+    ///
+    /// # Safety
+    /// The CPU must have AVX-512F, AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn avx512<T: Real>(
+        p: &mut [T],
+        l: &Layout,
+        b: &[usize],
+        v: &[T; 3],
+        s: &mut [T],
+        lin: Linearise<'_, T>,
+    ) {
+        body(p, l, b, v, s, lin);
+    }
+    /// The AVX2 + FMA version.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn fma<T: Real>(
+        p: &mut [T],
+        l: &Layout,
+        b: &[usize],
+        v: &[T; 3],
+        s: &mut [T],
+        lin: Linearise<'_, T>,
+    ) {
+        body(p, l, b, v, s, lin);
+    }
+    match simd.min(Simd::detected()) {
+        // SAFETY: the CPU has the level's instructions (capped at the detected level).
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => unsafe { avx512(p, layout, bases, var, scratch, lin) },
+        // SAFETY: as above.
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2Fma => unsafe { fma(p, layout, bases, var, scratch, lin) },
+        _ => body(p, layout, bases, var, scratch, lin),
+    }
+}
+
+/// `Σ_k h_k v[idx_k]` over the 8 entries a landmark's `H` row touches (the chain of
+/// `filter::dot8`).
+#[inline(always)]
+fn dot8<T: Real>(h: &[T; 8], idx: &[usize; 8], v: &[T]) -> T {
+    let mut acc = T::zero();
+    for k in 0..8 {
+        acc = h[k].mul_add(v[idx[k]], acc);
+    }
+    acc
+}
+
+/// The body of [`joint_update_block_on`], inlined into each version.
+#[inline(always)]
+fn body<T: Real>(
+    p: &mut [T],
+    layout: &Layout,
+    bases: &[usize],
+    var: &[T; 3],
+    scratch: &mut [T],
+    mut lin: Linearise<'_, T>,
+) {
+    let (n, w, nb) = (layout.n(), layout.max_width(), bases.len());
+    assert!(
+        (1..=MAX_BLOCK).contains(&nb),
+        "1 to {MAX_BLOCK} landmarks per block"
+    );
+    assert!(
+        bases.iter().all(|&b| b >= POSE && b + 3 <= n),
+        "landmark slots inside the state"
+    );
+    if let Linearise::Given(h) = &lin {
+        assert_eq!(h.len(), nb, "one H per landmark of the block");
+    }
+    let cols = POSE + 3 * nb;
+    let (panel, rest) = scratch.split_at_mut(cols * w);
+    let gains = &mut rest[..3 * nb * w];
+    // The state column of panel column `m`.
+    let column = |m: usize| {
+        if m < POSE {
+            m
+        } else {
+            bases[(m - POSE) / 3] + (m - POSE) % 3
+        }
+    };
+    // 1. The panel: column `m` holds `P(i, column(m))` for `i < n`, read row by row (each row's
+    // entries of the block's columns lie on one or a few cache lines).
+    let state: [usize; POSE + 3 * MAX_BLOCK] =
+        std::array::from_fn(|m| if m < cols { column(m) } else { 0 });
+    for i in 0..n {
+        let r = layout.row(i);
+        for (m, &sc) in state[..cols].iter().enumerate() {
+            panel[m * w + i] = if sc <= i {
+                p[r + sc]
+            } else {
+                p[layout.row(sc) + i]
+            };
+        }
+    }
+    let mut inv = [[T::zero(); 3]; MAX_BLOCK];
+    for k in 0..nb {
+        let (h, mut nu) = match &mut lin {
+            Linearise::Given(h) => (h[k], [T::zero(); 3]),
+            Linearise::AtMean(x, at) => at(k, x),
+        };
+        let base = bases[k];
+        let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
+        let bs = &mut gains[3 * k * w..3 * (k + 1) * w];
+        // The projection from the panel: the pose columns, then the landmark's.
+        {
+            let pc: [&[T]; 8] = std::array::from_fn(|t| {
+                let m = if t < POSE { t } else { POSE + 3 * k + t - POSE };
+                &panel[m * w..m * w + n]
+            });
+            for (c, hc) in h.iter().enumerate() {
+                let bc = &mut bs[c * w..c * w + n];
+                for (i, b) in bc.iter_mut().enumerate() {
+                    let mut acc = T::zero();
+                    for t in 0..8 {
+                        acc = hc[t].mul_add(pc[t][i], acc);
+                    }
+                    *b = acc;
+                }
+                bs[c * w + n..(c + 1) * w].fill(T::zero());
+            }
+        }
+        // The scalar chain of `filter::joint_update`.
+        let mut s = [T::zero(); 3];
+        for c in 0..3 {
+            let (done, rest) = bs.split_at_mut(c * w);
+            let bc = &mut rest[..n];
+            for l in 0..c {
+                let bl = &done[l * w..l * w + n];
+                let coef = dot8(&h[c], &idx, bl) / s[l];
+                for (b, &v) in bc.iter_mut().zip(bl) {
+                    *b = (-coef).mul_add(v, *b);
+                }
+                nu[c] = (-coef).mul_add(nu[l], nu[c]);
+            }
+            s[c] = dot8(&h[c], &idx, bc) + var[c];
+        }
+        inv[k] = s.map(|v| T::one() / v);
+        let iv = inv[k];
+        let b: [&[T]; 3] = std::array::from_fn(|c| &bs[c * w..c * w + n]);
+        if let Linearise::AtMean(x, _) = &mut lin {
+            for (c, bc) in b.iter().enumerate() {
+                let gain = nu[c] * iv[c];
+                for (xi, &bi) in x.iter_mut().zip(bc.iter()) {
+                    *xi = bi.mul_add(gain, *xi);
+                }
+            }
+        }
+        // The panel columns still to be read get this landmark's step, entry by stored entry.
+        if k + 1 < nb {
+            let coef = |q: usize| [-(b[0][q] * iv[0]), -(b[1][q] * iv[1]), -(b[2][q] * iv[2])];
+            for m in (0..POSE).chain(POSE + 3 * (k + 1)..cols) {
+                let sc = column(m);
+                let col = &mut panel[m * w..m * w + n];
+                // Rows above the column's own: the stored entry is `(sc, i)`.
+                let cq = coef(sc);
+                let (above, below) = col.split_at_mut(sc);
+                for (i, e) in above.iter_mut().enumerate() {
+                    *e = cq[2].mul_add(b[2][i], cq[1].mul_add(b[1][i], cq[0].mul_add(b[0][i], *e)));
+                }
+                // From the diagonal down: the stored entry is `(i, sc)`.
+                let u = [b[0][sc], b[1][sc], b[2][sc]];
+                for (d, e) in below.iter_mut().enumerate() {
+                    let c = coef(sc + d);
+                    *e = c[2].mul_add(u[2], c[1].mul_add(u[1], c[0].mul_add(u[0], *e)));
+                }
+            }
+        }
+    }
+    // 3. One pass over the stored triangle, the block's steps in order per entry.
+    let gains = &*gains;
+    match nb {
+        1 => pass::<T, 1>(p, layout, gains, &inv),
+        2 => pass::<T, 2>(p, layout, gains, &inv),
+        3 => pass::<T, 3>(p, layout, gains, &inv),
+        _ => pass::<T, 4>(p, layout, gains, &inv),
+    }
+}
+
+/// Columns per tile of [`pass`]: the block's `3B` gain vectors over one tile (12 KB for
+/// `f64` at `B = 4`) stay in L1 while the rows stream past them.
+const TILE: usize = 128;
+
+/// Every stored entry `p` of row `q`, column `j` (padding included) gets, for `k = 0 … B−1`,
+/// `p ← fma(c₂, u₂[j], fma(c₁, u₁[j], fma(c₀, u₀[j], p)))` with `u_c = b^k_c` and
+/// `c_c = −(b^k_c[q]·(1/s^k_c))`: the rank-3 pass of [`Kernels`](super::kernel::Kernels),
+/// `B` at once, the `3B` coefficients of a row held in registers and each chunk of the row
+/// loaded and stored once. Tiles of [`TILE`] columns (a multiple of 8, so that the rows
+/// above a tile's first column end before it in both layouts) for wide covariances.
+#[inline(always)]
+fn pass<T: Real, const B: usize>(
+    p: &mut [T],
+    layout: &Layout,
+    gains: &[T],
+    inv: &[[T; 3]; MAX_BLOCK],
+) {
+    let (n, w) = (layout.n(), layout.max_width());
+    let u: [[&[T]; 3]; B] =
+        std::array::from_fn(|k| std::array::from_fn(|c| &gains[(3 * k + c) * w..][..w]));
+    let mut j0 = 0;
+    while j0 < n {
+        let j1 = j0 + TILE;
+        for q in j0..n {
+            let (r, width) = (layout.row(q), layout.width(q));
+            let end = width.min(j1);
+            let c: [[T; 3]; B] =
+                std::array::from_fn(|k| std::array::from_fn(|c| -(u[k][c][q] * inv[k][c])));
+            let row = &mut p[r + j0..r + end];
+            let uw: [[&[T]; 3]; B] = std::array::from_fn(|k| u[k].map(|v| &v[j0..end]));
+            for (j, e) in row.iter_mut().enumerate() {
+                let mut v = *e;
+                for k in 0..B {
+                    v = c[k][0].mul_add(uw[k][0][j], v);
+                    v = c[k][1].mul_add(uw[k][1][j], v);
+                    v = c[k][2].mul_add(uw[k][2][j], v);
+                }
+                *e = v;
+            }
+        }
+        j0 = j1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::filter::{joint_update, landmark_scratch, row, slot_base};
+    use crate::model::kernel::Aligned;
+    use rand::{Rng, SeedableRng};
+
+    /// A random SPD packed triangle `A Aᵀ + n I` (canonical layout).
+    fn random_spd(n: usize, rng: &mut impl Rng) -> Vec<f64> {
+        let a = nalgebra::DMatrix::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0));
+        let m = &a * a.transpose() + nalgebra::DMatrix::identity(n, n) * (n as f64);
+        let mut v = vec![0.0; n * (n + 1) / 2];
+        for i in 0..n {
+            for j in 0..=i {
+                v[row(i) + j] = m[(i, j)];
+            }
+        }
+        v
+    }
+
+    /// `H` rows and innovation of landmark `k` at mean `x`: random numbers moved by the mean,
+    /// so that the next landmark's linearisation depends on the previous update's mean.
+    fn at_mean<T: Real>(
+        hs: &[[[T; 8]; 3]],
+        k: usize,
+        base: usize,
+        x: &[T],
+    ) -> ([[T; 8]; 3], [T; 3]) {
+        let shift = T::of(0.01) * (x[0] + x[base]);
+        let h = hs[k].map(|r| r.map(|v| v + shift));
+        let nu = [
+            T::of(0.3) - x[1] * T::of(0.1),
+            T::of(-0.2) + shift,
+            x[base + 1] * T::of(0.05),
+        ];
+        (h, nu)
+    }
+
+    fn case<T: Real>(simd: Simd, of: impl Fn(f64) -> T, rng: &mut impl Rng) {
+        for landmarks in [10usize, 30, 60, 100] {
+            let n = POSE + 3 * landmarks;
+            let canonical: Vec<T> = random_spd(n, rng).into_iter().map(&of).collect();
+            let var = [of(0.3), of(0.2), of(0.5)];
+            for nb in 1..=MAX_BLOCK {
+                // Distinct slots in increasing order, the last one always among them.
+                let mut slots: Vec<usize> = (0..landmarks).collect();
+                for i in (1..landmarks).rev() {
+                    slots.swap(i, rng.random_range(0..=i));
+                }
+                let mut slots = slots[..nb].to_vec();
+                slots[0] = landmarks - 1;
+                slots.sort_unstable();
+                let bases: Vec<usize> = slots.iter().map(|&s| slot_base(s)).collect();
+                let hs: Vec<[[T; 8]; 3]> = (0..nb)
+                    .map(|_| {
+                        std::array::from_fn(|_| {
+                            std::array::from_fn(|_| of(rng.random_range(-1.0..1.0)))
+                        })
+                    })
+                    .collect();
+                for layout in [Layout::canonical(n), Layout::padded(n)] {
+                    let mut start = Aligned::zeroed(layout.len());
+                    layout.load(&canonical, &mut start);
+                    let x0: Vec<T> = (0..n).map(|i| of(0.1 * i as f64)).collect();
+                    for sampled in [false, true] {
+                        let (mut one, mut x_one) = (start.clone(), x0.clone());
+                        let mut sc = vec![T::zero(); landmark_scratch(&layout)];
+                        for (k, &base) in bases.iter().enumerate() {
+                            if sampled {
+                                let (h, nu) = at_mean(&hs, k, base, &x_one);
+                                let mean = Some((&mut x_one[..], nu));
+                                joint_update(&mut one, &layout, base, &h, &var, &mut sc, mean);
+                            } else {
+                                joint_update(&mut one, &layout, base, &hs[k], &var, &mut sc, None);
+                            }
+                        }
+                        let (mut blk, mut x_blk) = (start.clone(), x0.clone());
+                        let mut sc = Aligned::zeroed(block_scratch(&layout, nb));
+                        let mut at = |k: usize, x: &[T]| at_mean(&hs, k, bases[k], x);
+                        let lin = if sampled {
+                            Linearise::AtMean(&mut x_blk, &mut at)
+                        } else {
+                            Linearise::Given(&hs)
+                        };
+                        joint_update_block_on(simd, &mut blk, &layout, &bases, &var, &mut sc, lin);
+                        for i in 0..n {
+                            for j in 0..=i {
+                                let (a, b) = (one[layout.at(i, j)], blk[layout.at(i, j)]);
+                                assert!(
+                                    a.f64().to_bits() == b.f64().to_bits(),
+                                    "{simd:?} P({i},{j}): {a:?} vs {b:?}, {landmarks} landmarks, \
+                                     block {nb} at {slots:?}, sampled {sampled}, {layout:?}"
+                                );
+                            }
+                        }
+                        let same = x_one
+                            .iter()
+                            .zip(&x_blk)
+                            .all(|(a, b)| a.f64().to_bits() == b.f64().to_bits());
+                        assert!(same, "{simd:?} mean, {landmarks} landmarks, block {nb}");
+                        if !sampled {
+                            assert_eq!(x_blk, x0, "no mean in the expected mode");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// At 10, 30, 60 and 100 landmarks, random SPD covariances and random `H`, a block of 1 to
+    /// 4 landmarks gives the bits of as many single [`joint_update`]s, covariance and mean
+    /// (the next `H` formed at the moved mean), in both precisions, both layouts, at every
+    /// SIMD level this CPU has.
+    #[test]
+    fn blocks_have_the_bits_of_single_updates() {
+        let levels = Simd::supported();
+        eprintln!("blocked update versions tested on this CPU: {levels:?}");
+        for simd in levels {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(20);
+            case::<f64>(simd, |v| v, &mut rng);
+            case::<f32>(simd, |v| v as f32, &mut rng);
+        }
+    }
+}
