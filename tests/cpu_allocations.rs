@@ -3,7 +3,7 @@
 //! into a buffer of the scratch. Counted with a counting global allocator, one test in this
 //! binary so that no other test allocates while it counts.
 
-#![expect(
+#![allow(
     clippy::field_reassign_with_default,
     reason = "tests change a few fields of the defaults"
 )]

@@ -3,7 +3,7 @@
 //! in both precisions, at 10, 30, 60 and 100 landmarks; and the evaluator's costs do not
 //! depend on its block size.
 
-#![expect(
+#![allow(
     clippy::field_reassign_with_default,
     reason = "tests change a few fields of the defaults"
 )]

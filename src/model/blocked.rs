@@ -53,11 +53,12 @@ pub enum Linearise<'a, T> {
     /// At the current mean `x`, which every landmark's update moves before the next one is
     /// linearised (the sampled rollout's): `at(k, x)` gives landmark `k`'s `H` rows and its
     /// innovation `ν = z − ẑ(x)`.
-    AtMean(
-        &'a mut [T],
-        &'a mut dyn FnMut(usize, &[T]) -> ([[T; 8]; 3], [T; 3]),
-    ),
+    AtMean(&'a mut [T], &'a mut AtMean<'a, T>),
 }
+
+/// The linearisation of [`Linearise::AtMean`]: landmark `k` of the block at mean `x` gives its
+/// `H` rows and innovation.
+pub type AtMean<'a, T> = dyn FnMut(usize, &[T]) -> ([[T; 8]; 3], [T; 3]) + 'a;
 
 /// The joint updates of the landmarks at slot bases `bases` (1 to [`MAX_BLOCK`] of them, in
 /// the order single updates would take them), with measurement variances `var`, as one block
