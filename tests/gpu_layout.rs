@@ -22,6 +22,7 @@ fn layouts() -> Vec<KernelLayout> {
                         cost,
                         mode,
                         variant,
+                        block: ceslam::eval::gpu::PANEL_BLOCK,
                     };
                     if layout.with_variant(variant) == layout {
                         out.push(layout);
@@ -110,6 +111,7 @@ fn host_structs_match_wgsl_declarations() {
         cost: CostKind::Tcm,
         mode: RolloutMode::Sampled,
         variant: TcmVariant::Tiles,
+        block: ceslam::eval::gpu::PANEL_BLOCK,
     });
     let sector = host_offsets!(
         SectorUniform,
@@ -195,6 +197,7 @@ fn chunks_cover_the_units_within_the_budget() {
         cost: CostKind::Tcm,
         mode: RolloutMode::Sampled,
         variant: TcmVariant::Tiles,
+        block: ceslam::eval::gpu::PANEL_BLOCK,
     }]) {
         let total = 300 * u64::from(layout.units_per_step());
         let chunks = layout.chunks(Kernel::Rollout, total).unwrap();
@@ -228,6 +231,7 @@ fn float_constants_keep_their_bits() {
         cost: CostKind::Tcm,
         mode: RolloutMode::Expected,
         variant: TcmVariant::Global,
+        block: ceslam::eval::gpu::PANEL_BLOCK,
     });
     let pi = std::f32::consts::PI;
     let want = [

@@ -924,9 +924,10 @@ fn pipeline_cache_is_written_and_reused() {
     });
 }
 
-/// The three TCM kernels (covariance in registers, in workgroup memory, in device memory)
-/// and trusted against checked modules give the same bits: same operations in the same order,
-/// only the distribution of the work differs. Expected and sampled mode, 1-30 landmarks.
+/// The four TCM kernels (covariance in registers, in workgroup memory, in device memory with
+/// the panel of a block of landmarks in workgroup memory, in device memory alone) and trusted
+/// against checked modules give the same bits: same operations in the same order, only the
+/// distribution of the work differs. Expected and sampled mode, 1-30 landmarks.
 #[test]
 #[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn tcm_variants_agree_bit_for_bit() {
@@ -944,6 +945,8 @@ fn tcm_variants_agree_bit_for_bit() {
             (Some(TcmVariant::Tiles), true),
             (Some(TcmVariant::Tiles), false),
             (Some(TcmVariant::Global), false),
+            (Some(TcmVariant::Panel), false),
+            (Some(TcmVariant::Panel), true),
         ];
         for (landmarks, mode, samples) in cases {
             let c = config(41, landmarks, 10, CostKind::Tcm, mode, samples);
@@ -971,7 +974,11 @@ fn tcm_variants_agree_bit_for_bit() {
                     }
                 }
             }
-            println!("{}: 4 kernel builds agree bit for bit", label(&p));
+            println!(
+                "{}: {} kernel builds agree bit for bit",
+                label(&p),
+                runs.len()
+            );
         }
         ev.set_kernel_options(None, false);
     });
@@ -985,21 +992,28 @@ fn tcm_variants_agree_bit_for_bit() {
 #[test]
 #[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn sampled_dispatches_cut_inside_steps_keep_the_bits() {
-    use ceslam::eval::gpu::{Kernel, KernelLayout, TcmVariant};
+    use ceslam::eval::gpu::{Kernel, TcmVariant};
     with_gpu("sampled_dispatches_cut_inside_steps_keep_the_bits", |ev| {
         let c = config(23, 35, 10, CostKind::Tcm, RolloutMode::Sampled, 2);
         let p = problem(&c);
         let count = 6;
         let cands = candidates(&p, &c, count, 17);
         let budget = ev.loop_budget();
-        for variant in [TcmVariant::Tiles, TcmVariant::Workgroup, TcmVariant::Global] {
+        for variant in [
+            TcmVariant::Tiles,
+            TcmVariant::Workgroup,
+            TcmVariant::Global,
+            TcmVariant::Panel,
+        ] {
             ev.set_kernel_options(Some(variant), false);
             ev.set_loop_budget(budget);
             let mut whole = vec![0.0; count];
             let whole_details = ev.rollout_details(&p, 4, &cands, &mut whole).unwrap();
             // A budget of 7 units at full cost: no step (36 units) fits, and the cuts move
             // through every unit of the step (7 and 36 are coprime).
-            let layout = KernelLayout::of(&p).with_variant(variant);
+            ev.set_loop_budget(None);
+            let layout = ev.layout(&p).unwrap();
+            assert_eq!(layout.variant, variant);
             let (predict, landmark) = layout.unit_cost(Kernel::Rollout);
             let small = layout.fixed_cost(Kernel::Rollout) + 7 * predict.max(landmark);
             let total = 10 * u64::from(layout.units_per_step());
@@ -1041,7 +1055,8 @@ fn sampled_dispatches_cut_inside_steps_keep_the_bits() {
 }
 
 /// A map too large for the register tiles and the workgroup memory (100 landmarks, state
-/// dimension 305) runs on the device-memory kernel and matches the CPU f32 mirror; forcing
+/// dimension 305) runs on a device-memory kernel (the panel kernel where the adapter's
+/// workgroup memory holds its panel, else `global`) and matches the CPU f32 mirror; forcing
 /// the workgroup-memory kernel fails with an error that names the limit and the largest map
 /// that fits.
 #[test]
@@ -1053,18 +1068,32 @@ fn large_maps_run_on_the_device_memory_kernel() {
         let p = problem(&c);
         ev.set_kernel_options(None, false);
         let layout = ev.layout(&p).unwrap();
-        println!("100 landmarks: {} kernel", layout.variant);
-        assert_eq!(layout.variant, TcmVariant::Global);
-        let cands = candidates(&p, &c, 6, 9);
-        let (m, _, _) = compare_expected(ev, &p, &cands, 0);
-        println!("100 landmarks, device-memory kernel: vs f32 {:.2e}", m.e32);
-        ev.set_kernel_options(Some(TcmVariant::Workgroup), false);
+        println!(
+            "100 landmarks: {} kernel, block {}",
+            layout.variant, layout.block
+        );
         let limit = u64::from(
             ev.context()
                 .device
                 .limits()
                 .max_compute_workgroup_storage_size,
         );
+        let panel = KernelLayout::of(&p).with_variant(TcmVariant::Panel).with_block(1);
+        if panel.workgroup_bytes() <= limit {
+            assert_eq!(layout.variant, TcmVariant::Panel);
+            assert!(layout.workgroup_bytes() <= limit);
+            assert!(
+                layout.block == ceslam::eval::gpu::PANEL_BLOCK
+                    || layout.with_block(layout.block + 1).workgroup_bytes() > limit,
+                "the largest block that fits: {layout:?}"
+            );
+        } else {
+            assert_eq!(layout.variant, TcmVariant::Global);
+        }
+        let cands = candidates(&p, &c, 6, 9);
+        let (m, _, _) = compare_expected(ev, &p, &cands, 0);
+        println!("100 landmarks, device-memory kernel: vs f32 {:.2e}", m.e32);
+        ev.set_kernel_options(Some(TcmVariant::Workgroup), false);
         let fits = (1..=100u32)
             .rev()
             .find(|&l| {
@@ -1074,6 +1103,7 @@ fn large_maps_run_on_the_device_memory_kernel() {
                     cost: CostKind::Tcm,
                     mode: RolloutMode::Expected,
                     variant: TcmVariant::Workgroup,
+                    block: ceslam::eval::gpu::PANEL_BLOCK,
                 }
                 .workgroup_bytes()
                     <= limit
@@ -1092,6 +1122,110 @@ fn large_maps_run_on_the_device_memory_kernel() {
                 && err.contains(&format!("the largest that fits has {fits} landmarks")),
             "{err}"
         );
+    });
+}
+
+/// The panel kernel (issue 19) on the maps beyond the register tiles, 61, 100 and 200
+/// landmarks (blocks of 4, 4 and 2 in lavapipe's 32 KiB; expected and sampled TCM, few
+/// candidates, short sectors): the automatic choice where the adapter's workgroup memory holds
+/// its panel, the bits of `global` (costs and rollout details), and the CPU `f32` mirror within
+/// [`TOL_F32`] with no visibility flip on an exact adapter.
+#[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
+fn panel_kernel_matches_global_and_the_cpu_mirror() {
+    use ceslam::eval::gpu::{KernelLayout, TcmVariant};
+    with_gpu("panel_kernel_matches_global_and_the_cpu_mirror", |ev| {
+        let limit = u64::from(
+            ev.context()
+                .device
+                .limits()
+                .max_compute_workgroup_storage_size,
+        );
+        let cases = [
+            (61u32, RolloutMode::Expected, 1u32, 10u32),
+            (100, RolloutMode::Expected, 1, 10),
+            (200, RolloutMode::Expected, 1, 5),
+            (61, RolloutMode::Sampled, 2, 10),
+            (100, RolloutMode::Sampled, 2, 5),
+            (200, RolloutMode::Sampled, 2, 5),
+        ];
+        let mut worst: f64 = 0.0;
+        for (landmarks, mode, samples, steps) in cases {
+            let c = config(13, landmarks, steps, CostKind::Tcm, mode, samples);
+            let p = problem(&c);
+            let what = label(&p);
+            let count = 6;
+            let cands = candidates(&p, &c, count, 29);
+            ev.set_kernel_options(None, false);
+            let chosen = ev.layout(&p).unwrap();
+            let smallest = KernelLayout::of(&p)
+                .with_variant(TcmVariant::Panel)
+                .with_block(1);
+            if smallest.workgroup_bytes() > limit {
+                assert_eq!(chosen.variant, TcmVariant::Global, "{what}");
+                println!("{what}: the panel does not fit {limit} B; global chosen");
+                continue;
+            }
+            assert_eq!(chosen.variant, TcmVariant::Panel, "{what}");
+            let mut panel = vec![0.0; count];
+            let panel_details = ev.rollout_details(&p, 1, &cands, &mut panel).unwrap();
+            ev.set_kernel_options(Some(TcmVariant::Global), false);
+            let mut global = vec![0.0; count];
+            let global_details = ev.rollout_details(&p, 1, &cands, &mut global).unwrap();
+            ev.set_kernel_options(None, false);
+            for (a, b) in panel.iter().zip(&global) {
+                if exact(ev) {
+                    assert_eq!(a.to_bits(), b.to_bits(), "{what}: panel {a} vs global {b}");
+                } else {
+                    assert!(a == b || rel(*a, *b) <= TOL_F32, "{what}: {a} vs {b}");
+                }
+            }
+            if exact(ev) {
+                assert_eq!(panel_details, global_details, "{what}: rollout details differ");
+            }
+            // Against the CPU f32 mirror: costs, and in sampled mode each rollout.
+            let f32c = cpu_scores(&p, &p.f32, 1, &cands);
+            let feasible: Vec<bool> = f32c.iter().map(|r| r.0.is_finite()).collect();
+            let live = feasible.iter().filter(|&&f| f).count();
+            assert!(live * 2 > count, "{what}: too few feasible candidates ({live})");
+            let mut e32: f64 = 0.0;
+            let mut flips = 0;
+            for (cand, (g, (r32, _))) in panel.iter().zip(&f32c).enumerate() {
+                assert_eq!(g.is_infinite(), r32.is_infinite(), "{what}: {cand} feasibility");
+                if g.is_finite() {
+                    e32 = e32.max(rel(*g, *r32));
+                }
+            }
+            if mode == RolloutMode::Sampled {
+                let s32 = cpu_samples(&p, &p.f32, 1, &cands, &feasible);
+                for (g, (d, r)) in panel_details.iter().zip(&s32).enumerate() {
+                    assert_eq!(d.is_some(), r.is_some(), "{what}: rollout {g} feasibility");
+                    if let (Some(d), Some((t32, n32))) = (d, r) {
+                        if d.seen != *n32 {
+                            flips += 1;
+                        } else {
+                            e32 = e32.max(rel(f64::from(d.terminal), *t32));
+                        }
+                    }
+                }
+            } else {
+                for (d, (_, o32)) in panel_details.iter().zip(&f32c) {
+                    if let Some(d) = d {
+                        if f64::from(d.seen) != *o32 {
+                            flips += 1;
+                        }
+                    }
+                }
+            }
+            println!(
+                "{what}: panel kernel, block {}: the bits of global; vs f32 mirror {e32:.2e}, {flips} flips",
+                chosen.block
+            );
+            assert!(e32 <= TOL_F32, "{what}: panel vs f32 mirror {e32:e} > {TOL_F32:e}");
+            assert!(flips <= flips_allowed(ev, count * samples as usize), "{what}: {flips} flips");
+            worst = worst.max(e32);
+        }
+        println!("panel kernel: worst relative error vs the f32 mirror {worst:.2e}");
     });
 }
 

@@ -25,7 +25,8 @@
 
 use std::collections::HashMap;
 
-use super::gpu::{KernelLayout, TcmVariant, WORKGROUP_SIZE};
+use super::gpu::tcm_panel::fit_block;
+use super::gpu::{KernelLayout, TcmVariant, PANEL_BLOCK, WORKGROUP_SIZE};
 use super::kinds::{CostKind, RolloutMode};
 use crate::error::{Error, Result};
 
@@ -460,6 +461,41 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
             }
             total
         }
+        TcmVariant::Panel => {
+            // One full block of B landmarks (`panel_block`), per landmark: its loops in order
+            // the copy, the landmarks, the projection's rows and H entries, the two
+            // corrections, (sampled) the mean, the panel update (its trips averaged over the
+            // block's landmarks: the last has none) and the triangle pass.
+            let w = WORKGROUP_SIZE;
+            let rows = per(n, w);
+            let b = layout.block.max(1);
+            let cols = |m: u32| f64::from(5 + 3 * m);
+            let panel_avg = (0..b - 1)
+                .map(|p| per(n * cols(b - 1 - p), w))
+                .sum::<f64>()
+                / f64::from(b);
+            let mut kinds = vec![per(n * cols(b), w), f64::from(b), rows, 8.0, rows, rows];
+            if sampled {
+                kinds.push(rows);
+            }
+            kinds.push(panel_avg);
+            kinds.push(per(packed, w));
+            let trips = move |f: &str, k: usize| match f {
+                "panel_block" => kinds.get(k).copied().unwrap_or(1.0),
+                "pdot8" => 8.0,
+                _ => 1.0,
+            };
+            let mut c = m.count("panel_block", &trips, &["linearise_row"])?
+                * (f64::from(w / 32) / f64::from(b));
+            breakdown.push(("panel_block".to_string(), c.instructions));
+            if sampled {
+                let lin = layout.linearise_thread();
+                let l = m.count("linearise_row", &trips, &[])? * warps(lin..lin + 3);
+                breakdown.push(("linearise_row".to_string(), l.instructions));
+                c += l;
+            }
+            c
+        }
         TcmVariant::Workgroup | TcmVariant::Global => {
             let w = WORKGROUP_SIZE;
             let rows = per(n, w);
@@ -506,7 +542,11 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
         0
     };
     Ok(ShaderRow {
-        kernel: layout.variant.to_string(),
+        kernel: if layout.panel() {
+            format!("panel/{}", layout.block)
+        } else {
+            layout.variant.to_string()
+        },
         mode: layout.mode.to_string(),
         checked,
         landmarks: layout.landmarks,
@@ -551,7 +591,13 @@ fn sights(m: &Spirv, layout: &KernelLayout) -> Result<(f64, f64)> {
     Ok((step.instructions / per, step.barriers / all / per))
 }
 
-/// The report: every TCM kernel, trusted and checked, expected and sampled, at `landmarks`.
+/// Workgroup memory the report sizes the panel kernel's block for (lavapipe's
+/// `max_compute_workgroup_storage_size`, and the Vulkan minimum of many desktop GPUs).
+pub const REPORT_WORKGROUP_BYTES: u64 = 32768;
+
+/// The report: every TCM kernel, trusted and checked, expected and sampled, at `landmarks`
+/// (the panel kernel, named `panel/B`, with the largest block `B` whose panel fits
+/// [`REPORT_WORKGROUP_BYTES`]).
 pub fn report(landmarks: &[u32]) -> Result<Vec<ShaderRow>> {
     let mut rows = Vec::new();
     for &l in landmarks {
@@ -564,6 +610,12 @@ pub fn report(landmarks: &[u32]) -> Result<Vec<ShaderRow>> {
                         cost: CostKind::Tcm,
                         mode,
                         variant,
+                        block: PANEL_BLOCK,
+                    };
+                    let layout = if layout.panel() {
+                        fit_block(layout, REPORT_WORKGROUP_BYTES)
+                    } else {
+                        layout
                     };
                     rows.push(row(&layout, checked)?);
                 }
@@ -584,6 +636,7 @@ mod tests {
             cost: CostKind::Tcm,
             mode: RolloutMode::Expected,
             variant,
+            block: PANEL_BLOCK,
         }
     }
 
@@ -625,6 +678,27 @@ mod tests {
                 "{variant}"
             );
         }
+    }
+
+    /// At 100 landmarks the panel kernel issues about the instructions of `global` per update
+    /// (the same arithmetic, on workgroup memory instead of device memory) and touches device
+    /// memory far less: its copy and triangle pass read each packed entry once per block.
+    #[test]
+    fn panel_rows_are_reported() {
+        let panel = fit_block(layout(100, TcmVariant::Panel), REPORT_WORKGROUP_BYTES);
+        assert_eq!(panel.block, 4);
+        let p = row(&panel, false).unwrap();
+        let g = row(&layout(100, TcmVariant::Global), false).unwrap();
+        assert_eq!(p.kernel, "panel/4");
+        assert!(p.workgroup_bytes <= REPORT_WORKGROUP_BYTES);
+        assert!(p.workgroup_bytes > 4 * 17 * 305);
+        assert!(p.fma_fraction > 0.0 && p.fma_fraction < 1.0);
+        assert!(
+            p.warp_instructions < 1.5 * g.warp_instructions,
+            "panel {} vs global {}",
+            p.warp_instructions,
+            g.warp_instructions
+        );
     }
 
     /// The register-tiled kernel issues fewer instructions and barriers per update than the

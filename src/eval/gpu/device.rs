@@ -66,7 +66,7 @@ impl fmt::Display for AdapterReport {
         )?;
         writeln!(
             f,
-            "  max_compute_workgroup_storage_size: {} B (register-tiled TCM kernel up to {} landmarks, device-memory kernel beyond)",
+            "  max_compute_workgroup_storage_size: {} B (register-tiled TCM kernel up to {} landmarks, panel kernel beyond where its panel fits, else global)",
             self.max_compute_workgroup_storage_size, self.max_tcm_landmarks
         )?;
         writeln!(
@@ -166,6 +166,7 @@ pub(super) fn report(adapter: &wgpu::Adapter) -> AdapterReport {
             cost: CostKind::Tcm,
             mode: RolloutMode::Sampled,
             variant: TcmVariant::Tiles,
+            block: PANEL_BLOCK,
         };
         let most = l
             .max_compute_invocations_per_workgroup

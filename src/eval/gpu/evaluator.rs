@@ -405,8 +405,9 @@ impl GpuEvaluator {
     }
 
     /// The layout `problem` runs with on this device: the TCM variant of the options or, by
-    /// default, the register-tiled kernel where it fits and the device-memory kernel
-    /// elsewhere. Fails, naming the limit and the largest map that fits, when none does.
+    /// default, the register-tiled kernel where it fits, the panel kernel (with the largest
+    /// block its workgroup memory holds) beyond, and the device-memory kernel `global` where
+    /// neither fits. Fails, naming the limit and the largest map that fits, when none does.
     pub fn layout(&self, problem: &SectorProblem) -> Result<KernelLayout> {
         if problem.feasibility == Feasibility::Samples {
             return Err(Error::Gpu(
@@ -418,11 +419,11 @@ impl GpuEvaluator {
         let candidates: Vec<TcmVariant> = match (base.tcm(), self.options.tcm) {
             (false, _) => vec![TcmVariant::Workgroup],
             (true, Some(v)) => vec![v],
-            (true, None) => vec![TcmVariant::Tiles, TcmVariant::Global],
+            (true, None) => vec![TcmVariant::Tiles, TcmVariant::Panel, TcmVariant::Global],
         };
         let mut why = Vec::new();
         for &v in &candidates {
-            let layout = base.with_variant(v);
+            let layout = self.with_block(base.with_variant(v));
             match self.misfit(&layout) {
                 None => return Ok(layout),
                 Some(w) => why.push(if base.tcm() {
@@ -440,7 +441,7 @@ impl GpuEvaluator {
             };
             candidates
                 .iter()
-                .any(|&v| self.misfit(&smaller.with_variant(v)).is_none())
+                .any(|&v| self.misfit(&self.with_block(smaller.with_variant(v))).is_none())
         });
         Err(Error::Gpu(format!(
             "{} {} {} rollout of state dimension {} ({} landmarks) does not fit {}: {}; the largest that fits has {} landmarks",
@@ -453,6 +454,16 @@ impl GpuEvaluator {
             why.join("; "),
             largest.map_or("no".to_string(), |l| l.to_string())
         )))
+    }
+
+    /// A panel layout with the largest block the workgroup memory holds; others unchanged.
+    fn with_block(&self, layout: KernelLayout) -> KernelLayout {
+        if layout.panel() {
+            let limit = self.ctx.device.limits().max_compute_workgroup_storage_size;
+            super::tcm_panel::fit_block(layout, u64::from(limit))
+        } else {
+            layout
+        }
     }
 
     fn pipelines(&mut self, layout: KernelLayout) -> Result<&Pipelines> {
@@ -1208,7 +1219,7 @@ impl Evaluator for GpuEvaluator {
     fn describe(&self) -> String {
         let tcm = match self.options.tcm {
             Some(v) => format!("TCM kernel {v}"),
-            None => "TCM kernel tiles, global beyond".to_string(),
+            None => "TCM kernel tiles, panel beyond (global where its panel does not fit)".to_string(),
         };
         format!("gpu ({}, f32, {tcm})", self.ctx.describe())
     }

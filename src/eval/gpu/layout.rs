@@ -231,20 +231,31 @@ pub enum TcmVariant {
     /// In workgroup memory (`tcm` in `shaders/rollout.wgsl`): the first kernel, kept for
     /// comparison; up to the adapter's workgroup storage.
     Workgroup,
+    /// In the rollout's state slot in device memory, the landmark updates of a step in blocks
+    /// whose pose and landmark columns sit in workgroup memory (`shaders/tcm_panel.wgsl`): the
+    /// maps the tiles cannot hold, where the adapter's workgroup memory holds the panel of a
+    /// block of one landmark.
+    Panel,
     /// In the rollout's state slot in device memory, shared through storage barriers: any
-    /// state dimension.
+    /// state dimension (the fallback where the panel does not fit).
     Global,
 }
 
 impl TcmVariant {
     /// Every variant, fastest first.
-    pub const ALL: [TcmVariant; 3] = [TcmVariant::Tiles, TcmVariant::Workgroup, TcmVariant::Global];
+    pub const ALL: [TcmVariant; 4] = [
+        TcmVariant::Tiles,
+        TcmVariant::Workgroup,
+        TcmVariant::Panel,
+        TcmVariant::Global,
+    ];
 
     /// The name used on the command line and in reports.
     pub fn name(self) -> &'static str {
         match self {
             TcmVariant::Tiles => "tiles",
             TcmVariant::Workgroup => "workgroup",
+            TcmVariant::Panel => "panel",
             TcmVariant::Global => "global",
         }
     }
@@ -263,7 +274,7 @@ impl std::str::FromStr for TcmVariant {
         TcmVariant::ALL
             .into_iter()
             .find(|v| v.name() == s)
-            .ok_or_else(|| format!("unknown TCM kernel `{s}`; allowed: tiles, workgroup, global"))
+            .ok_or_else(|| format!("unknown TCM kernel `{s}`; allowed: tiles, workgroup, panel, global"))
     }
 }
 
@@ -281,6 +292,9 @@ pub struct KernelLayout {
     pub mode: RolloutMode,
     /// Where a TCM rollout keeps its covariance (TUO: unused, [`TcmVariant::Workgroup`]).
     pub variant: TcmVariant,
+    /// Landmarks per block of the panel kernel, 1 to [`PANEL_BLOCK`] (the evaluator takes the
+    /// largest whose panel fits the adapter's workgroup memory); unused by the other variants.
+    pub block: u32,
 }
 
 impl Hash for KernelLayout {
@@ -291,6 +305,7 @@ impl Hash for KernelLayout {
             self.cost as u8,
             self.mode as u8,
             self.variant,
+            self.block,
         )
             .hash(h);
     }
@@ -320,6 +335,7 @@ impl KernelLayout {
             cost: problem.cost,
             mode: problem.mode,
             variant: TcmVariant::Workgroup,
+            block: PANEL_BLOCK,
         }
     }
 
@@ -334,6 +350,29 @@ impl KernelLayout {
             },
             ..self
         }
+    }
+
+    /// The same layout with panel blocks of `block` landmarks (clamped to 1 ..= [`PANEL_BLOCK`]).
+    pub fn with_block(self, block: u32) -> Self {
+        KernelLayout {
+            block: block.clamp(1, PANEL_BLOCK),
+            ..self
+        }
+    }
+
+    /// Whether this is the panel kernel's layout.
+    pub fn panel(&self) -> bool {
+        self.tcm() && self.variant == TcmVariant::Panel
+    }
+
+    /// Columns of the panel kernel's panel: the 5 pose columns and 3 per block landmark.
+    pub fn panel_columns(&self) -> u32 {
+        POSE as u32 + 3 * self.block.clamp(1, PANEL_BLOCK)
+    }
+
+    /// Whether the covariance lives in the state slot in device memory (`global`, `panel`).
+    pub(super) fn p_global(&self) -> bool {
+        self.tcm() && matches!(self.variant, TcmVariant::Global | TcmVariant::Panel)
     }
 
     pub(super) fn tiles(&self) -> bool {
@@ -398,10 +437,13 @@ impl KernelLayout {
         }
     }
 
-    /// Entries of the workgroup gain directions `wb`: `b_0, b_1, b_2` (TCM), or the init's
-    /// normals (sampled TUO); 1 when unused.
+    /// Entries of the workgroup gain directions `wb`: `b_0, b_1, b_2` (TCM), the panel of the
+    /// panel kernel ([`KernelLayout::panel_columns`] columns of `n`), or the init's normals
+    /// (sampled TUO); 1 when unused.
     pub fn b_wg(&self) -> u32 {
-        if self.tcm() && !self.tiles() {
+        if self.panel() {
+            self.panel_columns() * self.n
+        } else if self.tcm() && !self.tiles() {
             3 * self.n
         } else if self.sampled() {
             self.n
@@ -567,6 +609,16 @@ impl KernelLayout {
                     let measure = if sampled { self.pack_cost() } else { 0 };
                     (1 + noise, 1 + measure)
                 }
+                (CostKind::Tcm, _) if self.panel() => {
+                    let noise = if sampled {
+                        2 * PHILOX_LOOP + self.sights_cost(WORKGROUP_SIZE)
+                    } else {
+                        0
+                    };
+                    let predict = 1 + noise + 10 + div_ceil(n.saturating_sub(3), w) * 4;
+                    let measure = if sampled { self.pack_cost() } else { 0 };
+                    (predict, 1 + measure + super::tcm_panel::landmark_cost(self))
+                }
                 (CostKind::Tcm, _) => {
                     let noise = if sampled {
                         2 * PHILOX_LOOP + self.sights_cost(WORKGROUP_SIZE)
@@ -626,7 +678,7 @@ impl KernelLayout {
                     }
                     + n
             }
-            (Kernel::Rollout, CostKind::Tcm) if self.variant == TcmVariant::Global => {
+            (Kernel::Rollout, CostKind::Tcm) if self.p_global() => {
                 let n = u64::from(self.n);
                 (if self.sampled() {
                     2 * div_ceil(n, w)
@@ -713,10 +765,8 @@ impl KernelLayout {
             ("UNITS", format!("{}u", self.units_per_step())),
             ("TCM", format!("{}", self.tcm())),
             ("SAMPLED", format!("{}", self.sampled())),
-            (
-                "P_GLOBAL",
-                format!("{}", self.tcm() && self.variant == TcmVariant::Global),
-            ),
+            ("P_GLOBAL", format!("{}", self.p_global())),
+            ("PB", format!("{}u", self.block.clamp(1, PANEL_BLOCK))),
             ("TILE", format!("{}u", super::tcm_tiles::TILE)),
             ("TS", format!("{}u", self.tiles_per_side())),
             ("NP", format!("{}u", self.padded())),
@@ -754,10 +804,12 @@ impl KernelLayout {
         s
     }
 
-    /// The complete WGSL module: header and [`SHADER_SOURCE`], and for the register-tiled
-    /// kernel the generated tile code and [`TILES_SOURCE`].
+    /// The complete WGSL module: header and [`SHADER_SOURCE`], for the register-tiled kernel
+    /// the generated tile code and [`TILES_SOURCE`], for the panel kernel [`PANEL_SOURCE`].
     pub fn source(&self) -> String {
-        if self.tiles() {
+        if self.panel() {
+            format!("{}\n{SHADER_SOURCE}\n{PANEL_SOURCE}", self.header())
+        } else if self.tiles() {
             format!(
                 "{}\n{SHADER_SOURCE}\n{}\n{TILES_SOURCE}",
                 self.header(),
@@ -772,6 +824,7 @@ impl KernelLayout {
     pub fn rollout_entry(&self) -> &'static str {
         match (self.cost, self.mode) {
             (CostKind::Tcm, _) if self.tiles() => "tcm_tiles",
+            (CostKind::Tcm, _) if self.panel() => "tcm_panel",
             (CostKind::Tcm, _) => "tcm",
             (CostKind::Tuo, RolloutMode::Expected) => "tuo_expected",
             (CostKind::Tuo, RolloutMode::Sampled) => "tuo_sampled",

@@ -11,12 +11,15 @@
 //!   nominal θ path.
 //! - `init` (one workgroup per rollout): the rollout's start state; in sampled mode the truth
 //!   `x̂ + L z`.
-//! - TCM, one workgroup per rollout, in one of three variants ([`TcmVariant`], chosen from the
+//! - TCM, one workgroup per rollout, in one of four variants ([`TcmVariant`], chosen from the
 //!   adapter's limits by [`GpuEvaluator::layout`]): `tcm_tiles` (`shaders/tcm_tiles.wgsl`,
 //!   the default where it fits) keeps the covariance in registers, one 6 × 6 tile per thread;
 //!   `tcm` (`shaders/rollout.wgsl`, [`WORKGROUP_SIZE`] threads) keeps it in workgroup memory
-//!   or, for any size, in the rollout's device-memory slot. Between dispatches it is stored
-//!   in the global `state` buffer. All three give the same bits.
+//!   or, for any size, in the rollout's device-memory slot (`global`); `tcm_panel`
+//!   (`shaders/tcm_panel.wgsl`, the default beyond the tiles) keeps it in the device-memory
+//!   slot and applies a step's landmark updates in blocks whose columns sit in workgroup
+//!   memory. Between dispatches it is stored in the global `state` buffer. All four give the
+//!   same bits.
 //! - `tuo_expected`, `tuo_sampled` (one thread per rollout): TUO needs no covariance.
 //! - `finish` (one thread per candidate): the mean over samples plus actuation.
 //!
@@ -43,6 +46,7 @@
 //!   WGSL structs, the generated header and the dispatch plan (loop counts and cuts).
 //! - `tcm_tiles.rs`: the generated code of the register-tiled TCM kernel
 //!   (`shaders/tcm_tiles.wgsl`).
+//! - `tcm_panel.rs`: the panel kernel's block size and loop counts (`shaders/tcm_panel.wgsl`).
 //! - `buffers.rs`: device buffers that grow on demand.
 //! - `evaluator.rs`: [`GpuEvaluator`]: pipelines, uploads, dispatches and readback.
 
@@ -50,6 +54,7 @@ mod buffers;
 mod device;
 mod evaluator;
 mod layout;
+pub mod tcm_panel;
 pub mod tcm_tiles;
 
 pub use device::{
@@ -70,6 +75,13 @@ pub const SHADER_SOURCE: &str = include_str!("../../../shaders/rollout.wgsl");
 /// The WGSL source of the register-tiled TCM kernel, joined after [`SHADER_SOURCE`] and the
 /// generated tile code ([`tcm_tiles::source`]).
 pub const TILES_SOURCE: &str = include_str!("../../../shaders/tcm_tiles.wgsl");
+
+/// The WGSL source of the panel TCM kernel, joined after [`SHADER_SOURCE`].
+pub const PANEL_SOURCE: &str = include_str!("../../../shaders/tcm_panel.wgsl");
+
+/// The most landmarks per block of the panel kernel (its straight-line triangle pass has four
+/// steps).
+pub const PANEL_BLOCK: u32 = 4;
 
 /// The most threads the register-tiled TCM kernel may use per rollout: each holds a 6 × 6
 /// tile (36 registers) and its working values (about 90 registers in all), so 512 threads
