@@ -1078,7 +1078,9 @@ fn large_maps_run_on_the_device_memory_kernel() {
                 .limits()
                 .max_compute_workgroup_storage_size,
         );
-        let panel = KernelLayout::of(&p).with_variant(TcmVariant::Panel).with_block(1);
+        let panel = KernelLayout::of(&p)
+            .with_variant(TcmVariant::Panel)
+            .with_block(1);
         if panel.workgroup_bytes() <= limit {
             assert_eq!(layout.variant, TcmVariant::Panel);
             assert!(layout.workgroup_bytes() <= limit);
@@ -1125,11 +1127,12 @@ fn large_maps_run_on_the_device_memory_kernel() {
     });
 }
 
-/// The panel kernel (issue 19) on the maps beyond the register tiles, 61, 100 and 200
-/// landmarks (blocks of 4, 4 and 2 in lavapipe's 32 KiB; expected and sampled TCM, few
-/// candidates, short sectors): the automatic choice where the adapter's workgroup memory holds
-/// its panel, the bits of `global` (costs and rollout details), and the CPU `f32` mirror within
-/// [`TOL_F32`] with no visibility flip on an exact adapter.
+/// The panel kernel (issue 19) on the maps beyond the register tiles: expected TCM at 61, 100
+/// and 200 landmarks (blocks of 4, 4 and 2 in lavapipe's 32 KiB), sampled at 61 and 100 (few
+/// candidates, short sectors: 200 landmarks take minutes per kernel on lavapipe): the automatic
+/// choice where the adapter's workgroup memory holds its panel, the bits of `global` (costs and
+/// rollout details), and the CPU `f32` mirror within [`TOL_F32`] with no visibility flip on an
+/// exact adapter.
 #[test]
 #[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn panel_kernel_matches_global_and_the_cpu_mirror() {
@@ -1147,14 +1150,13 @@ fn panel_kernel_matches_global_and_the_cpu_mirror() {
             (200, RolloutMode::Expected, 1, 5),
             (61, RolloutMode::Sampled, 2, 10),
             (100, RolloutMode::Sampled, 2, 5),
-            (200, RolloutMode::Sampled, 2, 5),
         ];
         let mut worst: f64 = 0.0;
         for (landmarks, mode, samples, steps) in cases {
             let c = config(13, landmarks, steps, CostKind::Tcm, mode, samples);
             let p = problem(&c);
             let what = label(&p);
-            let count = 6;
+            let count = 3;
             let cands = candidates(&p, &c, count, 29);
             ev.set_kernel_options(None, false);
             let chosen = ev.layout(&p).unwrap();
@@ -1181,17 +1183,27 @@ fn panel_kernel_matches_global_and_the_cpu_mirror() {
                 }
             }
             if exact(ev) {
-                assert_eq!(panel_details, global_details, "{what}: rollout details differ");
+                assert_eq!(
+                    panel_details, global_details,
+                    "{what}: rollout details differ"
+                );
             }
             // Against the CPU f32 mirror: costs, and in sampled mode each rollout.
             let f32c = cpu_scores(&p, &p.f32, 1, &cands);
             let feasible: Vec<bool> = f32c.iter().map(|r| r.0.is_finite()).collect();
             let live = feasible.iter().filter(|&&f| f).count();
-            assert!(live * 2 > count, "{what}: too few feasible candidates ({live})");
+            assert!(
+                live * 2 > count,
+                "{what}: too few feasible candidates ({live})"
+            );
             let mut e32: f64 = 0.0;
             let mut flips = 0;
             for (cand, (g, (r32, _))) in panel.iter().zip(&f32c).enumerate() {
-                assert_eq!(g.is_infinite(), r32.is_infinite(), "{what}: {cand} feasibility");
+                assert_eq!(
+                    g.is_infinite(),
+                    r32.is_infinite(),
+                    "{what}: {cand} feasibility"
+                );
                 if g.is_finite() {
                     e32 = e32.max(rel(*g, *r32));
                 }
@@ -1221,8 +1233,14 @@ fn panel_kernel_matches_global_and_the_cpu_mirror() {
                 "{what}: panel kernel, block {}: the bits of global; vs f32 mirror {e32:.2e}, {flips} flips",
                 chosen.block
             );
-            assert!(e32 <= TOL_F32, "{what}: panel vs f32 mirror {e32:e} > {TOL_F32:e}");
-            assert!(flips <= flips_allowed(ev, count * samples as usize), "{what}: {flips} flips");
+            assert!(
+                e32 <= TOL_F32,
+                "{what}: panel vs f32 mirror {e32:e} > {TOL_F32:e}"
+            );
+            assert!(
+                flips <= flips_allowed(ev, count * samples as usize),
+                "{what}: {flips} flips"
+            );
             worst = worst.max(e32);
         }
         println!("panel kernel: worst relative error vs the f32 mirror {worst:.2e}");

@@ -61,7 +61,9 @@ pub struct BenchArgs {
     #[arg(long)]
     json: bool,
     /// TCM kernel of the GPU path: tiles (covariance in registers), workgroup (in workgroup
-    /// memory), global (in device memory); default: tiles where it fits, else global.
+    /// memory), panel (in device memory, landmark updates in blocks on a panel in workgroup
+    /// memory), global (in device memory); default: tiles where it fits, else panel where its
+    /// panel fits, else global.
     #[arg(long)]
     tcm_kernel: Option<TcmKernel>,
     /// Print the shader report instead (no device needed): per TCM kernel and landmark

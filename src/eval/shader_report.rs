@@ -470,10 +470,8 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
             let rows = per(n, w);
             let b = layout.block.max(1);
             let cols = |m: u32| f64::from(5 + 3 * m);
-            let panel_avg = (0..b - 1)
-                .map(|p| per(n * cols(b - 1 - p), w))
-                .sum::<f64>()
-                / f64::from(b);
+            let panel_avg =
+                (0..b - 1).map(|p| per(n * cols(b - 1 - p), w)).sum::<f64>() / f64::from(b);
             let mut kinds = vec![per(n * cols(b), w), f64::from(b), rows, 8.0, rows, rows];
             if sampled {
                 kinds.push(rows);

@@ -439,9 +439,10 @@ impl GpuEvaluator {
                 landmarks: l,
                 ..base
             };
-            candidates
-                .iter()
-                .any(|&v| self.misfit(&self.with_block(smaller.with_variant(v))).is_none())
+            candidates.iter().any(|&v| {
+                self.misfit(&self.with_block(smaller.with_variant(v)))
+                    .is_none()
+            })
         });
         Err(Error::Gpu(format!(
             "{} {} {} rollout of state dimension {} ({} landmarks) does not fit {}: {}; the largest that fits has {} landmarks",
@@ -1219,7 +1220,9 @@ impl Evaluator for GpuEvaluator {
     fn describe(&self) -> String {
         let tcm = match self.options.tcm {
             Some(v) => format!("TCM kernel {v}"),
-            None => "TCM kernel tiles, panel beyond (global where its panel does not fit)".to_string(),
+            None => {
+                "TCM kernel tiles, panel beyond (global where its panel does not fit)".to_string()
+            }
         };
         format!("gpu ({}, f32, {tcm})", self.ctx.describe())
     }

@@ -274,7 +274,9 @@ impl std::str::FromStr for TcmVariant {
         TcmVariant::ALL
             .into_iter()
             .find(|v| v.name() == s)
-            .ok_or_else(|| format!("unknown TCM kernel `{s}`; allowed: tiles, workgroup, panel, global"))
+            .ok_or_else(|| {
+                format!("unknown TCM kernel `{s}`; allowed: tiles, workgroup, panel, global")
+            })
     }
 }
 
