@@ -3,14 +3,16 @@
 //! WGSL module one kernel's pipeline is created from.
 
 use ceslam::config::{CostKind, RolloutMode};
-use ceslam::eval::gpu::{KernelLayout, TcmVariant};
-use ceslam::eval::shader_report::report;
+use ceslam::eval::gpu::tcm_panel::fit_block;
+use ceslam::eval::gpu::{KernelLayout, TcmVariant, PANEL_BLOCK};
+use ceslam::eval::shader_report::{report, REPORT_WORKGROUP_BYTES};
 
 /// What `--shader-source` takes besides the TCM kernels' names.
 const TUO: &str = "tuo";
 
 /// Prints the complete WGSL module of `kernel` (a [`TcmVariant`] name or `tuo`) at
-/// `landmarks` landmarks in `mode`: a comment naming the layout and its entry point, then
+/// `landmarks` landmarks in `mode` (the panel's block sized for [`REPORT_WORKGROUP_BYTES`]): a
+/// comment naming the layout, its block and its entry point, then
 /// exactly the text the pipeline is created from.
 pub fn print_source(kernel: &str, landmarks: u32, mode: RolloutMode) -> anyhow::Result<()> {
     let (cost, variant) = if kernel == TUO {
@@ -35,9 +37,21 @@ pub fn print_source(kernel: &str, landmarks: u32, mode: RolloutMode) -> anyhow::
         cost,
         mode,
         variant,
+        block: PANEL_BLOCK,
+    };
+    // The panel's block as the report sizes it (the adapter's limit decides on a device).
+    let layout = if variant == TcmVariant::Panel {
+        fit_block(layout, REPORT_WORKGROUP_BYTES)
+    } else {
+        layout
     };
     println!(
-        "// ceslam bench --shader-source {kernel}: {cost} {mode}, {landmarks} landmarks, entry point `{}`",
+        "// ceslam bench --shader-source {kernel}: {cost} {mode}, {landmarks} landmarks{}, entry point `{}`",
+        if variant == TcmVariant::Panel {
+            format!(", blocks of {} (a workgroup memory of {REPORT_WORKGROUP_BYTES} B)", layout.block)
+        } else {
+            String::new()
+        },
         layout.rollout_entry()
     );
     print!("{}", layout.source());
