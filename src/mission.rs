@@ -109,7 +109,7 @@ impl Run {
         Run {
             truth: pose,
             omega: 0.0,
-            ekf: Ekf::new(pose, config.filter.initial_sigma, n),
+            ekf: Ekf::new(pose, config.filter.initial_sigma, n).with_variant(config.filter.variant),
             steps: Vec::new(),
             measurements: Vec::new(),
             first_seen: vec![None; n],

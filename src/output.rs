@@ -234,6 +234,8 @@ pub struct Summary {
     pub cost: String,
     /// Rollout mode.
     pub rollout: String,
+    /// The mission filter's update (`filter.variant`).
+    pub filter_variant: String,
     /// Landmark-steps observed in the recognition orbits (shared by both twins).
     pub observed_recognition: u64,
     /// Controlled twin.
@@ -300,6 +302,7 @@ impl Summary {
             seed: report.config.seed,
             cost: report.config.planner.cost.to_string(),
             rollout: report.config.planner.rollout.to_string(),
+            filter_variant: report.config.filter.variant.to_string(),
             observed_recognition: report.controlled.observed(1, s0.saturating_sub(1)),
             observation_ratio: controlled.observed as f64 / uncontrolled.observed as f64,
             controlled,

@@ -371,6 +371,11 @@ impl Config {
     /// Every key as a TOML value, the ones `to_toml` leaves out at their defaults included.
     pub fn to_value(&self) -> toml::Value {
         let mut v = toml::Value::try_from(self).expect("configuration serialises");
+        v.get_mut("filter")
+            .and_then(|t| t.as_table_mut())
+            .expect("filter is a table")
+            .entry("variant")
+            .or_insert(toml::Value::String(self.filter.variant.to_string()));
         let p = &self.planner;
         let planner = v
             .get_mut("planner")

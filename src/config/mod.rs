@@ -21,6 +21,8 @@ pub use template::{commented_toml, default_toml};
 pub use validate::{CANDIDATES, ITERATIONS, OPTIMISATION_ORBITS, SAMPLES};
 // The evaluators' choices, kept with the evaluators and named here too, where the keys are.
 pub use crate::eval::kinds::{CostKind, Feasibility, RiskForm, RolloutMode};
+// The mission filter's linearisation, kept with the filter.
+pub use crate::model::ekf::Variant as FilterVariant;
 
 /// When the mission replans (MODEL-DECISIONS.md, "Closed-loop replanning").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -138,6 +140,16 @@ pub struct FilterConfig {
     /// Innovation gate of the mission's filter: a measurement whose `νᵀ S⁻¹ ν` exceeds the
     /// `gate_probability` quantile of χ²(3) is not used; 1 turns the gate off.
     pub gate_probability: f64,
+    /// How the mission's filter linearises its measurement update (MODEL-DECISIONS.md,
+    /// "Filter variants"); the rollouts run the paper's EKF whatever it says. Left out of the
+    /// written configuration at its default, so that a run's `config.toml` (and a study's
+    /// hash) is what it was before the key existed.
+    #[serde(skip_serializing_if = "is_default_variant")]
+    pub variant: FilterVariant,
+}
+
+fn is_default_variant(v: &FilterVariant) -> bool {
+    *v == FilterVariant::default()
 }
 
 /// The planner.
@@ -348,6 +360,7 @@ impl Default for FilterConfig {
             measurement_sigma: [0.005; 3],
             initial_sigma: [0.01, 0.01, 0.01, 0.001, 0.001],
             gate_probability: DEFAULT_GATE_PROBABILITY,
+            variant: FilterVariant::default(),
         }
     }
 }

@@ -170,6 +170,12 @@ pub(super) fn keys(c: &Config) -> Vec<Key> {
             "Innovation gate of the mission's filter, 0.9 to 1: a measurement whose NIS exceeds this quantile of χ²(3) is rejected (1: no gate). The rollouts never gate.",
         ),
         k(
+            "filter",
+            "variant",
+            toml_value(&f.variant),
+            "The mission filter's measurement update: \"ekf\" (the paper's), \"iekf\" (iterated: re-linearised at the updated estimate), \"fej\" (first-estimate Jacobians) or \"iekf-inflate\" (iekf after inflating the pose's covariance when a measurement's NIS exceeds χ²(3)'s 1 − 1e-6 quantile). The rollouts run the paper's EKF.",
+        ),
+        k(
             "planner",
             "cost",
             toml_value(&p.cost),

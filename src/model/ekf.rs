@@ -1,13 +1,61 @@
 //! The mission's EKF-SLAM: state augmentation and bookkeeping of mapped landmarks
-//! (MODEL.md §6). Predict and update are the shared kernels of [`super::filter`].
+//! (MODEL.md §6), and the variants of its measurement update (`filter.variant`,
+//! MODEL-DECISIONS.md, "Filter variants"). Predict and update are the shared kernels of
+//! [`super::filter`].
+
+use serde::{Deserialize, Serialize};
 
 use super::filter::{
-    landmark_scratch, measurement_update, packed_len, predict, row, slot_base, Layout,
+    joint_update, landmark_scratch, measurement_update, packed_len, predict, predict_cov, row,
+    slot_base, Layout,
 };
-use super::orbit::POSE;
+use super::inflate::{pose_scale, scale_pose, MAX_SCALE};
+use super::iterated::{iterated_update, Work, MAX_ITERATIONS};
+use super::orbit::{motion_jacobian, step_pose, POSE};
 use super::params::wrap;
 use super::params::Params;
 use super::sensor::{inverse, jacobian_of, sight};
+
+/// How the mission's filter linearises (`filter.variant`). The rollouts always run the
+/// paper's EKF (MODEL-DECISIONS.md, "Filter variants").
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Variant {
+    /// The paper's EKF: `F` and `H` at the current estimate.
+    #[default]
+    Ekf,
+    /// Iterated EKF: each landmark's update re-linearised by Gauss-Newton at the updated
+    /// estimate ([`iterated_update`]), the covariance from the last linearisation.
+    Iekf,
+    /// First-estimate Jacobians: `H`'s landmark part at the landmark's estimate when it was
+    /// mapped, its pose part and `F` at the pose's prediction (its first estimate at that step).
+    Fej,
+    /// The iterated EKF after a NIS-triggered inflation of the pose's covariance
+    /// ([`super::inflate`]): a measurement whose NIS exceeds [`INFLATE_TRIGGER_PROBABILITY`]'s
+    /// χ²(3) quantile first scales the pose rows and columns of `P` until its NIS is
+    /// [`INFLATE_TARGET_PROBABILITY`]'s.
+    #[serde(rename = "iekf-inflate")]
+    IekfInflate,
+}
+
+crate::named::named!(Variant, "unknown filter variant", Variant::Ekf => "ekf", Variant::Iekf => "iekf", Variant::Fej => "fej", Variant::IekfInflate => "iekf-inflate");
+
+/// χ²(3) probability above whose quantile a measurement's NIS triggers the inflation
+/// ([`Variant::IekfInflate`]): the default gate's, 30.66.
+pub const INFLATE_TRIGGER_PROBABILITY: f64 = 0.999_999;
+/// χ²(3) probability whose quantile the inflation brings the NIS to: 11.34.
+pub const INFLATE_TARGET_PROBABILITY: f64 = 0.99;
+
+/// The χ²(3) quantiles of [`INFLATE_TRIGGER_PROBABILITY`] and [`INFLATE_TARGET_PROBABILITY`].
+fn inflation_levels() -> (f64, f64) {
+    static LEVELS: std::sync::OnceLock<(f64, f64)> = std::sync::OnceLock::new();
+    *LEVELS.get_or_init(|| {
+        (
+            super::chi2::quantile(INFLATE_TRIGGER_PROBABILITY, 3.0),
+            super::chi2::quantile(INFLATE_TARGET_PROBABILITY, 3.0),
+        )
+    })
+}
 
 /// Belief over `[pose, mapped landmarks]`, with the landmark identity of each slot.
 #[derive(Clone, Debug)]
@@ -22,6 +70,19 @@ pub struct Ekf {
     pub slot_of: Vec<Option<usize>>,
     layout: Layout,
     scratch: Vec<f64>,
+    /// The update's linearisation (`filter.variant`).
+    variant: Variant,
+    /// First estimate of each slot's landmark: its mean when it was mapped ([`Variant::Fej`]).
+    first: Vec<[f64; 3]>,
+    /// First estimate of the current step's pose: the prior mean, then each step's
+    /// prediction ([`Variant::Fej`]).
+    pose_first: [f64; POSE],
+    work: Work,
+    /// Linearisations of the measurement updates run (one per update but with
+    /// [`Variant::Iekf`] and [`Variant::IekfInflate`]).
+    pub linearisations: u64,
+    /// Updates that inflated the pose's covariance first ([`Variant::IekfInflate`]).
+    pub inflations: u64,
 }
 
 impl Ekf {
@@ -39,7 +100,24 @@ impl Ekf {
             slot_of: vec![None; landmarks],
             layout: Layout::canonical(POSE),
             scratch: Vec::new(),
+            variant: Variant::Ekf,
+            first: Vec::new(),
+            pose_first: pose,
+            work: Work::default(),
+            linearisations: 0,
+            inflations: 0,
         }
+    }
+
+    /// This belief with the update linearised as `variant` says (before any step).
+    pub fn with_variant(mut self, variant: Variant) -> Self {
+        self.variant = variant;
+        self
+    }
+
+    /// The update's linearisation.
+    pub fn variant(&self) -> Variant {
+        self.variant
     }
 
     /// State dimension.
@@ -48,34 +126,97 @@ impl Ekf {
     }
 
     /// One prediction with sensor rate `omega`.
+    /// `F` at the current heading; with [`Variant::Fej`] at the heading's first estimate (the
+    /// step's prediction), the mean moved from the current estimate in either case.
     pub fn predict(&mut self, params: &Params<f64>, omega: f64) {
-        predict(params, &mut self.x, &mut self.p, &self.layout, omega);
+        if self.variant == Variant::Fej {
+            let g = motion_jacobian(params, self.pose_first[3]);
+            step_pose(params, &mut self.x, omega);
+            predict_cov(&mut self.p, &self.layout, g, &params.q);
+            self.pose_first.copy_from_slice(&self.x[..POSE]);
+        } else {
+            predict(params, &mut self.x, &mut self.p, &self.layout, omega);
+        }
     }
 
-    /// Update with a measurement of a mapped landmark.
+    /// Update with a measurement of a mapped landmark, linearised as the variant says.
     pub fn update(&mut self, params: &Params<f64>, slot: usize, z: [f64; 3]) {
         self.scratch.resize(landmark_scratch(&self.layout), 0.0);
-        measurement_update(
-            params,
-            &mut self.x,
-            &mut self.p,
-            &self.layout,
-            slot,
-            z,
-            &mut self.scratch,
-        );
+        match self.variant {
+            Variant::Ekf => {
+                measurement_update(
+                    params,
+                    &mut self.x,
+                    &mut self.p,
+                    &self.layout,
+                    slot,
+                    z,
+                    &mut self.scratch,
+                );
+                self.linearisations += 1;
+            }
+            Variant::Iekf | Variant::IekfInflate => {
+                let used = iterated_update(
+                    params,
+                    &mut self.x,
+                    &mut self.p,
+                    &self.layout,
+                    slot,
+                    z,
+                    &mut self.scratch,
+                    &mut self.work,
+                    MAX_ITERATIONS,
+                );
+                self.linearisations += used as u64;
+            }
+            Variant::Fej => {
+                let (h, nu) = self.linearised(params, slot, z);
+                joint_update(
+                    &mut self.p,
+                    &self.layout,
+                    slot_base(slot),
+                    &h,
+                    &params.r,
+                    &mut self.scratch,
+                    Some((&mut self.x, nu)),
+                );
+                self.linearisations += 1;
+            }
+        }
     }
 
-    /// The normalised innovation squared `νᵀ S⁻¹ ν`, `S = H P Hᵀ + R`, of measurement `z` of
-    /// the landmark in `slot`, linearised where [`Ekf::update`] linearises (read only: the
-    /// update's arithmetic is not touched). `+∞` when `S` is not positive definite.
-    pub fn nis(&self, params: &Params<f64>, slot: usize, z: [f64; 3]) -> f64 {
+    /// `H`'s rows over the pose and the landmark in `slot`, where the update (its first
+    /// iteration) linearises, and the innovation `z − h(x̂)` at the current estimate, azimuth
+    /// wrapped.
+    fn linearised(
+        &self,
+        params: &Params<f64>,
+        slot: usize,
+        z: [f64; 3],
+    ) -> ([[f64; 8]; 3], [f64; 3]) {
         let base = slot_base(slot);
         let x = &self.x;
         let s = sight(params, x, [x[base], x[base + 1], x[base + 2]]);
-        let h = jacobian_of(params, &s);
+        let h = match self.variant {
+            Variant::Fej => jacobian_of(params, &sight(params, &self.pose_first, self.first[slot])),
+            Variant::Ekf | Variant::Iekf | Variant::IekfInflate => jacobian_of(params, &s),
+        };
         let zhat = s.z(x[4]);
-        let nu = [z[0] - zhat[0], wrap(z[1] - zhat[1]), z[2] - zhat[2]];
+        (h, [z[0] - zhat[0], wrap(z[1] - zhat[1]), z[2] - zhat[2]])
+    }
+
+    /// First estimate of the landmark in `slot` (its mean when mapped).
+    pub fn first_estimate(&self, slot: usize) -> [f64; 3] {
+        self.first[slot]
+    }
+
+    /// The normalised innovation squared `νᵀ S⁻¹ ν`, `S = H P Hᵀ + R`, of measurement `z` of
+    /// the landmark in `slot`, linearised where [`Ekf::update`] (its first iteration)
+    /// linearises (read only: the update's arithmetic is not touched). `+∞` when `S` is not
+    /// positive definite.
+    pub fn nis(&self, params: &Params<f64>, slot: usize, z: [f64; 3]) -> f64 {
+        let base = slot_base(slot);
+        let (h, nu) = self.linearised(params, slot, z);
         let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
         let p = |a: usize, b: usize| self.p[super::filter::at(idx[a], idx[b])];
         let mut sm = nalgebra::Matrix3::<f64>::zeros();
@@ -100,7 +241,8 @@ impl Ekf {
 
     /// [`Ekf::update`] behind the innovation gate: the update runs only if the measurement's
     /// [`Ekf::nis`] is at most `threshold` (`+∞`: no gate, and no NIS computed). Returns
-    /// whether it ran.
+    /// whether it ran. With [`Variant::IekfInflate`] the NIS is the one after the inflation
+    /// (computed whatever the gate), and a rejected measurement leaves `P` uninflated.
     pub fn update_gated(
         &mut self,
         params: &Params<f64>,
@@ -108,6 +250,31 @@ impl Ekf {
         z: [f64; 3],
         threshold: f64,
     ) -> bool {
+        if self.variant == Variant::IekfInflate {
+            let base = slot_base(slot);
+            let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
+            let (h, nu) = self.linearised(params, slot, z);
+            let (trigger, target) = inflation_levels();
+            let mu = match pose_scale(&self.p, &idx, &h, &params.r, nu, trigger, target) {
+                Some(mu) => mu,
+                None if threshold.is_finite() => return false,
+                None => MAX_SCALE,
+            };
+            if mu > 1.0 {
+                let before = std::mem::take(&mut self.p);
+                self.p = before.clone();
+                let n = self.dim();
+                scale_pose(&mut self.p, n, mu);
+                let nis = self.nis(params, slot, z);
+                if threshold.is_finite() && (nis.is_nan() || nis > threshold) {
+                    self.p = before;
+                    return false;
+                }
+                self.inflations += 1;
+                self.update(params, slot, z);
+                return true;
+            }
+        }
         if threshold.is_finite() {
             let nis = self.nis(params, slot, z);
             // A NaN NIS is rejected too.
@@ -149,6 +316,7 @@ impl Ekf {
             }
         }
         self.x.extend(lm);
+        self.first.push(lm);
         self.layout = Layout::canonical(self.dim());
         self.slot_of[id] = Some(self.ids.len());
         self.ids.push(id);

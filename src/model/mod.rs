@@ -7,6 +7,8 @@ pub mod chi2;
 pub mod ekf;
 pub mod filter;
 pub mod finite;
+pub mod inflate;
+pub mod iterated;
 pub mod kernel;
 pub mod orbit;
 pub mod params;

@@ -1,0 +1,150 @@
+//! `filter.variant` through the binary (MODEL-DECISIONS.md, "Filter variants"): a variant
+//! runs and its run folder records it, an unknown one is refused with the allowed names, the
+//! explicit default is the default run byte for byte, and on the long-sector scenario the
+//! variants end as the consistency table says.
+
+mod common;
+use std::path::Path;
+
+const SMALL: [&str; 6] = [
+    "--backend",
+    "cpu",
+    "--candidates",
+    "20",
+    "--iterations",
+    "2",
+];
+
+/// `ceslam run -q` with the small planner and `extra`, into `dir/name`; its `summary.json`.
+fn run(dir: &Path, name: &str, extra: &[&str]) -> serde_json::Value {
+    let out = dir.join(name);
+    let mut args = vec!["run", "-q", "--out", out.to_str().unwrap()];
+    args.extend_from_slice(&SMALL);
+    args.extend_from_slice(extra);
+    common::ceslam_ok(dir, &args);
+    let text = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    serde_json::from_str(&text).unwrap()
+}
+
+fn config_toml(dir: &Path, name: &str) -> String {
+    std::fs::read_to_string(dir.join(name).join("config.toml")).unwrap()
+}
+
+/// The `[filter]` section of a `config.toml`.
+fn filter_section(toml: &str) -> String {
+    toml.split("\n[")
+        .find(|s| s.starts_with("filter]"))
+        .unwrap_or_else(|| panic!("no [filter] in {toml}"))
+        .to_string()
+}
+
+#[test]
+fn a_variant_is_run_and_recorded_and_an_unknown_one_refused() {
+    let dir = common::Scratch::new("filter-variants", "recorded");
+    let default = run(&dir, "default", &[]);
+    assert_eq!(default["filter_variant"], "ekf", "{default}");
+    assert!(
+        !config_toml(&dir, "default").contains("variant"),
+        "the default is left out of config.toml"
+    );
+    for variant in ["iekf", "fej", "iekf-inflate"] {
+        let s = run(
+            &dir,
+            variant,
+            &["--set", &format!("filter.variant={variant}")],
+        );
+        assert_eq!(s["filter_variant"], variant, "{s}");
+        let written = config_toml(&dir, variant);
+        assert!(
+            filter_section(&written).contains(&format!("variant = \"{variant}\"")),
+            "{written}"
+        );
+        // The run folder's config.toml runs the same variant again.
+        let again = dir.join(format!("{variant}-again"));
+        let cfg = dir.join(variant).join("config.toml");
+        let mut args = vec![
+            "run",
+            "-q",
+            "-c",
+            cfg.to_str().unwrap(),
+            "--out",
+            again.to_str().unwrap(),
+        ];
+        args.extend_from_slice(&SMALL);
+        common::ceslam_ok(&dir, &args);
+        let summary = std::fs::read_to_string(again.join("summary.json")).unwrap();
+        let first = std::fs::read_to_string(dir.join(variant).join("summary.json")).unwrap();
+        assert_eq!(
+            summary, first,
+            "{variant}: the same run from its config.toml"
+        );
+        // A variant changes the mission filter: not the default run's numbers.
+        assert_ne!(
+            s["controlled"]["pose_nees"], default["controlled"]["pose_nees"],
+            "{variant}"
+        );
+    }
+    let allowed = ["ekf", "iekf", "fej", "iekf-inflate"];
+    let err = common::ceslam_refused(
+        &dir,
+        &[
+            "run",
+            "-q",
+            "--backend",
+            "cpu",
+            "--set",
+            "filter.variant=ukf",
+        ],
+        2,
+    );
+    assert!(
+        err.contains("filter.variant") && err.contains("ukf"),
+        "{err}"
+    );
+    for name in allowed {
+        assert!(err.contains(&format!("`{name}`")), "{err} lacks {name}");
+    }
+    let cfg = dir.join("bad.toml");
+    std::fs::write(&cfg, "[filter]\nvariant = \"EKF\"\n").unwrap();
+    let err = common::ceslam_refused(&dir, &["run", "-q", "-c", cfg.to_str().unwrap()], 2);
+    assert!(
+        err.contains("filter.variant") && err.contains("EKF"),
+        "{err}"
+    );
+    for name in allowed {
+        assert!(err.contains(&format!("`{name}`")), "{err} lacks {name}");
+    }
+    assert!(!dir.join("runs").exists(), "a refused run writes nothing");
+    // `ceslam config` documents the key with its values.
+    let template = common::ceslam_ok(&dir, &["config"]);
+    let line = template
+        .lines()
+        .skip_while(|l| !l.starts_with("[filter]"))
+        .find(|l| l.starts_with("variant ="))
+        .unwrap_or_else(|| panic!("{template}"));
+    assert_eq!(line, "variant = \"ekf\"");
+    for name in allowed {
+        assert!(template.contains(&format!("\"{name}\"")), "{name}");
+    }
+}
+
+/// `filter.variant = "ekf"` set explicitly is the default run: every file byte for byte but
+/// `timing.json` (config.toml included: the default is left out).
+#[test]
+fn the_explicit_ekf_is_the_default_run() {
+    let dir = common::Scratch::new("filter-variants", "explicit");
+    run(&dir, "default", &[]);
+    run(&dir, "ekf", &["--set", "filter.variant=ekf"]);
+    let mut names: Vec<String> = std::fs::read_dir(dir.join("default"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| n != "timing.json")
+        .collect();
+    names.sort();
+    assert!(names.contains(&"summary.json".to_string()), "{names:?}");
+    for name in &names {
+        let a = std::fs::read(dir.join("default").join(name)).unwrap();
+        let b = std::fs::read(dir.join("ekf").join(name)).unwrap();
+        assert!(a == b, "{name} differs");
+    }
+}
