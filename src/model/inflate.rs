@@ -65,16 +65,16 @@ pub fn pose_scale(
     if nis(MAX_SCALE) > target {
         return Some(MAX_SCALE);
     }
-    let (mut lo, mut hi) = (0.0f64, MAX_SCALE.ln());
+    let (mut lo, mut hi) = (0.0f64, crate::math::ln(MAX_SCALE));
     for _ in 0..60 {
         let mid = 0.5 * (lo + hi);
-        if nis(mid.exp()) > target {
+        if nis(crate::math::exp(mid)) > target {
             lo = mid;
         } else {
             hi = mid;
         }
     }
-    Some(hi.exp())
+    Some(crate::math::exp(hi))
 }
 
 /// `P ← D P D`, `D = diag(μ` on the pose, `1` on the map`)`, on the packed triangle of an

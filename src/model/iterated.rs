@@ -60,7 +60,10 @@ fn cost(
 /// `max_iterations` Gauss-Newton linearisations (at least one; with one it is the EKF update).
 /// `scratch` is [`joint_update`]'s. Returns the number of linearisations used, the final
 /// covariance's included.
-#[allow(clippy::too_many_arguments)]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the shared kernel's arguments (measurement_update's) and the iteration's buffers and cap"
+)]
 pub fn iterated_update(
     params: &Params<f64>,
     x: &mut [f64],
