@@ -372,6 +372,13 @@ fn shader_source_prints_the_pipelines_module() {
             TcmVariant::Tiles,
         ),
         (
+            "panel",
+            100,
+            RolloutMode::Expected,
+            CostKind::Tcm,
+            TcmVariant::Panel,
+        ),
+        (
             "global",
             61,
             RolloutMode::Sampled,
@@ -413,6 +420,15 @@ fn shader_source_prints_the_pipelines_module() {
             cost,
             mode,
             variant,
+            block: ceslam::eval::gpu::PANEL_BLOCK,
+        };
+        let layout = if variant == TcmVariant::Panel {
+            ceslam::eval::gpu::tcm_panel::fit_block(
+                layout,
+                ceslam::eval::shader_report::REPORT_WORKGROUP_BYTES,
+            )
+        } else {
+            layout
         };
         assert!(
             comment.starts_with("// ceslam bench --shader-source"),
