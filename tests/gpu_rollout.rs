@@ -1242,7 +1242,7 @@ fn panel_kernel_matches_global_and_the_cpu_mirror() {
                 "{what}: panel vs f32 mirror {e32:e} > {TOL_F32:e}"
             );
             assert!(
-                flips <= flips_allowed(ev, count * samples as usize),
+                flips <= flips_allowed(count * samples as usize),
                 "{what}: {flips} flips"
             );
             worst = worst.max(e32);
