@@ -27,7 +27,8 @@
 // the sector's tables; sampled mode draws the truth x = x̂ + L z from the belief, drives it and
 // the EKF with Philox4x32-10 noise keyed as in `src/rng.rs`, and decides visibility on the
 // truth. TCM's terminal cost is trace(P), TUO's −(landmark-steps seen); the cost is the mean
-// terminal over the samples plus ½ R Σ_k η_k² (Eqs. 24-26), +∞ when θ leaves ±θ_max.
+// terminal over the samples plus ½ R Σ_k η_k² (Eqs. 24-26), +∞ when θ leaves ±θ_max or ends
+// the sector unable to stop inside it (`stop_point`).
 //
 // # Work units, dispatches and the loop budget
 // The steps of a sector are cut into units: unit u = k·UNITS + i is the predict of step k
@@ -110,6 +111,10 @@ struct Sector {
     iteration: u32,
     part_first: u32,
     common_word: u32,
+    brake_step: f32,
+    brake_box: f32,
+    inv_brake_box: f32,
+    brake_tail: f32,
 }
 
 struct Chunk {
@@ -646,8 +651,23 @@ fn visible_word(word: u32) -> u32 {
 // ---------------------------------------------------------------------------------------------
 // Entry points.
 
+// Where θ comes to rest from (theta, omega) at a box boundary under the least-travel braking
+// profile with η held per box, |η| ≤ a_max (stopping.rs `Braking::stop_point`, the same
+// operations in the same order): m whole boxes of full braking, s = K m steps, then the box that
+// leaves ω = 0; θ + sgn(ω) δt (s|ω| − a_max δt s(s+1)/2 + r (K−1)/2), r = |ω| − m a_max K δt.
+fn stop_point(theta: f32, omega: f32) -> f32 {
+    let w = abs(omega);
+    let m = max(ceil(w * sectors[sid].inv_brake_box) - 1.0, 0.0);
+    let s = m * f32(sectors[sid].steps_per_box);
+    let r = fma(-m, sectors[sid].brake_box, w);
+    let full = fma(-sectors[sid].brake_step, 0.5 * s * (s + 1.0), s * w);
+    let steps = fma(r, sectors[sid].brake_tail, full);
+    return fma(select(steps, -steps, omega < 0.0), sectors[sid].dt, theta);
+}
+
 // Actuation ½ R Σ η² and feasibility of the nominal θ path (rollout.rs `actuation`), over steps
-// [begin, end); one thread per candidate. Also clears the candidate's sample sums.
+// [begin, end); one thread per candidate: inside ±θ_max at every step and, at the sector's end,
+// able to come to rest inside (`stop_point`). Also clears the candidate's sample sums.
 @compute @workgroup_size(SINGLE_WORKGROUP_SIZE)
 fn prepare(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c = gid.x;
@@ -673,7 +693,11 @@ fn prepare(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (chunk.end == sectors[sid].steps && cs.feasible != 0u) {
-            cs.act = 0.5 * sectors[sid].actuation_weight * cs.sum;
+            if (abs(stop_point(cs.theta, cs.omega)) > sectors[sid].theta_max) {
+                cs.feasible = 0u;
+            } else {
+                cs.act = 0.5 * sectors[sid].actuation_weight * cs.sum;
+            }
         }
     }
     cand[c] = cs;

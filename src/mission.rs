@@ -233,6 +233,18 @@ impl Run {
         }
     }
 
+    /// Steps of the whole run (recognition orbits included) whose true `|θ|` exceeds
+    /// `theta_max`, and the largest `|θ| − theta_max` over them (0 when there are none).
+    pub fn theta_outside(&self, theta_max: f64) -> (u64, f64) {
+        self.steps
+            .iter()
+            .map(|s| s.truth[4].abs() - theta_max)
+            .filter(|&excess| excess > 0.0)
+            .fold((0, 0.0), |(n, largest), excess| {
+                (n + 1, excess.max(largest))
+            })
+    }
+
     /// Landmark-steps under observation over global steps `from..=to`.
     pub fn observed(&self, from: u32, to: u32) -> u64 {
         self.steps

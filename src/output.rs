@@ -225,6 +225,91 @@ pub fn consistency_warnings(report: &MissionReport) -> Vec<String> {
     out
 }
 
+/// One twin's true θ against its bound ±θ_max over the whole run (recognition orbits included,
+/// which the twins share).
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct TwinThetaBound {
+    /// Filter steps whose true `|θ|` exceeds θ_max.
+    pub steps_outside: u64,
+    /// The largest `|θ| − θ_max` over those steps, radians (0 when θ never left the bound).
+    #[serde(serialize_with = "json_number")]
+    pub max_excursion_rad: f64,
+}
+
+/// Both twins' true θ against ±θ_max (`summary.json`'s `theta_bound`).
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct ThetaBound {
+    /// The bound θ_max, radians.
+    #[serde(serialize_with = "json_number")]
+    pub theta_max_rad: f64,
+    /// Filter steps of each twin's run, the steps counted.
+    pub steps: u64,
+    /// The controlled run.
+    pub controlled: TwinThetaBound,
+    /// The uncontrolled twin.
+    pub uncontrolled: TwinThetaBound,
+}
+
+impl ThetaBound {
+    /// The twins of `report` against their bound.
+    pub fn of(report: &MissionReport) -> ThetaBound {
+        let theta_max = report.scenario.params.theta_max;
+        let twin = |run: &Run| {
+            let (steps_outside, max_excursion_rad) = run.theta_outside(theta_max);
+            TwinThetaBound {
+                steps_outside,
+                max_excursion_rad,
+            }
+        };
+        ThetaBound {
+            theta_max_rad: theta_max,
+            steps: report.controlled.steps.len() as u64,
+            controlled: twin(&report.controlled),
+            uncontrolled: twin(&report.uncontrolled),
+        }
+    }
+}
+
+/// One stderr line per twin whose true θ spent steps outside ±θ_max (naming the twin, the
+/// steps and the largest excursion), and one when sectors had nothing feasible and ran the
+/// recovery profile; empty for a run that kept θ inside its bound.
+pub fn bound_warnings(report: &MissionReport) -> Vec<String> {
+    let s = Summary::of(report);
+    let b = &s.theta_bound;
+    let sigma = report.config.truth.process_sigma[4];
+    // A bound the noise of one step can cross: no profile holds θ inside it.
+    let hint = if b.theta_max_rad <= 3.0 * sigma {
+        format!(
+            "; θ_max is within 3σ of the truth's θ process noise per step (σ = {sigma} rad), \
+             which no profile can hold"
+        )
+    } else {
+        String::new()
+    };
+    let mut out = Vec::new();
+    for (name, tw) in [
+        ("controlled", &b.controlled),
+        ("uncontrolled", &b.uncontrolled),
+    ] {
+        if tw.steps_outside > 0 {
+            out.push(format!(
+                "the {name} run's true θ was outside ±θ_max = ±{:.6} rad in {} of {} steps, by up \
+                 to {:.6} rad (summary.json, theta_bound){hint}",
+                b.theta_max_rad, tw.steps_outside, b.steps, tw.max_excursion_rad
+            ));
+        }
+    }
+    if s.sectors_recovery > 0 {
+        out.push(format!(
+            "{} of {} planned sectors found no feasible profile (the null profile and every CE \
+             candidate leave ±θ_max or end unable to stop inside it); the recovery profile steered \
+             θ back (sectors.csv, recovery)",
+            s.sectors_recovery, s.sectors_planned
+        ));
+    }
+    out
+}
+
 /// The run's summary, as written to `summary.json`.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Summary {
@@ -250,6 +335,8 @@ pub struct Summary {
     /// Sectors where the null profile and every CE candidate were infeasible and the
     /// recovery profile was applied.
     pub sectors_recovery: usize,
+    /// Both twins' true θ against ±θ_max: steps outside and the largest excursion.
+    pub theta_bound: ThetaBound,
     /// Rollouts run.
     pub rollouts: u64,
     /// Planned against realised, summed over the planned sectors (`sectors.csv`): the cost
@@ -307,6 +394,7 @@ impl Summary {
             sectors_applied: report.sectors.iter().filter(|s| s.applied).count(),
             sectors_planned: report.sectors.len(),
             sectors_recovery: report.sectors.iter().filter(|s| s.recovery).count(),
+            theta_bound: ThetaBound::of(report),
             rollouts: report.rollouts,
             predicted_cost,
             realised_cost,
@@ -941,7 +1029,7 @@ pub fn summary_table(report: &MissionReport, timing: &Timing) -> String {
     if s.sectors_recovery > 0 {
         let _ = writeln!(
             t,
-            "recovery: {} of {} sectors had no feasible profile (null and every CE candidate leave ±θ_max); the recovery profile steered θ back",
+            "recovery: {} of {} sectors had no feasible profile (null and every CE candidate leave ±θ_max or end unable to stop inside it); the recovery profile steered θ back",
             s.sectors_recovery, s.sectors_planned
         );
     }

@@ -154,6 +154,10 @@ fn host_structs_match_wgsl_declarations() {
         iteration,
         part_first,
         common_word,
+        brake_step,
+        brake_box,
+        inv_brake_box,
+        brake_tail,
     );
     let chunk = host_offsets!(
         ChunkUniform,

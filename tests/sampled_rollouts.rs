@@ -464,3 +464,69 @@ fn sample_feasibility_judges_the_references_theta() {
         );
     }
 }
+
+/// `planner.feasibility = "samples"` applies the stopping screen to each sample's true end
+/// state (its final θ with the sector's final rate): with an outward rate at the end and θ_max
+/// set above every sample's largest |θ| and the nominal stopping point, but below the stopping
+/// point of the sample that ends furthest out, the candidate is feasible under "mean" and
+/// infeasible under "samples", because of that sample's stop alone.
+#[test]
+fn sample_feasibility_includes_each_samples_stop() {
+    use ceslam::eval::rollout::{sample_leaves_bound, sample_theta};
+    let p = problem_for(false, CostKind::Tcm);
+    let mut d = p.f64.clone();
+    // Accelerate outwards in the first box, coast after: an outward rate at the sector's end.
+    let mut eta = vec![0.0f64; p.boxes];
+    eta[0] = 0.4;
+    let key = (p.seed, p.sector, 0, 0);
+    let k = 8u32;
+    let (mut nominal, mut omega) = (d.x0[4], d.omega0);
+    for step in 0..d.steps {
+        omega = eta[step / d.steps_per_box].mul_add(d.params.dt, omega);
+        nominal = omega.mul_add(d.params.dt, nominal);
+    }
+    assert!(omega > 0.0 && d.braking.stop_point(0.0, omega) > 0.0);
+    let paths: Vec<(f64, f64)> = (0..k)
+        .map(|sample| sample_theta(&d, key, sample, &eta, Draws::Philox))
+        .collect();
+    let largest = paths.iter().map(|p| p.1).fold(0.0, f64::max);
+    let stops: Vec<f64> = paths
+        .iter()
+        .map(|p| d.braking.stop_point(p.0, omega))
+        .collect();
+    let furthest = stops.iter().copied().fold(f64::MIN, f64::max);
+    let floor = largest
+        .max(d.braking.stop_point(nominal, omega))
+        .max(nominal.abs())
+        .max(d.x0[4].abs());
+    assert!(
+        floor < furthest,
+        "a bound between the paths' {largest} and the nominal stop and the furthest stop {furthest}"
+    );
+    d.params.theta_max = 0.5 * (floor + furthest);
+    let mut s = Scratch::new(d.n);
+    let judge = |feasibility, s: &mut Scratch<f64>| {
+        sampled_with(
+            &d,
+            CostKind::Tcm,
+            &Risk::MEAN,
+            feasibility,
+            key,
+            k,
+            &eta,
+            s,
+            Draws::Philox,
+        )
+        .cost
+    };
+    assert!(judge(Feasibility::Mean, &mut s).is_finite());
+    assert!(judge(Feasibility::Samples, &mut s).is_infinite());
+    for (sample, &stop) in stops.iter().enumerate() {
+        assert_eq!(
+            sample_leaves_bound(&d, key, sample as u32, &eta, Draws::Philox),
+            stop > d.params.theta_max,
+            "sample {sample}: stops at {stop}, bound {}",
+            d.params.theta_max
+        );
+    }
+}

@@ -293,7 +293,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let shown = folder.dir().display().to_string();
     let dir = ceslam::output::write_run(folder, &report, &timing)
         .with_context(|| format!("writing the run folder {shown}"))?;
-    for warning in ceslam::output::consistency_warnings(&report) {
+    for warning in ceslam::output::bound_warnings(&report)
+        .into_iter()
+        .chain(ceslam::output::consistency_warnings(&report))
+    {
         eprintln!("warning: {warning}");
     }
     if args.json {

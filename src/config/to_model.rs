@@ -45,6 +45,7 @@ impl Params<f64> {
             half_el: c.sensor.half_fov_elevation_deg.to_radians(),
             psi0: c.sensor.psi0_deg.to_radians(),
             theta_max: c.sensor.theta_max_deg.to_radians(),
+            a_max: c.sensor.a_max,
             q: f.process_sigma.map(|s| s * s),
             q_sigma: f.process_sigma,
             r: f.measurement_sigma.map(|s| s * s),

@@ -19,6 +19,7 @@ pub mod rollout;
 pub mod sampled;
 #[cfg(feature = "gpu")]
 pub mod shader_report;
+pub mod stopping;
 
 pub use problem::SectorProblem;
 
@@ -36,7 +37,7 @@ pub trait Evaluator {
     /// Writes into `costs[c]` the cost of candidate `c`, whose `m` box accelerations are
     /// `candidates[c·m .. (c+1)·m]`. `iteration` keys the random numbers (MODEL.md §9), and
     /// each candidate draws its own paths ([`Paths::Own`]). Infeasible candidates (θ leaves
-    /// ±θ_max) get `+∞`. [`Evaluator::evaluate_many`] with one request.
+    /// ±θ_max, or ends the sector unable to stop inside it) get `+∞`. [`Evaluator::evaluate_many`] with one request.
     fn evaluate(
         &mut self,
         problem: &SectorProblem,

@@ -8,6 +8,7 @@
 
 use super::kinds::{CostKind, Feasibility, RiskForm, RolloutMode};
 use super::risk::Risk;
+use super::stopping::Braking;
 use crate::error::{Error, Result};
 use crate::model::filter::{at, packed_len, row, slot_base};
 use crate::model::orbit::{motion_jacobian, step_pose, POSE};
@@ -51,6 +52,9 @@ pub struct SectorData<T> {
     pub omega0: T,
     /// Actuation weight `R`.
     pub actuation_weight: T,
+    /// The stopping screen's constants (`a_max`, `δt`, steps per box), applied at the sector's
+    /// end.
+    pub braking: Braking<T>,
     /// Per step: the φ column of `F` (at the heading before the step).
     pub g: Vec<[T; 3]>,
     /// Per step and landmark (`k·Ñ + i`): bearing on the nominal path.
@@ -179,6 +183,7 @@ impl SectorProblem {
             chol,
             omega0: belief.omega,
             actuation_weight: spec.actuation_weight,
+            braking: Braking::new(params, steps_per_box),
             g,
             bearing,
             in_range,
@@ -247,6 +252,7 @@ impl SectorData<f64> {
             chol_cols: v(&self.chol_cols),
             omega0: T::of(self.omega0),
             actuation_weight: T::of(self.actuation_weight),
+            braking: self.braking.cast(),
             g: self.g.iter().map(|g| g.map(T::of)).collect(),
             bearing: v(&self.bearing),
             in_range: self.in_range.clone(),

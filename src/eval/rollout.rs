@@ -7,9 +7,10 @@
 //! Per step `k` of the sector, with `η` the box's acceleration:
 //! `ω ← ω + η δt`, `θ ← θ + ω δt` (Eq. 34, then Eq. 14), the predict, then the updates of the
 //! visible mapped landmarks in slot order. A candidate whose nominal θ leaves ±θ_max at any
-//! step is infeasible: its cost is `+∞`. Nominal θ is the belief's θ integrated with the
-//! candidate's rates, the same in both modes. The actuation cost is `Σ_k ½ R η_k²` over the
-//! sector's filter steps.
+//! step, or ends the sector where the sensor can no longer come to rest inside ±θ_max
+//! ([`super::stopping`]), is infeasible: its cost is `+∞`. Nominal θ is the belief's θ
+//! integrated with the candidate's rates, the same in both modes. The actuation cost is
+//! `Σ_k ½ R η_k²` over the sector's filter steps.
 
 use super::kinds::{CostKind, Feasibility};
 use super::problem::SectorData;
@@ -88,7 +89,8 @@ pub struct RolloutCost<T> {
 }
 
 impl<T: Real> RolloutCost<T> {
-    /// The cost of a candidate whose nominal θ leaves ±θ_max: `+∞`, nothing observed.
+    /// The cost of a candidate whose nominal θ leaves ±θ_max (or cannot stop inside it at
+    /// the sector's end): `+∞`, nothing observed.
     pub fn infeasible() -> Self {
         RolloutCost {
             cost: T::infinity(),
@@ -97,7 +99,10 @@ impl<T: Real> RolloutCost<T> {
     }
 }
 
-/// `½ R Σ_k η_k²` and the feasibility of the nominal θ path.
+/// `½ R Σ_k η_k²` and the feasibility of the nominal θ path: inside ±θ_max at every step, and
+/// at the sector's end a state from which the sensor can still come to rest inside
+/// ([`can_stop`](super::stopping::Braking::can_stop); the shader's `prepare` runs the same
+/// operations).
 #[inline(always)]
 fn actuation<T: Real>(d: &SectorData<T>, eta: &[T]) -> Option<T> {
     let dt = d.params.dt;
@@ -113,7 +118,19 @@ fn actuation<T: Real>(d: &SectorData<T>, eta: &[T]) -> Option<T> {
             return None;
         }
     }
+    if !d.braking.can_stop(d.params.theta_max, theta, omega) {
+        return None;
+    }
     Some(T::of(0.5) * d.actuation_weight * sum)
+}
+
+/// The nominal rate at the sector's end (`ω ← ω + η δt` over its steps, as [`actuation`]).
+fn end_rate<T: Real>(d: &SectorData<T>, eta: &[T]) -> T {
+    let mut omega = d.omega0;
+    for k in 0..d.steps {
+        omega = eta[k / d.steps_per_box].mul_add(d.params.dt, omega);
+    }
+    omega
 }
 
 crate::simd::multiversioned! {
@@ -189,8 +206,14 @@ fn expected_body<T: Real>(
     }
 }
 
-/// Whether sample `sample`'s true θ leaves ±θ_max at any step of the sector
-/// (`planner.feasibility = "samples"`): [`sample_theta`]'s largest `|θ|` above θ_max.
+/// Whether sample `sample`'s true θ leaves ±θ_max at any step of the sector, or ends it where
+/// the sensor can no longer come to rest inside ±θ_max (`planner.feasibility = "samples"`):
+/// [`sample_theta`]'s largest `|θ|` above θ_max, or its final θ with the sector's final rate
+/// (the process noise moves θ, not ω) failing
+/// [`can_stop`](super::stopping::Braking::can_stop). The stopping screen applies to each
+/// sample's true end state as it does to the nominal one: "samples" judges the bound on every
+/// path the candidate is scored on, and a sample that cannot stop leaves the bound in the next
+/// sector whatever is planned there.
 pub fn sample_leaves_bound<T: Real>(
     d: &SectorData<T>,
     key: (u64, u32, u32, u32),
@@ -198,7 +221,11 @@ pub fn sample_leaves_bound<T: Real>(
     eta: &[T],
     draws: Draws,
 ) -> bool {
-    sample_theta(d, key, sample, eta, draws).1 > d.params.theta_max
+    let (theta, largest) = sample_theta(d, key, sample, eta, draws);
+    largest > d.params.theta_max
+        || !d
+            .braking
+            .can_stop(d.params.theta_max, theta, end_rate(d, eta))
 }
 
 /// Sample `sample`'s true θ at the sector's end and its largest `|θ|` over the sector's steps.

@@ -66,6 +66,8 @@ pub struct Params<T> {
     pub psi0: T,
     /// Largest `|θ|`, radians.
     pub theta_max: T,
+    /// Largest `|η|`, the sensor's angular acceleration bound `a_max`, rad/s².
+    pub a_max: T,
     /// Filter process noise variances `Q` on `[x, y, z, φ, θ]`.
     pub q: [T; 5],
     /// Filter process noise σ (for sampled rollouts).
@@ -93,6 +95,7 @@ impl Params<f64> {
             half_el: T::of(self.half_el),
             psi0: T::of(self.psi0),
             theta_max: T::of(self.theta_max),
+            a_max: T::of(self.a_max),
             q: self.q.map(T::of),
             q_sigma: self.q_sigma.map(T::of),
             r: v3(self.r),

@@ -137,3 +137,78 @@ fn trajectory_starts_at_step_0_with_the_h_frame_and_csv_conventions_hold() {
         "no empty field"
     );
 }
+
+/// `summary.json`'s `theta_bound` counts each twin's steps with the true `|θ|` above θ_max and
+/// the largest excursion, as `trajectory.csv` has them, and the run says so on stderr (also
+/// with `-q`), naming the twin: with θ_max = 0.01° the process noise keeps θ outside nearly all
+/// the time, nothing planned is feasible and every sector runs the recovery profile, which is
+/// said too. A default run keeps θ inside and says nothing of it (its 10 candidates may still
+/// find nothing feasible in a sector, which is said).
+#[test]
+fn theta_outside_its_bound_is_counted_and_warned() {
+    let dir = temp_dir("theta-bound");
+    let out = ceslam(
+        &dir,
+        &run_args(&["--set", "sensor.theta_max_deg=0.01", "--out", "X"]),
+    );
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(out.status.success(), "{err}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("X/summary.json")).unwrap())
+            .unwrap();
+    let b = &s["theta_bound"];
+    let theta_max = 0.01f64.to_radians();
+    assert!(
+        (b["theta_max_rad"].as_f64().unwrap() - theta_max).abs() < 1e-15,
+        "{b}"
+    );
+    assert_eq!(b["steps"].as_u64(), Some(600), "{b}");
+    let traj = std::fs::read_to_string(dir.join("X/trajectory.csv")).unwrap();
+    for twin in ["controlled", "uncontrolled"] {
+        let excess: Vec<f64> = column(&traj, twin, "true_theta")[1..]
+            .iter()
+            .map(|v| v.parse::<f64>().unwrap().abs() - theta_max)
+            .filter(|&e| e > 0.0)
+            .collect();
+        let steps = b[twin]["steps_outside"].as_u64().unwrap();
+        let largest = b[twin]["max_excursion_rad"].as_f64().unwrap();
+        assert_eq!(steps, excess.len() as u64, "{twin}: {b}");
+        assert!(steps > 500, "{twin}: {b}");
+        // serde_json's default parser (without `float_roundtrip`) may read a number one ulp
+        // off what was written; the CSV's `{x}` numbers parse exactly.
+        let from_csv = excess.iter().copied().fold(0.0, f64::max);
+        assert!(
+            (largest - from_csv).abs() <= 2.0 * f64::EPSILON * from_csv,
+            "{twin}: {largest} against {from_csv}"
+        );
+        let said = format!("warning: the {twin} run's true θ was outside ±θ_max = ±0.000175 rad in {steps} of 600 steps, by up to {largest:.6} rad");
+        assert!(err.contains(&said), "{twin}: `{said}` not in\n{err}");
+    }
+    assert!(
+        err.contains("θ_max is within 3σ of the truth's θ process noise per step (σ = 0.005 rad)"),
+        "{err}"
+    );
+    let recovered = s["sectors_recovery"].as_u64().unwrap();
+    assert!(recovered >= 1, "{s}");
+    let said = format!("warning: {recovered} of 6 planned sectors found no feasible profile");
+    assert!(err.contains(&said), "`{said}` not in\n{err}");
+
+    let out = ceslam(&dir, &run_args(&["--out", "D"]));
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(out.status.success(), "{err}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("D/summary.json")).unwrap())
+            .unwrap();
+    for twin in ["controlled", "uncontrolled"] {
+        assert_eq!(
+            s["theta_bound"][twin]["steps_outside"].as_u64(),
+            Some(0),
+            "{s}"
+        );
+        assert_eq!(
+            s["theta_bound"][twin]["max_excursion_rad"].as_f64(),
+            Some(0.0)
+        );
+    }
+    assert!(!err.contains("true θ was outside"), "{err}");
+}

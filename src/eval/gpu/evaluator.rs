@@ -1159,6 +1159,10 @@ fn push_tables(
         iteration: 0,
         part_first: 0,
         common_word: OWN_PATHS,
+        brake_step: d.braking.per_step,
+        brake_box: d.braking.per_box,
+        inv_brake_box: d.braking.inv_per_box,
+        brake_tail: d.braking.tail,
     })
 }
 

@@ -133,6 +133,15 @@ pub struct SectorUniform {
     /// The candidate word every candidate of the part draws under ([`crate::eval::Paths`]),
     /// `OWN_PATHS` (`u32::MAX`) for each candidate its own.
     pub common_word: u32,
+    /// Stopping screen: `a_max δt`, the rate one step of full braking removes
+    /// ([`crate::eval::stopping::Braking`]).
+    pub brake_step: f32,
+    /// Stopping screen: `a_max K δt`, the rate one box of full braking removes.
+    pub brake_box: f32,
+    /// Stopping screen: `1 / (a_max K δt)`.
+    pub inv_brake_box: f32,
+    /// Stopping screen: `(K − 1) / 2`.
+    pub brake_tail: f32,
 }
 
 /// How the kernels bind a buffer (`@group(0)`), host side of the shader's declarations.

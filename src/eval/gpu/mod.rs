@@ -8,7 +8,7 @@
 //!
 //! # Kernels
 //! - `prepare` (one thread per candidate): actuation `½ R Σ η²` and the feasibility of the
-//!   nominal θ path.
+//!   nominal θ path, the stopping screen at its end included ([`crate::eval::stopping`]).
 //! - `init` (one workgroup per rollout): the rollout's start state; in sampled mode the truth
 //!   `x̂ + L z`.
 //! - TCM, one workgroup per rollout, in one of three variants ([`TcmVariant`], chosen from the
