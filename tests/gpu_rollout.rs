@@ -322,8 +322,12 @@ fn elites(costs: &[f64], fraction: f64) -> Vec<usize> {
 /// `Braking::can_stop`): one box of outward acceleration `s`, then coasting, keeps the nominal
 /// θ inside ±θ_max up to a larger `s` than the one from which the sensor can still stop inside,
 /// so the screen alone rejects the profiles between. GPU and f32 mirror agree on every profile
-/// of a sweep through that edge and on the two adjacent profiles, bisected in `s` until one
-/// rounding of the f32 arithmetic decides, where one is feasible and the other not.
+/// of a sweep through that edge. At the edge itself, bisected in `s` until one rounding
+/// decides, lavapipe (Mesa 22.3) is bit for bit the same expression with every `fma` computed
+/// as a rounded product and a rounded sum (measured: its edge is exactly that emulation's,
+/// one f32 step of `s` from the mirror's, whose `mul_add` is fused); so the two edges are
+/// asserted within one f32 step of each other and, on lavapipe, the GPU's to be the
+/// emulation's.
 #[test]
 #[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
 fn the_stopping_screen_matches_cpu() {
@@ -337,103 +341,90 @@ fn the_stopping_screen_matches_cpu() {
                 v[0] = s;
                 v
             };
-            // The nominal θ path of the f32 mirror (rollout.rs `actuation`'s loop) and its end.
-            let path = |s: f64| {
+            // The nominal θ path and its end, with `fma` fused (the mirror, rollout.rs
+            // `actuation`) or as a rounded product and a rounded sum (lavapipe).
+            let path = |s: f64, fused: bool| {
+                let fma = |a: f32, b: f32, c: f32| if fused { a.mul_add(b, c) } else { a * b + c };
                 let eta: Vec<f32> = profile(s).iter().map(|&e| e as f32).collect();
                 let (mut omega, mut theta, mut inside) = (d.omega0, d.x0[4], true);
                 for k in 0..d.steps {
-                    omega = eta[k / d.steps_per_box].mul_add(d.params.dt, omega);
-                    theta = omega.mul_add(d.params.dt, theta);
+                    omega = fma(eta[k / d.steps_per_box], d.params.dt, omega);
+                    theta = fma(omega, d.params.dt, theta);
                     inside &= theta.abs() <= d.params.theta_max;
                 }
                 (inside, theta, omega)
             };
+            // `stop_point` with every fma unfused (stopping.rs's expression otherwise).
+            let unfused = |s: f64| {
+                let (inside, theta, omega) = path(s, false);
+                let b = d.braking;
+                let w = omega.abs();
+                let m = ((w * b.inv_per_box).ceil() - 1.0).max(0.0);
+                let st = m * b.steps;
+                let r = -m * b.per_box + w;
+                let full = -b.per_step * (0.5 * st * (st + 1.0)) + st * w;
+                let steps = r * b.tail + full;
+                let signed = if omega < 0.0 { -steps } else { steps };
+                inside && (signed * b.dt + theta).abs() <= d.params.theta_max
+            };
             let feasible = |s: f64| cpu_scores(&p, d, 0, &profile(s))[0].0.is_finite();
-            let (mut lo, mut hi) = (0.3, 0.76);
-            assert!(feasible(lo), "{cost}: s = {lo} is feasible");
-            let (inside, theta, omega) = path(hi);
-            assert!(inside && !feasible(hi), "{cost}: s = {hi}: inside all the way ({inside}, θ {theta}, ω {omega}) but unable to stop");
-            while hi - lo > 1e-15 {
-                let mid = 0.5 * (lo + hi);
-                if feasible(mid) {
-                    lo = mid;
-                } else {
-                    hi = mid;
+            let edge = |f: &mut dyn FnMut(f64) -> bool| {
+                let (mut lo, mut hi) = (0.3, 0.76);
+                assert!(
+                    f(lo) && !f(hi),
+                    "{cost}: the edge lies between {lo} and {hi}"
+                );
+                while hi - lo > 1e-15 {
+                    let mid = 0.5 * (lo + hi);
+                    if f(mid) {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
                 }
-            }
+                (lo, hi)
+            };
+            let (inside, theta, omega) = path(0.76, true);
             assert!(
-                path(hi).0 && feasible(lo) && !feasible(hi),
-                "{cost}: edge {lo} {hi}"
+                inside,
+                "{cost}: s = 0.76 stays inside all the way (θ {theta}, ω {omega}) but cannot stop"
             );
-            {
-                let mut gpu_feasible = |s: f64| {
-                    let mut c = [0.0];
-                    ev.evaluate(&p, 0, &profile(s), &mut c).unwrap();
-                    c[0].is_finite()
-                };
-                let (mut glo, mut ghi) = (0.3, 0.76);
-                while ghi - glo > 1e-15 {
-                    let mid = 0.5 * (glo + ghi);
-                    if gpu_feasible(mid) {
-                        glo = mid;
-                    } else {
-                        ghi = mid;
-                    }
-                }
-                // Unfused emulation: every fma as a rounded product then a rounded sum.
-                let unfused = |s: f64| {
-                    let eta: Vec<f32> = profile(s).iter().map(|&e| e as f32).collect();
-                    let (mut omega, mut theta, mut inside) = (d.omega0, d.x0[4], true);
-                    for k in 0..d.steps {
-                        omega = eta[k / d.steps_per_box] * d.params.dt + omega;
-                        theta = omega * d.params.dt + theta;
-                        inside &= theta.abs() <= d.params.theta_max;
-                    }
-                    let b = d.braking;
-                    let w = omega.abs();
-                    let m = ((w * b.inv_per_box).ceil() - 1.0).max(0.0);
-                    let st = m * b.steps;
-                    let r = -m * b.per_box + w;
-                    let full = -b.per_step * (0.5 * st * (st + 1.0)) + st * w;
-                    let steps = r * b.tail + full;
-                    let signed = if omega < 0.0 { -steps } else { steps };
-                    let stop = signed * b.dt + theta;
-                    inside && stop.abs() <= d.params.theta_max
-                };
-                let (mut ulo, mut uhi) = (0.3, 0.76);
-                while uhi - ulo > 1e-15 {
-                    let mid = 0.5 * (ulo + uhi);
-                    if unfused(mid) {
-                        ulo = mid;
-                    } else {
-                        uhi = mid;
-                    }
-                }
-                println!("DEBUG unfused edge {ulo} {uhi} ({} {}), gpu edge {glo} {ghi}", ulo as f32, uhi as f32);
-                for s in [lo, hi, glo, ghi] {
-                    let (_, th, om) = path(s);
-                    let b = d.braking;
-                    println!("DEBUG {cost} s {s} ({}) θ {th:e} ω {om:e} stop {:e} max {:e} gpu {}", s as f32, b.stop_point(th, om), d.params.theta_max, gpu_feasible(s));
-                }
+            let mirror_edge = edge(&mut |s| feasible(s));
+            let mut gpu_feasible = |s: f64| {
+                let mut c = [0.0];
+                ev.evaluate(&p, 0, &profile(s), &mut c).unwrap();
+                c[0].is_finite()
+            };
+            let gpu_edge = edge(&mut gpu_feasible);
+            let step =
+                |a: f64, b: f64| ((a as f32).to_bits() as i64 - (b as f32).to_bits() as i64).abs();
+            assert!(
+                step(gpu_edge.0, mirror_edge.0) <= 1,
+                "{cost}: GPU edge {gpu_edge:?}, mirror edge {mirror_edge:?}"
+            );
+            if exact(ev) {
+                assert_eq!(
+                    gpu_edge,
+                    edge(&mut |s| unfused(s)),
+                    "{cost}: lavapipe's edge"
+                );
             }
             let mut cands = Vec::new();
-            for s in [lo, hi]
-                .into_iter()
-                .chain((0..64).map(|i| 0.3 + 0.46 * f64::from(i) / 63.0))
-            {
-                cands.extend(profile(s));
+            // Dense in [0.70, 0.76], across the edge, and a few below it.
+            for i in 0..64 {
+                cands.extend(profile(0.70 + 0.06 * f64::from(i) / 63.0));
+            }
+            for i in 0..16 {
+                cands.extend(profile(0.3 + 0.4 * f64::from(i) / 16.0));
             }
             let count = cands.len() / m;
             let mut gpu = vec![0.0; count];
             ev.evaluate(&p, 0, &cands, &mut gpu).unwrap();
             let mirror = cpu_scores(&p, d, 0, &cands);
             let screened = (0..count)
-                .filter(|&c| path(cands[c * m]).0 && mirror[c].0.is_infinite())
+                .filter(|&c| path(cands[c * m], true).0 && mirror[c].0.is_infinite())
                 .count();
-            // The edge pair is decided by one rounding: exact only where `a·b + c` is not
-            // contracted (lavapipe, [`exact`]).
-            let first = if exact(ev) { 0 } else { 2 };
-            for c in first..count {
+            for c in 0..count {
                 assert_eq!(
                     gpu[c].is_infinite(),
                     mirror[c].0.is_infinite(),
@@ -443,13 +434,11 @@ fn the_stopping_screen_matches_cpu() {
                     mirror[c].0
                 );
             }
-            if exact(ev) {
-                assert!(
-                    gpu[0].is_finite() && gpu[1].is_infinite(),
-                    "{cost}: the edge pair"
-                );
-            }
-            println!("{cost}: screen edge at s = {lo}; {screened} of {count} profiles inside ±θ_max all the way but unable to stop, alike on GPU and f32 mirror");
+            println!(
+                "{cost}: screen edge at s = {} (mirror), {} (GPU); {screened} of {count} profiles \
+                 inside ±θ_max all the way but unable to stop, alike on GPU and f32 mirror",
+                mirror_edge.0, gpu_edge.0
+            );
             assert!(screened >= 10, "{cost}: {screened} profiles screened");
         }
     });
