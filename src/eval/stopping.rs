@@ -96,7 +96,7 @@ impl<T: Real> Braking<T> {
     /// Whether the sensor can still come to rest inside `±theta_max` from `(theta, omega)`.
     #[inline(always)]
     pub fn can_stop(&self, theta_max: T, theta: T, omega: T) -> bool {
-        !(self.stop_point(theta, omega).abs() > theta_max)
+        self.stop_point(theta, omega).abs() <= theta_max
     }
 }
 
