@@ -3,8 +3,9 @@
 //!
 //! The rollout shaders use division and `sqrt` (the scalar chain's `1/s`, the range), and in
 //! sampled mode `sin`, `cos` (the heading, Box-Muller), `log` (Box-Muller) and `atan2` (the
-//! bearings). The CPU mirror uses IEEE division and `sqrt` (correctly rounded) and the C
-//! library's `sinf`, `cosf`, `logf`, `atan2f`. Vulkan does not require the device's versions
+//! bearings). The CPU mirror uses IEEE division and `sqrt` (correctly rounded) and the
+//! `sin`, `cos`, `ln`, `atan2` of `ceslam::math` (the `libm` crate, musl's, the same on every
+//! CPU). Vulkan does not require the device's versions
 //! to be correctly rounded (division 2.5 ulp; `sin`, `cos` an absolute 2⁻¹¹ on [−π, π]; `log`
 //! 3 ulp outside [0.5, 2], an absolute 2⁻²¹ inside; `atan2` 4096 ulp), so a result may differ
 //! from the mirror's in its last bits even where nothing is contracted. This test measures,
@@ -19,6 +20,7 @@
 mod common;
 
 use ceslam::eval::gpu::{GpuContext, GpuOptions};
+use ceslam::math;
 
 const N: usize = 65_536;
 
@@ -47,7 +49,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
 }
 "#;
 
-/// The operations in the order of the shader's outputs, with the CPU's version and the
+/// The operations in the order of the shader's outputs, with the CPU mirror's version and the
 /// correctly rounded value (from `f64`, which for these functions and inputs rounds to the
 /// nearest `f32` except in double-rounding cases too rare to matter here).
 type Op = (&'static str, fn(f32, f32) -> f32, fn(f32, f32) -> f64);
@@ -59,17 +61,17 @@ const OPS: [Op; 8] = [
         |x, _| x.abs().sqrt(),
         |x, _| f64::from(x).abs().sqrt(),
     ),
-    ("sin", |_, y| y.sin(), |_, y| f64::from(y).sin()),
-    ("cos", |_, y| y.cos(), |_, y| f64::from(y).cos()),
+    ("sin", |_, y| math::sin(y), |_, y| math::sin(f64::from(y))),
+    ("cos", |_, y| math::cos(y), |_, y| math::cos(f64::from(y))),
     (
         "log",
-        |_, y| (y.abs() / 4.0).ln(),
-        |_, y| f64::from(y.abs() / 4.0).ln(),
+        |_, y| math::ln(y.abs() / 4.0),
+        |_, y| math::ln(f64::from(y.abs() / 4.0)),
     ),
     (
         "atan2",
-        |x, y| x.atan2(y),
-        |x, y| f64::from(x).atan2(f64::from(y)),
+        |x, y| math::atan2(x, y),
+        |x, y| math::atan2(f64::from(x), f64::from(y)),
     ),
     (
         "fma",
@@ -104,7 +106,7 @@ fn inputs() -> (Vec<f32>, Vec<f32>) {
     let mut a = Vec::with_capacity(N);
     let mut b = Vec::with_capacity(N);
     for _ in 0..N {
-        let mag = 10f64.powf(6.0 * next() - 3.0);
+        let mag = math::powf(10f64, 6.0 * next() - 3.0);
         let sign = if next() < 0.5 { -1.0 } else { 1.0 };
         a.push((sign * mag) as f32);
         let y = (std::f64::consts::PI * (2.0 * next() - 1.0)) as f32;

@@ -12,7 +12,7 @@
 //!   `tests/gpu_math.rs`: WGSL's `fma` is computed *unfused* there (`a·b` rounded, then `+ c`;
 //!   Vulkan allows it), so 35 % of its results differ from the mirror's fused `mul_add`, by up
 //!   to thousands of ulps under cancellation; `sin`, `cos`, `log` and `atan2` are within 1, 1,
-//!   5 and 347 ulp of the correctly rounded value (the C library's: 1 ulp) and differ from the
+//!   5 and 347 ulp of the correctly rounded value (`ceslam::math`'s: 1 ulp) and differ from the
 //!   CPU's in 11 to 89 % of inputs; division and `sqrt` are correctly rounded (no difference).
 //!   A hardware driver fuses `fma` but may contract `a·b + c` (SPIR-V without `NoContraction`
 //!   allows it). Expected TCM, whose only device arithmetic is the fma chains, agrees to about
