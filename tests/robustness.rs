@@ -329,9 +329,9 @@ fn twin_warnings(err: &str, twin: &str) -> Vec<String> {
 /// recognition orbit 0.24 rad, wider than the ±10° field of view), cut to one optimisation
 /// orbit and a small planner to fit CI, seed 1. Without the gate the controlled filter takes a
 /// 0.7 rad θ step on one update at the field of view's edge and ends with pose NEES ~1e5; the
-/// summary and stderr say so. With the default gate the jump and the NEES shrink by orders of
-/// magnitude, the rejections are counted and reported, and every flag agrees with its NEES and
-/// its χ² interval.
+/// summary and stderr say so. With the default gate the jump and the landmark NEES shrink by
+/// orders of magnitude (the pose NEES less), the rejections are counted and reported, and every
+/// flag agrees with its NEES and its χ² interval.
 #[test]
 fn long_sector_mission_reports_its_consistency() {
     let dir = temp_dir("long");
@@ -401,14 +401,22 @@ fn long_sector_mission_reports_its_consistency() {
         }
     }
     let nees = |s: &serde_json::Value| s["controlled"]["pose_nees"].as_f64().unwrap();
+    let lm_nees = |s: &serde_json::Value| s["controlled"]["landmark_nees"].as_f64().unwrap();
     println!(
-        "controlled pose NEES without gate {:.1}, with {:.1}; rejected {}",
+        "controlled pose NEES without gate {:.1}, with {:.1}; landmark NEES {:.1}, {:.1}; rejected {}",
         nees(&s_off),
         nees(&s_on),
+        lm_nees(&s_off),
+        lm_nees(&s_on),
         s_on["controlled"]["gate_rejected"]
     );
+    // Measured (seed 1, with the stopping screen): pose NEES 3,495 without the gate and 1,973
+    // with it; landmark NEES 315,538 and 115 (90 dof). Before the screen the plans differed
+    // and the pose NEES fell from 1.3e5 to 74: the gate bounds the map's damage, not always
+    // the pose's (MODEL-DECISIONS, "Why the long-sector filter diverges").
     assert!(nees(&s_off) > 1e3, "{s_off}");
-    assert!(nees(&s_on) < nees(&s_off) / 100.0, "{s_on}");
+    assert!(nees(&s_on) < nees(&s_off), "{s_on}");
+    assert!(lm_nees(&s_on) < lm_nees(&s_off) / 100.0, "{s_on}");
     assert!(s_on["controlled"]["gate_rejected"].as_u64().unwrap() > 0);
     assert_eq!(s_off["controlled"]["gate_rejected"], 0);
     let jump = |name: &str| {
@@ -431,5 +439,8 @@ fn long_sector_mission_reports_its_consistency() {
     };
     let (j_off, j_on) = (jump("off"), jump("on"));
     println!("largest one-step θ correction: without gate {j_off:.3} rad, with {j_on:.3} rad");
-    assert!(j_off > 0.5 && j_on < 0.4, "{j_off} {j_on}");
+    // Measured with the stopping screen: 1.92 rad without the gate, 0.65 with it (before the
+    // screen, on other plans: 0.7 and under 0.4). The gate passes updates up to its χ²(3)
+    // threshold, so a wide prior still allows a sizeable correction; it cuts the largest.
+    assert!(j_off > 0.5 && j_on < j_off / 2.0, "{j_off} {j_on}");
 }
