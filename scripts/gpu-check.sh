@@ -15,7 +15,8 @@
 # Scratch (pipeline cache, per-row stderr) goes to /tmp/ceslam-check.
 #
 # Time plan: DEADLINE seconds from the start (default 420). Each bench row runs in its own
-# process, so a row cut by its limit loses only itself; before a row starts, its time is
+# process, so a row cut by its limit loses only itself (SIGTERM stops ceslam at its next safe
+# point, after the GPU batch in flight; `timeout -k 5` kills it 5 s later if that is too late); before a row starts, its time is
 # predicted from the last row of the same kind (wall time scaled by the work) and the row is
 # skipped, with a line in rows.jsonl, when it would end past DEADLINE - RESERVE (the CPU rows).
 # With no NVIDIA adapter the GPU steps stop at once (SMOKE=1: run them on whatever adapter
@@ -70,7 +71,7 @@ echo "vulkan manifest: ${icd:-none}" >> "$O/env.txt"
 cat "$O/env.txt"
 
 step "adapters"
-timeout 60 "$D/ceslam" adapters > "$S/adapters.txt" 2>&1
+timeout -k 5 60 "$D/ceslam" adapters > "$S/adapters.txt" 2>&1
 cat "$S/adapters.txt"
 if grep -qi nvidia "$S/adapters.txt"; then
   GPU=1; export WGPU_BACKEND=vulkan WGPU_ADAPTER_NAME=NVIDIA
@@ -81,7 +82,7 @@ else
 fi
 
 step "shader report (no device needed)"
-timeout 60 "$D/ceslam" bench --shader-report --landmarks 30,60,100,200 --json > "$O/shader_report.json" 2> "$S/report.err"
+timeout -k 5 60 "$D/ceslam" bench --shader-report --landmarks 30,60,100,200 --json > "$O/shader_report.json" 2> "$S/report.err"
 echo "rc=$?"; head -3 "$S/report.err"
 
 if [ "$GPU" = 1 ]; then
@@ -89,7 +90,7 @@ if [ "$GPU" = 1 ]; then
   tests="expected_costs_match_cpu sampled_costs_match_cpu tcm_variants_agree_bit_for_bit large_maps_run_on_the_device_memory_kernel"
   [ "$SMOKE" = 1 ] && tests="adapters_are_listed_with_their_limits"
   limit=$(( DEADLINE / 3 ))
-  CESLAM_REQUIRE_GPU=$([ "$SMOKE" = 1 ] && echo 0 || echo 1) timeout $limit \
+  CESLAM_REQUIRE_GPU=$([ "$SMOKE" = 1 ] && echo 0 || echo 1) timeout -k 5 $limit \
     "$D/gpu_rollout" --exact $tests --test-threads=1 --nocapture > "$O/equivalence.log" 2>&1
   echo "rc=$? (limit $limit s)"
   grep -E "^test |test result|worst|flip|agree|panicked" "$O/equivalence.log" | head -40
@@ -119,7 +120,7 @@ row() { # backend cost mode landmarks candidates [kernel]
     return
   fi
   local s=$(date +%s.%N)
-  timeout $left "$D/ceslam" bench --json --backend $b ${k:+--tcm-kernel $k} --cost $c --rollout $m \
+  timeout -k 5 $left "$D/ceslam" bench --json --backend $b ${k:+--tcm-kernel $k} --cost $c --rollout $m \
     --samples 4 --landmarks $l --candidates $n --min-time-ms $MT > "$S/row.json" 2> "$S/row.err"
   local rc=$? wall
   wall=$(python3 -c "print(round($(date +%s.%N) - $s, 2))")

@@ -9,7 +9,7 @@ cd "$(dirname "$0")/../.."
 bash scripts/gpu-prepare.sh > /dev/null
 out=$(mktemp -d)
 start=$(date +%s)
-OUT=$out SMOKE=1 DEADLINE=150 RESERVE=20 bash scripts/gpu-check.sh > /dev/null
+OUT=$out SMOKE=1 DEADLINE=150 RESERVE=45 bash scripts/gpu-check.sh > /dev/null
 took=$(( $(date +%s) - start ))
 python3 - "$out" "$took" <<'PY'
 import json, os, sys
