@@ -10,12 +10,15 @@ import subprocess
 import sys
 import time
 
+# Long enough (about 2 s for `minimise`, 20 s for `run`, measured 2026-12-24) that the stop
+# lands mid-call: with the stopping screen most candidates of a 6-landmark sector are
+# rejected before their rollout, and the whole call fit inside the binding's 50 ms poll.
 SCRIPT = r"""
 import sys
 import ceslam
 
 c = ceslam.Config()
-for k, v in {"landmarks.count": 6, "planner.candidates": 4000, "planner.iterations": 20, "planner.tolerance": 0.0}.items():
+for k, v in {"landmarks.count": 30, "planner.candidates": 4000, "planner.iterations": 60, "planner.tolerance": 0.0}.items():
     c.set(k, v)
 
 def progress(event, info):
