@@ -1,4 +1,5 @@
-// tcm_panel.wgsl: the panel TCM kernel (issue 19), joined after `rollout.wgsl` (whose header
+// tcm_panel.wgsl: the panel TCM kernel, for maps the register tiles cannot hold (P in device
+// memory, a block of visible landmarks in workgroup memory), joined after `rollout.wgsl` (whose header
 // comment describes the work units, the state slot, the bindings and the shared pieces used
 // here: `predict_cov`, `sampled_step`, `sampled_sights`, `visible_word`, `linearise_row`,
 // `hval`, `hcol`, `row_of`, `at`, `trace_wp`). The host side is `src/eval/gpu/tcm_panel.rs`.

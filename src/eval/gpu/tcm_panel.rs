@@ -1,4 +1,5 @@
-//! The panel TCM kernel's host side (`shaders/tcm_panel.wgsl`, issue 19): the block size the
+//! The panel TCM kernel's host side (`shaders/tcm_panel.wgsl`: maps too large for the register
+//! tiles, with `P` in device memory and a block of landmarks in workgroup memory): the block size the
 //! adapter's workgroup memory allows, and the loop count per landmark unit that bounds every
 //! dispatch.
 //!
