@@ -21,7 +21,7 @@
 //! The block size is the caller's choice ([`block_for`] gives the measured best per SIMD
 //! level), never part of the result.
 
-use super::filter::Layout;
+use super::filter::{scalar_chain, Layout};
 use super::orbit::POSE;
 use super::params::Real;
 use crate::simd::Simd;
@@ -129,17 +129,6 @@ pub fn joint_update_block_on<T: Real>(
     }
 }
 
-/// `Σ_k h_k v[idx_k]` over the 8 entries a landmark's `H` row touches (the chain of
-/// `filter::dot8`).
-#[inline(always)]
-fn dot8<T: Real>(h: &[T; 8], idx: &[usize; 8], v: &[T]) -> T {
-    let mut acc = T::zero();
-    for k in 0..8 {
-        acc = h[k].mul_add(v[idx[k]], acc);
-    }
-    acc
-}
-
 /// The body of [`joint_update_block_on`], inlined into each version.
 #[inline(always)]
 fn body<T: Real>(
@@ -215,20 +204,7 @@ fn body<T: Real>(
             }
         }
         // The scalar chain of `filter::joint_update`.
-        let mut s = [T::zero(); 3];
-        for c in 0..3 {
-            let (done, rest) = bs.split_at_mut(c * w);
-            let bc = &mut rest[..n];
-            for l in 0..c {
-                let bl = &done[l * w..l * w + n];
-                let coef = dot8(&h[c], &idx, bl) / s[l];
-                for (b, &v) in bc.iter_mut().zip(bl) {
-                    *b = (-coef).mul_add(v, *b);
-                }
-                nu[c] = (-coef).mul_add(nu[l], nu[c]);
-            }
-            s[c] = dot8(&h[c], &idx, bc) + var[c];
-        }
+        let s = scalar_chain(bs, w, n, &h, &idx, var, &mut nu);
         inv[k] = s.map(|v| T::one() / v);
         let iv = inv[k];
         let b: [&[T]; 3] = std::array::from_fn(|c| &bs[c * w..c * w + n]);

@@ -193,7 +193,7 @@ pub fn landmark_scratch(layout: &Layout) -> usize {
 
 /// `Σ_k h_k v[idx_k]` over the 8 entries a landmark's `H` row touches.
 #[inline(always)]
-fn dot8<T: Real>(h: &[T; 8], idx: &[usize; 8], v: &[T]) -> T {
+pub(super) fn dot8<T: Real>(h: &[T; 8], idx: &[usize; 8], v: &[T]) -> T {
     let mut acc = T::zero();
     for k in 0..8 {
         acc = h[k].mul_add(v[idx[k]], acc);
@@ -248,6 +248,37 @@ fn project<T: Real>(p: &[T], layout: &Layout, idx: &[usize; 8], h: &[[T; 8]; 3],
     }
 }
 
+/// The sequential-scalar corrections of one landmark's update, in place on the projections
+/// `bs` (3 vectors of `n` at stride `w`): `b_c −= b_l (h_c·b_l)/s_l` for `l < c`, the
+/// innovations `nu` alike; returns `s_c = h_c·b_c + var_c`. Shared by [`joint_update`] and the
+/// blocked update (`super::blocked`), so both give the same bits.
+#[inline(always)]
+pub(super) fn scalar_chain<T: Real>(
+    bs: &mut [T],
+    w: usize,
+    n: usize,
+    h: &[[T; 8]; 3],
+    idx: &[usize; 8],
+    var: &[T; 3],
+    nu: &mut [T; 3],
+) -> [T; 3] {
+    let mut s = [T::zero(); 3];
+    for c in 0..3 {
+        let (done, rest) = bs.split_at_mut(c * w);
+        let bc = &mut rest[..n];
+        for l in 0..c {
+            let bl = &done[l * w..l * w + n];
+            let coef = dot8(&h[c], idx, bl) / s[l];
+            for (b, &v) in bc.iter_mut().zip(bl) {
+                *b = (-coef).mul_add(v, *b);
+            }
+            nu[c] = (-coef).mul_add(nu[l], nu[c]);
+        }
+        s[c] = dot8(&h[c], idx, bc) + var[c];
+    }
+    s
+}
+
 crate::simd::multiversioned! {
     /// One landmark's joint update (see the module docs) with the `H` rows `h` of `(r, a, e)` over
     /// the pose and the landmark slot at `base`. `scratch` has [`landmark_scratch`] entries.
@@ -293,21 +324,7 @@ fn joint_update_body<T: Real>(
     let bs = &mut scratch[..3 * w];
     project(p, layout, &idx, h, bs);
     let mut nu = mean.as_ref().map_or([T::zero(); 3], |m| m.1);
-    // The sequential-scalar corrections: `b_c −= b_l (h_c·b_l)/s_l` for `l < c`.
-    let mut s = [T::zero(); 3];
-    for c in 0..3 {
-        let (done, rest) = bs.split_at_mut(c * w);
-        let bc = &mut rest[..n];
-        for l in 0..c {
-            let bl = &done[l * w..l * w + n];
-            let coef = dot8(&h[c], &idx, bl) / s[l];
-            for (b, &v) in bc.iter_mut().zip(bl) {
-                *b = (-coef).mul_add(v, *b);
-            }
-            nu[c] = (-coef).mul_add(nu[l], nu[c]);
-        }
-        s[c] = dot8(&h[c], &idx, bc) + var[c];
-    }
+    let s = scalar_chain(bs, w, n, h, &idx, var, &mut nu);
     let inv = s.map(|v| T::one() / v);
     let (b0, rest) = bs.split_at(w);
     let (b1, b2) = rest.split_at(w);
