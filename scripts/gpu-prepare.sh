@@ -6,7 +6,6 @@
 # (the run tool carries 64 MiB). The binaries need the glibc of this machine or newer.
 set -eu
 cd "$(dirname "$0")/.."
-grep -qsx '/.gpu/' .git/info/exclude || echo /.gpu/ >> .git/info/exclude
 rm -rf .gpu; mkdir -p .gpu/lib
 cargo build --release
 objcopy --strip-debug target/release/ceslam .gpu/ceslam
@@ -16,5 +15,5 @@ objcopy --strip-debug "$bin" .gpu/gpu_rollout
 loader=$(ldconfig -p | awk '/libvulkan\.so\.1 .*x86-64/{print $NF; exit}')
 [ -n "$loader" ] || { echo "no libvulkan.so.1 here: apt-get install libvulkan1"; exit 2; }
 cp -L "$loader" .gpu/lib/libvulkan.so.1
-echo "$(git rev-parse --short HEAD)$(git diff --quiet || echo +dirty) $(date -u +%F)" > .gpu/BUILD
+echo "$(git rev-parse --short HEAD 2>/dev/null || echo no-git)$(git diff --quiet 2>/dev/null || echo +dirty) $(date -u +%F)" > .gpu/BUILD
 du -sh .gpu
