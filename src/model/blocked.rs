@@ -39,11 +39,12 @@ pub fn block_for(simd: Simd) -> usize {
 }
 
 /// Scratch length [`joint_update_block`] needs for `layout` and blocks of up to `block`
-/// landmarks: the panel's `5 + 3·block` columns and the `3·block` gain vectors, each as long as
-/// the widest row (so that in an [`Aligned`](super::kernel::Aligned) scratch each starts on a
-/// cache line in the padded layout).
+/// landmarks: the panel's `5 + 3·block` columns, the `3·block` gain vectors and the pass's
+/// `3·block` coefficients per row, each as long as the widest row (so that in an
+/// [`Aligned`](super::kernel::Aligned) scratch each starts on a cache line in the padded
+/// layout).
 pub fn block_scratch(layout: &Layout, block: usize) -> usize {
-    (POSE + 6 * block) * layout.max_width()
+    (POSE + 9 * block) * layout.max_width()
 }
 
 /// How the block's `H` rows are found.
@@ -100,7 +101,7 @@ pub fn joint_update_block_on<T: Real>(
         s: &mut [T],
         lin: Linearise<'_, T>,
     ) {
-        body(p, l, b, v, s, lin);
+        body(Simd::Avx512, p, l, b, v, s, lin);
     }
     /// The AVX2 + FMA version.
     ///
@@ -116,7 +117,7 @@ pub fn joint_update_block_on<T: Real>(
         s: &mut [T],
         lin: Linearise<'_, T>,
     ) {
-        body(p, l, b, v, s, lin);
+        body(Simd::Avx2Fma, p, l, b, v, s, lin);
     }
     match simd.min(Simd::detected()) {
         // SAFETY: the CPU has the level's instructions (capped at the detected level).
@@ -125,13 +126,14 @@ pub fn joint_update_block_on<T: Real>(
         // SAFETY: as above.
         #[cfg(target_arch = "x86_64")]
         Simd::Avx2Fma => unsafe { fma(p, layout, bases, var, scratch, lin) },
-        _ => body(p, layout, bases, var, scratch, lin),
+        _ => body(Simd::Portable, p, layout, bases, var, scratch, lin),
     }
 }
 
 /// The body of [`joint_update_block_on`], inlined into each version.
 #[inline(always)]
 fn body<T: Real>(
+    simd: Simd,
     p: &mut [T],
     layout: &Layout,
     bases: &[usize],
@@ -153,7 +155,8 @@ fn body<T: Real>(
     }
     let cols = POSE + 3 * nb;
     let (panel, rest) = scratch.split_at_mut(cols * w);
-    let gains = &mut rest[..3 * nb * w];
+    let (gains, rest) = rest.split_at_mut(3 * nb * w);
+    let coef = &mut rest[..3 * nb * w];
     // The state column of panel column `m`.
     let column = |m: usize| {
         if m < POSE {
@@ -237,8 +240,23 @@ fn body<T: Real>(
             }
         }
     }
-    // 3. One pass over the stored triangle, the block's steps in order per entry.
+    // 3. One pass over the stored triangle, the block's steps in order per entry: in bands of
+    // 8 columns where this type and level have that kernel (`super::bands`), else row by row.
     let gains = &*gains;
+    if layout.is_padded() {
+        for q in 0..n {
+            for k in 0..nb {
+                for c in 0..3 {
+                    coef[3 * nb * q + 3 * k + c] = -(gains[(3 * k + c) * w + q] * inv[k][c]);
+                }
+            }
+        }
+        let u: [&[T]; 3 * MAX_BLOCK] =
+            std::array::from_fn(|m| &gains[m.min(3 * nb - 1) * w..][..w]);
+        if T::rank3_bands_on(simd, p, layout.starts(), &u[..3 * nb], coef, nb) {
+            return;
+        }
+    }
     match nb {
         1 => pass::<T, 1>(p, layout, gains, &inv),
         2 => pass::<T, 2>(p, layout, gains, &inv),

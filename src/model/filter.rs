@@ -115,6 +115,17 @@ impl Layout {
         m
     }
 
+    /// Where each row starts, and the end of the last (`n + 1` offsets).
+    pub fn starts(&self) -> &[usize] {
+        &self.start
+    }
+
+    /// Whether every row's width is a multiple of [`PAD`] (the padded layout, or a canonical
+    /// one of no rows).
+    pub fn is_padded(&self) -> bool {
+        (0..self.n()).all(|i| self.width(i) % PAD == 0)
+    }
+
     /// The widest row: the length the gain vectors need.
     pub fn max_width(&self) -> usize {
         self.max_width

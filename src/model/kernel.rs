@@ -56,6 +56,23 @@ pub trait Kernels: Copy {
         u: [&[Self]; 3],
     );
 
+    /// The pass of a blocked update ([`super::blocked`]) in bands of 8 columns
+    /// ([`super::bands`]) over the padded triangle with row starts `starts`, gain vectors `u`
+    /// (`3·nb`) and per-row coefficients `coef` (`3·nb` per row), where this type has that
+    /// kernel at `simd` (capped at this CPU's level): returns whether it ran; when it returns
+    /// false nothing was touched and the caller runs the generic pass.
+    fn rank3_bands_on(
+        simd: Simd,
+        p: &mut [Self],
+        starts: &[usize],
+        u: &[&[Self]],
+        coef: &[Self],
+        nb: usize,
+    ) -> bool {
+        let _ = (simd, p, starts, u, coef, nb);
+        false
+    }
+
     /// [`Kernels::project_block_on`] at this CPU's level.
     #[inline]
     fn project_block(
@@ -353,6 +370,26 @@ impl Kernels for f64 {
             #[cfg(target_arch = "x86_64")]
             Simd::Avx2Fma => unsafe { fma_f64::rank3(rows, width, c, u) },
             _ => rank3_cols(rows, width, 0, c, u),
+        }
+    }
+
+    fn rank3_bands_on(
+        simd: Simd,
+        p: &mut [f64],
+        starts: &[usize],
+        u: &[&[f64]],
+        coef: &[f64],
+        nb: usize,
+    ) -> bool {
+        match simd.min(Simd::detected()) {
+            // SAFETY: both levels include AVX2 and FMA (capped at the detected level); the
+            // kernel checks the layout and the lengths.
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 | Simd::Avx2Fma => {
+                unsafe { super::bands::pass_f64(p, starts, u, coef, nb) };
+                true
+            }
+            _ => false,
         }
     }
 }

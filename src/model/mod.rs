@@ -3,6 +3,7 @@
 //! Every function here is generic over [`Real`] so that one text serves the `f64` reference
 //! path and the `f32` mirror of the GPU shaders, with the same operation order.
 
+pub mod bands;
 pub mod blocked;
 pub mod chi2;
 pub mod ekf;
