@@ -183,3 +183,48 @@ fn bench_rows_say_what_ran_and_how_it_scales_over_threads() {
         assert!(!table.contains(internal), "{internal}: {table}");
     }
 }
+
+/// Without `--peak-gflops` every round of a CPU row sits between two probes of the FMA rate:
+/// the row gives the median round and the best, and its fraction of peak is the median of the
+/// rounds' own fractions; `--rounds 0` is refused by name.
+#[test]
+fn bench_rounds_pair_each_measurement_with_its_probe() {
+    let dir = common::Scratch::new("run_output", "bench_rounds");
+    let args = [
+        "bench",
+        "--backend",
+        "cpu",
+        "--threads",
+        "1",
+        "--candidates",
+        "8",
+        "--landmarks",
+        "6",
+        "--cost",
+        "tcm",
+        "--rollout",
+        "expected",
+        "--min-time-ms",
+        "30",
+        "--rounds",
+        "3",
+        "--json",
+    ];
+    let json = common::ceslam_ok(&dir, &args);
+    let rows: Vec<serde_json::Value> = serde_json::from_str(&json).unwrap();
+    assert_eq!(rows.len(), 1, "{json}");
+    let r = &rows[0];
+    assert_eq!(r["rounds"], 3, "{r}");
+    let (median, best) = (
+        r["rollouts_per_s"].as_f64().unwrap(),
+        r["rollouts_per_s_best"].as_f64().unwrap(),
+    );
+    assert!(median > 0.0 && best >= median, "{r}");
+    let (fraction, peak) = (
+        r["fraction_of_peak"].as_f64().unwrap(),
+        r["peak_gflops"].as_f64().unwrap(),
+    );
+    assert!(peak > 0.0 && fraction > 0.0 && fraction < 1.5, "{r}");
+    let err = common::ceslam_refused(&dir, &["bench", "--backend", "cpu", "--rounds", "0"], 2);
+    assert!(err.contains("--rounds") && err.contains("1..=1000"), "{err}");
+}

@@ -50,9 +50,14 @@ pub struct BenchArgs {
     /// the scaling from one thread to two.
     #[arg(long, value_delimiter = ',', default_values_t = [0usize])]
     threads: Vec<usize>,
-    /// Least time measured per row, milliseconds.
+    /// Least time measured per row, milliseconds (split over `--rounds`).
     #[arg(long, default_value_t = 1000)]
     min_time_ms: u64,
+    /// Rounds per row: each times the evaluation for `min-time-ms / rounds` between two probes
+    /// of the CPU's FMA rate, and the row gives the median over the rounds (a shared machine
+    /// loses a share of a core in phases; a probe next to each round measures the same phase).
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    rounds: u32,
     /// The device's peak in GFLOP/s for the "of peak" column; default: the CPU's f64 FMA rate
     /// measured in this run × threads, or a known GPU's published f32 FMA peak.
     #[arg(long)]
@@ -93,16 +98,22 @@ struct Row {
     landmarks: usize,
     state_dim: usize,
     steps: usize,
+    /// The median over the rounds.
     rollouts_per_s: f64,
+    /// The best round.
+    rollouts_per_s_best: f64,
+    rounds: u32,
     /// Rollouts/s over `threads` × the same row's rate on the fewest threads measured, × that
     /// count (1 for the fewest itself).
     thread_efficiency: f64,
     gflops: f64,
     /// TCM only: TUO has no covariance.
     covariance_gb_per_s: Option<f64>,
-    /// GFLOP/s over the peak (TCM only: TUO's work is visibility tests, not flops).
+    /// GFLOP/s over the peak (TCM only: TUO's work is visibility tests, not flops): on the CPU
+    /// the median over the rounds of each round's GFLOP/s over the better of the probes just
+    /// before and just after it.
     fraction_of_peak: Option<f64>,
-    /// The peak of this row in GFLOP/s.
+    /// The peak of this row in GFLOP/s (on the CPU the median of the rounds' probes × threads).
     peak_gflops: Option<f64>,
     ce_iteration_over_evaluation: f64,
     /// Sampled TUO on the CPU: `(fast, scalar reference)` sample-rollouts/s on one thread.
@@ -111,6 +122,22 @@ struct Row {
     /// Whether the binary was built with debug assertions (the dev profile): its rates are
     /// then not a release build's.
     debug_assertions: bool,
+}
+
+/// Iterations of each of the five runs of the FMA probe around a round (about 0.1 s on a
+/// 2 GHz core with one 256-bit FMA per cycle).
+const PROBE_ITERATIONS: u64 = 4_000_000;
+
+/// The median of a non-empty list (the mean of the middle two for an even length).
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let m = s.len() / 2;
+    if s.len() % 2 == 1 {
+        s[m]
+    } else {
+        (s[m - 1] + s[m]) / 2.0
+    }
 }
 
 /// A batch cost that hands back recorded costs: the CE iteration's host work, timed alone.
@@ -203,7 +230,6 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
         .map(|&t| if t == 0 { cores } else { t })
         .collect();
     thread_counts.dedup();
-    let mut per_core_peak = None;
     let min_time = Duration::from_millis(args.min_time_ms);
     let mut rows: Vec<Row> = Vec::new();
     let mut header = Vec::new();
@@ -225,12 +251,12 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
             break;
         }
         let ran = if on_cpu { "cpu" } else { "gpu" };
+        // The CPU's peak is probed around every round (below); this one is for the header.
+        let probe = (args.peak_gflops.is_none() && on_cpu)
+            .then_some(|| f64_fma_peak(PROBE_ITERATIONS) / 1e9 * threads as f64);
         let peak = match (args.peak_gflops, &kind) {
             (Some(p), _) => Some(p),
-            (None, EvaluatorKind::Cpu { .. }) => {
-                let core = *per_core_peak.get_or_insert_with(|| f64_fma_peak(20_000_000) / 1e9);
-                Some(core * threads as f64)
-            }
+            (None, EvaluatorKind::Cpu { .. }) => probe.map(|p| p()),
             (None, EvaluatorKind::Gpu { adapter, .. }) => known_gpu_peak(adapter),
         };
         header.push(format!(
@@ -260,13 +286,37 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
                         )?;
                         let mut costs = vec![0.0; w.batch()];
                         evaluator.evaluate(&w.problem, 0, &w.candidates, &mut costs)?; // warm-up
-                        let start = Instant::now();
-                        let mut reps = 0u32;
-                        while reps == 0 || start.elapsed() < min_time {
-                            evaluator.evaluate(&w.problem, 0, &w.candidates, &mut costs)?;
-                            reps += 1;
+                        let rollouts = w.batch() as f64 * w.problem.rollouts_per_candidate() as f64;
+                        let round_time = min_time / args.rounds;
+                        let mut before = probe.map(|p| p());
+                        let (mut round_s, mut round_peak) = (Vec::new(), Vec::new());
+                        for _ in 0..args.rounds {
+                            let start = Instant::now();
+                            let mut reps = 0u32;
+                            while reps == 0 || start.elapsed() < round_time {
+                                evaluator.evaluate(&w.problem, 0, &w.candidates, &mut costs)?;
+                                reps += 1;
+                            }
+                            round_s.push(start.elapsed().as_secs_f64() / f64::from(reps));
+                            let after = probe.map(|p| p());
+                            round_peak.push(match (before, after) {
+                                (Some(b), Some(a)) => Some(b.max(a)),
+                                _ => peak,
+                            });
+                            before = after;
                         }
-                        let eval_s = start.elapsed().as_secs_f64() / f64::from(reps);
+                        let eval_s = median(&round_s);
+                        let best_s = round_s.iter().copied().fold(f64::INFINITY, f64::min);
+                        let round_fraction: Option<Vec<f64>> = round_s
+                            .iter()
+                            .zip(&round_peak)
+                            .map(|(&t, p)| p.map(|p| w.flops() as f64 / t / 1e9 / p))
+                            .collect();
+                        let row_peak = round_peak
+                            .iter()
+                            .copied()
+                            .collect::<Option<Vec<f64>>>()
+                            .map(|p| median(&p));
                         // A whole CE iteration is sampling, evaluation, sorting and the elite
                         // refit: time the host part with the evaluation replaced by these costs.
                         let mut config = base.clone();
@@ -286,7 +336,6 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
                             && cost == CostKind::Tuo
                             && mode == RolloutMode::Sampled)
                             .then(|| tuo_fast_and_reference(&w, args.samples, min_time / 4));
-                        let rollouts = w.batch() as f64 * w.problem.rollouts_per_candidate() as f64;
                         let rollouts_per_s = rollouts / eval_s;
                         let gflops = w.flops() as f64 / eval_s / 1e9;
                         let bytes = w.covariance_bytes(if on_cpu { 8 } else { 4 });
@@ -313,11 +362,15 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
                             state_dim: w.problem.f64.n,
                             steps: w.problem.f64.steps,
                             rollouts_per_s,
+                            rollouts_per_s_best: rollouts / best_s,
+                            rounds: args.rounds,
                             thread_efficiency,
                             gflops,
                             covariance_gb_per_s: tcm.then(|| bytes as f64 / eval_s / 1e9),
-                            fraction_of_peak: peak.filter(|_| tcm).map(|p| gflops / p),
-                            peak_gflops: peak,
+                            fraction_of_peak: round_fraction
+                                .filter(|_| tcm)
+                                .map(|f| median(&f)),
+                            peak_gflops: row_peak,
                             ce_iteration_over_evaluation: ce_s / eval_s,
                             tuo_fast_and_reference_per_s: fast_and_reference,
                             debug_assertions: cfg!(debug_assertions),

@@ -22,19 +22,22 @@
 use std::arch::x86_64::*;
 
 /// The pass of a block of `nb` landmarks (1 to 4) over the padded triangle `p` with row starts
-/// `starts` (`n + 1` of them), gain vectors `u` (`3·nb`, each at least as long as the widest
-/// row; `u[3k + c]` is landmark `k`'s `b_c`) and coefficients `coef` (`3·nb` per row, row `q`'s
-/// at `coef[3·nb·q ..]`: `c_{k,c}[q] = −(b^k_c[q]·(1/s^k_c))`). Panics unless every row's width
-/// is a multiple of 8 (the padded layout) and the lengths fit.
+/// `starts` (`n + 1` of them), gain vectors `u` and coefficient vectors `coef` (`3·nb` each;
+/// `u[3k + c]` is landmark `k`'s `b_c`, `coef[3k + c][q] = −(b^k_c[q]·(1/s^k_c))`; the gains at
+/// least as long as the widest row, the coefficients `n`). Panics unless every row's width is a
+/// multiple of 8 (the padded layout) and the lengths fit.
 ///
 /// # Safety
 /// The CPU must have AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-pub unsafe fn pass_f64(p: &mut [f64], starts: &[usize], u: &[&[f64]], coef: &[f64], nb: usize) {
+pub unsafe fn pass_f64(p: &mut [f64], starts: &[usize], u: &[&[f64]], coef: &[&[f64]], nb: usize) {
     let n = starts.len() - 1;
-    assert!((1..=4).contains(&nb) && u.len() == 3 * nb, "1 to 4 landmarks");
-    assert!(coef.len() >= 3 * nb * n, "coefficients of every row");
+    assert!(
+        (1..=4).contains(&nb) && u.len() == 3 * nb && coef.len() == 3 * nb,
+        "1 to 4 landmarks"
+    );
+    assert!(coef.iter().all(|c| c.len() >= n), "coefficients of every row");
     assert!(starts[n] <= p.len(), "rows inside the triangle");
     let width = |q: usize| starts[q + 1] - starts[q];
     assert!(
@@ -51,7 +54,7 @@ pub unsafe fn pass_f64(p: &mut [f64], starts: &[usize], u: &[&[f64]], coef: &[f6
         for q in 0..n {
             let (row, width) = (pp.add(starts[q]), starts[q + 1] - starts[q]);
             let c: [__m128d; 6] =
-                std::array::from_fn(|t| _mm_set1_pd(coef[3 * nb * q + 3 * k + t.min(m - 1)]));
+                std::array::from_fn(|t| _mm_set1_pd(coef[3 * k + t.min(m - 1)][q]));
             let mut j = 0;
             // SAFETY: j + 8 ≤ width (a multiple of 8, checked above) and the gain vectors are at
             // least `widest` long.

@@ -39,8 +39,8 @@ pub fn block_for(simd: Simd) -> usize {
 }
 
 /// Scratch length [`joint_update_block`] needs for `layout` and blocks of up to `block`
-/// landmarks: the panel's `5 + 3·block` columns, the `3·block` gain vectors and the pass's
-/// `3·block` coefficients per row, each as long as the widest row (so that in an
+/// landmarks: the panel's `5 + 3·block` columns, the `3·block` gain vectors and the `3·block`
+/// coefficient vectors, each as long as the widest row (so that in an
 /// [`Aligned`](super::kernel::Aligned) scratch each starts on a cache line in the padded
 /// layout).
 pub fn block_scratch(layout: &Layout, block: usize) -> usize {
@@ -169,14 +169,14 @@ fn body<T: Real>(
     // entries of the block's columns lie on one or a few cache lines).
     let state: [usize; POSE + 3 * MAX_BLOCK] =
         std::array::from_fn(|m| if m < cols { column(m) } else { 0 });
-    for i in 0..n {
-        let r = layout.row(i);
-        for (m, &sc) in state[..cols].iter().enumerate() {
-            panel[m * w + i] = if sc <= i {
-                p[r + sc]
-            } else {
-                p[layout.row(sc) + i]
-            };
+    let starts = layout.starts();
+    for (m, &sc) in state[..cols].iter().enumerate() {
+        let col = &mut panel[m * w..m * w + n];
+        // Rows above the column's own: their stored entries `(sc, i)` are row `sc`'s first.
+        col[..sc].copy_from_slice(&p[starts[sc]..starts[sc] + sc]);
+        // From the diagonal down: the stored entry `(i, sc)` of each row.
+        for (i, e) in col.iter_mut().enumerate().skip(sc) {
+            *e = p[starts[i] + sc];
         }
     }
     let mut inv = [[T::zero(); 3]; MAX_BLOCK];
@@ -194,16 +194,21 @@ fn body<T: Real>(
                 let m = if t < POSE { t } else { POSE + 3 * k + t - POSE };
                 &panel[m * w..m * w + n]
             });
-            for (c, hc) in h.iter().enumerate() {
-                let bc = &mut bs[c * w..c * w + n];
-                for (i, b) in bc.iter_mut().enumerate() {
-                    let mut acc = T::zero();
-                    for t in 0..8 {
-                        acc = hc[t].mul_add(pc[t][i], acc);
+            // The three components' chains side by side, each panel entry read once.
+            let (b0, rest) = bs.split_at_mut(w);
+            let (b1, b2) = rest.split_at_mut(w);
+            for i in 0..n {
+                let mut acc = [T::zero(); 3];
+                for t in 0..8 {
+                    let v = pc[t][i];
+                    for (a, hc) in acc.iter_mut().zip(h.iter()) {
+                        *a = hc[t].mul_add(v, *a);
                     }
-                    *b = acc;
                 }
-                bs[c * w + n..(c + 1) * w].fill(T::zero());
+                (b0[i], b1[i], b2[i]) = (acc[0], acc[1], acc[2]);
+            }
+            for bc in [b0, b1, b2] {
+                bc[n..].fill(T::zero());
             }
         }
         // The scalar chain of `filter::joint_update`.
@@ -219,9 +224,17 @@ fn body<T: Real>(
                 }
             }
         }
+        // The rank-3 coefficient vectors `c_c[q] = −(b_c[q]·(1/s_c))`, for the panel below and
+        // the pass.
+        for (c, bc) in b.iter().enumerate() {
+            for (cq, &bq) in coef[(3 * k + c) * w..][..n].iter_mut().zip(bc.iter()) {
+                *cq = -(bq * iv[c]);
+            }
+        }
         // The panel columns still to be read get this landmark's step, entry by stored entry.
         if k + 1 < nb {
-            let coef = |q: usize| [-(b[0][q] * iv[0]), -(b[1][q] * iv[1]), -(b[2][q] * iv[2])];
+            let cv: [&[T]; 3] = std::array::from_fn(|c| &coef[(3 * k + c) * w..][..n]);
+            let coef = |q: usize| -> [T; 3] { std::array::from_fn(|c| cv[c][q]) };
             for m in (0..POSE).chain(POSE + 3 * (k + 1)..cols) {
                 let sc = column(m);
                 let col = &mut panel[m * w..m * w + n];
@@ -233,9 +246,9 @@ fn body<T: Real>(
                 }
                 // From the diagonal down: the stored entry is `(i, sc)`.
                 let u = [b[0][sc], b[1][sc], b[2][sc]];
+                let (c0, c1, c2) = (&cv[0][sc..], &cv[1][sc..], &cv[2][sc..]);
                 for (d, e) in below.iter_mut().enumerate() {
-                    let c = coef(sc + d);
-                    *e = c[2].mul_add(u[2], c[1].mul_add(u[1], c[0].mul_add(u[0], *e)));
+                    *e = c2[d].mul_add(u[2], c1[d].mul_add(u[1], c0[d].mul_add(u[0], *e)));
                 }
             }
         }
@@ -244,16 +257,11 @@ fn body<T: Real>(
     // 8 columns where this type and level have that kernel (`super::bands`), else row by row.
     let gains = &*gains;
     if layout.is_padded() {
-        for q in 0..n {
-            for k in 0..nb {
-                for c in 0..3 {
-                    coef[3 * nb * q + 3 * k + c] = -(gains[(3 * k + c) * w + q] * inv[k][c]);
-                }
-            }
-        }
         let u: [&[T]; 3 * MAX_BLOCK] =
             std::array::from_fn(|m| &gains[m.min(3 * nb - 1) * w..][..w]);
-        if T::rank3_bands_on(simd, p, layout.starts(), &u[..3 * nb], coef, nb) {
+        let c: [&[T]; 3 * MAX_BLOCK] =
+            std::array::from_fn(|m| &coef[m.min(3 * nb - 1) * w..][..w]);
+        if T::rank3_bands_on(simd, p, layout.starts(), &u[..3 * nb], &c[..3 * nb], nb) {
             return;
         }
     }

@@ -56,17 +56,17 @@ pub trait Kernels: Copy {
         u: [&[Self]; 3],
     );
 
-    /// The pass of a blocked update ([`super::blocked`]) in bands of 8 columns
-    /// ([`super::bands`]) over the padded triangle with row starts `starts`, gain vectors `u`
-    /// (`3·nb`) and per-row coefficients `coef` (`3·nb` per row), where this type has that
-    /// kernel at `simd` (capped at this CPU's level): returns whether it ran; when it returns
-    /// false nothing was touched and the caller runs the generic pass.
+    /// The pass of a blocked update ([`super::blocked`]) over the padded triangle with row
+    /// starts `starts`, gain vectors `u` and coefficient vectors `coef` (`3·nb` each), in
+    /// [`super::bands`]'s kernel where this type has one at `simd` (capped at this CPU's
+    /// level): returns whether it ran; when it returns false nothing was touched and the caller
+    /// runs the generic pass.
     fn rank3_bands_on(
         simd: Simd,
         p: &mut [Self],
         starts: &[usize],
         u: &[&[Self]],
-        coef: &[Self],
+        coef: &[&[Self]],
         nb: usize,
     ) -> bool {
         let _ = (simd, p, starts, u, coef, nb);
@@ -378,7 +378,7 @@ impl Kernels for f64 {
         p: &mut [f64],
         starts: &[usize],
         u: &[&[f64]],
-        coef: &[f64],
+        coef: &[&[f64]],
         nb: usize,
     ) -> bool {
         match simd.min(Simd::detected()) {
