@@ -226,5 +226,8 @@ fn bench_rounds_pair_each_measurement_with_its_probe() {
     );
     assert!(peak > 0.0 && fraction > 0.0 && fraction < 1.5, "{r}");
     let err = common::ceslam_refused(&dir, &["bench", "--backend", "cpu", "--rounds", "0"], 2);
-    assert!(err.contains("--rounds") && err.contains("1..=1000"), "{err}");
+    assert!(
+        err.contains("--rounds") && err.contains("1..=1000"),
+        "{err}"
+    );
 }

@@ -367,9 +367,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
                             thread_efficiency,
                             gflops,
                             covariance_gb_per_s: tcm.then(|| bytes as f64 / eval_s / 1e9),
-                            fraction_of_peak: round_fraction
-                                .filter(|_| tcm)
-                                .map(|f| median(&f)),
+                            fraction_of_peak: round_fraction.filter(|_| tcm).map(|f| median(&f)),
                             peak_gflops: row_peak,
                             ce_iteration_over_evaluation: ce_s / eval_s,
                             tuo_fast_and_reference_per_s: fast_and_reference,

@@ -37,15 +37,21 @@ pub unsafe fn pass_f64(p: &mut [f64], starts: &[usize], u: &[&[f64]], coef: &[&[
         (1..=4).contains(&nb) && u.len() == 3 * nb && coef.len() == 3 * nb,
         "1 to 4 landmarks"
     );
-    assert!(coef.iter().all(|c| c.len() >= n), "coefficients of every row");
+    assert!(
+        coef.iter().all(|c| c.len() >= n),
+        "coefficients of every row"
+    );
     assert!(starts[n] <= p.len(), "rows inside the triangle");
     let width = |q: usize| starts[q + 1] - starts[q];
     assert!(
-        (0..n).all(|q| width(q) % 8 == 0 && width(q) > q),
+        (0..n).all(|q| width(q).is_multiple_of(8) && width(q) > q),
         "the padded layout"
     );
     let widest = (0..n).map(width).max().unwrap_or(0);
-    assert!(u.iter().all(|v| v.len() >= widest), "gain vectors as wide as a row");
+    assert!(
+        u.iter().all(|v| v.len() >= widest),
+        "gain vectors as wide as a row"
+    );
     let pp = p.as_mut_ptr();
     let mut k = 0;
     while k < nb {

@@ -259,8 +259,7 @@ fn body<T: Real>(
     if layout.is_padded() {
         let u: [&[T]; 3 * MAX_BLOCK] =
             std::array::from_fn(|m| &gains[m.min(3 * nb - 1) * w..][..w]);
-        let c: [&[T]; 3 * MAX_BLOCK] =
-            std::array::from_fn(|m| &coef[m.min(3 * nb - 1) * w..][..w]);
+        let c: [&[T]; 3 * MAX_BLOCK] = std::array::from_fn(|m| &coef[m.min(3 * nb - 1) * w..][..w]);
         if T::rank3_bands_on(simd, p, layout.starts(), &u[..3 * nb], &c[..3 * nb], nb) {
             return;
         }

@@ -123,7 +123,7 @@ impl Layout {
     /// Whether every row's width is a multiple of [`PAD`] (the padded layout, or a canonical
     /// one of no rows).
     pub fn is_padded(&self) -> bool {
-        (0..self.n()).all(|i| self.width(i) % PAD == 0)
+        (0..self.n()).all(|i| self.width(i).is_multiple_of(PAD))
     }
 
     /// The widest row: the length the gain vectors need.
