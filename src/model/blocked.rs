@@ -11,9 +11,10 @@
 //!    `1/s_c`, in sampled mode the innovations and the mean), then ℓ_k's rank-3 step on the
 //!    panel columns still to be read (pose and `ℓ_{k+1} … ℓ_B`), each computed for its
 //!    *stored* entry `(q, j)`, `q ≥ j`, exactly as the pass computes it;
-//! 3. one pass over the stored triangle: every entry gets the `B` rank-3 steps in order, three
-//!    fused multiply-adds each, with the gains of every landmark loaded once per chunk of the
-//!    row (the register blocking that cuts the traffic of `P` to once per block).
+//! 3. the pass over the stored triangle: every entry gets the `B` rank-3 steps in order, three
+//!    fused multiply-adds each, in one sweep with the gains of every landmark loaded once per
+//!    chunk of the row (the traffic of `P` once per block), or, for `f64` with AVX2 and FMA, in
+//!    one sweep per landmark pair ([`super::pairs`]: shorter FMA chains, measured faster).
 //!
 //! So every stored entry sees the fused multiply-adds of `B` single updates with the same
 //! operands in the same order: any `B` gives the bits of `B = 1`, which is
@@ -253,14 +254,14 @@ fn body<T: Real>(
             }
         }
     }
-    // 3. One pass over the stored triangle, the block's steps in order per entry: in bands of
-    // 8 columns where this type and level have that kernel (`super::bands`), else row by row.
+    // 3. The pass over the stored triangle, the block's steps in order per entry: as landmark
+    // pairs where this type and level have that kernel (`super::pairs`), else in one sweep.
     let gains = &*gains;
     if layout.is_padded() {
         let u: [&[T]; 3 * MAX_BLOCK] =
             std::array::from_fn(|m| &gains[m.min(3 * nb - 1) * w..][..w]);
         let c: [&[T]; 3 * MAX_BLOCK] = std::array::from_fn(|m| &coef[m.min(3 * nb - 1) * w..][..w]);
-        if T::rank3_bands_on(simd, p, layout.starts(), &u[..3 * nb], &c[..3 * nb], nb) {
+        if T::rank3_pairs_on(simd, p, layout.starts(), &u[..3 * nb], &c[..3 * nb], nb) {
             return;
         }
     }

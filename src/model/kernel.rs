@@ -58,10 +58,10 @@ pub trait Kernels: Copy {
 
     /// The pass of a blocked update ([`super::blocked`]) over the padded triangle with row
     /// starts `starts`, gain vectors `u` and coefficient vectors `coef` (`3·nb` each), in
-    /// [`super::bands`]'s kernel where this type has one at `simd` (capped at this CPU's
+    /// [`super::pairs`]'s kernel where this type has one at `simd` (capped at this CPU's
     /// level): returns whether it ran; when it returns false nothing was touched and the caller
     /// runs the generic pass.
-    fn rank3_bands_on(
+    fn rank3_pairs_on(
         simd: Simd,
         p: &mut [Self],
         starts: &[usize],
@@ -373,7 +373,7 @@ impl Kernels for f64 {
         }
     }
 
-    fn rank3_bands_on(
+    fn rank3_pairs_on(
         simd: Simd,
         p: &mut [f64],
         starts: &[usize],
@@ -386,7 +386,7 @@ impl Kernels for f64 {
             // kernel checks the layout and the lengths.
             #[cfg(target_arch = "x86_64")]
             Simd::Avx512 | Simd::Avx2Fma => {
-                unsafe { super::bands::pass_f64(p, starts, u, coef, nb) };
+                unsafe { super::pairs::pass_f64(p, starts, u, coef, nb) };
                 true
             }
             _ => false,

@@ -3,7 +3,6 @@
 //! Every function here is generic over [`Real`] so that one text serves the `f64` reference
 //! path and the `f32` mirror of the GPU shaders, with the same operation order.
 
-pub mod bands;
 pub mod blocked;
 pub mod chi2;
 pub mod ekf;
@@ -13,6 +12,7 @@ pub mod inflate;
 pub mod iterated;
 pub mod kernel;
 pub mod orbit;
+pub mod pairs;
 pub mod params;
 pub mod sensor;
 
