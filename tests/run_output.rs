@@ -224,6 +224,9 @@ fn bench_rounds_pair_each_measurement_with_its_probe() {
         r["fraction_of_peak"].as_f64().unwrap(),
         r["peak_gflops"].as_f64().unwrap(),
     );
+    // Not a measured bound: a round can catch a better phase of the host than both of its
+    // probes, so a fraction somewhat above 1 is possible; 1.5 only catches a probe or a flop
+    // count that is off by a large factor.
     assert!(peak > 0.0 && fraction > 0.0 && fraction < 1.5, "{r}");
     let err = common::ceslam_refused(&dir, &["bench", "--backend", "cpu", "--rounds", "0"], 2);
     assert!(
