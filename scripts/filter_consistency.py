@@ -5,7 +5,7 @@ variant the twins inside both 95% NEES intervals, the median pose and landmark N
 share of measurements the gate rejected and the median landmark RMSE.
 
     scripts/filter_consistency.py [--bin target/release/ceslam] [--seeds 20]
-        [--variants ekf,iekf,fej,iekf-inflate] [--steps-per-box 100] [--orbits 3]
+        [--variants ekf,iekf,fej,iekf-inflate,iekf-stacked] [--steps-per-box 100] [--orbits 3]
         [--candidates 20] [--iterations 2] [--out DIR]
 
 Every run is `ceslam run --backend cpu --threads 1 -q --json --seed S --orbits O
@@ -61,7 +61,7 @@ def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--bin", default="target/release/ceslam")
     p.add_argument("--seeds", type=int, default=20)
-    p.add_argument("--variants", default="ekf,iekf,fej,iekf-inflate")
+    p.add_argument("--variants", default="ekf,iekf,fej,iekf-inflate,iekf-stacked")
     p.add_argument("--steps-per-box", type=int, default=100)
     p.add_argument("--orbits", type=int, default=3)
     p.add_argument("--candidates", type=int, default=20)

@@ -156,13 +156,9 @@ impl Run {
             .filter_map(|&(id, z)| self.ekf.slot_of[id].map(|s| (s, z)))
             .collect();
         by_slot.sort_by_key(|&(s, _)| s);
-        for (slot, z) in by_slot {
-            if self.ekf.update_gated(p, slot, z, self.gate) {
-                self.updates += 1;
-            } else {
-                self.rejected += 1;
-            }
-        }
+        let (applied, rejected) = self.ekf.update_step(p, &by_slot, self.gate);
+        self.updates += applied;
+        self.rejected += rejected;
         for &(id, z) in &seen {
             if self.ekf.slot_of[id].is_none() {
                 self.ekf.augment(p, id, z);

@@ -47,7 +47,7 @@ fn a_variant_is_run_and_recorded_and_an_unknown_one_refused() {
         !config_toml(&dir, "default").contains("variant"),
         "the default is left out of config.toml"
     );
-    for variant in ["iekf", "fej", "iekf-inflate"] {
+    for variant in ["iekf", "fej", "iekf-inflate", "iekf-stacked"] {
         let s = run(
             &dir,
             variant,
@@ -84,7 +84,7 @@ fn a_variant_is_run_and_recorded_and_an_unknown_one_refused() {
             "{variant}"
         );
     }
-    let allowed = ["ekf", "iekf", "fej", "iekf-inflate"];
+    let allowed = ["ekf", "iekf", "fej", "iekf-inflate", "iekf-stacked"];
     let err = common::ceslam_refused(
         &dir,
         &[
@@ -146,5 +146,44 @@ fn the_explicit_ekf_is_the_default_run() {
         let a = std::fs::read(dir.join("default").join(name)).unwrap();
         let b = std::fs::read(dir.join("ekf").join(name)).unwrap();
         assert!(a == b, "{name} differs");
+    }
+}
+
+/// The long-sector scenario of the consistency table (`timing.steps_per_box = 100`, 3
+/// optimisation orbits), seed 5: the paper's EKF gates more than 0.5 % of the uncontrolled
+/// twin's measurements and ends with its landmark NEES outside the 95 % interval; the stacked
+/// iterated update gates at most 0.5 % in both twins and ends inside both intervals in both
+/// (docs/MODEL-DECISIONS.md, "Filter variants", measured 2026-12-24).
+#[test]
+fn the_stacked_update_holds_the_long_sector_seed_5() {
+    let dir = common::Scratch::new("filter-variants", "long-sector");
+    let long = [
+        "--seed",
+        "5",
+        "--orbits",
+        "3",
+        "--threads",
+        "1",
+        "--set",
+        "timing.steps_per_box=100",
+    ];
+    let gated = |t: &serde_json::Value| {
+        let r = t["gate_rejected"].as_f64().unwrap();
+        r / (r + t["updates"].as_f64().unwrap())
+    };
+    let mut ekf_args = long.to_vec();
+    ekf_args.extend(["--set", "filter.variant=ekf"]);
+    let ekf = run(&dir, "ekf", &ekf_args);
+    let mut stacked_args = long.to_vec();
+    stacked_args.extend(["--set", "filter.variant=iekf-stacked"]);
+    let stacked = run(&dir, "stacked", &stacked_args);
+    let u = &ekf["uncontrolled"];
+    assert!(gated(u) > 0.005, "{u}");
+    assert_eq!(u["consistency"]["landmark_inside"], false, "{u}");
+    for twin in ["controlled", "uncontrolled"] {
+        let t = &stacked[twin];
+        assert!(gated(t) <= 0.005, "{twin}: {t}");
+        assert_eq!(t["consistency"]["pose_inside"], true, "{twin}: {t}");
+        assert_eq!(t["consistency"]["landmark_inside"], true, "{twin}: {t}");
     }
 }

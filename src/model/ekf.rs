@@ -15,6 +15,7 @@ use super::orbit::{motion_jacobian, step_pose, POSE};
 use super::params::wrap;
 use super::params::Params;
 use super::sensor::{inverse, jacobian_of, sight};
+use super::stacked::stacked_update;
 
 /// How the mission's filter linearises (`filter.variant`). The rollouts always run the
 /// paper's EKF (MODEL-DECISIONS.md, "Filter variants").
@@ -36,9 +37,13 @@ pub enum Variant {
     /// [`INFLATE_TARGET_PROBABILITY`]'s.
     #[serde(rename = "iekf-inflate")]
     IekfInflate,
+    /// The iterated EKF with every measurement of a step stacked into one update
+    /// ([`super::stacked`]), the gate judged at the final estimate.
+    #[serde(rename = "iekf-stacked")]
+    IekfStacked,
 }
 
-crate::named::named!(Variant, "unknown filter variant", Variant::Ekf => "ekf", Variant::Iekf => "iekf", Variant::Fej => "fej", Variant::IekfInflate => "iekf-inflate");
+crate::named::named!(Variant, "unknown filter variant", Variant::Ekf => "ekf", Variant::Iekf => "iekf", Variant::Fej => "fej", Variant::IekfInflate => "iekf-inflate", Variant::IekfStacked => "iekf-stacked");
 
 /// χ²(3) probability above whose quantile a measurement's NIS triggers the inflation
 /// ([`Variant::IekfInflate`]): the default gate's, 30.66.
@@ -155,7 +160,7 @@ impl Ekf {
                 );
                 self.linearisations += 1;
             }
-            Variant::Iekf | Variant::IekfInflate => {
+            Variant::Iekf | Variant::IekfInflate | Variant::IekfStacked => {
                 let used = iterated_update(
                     params,
                     &mut self.x,
@@ -199,7 +204,9 @@ impl Ekf {
         let s = sight(params, x, [x[base], x[base + 1], x[base + 2]]);
         let h = match self.variant {
             Variant::Fej => jacobian_of(params, &sight(params, &self.pose_first, self.first[slot])),
-            Variant::Ekf | Variant::Iekf | Variant::IekfInflate => jacobian_of(params, &s),
+            Variant::Ekf | Variant::Iekf | Variant::IekfInflate | Variant::IekfStacked => {
+                jacobian_of(params, &s)
+            }
         };
         let zhat = s.z(x[4]);
         (h, [z[0] - zhat[0], wrap(z[1] - zhat[1]), z[2] - zhat[2]])
@@ -284,6 +291,39 @@ impl Ekf {
         }
         self.update(params, slot, z);
         true
+    }
+
+    /// Every measurement `(slot, z)` of mapped landmarks at one step (slots distinct, in
+    /// slot order), behind the gate `threshold` (`+∞`: none): one after the other through
+    /// [`Ekf::update_gated`], or with [`Variant::IekfStacked`] stacked into one iterated
+    /// update ([`stacked_update`]). Returns the measurements applied and those the gate
+    /// rejected.
+    pub fn update_step(
+        &mut self,
+        params: &Params<f64>,
+        measurements: &[(usize, [f64; 3])],
+        threshold: f64,
+    ) -> (u64, u64) {
+        if self.variant != Variant::IekfStacked {
+            let applied = measurements
+                .iter()
+                .filter(|&&(slot, z)| self.update_gated(params, slot, z, threshold))
+                .count() as u64;
+            return (applied, measurements.len() as u64 - applied);
+        }
+        let (slots, zs): (Vec<usize>, Vec<[f64; 3]>) = measurements.iter().copied().unzip();
+        let done = stacked_update(
+            params,
+            &mut self.x,
+            &mut self.p,
+            &slots,
+            &zs,
+            threshold,
+            MAX_ITERATIONS,
+        );
+        self.linearisations += done.linearisations as u64;
+        let applied = done.kept.iter().filter(|&&k| k).count() as u64;
+        (applied, measurements.len() as u64 - applied)
     }
 
     /// Maps landmark `id` from its first measurement `z` by the inverse model at the current

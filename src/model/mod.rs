@@ -15,5 +15,6 @@ pub mod orbit;
 pub mod pairs;
 pub mod params;
 pub mod sensor;
+pub mod stacked;
 
 pub use params::{Params, Real};

@@ -278,14 +278,17 @@ impl RunData {
     /// The trace of the landmark covariance after every step, by replaying the filter on the
     /// run's measurements and rates exactly as the mission ran it (`src/mission.rs`,
     /// `Run::advance`): predict with the step's `ω_θ`, update with the measured mapped
-    /// landmarks in slot order, then map the new ones in id order.
+    /// landmarks in slot order (the run's `filter.variant`, behind its gate), then map the new
+    /// ones in id order.
     pub fn landmark_trace(&self, twin: &TwinData) -> Vec<f64> {
         let p = &self.params;
         let mut ekf = Ekf::new(
             initial_pose(p),
             self.config.filter.initial_sigma,
             self.landmarks.len(),
-        );
+        )
+        .with_variant(self.config.filter.variant);
+        let gate = self.config.filter.gate_threshold();
         let mut out = Vec::with_capacity(twin.steps.len());
         for (s, ms) in twin.steps.iter().zip(&twin.measurements) {
             ekf.predict(p, s.omega);
@@ -294,9 +297,7 @@ impl RunData {
                 .filter_map(|&(id, z)| ekf.slot_of[id].map(|slot| (slot, z)))
                 .collect();
             by_slot.sort_by_key(|&(slot, _)| slot);
-            for (slot, z) in by_slot {
-                ekf.update(p, slot, z);
-            }
+            ekf.update_step(p, &by_slot, gate);
             for &(id, z) in ms {
                 if ekf.slot_of[id].is_none() {
                     ekf.augment(p, id, z);
