@@ -150,16 +150,17 @@ fn the_explicit_ekf_is_the_default_run() {
 }
 
 /// The long-sector scenario of the consistency table (`timing.steps_per_box = 100`, 3
-/// optimisation orbits), seed 5: the paper's EKF gates more than 0.5 % of the uncontrolled
-/// twin's measurements and ends with its landmark NEES outside the 95 % interval; the stacked
-/// iterated update gates at most 0.5 % in both twins and ends inside both intervals in both
-/// (docs/MODEL-DECISIONS.md, "Filter variants", measured 2026-12-24).
+/// optimisation orbits), seed 14: the paper's EKF gates more than 0.5 % of each twin's
+/// measurements (measured: 7.0 % and 17.9 %) and ends with both landmark NEES outside the
+/// 95 % interval; the stacked update gates at most 0.5 % in both twins (0.00 % and 0.10 %) and
+/// ends inside both intervals in both (docs/MODEL-DECISIONS.md, "Filter variants", measured
+/// 2026-12-24).
 #[test]
-fn the_stacked_update_holds_the_long_sector_seed_5() {
+fn the_stacked_update_holds_the_long_sector_seed_14() {
     let dir = common::Scratch::new("filter-variants", "long-sector");
     let long = [
         "--seed",
-        "5",
+        "14",
         "--orbits",
         "3",
         "--threads",
@@ -177,9 +178,11 @@ fn the_stacked_update_holds_the_long_sector_seed_5() {
     let mut stacked_args = long.to_vec();
     stacked_args.extend(["--set", "filter.variant=iekf-stacked"]);
     let stacked = run(&dir, "stacked", &stacked_args);
-    let u = &ekf["uncontrolled"];
-    assert!(gated(u) > 0.005, "{u}");
-    assert_eq!(u["consistency"]["landmark_inside"], false, "{u}");
+    for twin in ["controlled", "uncontrolled"] {
+        let t = &ekf[twin];
+        assert!(gated(t) > 0.005, "{twin}: {t}");
+        assert_eq!(t["consistency"]["landmark_inside"], false, "{twin}: {t}");
+    }
     for twin in ["controlled", "uncontrolled"] {
         let t = &stacked[twin];
         assert!(gated(t) <= 0.005, "{twin}: {t}");

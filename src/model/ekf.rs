@@ -15,7 +15,7 @@ use super::orbit::{motion_jacobian, step_pose, POSE};
 use super::params::wrap;
 use super::params::Params;
 use super::sensor::{inverse, jacobian_of, sight};
-use super::stacked::stacked_update;
+use super::stacked::{stacked_update, Iterate, Limits, ITERATE_PROBABILITY};
 
 /// How the mission's filter linearises (`filter.variant`). The rollouts always run the
 /// paper's EKF (MODEL-DECISIONS.md, "Filter variants").
@@ -38,7 +38,8 @@ pub enum Variant {
     #[serde(rename = "iekf-inflate")]
     IekfInflate,
     /// The iterated EKF with every measurement of a step stacked into one update
-    /// ([`super::stacked`]), the gate judged at the final estimate.
+    /// ([`super::stacked`]): the EKF's when the step's joint NIS agrees with the prior, iterated
+    /// when it does not, the gate judged at the final estimate.
     #[serde(rename = "iekf-stacked")]
     IekfStacked,
 }
@@ -312,15 +313,12 @@ impl Ekf {
             return (applied, measurements.len() as u64 - applied);
         }
         let (slots, zs): (Vec<usize>, Vec<[f64; 3]>) = measurements.iter().copied().unzip();
-        let done = stacked_update(
-            params,
-            &mut self.x,
-            &mut self.p,
-            &slots,
-            &zs,
-            threshold,
-            MAX_ITERATIONS,
-        );
+        let limits = Limits {
+            gate: threshold,
+            iterate: Iterate::Above(ITERATE_PROBABILITY),
+            max_iterations: MAX_ITERATIONS,
+        };
+        let done = stacked_update(params, &mut self.x, &mut self.p, &slots, &zs, limits);
         self.linearisations += done.linearisations as u64;
         let applied = done.kept.iter().filter(|&&k| k).count() as u64;
         (applied, measurements.len() as u64 - applied)

@@ -1,25 +1,39 @@
-//! The stacked iterated update (`filter.variant = "iekf-stacked"`, MODEL-DECISIONS.md,
-//! "Filter variants"): every measurement of mapped landmarks at a step in one damped
-//! Gauss-Newton iteration on the step's MAP cost
-//! `V(x) = ½ |x − x̂|²_{P⁻¹} + ½ Σ_j |z_j − h_j(x)|²_{R⁻¹}`, the covariance linearised at the
-//! final estimate, with the innovation gate judged at that estimate.
+//! The stacked update (`filter.variant = "iekf-stacked"`, MODEL-DECISIONS.md, "Filter
+//! variants"): every measurement of mapped landmarks at a step in one update, the EKF's when
+//! the step's measurements agree with the prior and a damped Gauss-Newton iteration on the
+//! step's MAP cost `V(x) = ½ |x − x̂|²_{P⁻¹} + ½ Σ_j |z_j − h_j(x)|²_{R⁻¹}` when they do not,
+//! with the innovation gate judged at the final estimate.
 //!
-//! It is [`super::iterated`] with the step's `m` measurements stacked into one of `3m` rows:
-//! iteration `i` is the stacked EKF update of `x̂`, `P` with `H_i = ∂h/∂x (x_i)` and
+//! **Stacked.** The step's `m` measurements form one of `3m` rows. After a sector without
+//! landmarks the pose's prior can be several σ off along the ellipse's curvature; one
+//! landmark's range and bearings fix only 3 of the pose's 5 entries, so a sequential update
+//! settles on a wrong compromise with the prior and every later landmark of the step is then
+//! judged against that overconfident estimate, while the step's landmarks together fix the
+//! chaser's position and `φ + θ` against the map.
+//!
+//! **Iterated only when the prior is off.** The step is iterated when the joint NIS of its
+//! measurements at the prior, `νᵀ (H P Hᵀ + R)⁻¹ ν` over all `3m` rows, exceeds χ²(3m)'s
+//! [`ITERATE_PROBABILITY`] quantile ([`Iterate::Above`]).
+//! Otherwise it is one Gauss-Newton step: the stacked EKF's mean `x̂ + K ν`, `K` at the prior.
+//! Either way the covariance is linearised at the final estimate (measured: with the EKF's
+//! covariance at the prior in the steps not iterated, 14 of the first 38 twins of the
+//! long-sector set ended inside both intervals, against 24 of 40 with it at the final
+//! estimate).
+//! Why not always: iterating every step biased the map (measured: the map's mean error along
+//! `j_H` −0.04 over 20 twins at the default timing, t = −5.9, against the EKF's +0.002; with
+//! measurement noise alone −0.031, t = −7.8), while iterating only the steps whose joint NIS
+//! says the prior is off leaves it unbiased (−0.005, t = −0.9).
+//!
+//! **The iteration** is [`super::iterated`]'s over the stacked rows: iteration `i` is the
+//! stacked EKF update of `x̂`, `P` with `H_i = ∂h/∂x (x_i)` and
 //! `ν_i = z − h(x_i) − H_i (x̂ − x_i)`, so `x_GN = x̂ + P H_iᵀ S_i⁻¹ ν_i`, and the next estimate
-//! is `x_i + α (x_GN − x_i)` with the largest `α ∈ {1, ½, ¼, …}` that lowers `V`. Why stacked:
-//! after a sector without landmarks the pose's prior can be several σ off along the ellipse's
-//! curvature; one landmark's range and bearings fix only 3 of the pose's 5 entries, so a
-//! sequential update settles on a wrong compromise with the prior and every later landmark of
-//! the step is then judged against that overconfident estimate, while the step's landmarks
-//! together fix the chaser's position and `φ + θ` against the map.
+//! is `x_i + α (x_GN − x_i)` with the largest `α ∈ {1, ½, ¼, …}` that lowers `V`.
 //!
-//! The gate: measurement `j` is kept when its NIS against the prior, linearised at the final
-//! estimate `x*`, `(z_j − h_j(x*) − H_j (x̂ − x*))ᵀ (H_j P H_jᵀ + R)⁻¹ (…)`, is at most the
-//! threshold. Measurements that fail are dropped and the iteration rerun on the rest from the
-//! prior, until every kept one passes (at most `m` reruns). With one measurement and one
-//! iteration the update is the EKF's, its covariance linearised at the prior (to rounding:
-//! dense arithmetic, not the packed kernel).
+//! **The gate**: measurement `j` is kept when its NIS against the prior, linearised at the
+//! final estimate `x*`, `(z_j − h_j(x*) − H_j (x̂ − x*))ᵀ (H_j P H_jᵀ + R)⁻¹ (…)`, is at most
+//! the threshold. Measurements that fail are dropped and the update rerun on the rest from the
+//! prior, until every kept one passes (at most `m` reruns). With one measurement and no
+//! iteration the mean is the EKF's (to rounding: dense arithmetic, not the packed kernel).
 
 use nalgebra::{DMatrix, DVector};
 
@@ -161,6 +175,20 @@ fn iterate(
     (xi, used)
 }
 
+/// The joint NIS of the stacked measurements at the prior.
+fn joint_nis(params: &Params<f64>, x0: &[f64], p: &[f64], slots: &[usize], zs: &[[f64; 3]]) -> f64 {
+    let idx = touched(slots);
+    let k = idx.len();
+    let pkk = DMatrix::from_fn(k, k, |a, b| p[at(idx[a], idx[b])]);
+    let (h, res) = linearise(params, x0, slots, zs);
+    let mut s = &h * &pkk * h.transpose();
+    add_noise(params, &mut s);
+    match s.cholesky() {
+        Some(ch) => res.dot(&ch.solve(&res)),
+        None => f64::INFINITY,
+    }
+}
+
 /// Each measurement's NIS against the prior `x0`, `p`, linearised at `xf` (module docs).
 fn nis_at(
     params: &Params<f64>,
@@ -190,18 +218,44 @@ fn nis_at(
         .collect()
 }
 
-/// The stacked iterated update of `x`, `p` (packed, canonical) by the measurements `zs` of
-/// the landmarks in `slots` (distinct), behind the gate `threshold` (`+∞`: none), at most
-/// `max_iterations` Gauss-Newton linearisations per run (at least one; with one, the EKF).
+/// When [`stacked_update`] iterates, and what it gates.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limits {
+    /// The innovation gate's NIS threshold per measurement (`+∞`: no gate).
+    pub gate: f64,
+    /// When a step is iterated.
+    pub iterate: Iterate,
+    /// Most Gauss-Newton linearisations of an iterated run (at least one).
+    pub max_iterations: usize,
+}
+
+/// When [`stacked_update`] iterates a step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Iterate {
+    /// Every step.
+    Always,
+    /// No step: one Gauss-Newton step, the stacked EKF's mean.
+    Never,
+    /// When the joint NIS of the step's `m` measurements at the prior exceeds this
+    /// probability's χ²(3m) quantile (the mission: [`ITERATE_PROBABILITY`]).
+    Above(f64),
+}
+
+/// The χ²(3m) probability above whose quantile a step's joint NIS at the prior makes the
+/// step iterated (module docs).
+pub const ITERATE_PROBABILITY: f64 = 0.9;
+
+/// The stacked update of `x`, `p` (packed, canonical) by the measurements `zs` of the
+/// landmarks in `slots` (distinct), as `limits` say (module docs).
 pub fn stacked_update(
     params: &Params<f64>,
     x: &mut [f64],
     p: &mut [f64],
     slots: &[usize],
     zs: &[[f64; 3]],
-    threshold: f64,
-    max_iterations: usize,
+    limits: Limits,
 ) -> Outcome {
+    let threshold = limits.gate;
     debug_assert_eq!(slots.len(), zs.len());
     let mut kept = vec![true; slots.len()];
     let mut linearisations = 0;
@@ -220,7 +274,17 @@ pub fn stacked_update(
                 linearisations,
             };
         }
-        let (xf, used) = iterate(params, &x0, p, &s, &z, max_iterations);
+        let iterated = limits.max_iterations > 1
+            && match limits.iterate {
+                Iterate::Always => true,
+                Iterate::Never => false,
+                Iterate::Above(prob) => {
+                    let level = crate::model::chi2::quantile(prob, 3.0 * s.len() as f64);
+                    joint_nis(params, &x0, p, &s, &z) > level
+                }
+            };
+        let cap = if iterated { limits.max_iterations } else { 1 };
+        let (xf, used) = iterate(params, &x0, p, &s, &z, cap);
         linearisations += used;
         if !threshold.is_finite() {
             break (xf, s, z);
@@ -237,15 +301,13 @@ pub fn stacked_update(
             kept[positions[j]] = false;
         }
     };
-    // The covariance linearised at the final estimate: P ← P − (P Hᵀ) S⁻¹ (H P).
+    // P ← P − (P Hᵀ) S⁻¹ (H P), linearised at the final estimate, iterated or not.
     let n = x.len();
     let idx = touched(&active_slots);
     let k = idx.len();
     let pnk = DMatrix::from_fn(n, k, |i, a| p[at(i, idx[a])]);
     let pkk = DMatrix::from_fn(k, k, |a, b| p[at(idx[a], idx[b])]);
-    // One linearisation is the EKF: its covariance at the prior, where it linearised.
-    let at_x = if max_iterations <= 1 { &x0 } else { &xf };
-    let (h, _) = linearise(params, at_x, &active_slots, &active_z);
+    let (h, _) = linearise(params, &xf, &active_slots, &active_z);
     let mut s = &h * &pkk * h.transpose();
     add_noise(params, &mut s);
     linearisations += 1;
@@ -283,6 +345,20 @@ mod tests {
     use crate::model::filter::{landmark_scratch, measurement_update, unpack, Layout};
     use crate::model::iterated::MAX_ITERATIONS;
     use crate::model::sensor::measure;
+
+    /// Gate `gate`, iterated as `iterate` says.
+    fn limits(gate: f64, iterate: Iterate) -> Limits {
+        Limits {
+            gate,
+            iterate,
+            max_iterations: MAX_ITERATIONS,
+        }
+    }
+
+    /// Gate `gate`, every step iterated.
+    fn always(gate: f64) -> Limits {
+        limits(gate, Iterate::Always)
+    }
 
     /// A belief with three landmarks, correlated through predictions, and wide on the pose.
     fn belief(params: &Params<f64>) -> Ekf {
@@ -351,32 +427,42 @@ mod tests {
             .collect()
     }
 
-    /// One measurement and one linearisation is the EKF update (to rounding: dense
-    /// arithmetic against the packed kernel).
+    /// One measurement, not iterated, has the EKF update's mean (to rounding: dense
+    /// arithmetic against the packed kernel) and the covariance `(I − K H) P` with `H` at that
+    /// mean (dense).
     #[test]
-    fn one_measurement_one_iteration_is_the_ekf_update() {
+    fn one_measurement_not_iterated_has_the_ekf_mean() {
         let params = Params::from_config(&Config::default()).unwrap();
         let ekf = belief(&params);
         let n = ekf.dim();
         let z = offsets(&params, &ekf.x, &[1], [0.2, 0.03, 0.01]);
         let (mut x, mut p) = (ekf.x.clone(), ekf.p.clone());
-        let done = stacked_update(&params, &mut x, &mut p, &[1], &z, f64::INFINITY, 1);
+        let done = stacked_update(
+            &params,
+            &mut x,
+            &mut p,
+            &[1],
+            &z,
+            limits(f64::INFINITY, Iterate::Never),
+        );
         assert_eq!(done.kept, vec![true]);
         let layout = Layout::canonical(n);
         let (mut xe, mut pe) = (ekf.x.clone(), ekf.p.clone());
         let mut scratch = vec![0.0; landmark_scratch(&layout)];
         measurement_update(&params, &mut xe, &mut pe, &layout, 1, z[0], &mut scratch);
+        // The mean only: the covariance below is linearised at the updated mean.
         let dx = x
             .iter()
             .zip(&xe)
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
-        let dp = p
-            .iter()
-            .zip(&pe)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        assert!(dx < 1e-10 && dp < 1e-12, "dx {dx}, dp {dp}");
+        let p0 = unpack(&ekf.p, n);
+        let hm = dense_h(&params, &x, &[1]);
+        let r = DMatrix::from_diagonal(&DVector::from_column_slice(&params.r));
+        let k = &p0 * hm.transpose() * (&hm * &p0 * hm.transpose() + r).try_inverse().unwrap();
+        let pd = (DMatrix::identity(n, n) - &k * &hm) * &p0;
+        let dp = (unpack(&p, n) - pd).amax();
+        assert!(dx < 1e-10 && dp < 1e-10 * p0.amax(), "dx {dx}, dp {dp}");
     }
 
     /// The stacked update equals a dense damped Gauss-Newton over the whole state written
@@ -397,15 +483,7 @@ mod tests {
         for dz in [[0.02, 0.004, 0.003], [0.8, 0.12, 0.04]] {
             let zs = offsets(&params, &ekf.x, &slots, dz);
             let (mut x, mut p) = (ekf.x.clone(), ekf.p.clone());
-            let done = stacked_update(
-                &params,
-                &mut x,
-                &mut p,
-                &slots,
-                &zs,
-                f64::INFINITY,
-                MAX_ITERATIONS,
-            );
+            let done = stacked_update(&params, &mut x, &mut p, &slots, &zs, always(f64::INFINITY));
             let gain = |xi: &DVector<f64>| {
                 let hm = dense_h(&params, xi.as_slice(), &slots);
                 let s = &hm * &p0 * hm.transpose() + &r;
@@ -494,15 +572,7 @@ mod tests {
         zs[1][0] += 5.0;
         let threshold = crate::model::chi2::quantile(0.999_999, 3.0);
         let (mut x, mut p) = (ekf.x.clone(), ekf.p.clone());
-        let done = stacked_update(
-            &params,
-            &mut x,
-            &mut p,
-            &slots,
-            &zs,
-            threshold,
-            MAX_ITERATIONS,
-        );
+        let done = stacked_update(&params, &mut x, &mut p, &slots, &zs, always(threshold));
         assert_eq!(done.kept, vec![true, false, true]);
         let (mut xr, mut pr) = (ekf.x.clone(), ekf.p.clone());
         stacked_update(
@@ -511,8 +581,7 @@ mod tests {
             &mut pr,
             &[0, 2],
             &[zs[0], zs[2]],
-            f64::INFINITY,
-            MAX_ITERATIONS,
+            always(f64::INFINITY),
         );
         assert_eq!((&x, &p), (&xr, &pr));
         let (mut xa, mut pa) = (ekf.x.clone(), ekf.p.clone());
@@ -522,15 +591,77 @@ mod tests {
             &mut pa,
             &slots,
             &zs,
-            f64::INFINITY,
-            MAX_ITERATIONS,
+            always(f64::INFINITY),
         );
         assert_eq!(all.kept, vec![true; 3]);
         assert_ne!(xa, x);
         // Nothing passes: the belief is left as it was.
         let (mut xn, mut pn) = (ekf.x.clone(), ekf.p.clone());
-        let none = stacked_update(&params, &mut xn, &mut pn, &slots, &zs, 0.0, MAX_ITERATIONS);
+        let none = stacked_update(&params, &mut xn, &mut pn, &slots, &zs, always(0.0));
         assert_eq!(none.kept, vec![false; 3]);
         assert_eq!((&xn, &pn), (&ekf.x, &ekf.p));
+    }
+
+    /// Below the joint NIS level the step is one Gauss-Newton step: `x̂ + K ν` with `K` at the
+    /// prior, `(I − K H) P` with `H` at that mean, over all rows (dense); above it, the
+    /// iterated update.
+    #[test]
+    fn the_joint_nis_decides_between_the_stacked_ekf_and_the_iteration() {
+        let params = Params::from_config(&Config::default()).unwrap();
+        let ekf = belief(&params);
+        let n = ekf.dim();
+        let slots = [0, 1, 2];
+        let p0 = unpack(&ekf.p, n);
+        let r = DMatrix::from_diagonal(&DVector::from_fn(9, |i, _| params.r[i % 3]));
+        // Small: a joint NIS of about 2 over 9 rows.
+        let small = offsets(&params, &ekf.x, &slots, [0.002, 0.0004, 0.0003]);
+        let (mut x, mut p) = (ekf.x.clone(), ekf.p.clone());
+        let done = stacked_update(
+            &params,
+            &mut x,
+            &mut p,
+            &slots,
+            &small,
+            limits(f64::INFINITY, Iterate::Above(ITERATE_PROBABILITY)),
+        );
+        assert_eq!(done.linearisations, 2);
+        let hm = dense_h(&params, &ekf.x, &slots);
+        let k = &p0 * hm.transpose() * (&hm * &p0 * hm.transpose() + &r).try_inverse().unwrap();
+        let mut nu = DVector::zeros(9);
+        for (j, &sl) in slots.iter().enumerate() {
+            let zi = h_of(&params, &ekf.x, sl);
+            nu[3 * j] = small[j][0] - zi[0];
+            nu[3 * j + 1] = wrap(small[j][1] - zi[1]);
+            nu[3 * j + 2] = small[j][2] - zi[2];
+        }
+        let xd = DVector::from_column_slice(&ekf.x) + &k * nu;
+        let hf = dense_h(&params, xd.as_slice(), &slots);
+        let kf = &p0 * hf.transpose() * (&hf * &p0 * hf.transpose() + &r).try_inverse().unwrap();
+        let pd = (DMatrix::identity(n, n) - &kf * &hf) * &p0;
+        let dx = (DVector::from_column_slice(&x) - xd).amax();
+        let dp = (unpack(&p, n) - pd).amax();
+        assert!(dx < 1e-10 && dp < 1e-10 * p0.amax(), "dx {dx}, dp {dp}");
+        // Large: iterated, the same as always iterating.
+        let large = offsets(&params, &ekf.x, &slots, [0.8, 0.12, 0.04]);
+        let (mut x, mut p) = (ekf.x.clone(), ekf.p.clone());
+        let done = stacked_update(
+            &params,
+            &mut x,
+            &mut p,
+            &slots,
+            &large,
+            limits(f64::INFINITY, Iterate::Above(ITERATE_PROBABILITY)),
+        );
+        assert!(done.linearisations > 3, "{done:?}");
+        let (mut xa, mut pa) = (ekf.x.clone(), ekf.p.clone());
+        stacked_update(
+            &params,
+            &mut xa,
+            &mut pa,
+            &slots,
+            &large,
+            always(f64::INFINITY),
+        );
+        assert_eq!((x, p), (xa, pa));
     }
 }
