@@ -37,9 +37,10 @@ pub enum Variant {
     /// [`INFLATE_TARGET_PROBABILITY`]'s.
     #[serde(rename = "iekf-inflate")]
     IekfInflate,
-    /// The iterated EKF with every measurement of a step stacked into one update
-    /// ([`super::stacked`]): the EKF's when the step's joint NIS agrees with the prior, iterated
-    /// when it does not, the gate judged at the final estimate.
+    /// Every measurement of a step stacked into one update
+    /// ([`super::stacked`]): one Gauss-Newton step (the EKF's mean) when the step's joint NIS
+    /// agrees with the prior, iterated when it does not, the covariance and the gate at the
+    /// final estimate.
     #[serde(rename = "iekf-stacked")]
     IekfStacked,
 }

@@ -1,8 +1,9 @@
 //! The stacked update (`filter.variant = "iekf-stacked"`, MODEL-DECISIONS.md, "Filter
-//! variants"): every measurement of mapped landmarks at a step in one update, the EKF's when
-//! the step's measurements agree with the prior and a damped Gauss-Newton iteration on the
-//! step's MAP cost `V(x) = ½ |x − x̂|²_{P⁻¹} + ½ Σ_j |z_j − h_j(x)|²_{R⁻¹}` when they do not,
-//! with the innovation gate judged at the final estimate.
+//! variants"): every measurement of mapped landmarks at a step in one update: one
+//! Gauss-Newton step (the EKF's mean) when the step's measurements agree with the prior, a
+//! damped Gauss-Newton iteration on the step's MAP cost
+//! `V(x) = ½ |x − x̂|²_{P⁻¹} + ½ Σ_j |z_j − h_j(x)|²_{R⁻¹}` when they do not; the covariance
+//! linearised at the final estimate, the innovation gate judged there.
 //!
 //! **Stacked.** The step's `m` measurements form one of `3m` rows. After a sector without
 //! landmarks the pose's prior can be several σ off along the ellipse's curvature; one
@@ -100,7 +101,8 @@ fn add_noise(params: &Params<f64>, s: &mut DMatrix<f64>) {
     }
 }
 
-/// The MAP cost at `x` (touched entries `xk`, multipliers `u` with `x − x̂ = P u`).
+/// The MAP cost at `x`: `u` the multipliers with `x − x̂ = P u`, `dk` the touched entries of
+/// `x − x̂`.
 fn cost(
     params: &Params<f64>,
     x: &[f64],
