@@ -429,7 +429,7 @@ fn shader_source_prints_the_pipelines_module() {
         let layout = if variant == TcmVariant::Panel {
             ceslam::eval::gpu::tcm_panel::fit_block(
                 layout,
-                ceslam::eval::shader_report::REPORT_WORKGROUP_BYTES,
+                ceslam::eval::gpu::shader_report::REPORT_WORKGROUP_BYTES,
             )
         } else {
             layout

@@ -3,9 +3,9 @@
 //! WGSL module one kernel's pipeline is created from.
 
 use ceslam::config::{CostKind, RolloutMode};
+use ceslam::eval::gpu::shader_report::{report, REPORT_WORKGROUP_BYTES};
 use ceslam::eval::gpu::tcm_panel::fit_block;
 use ceslam::eval::gpu::{KernelLayout, TcmVariant, PANEL_BLOCK};
-use ceslam::eval::shader_report::{report, REPORT_WORKGROUP_BYTES};
 
 /// What `--shader-source` takes besides the TCM kernels' names.
 const TUO: &str = "tuo";

@@ -17,8 +17,6 @@ pub mod problem;
 pub mod risk;
 pub mod rollout;
 pub mod sampled;
-#[cfg(feature = "gpu")]
-pub mod shader_report;
 pub mod stopping;
 
 pub use problem::SectorProblem;

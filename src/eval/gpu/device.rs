@@ -111,8 +111,8 @@ impl fmt::Display for AdapterReport {
 pub(super) const STORAGE_BINDINGS: u32 = {
     let mut n = 0;
     let mut i = 0;
-    while i < super::layout::BINDINGS.len() {
-        if let super::layout::BindingKind::Storage { .. } = super::layout::BINDINGS[i].2 {
+    while i < super::abi::BINDINGS.len() {
+        if let super::abi::BindingKind::Storage { .. } = super::abi::BINDINGS[i].2 {
             n += 1;
         }
         i += 1;

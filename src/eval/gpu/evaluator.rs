@@ -7,11 +7,10 @@ use std::path::{Path, PathBuf};
 
 use bytemuck::Pod;
 
+use super::abi::{BindingKind, BINDINGS, CAND_BYTES, CHUNK_BYTES, OWN_PATHS, SECTOR_BYTES};
 use super::buffers::Grow;
 use super::device::unusable;
-use super::layout::{
-    div_ceil, BindingKind, BINDINGS, CAND_BYTES, CHUNK_BYTES, OWN_PATHS, SECTOR_BYTES,
-};
+use super::shape::div_ceil;
 use super::*;
 use crate::error::{Error, Result};
 use crate::eval::kinds::{CostKind, Feasibility, RiskForm, RolloutMode};
@@ -1114,7 +1113,7 @@ fn push_tables(
     // `tables4` reads the H rows four at a time: they start on a multiple of 4, and each
     // landmark-step's rows take a multiple of 4.
     const _: () =
-        assert!(crate::eval::problem::H_STRIDE.is_multiple_of(4) && super::layout::G_ROW == 4);
+        assert!(crate::eval::problem::H_STRIDE.is_multiple_of(4) && super::shape::G_ROW == 4);
     tables.resize(tables.len().next_multiple_of(4), 0.0);
     let off_h = offset(tables, &h);
     let p = &d.params;

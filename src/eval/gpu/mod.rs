@@ -42,21 +42,28 @@
 //!
 //! # Files
 //! - `device.rs`: adapters, their report and the device ([`GpuContext`]); the loop probe.
-//! - `layout.rs`: the kernel shape ([`KernelLayout`], [`TcmVariant`]), the host twins of the
-//!   WGSL structs, the generated header and the dispatch plan (loop counts and cuts).
+//! - `abi.rs`: the host twins of the WGSL structs and the bind group ([`BINDINGS`]).
+//! - `shape.rs`: the kernel shape ([`KernelLayout`], [`TcmVariant`]): state layout,
+//!   workgroup sizes, loop counts and the cut of a sector into dispatches.
+//! - `source.rs`: the WGSL a pipeline is created from (the generated header and the modules).
 //! - `tcm_tiles.rs`: the generated code of the register-tiled TCM kernel
 //!   (`shaders/tcm_tiles.wgsl`).
 //! - `tcm_panel.rs`: the panel kernel's block size and loop counts (`shaders/tcm_panel.wgsl`).
 //! - `buffers.rs`: device buffers that grow on demand.
 //! - `evaluator.rs`: [`GpuEvaluator`]: pipelines, uploads, dispatches and readback.
+//! - `shader_report.rs`: the shader report (instruction counts of each kernel shape from naga).
 
+mod abi;
 mod buffers;
 mod device;
 mod evaluator;
-mod layout;
+pub mod shader_report;
+mod shape;
+mod source;
 pub mod tcm_panel;
 pub mod tcm_tiles;
 
+pub use abi::{BindingKind, CandState, ChunkUniform, SectorUniform, BINDINGS};
 pub use device::{
     adapter_name_from_env, backends_from_env, check_env_choice, list_adapters, no_adapter_help,
     probe_loop, AdapterReport, GpuContext, LOOP_PROBE_SOURCE,
@@ -65,19 +72,8 @@ pub use evaluator::{
     default_pipeline_cache_dir, GpuEvaluator, GpuOptions, PipelineCacheDir, RolloutDetail,
     Transfers,
 };
-pub use layout::{
-    BindingKind, CandState, ChunkUniform, Kernel, KernelLayout, SectorUniform, TcmVariant, BINDINGS,
-};
-
-/// The WGSL source of the rollout kernels, without its generated header.
-pub const SHADER_SOURCE: &str = include_str!("../../../shaders/rollout.wgsl");
-
-/// The WGSL source of the register-tiled TCM kernel, joined after [`SHADER_SOURCE`] and the
-/// generated tile code ([`tcm_tiles::source`]).
-pub const TILES_SOURCE: &str = include_str!("../../../shaders/tcm_tiles.wgsl");
-
-/// The WGSL source of the panel TCM kernel, joined after [`SHADER_SOURCE`].
-pub const PANEL_SOURCE: &str = include_str!("../../../shaders/tcm_panel.wgsl");
+pub use shape::{Kernel, KernelLayout, TcmVariant};
+pub use source::{PANEL_SOURCE, SHADER_SOURCE, TILES_SOURCE};
 
 /// The most landmarks per block of the panel kernel (its straight-line triangle pass has four
 /// steps).

@@ -9,7 +9,7 @@
 //! workgroup memory. The order of the arithmetic is docs/MODEL-DECISIONS.md §6, "Blocked
 //! landmark updates": the bits are `global`'s for any block size.
 
-use super::layout::div_ceil;
+use super::shape::div_ceil;
 use super::{KernelLayout, PANEL_BLOCK, WORKGROUP_SIZE};
 
 /// `layout` with the largest block (at most [`PANEL_BLOCK`]) whose workgroup memory fits

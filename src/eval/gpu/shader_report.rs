@@ -25,10 +25,10 @@
 
 use std::collections::HashMap;
 
-use super::gpu::tcm_panel::fit_block;
-use super::gpu::{KernelLayout, TcmVariant, PANEL_BLOCK, WORKGROUP_SIZE};
-use super::kinds::{CostKind, RolloutMode};
+use super::tcm_panel::fit_block;
+use super::{KernelLayout, TcmVariant, PANEL_BLOCK, WORKGROUP_SIZE};
 use crate::error::{Error, Result};
+use crate::eval::kinds::{CostKind, RolloutMode};
 
 // SPIR-V opcodes read here.
 const OP_NAME: u32 = 5;
