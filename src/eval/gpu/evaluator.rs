@@ -2,153 +2,22 @@
 //! dispatches of an evaluation, and the readback of costs and rollout details.
 
 use std::collections::HashMap;
-use std::hash::{Hash, Hasher};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use bytemuck::Pod;
 
-use super::abi::{BindingKind, BINDINGS, CAND_BYTES, CHUNK_BYTES, OWN_PATHS, SECTOR_BYTES};
-use super::buffers::Grow;
+use super::abi::{CAND_BYTES, CHUNK_BYTES, OWN_PATHS, SECTOR_BYTES};
+use super::buffers::Buffers;
 use super::device::unusable;
-use super::shape::div_ceil;
+use super::fit::{article, check_parts, Fit};
+use super::pipelines::{PipelineCache, Pipelines};
+use super::plan::{group_by_key, DispatchPlan, PlanShape};
+use super::uploads::{fingerprint, SectorState};
 use super::*;
 use crate::error::{Error, Result};
-use crate::eval::kinds::{CostKind, Feasibility, RiskForm, RolloutMode};
+use crate::eval::kinds::RiskForm;
 use crate::eval::problem::SectorProblem;
 use crate::eval::{Evaluator, EvaluatorKind, Paths, Request};
-use crate::model::orbit::POSE;
-
-/// How [`GpuEvaluator::new`] picks and uses a device.
-#[derive(Clone, Debug, Default)]
-pub struct GpuOptions {
-    /// Accept software (CPU) adapters such as lavapipe. Off, only hardware adapters are used
-    /// (the CLI's `auto` backend); on, a software adapter is taken when no hardware one is
-    /// available (`--backend gpu`).
-    pub allow_software: bool,
-    /// An upper bound, in bytes, on each per-candidate and per-rollout buffer, below the
-    /// device's own limits. Smaller values force more batches (tests use it).
-    pub max_buffer_bytes: Option<u64>,
-    /// The TCM kernel variant; `None` picks the register-tiled kernel where it fits the
-    /// adapter and the device-memory one elsewhere ([`GpuEvaluator::layout`]).
-    pub tcm: Option<TcmVariant>,
-    /// Create shader modules with wgpu's runtime checks (index clamps, loop counters) also
-    /// where they are provably unnecessary. Off, modules are created trusted except on GL,
-    /// where unchecked modules gave wrong numbers.
-    pub checked: bool,
-    /// Where compiled pipelines are kept between processes, on adapters with a pipeline cache
-    /// (Vulkan): `None` takes [`default_pipeline_cache_dir`].
-    pub pipeline_cache: Option<PipelineCacheDir>,
-}
-
-/// The folder of the pipeline cache.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum PipelineCacheDir {
-    /// No cache: every process compiles its pipelines.
-    Off,
-    /// This folder (made when first written).
-    At(PathBuf),
-}
-
-/// The pipeline cache's folder when [`GpuOptions::pipeline_cache`] is `None`:
-/// `$CESLAM_PIPELINE_CACHE` (a folder, or `off`), else `$XDG_CACHE_HOME/ceslam`, else
-/// `$HOME/.cache/ceslam`, else none.
-pub fn default_pipeline_cache_dir() -> PipelineCacheDir {
-    let var = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty());
-    if let Some(v) = var("CESLAM_PIPELINE_CACHE") {
-        if v == "off" {
-            return PipelineCacheDir::Off;
-        }
-        return PipelineCacheDir::At(PathBuf::from(v));
-    }
-    if let Some(x) = var("XDG_CACHE_HOME") {
-        return PipelineCacheDir::At(PathBuf::from(x).join("ceslam"));
-    }
-    match var("HOME") {
-        Some(h) => PipelineCacheDir::At(PathBuf::from(h).join(".cache").join("ceslam")),
-        None => PipelineCacheDir::Off,
-    }
-}
-
-/// A pipeline cache file larger than this is not read (it is rebuilt instead).
-const MAX_PIPELINE_CACHE_BYTES: u64 = 256 << 20;
-
-/// The device's pipeline cache and the file it is kept in.
-struct PipelineCache {
-    cache: wgpu::PipelineCache,
-    file: PathBuf,
-}
-
-impl PipelineCache {
-    /// Opens the cache of `ctx`'s adapter in `dir`, if the device has the feature.
-    fn open(ctx: &GpuContext, dir: &PipelineCacheDir) -> Option<Self> {
-        let PipelineCacheDir::At(dir) = dir else {
-            return None;
-        };
-        if !ctx
-            .device
-            .features()
-            .contains(wgpu::Features::PIPELINE_CACHE)
-        {
-            return None;
-        }
-        let file = dir.join(wgpu::util::pipeline_cache_key(&ctx.info)?);
-        let data = std::fs::metadata(&file)
-            .ok()
-            .filter(|m| m.len() <= MAX_PIPELINE_CACHE_BYTES)
-            .and_then(|_| std::fs::read(&file).ok());
-        // SAFETY: the data was written by `save` from `get_data` of a cache of this adapter
-        // (the file is named by wgpu's key for it); wgpu and the driver check its header,
-        // and with `fallback` a cache they reject is replaced by an empty one.
-        let cache = unsafe {
-            ctx.device
-                .create_pipeline_cache(&wgpu::PipelineCacheDescriptor {
-                    label: Some("ceslam pipelines"),
-                    data: data.as_deref(),
-                    fallback: true,
-                })
-        };
-        Some(PipelineCache { cache, file })
-    }
-
-    /// Writes the cache to its file (atomically); a failure costs only compile time later,
-    /// so it is reported on stderr and otherwise ignored.
-    fn save(&self) {
-        let Some(data) = self.cache.get_data() else {
-            return;
-        };
-        let written = std::fs::create_dir_all(crate::fsio::parent_of(&self.file))
-            .map_err(|e| e.to_string())
-            .and_then(|()| crate::fsio::write_atomic(&self.file, &data).map_err(|e| e.to_string()));
-        if let Err(e) = written {
-            eprintln!(
-                "note: cannot save the GPU pipeline cache {}: {e}",
-                self.file.display()
-            );
-        }
-    }
-}
-
-/// The pipelines of one [`KernelLayout`].
-struct Pipelines {
-    prepare: wgpu::ComputePipeline,
-    init: wgpu::ComputePipeline,
-    rollout: wgpu::ComputePipeline,
-    finish: wgpu::ComputePipeline,
-}
-
-/// The sector problems whose tables are uploaded: fingerprint and uniform (with its table
-/// offsets) of each, and their shared layout.
-struct SectorState {
-    layout: KernelLayout,
-    uploaded: Vec<(u64, SectorUniform)>,
-}
-
-/// One dispatch of an evaluation.
-struct Op {
-    kernel: Kernel,
-    chunk: ChunkUniform,
-    groups: u32,
-}
 
 /// Command submissions and readbacks since the evaluator was built
 /// ([`GpuEvaluator::transfers`]).
@@ -179,20 +48,10 @@ pub struct GpuEvaluator {
     pipeline_layout: wgpu::PipelineLayout,
     pipelines: HashMap<KernelLayout, Pipelines>,
     sector: Option<SectorState>,
-    /// One `Sector` per part of the current dispatch.
-    sectors: Grow,
     pipeline_cache: Option<PipelineCache>,
     transfers: Transfers,
-    chunks: Grow,
-    tables: Grow,
-    eta: Grow,
-    cand: Grow,
-    state: Grow,
-    costs: Grow,
-    /// CVaR: the batch's terminal costs, one per rollout.
-    terminals: Grow,
-    readback: Grow,
-    bind_group: Option<wgpu::BindGroup>,
+    /// The device buffers and their bind group.
+    buffers: Buffers,
     chunk_stride: u64,
     loop_budget: u64,
 }
@@ -213,39 +72,7 @@ impl GpuEvaluator {
             )));
         }
         let device = &ctx.device;
-        let entries: Vec<wgpu::BindGroupLayoutEntry> = BINDINGS
-            .iter()
-            .map(|&(binding, _, kind)| wgpu::BindGroupLayoutEntry {
-                binding,
-                visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Buffer {
-                    ty: match kind {
-                        BindingKind::Uniform { .. } => wgpu::BufferBindingType::Uniform,
-                        BindingKind::Storage { read_only } => {
-                            wgpu::BufferBindingType::Storage { read_only }
-                        }
-                    },
-                    has_dynamic_offset: matches!(kind, BindingKind::Uniform { dynamic: true }),
-                    min_binding_size: match kind {
-                        BindingKind::Uniform { .. } => wgpu::BufferSize::new(CHUNK_BYTES),
-                        BindingKind::Storage { .. } => None,
-                    },
-                },
-                count: None,
-            })
-            .collect();
-        let bind_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("rollout bindings"),
-            entries: &entries,
-        });
-        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("rollout pipeline layout"),
-            bind_group_layouts: &[Some(&bind_layout)],
-            immediate_size: 0,
-        });
-        let usage_rw = wgpu::BufferUsages::STORAGE
-            | wgpu::BufferUsages::COPY_DST
-            | wgpu::BufferUsages::COPY_SRC;
+        let (bind_layout, pipeline_layout) = Pipelines::layouts(device);
         // Dynamic offsets must be multiples of the alignment.
         let chunk_stride = CHUNK_BYTES.next_multiple_of(u64::from(
             ctx.device.limits().min_uniform_buffer_offset_alignment,
@@ -259,23 +86,7 @@ impl GpuEvaluator {
             UNLIMITED_BUDGET
         };
         let ev = GpuEvaluator {
-            chunks: Grow::new(
-                device,
-                "chunks",
-                wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            ),
-            tables: Grow::new(device, "tables", usage_rw),
-            eta: Grow::new(device, "eta", usage_rw),
-            cand: Grow::new(device, "cand", usage_rw),
-            state: Grow::new(device, "state", usage_rw),
-            costs: Grow::new(device, "costs", usage_rw),
-            terminals: Grow::new(device, "terminals", usage_rw),
-            readback: Grow::new(
-                device,
-                "readback",
-                wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            ),
-            sectors: Grow::new(device, "sectors", usage_rw),
+            buffers: Buffers::new(device),
             pipeline_cache: PipelineCache::open(
                 &ctx,
                 &options
@@ -288,7 +99,6 @@ impl GpuEvaluator {
             pipeline_layout,
             pipelines: HashMap::new(),
             sector: None,
-            bind_group: None,
             chunk_stride,
             loop_budget,
             options,
@@ -342,133 +152,26 @@ impl GpuEvaluator {
         self.sector = None;
     }
 
-    /// The largest per-candidate or per-rollout buffer the evaluator will allocate, bytes.
-    fn buffer_limit(&self) -> u64 {
-        let l = self.ctx.device.limits();
-        let mut limit = l
-            .max_storage_buffer_binding_size
-            .min(l.max_buffer_size)
-            .min(u64::from(u32::MAX) & !15);
-        if let Some(cap) = self.options.max_buffer_bytes {
-            limit = limit.min(cap);
-        }
-        limit
-    }
-
-    /// Why `layout` cannot run on this device, if it cannot: threads per workgroup,
-    /// workgroup memory, the loop budget or the buffer limit.
-    fn misfit(&self, layout: &KernelLayout) -> Option<String> {
-        let l = self.ctx.device.limits();
-        let threads = layout.rollout_threads();
-        let most = l
-            .max_compute_invocations_per_workgroup
-            .min(l.max_compute_workgroup_size_x);
-        if layout.tiles() && threads > MAX_TILE_THREADS.min(most) {
-            return Some(format!(
-                "{threads} threads per rollout ({} tiles), more than {} (max_compute_invocations_per_workgroup {}, \
-                 max_compute_workgroup_size_x {}, register budget {MAX_TILE_THREADS})",
-                layout.tile_count(),
-                MAX_TILE_THREADS.min(most),
-                l.max_compute_invocations_per_workgroup,
-                l.max_compute_workgroup_size_x
-            ));
-        }
-        if (layout.tcm() || layout.sampled())
-            && layout.workgroup_bytes() > u64::from(l.max_compute_workgroup_storage_size)
-        {
-            return Some(format!(
-                "{} bytes of workgroup memory, more than max_compute_workgroup_storage_size {}",
-                layout.workgroup_bytes(),
-                l.max_compute_workgroup_storage_size
-            ));
-        }
-        if let Err(e) = layout.chunks_within(Kernel::Rollout, 1, self.loop_budget) {
-            return Some(e.to_string());
-        }
-        let init = layout.unit_cost(Kernel::Init).0;
-        if init > self.loop_budget {
-            return Some(format!(
-                "the init kernel needs {init} loop iterations, over the per-dispatch budget of {}",
-                self.loop_budget
-            ));
-        }
-        let slot = 4 * u64::from(layout.stride());
-        if slot > self.buffer_limit() {
-            return Some(format!(
-                "one rollout's state needs {slot} bytes, more than the buffer limit of {} bytes (max_storage_buffer_binding_size {})",
-                self.buffer_limit(),
-                l.max_storage_buffer_binding_size
-            ));
-        }
-        None
-    }
-
     /// The layout `problem` runs with on this device: the TCM variant of the options or, by
     /// default, the register-tiled kernel where it fits, the panel kernel (with the largest
     /// block its workgroup memory holds) beyond, and the device-memory kernel `global` where
     /// neither fits. Fails, naming the limit and the largest map that fits, when none does.
     pub fn layout(&self, problem: &SectorProblem) -> Result<KernelLayout> {
-        if problem.feasibility == Feasibility::Samples {
-            return Err(Error::Gpu(
-                "planner.feasibility = \"samples\" (every sample's θ path judged) has no GPU kernel; `--backend auto` scores such sectors on the CPU path, `--backend cpu` every sector"
-                    .into(),
-            ));
-        }
-        let base = KernelLayout::of(problem);
-        let candidates: Vec<TcmVariant> = match (base.tcm(), self.options.tcm) {
-            (false, _) => vec![TcmVariant::Workgroup],
-            (true, Some(v)) => vec![v],
-            (true, None) => vec![TcmVariant::Tiles, TcmVariant::Panel, TcmVariant::Global],
-        };
-        let mut why = Vec::new();
-        for &v in &candidates {
-            let layout = self.with_block(base.with_variant(v));
-            match self.misfit(&layout) {
-                None => return Ok(layout),
-                Some(w) => why.push(if base.tcm() {
-                    format!("{v} kernel: {w}")
-                } else {
-                    w
-                }),
-            }
-        }
-        let largest = (0..base.landmarks).rev().find(|&l| {
-            let smaller = KernelLayout {
-                n: POSE as u32 + 3 * l,
-                landmarks: l,
-                ..base
-            };
-            candidates.iter().any(|&v| {
-                self.misfit(&self.with_block(smaller.with_variant(v)))
-                    .is_none()
-            })
-        });
-        Err(Error::Gpu(format!(
-            "{} {} {} rollout of state dimension {} ({} landmarks) does not fit {}: {}; the largest that fits has {} landmarks",
-            article(base.mode),
-            base.mode,
-            base.cost,
-            base.n,
-            base.landmarks,
-            self.ctx.describe(),
-            why.join("; "),
-            largest.map_or("no".to_string(), |l| l.to_string())
-        )))
+        self.fit().layout(problem)
     }
 
-    /// A panel layout with the largest block the workgroup memory holds; others unchanged.
-    fn with_block(&self, layout: KernelLayout) -> KernelLayout {
-        if layout.panel() {
-            let limit = self.ctx.device.limits().max_compute_workgroup_storage_size;
-            super::tcm_panel::fit_block(layout, u64::from(limit))
-        } else {
-            layout
+    /// What fits this device, with the evaluator's options and loop budget.
+    fn fit(&self) -> Fit<'_> {
+        Fit {
+            ctx: &self.ctx,
+            options: &self.options,
+            loop_budget: self.loop_budget,
         }
     }
 
     fn pipelines(&mut self, layout: KernelLayout) -> Result<&Pipelines> {
         if !self.pipelines.contains_key(&layout) {
-            if let Some(why) = self.misfit(&layout) {
+            if let Some(why) = self.fit().misfit(&layout) {
                 return Err(Error::Gpu(format!(
                     "{} {} {} rollout of state dimension {} ({} landmarks) does not fit {}: {why}",
                     article(layout.mode),
@@ -479,48 +182,13 @@ impl GpuEvaluator {
                     self.ctx.describe()
                 )));
             }
-            let device = &self.ctx.device;
-            let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-            let source = layout.source();
-            let desc = wgpu::ShaderModuleDescriptor {
-                label: Some("rollout.wgsl"),
-                source: wgpu::ShaderSource::Wgsl(source.into()),
-            };
-            let module = if self.options.checked || self.ctx.info.backend == wgpu::Backend::Gl {
-                device.create_shader_module(desc)
-            } else {
-                // SAFETY: every index of the kernels is in range by construction (each
-                // shader's header comment and `docs/PERFORMANCE.md` give the argument;
-                // `tests/gpu_rollout.rs` compares checked and trusted modules bit for bit),
-                // every loop is bounded by a constant or a uniform, and every divisor is a
-                // validated non-zero count.
-                unsafe {
-                    device
-                        .create_shader_module_trusted(desc, wgpu::ShaderRuntimeChecks::unchecked())
-                }
-            };
-            let pipeline = |entry: &str| {
-                device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some(entry),
-                    layout: Some(&self.pipeline_layout),
-                    module: &module,
-                    entry_point: Some(entry),
-                    compilation_options: Default::default(),
-                    cache: self.pipeline_cache.as_ref().map(|c| &c.cache),
-                })
-            };
-            let pipelines = Pipelines {
-                prepare: pipeline("prepare"),
-                init: pipeline("init"),
-                rollout: pipeline(layout.rollout_entry()),
-                finish: pipeline("finish"),
-            };
-            if let Some(e) = pollster::block_on(scope.pop()) {
-                return Err(Error::wgpu(
-                    format!("building the rollout pipelines for {layout:?}"),
-                    e,
-                ));
-            }
+            let pipelines = Pipelines::build(
+                &self.ctx,
+                &self.pipeline_layout,
+                self.pipeline_cache.as_ref(),
+                layout,
+                self.options.checked,
+            )?;
             self.pipelines.insert(layout, pipelines);
             if let Some(c) = &self.pipeline_cache {
                 c.save();
@@ -535,135 +203,26 @@ impl GpuEvaluator {
     /// layout (the caller groups them).
     fn ensure_sectors(&mut self, problems: &[&SectorProblem]) -> Result<Vec<SectorUniform>> {
         let fingerprints: Vec<u64> = problems.iter().map(|p| fingerprint(p)).collect();
-        if let Some(s) = self.sector.as_ref() {
-            if let Some(u) = fingerprints
-                .iter()
-                .map(|f| s.uploaded.iter().find(|(g, _)| g == f).map(|(_, u)| *u))
-                .collect::<Option<Vec<_>>>()
-            {
-                return Ok(u);
-            }
+        if let Some(u) = self.sector.as_ref().and_then(|s| s.uniforms(&fingerprints)) {
+            return Ok(u);
         }
         let layout = self.layout(problems[0])?;
         self.pipelines(layout)?;
-        let mut tables: Vec<f32> = Vec::new();
-        let mut uploaded: Vec<(u64, SectorUniform)> = Vec::new();
-        for (problem, &f) in problems.iter().zip(&fingerprints) {
-            if uploaded.iter().any(|(g, _)| *g == f) {
-                continue;
-            }
-            let uniform = push_tables(problem, layout, &mut tables)?;
-            uploaded.push((f, uniform));
-        }
-        let bytes = 4 * tables.len() as u64;
         let l = self.ctx.device.limits();
-        let binding = l.max_storage_buffer_binding_size.min(l.max_buffer_size);
-        if bytes > binding {
-            let d = &problems[0].f32;
-            return Err(Error::Gpu(format!(
-                "the tables of {} sector problem(s) ({} steps, {} landmarks, state dimension {}) need {bytes} bytes in one storage binding; \
-                 the adapter's max_storage_buffer_binding_size is {} bytes (max_buffer_size {})",
-                uploaded.len(),
-                d.steps,
-                d.landmarks,
-                d.n,
-                l.max_storage_buffer_binding_size,
-                l.max_buffer_size
-            )));
-        }
-        if self.tables.ensure(&self.ctx.device, bytes) {
-            self.bind_group = None;
-        }
-        self.ctx
-            .queue
-            .write_buffer(&self.tables.buffer, 0, bytemuck::cast_slice(&tables));
-        let out = fingerprints
-            .iter()
-            .map(|f| uploaded.iter().find(|(g, _)| g == f).expect("uploaded").1)
-            .collect();
-        self.sector = Some(SectorState { layout, uploaded });
+        let (sector, tables) = SectorState::build(problems, &fingerprints, layout, &l)?;
+        let bytes = 4 * tables.len() as u64;
+        self.buffers.tables.ensure(&self.ctx.device, bytes);
+        self.ctx.queue.write_buffer(
+            &self.buffers.tables.buffer,
+            0,
+            bytemuck::cast_slice(&tables),
+        );
+        let out = sector
+            .uniforms(&fingerprints)
+            .expect("every problem uploaded");
+        self.sector = Some(sector);
         self.ctx.check("uploading the sector's tables")?;
         Ok(out)
-    }
-
-    fn bind_group(&mut self) -> &wgpu::BindGroup {
-        if self.bind_group.is_none() {
-            fn entire(g: &Grow) -> wgpu::BindingResource<'_> {
-                g.buffer.as_entire_binding()
-            }
-            let bg = self
-                .ctx
-                .device
-                .create_bind_group(&wgpu::BindGroupDescriptor {
-                    label: Some("rollout bind group"),
-                    layout: &self.bind_layout,
-                    entries: &[
-                        wgpu::BindGroupEntry {
-                            binding: 0,
-                            resource: entire(&self.sectors),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 1,
-                            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                                buffer: &self.chunks.buffer,
-                                offset: 0,
-                                size: wgpu::BufferSize::new(CHUNK_BYTES),
-                            }),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 2,
-                            resource: entire(&self.tables),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 3,
-                            resource: entire(&self.eta),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 4,
-                            resource: entire(&self.cand),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 5,
-                            resource: entire(&self.state),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 6,
-                            resource: entire(&self.costs),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 7,
-                            resource: entire(&self.terminals),
-                        },
-                        wgpu::BindGroupEntry {
-                            binding: 8,
-                            resource: entire(&self.tables),
-                        },
-                    ],
-                });
-            self.bind_group = Some(bg);
-        }
-        self.bind_group.as_ref().expect("just built")
-    }
-
-    /// Candidates per batch and rollouts per state batch for the current sector.
-    fn batch_sizes(&self, layout: KernelLayout, boxes: usize) -> Result<(u64, u64)> {
-        let l = self.ctx.device.limits();
-        let limit = self.buffer_limit();
-        let groups = u64::from(l.max_compute_workgroups_per_dimension);
-        let per_cand = (4 * boxes as u64).max(CAND_BYTES);
-        let cand_cap = (limit / per_cand).min(groups * u64::from(SINGLE_WORKGROUP_SIZE));
-        let slot = 4 * u64::from(layout.stride());
-        let roll_cap = (limit / slot).min(groups);
-        if cand_cap == 0 {
-            return Err(Error::Gpu(format!("one candidate needs {per_cand} bytes, more than the buffer limit of {limit} bytes (max_storage_buffer_binding_size)")));
-        }
-        if roll_cap == 0 {
-            return Err(Error::Gpu(format!(
-                "one rollout's state (dimension {}) needs {slot} bytes, more than the buffer limit of {limit} bytes (max_storage_buffer_binding_size {})",
-                layout.n, l.max_storage_buffer_binding_size
-            )));
-        }
-        Ok((cand_cap, roll_cap))
     }
 
     /// Scores `parts` in one plan of dispatches, each part one entry of the `sectors` binding;
@@ -675,36 +234,9 @@ impl GpuEvaluator {
         parts: &mut [Request<'_>],
         mut details: Option<&mut Vec<Option<RolloutDetail>>>,
     ) -> Result<()> {
-        for r in parts.iter() {
-            if r.problem.risk.form == RiskForm::Cvar {
-                // `finish` ranks a candidate's K samples against each other in one invocation.
-                let k = u64::from(r.problem.samples);
-                if k * k + 2 * k > LOOP_BUDGET {
-                    return Err(Error::Gpu(format!(
-                        "planner.risk = \"cvar\" with planner.samples = {k} needs {} loop iterations in one GPU invocation, over the budget of {LOOP_BUDGET}; \
-                         allowed on the GPU: samples <= 127 (or use --backend cpu)",
-                        k * k + 2 * k
-                    )));
-                }
-            }
-            assert_eq!(
-                r.candidates.len(),
-                r.costs.len() * r.problem.boxes,
-                "one row of `boxes` entries per cost"
-            );
-        }
-        let total: u64 = parts.iter().map(|r| r.costs.len() as u64).sum();
+        let total = check_parts(parts)?;
         if total == 0 {
             return Ok(());
-        }
-        // Candidate and rollout indices are 32-bit on the device (and key the random numbers):
-        // a batch never holds more than 2³² − 1 rollouts, and the candidates of one
-        // evaluation are numbered below 2³².
-        if total > u64::from(u32::MAX) {
-            return Err(Error::Gpu(format!(
-                "{total} candidates in one evaluation; the GPU path numbers candidates in 32 bits: at most {}",
-                u32::MAX
-            )));
         }
         let problems: Vec<&SectorProblem> = parts.iter().map(|r| r.problem).collect();
         let mut uniforms = self.ensure_sectors(&problems)?;
@@ -723,17 +255,16 @@ impl GpuEvaluator {
             u.part_first = next_first as u32;
             next_first += r.costs.len() as u64;
         }
-        if self
+        self.buffers
             .sectors
-            .ensure(&self.ctx.device, SECTOR_BYTES * uniforms.len() as u64)
-        {
-            self.bind_group = None;
-        }
-        self.ctx
-            .queue
-            .write_buffer(&self.sectors.buffer, 0, bytemuck::cast_slice(&uniforms));
+            .ensure(&self.ctx.device, SECTOR_BYTES * uniforms.len() as u64);
+        self.ctx.queue.write_buffer(
+            &self.buffers.sectors.buffer,
+            0,
+            bytemuck::cast_slice(&uniforms),
+        );
         let cvar = problems.iter().any(|p| p.risk.form == RiskForm::Cvar);
-        let (cand_cap, roll_cap) = self.batch_sizes(layout, m)?;
+        let (cand_cap, roll_cap) = self.fit().batch_sizes(layout, m)?;
         let budget = self.loop_budget;
         let prepare_chunks = layout.chunks_within(Kernel::Prepare, steps, budget)?;
         let rollout_chunks = layout.chunks_within(Kernel::Rollout, total_units, budget)?;
@@ -741,42 +272,50 @@ impl GpuEvaluator {
         if init_cost > budget {
             return Err(Error::Gpu(format!("the init kernel needs {init_cost} loop iterations for state dimension {}, over the budget of {budget}", layout.n)));
         }
+        let shape = PlanShape {
+            one_group_per_rollout: layout.tcm(),
+            prepare_chunks,
+            rollout_chunks,
+            parts: uniforms.len() as u32,
+            samples: k,
+            candidates_per_batch: cand_cap,
+            rollouts_per_batch: roll_cap,
+            budget,
+        };
+        let plan = DispatchPlan::new(&shape, total);
         let all: Vec<f32> = parts
             .iter()
             .flat_map(|r| r.candidates.iter().map(|&e| e as f32))
             .collect();
         let mut all_costs = vec![0.0f64; total as usize];
-        let cand_cap = cand_cap.min(u64::from(u32::MAX) / k).max(1);
-        let mut c0 = 0u64;
-        while c0 < total {
+        for batch in &plan.batches {
             // Between candidate batches (each submitted and read back on its own): a long
             // evaluation stops here when asked to, instead of at the end of the CE iteration.
             crate::interrupt::check()?;
-            let cn = (total - c0).min(cand_cap);
-            let rollouts = cn * k;
-            let rn_max = rollouts.min(roll_cap);
+            let (c0, cn) = (batch.first, batch.candidates);
+            let rollouts = batch.rollouts();
+            let slots = batch.state_slots();
             // Buffers for this batch.
+            let limit = self.fit().buffer_limit();
             let device = &self.ctx.device;
-            let mut fresh = false;
-            fresh |= self.eta.ensure(device, 4 * cn * m as u64);
-            fresh |= self.cand.ensure(device, CAND_BYTES * cn);
-            fresh |= self.costs.ensure(device, 4 * cn);
+            let b = &mut self.buffers;
+            b.eta.ensure(device, 4 * cn * m as u64);
+            b.cand.ensure(device, CAND_BYTES * cn);
+            b.costs.ensure(device, 4 * cn);
             if cvar {
-                if 4 * rollouts > self.buffer_limit() {
+                if 4 * rollouts > limit {
                     return Err(Error::Gpu(format!(
-                        "planner.risk = \"cvar\": {rollouts} terminal costs per batch exceed the adapter's buffer limit of {} bytes",
-                        self.buffer_limit()
+                        "planner.risk = \"cvar\": {rollouts} terminal costs per batch exceed the adapter's buffer limit of {limit} bytes"
                     )));
                 }
-                fresh |= self.terminals.ensure(device, 4 * rollouts);
+                b.terminals.ensure(device, 4 * rollouts);
             }
-            fresh |= self
-                .state
-                .ensure(device, 4 * u64::from(layout.stride()) * rn_max);
-            self.readback.ensure(
+            let slot_bytes = 4 * u64::from(layout.stride());
+            b.state.ensure(device, slot_bytes * slots);
+            b.readback.ensure(
                 device,
                 (4 * cn).max(if details.is_some() {
-                    4 * u64::from(layout.stride()) * rn_max
+                    slot_bytes * slots
                 } else {
                     0
                 }),
@@ -784,112 +323,22 @@ impl GpuEvaluator {
             let eta = &all[(c0 as usize) * m..((c0 + cn) as usize) * m];
             self.ctx
                 .queue
-                .write_buffer(&self.eta.buffer, 0, bytemuck::cast_slice(eta));
-            let base = ChunkUniform {
-                parts: uniforms.len() as u32,
-                cand_base: c0 as u32,
-                candidates: cn as u32,
-                samples: k as u32,
-                ..Default::default()
-            };
-            let single = |items: u64| div_ceil(items, u64::from(SINGLE_WORKGROUP_SIZE)) as u32;
-            // Plan: prepare, then per state batch init, rollout chunks, finish chunks.
-            let mut ops = Vec::new();
-            for &(b, e) in &prepare_chunks {
-                ops.push(Op {
-                    kernel: Kernel::Prepare,
-                    chunk: ChunkUniform {
-                        begin: b,
-                        end: e,
-                        ..base
-                    },
-                    groups: single(cn),
-                });
-            }
-            let mut batches = Vec::new();
-            let mut g0 = 0u64;
-            while g0 < rollouts {
-                let rn = (rollouts - g0).min(roll_cap);
-                let batch = ChunkUniform {
-                    first_rollout: g0 as u32,
-                    rollouts: rn as u32,
-                    ..base
-                };
-                let mut batch_ops = vec![Op {
-                    kernel: Kernel::Init,
-                    chunk: batch,
-                    groups: rn as u32,
-                }];
-                let groups = if layout.tcm() { rn as u32 } else { single(rn) };
-                for &(b, e) in &rollout_chunks {
-                    batch_ops.push(Op {
-                        kernel: Kernel::Rollout,
-                        chunk: ChunkUniform {
-                            begin: b,
-                            end: e,
-                            ..batch
-                        },
-                        groups,
-                    });
-                }
-                let mut f = g0;
-                while f < g0 + rn {
-                    let fe = (f + budget).min(g0 + rn);
-                    let first_c = f / k;
-                    let last_c = (fe - 1) / k;
-                    batch_ops.push(Op {
-                        kernel: Kernel::Finish,
-                        chunk: ChunkUniform {
-                            begin: f as u32,
-                            end: fe as u32,
-                            cand_first: first_c as u32,
-                            ..batch
-                        },
-                        groups: single(last_c - first_c + 1),
-                    });
-                    f = fe;
-                }
-                batches.push((g0, rn, batch_ops));
-                g0 += rn;
-            }
+                .write_buffer(&self.buffers.eta.buffer, 0, bytemuck::cast_slice(eta));
             // Descriptors: one per dispatch.
-            let n_ops = ops.len() + batches.iter().map(|b| b.2.len()).sum::<usize>();
-            if self
+            self.buffers
                 .chunks
-                .ensure(&self.ctx.device, self.chunk_stride * n_ops as u64)
-            {
-                fresh = true;
-            }
-            if fresh {
-                self.bind_group = None;
-            }
+                .ensure(&self.ctx.device, self.chunk_stride * batch.ops.len() as u64);
             let stride = self.chunk_stride as usize;
-            let mut blob = vec![0u8; stride * n_ops];
-            let mut offsets = Vec::with_capacity(n_ops);
-            for (slot, op) in ops
-                .iter()
-                .chain(batches.iter().flat_map(|b| b.2.iter()))
-                .enumerate()
-            {
-                blob[slot * stride..slot * stride + CHUNK_BYTES as usize]
-                    .copy_from_slice(bytemuck::bytes_of(&op.chunk));
-                offsets.push((slot * stride) as u32);
-            }
-            self.ctx.queue.write_buffer(&self.chunks.buffer, 0, &blob);
-            self.bind_group();
+            self.ctx
+                .queue
+                .write_buffer(&self.buffers.chunks.buffer, 0, &batch.descriptors(stride));
+            self.buffers.bind_group(&self.ctx.device, &self.bind_layout);
             // Without details the whole plan and the copy of the costs go in one submission
             // (state batches reuse the state buffer in order); with details each state batch
             // is submitted and read back on its own.
-            let groups: Vec<Vec<usize>> = if details.is_some() {
-                (0..batches.len()).map(|b| vec![b]).collect()
-            } else {
-                vec![(0..batches.len()).collect()]
-            };
-            let mut next = 0usize;
-            // The prepare ops go with the first submission.
-            let mut pending: Vec<&Op> = ops.iter().collect();
-            for (gi, group) in groups.iter().enumerate() {
-                let last_group = gi + 1 == groups.len();
+            let submissions = batch.submissions(details.is_some());
+            for (si, sub) in submissions.iter().enumerate() {
+                let last = si + 1 == submissions.len();
                 let mut encoder =
                     self.ctx
                         .device
@@ -898,83 +347,47 @@ impl GpuEvaluator {
                         });
                 {
                     let pipelines = &self.pipelines[&layout];
-                    let bg = self.bind_group.as_ref().expect("bind group");
+                    let bg = self.buffers.current_bind_group();
                     let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                         label: Some("rollouts"),
                         timestamp_writes: None,
                     });
-                    let batch_ops = group.iter().flat_map(|&b| batches[b].2.iter());
-                    for op in pending.drain(..).chain(batch_ops) {
-                        let pipeline = match op.kernel {
-                            Kernel::Prepare => &pipelines.prepare,
-                            Kernel::Init => &pipelines.init,
-                            Kernel::Rollout => &pipelines.rollout,
-                            Kernel::Finish => &pipelines.finish,
-                        };
-                        pass.set_pipeline(pipeline);
-                        pass.set_bind_group(0, bg, &[offsets[next]]);
+                    for slot in sub.ops.clone() {
+                        let op = &batch.ops[slot];
+                        pass.set_pipeline(pipelines.of(op.kernel));
+                        pass.set_bind_group(0, bg, &[(slot * stride) as u32]);
                         pass.dispatch_workgroups(op.groups.max(1), 1, 1);
-                        next += 1;
                     }
                 }
-                if let Some(out) = details.as_deref_mut() {
-                    let (g0, rn, _) = &batches[group[0]];
-                    let detail_bytes = 4 * u64::from(layout.stride()) * rn;
-                    encoder.copy_buffer_to_buffer(
-                        &self.state.buffer,
-                        0,
-                        &self.readback.buffer,
-                        0,
-                        detail_bytes,
-                    );
-                    self.submit(encoder);
-                    let words: Vec<f32> = self.read_back(detail_bytes)?;
-                    let feasible = self.read_feasible(cn)?;
-                    let s = layout.stride() as usize;
-                    for r in 0..*rn as usize {
-                        let g = *g0 as usize + r;
-                        if !feasible[g / k as usize] {
-                            out.push(None);
-                            continue;
-                        }
-                        let slot = &words[r * s..(r + 1) * s];
-                        let p = if layout.tcm() {
-                            slot[layout.off_p() as usize
-                                ..(layout.off_p() + layout.packed()) as usize]
-                                .to_vec()
-                        } else {
-                            Vec::new()
-                        };
-                        out.push(Some(RolloutDetail {
-                            terminal: slot[3],
-                            seen: slot[2].to_bits(),
-                            p,
-                        }));
-                    }
-                    if last_group {
-                        let mut encoder = self.ctx.device.create_command_encoder(
-                            &wgpu::CommandEncoderDescriptor {
-                                label: Some("costs"),
-                            },
-                        );
+                match details.as_deref_mut() {
+                    Some(out) => {
+                        let state = &batch.states[sub.states.start];
+                        let detail_bytes = slot_bytes * state.rollouts;
                         encoder.copy_buffer_to_buffer(
-                            &self.costs.buffer,
+                            &self.buffers.state.buffer,
                             0,
-                            &self.readback.buffer,
+                            &self.buffers.readback.buffer,
                             0,
-                            4 * cn,
+                            detail_bytes,
                         );
                         self.submit(encoder);
+                        let words: Vec<f32> = self.read_back(detail_bytes)?;
+                        let feasible = self.read_feasible(cn)?;
+                        push_details(layout, state.first, &words, &feasible, k, out);
+                        if last {
+                            let mut encoder = self.ctx.device.create_command_encoder(
+                                &wgpu::CommandEncoderDescriptor {
+                                    label: Some("costs"),
+                                },
+                            );
+                            self.copy_costs(&mut encoder, cn);
+                            self.submit(encoder);
+                        }
                     }
-                } else {
-                    encoder.copy_buffer_to_buffer(
-                        &self.costs.buffer,
-                        0,
-                        &self.readback.buffer,
-                        0,
-                        4 * cn,
-                    );
-                    self.submit(encoder);
+                    None => {
+                        self.copy_costs(&mut encoder, cn);
+                        self.submit(encoder);
+                    }
                 }
             }
             let out: Vec<f32> = self.read_back(4 * cn)?;
@@ -984,7 +397,6 @@ impl GpuEvaluator {
             {
                 *dst = f64::from(v);
             }
-            c0 += cn;
         }
         let mut at = 0usize;
         for r in parts.iter_mut() {
@@ -993,6 +405,17 @@ impl GpuEvaluator {
             at += n;
         }
         self.ctx.check("running the rollouts")
+    }
+
+    /// Copies the batch's `cn` costs into the readback buffer.
+    fn copy_costs(&self, encoder: &mut wgpu::CommandEncoder, cn: u64) {
+        encoder.copy_buffer_to_buffer(
+            &self.buffers.costs.buffer,
+            0,
+            &self.buffers.readback.buffer,
+            0,
+            4 * cn,
+        );
     }
 
     /// Submits one command buffer (counted in [`GpuEvaluator::transfers`]).
@@ -1009,9 +432,9 @@ impl GpuEvaluator {
                 label: Some("feasible"),
             });
         encoder.copy_buffer_to_buffer(
-            &self.cand.buffer,
+            &self.buffers.cand.buffer,
             0,
-            &self.readback.buffer,
+            &self.buffers.readback.buffer,
             0,
             CAND_BYTES * cn,
         );
@@ -1023,7 +446,7 @@ impl GpuEvaluator {
     /// Maps the first `bytes` of the readback buffer (after the last submission) and copies them.
     fn read_back<T: Pod>(&mut self, bytes: u64) -> Result<Vec<T>> {
         self.transfers.readbacks += 1;
-        let slice = self.readback.buffer.slice(..bytes);
+        let slice = self.buffers.readback.buffer.slice(..bytes);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
@@ -1041,7 +464,7 @@ impl GpuEvaluator {
                 .map_err(|e| Error::wgpu("reading the readback buffer", e))?;
             bytemuck::cast_slice::<u8, T>(&view).to_vec()
         };
-        self.readback.buffer.unmap();
+        self.buffers.readback.buffer.unmap();
         self.ctx.check("reading results back")?;
         Ok(out)
     }
@@ -1069,112 +492,34 @@ impl GpuEvaluator {
     }
 }
 
-/// Appends `problem`'s tables to `tables` and returns its uniform, whose offsets point into
-/// them (iteration and part left at 0).
-fn push_tables(
-    problem: &SectorProblem,
+/// Appends the details of one state batch read back (`words`: its rollouts' state slots, the
+/// first being batch-local rollout `first`) to `out`, `None` for infeasible candidates.
+fn push_details(
     layout: KernelLayout,
-    tables: &mut Vec<f32>,
-) -> Result<SectorUniform> {
-    let d = &problem.f32;
-    let steps = d.steps;
-    let expected = problem.mode == RolloutMode::Expected;
-    let tcm = problem.cost == CostKind::Tcm;
-    let offset = |tables: &mut Vec<f32>, part: &[f32]| {
-        // Saturates: a table past u32::MAX entries fails the binding check of `ensure_sectors`.
-        let at = u32::try_from(tables.len()).unwrap_or(u32::MAX);
-        tables.extend_from_slice(part);
-        at
-    };
-    let off_x0 = offset(tables, &d.x0);
-    let off_p0 = offset(tables, &d.p0);
-    let off_chol = offset(tables, if expected { &[] } else { &d.chol });
-    let g: Vec<f32> = if expected && tcm {
-        d.g.iter().flat_map(|g| [g[0], g[1], g[2], 0.0]).collect()
-    } else {
-        Vec::new()
-    };
-    let off_g = offset(tables, &g);
-    let sight: Vec<f32> = if expected {
-        d.bearing
-            .iter()
-            .zip(&d.in_range)
-            .flat_map(|(&b, &r)| [b, if r { 1.0 } else { 0.0 }])
-            .collect()
-    } else {
-        Vec::new()
-    };
-    let off_sight = offset(tables, &sight);
-    let h: Vec<f32> = if expected && tcm {
-        d.h.iter().flatten().copied().collect()
-    } else {
-        Vec::new()
-    };
-    // `tables4` reads the H rows four at a time: they start on a multiple of 4, and each
-    // landmark-step's rows take a multiple of 4.
-    const _: () =
-        assert!(crate::eval::problem::H_STRIDE.is_multiple_of(4) && super::shape::G_ROW == 4);
-    tables.resize(tables.len().next_multiple_of(4), 0.0);
-    let off_h = offset(tables, &h);
-    let p = &d.params;
-    let total_units = steps as u64 * u64::from(layout.units_per_step());
-    if total_units > u64::from(u32::MAX) {
-        return Err(Error::Gpu(format!(
-            "{total_units} work units per rollout exceed the 32-bit unit counter"
-        )));
+    first: u64,
+    words: &[f32],
+    feasible: &[bool],
+    k: u64,
+    out: &mut Vec<Option<RolloutDetail>>,
+) {
+    let s = layout.stride() as usize;
+    for (r, slot) in words.chunks_exact(s).enumerate() {
+        let g = first as usize + r;
+        if !feasible[g / k as usize] {
+            out.push(None);
+            continue;
+        }
+        let p = if layout.tcm() {
+            slot[layout.off_p() as usize..(layout.off_p() + layout.packed()) as usize].to_vec()
+        } else {
+            Vec::new()
+        };
+        out.push(Some(RolloutDetail {
+            terminal: slot[3],
+            seen: slot[2].to_bits(),
+            p,
+        }));
     }
-    let v4 = |a: [f32; 3]| [a[0], a[1], a[2], 0.0];
-    Ok(SectorUniform {
-        steps: steps as u32,
-        steps_per_box: d.steps_per_box as u32,
-        boxes: problem.boxes as u32,
-        samples: problem.rollouts_per_candidate() as u32,
-        key_lo: problem.seed as u32,
-        key_hi: (problem.seed >> 32) as u32,
-        sector: problem.sector,
-        total_units: total_units as u32,
-        off_g,
-        off_sight,
-        off_h,
-        off_x0,
-        off_p0,
-        off_chol,
-        risk: match problem.risk.form {
-            RiskForm::Mean => 0,
-            RiskForm::Cvar => 1,
-            RiskForm::Chance => 2,
-        },
-        chance_threshold: problem.risk.threshold,
-        dt: p.dt,
-        mean_motion: p.n,
-        alpha: p.alpha,
-        beta: p.beta,
-        range: p.range,
-        half_az: p.half_az,
-        half_el: p.half_el,
-        psi0: p.psi0,
-        theta_max: p.theta_max,
-        omega0: d.omega0,
-        theta0: d.x0[4],
-        actuation_weight: d.actuation_weight,
-        i_h: v4(p.i_h),
-        j_h: v4(p.j_h),
-        k_h: v4(p.k_h),
-        q_lo: [p.q[0], p.q[1], p.q[2], p.q[3]],
-        q_hi: [p.q[4], 0.0, 0.0, 0.0],
-        q_sigma_lo: [p.q_sigma[0], p.q_sigma[1], p.q_sigma[2], p.q_sigma[3]],
-        q_sigma_hi: [p.q_sigma[4], 0.0, 0.0, 0.0],
-        r: v4(p.r),
-        r_sigma: v4(p.r_sigma),
-        cvar_worst: problem.risk.worst,
-        iteration: 0,
-        part_first: 0,
-        common_word: OWN_PATHS,
-        brake_step: d.braking.per_step,
-        brake_box: d.braking.per_box,
-        inv_brake_box: d.braking.inv_per_box,
-        brake_tail: d.braking.tail,
-    })
 }
 
 /// What requests must share to run in one dispatch: the kernels (layout), the rollouts per
@@ -1188,35 +533,6 @@ fn dispatch_key(layout: &KernelLayout, problem: &SectorProblem) -> DispatchKey {
         problem.boxes,
         problem.f32.steps,
     )
-}
-
-/// "an expected", "a sampled".
-fn article(mode: RolloutMode) -> &'static str {
-    match mode {
-        RolloutMode::Expected => "an",
-        RolloutMode::Sampled => "a",
-    }
-}
-
-/// What identifies an uploaded sector: the problem's identity (its tables are fixed at
-/// construction) and every scalar key that the uniform or the kernels depend on. Computed per
-/// evaluation in nanoseconds, instead of hashing the tables (~110 µs at paper scale).
-fn fingerprint(problem: &SectorProblem) -> u64 {
-    let mut h = std::collections::hash_map::DefaultHasher::new();
-    (
-        problem.id(),
-        problem.seed,
-        problem.sector,
-        problem.cost as u8,
-        problem.mode as u8,
-        problem.samples,
-        problem.boxes,
-        problem.risk.form as u8,
-        problem.risk.worst,
-        problem.risk.threshold,
-    )
-        .hash(&mut h);
-    h.finish()
 }
 
 impl Evaluator for GpuEvaluator {
@@ -1239,19 +555,11 @@ impl Evaluator for GpuEvaluator {
 
     fn evaluate_many(&mut self, requests: &mut [Request<'_>]) -> Result<()> {
         // Requests that share a dispatch key run together, in the order they came.
-        let mut keys: Vec<DispatchKey> = Vec::new();
-        let mut group_of = Vec::with_capacity(requests.len());
-        for r in requests.iter() {
-            let key = dispatch_key(&self.layout(r.problem)?, r.problem);
-            let g = match keys.iter().position(|k| *k == key) {
-                Some(g) => g,
-                None => {
-                    keys.push(key);
-                    keys.len() - 1
-                }
-            };
-            group_of.push(g);
-        }
+        let keys = requests
+            .iter()
+            .map(|r| Ok(dispatch_key(&self.layout(r.problem)?, r.problem)))
+            .collect::<Result<Vec<DispatchKey>>>()?;
+        let (keys, group_of) = group_by_key(&keys);
         if keys.len() == 1 {
             return self.run(requests, None);
         }

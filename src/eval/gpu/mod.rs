@@ -41,6 +41,8 @@
 
 //!
 //! # Files
+//! The evaluator is a plan and an engine: everything that can be decided without a device is
+//! plain data (`abi`, `shape`, `source`, `plan`), and `evaluator.rs` only executes a plan.
 //! - `device.rs`: adapters, their report and the device ([`GpuContext`]); the loop probe.
 //! - `abi.rs`: the host twins of the WGSL structs and the bind group ([`BINDINGS`]).
 //! - `shape.rs`: the kernel shape ([`KernelLayout`], [`TcmVariant`]): state layout,
@@ -49,29 +51,38 @@
 //! - `tcm_tiles.rs`: the generated code of the register-tiled TCM kernel
 //!   (`shaders/tcm_tiles.wgsl`).
 //! - `tcm_panel.rs`: the panel kernel's block size and loop counts (`shaders/tcm_panel.wgsl`).
-//! - `buffers.rs`: device buffers that grow on demand.
-//! - `evaluator.rs`: [`GpuEvaluator`]: pipelines, uploads, dispatches and readback.
+//! - `fit.rs`: which kernel shape fits the device, and the batch sizes its buffers allow.
+//! - `plan.rs`: the dispatch plan of an evaluation (candidate and state batches, every
+//!   dispatch and its descriptor), unit-tested without a device.
+//! - `options.rs`: [`GpuOptions`] and the pipeline cache's folder.
+//! - `pipelines.rs`: the pipelines of a kernel shape and the pipeline cache.
+//! - `buffers.rs`: the device buffers, grown on demand, and their bind group.
+//! - `uploads.rs`: a sector problem's tables and uniform, and its fingerprint.
+//! - `evaluator.rs`: [`GpuEvaluator`]: builds the plan, executes it and reads back.
 //! - `shader_report.rs`: the shader report (instruction counts of each kernel shape from naga).
 
 mod abi;
 mod buffers;
 mod device;
 mod evaluator;
+mod fit;
+mod options;
+mod pipelines;
+mod plan;
 pub mod shader_report;
 mod shape;
 mod source;
 pub mod tcm_panel;
 pub mod tcm_tiles;
+mod uploads;
 
 pub use abi::{BindingKind, CandState, ChunkUniform, SectorUniform, BINDINGS};
 pub use device::{
     adapter_name_from_env, backends_from_env, check_env_choice, list_adapters, no_adapter_help,
     probe_loop, AdapterReport, GpuContext, LOOP_PROBE_SOURCE,
 };
-pub use evaluator::{
-    default_pipeline_cache_dir, GpuEvaluator, GpuOptions, PipelineCacheDir, RolloutDetail,
-    Transfers,
-};
+pub use evaluator::{GpuEvaluator, RolloutDetail, Transfers};
+pub use options::{default_pipeline_cache_dir, GpuOptions, PipelineCacheDir};
 pub use shape::{Kernel, KernelLayout, TcmVariant};
 pub use source::{PANEL_SOURCE, SHADER_SOURCE, TILES_SOURCE};
 
