@@ -54,6 +54,8 @@ pub const PAD: usize = 8;
 pub struct Layout {
     start: Vec<usize>,
     max_width: usize,
+    /// Every row's width is a multiple of [`PAD`] (set where the layout is built).
+    padded: bool,
 }
 
 impl Layout {
@@ -62,6 +64,8 @@ impl Layout {
         Layout {
             start: (0..=n).map(row).collect(),
             max_width: n,
+            // Row 0 has width 1: padded only when there are no rows.
+            padded: n == 0,
         }
     }
 
@@ -74,6 +78,7 @@ impl Layout {
         Layout {
             start,
             max_width: n.div_ceil(PAD) * PAD,
+            padded: true,
         }
     }
 
@@ -123,7 +128,11 @@ impl Layout {
     /// Whether every row's width is a multiple of [`PAD`] (the padded layout, or a canonical
     /// one of no rows).
     pub fn is_padded(&self) -> bool {
-        (0..self.n()).all(|i| self.width(i).is_multiple_of(PAD))
+        debug_assert_eq!(
+            self.padded,
+            (0..self.n()).all(|i| self.width(i).is_multiple_of(PAD))
+        );
+        self.padded
     }
 
     /// The widest row: the length the gain vectors need.
@@ -418,6 +427,18 @@ mod tests {
             }
         }
         v
+    }
+
+    /// `is_padded` says whether every row's width is a multiple of `PAD`, as the rows say.
+    #[test]
+    fn layouts_know_whether_they_are_padded() {
+        for n in [0, 1, 5, 8, 9, 95, 305] {
+            let rows = |l: &Layout| (0..n).all(|i| l.width(i).is_multiple_of(PAD));
+            let (c, p) = (Layout::canonical(n), Layout::padded(n));
+            assert_eq!(c.is_padded(), rows(&c), "canonical {n}");
+            assert_eq!(c.is_padded(), n == 0, "canonical {n}");
+            assert!(p.is_padded() && rows(&p), "padded {n}");
+        }
     }
 
     /// The packed predict equals the dense `F P Fᵀ + Q`.
