@@ -256,7 +256,7 @@ fn body<T: Real>(
     }
     // 3. The pass over the stored triangle, the block's steps in order per entry: as landmark
     // pairs where this type and level have that kernel (`super::pairs`), else in one sweep.
-    let gains = &*gains;
+    let (gains, coef) = (&*gains, &*coef);
     if layout.is_padded() {
         let u: [&[T]; 3 * MAX_BLOCK] =
             std::array::from_fn(|m| &gains[m.min(3 * nb - 1) * w..][..w]);
@@ -266,10 +266,10 @@ fn body<T: Real>(
         }
     }
     match nb {
-        1 => pass::<T, 1>(p, layout, gains, &inv),
-        2 => pass::<T, 2>(p, layout, gains, &inv),
-        3 => pass::<T, 3>(p, layout, gains, &inv),
-        _ => pass::<T, 4>(p, layout, gains, &inv),
+        1 => pass::<T, 1>(p, layout, gains, coef),
+        2 => pass::<T, 2>(p, layout, gains, coef),
+        3 => pass::<T, 3>(p, layout, gains, coef),
+        _ => pass::<T, 4>(p, layout, gains, coef),
     }
 }
 
@@ -279,28 +279,25 @@ const TILE: usize = 128;
 
 /// Every stored entry `p` of row `q`, column `j` (padding included) gets, for `k = 0 … B−1`,
 /// `p ← fma(c₂, u₂[j], fma(c₁, u₁[j], fma(c₀, u₀[j], p)))` with `u_c = b^k_c` and
-/// `c_c = −(b^k_c[q]·(1/s^k_c))`: the rank-3 pass of [`Kernels`](super::kernel::Kernels),
+/// `c_c = −(b^k_c[q]·(1/s^k_c))` (read from the block's coefficient vectors `coef`, formed
+/// once per landmark): the rank-3 pass of [`Kernels`](super::kernel::Kernels),
 /// `B` at once, the `3B` coefficients of a row held in registers and each chunk of the row
 /// loaded and stored once. Tiles of [`TILE`] columns (a multiple of 8, so that the rows
 /// above a tile's first column end before it in both layouts) for wide covariances.
 #[inline(always)]
-fn pass<T: Real, const B: usize>(
-    p: &mut [T],
-    layout: &Layout,
-    gains: &[T],
-    inv: &[[T; 3]; MAX_BLOCK],
-) {
+fn pass<T: Real, const B: usize>(p: &mut [T], layout: &Layout, gains: &[T], coef: &[T]) {
     let (n, w) = (layout.n(), layout.max_width());
     let u: [[&[T]; 3]; B] =
         std::array::from_fn(|k| std::array::from_fn(|c| &gains[(3 * k + c) * w..][..w]));
+    let cv: [[&[T]; 3]; B] =
+        std::array::from_fn(|k| std::array::from_fn(|c| &coef[(3 * k + c) * w..][..n]));
     let mut j0 = 0;
     while j0 < n {
         let j1 = j0 + TILE;
         for q in j0..n {
             let (r, width) = (layout.row(q), layout.width(q));
             let end = width.min(j1);
-            let c: [[T; 3]; B] =
-                std::array::from_fn(|k| std::array::from_fn(|c| -(u[k][c][q] * inv[k][c])));
+            let c: [[T; 3]; B] = std::array::from_fn(|k| cv[k].map(|v| v[q]));
             let row = &mut p[r + j0..r + end];
             let uw: [[&[T]; 3]; B] = std::array::from_fn(|k| u[k].map(|v| &v[j0..end]));
             for (j, e) in row.iter_mut().enumerate() {
