@@ -58,6 +58,15 @@ pub fn print_source(kernel: &str, landmarks: u32, mode: RolloutMode) -> anyhow::
     Ok(())
 }
 
+/// A fraction of the FMA peak as a percentage (`>999 %` where nothing moves).
+fn pct(f: f64) -> String {
+    if f > 9.99 {
+        ">999 %".to_string()
+    } else {
+        format!("{:.1} %", 100.0 * f)
+    }
+}
+
 pub fn print(landmarks: &[u32], json: bool) -> anyhow::Result<()> {
     let rows = report(landmarks)?;
     if json {
@@ -65,12 +74,12 @@ pub fn print(landmarks: &[u32], json: bool) -> anyhow::Result<()> {
         return Ok(());
     }
     println!(
-        "per landmark update (issue-bound estimate; both sides of every branch counted)\n\
-         kernel     mode      checks   landmarks     n  threads  warp instr  useful warp FMA  barriers  workgroup B  P registers  FMA peak"
+        "per landmark update (both sides of every branch counted; H100 SXM model: docs/PERFORMANCE.md)\n\
+         kernel     mode      checks   landmarks     n  threads  update instr  loop instr  total instr  useful warp FMA  barriers  workgroup B  P registers  issue (update)  issue (loop)"
     );
     for r in &rows {
         println!(
-            "{:<10} {:<9} {:<8} {:>9} {:>5} {:>8} {:>11.0} {:>16.0} {:>9.0} {:>12} {:>12} {:>8.1}%",
+            "{:<10} {:<9} {:<8} {:>9} {:>5} {:>8} {:>13.0} {:>11.0} {:>12.0} {:>16.0} {:>9.0} {:>12} {:>12} {:>15} {:>13}",
             r.kernel,
             r.mode,
             if r.checked { "checked" } else { "trusted" },
@@ -78,11 +87,36 @@ pub fn print(landmarks: &[u32], json: bool) -> anyhow::Result<()> {
             r.n,
             r.threads,
             r.warp_instructions,
+            r.loop_warp_instructions,
+            r.total_warp_instructions,
             r.useful_warp_fmas,
             r.barriers,
             r.workgroup_bytes,
             r.p_registers,
-            100.0 * r.fma_fraction
+            pct(r.fma_fraction),
+            pct(r.issue_fraction),
+        );
+        println!(
+            "           H100: live registers {} (at {}, {} in variables), allocated {} of cap {}{}; \
+             {} rollouts/SM ({} warps, {} bind); per update L2 {:.0} B, HBM {:.0} B \
+             (resident P {:.1} MB vs L2 50 MB); occupancy-adjusted {}, bandwidth {}; \
+             binding: {} of peak, {}",
+            r.live_registers,
+            r.live_at,
+            r.live_in_variables,
+            r.registers_allocated,
+            r.register_cap,
+            if r.spills { ", SPILLS" } else { "" },
+            r.rollouts_per_sm,
+            r.resident_warps,
+            r.rollout_limit,
+            r.l2_bytes,
+            r.device_bytes,
+            r.resident_p_bytes as f64 / 1e6,
+            pct(r.occupancy_fraction),
+            pct(r.bandwidth_fraction),
+            pct(r.binding_fraction),
+            r.binds,
         );
         if r.mode == "sampled" {
             println!(

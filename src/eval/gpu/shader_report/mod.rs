@@ -23,314 +23,20 @@
 //! the visibility flags and the `workgroupUniformLoad` (two barriers) that publishes them. These
 //! are reported per landmark-step (the step's cost over `Ñ`).
 
-use std::collections::HashMap;
+mod live;
+pub mod machine;
+mod spirv;
 
+use self::machine::{bandwidth_bound, h100, issue_share, occupancy, Limit};
+use self::spirv::{spirv, Inst, Spirv, OP_FUNCTION_CALL, OP_LOOP_MERGE};
 use super::tcm_panel::fit_block;
 use super::{KernelLayout, TcmVariant, PANEL_BLOCK, WORKGROUP_SIZE};
 use crate::error::{Error, Result};
 use crate::eval::kinds::{CostKind, RolloutMode};
 
-// SPIR-V opcodes read here.
-const OP_NAME: u32 = 5;
-const OP_LINE: u32 = 8;
-const OP_EXT_INST: u32 = 12;
-const OP_FUNCTION: u32 = 54;
-const OP_FUNCTION_PARAMETER: u32 = 55;
-const OP_FUNCTION_END: u32 = 56;
-const OP_FUNCTION_CALL: u32 = 57;
-const OP_VARIABLE: u32 = 59;
-const OP_LOAD: u32 = 61;
-const OP_STORE: u32 = 62;
-const OP_ACCESS_CHAIN: u32 = 65;
-const OP_IN_BOUNDS_ACCESS_CHAIN: u32 = 66;
-const OP_COMPOSITE_CONSTRUCT: u32 = 80;
-const OP_COMPOSITE_EXTRACT: u32 = 81;
-const OP_COPY_OBJECT: u32 = 83;
-const OP_BITCAST: u32 = 124;
-const OP_CONTROL_BARRIER: u32 = 224;
-const OP_PHI: u32 = 245;
-const OP_LOOP_MERGE: u32 = 246;
-const OP_SELECTION_MERGE: u32 = 247;
-const OP_LABEL: u32 = 248;
-const OP_BRANCH: u32 = 249;
-const OP_RETURN: u32 = 253;
-const OP_RETURN_VALUE: u32 = 254;
-const OP_NO_LINE: u32 = 317;
-const OP_CONSTANT_TRUE: u32 = 41;
-const OP_CONSTANT_FALSE: u32 = 42;
-const OP_CONSTANT_NULL: u32 = 46;
-const OP_BRANCH_CONDITIONAL: u32 = 250;
-const GLSL_FMA: u32 = 50;
-const STORAGE_PRIVATE: u32 = 6;
-const STORAGE_FUNCTION: u32 = 7;
-
-/// Executed instructions of one function call (callees included).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Count {
-    /// Instructions a GPU issues.
-    pub instructions: f64,
-    /// Of which fused multiply-adds.
-    pub fmas: f64,
-    /// Workgroup barriers.
-    pub barriers: f64,
-}
-
-impl std::ops::AddAssign for Count {
-    fn add_assign(&mut self, o: Count) {
-        self.instructions += o.instructions;
-        self.fmas += o.fmas;
-        self.barriers += o.barriers;
-    }
-}
-
-impl std::ops::Mul<f64> for Count {
-    type Output = Count;
-    fn mul(self, k: f64) -> Count {
-        Count {
-            instructions: self.instructions * k,
-            fmas: self.fmas * k,
-            barriers: self.barriers * k,
-        }
-    }
-}
-
-struct Inst {
-    op: u32,
-    words: Vec<u32>,
-}
-
-/// A SPIR-V module cut into named functions.
-struct Spirv {
-    functions: HashMap<String, Vec<Inst>>,
-    names: HashMap<u32, String>,
-    register_ptrs: std::collections::HashSet<u32>,
-    constants: HashMap<u32, bool>,
-    glsl: u32,
-}
-
-impl Spirv {
-    fn parse(words: &[u32]) -> Spirv {
-        let mut names = HashMap::new();
-        let mut functions = HashMap::new();
-        let mut register_ptrs = std::collections::HashSet::new();
-        let mut constants = HashMap::new();
-        let mut glsl = u32::MAX;
-        let mut current: Option<(u32, Vec<Inst>)> = None;
-        let mut ids = Vec::new();
-        let mut i = 5;
-        while i < words.len() {
-            let op = words[i] & 0xffff;
-            let len = (words[i] >> 16).max(1) as usize;
-            let w = words[i + 1..(i + len).min(words.len())].to_vec();
-            match op {
-                OP_NAME => {
-                    let bytes: Vec<u8> = w[1..].iter().flat_map(|x| x.to_le_bytes()).collect();
-                    let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
-                    names.insert(w[0], String::from_utf8_lossy(&bytes[..end]).into_owned());
-                }
-                11 => glsl = w[0], // OpExtInstImport
-                OP_CONSTANT_TRUE => {
-                    constants.insert(w[1], true);
-                }
-                // A bool OpConstantNull is false (a branch condition is a bool).
-                OP_CONSTANT_FALSE | OP_CONSTANT_NULL => {
-                    constants.insert(w[1], false);
-                }
-                OP_VARIABLE if matches!(w[2], STORAGE_PRIVATE | STORAGE_FUNCTION) => {
-                    register_ptrs.insert(w[1]);
-                }
-                OP_ACCESS_CHAIN | OP_IN_BOUNDS_ACCESS_CHAIN if register_ptrs.contains(&w[2]) => {
-                    register_ptrs.insert(w[1]);
-                }
-                _ => {}
-            }
-            match op {
-                OP_FUNCTION => current = Some((w[1], Vec::new())),
-                OP_FUNCTION_END => {
-                    if let Some((id, body)) = current.take() {
-                        ids.push(id);
-                        functions.insert(id.to_string(), body);
-                    }
-                }
-                _ => {
-                    if let Some((_, body)) = current.as_mut() {
-                        body.push(Inst { op, words: w });
-                    }
-                }
-            }
-            i += len;
-        }
-        let functions = functions
-            .into_iter()
-            .map(|(id, body)| {
-                let id: u32 = id.parse().expect("an id");
-                (names.get(&id).cloned().unwrap_or(id.to_string()), body)
-            })
-            .collect();
-        Spirv {
-            functions,
-            names,
-            register_ptrs,
-            constants,
-            glsl,
-        }
-    }
-
-    fn free(&self, inst: &Inst) -> bool {
-        match inst.op {
-            OP_LABEL
-            | OP_LOOP_MERGE
-            | OP_SELECTION_MERGE
-            | OP_BRANCH
-            | OP_RETURN
-            | OP_RETURN_VALUE
-            | OP_FUNCTION_PARAMETER
-            | OP_VARIABLE
-            | OP_LINE
-            | OP_NO_LINE
-            | OP_PHI
-            | OP_COMPOSITE_CONSTRUCT
-            | OP_COMPOSITE_EXTRACT
-            | OP_COPY_OBJECT
-            | OP_BITCAST
-            | OP_FUNCTION_CALL => true,
-            OP_LOAD => self.register_ptrs.contains(&inst.words[2]),
-            OP_STORE => self.register_ptrs.contains(&inst.words[0]),
-            OP_ACCESS_CHAIN | OP_IN_BOUNDS_ACCESS_CHAIN => {
-                self.register_ptrs.contains(&inst.words[1])
-            }
-            _ => false,
-        }
-    }
-
-    /// Executed instructions of one call of `name`; `trips(function, k)` is the trip count of
-    /// the k-th loop of a function, and `skip` the callees left out (counted apart).
-    fn count(
-        &self,
-        name: &str,
-        trips: &dyn Fn(&str, usize) -> f64,
-        skip: &[&str],
-    ) -> Result<Count> {
-        let body = self.functions.get(name).ok_or_else(|| {
-            Error::Gpu(format!("shader report: no function `{name}` in the SPIR-V"))
-        })?;
-        let mut total = Count::default();
-        // Open loops: (merge label, multiplier inside).
-        let mut stack: Vec<(u32, f64)> = Vec::new();
-        let mut mult = 1.0;
-        let mut loops = 0;
-        // Branches on a constant (`if (SAMPLED)`): the dead side, from its first label up to
-        // the label that ends it, is not executed.
-        let mut dead: HashMap<u32, u32> = HashMap::new();
-        let mut skipping: Option<u32> = None;
-        let mut merge = 0;
-        for inst in body {
-            if let Some(end) = skipping {
-                if inst.op == OP_LABEL && inst.words[0] == end {
-                    skipping = None;
-                } else {
-                    continue;
-                }
-            }
-            if inst.op == OP_LABEL {
-                if let Some(&end) = dead.get(&inst.words[0]) {
-                    skipping = Some(end);
-                    continue;
-                }
-            }
-            if inst.op == OP_SELECTION_MERGE {
-                merge = inst.words[0];
-            }
-            if inst.op == OP_BRANCH_CONDITIONAL {
-                if let Some(&c) = self.constants.get(&inst.words[0]) {
-                    let (then, other) = (inst.words[1], inst.words[2]);
-                    if c && other != merge {
-                        dead.insert(other, merge);
-                    } else if !c && then != merge {
-                        dead.insert(then, other);
-                    }
-                    continue;
-                }
-            }
-            if inst.op == OP_LABEL {
-                while stack.last().is_some_and(|&(m, _)| m == inst.words[0]) {
-                    stack.pop();
-                    mult = stack.last().map_or(1.0, |&(_, m)| m);
-                }
-                continue;
-            }
-            if inst.op == OP_LOOP_MERGE {
-                mult *= trips(name, loops);
-                loops += 1;
-                stack.push((inst.words[0], mult));
-                continue;
-            }
-            if inst.op == OP_FUNCTION_CALL {
-                let callee = self
-                    .names
-                    .get(&inst.words[2])
-                    .cloned()
-                    .unwrap_or_else(|| inst.words[2].to_string());
-                if !skip.contains(&callee.as_str()) {
-                    total += self.count(&callee, trips, skip)? * mult;
-                }
-                continue;
-            }
-            if self.free(inst) {
-                continue;
-            }
-            total.instructions += mult;
-            if inst.op == OP_EXT_INST && inst.words[2] == self.glsl && inst.words[3] == GLSL_FMA {
-                total.fmas += mult;
-            }
-            if inst.op == OP_CONTROL_BARRIER {
-                total.barriers += mult;
-            }
-        }
-        Ok(total)
-    }
-}
-
-/// naga's SPIR-V of `layout`'s rollout entry point, trusted or checked as wgpu would make it.
-fn spirv(layout: &KernelLayout, checked: bool) -> Result<Vec<u32>> {
-    spirv_of(&layout.source(), layout.rollout_entry(), checked)
-}
-
-/// naga's SPIR-V of entry point `entry` of the WGSL module `source`.
-fn spirv_of(source: &str, entry: &str, checked: bool) -> Result<Vec<u32>> {
-    use naga::back::spv;
-    use naga::proc::{BoundsCheckPolicies, BoundsCheckPolicy};
-    let module = naga::front::wgsl::parse_str(source)
-        .map_err(|e| Error::Gpu(format!("shader report: {}", e.emit_to_string(source))))?;
-    let info = naga::valid::Validator::new(
-        naga::valid::ValidationFlags::all(),
-        naga::valid::Capabilities::empty(),
-    )
-    .validate(&module)
-    .map_err(|e| Error::Gpu(format!("shader report: {}", e.emit_to_string(source))))?;
-    let policy = if checked {
-        BoundsCheckPolicy::Restrict
-    } else {
-        BoundsCheckPolicy::Unchecked
-    };
-    let options = spv::Options {
-        flags: spv::WriterFlags::DEBUG,
-        bounds_check_policies: BoundsCheckPolicies {
-            index: policy,
-            buffer: policy,
-            image_load: policy,
-            binding_array: policy,
-        },
-        force_loop_bounding: checked,
-        ..Default::default()
-    };
-    let pipeline = spv::PipelineOptions {
-        shader_stage: naga::ShaderStage::Compute,
-        entry_point: entry.to_string(),
-    };
-    spv::write_vec(&module, &info, &options, Some(&pipeline))
-        .map_err(|e| Error::Gpu(format!("shader report: SPIR-V: {e}")))
-}
+use self::live::liveness;
+pub use self::live::Liveness;
+pub use self::spirv::Count;
 
 /// One row of the report: one kernel at one map size.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -366,6 +72,55 @@ pub struct ShaderRow {
     pub sight_barriers: f64,
     /// Warp instructions per update by part (function, warps running it).
     pub parts: Vec<(String, f64)>,
+    /// The rollout loop outside the update, per landmark-step, seen or not: the landmark's
+    /// unit (the visibility test, the loop's own index arithmetic) in every warp, and the
+    /// step's predict unit shared by its `Ñ` landmarks (sampled mode: less the sights, which
+    /// `sight_warp_instructions` holds).
+    pub loop_warp_instructions: f64,
+    /// Per update with the loop counted: the update, the loop and the sights of one
+    /// landmark-step (every landmark seen; at a share `f` seen the last two count `1/f` times).
+    pub total_warp_instructions: f64,
+    /// Issue-bound fraction of the FMA peak with the loop counted.
+    pub issue_fraction: f64,
+    /// Peak live 32-bit registers per thread (estimate on naga's SPIR-V, `live.rs`).
+    pub live_registers: u32,
+    /// The function the peak is in.
+    pub live_at: String,
+    /// Of the peak, registers held in function and private variables.
+    pub live_in_variables: u32,
+    /// H100: registers per thread the compiler may use.
+    pub register_cap: u32,
+    /// H100: registers allocated per thread.
+    pub registers_allocated: u32,
+    /// The estimate exceeds the cap: spills.
+    pub spills: bool,
+    /// H100: rollouts resident per SM.
+    pub rollouts_per_sm: u32,
+    /// The limit that sets them.
+    pub rollout_limit: Limit,
+    /// Resident warps per SM.
+    pub resident_warps: u32,
+    /// The issue-bound fraction times the share of the issue rate the resident warps keep.
+    pub occupancy_fraction: f64,
+    /// Bytes each update reads and writes through L2 (P where it is in device memory, the
+    /// tables), and of those the bytes that go to device memory (P when the resident
+    /// rollouts' covariances do not fit the L2).
+    pub l2_bytes: f64,
+    /// Of those, the bytes to device memory.
+    pub device_bytes: f64,
+    /// Bytes of P held in device memory by all resident rollouts of the chip (0 where P is in
+    /// registers or workgroup memory), against the L2's 50 MB.
+    pub resident_p_bytes: u64,
+    /// The fraction of the FMA peak the memory traffic allows (L2 and device memory, the
+    /// smaller).
+    pub bandwidth_fraction: f64,
+    /// The fraction of the FMA peak of the binding limit, and which binds: `issue`,
+    /// `occupancy (<limit>)`, `bandwidth (L2)` or `bandwidth (HBM)` (with `; spills, an
+    /// upper bound` where the estimate exceeds the register cap), or `does not fit an SM`
+    /// (0).
+    pub binding_fraction: f64,
+    /// Which limit binds.
+    pub binds: String,
 }
 
 /// Warps (of 32) that hold at least one of `threads`.
@@ -379,7 +134,7 @@ fn warps(threads: impl Iterator<Item = u32>) -> f64 {
 /// The report row of `layout` (a TCM layout).
 pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
     let words = spirv(layout, checked)?;
-    let m = Spirv::parse(&words);
+    let m = Spirv::parse(&words)?;
     let n = f64::from(layout.n);
     let packed = f64::from(layout.packed());
     let sampled = layout.mode == RolloutMode::Sampled;
@@ -539,6 +294,47 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
     } else {
         0
     };
+    let loop_warp_instructions = loop_cost(&m, layout)?;
+    let total = update.instructions + loop_warp_instructions + sight_warp_instructions;
+    let issue_fraction = useful / total;
+    let live = liveness(&m, layout.rollout_entry())?;
+    let occ = occupancy(
+        layout.rollout_threads(),
+        live.peak,
+        layout.workgroup_bytes(),
+    );
+    let occupancy_fraction = issue_fraction * issue_share(occ.warps);
+    let traffic = traffic(layout);
+    let resident_p_bytes = if traffic.p_bytes > 0.0 {
+        u64::from(h100::SMS) * u64::from(occ.rollouts) * 4 * u64::from(layout.packed())
+    } else {
+        0
+    };
+    let device_bytes = if resident_p_bytes > h100::L2_BYTES {
+        traffic.p_bytes
+    } else {
+        0.0
+    };
+    let fmas = 32.0 * useful;
+    let by_l2 = bandwidth_bound(fmas, traffic.l2_bytes(), h100::L2_BYTES_PER_S);
+    let by_hbm = bandwidth_bound(fmas, device_bytes, h100::HBM_BYTES_PER_S);
+    let bandwidth_fraction = by_l2.min(by_hbm);
+    let (binding_fraction, binds) = if occ.rollouts == 0 {
+        (0.0, format!("does not fit an SM ({})", occ.limit))
+    } else if bandwidth_fraction < occupancy_fraction {
+        let level = if by_hbm <= by_l2 { "HBM" } else { "L2" };
+        (bandwidth_fraction, format!("bandwidth ({level})"))
+    } else if occupancy_fraction < issue_fraction {
+        (occupancy_fraction, format!("occupancy ({})", occ.limit))
+    } else {
+        (issue_fraction, "issue".to_string())
+    };
+    // Spilled registers go to local memory: the estimate then holds only as an upper bound.
+    let binds = if occ.spills && occ.rollouts > 0 {
+        format!("{binds}; spills, an upper bound")
+    } else {
+        binds
+    };
     Ok(ShaderRow {
         kernel: if layout.panel() {
             format!("panel/{}", layout.block)
@@ -559,7 +355,161 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
         sight_warp_instructions,
         sight_barriers,
         parts: breakdown,
+        loop_warp_instructions,
+        total_warp_instructions: total,
+        issue_fraction,
+        live_registers: live.peak,
+        live_at: live.at,
+        live_in_variables: live.in_variables,
+        register_cap: occ.cap,
+        registers_allocated: occ.allocated,
+        spills: occ.spills,
+        rollouts_per_sm: occ.rollouts,
+        rollout_limit: occ.limit,
+        resident_warps: occ.warps,
+        occupancy_fraction,
+        l2_bytes: traffic.l2_bytes(),
+        device_bytes,
+        resident_p_bytes,
+        bandwidth_fraction,
+        binding_fraction,
+        binds,
     })
+}
+
+/// Bytes one landmark update moves through L2 (see [`traffic`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Traffic {
+    /// The covariance's reads and writes in device memory.
+    p_bytes: f64,
+    /// The tables: the landmark's H rows (24 f32) and its sight entry (2 f32).
+    table_bytes: f64,
+}
+
+impl Traffic {
+    fn l2_bytes(&self) -> f64 {
+        self.p_bytes + self.table_bytes
+    }
+}
+
+/// Bytes one landmark update moves through L2: `global` reads the 8 columns H touches
+/// (`8n` f32) and reads and writes the packed triangle (`2·n(n+1)/2`); the panel kernel reads
+/// its panel (`(5 + 3B)·n`) and reads and writes the triangle once per block of `B`; `tiles`
+/// and `workgroup` keep P on the chip (read and written once per dispatch, not counted). All
+/// read the tables' 26 f32.
+fn traffic(layout: &KernelLayout) -> Traffic {
+    let n = f64::from(layout.n);
+    let packed = f64::from(layout.packed());
+    let p_bytes = match layout.variant {
+        TcmVariant::Global => 4.0 * (2.0 * packed + 8.0 * n),
+        TcmVariant::Panel => {
+            let b = f64::from(layout.block.max(1));
+            4.0 * (2.0 * packed + f64::from(layout.panel_columns()) * n) / b
+        }
+        TcmVariant::Tiles | TcmVariant::Workgroup => 0.0,
+    };
+    Traffic {
+        p_bytes,
+        table_bytes: 4.0 * 26.0,
+    }
+}
+
+/// The update function of `layout`'s kernel, called once per visible landmark (per block in
+/// the panel kernel), and the covariance predict, called once per step.
+fn update_and_predict(layout: &KernelLayout) -> (&'static str, &'static str) {
+    match layout.variant {
+        TcmVariant::Tiles => ("tiles_update", "tile_predict"),
+        TcmVariant::Panel => ("panel_block", "predict_cov"),
+        TcmVariant::Workgroup | TcmVariant::Global => ("joint_update", "predict_cov"),
+    }
+}
+
+/// Warp instructions of the rollout loop outside the update, per landmark-step, seen or not
+/// (see [`ShaderRow::loop_warp_instructions`]). In the entry function: the loop over the work
+/// units is the innermost loop around the call of the update; its `if (i == 0u)` is the
+/// outermost selection in it whose true side calls the predict. Counted once, in every warp:
+/// the loop's code without that true side, without the update and (sampled) without the
+/// true sides that call `visible_word` or `linearise_row` (the sights and the update count
+/// them); and the predict's side (its callee's loops by their trips) over `Ñ`.
+fn loop_cost(m: &Spirv, layout: &KernelLayout) -> Result<f64> {
+    let entry = layout.rollout_entry();
+    let body = m.alive(m.body(entry)?);
+    let (update, predict) = update_and_predict(layout);
+    let calls = |name: &str| -> Vec<usize> {
+        body.iter()
+            .enumerate()
+            .filter(|(_, i)| i.op == OP_FUNCTION_CALL && m.callee(i) == name)
+            .map(|(k, _)| k)
+            .collect()
+    };
+    let missing = |what: &str| Error::Gpu(format!("shader report: `{entry}`: {what}"));
+    let &up = calls(update)
+        .first()
+        .ok_or_else(|| missing(&format!("no call of `{update}`")))?;
+    let (_, merge_at, end) = Spirv::loops(&body)
+        .into_iter()
+        .filter(|&(h, _, e)| h < up && up < e)
+        .max_by_key(|&(h, _, _)| h)
+        .ok_or_else(|| missing("no loop around the update"))?;
+    let sels = Spirv::selections(&body);
+    // The outermost selection inside the loop whose true side holds a call of `name`.
+    let outer_then = |name: &str| -> Vec<(usize, usize)> {
+        let mut out: Vec<(usize, usize)> = Vec::new();
+        for c in calls(name) {
+            if let Some(s) = sels
+                .iter()
+                .filter(|s| s.at > merge_at && s.end <= end && s.then <= c && c < s.other)
+                .min_by_key(|s| s.at)
+            {
+                if !out.contains(&(s.then, s.other)) {
+                    out.push((s.then, s.other));
+                }
+            }
+        }
+        out
+    };
+    let predict_side = outer_then(predict)
+        .into_iter()
+        .filter(|&(a, _)| a > merge_at && a < end)
+        .min_by_key(|&(a, _)| a)
+        .ok_or_else(|| missing(&format!("no branch around the call of `{predict}`")))?;
+    let mut dropped = vec![predict_side];
+    if layout.mode == RolloutMode::Sampled {
+        dropped.extend(outer_then("visible_word"));
+        dropped.extend(outer_then("linearise_row"));
+    }
+    let keep = |k: usize| !dropped.iter().any(|&(a, b)| a <= k && k < b);
+    let unit: Vec<&Inst> = (merge_at + 1..end)
+        .filter(|&k| keep(k))
+        .map(|k| body[k])
+        .collect();
+    let no_loops = |_: &str, _: usize| 1.0;
+    let skip = [
+        update,
+        "linearise_row",
+        "visible_word",
+        "sampled_step",
+        "sampled_sights",
+    ];
+    let own = m.count_insts(entry, &unit, &no_loops, &skip)?;
+    if unit.iter().any(|i| i.op == OP_LOOP_MERGE) {
+        return Err(missing(
+            "a loop in the landmark unit (the report has no trips for it)",
+        ));
+    }
+    let w = f64::from(layout.rollout_threads() / 32);
+    let n = layout.n;
+    let rows = f64::from((n.saturating_sub(3)).div_ceil(WORKGROUP_SIZE));
+    let trips = move |f: &str, k: usize| match (f, k) {
+        ("predict_cov", 0) => 6.0,
+        ("predict_cov", 1) => rows,
+        ("predict_cov", 2) => 3.0,
+        ("predict_cov", 3) => 4.0,
+        _ => 1.0,
+    };
+    let side: Vec<&Inst> = (predict_side.0..predict_side.1).map(|k| body[k]).collect();
+    let step = m.count_insts(entry, &side, &trips, &skip)?;
+    Ok(w * (own.instructions + step.instructions / f64::from(layout.landmarks.max(1))))
 }
 
 /// Sampled mode: warp instructions and barriers of one step's shared sights, per landmark
@@ -593,12 +543,20 @@ fn sights(m: &Spirv, layout: &KernelLayout) -> Result<(f64, f64)> {
 /// `max_compute_workgroup_storage_size`, and the Vulkan minimum of many desktop GPUs).
 pub const REPORT_WORKGROUP_BYTES: u64 = 32768;
 
+/// The most landmarks the report takes (a state of 3,005, well past any kernel's limit).
+pub const MAX_REPORT_LANDMARKS: u32 = 1000;
+
 /// The report: every TCM kernel, trusted and checked, expected and sampled, at `landmarks`
 /// (the panel kernel, named `panel/B`, with the largest block `B` whose panel fits
 /// [`REPORT_WORKGROUP_BYTES`]).
 pub fn report(landmarks: &[u32]) -> Result<Vec<ShaderRow>> {
     let mut rows = Vec::new();
     for &l in landmarks {
+        if l == 0 || l > MAX_REPORT_LANDMARKS {
+            return Err(Error::Gpu(format!(
+                "shader report: --landmarks {l}: the report takes 1 to {MAX_REPORT_LANDMARKS} landmarks"
+            )));
+        }
         for mode in [RolloutMode::Expected, RolloutMode::Sampled] {
             for variant in TcmVariant::ALL {
                 for checked in [false, true] {
@@ -643,7 +601,7 @@ mod tests {
     #[test]
     fn counts_match_the_closed_forms() {
         let l = layout(30, TcmVariant::Tiles);
-        let m = Spirv::parse(&spirv(&l, false).unwrap());
+        let m = Spirv::parse(&spirv(&l, false).unwrap()).unwrap();
         let one = |_: &str, _: usize| 1.0;
         let rank3 = m.count("tile_rank3", &one, &[]).unwrap();
         assert_eq!(rank3.fmas, 36.0 * 3.0 + 12.0 * 3.0);
@@ -711,5 +669,106 @@ mod tests {
         assert!(tiles.warp_instructions * 3.0 < shared.warp_instructions);
         assert!(tiles.warp_instructions < checked.warp_instructions);
         assert!(tiles.fma_fraction > 0.1 && tiles.fma_fraction < 1.0);
+    }
+    /// Peak live registers against hand counts on small modules. Straight code: four loaded
+    /// scalars are live at the first add. A loop: `a`, read first in the body, stays live round
+    /// the back edge, so at `x + y` the live values are `x`, `y`, `z`, the store's index
+    /// `i + 20` (naga computes it before the stored value), `a`, `b` (used after the loop) and
+    /// the counter `i` (a variable): 7, of which 1 in variables; without the loop rule `a`
+    /// would end at its last use in the body (6). A `vec4` is 4 registers and its
+    /// components none of their own.
+    #[test]
+    fn liveness_matches_hand_counts() {
+        let head = "@group(0) @binding(0) var<storage, read_write> buf: array<f32>;\n\
+                    @compute @workgroup_size(1)\nfn main() {\n";
+        let peak = |body: &str| {
+            let src = format!("{head}{body}}}\n");
+            let m = Spirv::parse(&spirv::spirv_of(&src, "main", false).unwrap()).unwrap();
+            liveness(&m, "main").unwrap()
+        };
+        let straight = peak(
+            "let a = buf[0]; let b = buf[1]; let c = buf[2]; let d = buf[3];\n\
+             buf[4] = a + b + c + d;\n",
+        );
+        assert_eq!((straight.peak, straight.in_variables), (4, 0));
+        assert_eq!(straight.at, "main");
+        let looped = peak(
+            "let a = buf[0]; let b = buf[1];\n\
+             for (var i = 0u; i < 8u; i = i + 1u) {\n\
+               let x = buf[i] * a; let y = buf[i + 1u]; let z = buf[i + 2u];\n\
+               buf[i + 20u] = x + y + z;\n\
+             }\n\
+             buf[30] = b;\n",
+        );
+        assert_eq!((looped.peak, looped.in_variables), (7, 1));
+        let vector = peak(
+            "let v = vec4<f32>(buf[0], buf[1], buf[2], buf[3]); let s = buf[4];\n\
+             buf[5] = v.x * s + v.y * s + v.z * s + v.w * s;\n",
+        );
+        // At the first partial sum: `v` (needed for `v.z`, `v.w`), `s`, and the two products.
+        assert_eq!(vector.peak, 4 + 1 + 2);
+    }
+
+    /// Callees are expanded at their calls with their own values: a function holding three
+    /// values live, called where two of the caller's are live, peaks at 2 + 3 (+ its argument).
+    #[test]
+    fn liveness_expands_callees() {
+        let src = "@group(0) @binding(0) var<storage, read_write> buf: array<f32>;\n\
+                   fn f(k: u32) -> f32 {\n\
+                     let p = buf[k]; let q = buf[k + 1u]; let r = buf[k + 2u];\n\
+                     return p * q + r;\n\
+                   }\n\
+                   @compute @workgroup_size(1)\nfn main() {\n\
+                     let a = buf[0]; let b = buf[1];\n\
+                     buf[9] = f(4u) + a + b;\n\
+                   }\n";
+        let m = Spirv::parse(&spirv::spirv_of(src, "main", false).unwrap()).unwrap();
+        let l = liveness(&m, "main").unwrap();
+        assert_eq!((l.peak, l.at.as_str()), (5, "f"));
+    }
+
+    /// The landmark loop is counted, and more than the update alone: at 30 landmarks the tiles
+    /// kernel's loop outside the update costs every warp its visibility test each
+    /// landmark-step; the report's columns agree with each other.
+    #[test]
+    fn the_loop_and_the_binding_limit_are_reported() {
+        let r = row(&layout(30, TcmVariant::Tiles), false).unwrap();
+        assert!(
+            r.loop_warp_instructions > 5.0 * 20.0,
+            "{}",
+            r.loop_warp_instructions
+        );
+        assert_eq!(
+            r.total_warp_instructions,
+            r.warp_instructions + r.loop_warp_instructions
+        );
+        assert_eq!(
+            r.issue_fraction,
+            r.useful_warp_fmas / r.total_warp_instructions
+        );
+        assert!(r.issue_fraction < r.fma_fraction);
+        assert!(
+            r.live_registers > 36 && r.live_registers <= 255,
+            "{}",
+            r.live_registers
+        );
+        let o = occupancy(r.threads, r.live_registers, r.workgroup_bytes);
+        assert_eq!(r.rollouts_per_sm, o.rollouts);
+        assert!(r.binding_fraction <= r.issue_fraction);
+        assert_eq!(r.device_bytes, 0.0);
+        // `global` at 100 landmarks: P beyond the L2 for the resident rollouts, HBM binds.
+        let g = row(&layout(100, TcmVariant::Global), false).unwrap();
+        assert!(g.resident_p_bytes > machine::h100::L2_BYTES);
+        assert_eq!(g.device_bytes, 4.0 * (2.0 * 46_665.0 + 8.0 * 305.0));
+        assert_eq!(g.binds, "bandwidth (HBM)");
+        assert!(g.binding_fraction < 0.05);
+    }
+
+    #[test]
+    fn bad_landmark_counts_are_errors() {
+        for l in [0, MAX_REPORT_LANDMARKS + 1] {
+            let e = report(&[l]).unwrap_err().to_string();
+            assert!(e.contains("the report takes 1 to"), "{e}");
+        }
     }
 }
