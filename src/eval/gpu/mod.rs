@@ -51,7 +51,9 @@
 //! - `tcm_panel.rs`: the panel kernel's block size and loop counts (`shaders/tcm_panel.wgsl`).
 //! - `buffers.rs`: device buffers that grow on demand.
 //! - `evaluator.rs`: [`GpuEvaluator`]: pipelines, uploads, dispatches and readback.
-//! - `shader_report.rs`: the shader report (instruction counts of each kernel shape from naga).
+//! - `shader_report/`: the shader report (from naga's SPIR-V: instruction counts of each kernel
+//!   shape with the rollout loop, peak live registers, and an H100 model of residency, bytes and
+//!   the binding fraction of peak).
 
 mod abi;
 mod buffers;
