@@ -465,3 +465,54 @@ fn shader_source_prints_the_pipelines_module() {
         "{err}"
     );
 }
+
+/// `bench --shader-report --json` carries the model's columns, consistent with each other
+/// (the binding fraction is the least of the occupancy-adjusted and bandwidth-bound ones,
+/// the loop is in the total), and a landmark count out of range is an error, not a panic.
+#[test]
+fn shader_report_json_has_the_model_columns() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ceslam"))
+        .args([
+            "bench",
+            "--shader-report",
+            "--landmarks",
+            "30,100",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(rows.len(), 2 * 2 * 4 * 2);
+    for r in &rows {
+        let f = |k: &str| r[k].as_f64().unwrap_or_else(|| panic!("{k} in {r}"));
+        let total =
+            f("warp_instructions") + f("loop_warp_instructions") + f("sight_warp_instructions");
+        // serde_json parses floats to within an ulp, not always exactly.
+        let same = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs();
+        assert!(same(f("total_warp_instructions"), total), "{r}");
+        assert!(f("loop_warp_instructions") > 0.0);
+        assert!(f("live_registers") > 0.0 && f("rollouts_per_sm") >= 0.0);
+        let least = f("occupancy_fraction").min(f("bandwidth_fraction"));
+        if f("rollouts_per_sm") > 0.0 {
+            assert!(same(f("binding_fraction"), least), "{r}");
+        }
+        assert!(f("binding_fraction") <= f("issue_fraction") * (1.0 + 1e-12));
+        assert!(r["binds"].is_string() && r["rollout_limit"].is_string());
+        assert!(f("device_bytes") <= f("l2_bytes"));
+    }
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ceslam"))
+        .args(["bench", "--shader-report", "--landmarks", "0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--landmarks 0") && !err.contains("panicked"),
+        "{err}"
+    );
+}
