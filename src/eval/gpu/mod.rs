@@ -59,7 +59,9 @@
 //! - `buffers.rs`: the device buffers, grown on demand, and their bind group.
 //! - `uploads.rs`: a sector problem's tables and uniform, and its fingerprint.
 //! - `evaluator.rs`: [`GpuEvaluator`]: builds the plan, executes it and reads back.
-//! - `shader_report.rs`: the shader report (instruction counts of each kernel shape from naga).
+//! - `shader_report/`: the shader report (from naga's SPIR-V: instruction counts of each kernel
+//!   shape with the rollout loop, peak live registers, and an H100 model of residency, bytes and
+//!   the binding fraction of peak).
 
 mod abi;
 mod buffers;
