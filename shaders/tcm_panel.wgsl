@@ -1,8 +1,9 @@
 // tcm_panel.wgsl: the panel TCM kernel, for maps the register tiles cannot hold (P in device
-// memory, a block of visible landmarks in workgroup memory), joined after `rollout.wgsl` (whose header
-// comment describes the work units, the state slot, the bindings and the shared pieces used
-// here: `predict_cov`, `sampled_step`, `sampled_sights`, `visible_word`, `linearise_row`,
-// `hval`, `hcol`, `row_of`, `at`, `trace_wp`). The host side is `src/eval/gpu/tcm_panel.rs`.
+// memory, a block of visible landmarks in workgroup memory), joined after the shared modules and the step
+// loop `tcm_steps.wgsl` (bindings.wgsl's header comment describes the work units, the state
+// slot and the bindings; the shared pieces used here are filter.wgsl's `predict_cov`, `hval`,
+// `hcol`, `row_of`, `at`, `trace_wp` and sampled.wgsl's `sampled_step`, `sampled_sights`,
+// `visible_word`, `linearise_row`). The host side is `src/eval/gpu/tcm_panel.rs`.
 //
 // # What it does
 // One workgroup of WORKGROUP_SIZE threads per rollout, like `global`: P stays in the rollout's
@@ -34,7 +35,7 @@
 //
 // # Memory
 // `wb` holds the panel: PANEL = 5 + 3·PB columns of N entries (B_WG = PANEL·N); no other
-// array beyond `rollout.wgsl`'s small ones (`wx`, `wvis`, `wz`, `wh`, `wnu`, `wg`, `wt`).
+// array beyond bindings.wgsl's small ones (`wx`, `wvis`, `wz`, `wh`, `wnu`, `wg`, `wt`).
 // Every index is in range: rows i < N, panel columns cc < 5 + 3m ≤ PANEL, packed entries
 // e < PACKED; a column of block landmark p ≥ m is never touched.
 
@@ -202,113 +203,49 @@ fn panel_block(t: u32, blk: vec4<u32>, m: u32, k: u32) {
     pbarrier();
 }
 
-// TCM rollouts on the panel kernel, expected or sampled, units [begin, end) of each rollout
-// of the batch: `tcm` with P_GLOBAL, the landmark updates gathered into blocks.
-@compute @workgroup_size(WORKGROUP_SIZE)
-fn tcm_panel(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {
-    let r = wid.x;
-    if (r >= chunk.rollouts) {
-        return;
-    }
-    let g = chunk.first_rollout + r;
-    let lc = g / chunk.samples;
-    let sample = g % chunk.samples;
-    select_part(lc);
-    if (t == 0u) {
-        wflag = cand[lc].feasible;
-    }
-    if (workgroupUniformLoad(&wflag) == 0u) {
-        return;
-    }
-    let base = r * STRIDE;
+const TCM_THREADS = WORKGROUP_SIZE;
+
+// The block being gathered: its landmark numbers in lanes 0 .. pm−1.
+var<private> pblk: vec4<u32>;
+var<private> pm: u32;
+
+fn tcm_load(t: u32, base: u32) {
     pbase = base + OFF_P;
-    if (SAMPLED) {
-        for (var i = t; i < N; i = i + WORKGROUP_SIZE) {
-            wx[i] = state[base + OFF_X + i];
-        }
-        if (t < POSE) {
-            wt[t] = state[base + OFF_TRUTH + t];
-        }
+    pblk = vec4<u32>(0u);
+    pm = 0u;
+}
+
+fn tcm_predict(t: u32, k: u32, base: u32, c0: u32, c1: u32, c2: u32) {
+    predict_packed(t, k, base, c0, c1, c2);
+}
+
+fn tcm_update(t: u32, slot: u32, hb: u32, lm: u32) {
+    pblk = with_lane_u(pblk, pm, lm);
+    pm = pm + 1u;
+}
+
+// A block ends when full, at the step's last landmark and at the dispatch's last unit.
+fn tcm_landmark_done(t: u32, u: u32, k: u32, lm: u32) {
+    if (pm > 0u && (pm == PB || lm + 1u == NL || u + 1u == chunk.end)) {
+        panel_block(t, pblk, pm, k);
+        pm = 0u;
     }
-    if (t == 0u) {
-        whead = vec4<f32>(state[base], state[base + 1u], state[base + 2u], state[base + 3u]);
-    }
-    let head = workgroupUniformLoad(&whead);
-    var omega = head.x;
-    var theta = head.y;
-    var seen = bitcast<u32>(head.z);
-    let c0 = key_candidate(lc);
-    let c1 = word_c1();
-    let ndt = sectors[sid].mean_motion * sectors[sid].dt;
-    if (SAMPLED) {
-        if (chunk.begin % UNITS != 0u) {
-            // As in `tcm`: the step's sights again from the truth its predict moved.
-            sampled_sights(t, WORKGROUP_SIZE, base, c0, c1, word_c2(sample, chunk.begin / UNITS + 1u));
-            workgroupBarrier();
-        }
-    }
-    var mask = 0u;
-    // The block being gathered: its landmark numbers in lanes 0 .. m−1.
-    var blk = vec4<u32>(0u);
-    var m = 0u;
-    for (var u = chunk.begin; u < chunk.end; u = u + 1u) {
-        let k = u / UNITS;
-        let i = u % UNITS;
-        if (i == 0u) {
-            let e = eta[lc * sectors[sid].boxes + k / sectors[sid].steps_per_box];
-            omega = fma(e, sectors[sid].dt, omega);
-            if (SAMPLED) {
-                if (t == 0u) {
-                    sampled_step(c0, c1, word_c2(sample, k + 1u), omega, ndt);
-                }
-                workgroupBarrier();
-                sampled_sights(t, WORKGROUP_SIZE, base, c0, c1, word_c2(sample, k + 1u));
-            } else {
-                theta = fma(omega, sectors[sid].dt, theta);
-            }
-            predict_cov(t, k);
-            pbarrier();
-        } else {
-            let lm = i - 1u;
-            let j = k * NL + lm;
-            var visible = false;
-            if (SAMPLED) {
-                if (lm % 32u == 0u || u == chunk.begin) {
-                    if (t == 0u) {
-                        wflag = visible_word(lm / 32u);
-                    }
-                    mask = workgroupUniformLoad(&wflag);
-                }
-                visible = ((mask >> (lm % 32u)) & 1u) != 0u;
-            } else {
-                visible = tables[sectors[sid].off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sectors[sid].off_sight + 2u * j], theta);
-            }
-            if (visible) {
-                seen = seen + 1u;
-                blk = with_lane_u(blk, m, lm);
-                m = m + 1u;
-            }
-            if (m > 0u && (m == PB || lm + 1u == NL || u + 1u == chunk.end)) {
-                panel_block(t, blk, m, k);
-                m = 0u;
-            }
-        }
-    }
+}
+
+fn tcm_store(t: u32, base: u32) {
     pbarrier();
-    if (SAMPLED) {
-        for (var i = t; i < N; i = i + WORKGROUP_SIZE) {
-            state[base + OFF_X + i] = wx[i];
-        }
-        if (t < POSE) {
-            state[base + OFF_TRUTH + t] = wt[t];
-        }
-    }
-    if (t == 0u) {
-        state[base] = omega;
-        state[base + 1u] = theta;
-        state[base + 2u] = bitcast<f32>(seen);
-        if (chunk.end == sectors[sid].total_units) {
-            state[base + 3u] = trace_wp();
-        }
-    }
+}
+
+fn tcm_end(t: u32, last: bool) {}
+
+fn tcm_trace() -> f32 {
+    return trace_wp();
+}
+
+// TCM rollouts on the panel kernel, expected or sampled, units [begin, end) of each rollout
+// of the batch: the step loop of tcm_steps.wgsl with P_GLOBAL, the landmark updates gathered
+// into blocks.
+@compute @workgroup_size(TCM_THREADS)
+fn tcm_panel(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {
+    tcm_steps(wid.x, t);
 }

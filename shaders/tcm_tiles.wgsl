@@ -1,10 +1,10 @@
 // tcm_tiles.wgsl: the TCM rollouts with the covariance in registers (MODEL.md §8-9), the same
-// arithmetic as the `tcm` entry point of rollout.wgsl (and so as the CPU f32 mirror,
-// `src/eval/rollout.rs`) with a different distribution of the work. Joined after rollout.wgsl
-// (its helpers, bindings and small workgroup arrays) and the generated tile code
-// (`src/eval/gpu/tcm_tiles.rs`: the registers `pAB` and `tile_load`, `tile_store`, `tile_publish_*`,
-// `tile_rank3`, `tile_predict`, `tile_diagonal`). Host side: `src/eval/gpu/`
-// (`TcmVariant::Tiles`); equivalence test: `tests/gpu_rollout.rs`.
+// arithmetic as the `tcm` kernel (tcm.wgsl; and so as the CPU f32 mirror,
+// `src/eval/rollout.rs`) with a different distribution of the work. Joined after the shared
+// modules (helpers, bindings and small workgroup arrays), the step loop tcm_steps.wgsl and the
+// generated tile code (`src/eval/gpu/tcm_tiles.rs`: the registers `pAB` and `tile_load`,
+// `tile_store`, `tile_publish_*`, `tile_rank3`, `tile_predict`, `tile_diagonal`). Host side:
+// `src/eval/gpu/` (`TcmVariant::Tiles`); equivalence test: `tests/gpu_rollout.rs`.
 //
 // # Work distribution (one workgroup of ROLLOUT_THREADS threads per rollout)
 // - Thread t < TILES holds tile t of the padded covariance (see tcm_tiles.rs); the predict is
@@ -27,7 +27,7 @@
 //
 // # Memory
 // Workgroup: `wcol` 2·NP × vec4, `wbt` NP × vec4, `wcoef` 2 × vec4, and the small arrays of
-// rollout.wgsl.
+// bindings.wgsl.
 // All indices are in range by construction: r0, q0 < NP for owners (t < TILES), pb + 2 < NP
 // for every landmark slot, q < NP in the gain step, lm < NL for `wvis` and `wz` (3 per
 // landmark), c < 3 in `linearise_row`; the host may create this module without
@@ -188,7 +188,7 @@ fn mean_row(i: u32, n10: f32, n20: f32, n21: f32, ninv0: f32, ninv1: f32, ninv2:
     wx[i] = fma(b2, g2, fma(b1, g1, fma(b.x, g0, wx[i])));
 }
 
-// One landmark's joint update (`joint_update` of rollout.wgsl) on the tiles; `base` is the
+// One landmark's joint update (`joint_update` of filter.wgsl) on the tiles; `base` is the
 // landmark's state slot, `hb` its H rows in the tables (expected; sampled: `wh`).
 fn tiles_update(t: u32, base: u32, hb: u32, lm: u32) {
     let pb = base + 1u;
@@ -242,25 +242,10 @@ fn tiles_update(t: u32, base: u32, hb: u32, lm: u32) {
     }
 }
 
-// TCM rollouts, expected or sampled, units [begin, end) of each rollout of the batch; the
-// twin of `tcm` in rollout.wgsl.
-@compute @workgroup_size(ROLLOUT_THREADS)
-fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {
-    let r = wid.x;
-    if (r >= chunk.rollouts) {
-        return;
-    }
-    let g = chunk.first_rollout + r;
-    let lc = g / chunk.samples;
-    let sample = g % chunk.samples;
-    select_part(lc);
-    if (t == 0u) {
-        wflag = cand[lc].feasible;
-    }
-    if (workgroupUniformLoad(&wflag) == 0u) {
-        return;
-    }
-    // Tile t, column by column: tile column c holds the TS − c tiles of rows c..TS−1.
+const TCM_THREADS = ROLLOUT_THREADS;
+
+// Tile t, column by column: tile column c holds the TS − c tiles of rows c..TS−1.
+fn tcm_load(t: u32, base: u32) {
     var col = 0u;
     var first = 0u;
     for (var c = 0u; c < TS; c = c + 1u) {
@@ -276,95 +261,36 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
     w0 = 2u * r0;
     wq = 2u * q0;
     diag = ti == tj;
-    let base = r * STRIDE;
     if (t < TILES) {
         tile_load(base + OFF_P);
     }
+}
+
+fn tcm_predict(t: u32, k: u32, base: u32, c0: u32, c1: u32, c2: u32) {
+    if (t < TILES) {
+        tile_predict(gcol(0u, k), gcol(1u, k), gcol(2u, k));
+    }
     if (SAMPLED) {
-        for (var i = t; i < N; i = i + ROLLOUT_THREADS) {
-            wx[i] = state[base + OFF_X + i];
-        }
-        if (t < POSE) {
-            wt[t] = state[base + OFF_TRUTH + t];
-        }
+        sampled_sights(t, ROLLOUT_THREADS, base, c0, c1, c2);
+        // Publishes the sights; and the next step's thread 0 overwrites `wg`, which the tiles
+        // have just read.
+        workgroupBarrier();
     }
-    if (t == 0u) {
-        whead = vec4<f32>(state[base], state[base + 1u], state[base + 2u], state[base + 3u]);
-    }
-    let head = workgroupUniformLoad(&whead);
-    var omega = head.x;
-    var theta = head.y;
-    var seen = bitcast<u32>(head.z);
-    let c0 = key_candidate(lc);
-    let c1 = word_c1();
-    let ndt = sectors[sid].mean_motion * sectors[sid].dt;
-    if (SAMPLED) {
-        if (chunk.begin % UNITS != 0u) {
-            // Inside a step whose predict an earlier dispatch ran: the moved truth's sights
-            // again.
-            sampled_sights(t, ROLLOUT_THREADS, base, c0, c1, word_c2(sample, chunk.begin / UNITS + 1u));
-            workgroupBarrier();
-        }
-    }
-    // Sampled: the step's visibility flags of 32 landmarks, uniform across the workgroup.
-    var mask = 0u;
-    for (var u = chunk.begin; u < chunk.end; u = u + 1u) {
-        let k = u / UNITS;
-        let i = u % UNITS;
-        if (i == 0u) {
-            let e = eta[lc * sectors[sid].boxes + k / sectors[sid].steps_per_box];
-            omega = fma(e, sectors[sid].dt, omega);
-            if (SAMPLED) {
-                if (t == 0u) {
-                    sampled_step(c0, c1, word_c2(sample, k + 1u), omega, ndt);
-                }
-                workgroupBarrier();
-            } else {
-                theta = fma(omega, sectors[sid].dt, theta);
-            }
-            if (t < TILES) {
-                tile_predict(gcol(0u, k), gcol(1u, k), gcol(2u, k));
-            }
-            if (SAMPLED) {
-                sampled_sights(t, ROLLOUT_THREADS, base, c0, c1, word_c2(sample, k + 1u));
-                // Publishes the sights; and the next step's thread 0 overwrites `wg`, which
-                // the tiles have just read.
-                workgroupBarrier();
-            }
-        } else {
-            let lm = i - 1u;
-            let slot = POSE + 3u * lm;
-            let j = k * NL + lm;
-            var visible = false;
-            if (SAMPLED) {
-                if (lm % 32u == 0u || u == chunk.begin) {
-                    if (t == 0u) {
-                        wflag = visible_word(lm / 32u);
-                    }
-                    mask = workgroupUniformLoad(&wflag);
-                }
-                visible = ((mask >> (lm % 32u)) & 1u) != 0u;
-            } else {
-                visible = tables[sectors[sid].off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sectors[sid].off_sight + 2u * j], theta);
-            }
-            if (visible) {
-                seen = seen + 1u;
-                tiles_update(t, slot, sectors[sid].off_h + H_STRIDE * j, lm);
-            }
-        }
-    }
+}
+
+fn tcm_update(t: u32, slot: u32, hb: u32, lm: u32) {
+    tiles_update(t, slot, hb, lm);
+}
+
+fn tcm_landmark_done(t: u32, u: u32, k: u32, lm: u32) {}
+
+fn tcm_store(t: u32, base: u32) {
     if (t < TILES) {
         tile_store(base + OFF_P);
     }
-    if (SAMPLED) {
-        for (var i = t; i < N; i = i + ROLLOUT_THREADS) {
-            state[base + OFF_X + i] = wx[i];
-        }
-        if (t < POSE) {
-            state[base + OFF_TRUTH + t] = wt[t];
-        }
-    }
-    let last = chunk.end == sectors[sid].total_units;
+}
+
+fn tcm_end(t: u32, last: bool) {
     if (last) {
         // `wcol` is free once every thread is past its last update.
         workgroupBarrier();
@@ -373,16 +299,19 @@ fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
         }
         workgroupBarrier();
     }
-    if (t == 0u) {
-        state[base] = omega;
-        state[base + 1u] = theta;
-        state[base + 2u] = bitcast<f32>(seen);
-        if (last) {
-            var tr = 0.0;
-            for (var i = 0u; i < N; i = i + 1u) {
-                tr = tr + wcol[2u * pad(i)].x;
-            }
-            state[base + 3u] = tr;
-        }
+}
+
+fn tcm_trace() -> f32 {
+    var tr = 0.0;
+    for (var i = 0u; i < N; i = i + 1u) {
+        tr = tr + wcol[2u * pad(i)].x;
     }
+    return tr;
+}
+
+// TCM rollouts, expected or sampled, units [begin, end) of each rollout of the batch (the
+// step loop of tcm_steps.wgsl); the twin of `tcm`.
+@compute @workgroup_size(TCM_THREADS)
+fn tcm_tiles(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {
+    tcm_steps(wid.x, t);
 }

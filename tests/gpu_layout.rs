@@ -7,7 +7,7 @@ use std::mem::{offset_of, size_of};
 use ceslam::config::{CostKind, RolloutMode};
 use ceslam::eval::gpu::{
     BindingKind, CandState, ChunkUniform, KernelLayout, SectorUniform, TcmVariant, BINDINGS,
-    LOOP_BUDGET,
+    LOOP_BUDGET, PIPELINES,
 };
 
 fn layouts() -> Vec<KernelLayout> {
@@ -47,35 +47,39 @@ fn parse(layout: &KernelLayout) -> (naga::Module, naga::valid::ModuleInfo) {
     (module, info)
 }
 
-/// Every shape parses and validates with all checks on, and has the six entry points.
+/// Every shape parses and validates with all checks on, and has exactly the four entry points
+/// its pipelines are created from (`prepare`, `init`, its rollout kernel, `finish`); every
+/// rollout kernel of `PIPELINES` is among the shapes.
 #[test]
 fn shader_validates_for_every_kernel_shape() {
+    let mut rollouts = std::collections::BTreeSet::new();
     for layout in layouts() {
         let (module, _) = parse(&layout);
-        let names: Vec<&str> = module
+        let mut names: Vec<&str> = module
             .entry_points
             .iter()
             .map(|e| e.name.as_str())
             .collect();
-        for entry in [
-            "prepare",
-            "init",
-            "tcm",
-            "tuo_expected",
-            "tuo_sampled",
-            "finish",
-        ] {
-            assert!(
-                names.contains(&entry),
-                "{layout:?}: entry point {entry} missing in {names:?}"
-            );
-        }
-        assert!(
-            names.contains(&layout.rollout_entry()),
-            "{layout:?}: rollout entry point {} missing in {names:?}",
-            layout.rollout_entry()
-        );
+        names.sort_unstable();
+        let mut want = vec!["prepare", "init", layout.rollout_entry(), "finish"];
+        want.sort_unstable();
+        assert_eq!(names, want, "{layout:?}: entry points");
+        rollouts.insert(layout.rollout_entry());
     }
+    let all: std::collections::BTreeSet<&str> = PIPELINES.iter().map(|(e, _)| *e).collect();
+    assert_eq!(rollouts, all);
+    assert_eq!(
+        all,
+        [
+            "tcm",
+            "tcm_tiles",
+            "tcm_panel",
+            "tuo_expected",
+            "tuo_sample"
+        ]
+        .into_iter()
+        .collect()
+    );
 }
 
 /// Member offsets and sizes of a WGSL struct, by name.

@@ -1,4 +1,4 @@
-//! The risk forms on the GPU (`finish` in `shaders/rollout.wgsl`) against the CPU `f32`
+//! The risk forms on the GPU (`finish` in `shaders/finish.wgsl`) against the CPU `f32`
 //! mirror, per candidate: the chance form (TUO) and the CVaR (TUO and TCM), and the refusal of
 //! a CVaR whose ranking would break the loop budget. Ignored, or skipped at run time, without an
 //! adapter (`tests/common`); `CESLAM_REQUIRE_GPU=1` makes a skip a failure.

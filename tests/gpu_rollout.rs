@@ -1,5 +1,5 @@
-//! `shaders/rollout.wgsl` against its CPU twins: the `f32` mirror of `src/eval/rollout.rs`
-//! (same operations in the same order) and the `f64` reference.
+//! The rollout shaders (`shaders/`) against their CPU twins: the `f32` mirror of
+//! `src/eval/rollout.rs` (same operations in the same order) and the `f64` reference.
 //!
 //! Every test prints the adapter it ran on. Without an adapter the tests are ignored (or, where
 //! the build-time probe was wrong, print that they were skipped: `tests/common`), and fail when

@@ -1,8 +1,8 @@
 //! One candidate's rollout over a sector, and its cost (MODEL.md §8-9; Eqs. 24-26, 34).
 //!
 //! Generic over precision: the `f64` instance is the reference, the `f32` instance mirrors
-//! `shaders/rollout.wgsl` operation by operation (same loops, same order, `fma` where the
-//! shader has `fma`).
+//! the shader modules under `shaders/` operation by operation (same loops, same order, `fma`
+//! where the shader has `fma`).
 //!
 //! Per step `k` of the sector, with `η` the box's acceleration:
 //! `ω ← ω + η δt`, `θ ← θ + ω δt` (Eq. 34, then Eq. 14), the predict, then the updates of the
@@ -428,7 +428,7 @@ pub fn sample_terminal<T: Real>(
     }
 }
 
-/// The scalar reference of one sample (the operation order `shaders/rollout.wgsl` mirrors):
+/// The scalar reference of one sample (the operation order the shaders mirror):
 /// one normal and one landmark at a time. The fast TUO path is tested against it bit for bit.
 pub fn sample_terminal_reference<T: Real>(
     d: &SectorData<T>,

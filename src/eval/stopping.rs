@@ -27,7 +27,7 @@
 use crate::model::params::{Params, Real};
 
 /// The constants of the stopping screen, derived in `f64` and rounded once to `T`, so that the
-/// `f32` instance and the shader (`stop_point` in `shaders/rollout.wgsl`, from the `Sector`
+/// `f32` instance and the shader (`stop_point` in `shaders/stopping.wgsl`, from the `Sector`
 /// uniform's `brake_*` fields) compute with the same numbers.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Braking<T> {

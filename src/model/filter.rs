@@ -295,7 +295,7 @@ crate::simd::multiversioned! {
     /// the pose and the landmark slot at `base`. `scratch` has [`landmark_scratch`] entries.
     /// With `mean = Some((x, ν))` the mean moves by the innovations `ν = z − ẑ`.
     ///
-    /// Per entry the arithmetic is fixed (and mirrored by `shaders/rollout.wgsl`):
+    /// Per entry the arithmetic is fixed (and mirrored by `shaders/filter.wgsl`):
     /// `b_c[i] = fma(h_c7, P(i, idx_7), … fma(h_c0, P(i, idx_0), 0))`, then for `l < c`
     /// `b_c[i] = fma(−coef_cl, b_l[i], b_c[i])`, then the rank-3 pass of
     /// [`Kernels`](super::kernel::Kernels). How the loops are blocked does not change a bit.
@@ -489,7 +489,7 @@ mod tests {
     }
 
     /// The update as first written (column by column, then row by row, no blocking, no
-    /// vector kernels): the operation order `shaders/rollout.wgsl` mirrors.
+    /// vector kernels): the operation order `shaders/filter.wgsl` mirrors.
     fn reference_update<T: Real>(
         p: &mut [T],
         layout: &Layout,

@@ -1,4 +1,4 @@
-//! The host twins of the WGSL structs and bindings (`shaders/rollout.wgsl`): the bytes the
+//! The host twins of the WGSL structs and bindings (`shaders/bindings.wgsl`): the bytes the
 //! host uploads and the bind group every rollout kernel declares.
 
 use bytemuck::{Pod, Zeroable};
@@ -12,7 +12,7 @@ pub(super) const CHUNK_BYTES: u64 = std::mem::size_of::<ChunkUniform>() as u64;
 /// Size of one `CandState` in bytes.
 pub(super) const CAND_BYTES: u64 = std::mem::size_of::<CandState>() as u64;
 
-/// Host twin of WGSL `Sector` (`shaders/rollout.wgsl`): the per-sector constants, uploaded
+/// Host twin of WGSL `Sector` (`shaders/bindings.wgsl`): the per-sector constants, uploaded
 /// once per sector. Offsets count `f32` entries of the `tables` buffer.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]

@@ -483,7 +483,7 @@ impl GpuEvaluator {
             let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
             let source = layout.source();
             let desc = wgpu::ShaderModuleDescriptor {
-                label: Some("rollout.wgsl"),
+                label: Some(layout.rollout_entry()),
                 source: wgpu::ShaderSource::Wgsl(source.into()),
             };
             let module = if self.options.checked || self.ctx.info.backend == wgpu::Backend::Gl {

@@ -1,4 +1,4 @@
-//! The GPU batch evaluator: `shaders/rollout.wgsl` through wgpu, in `f32` (MODEL.md §8-9).
+//! The GPU batch evaluator: the WGSL modules under `shaders/` through wgpu, in `f32` (MODEL.md §8-9).
 //!
 //! Built once per run ([`GpuEvaluator::new`]): instance, adapter, device, bind group and
 //! pipeline layouts; the compute pipelines are compiled once per kernel shape
@@ -14,13 +14,15 @@
 //! - TCM, one workgroup per rollout, in one of four variants ([`TcmVariant`], chosen from the
 //!   adapter's limits by [`GpuEvaluator::layout`]): `tcm_tiles` (`shaders/tcm_tiles.wgsl`,
 //!   the default where it fits) keeps the covariance in registers, one 6 × 6 tile per thread;
-//!   `tcm` (`shaders/rollout.wgsl`, [`WORKGROUP_SIZE`] threads) keeps it in workgroup memory
+//!   `tcm` (`shaders/tcm.wgsl`, [`WORKGROUP_SIZE`] threads) keeps it in workgroup memory
 //!   or, for any size, in the rollout's device-memory slot (`global`); `tcm_panel`
 //!   (`shaders/tcm_panel.wgsl`, the default beyond the tiles) keeps it in the device-memory
 //!   slot and applies a step's landmark updates in blocks whose columns sit in workgroup
 //!   memory. Between dispatches it is stored in the global `state` buffer. All four give the
-//!   same bits.
-//! - `tuo_expected`, `tuo_sampled` (one thread per rollout): TUO needs no covariance.
+//!   same bits. The step loop is written once (`shaders/tcm_steps.wgsl`); each TCM kernel
+//!   module defines its covariance's load, predict, landmark update and store under the
+//!   names the loop calls.
+//! - `tuo_expected`, `tuo_sample` (one thread per rollout): TUO needs no covariance.
 //! - `finish` (one thread per candidate): the mean over samples plus actuation.
 //!
 //! # The loop budget
@@ -45,7 +47,8 @@
 //! - `abi.rs`: the host twins of the WGSL structs and the bind group ([`BINDINGS`]).
 //! - `shape.rs`: the kernel shape ([`KernelLayout`], [`TcmVariant`]): state layout,
 //!   workgroup sizes, loop counts and the cut of a sector into dispatches.
-//! - `source.rs`: the WGSL a pipeline is created from (the generated header and the modules).
+//! - `source.rs`: the WGSL a pipeline is created from: the generated header and the modules
+//!   under `shaders/` that its kernels use, joined in one order ([`PIPELINES`]).
 //! - `tcm_tiles.rs`: the generated code of the register-tiled TCM kernel
 //!   (`shaders/tcm_tiles.wgsl`).
 //! - `tcm_panel.rs`: the panel kernel's block size and loop counts (`shaders/tcm_panel.wgsl`).
@@ -73,7 +76,7 @@ pub use evaluator::{
     Transfers,
 };
 pub use shape::{Kernel, KernelLayout, TcmVariant};
-pub use source::{PANEL_SOURCE, SHADER_SOURCE, TILES_SOURCE};
+pub use source::{Piece, PIPELINES};
 
 /// The most landmarks per block of the panel kernel (its straight-line triangle pass has four
 /// steps).

@@ -571,7 +571,7 @@ fn sights(m: &Spirv, layout: &KernelLayout) -> Result<(f64, f64)> {
     let nl = layout.landmarks;
     let words = nl.div_ceil(32);
     let trips = move |f: &str, k: usize| match (f, k) {
-        ("philox", 0) => 10.0,
+        ("philox4x32_10", 0) => 10.0,
         ("sampled_sights", 0) => f64::from(nl.div_ceil(threads)),
         ("visible_word", 0) => f64::from(nl) / f64::from(words.max(1)),
         _ => 1.0,

@@ -28,7 +28,7 @@ pub enum TcmVariant {
     /// In registers, one 6 × 6 tile per thread (`shaders/tcm_tiles.wgsl`): the fast kernel,
     /// up to [`MAX_TILE_THREADS`] tiles.
     Tiles,
-    /// In workgroup memory (`tcm` in `shaders/rollout.wgsl`): the first kernel, kept for
+    /// In workgroup memory (`tcm` in `shaders/tcm.wgsl`): the first kernel, kept for
     /// comparison; up to the adapter's workgroup storage.
     Workgroup,
     /// In the rollout's state slot in device memory, the landmark updates of a step in blocks
@@ -366,7 +366,7 @@ impl KernelLayout {
     /// `(predict unit, landmark unit)`, every landmark taken as visible. For [`Kernel::Init`] the
     /// whole kernel is the first entry; for `Prepare` and `Finish` a unit is one iteration.
     ///
-    /// Counted per loop of `shaders/rollout.wgsl`, each inner loop fully (`W` threads, `⌈n/W⌉`
+    /// Counted per loop of the shaders, each inner loop fully (`W` threads, `⌈n/W⌉`
     /// rows per thread, `⌈n(n+1)/2 / W⌉` packed entries per thread):
     /// - `tcm` predict unit: the unit loop (1); sampled: two Philox calls (2·10) and the
     ///   step's sights (`sampled_sights`: `⌈Ñ/W⌉` landmarks, each up to two Philox calls,
@@ -378,7 +378,7 @@ impl KernelLayout {
     ///   the triangle pass (`⌈n(n+1)/2 / W⌉`); sampled the mean (`⌈n/W⌉`).
     /// - `tcm_tiles`: straight-line tile code; the unit loop, and in sampled mode the same
     ///   Philox, sights and packing loops with `W` its own thread count.
-    /// - `tuo_expected`: 1 per unit; `tuo_sampled`: predict 1 + two Philox calls, landmark 1.
+    /// - `tuo_expected`: 1 per unit; `tuo_sample`: predict 1 + two Philox calls, landmark 1.
     /// - `init`: the copies of `P` (and `x`), the normals (`⌈⌈n/4⌉/W⌉·(10+4)`), the truth
     ///   (`⌈n/W⌉·(1+n)`).
     pub fn unit_cost(&self, kernel: Kernel) -> (u64, u64) {

@@ -1,6 +1,14 @@
 //! The WGSL a pipeline is created from: the generated header (every constant the shaders
 //! share with the host, from the Rust constants that define it) joined with the shader
-//! modules under `shaders/`.
+//! modules under `shaders/`, each named after its Rust twin where it has one, in the one
+//! order of [`PIPELINES`]: the structs and bindings (`bindings`), Philox
+//! (`philox4x32_10`), the sensor (`sensor`), the motion model (`step_pose`), the covariance
+//! (`filter`), the sampled step (`sampled`, TCM only), the braking screen (`stopping`), the
+//! kernels `prepare` and `init`, the rollout kernel, and `finish`. A TCM pipeline's rollout
+//! kernel is the step loop (`tcm_steps`, written once) and exactly one TCM kernel module
+//! (`tcm`, `tcm_tiles` after the generated tile code, or `tcm_panel`) that defines the
+//! loop's kernel-specific functions under the same names; a TUO pipeline's is `tuo_expected`
+//! or `tuo_sample`.
 
 use super::abi::OWN_PATHS;
 use super::shape::{G_ROW, NU_WG, WT_WG};
@@ -13,15 +21,146 @@ use crate::rng::{
     PHILOX_W1, STREAM_SHIFT, TWO_M24, UNIFORM_SHIFT,
 };
 
-/// The WGSL source of the rollout kernels, without its generated header.
-pub const SHADER_SOURCE: &str = include_str!("../../../shaders/rollout.wgsl");
+/// A piece of a pipeline's WGSL after the generated header: a shader module under `shaders/`
+/// or the generated code of the register-tiled kernel ([`tcm_tiles::source`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Piece {
+    /// `shaders/<name>.wgsl`: its name (without `.wgsl`) and its text.
+    Module(&'static str, &'static str),
+    /// The tile registers and straight-line tile code ([`tcm_tiles::source`]).
+    TileCode,
+}
 
-/// The WGSL source of the register-tiled TCM kernel, joined after [`SHADER_SOURCE`] and the
-/// generated tile code ([`tcm_tiles::source`]).
-pub const TILES_SOURCE: &str = include_str!("../../../shaders/tcm_tiles.wgsl");
+macro_rules! module {
+    ($name:literal) => {
+        Piece::Module(
+            $name,
+            include_str!(concat!("../../../shaders/", $name, ".wgsl")),
+        )
+    };
+}
 
-/// The WGSL source of the panel TCM kernel, joined after [`SHADER_SOURCE`].
-pub const PANEL_SOURCE: &str = include_str!("../../../shaders/tcm_panel.wgsl");
+/// The structs, bindings, workgroup arrays and the part of an invocation's candidate.
+const BINDINGS: Piece = module!("bindings");
+/// Philox4x32-10, Box-Muller and the counter words (`src/rng.rs`).
+const PHILOX4X32_10: Piece = module!("philox4x32_10");
+/// The sight of a landmark, the field of view, `jacobian_of` (`src/model/sensor.rs`).
+const SENSOR: Piece = module!("sensor");
+/// The motion model (`src/model/orbit.rs`).
+const STEP_POSE: Piece = module!("step_pose");
+/// Packed P, the predict and the joint update (`src/model/filter.rs`).
+const FILTER: Piece = module!("filter");
+/// The sampled TCM rollout's per-step work (`src/eval/sampled.rs`).
+const SAMPLED: Piece = module!("sampled");
+/// The braking screen (`src/eval/stopping.rs`).
+const STOPPING: Piece = module!("stopping");
+/// The `prepare` kernel.
+const PREPARE: Piece = module!("prepare");
+/// The `init` kernel.
+const INIT: Piece = module!("init");
+/// The TCM step loop, written once; each TCM kernel module defines its pieces.
+const TCM_STEPS: Piece = module!("tcm_steps");
+/// The `tcm` kernel (TCM variants `workgroup` and `global`).
+const TCM: Piece = module!("tcm");
+/// The `tcm_tiles` kernel, after [`Piece::TileCode`].
+const TCM_TILES: Piece = module!("tcm_tiles");
+/// The `tcm_panel` kernel.
+const TCM_PANEL: Piece = module!("tcm_panel");
+/// The `tuo_expected` kernel.
+const TUO_EXPECTED: Piece = module!("tuo_expected");
+/// The `tuo_sample` kernel.
+const TUO_SAMPLE: Piece = module!("tuo_sample");
+/// The `finish` kernel.
+const FINISH: Piece = module!("finish");
+
+/// What each pipeline joins after the generated header, in one fixed order, by its rollout
+/// entry point ([`KernelLayout::rollout_entry`]): the shared modules, `prepare` and `init`,
+/// the rollout kernel (exactly one TCM kernel module after the step loop, or one TUO kernel),
+/// then `finish`.
+pub const PIPELINES: [(&str, &[Piece]); 5] = [
+    (
+        "tcm",
+        &[
+            BINDINGS,
+            PHILOX4X32_10,
+            SENSOR,
+            STEP_POSE,
+            FILTER,
+            SAMPLED,
+            STOPPING,
+            PREPARE,
+            INIT,
+            TCM_STEPS,
+            TCM,
+            FINISH,
+        ],
+    ),
+    (
+        "tcm_tiles",
+        &[
+            BINDINGS,
+            PHILOX4X32_10,
+            SENSOR,
+            STEP_POSE,
+            FILTER,
+            SAMPLED,
+            STOPPING,
+            PREPARE,
+            INIT,
+            TCM_STEPS,
+            Piece::TileCode,
+            TCM_TILES,
+            FINISH,
+        ],
+    ),
+    (
+        "tcm_panel",
+        &[
+            BINDINGS,
+            PHILOX4X32_10,
+            SENSOR,
+            STEP_POSE,
+            FILTER,
+            SAMPLED,
+            STOPPING,
+            PREPARE,
+            INIT,
+            TCM_STEPS,
+            TCM_PANEL,
+            FINISH,
+        ],
+    ),
+    (
+        "tuo_expected",
+        &[
+            BINDINGS,
+            PHILOX4X32_10,
+            SENSOR,
+            STEP_POSE,
+            FILTER,
+            STOPPING,
+            PREPARE,
+            INIT,
+            TUO_EXPECTED,
+            FINISH,
+        ],
+    ),
+    (
+        "tuo_sample",
+        &[
+            BINDINGS,
+            PHILOX4X32_10,
+            SENSOR,
+            STEP_POSE,
+            FILTER,
+            STOPPING,
+            PREPARE,
+            INIT,
+            TUO_SAMPLE,
+            FINISH,
+        ],
+    ),
+];
 
 /// `(name, WGSL value)` of a Rust constant for [`KernelLayout::header`], under the constant's
 /// own name, so that the shader and the host spell it alike: `u32_const!(WORKGROUP_SIZE)` is
@@ -99,20 +238,29 @@ impl KernelLayout {
         s
     }
 
-    /// The complete WGSL module: header and [`SHADER_SOURCE`], for the register-tiled kernel
-    /// the generated tile code and [`TILES_SOURCE`], for the panel kernel [`PANEL_SOURCE`].
+    /// The pieces this layout's pipeline joins after the header ([`PIPELINES`], by
+    /// [`KernelLayout::rollout_entry`]).
+    pub fn pieces(&self) -> &'static [Piece] {
+        let entry = self.rollout_entry();
+        PIPELINES
+            .iter()
+            .find(|(e, _)| *e == entry)
+            .map(|(_, pieces)| *pieces)
+            .expect("every rollout entry point has a pipeline")
+    }
+
+    /// The complete WGSL module: the header and the [`pieces`](KernelLayout::pieces) of
+    /// this layout, joined in order.
     pub fn source(&self) -> String {
-        if self.panel() {
-            format!("{}\n{SHADER_SOURCE}\n{PANEL_SOURCE}", self.header())
-        } else if self.tiles() {
-            format!(
-                "{}\n{SHADER_SOURCE}\n{}\n{TILES_SOURCE}",
-                self.header(),
-                super::tcm_tiles::source()
-            )
-        } else {
-            format!("{}\n{SHADER_SOURCE}", self.header())
+        let mut s = self.header();
+        for piece in self.pieces() {
+            s.push('\n');
+            match piece {
+                Piece::Module(_, text) => s.push_str(text),
+                Piece::TileCode => s.push_str(&super::tcm_tiles::source()),
+            }
         }
+        s
     }
 
     /// Name of the rollout entry point of this layout.
@@ -122,7 +270,7 @@ impl KernelLayout {
             (CostKind::Tcm, _) if self.panel() => "tcm_panel",
             (CostKind::Tcm, _) => "tcm",
             (CostKind::Tuo, RolloutMode::Expected) => "tuo_expected",
-            (CostKind::Tuo, RolloutMode::Sampled) => "tuo_sampled",
+            (CostKind::Tuo, RolloutMode::Sampled) => "tuo_sample",
         }
     }
 }

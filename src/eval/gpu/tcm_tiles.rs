@@ -13,7 +13,7 @@
 //! backend miscompiles function-local arrays indexed at run time), so the per-entry code is
 //! written out here, once for all 36 entries, and joined to the hand-written kernel. Each
 //! generated function performs the same `f32` operations in the same order as the
-//! workgroup-memory kernel (`shaders/rollout.wgsl`, `predict_cov` and `joint_update`) and
+//! workgroup-memory kernel (`shaders/filter.wgsl`, `predict_cov` and `joint_update`) and
 //! so as the CPU mirror: `tests/gpu_rollout.rs` checks the bits.
 
 use std::fmt::Write;
