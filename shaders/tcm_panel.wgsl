@@ -1,9 +1,10 @@
 // tcm_panel.wgsl: the panel TCM kernel, for maps the register tiles cannot hold (P in device
-// memory, a block of visible landmarks in workgroup memory), joined after the shared modules and the step
-// loop `tcm_steps.wgsl` (bindings.wgsl's header comment describes the work units, the state
-// slot and the bindings; the shared pieces used here are filter.wgsl's `predict_cov`, `hval`,
-// `hcol`, `row_of`, `at`, `trace_wp` and sampled.wgsl's `sampled_step`, `sampled_sights`,
-// `visible_word`, `linearise_row`). The host side is `src/eval/gpu/tcm_panel.rs`.
+// memory, a block of visible landmarks in workgroup memory), joined after the shared modules
+// and the step loop `tcm_steps.wgsl` (bindings.wgsl's header comment describes the work units,
+// the state slot and the bindings; the shared pieces used here are filter.wgsl's
+// `predict_cov`, `hval`, `hcol`, `row_of`, `at`, `trace_wp` and sampled.wgsl's
+// `sampled_step`, `sampled_sights`, `visible_word`, `linearise_row`). The host side is
+// `src/eval/gpu/tcm_panel.rs`.
 //
 // # What it does
 // One workgroup of WORKGROUP_SIZE threads per rollout, like `global`: P stays in the rollout's

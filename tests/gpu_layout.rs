@@ -61,25 +61,23 @@ fn shader_validates_for_every_kernel_shape() {
             .map(|e| e.name.as_str())
             .collect();
         names.sort_unstable();
-        let mut want = vec!["prepare", "init", layout.rollout_entry(), "finish"];
+        let mut want = ["prepare", "init", layout.rollout_entry(), "finish"];
         want.sort_unstable();
         assert_eq!(names, want, "{layout:?}: entry points");
         rollouts.insert(layout.rollout_entry());
     }
     let all: std::collections::BTreeSet<&str> = PIPELINES.iter().map(|(e, _)| *e).collect();
     assert_eq!(rollouts, all);
-    assert_eq!(
-        all,
-        [
-            "tcm",
-            "tcm_tiles",
-            "tcm_panel",
-            "tuo_expected",
-            "tuo_sample"
-        ]
-        .into_iter()
-        .collect()
-    );
+    let kernels: std::collections::BTreeSet<&str> = [
+        "tcm",
+        "tcm_tiles",
+        "tcm_panel",
+        "tuo_expected",
+        "tuo_sample",
+    ]
+    .into_iter()
+    .collect();
+    assert_eq!(all, kernels);
 }
 
 /// Member offsets and sizes of a WGSL struct, by name.
