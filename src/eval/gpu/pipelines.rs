@@ -98,7 +98,7 @@ impl Pipelines {
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let source = layout.source();
         let desc = wgpu::ShaderModuleDescriptor {
-            label: Some("rollout.wgsl"),
+            label: Some(layout.rollout_entry()),
             source: wgpu::ShaderSource::Wgsl(source.into()),
         };
         let module = if checked || ctx.info.backend == wgpu::Backend::Gl {

@@ -6,26 +6,33 @@ use crate::eval::gpu::{KernelLayout, TcmVariant, WORKGROUP_SIZE};
 use crate::eval::kinds::RolloutMode;
 
 /// The update function of `layout`'s kernel, called once per visible landmark (per block in
-/// the panel kernel), and the covariance predict, called once per step.
-fn update_and_predict(layout: &KernelLayout) -> (&'static str, &'static str) {
+/// the panel kernel).
+fn update_of(layout: &KernelLayout) -> &'static str {
     match layout.variant {
-        TcmVariant::Tiles => ("tiles_update", "tile_predict"),
-        TcmVariant::Panel => ("panel_block", "predict_cov"),
-        TcmVariant::Workgroup | TcmVariant::Global => ("joint_update", "predict_cov"),
+        TcmVariant::Tiles => "tiles_update",
+        TcmVariant::Panel => "panel_block",
+        TcmVariant::Workgroup | TcmVariant::Global => "joint_update",
     }
 }
 
+/// The function that holds every TCM kernel's step loop (`shaders/tcm_steps.wgsl`), and the
+/// hooks it calls for a landmark's update and a step's predict.
+const STEPS: &str = "tcm_steps";
+const UPDATE_HOOK: &str = "tcm_update";
+const PREDICT_HOOK: &str = "tcm_predict";
+
 /// Warp instructions of the rollout loop outside the update, per landmark-step, seen or not
-/// (see `ShaderRow::loop_warp_instructions`). In the entry function: the loop over the work
-/// units is the innermost loop around the call of the update; its `if (i == 0u)` is the
-/// outermost selection in it whose true side calls the predict. Counted once, in every warp:
-/// the loop's code without that true side, without the update and (sampled) without the
-/// true sides that call `visible_word` or `linearise_row` (the sights and the update count
-/// them); and the predict's side (its callee's loops by their trips) over `Ñ`.
+/// (see `ShaderRow::loop_warp_instructions`). In the step loop (`tcm_steps`, written once for
+/// every TCM kernel): the loop over the work units is the innermost loop around the call of
+/// the update hook; its `if (i == 0u)` is the outermost selection in it whose true side calls
+/// the predict hook. Counted once, in every warp: the loop's code without that true side,
+/// without the update (the panel kernel's hook only queues the landmark, which is counted)
+/// and (sampled) without the true sides that call `visible_word` (the sights and the update
+/// count them); and the predict's side (its callee's loops by their trips) over `Ñ`.
 pub(super) fn loop_cost(m: &Spirv, layout: &KernelLayout) -> Result<f64> {
     let entry = layout.rollout_entry();
-    let body = m.alive(m.body(entry)?);
-    let (update, predict) = update_and_predict(layout);
+    let body = m.alive(m.body(STEPS)?);
+    let update = update_of(layout);
     let calls = |name: &str| -> Vec<usize> {
         body.iter()
             .enumerate()
@@ -34,9 +41,9 @@ pub(super) fn loop_cost(m: &Spirv, layout: &KernelLayout) -> Result<f64> {
             .collect()
     };
     let missing = |what: &str| Error::Gpu(format!("shader report: `{entry}`: {what}"));
-    let &up = calls(update)
+    let &up = calls(UPDATE_HOOK)
         .first()
-        .ok_or_else(|| missing(&format!("no call of `{update}`")))?;
+        .ok_or_else(|| missing(&format!("no call of `{UPDATE_HOOK}` in `{STEPS}`")))?;
     let (_, merge_at, end) = Spirv::loops(&body)
         .into_iter()
         .filter(|&(h, _, e)| h < up && up < e)
@@ -59,11 +66,11 @@ pub(super) fn loop_cost(m: &Spirv, layout: &KernelLayout) -> Result<f64> {
         }
         out
     };
-    let predict_side = outer_then(predict)
+    let predict_side = outer_then(PREDICT_HOOK)
         .into_iter()
         .filter(|&(a, _)| a > merge_at && a < end)
         .min_by_key(|&(a, _)| a)
-        .ok_or_else(|| missing(&format!("no branch around the call of `{predict}`")))?;
+        .ok_or_else(|| missing(&format!("no branch around the call of `{PREDICT_HOOK}`")))?;
     let mut dropped = vec![predict_side];
     if layout.mode == RolloutMode::Sampled {
         dropped.extend(outer_then("visible_word"));
@@ -75,14 +82,22 @@ pub(super) fn loop_cost(m: &Spirv, layout: &KernelLayout) -> Result<f64> {
         .map(|k| body[k])
         .collect();
     let no_loops = |_: &str, _: usize| 1.0;
+    // The tiles' and `tcm`'s update hooks are the update (and its linearisation); the
+    // panel's queues the landmark, and its `tcm_landmark_done` runs the block's update.
+    let hook = if layout.variant == TcmVariant::Panel {
+        update
+    } else {
+        UPDATE_HOOK
+    };
     let skip = [
+        hook,
         update,
         "linearise_row",
         "visible_word",
         "sampled_step",
         "sampled_sights",
     ];
-    let own = m.count_insts(entry, &unit, &no_loops, &skip)?;
+    let own = m.count_insts(STEPS, &unit, &no_loops, &skip)?;
     if unit.iter().any(|i| i.op == OP_LOOP_MERGE) {
         return Err(missing(
             "a loop in the landmark unit (the report has no trips for it)",
@@ -99,6 +114,6 @@ pub(super) fn loop_cost(m: &Spirv, layout: &KernelLayout) -> Result<f64> {
         _ => 1.0,
     };
     let side: Vec<&Inst> = (predict_side.0..predict_side.1).map(|k| body[k]).collect();
-    let step = m.count_insts(entry, &side, &trips, &skip)?;
+    let step = m.count_insts(STEPS, &side, &trips, &skip)?;
     Ok(w * (own.instructions + step.instructions / f64::from(layout.landmarks.max(1))))
 }
