@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use super::TcmVariant;
 
-/// How [`GpuEvaluator::new`] picks and uses a device.
+/// How [`GpuEvaluator::new`](super::GpuEvaluator::new) picks and uses a device.
 #[derive(Clone, Debug, Default)]
 pub struct GpuOptions {
     /// Accept software (CPU) adapters such as lavapipe. Off, only hardware adapters are used
@@ -16,7 +16,7 @@ pub struct GpuOptions {
     /// device's own limits. Smaller values force more batches (tests use it).
     pub max_buffer_bytes: Option<u64>,
     /// The TCM kernel variant; `None` picks the register-tiled kernel where it fits the
-    /// adapter and the device-memory one elsewhere ([`GpuEvaluator::layout`]).
+    /// adapter and the device-memory one elsewhere ([`GpuEvaluator::layout`](super::GpuEvaluator::layout)).
     pub tcm: Option<TcmVariant>,
     /// Create shader modules with wgpu's runtime checks (index clamps, loop counters) also
     /// where they are provably unnecessary. Off, modules are created trusted except on GL,
