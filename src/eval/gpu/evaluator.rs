@@ -9,7 +9,7 @@ use bytemuck::Pod;
 use super::abi::{CAND_BYTES, CHUNK_BYTES, OWN_PATHS, SECTOR_BYTES};
 use super::buffers::Buffers;
 use super::device::unusable;
-use super::fit::{article, check_parts, Fit};
+use super::fit::{check_parts, Fit};
 use super::pipelines::{PipelineCache, Pipelines};
 use super::plan::{group_by_key, DispatchPlan, PlanShape};
 use super::uploads::{fingerprint, SectorState};
@@ -172,15 +172,7 @@ impl GpuEvaluator {
     fn pipelines(&mut self, layout: KernelLayout) -> Result<&Pipelines> {
         if !self.pipelines.contains_key(&layout) {
             if let Some(why) = self.fit().misfit(&layout) {
-                return Err(Error::Gpu(format!(
-                    "{} {} {} rollout of state dimension {} ({} landmarks) does not fit {}: {why}",
-                    article(layout.mode),
-                    layout.mode,
-                    layout.cost,
-                    layout.n,
-                    layout.landmarks,
-                    self.ctx.describe()
-                )));
+                return Err(Error::Gpu(self.fit().does_not_fit(&layout, &why)));
             }
             let pipelines = Pipelines::build(
                 &self.ctx,

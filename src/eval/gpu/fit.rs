@@ -116,16 +116,23 @@ impl Fit<'_> {
             })
         });
         Err(Error::Gpu(format!(
-            "{} {} {} rollout of state dimension {} ({} landmarks) does not fit {}: {}; the largest that fits has {} landmarks",
-            article(base.mode),
-            base.mode,
-            base.cost,
-            base.n,
-            base.landmarks,
-            self.ctx.describe(),
-            why.join("; "),
+            "{}; the largest that fits has {} landmarks",
+            self.does_not_fit(&base, &why.join("; ")),
             largest.map_or("no".to_string(), |l| l.to_string())
         )))
+    }
+
+    /// "an expected tcm rollout of state dimension … does not fit <device>: `why`".
+    pub(super) fn does_not_fit(&self, layout: &KernelLayout, why: &str) -> String {
+        format!(
+            "{} {} {} rollout of state dimension {} ({} landmarks) does not fit {}: {why}",
+            article(layout.mode),
+            layout.mode,
+            layout.cost,
+            layout.n,
+            layout.landmarks,
+            self.ctx.describe()
+        )
     }
 
     /// A panel layout with the largest block the workgroup memory holds; others unchanged.
@@ -161,7 +168,7 @@ impl Fit<'_> {
 }
 
 /// "an expected", "a sampled".
-pub(super) fn article(mode: RolloutMode) -> &'static str {
+fn article(mode: RolloutMode) -> &'static str {
     match mode {
         RolloutMode::Expected => "an",
         RolloutMode::Sampled => "a",
