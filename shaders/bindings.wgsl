@@ -64,8 +64,8 @@
 // - `costs` (read-write): the cost of each candidate of the batch.
 // - Workgroup memory of a cooperative kernel (one workgroup per rollout): the packed P
 //   `wp[P_WG]`, the three gain directions `wb[B_WG]` (b_c at c·N; also the init's normals),
-//   the EKF mean `wx[X_WG]`, the step's visibility flags `wvis[VIS_WG]` and measurements
-//   `wz[Z_WG]` (sampled TCM), the landmark's H rows `wh[24]`, the innovations `wnu`, the φ
+//   the EKF mean `wx[X_WG]`, the step's visibility flags `wvis[VIS_WG]` (TCM) and
+//   measurements `wz[Z_WG]` (sampled TCM), the landmark's H rows `wh[24]`, the innovations `wnu`, the φ
 //   column `wg`, the truth pose `wt` and two scalars.
 //
 // # Sampled TCM: the step's work shared by the workgroup
@@ -178,8 +178,9 @@ var<workgroup> wb: array<f32, B_WG>;
 var<workgroup> wx: array<f32, X_WG>;
 var<workgroup> wh: array<f32, H_STRIDE>;
 var<workgroup> wg: array<f32, G_ROW>;
-// Sampled TCM: the truth's visibility of each landmark at the current step (1/0) and the
-// noisy measurements of the visible ones, (r, a, e) at 3·lm (`sampled_sights`).
+// TCM: each landmark's visibility at the current step (1/0: sampled, the truth's,
+// `sampled_sights`; expected, the sight table's at θ, `expected_sights`); sampled TCM: the
+// noisy measurements of the visible ones, (r, a, e) at 3·lm.
 var<workgroup> wvis: array<u32, VIS_WG>;
 var<workgroup> wz: array<f32, Z_WG>;
 var<workgroup> wt: array<f32, WT_WG>;

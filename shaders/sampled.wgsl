@@ -97,14 +97,3 @@ fn sampled_sights(t: u32, w: u32, base: u32, c0: u32, c1: u32, c2: u32) {
         wvis[lm] = seen;
     }
 }
-
-// Thread 0: the visibility flags of landmarks 32·word .. 32·word + 31 of the step as one mask
-// (bit j for landmark 32·word + j), for `workgroupUniformLoad`.
-fn visible_word(word: u32) -> u32 {
-    var mask = 0u;
-    let first = 32u * word;
-    for (var j = 0u; j < 32u && first + j < NL; j = j + 1u) {
-        mask = mask | (wvis[first + j] << j);
-    }
-    return mask;
-}

@@ -3,7 +3,7 @@
 // and the step loop `tcm_steps.wgsl` (bindings.wgsl's header comment describes the work units,
 // the state slot and the bindings; the shared pieces used here are filter.wgsl's
 // `predict_cov`, `hval`, `hcol`, `row_of`, `at`, `trace_wp` and sampled.wgsl's
-// `sampled_step`, `sampled_sights`, `visible_word`, `linearise_row`). The host side is
+// `sampled_step`, `sampled_sights`, `linearise_row`). The host side is
 // `src/eval/gpu/tcm_panel.rs`.
 //
 // # What it does

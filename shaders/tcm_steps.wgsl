@@ -6,9 +6,10 @@
 //   - `TCM_THREADS`: the workgroup size of its entry point (threads per rollout);
 //   - `tcm_load(t, base)`: the covariance of the rollout with state slot `base` into its place;
 //   - `tcm_predict(t, k, base, c0, c1, c2)`: after the truth's and the mean's move (sampled,
-//     thread 0, published by a barrier) or θ's (expected), the predict of step k, in sampled
-//     mode with the step's sights (`sampled_sights`, counter word `c2`), ending with the
-//     barrier that publishes both;
+//     thread 0, published by a barrier) or θ's and the step's visibility flags (expected,
+//     `expected_sights`), the predict of step k, in sampled mode with the step's sights
+//     (`sampled_sights`, counter word `c2`), ending with the barrier that publishes the
+//     predict and the step's flags in `wvis` (both modes);
 //   - `tcm_update(t, slot, hb, lm)`: the update of a visible landmark `lm` (state slot `slot`,
 //     H rows at `hb` in expected mode), or its place in a block of updates;
 //   - `tcm_landmark_done(t, u, k, lm)`: after each landmark unit u (landmark lm, step k),
@@ -27,6 +28,30 @@ fn predict_packed(t: u32, k: u32, base: u32, c0: u32, c1: u32, c2: u32) {
     }
     predict_cov(t, k);
     pbarrier();
+}
+
+// Expected mode, every thread, once per step (step k, at θ after the step's move): for
+// landmarks t, t + W, ... (W = TCM_THREADS), 1 in `wvis` when the sight table says the
+// landmark is in range and elevation and it lies inside the azimuth window at θ, else 0
+// (the test every landmark unit made before, now once per landmark-step in parallel).
+// Published by the barrier that ends `tcm_predict`; thread 0 packs 32 flags at a time
+// (`visible_word`), as in sampled mode.
+fn expected_sights(t: u32, k: u32, theta: f32) {
+    for (var lm = t; lm < NL; lm = lm + TCM_THREADS) {
+        let e = sectors[sid].off_sight + 2u * (k * NL + lm);
+        wvis[lm] = select(0u, 1u, tables[e + 1u] != 0.0 && in_azimuth(tables[e], theta));
+    }
+}
+
+// Thread 0: the visibility flags of landmarks 32·word .. 32·word + 31 of the step as one mask
+// (bit j for landmark 32·word + j), for `workgroupUniformLoad`.
+fn visible_word(word: u32) -> u32 {
+    var mask = 0u;
+    let first = 32u * word;
+    for (var j = 0u; j < 32u && first + j < NL; j = j + 1u) {
+        mask = mask | (wvis[first + j] << j);
+    }
+    return mask;
 }
 
 fn tcm_steps(r: u32, t: u32) {
@@ -63,19 +88,31 @@ fn tcm_steps(r: u32, t: u32) {
     let c0 = key_candidate(lc);
     let c1 = word_c1();
     let ndt = sectors[sid].mean_motion * sectors[sid].dt;
-    if (SAMPLED) {
-        if (chunk.begin % UNITS != 0u) {
-            // The dispatch starts inside a step whose predict (and the truth's move) an
-            // earlier dispatch ran: the truth in `wt` is the moved one; its sights again.
-            sampled_sights(t, TCM_THREADS, base, c0, c1, word_c2(sample, chunk.begin / UNITS + 1u));
-            workgroupBarrier();
-        }
-    }
-    // Sampled: the step's visibility flags of 32 landmarks, uniform across the workgroup.
+    // The unit u = k·UNITS + i: step k, the predict (i = 0) or landmark i − 1, counted along
+    // (the loop's index arithmetic without a division per unit), and the landmark-step's H
+    // rows at `hb` (expected mode; landmark-step k·NL + lm of the table).
+    var k = chunk.begin / UNITS;
+    var i = chunk.begin % UNITS;
+    var hb = sectors[sid].off_h + H_STRIDE * (k * NL + max(i, 1u) - 1u);
+    let end = chunk.end;
+    // The step's visibility flags of 32 landmarks, uniform across the workgroup.
     var mask = 0u;
-    for (var u = chunk.begin; u < chunk.end; u = u + 1u) {
-        let k = u / UNITS;
-        let i = u % UNITS;
+    if (i != 0u) {
+        // The dispatch starts inside a step whose predict (and, sampled, the truth's move) an
+        // earlier dispatch ran: θ and the truth in `wt` are the moved ones; the step's
+        // sights again, and the flags of the first landmark's word.
+        if (SAMPLED) {
+            sampled_sights(t, TCM_THREADS, base, c0, c1, word_c2(sample, k + 1u));
+        } else {
+            expected_sights(t, k, theta);
+        }
+        workgroupBarrier();
+        if (t == 0u) {
+            wflag = visible_word((i - 1u) / 32u);
+        }
+        mask = workgroupUniformLoad(&wflag);
+    }
+    for (var u = chunk.begin; u < end; u = u + 1u) {
         if (i == 0u) {
             let e = eta[lc * sectors[sid].boxes + k / sectors[sid].steps_per_box];
             omega = fma(e, sectors[sid].dt, omega);
@@ -86,29 +123,28 @@ fn tcm_steps(r: u32, t: u32) {
                 workgroupBarrier();
             } else {
                 theta = fma(omega, sectors[sid].dt, theta);
+                expected_sights(t, k, theta);
             }
             tcm_predict(t, k, base, c0, c1, word_c2(sample, k + 1u));
         } else {
             let lm = i - 1u;
-            let slot = POSE + 3u * lm;
-            let j = k * NL + lm;
-            var visible = false;
-            if (SAMPLED) {
-                if (lm % 32u == 0u || u == chunk.begin) {
-                    if (t == 0u) {
-                        wflag = visible_word(lm / 32u);
-                    }
-                    mask = workgroupUniformLoad(&wflag);
+            if (lm % 32u == 0u) {
+                if (t == 0u) {
+                    wflag = visible_word(lm / 32u);
                 }
-                visible = ((mask >> (lm % 32u)) & 1u) != 0u;
-            } else {
-                visible = tables[sectors[sid].off_sight + 2u * j + 1u] != 0.0 && in_azimuth(tables[sectors[sid].off_sight + 2u * j], theta);
+                mask = workgroupUniformLoad(&wflag);
             }
-            if (visible) {
+            if (((mask >> (lm % 32u)) & 1u) != 0u) {
                 seen = seen + 1u;
-                tcm_update(t, slot, sectors[sid].off_h + H_STRIDE * j, lm);
+                tcm_update(t, POSE + 3u * lm, hb, lm);
             }
             tcm_landmark_done(t, u, k, lm);
+            hb = hb + H_STRIDE;
+        }
+        i = i + 1u;
+        if (i == UNITS) {
+            i = 0u;
+            k = k + 1u;
         }
     }
     tcm_store(t, base);

@@ -118,12 +118,10 @@ pub fn print(landmarks: &[u32], json: bool) -> anyhow::Result<()> {
             pct(r.binding_fraction),
             r.binds,
         );
-        if r.mode == "sampled" {
-            println!(
-                "           sights per landmark-step, seen or not: {:.0} warp instr, {:.2} barriers",
-                r.sight_warp_instructions, r.sight_barriers
-            );
-        }
+        println!(
+            "           sights per landmark-step, seen or not: {:.0} warp instr, {:.2} barriers",
+            r.sight_warp_instructions, r.sight_barriers
+        );
         if r.parts.len() > 1 {
             let parts: Vec<String> = r
                 .parts

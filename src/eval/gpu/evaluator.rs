@@ -7,8 +7,8 @@ use std::path::Path;
 use bytemuck::Pod;
 
 use super::abi::{CAND_BYTES, CHUNK_BYTES, OWN_PATHS, SECTOR_BYTES};
+use super::adapters::unusable;
 use super::buffers::Buffers;
-use super::device::unusable;
 use super::fit::{check_parts, Fit};
 use super::pipelines::{PipelineCache, Pipelines};
 use super::plan::{group_by_key, DispatchPlan, PlanShape};

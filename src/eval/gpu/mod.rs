@@ -45,10 +45,13 @@
 //! # Files
 //! The evaluator is a plan and an engine: everything that can be decided without a device is
 //! plain data (`abi`, `shape`, `source`, `plan`), and `evaluator.rs` only executes a plan.
-//! - `device.rs`: adapters, their report and the device ([`GpuContext`]); the loop probe.
+//! - `adapters.rs`: the adapters, their report ([`AdapterReport`]) and the choice among them.
+//! - `device.rs`: the opened device ([`GpuContext`]); the loop probe.
 //! - `abi.rs`: the host twins of the WGSL structs and the bind group ([`BINDINGS`]).
 //! - `shape.rs`: the kernel shape ([`KernelLayout`], [`TcmVariant`]): state layout,
-//!   workgroup sizes, loop counts and the cut of a sector into dispatches.
+//!   workgroup sizes and memory.
+//! - `loop_cost.rs`: the loop counts of each kernel's units and the cut of a sector into
+//!   dispatches within [`LOOP_BUDGET`].
 //! - `source.rs`: the WGSL a pipeline is created from: the generated header and the modules
 //!   under `shaders/` that its kernels use, joined in one order ([`PIPELINES`]).
 //! - `tcm_tiles.rs`: the generated code of the register-tiled TCM kernel
@@ -67,10 +70,12 @@
 //!   the binding fraction of peak).
 
 mod abi;
+mod adapters;
 mod buffers;
 mod device;
 mod evaluator;
 mod fit;
+mod loop_cost;
 mod options;
 mod pipelines;
 mod plan;
@@ -82,10 +87,11 @@ pub mod tcm_tiles;
 mod uploads;
 
 pub use abi::{BindingKind, CandState, ChunkUniform, SectorUniform, BINDINGS};
-pub use device::{
+pub use adapters::{
     adapter_name_from_env, backends_from_env, check_env_choice, list_adapters, no_adapter_help,
-    probe_loop, AdapterReport, GpuContext, LOOP_PROBE_SOURCE,
+    AdapterReport,
 };
+pub use device::{probe_loop, GpuContext, LOOP_PROBE_SOURCE};
 pub use evaluator::{GpuEvaluator, RolloutDetail, Transfers};
 pub use options::{default_pipeline_cache_dir, GpuOptions, PipelineCacheDir};
 pub use shape::{Kernel, KernelLayout, TcmVariant};

@@ -1,12 +1,11 @@
-//! The kernel shape ([`KernelLayout`], [`TcmVariant`]) and everything derived from it without a
-//! device: the per-rollout state layout, workgroup sizes, the loop count of each kernel's
-//! units and the cut of a sector's units into dispatches within the loop budget.
+//! The kernel shape ([`KernelLayout`], [`TcmVariant`]) and what it fixes without a device: the
+//! per-rollout state layout, the threads and the workgroup memory. The loop count of each
+//! kernel's units and the cut of a sector's units into dispatches are in `loop_cost.rs`.
 
 use std::fmt;
 use std::hash::{Hash, Hasher};
 
 use super::*;
-use crate::error::{Error, Result};
 use crate::eval::kinds::{CostKind, RolloutMode};
 use crate::eval::problem::SectorProblem;
 use crate::model::orbit::POSE;
@@ -264,10 +263,10 @@ impl KernelLayout {
         }
     }
 
-    /// Entries of the sampled TCM kernels' visibility flags `wvis`, one per landmark (1 when
-    /// unused or without landmarks).
+    /// Entries of the TCM kernels' visibility flags `wvis`, one per landmark (1 when unused
+    /// or without landmarks).
     pub fn vis_wg(&self) -> u32 {
-        if self.tcm() && self.sampled() {
+        if self.tcm() {
             self.landmarks.max(1)
         } else {
             1
@@ -328,7 +327,8 @@ impl KernelLayout {
     }
 
     /// Workgroup memory of the cooperative kernels in bytes: the arrays `wp`, `wb`, `wx`, the
-    /// step's sights `wvis` and `wz` (sampled TCM: 1 and 3 per landmark; 1 each otherwise), the
+    /// step's sights `wvis` and `wz` (TCM: 1 per landmark, sampled TCM 3 more; 1 each
+    /// otherwise), the
     /// small arrays (`wh` 24, `wnu` 4, `wg` 4, `wt` 8), a scalar and `whead` (16 bytes, with up
     /// to 12 of alignment). The register-tiled kernel uses its own arrays instead of `wp` and
     /// `wb`; `init` (which uses `wb`) needs less than that.
@@ -344,10 +344,10 @@ impl KernelLayout {
     }
 
     /// Workgroup memory of the register-tiled kernel's own arrays (0 for the other variants):
-    /// `wcol` (`2·NP` × vec4), `wbt` (`NP` × vec4) and `wcoef` (2 × vec4).
+    /// `wcol` (`2·NP` × vec4), `wbt` and `wcc` (`NP` × vec4 each) and `wcoef` (2 × vec4).
     pub fn tile_workgroup_bytes(&self) -> u64 {
         if self.tiles() {
-            16 * u64::from(self.wcol_wg()) + 16 * u64::from(self.padded()) + 16 * 2
+            16 * u64::from(self.wcol_wg()) + 2 * 16 * u64::from(self.padded()) + 16 * 2
         } else {
             0
         }
@@ -360,186 +360,5 @@ impl KernelLayout {
         } else {
             1
         }
-    }
-
-    /// Worst-case loop iterations of one invocation of `kernel` for one unit of each kind,
-    /// `(predict unit, landmark unit)`, every landmark taken as visible. For [`Kernel::Init`] the
-    /// whole kernel is the first entry; for `Prepare` and `Finish` a unit is one iteration.
-    ///
-    /// Counted per loop of the shaders, each inner loop fully (`W` threads, `⌈n/W⌉`
-    /// rows per thread, `⌈n(n+1)/2 / W⌉` packed entries per thread):
-    /// - `tcm` predict unit: the unit loop (1); sampled: two Philox calls (2·10) and the
-    ///   step's sights (`sampled_sights`: `⌈Ñ/W⌉` landmarks, each up to two Philox calls,
-    ///   `⌈Ñ/W⌉·(1+20)`); thread 0's position block and `Q` loops (6 + 4); the row loop with
-    ///   its 3-column inner loop (`⌈(n−3)/W⌉·4`).
-    /// - `tcm` landmark unit: the unit loop (1); sampled: thread 0's packing of 32 visibility
-    ///   flags (`min(Ñ, 32)`, counted on every landmark unit); `b_c = P h_cᵀ` (`⌈n/W⌉·(1+8)`);
-    ///   five `dot8` and the last `s` (`6·8`); the two corrections of `b_1, b_2` (`2⌈n/W⌉`);
-    ///   the triangle pass (`⌈n(n+1)/2 / W⌉`); sampled the mean (`⌈n/W⌉`).
-    /// - `tcm_tiles`: straight-line tile code; the unit loop, and in sampled mode the same
-    ///   Philox, sights and packing loops with `W` its own thread count.
-    /// - `tuo_expected`: 1 per unit; `tuo_sample`: predict 1 + two Philox calls, landmark 1.
-    /// - `init`: the copies of `P` (and `x`), the normals (`⌈⌈n/4⌉/W⌉·(10+4)`), the truth
-    ///   (`⌈n/W⌉·(1+n)`).
-    pub fn unit_cost(&self, kernel: Kernel) -> (u64, u64) {
-        let w = u64::from(WORKGROUP_SIZE);
-        let n = u64::from(self.n);
-        let np = u64::from(self.packed());
-        let rows_n = div_ceil(n, w);
-        let sampled = self.sampled();
-        match kernel {
-            Kernel::Prepare | Kernel::Finish => (1, 1),
-            Kernel::Init => {
-                let mut c = 0;
-                if self.tcm() {
-                    c += div_ceil(np, w) + if sampled { rows_n } else { 0 };
-                }
-                if sampled {
-                    c += div_ceil(div_ceil(n, 4), w) * (PHILOX_LOOP + 4) + rows_n * (1 + n);
-                }
-                (c, 0)
-            }
-            Kernel::Rollout => match (self.cost, self.mode) {
-                (CostKind::Tcm, _) if self.tiles() => {
-                    // Straight-line tile, gain and chain code: only the unit loop, and in
-                    // sampled mode the Philox rounds, the sights and the flag packing.
-                    let noise = if sampled {
-                        2 * PHILOX_LOOP + self.sights_cost(self.rollout_threads())
-                    } else {
-                        0
-                    };
-                    let measure = if sampled { self.pack_cost() } else { 0 };
-                    (1 + noise, 1 + measure)
-                }
-                (CostKind::Tcm, _) if self.panel() => {
-                    let noise = if sampled {
-                        2 * PHILOX_LOOP + self.sights_cost(WORKGROUP_SIZE)
-                    } else {
-                        0
-                    };
-                    let predict = 1 + noise + 10 + div_ceil(n.saturating_sub(3), w) * 4;
-                    let measure = if sampled { self.pack_cost() } else { 0 };
-                    (predict, 1 + measure + super::tcm_panel::landmark_cost(self))
-                }
-                (CostKind::Tcm, _) => {
-                    let noise = if sampled {
-                        2 * PHILOX_LOOP + self.sights_cost(WORKGROUP_SIZE)
-                    } else {
-                        0
-                    };
-                    let predict = 1 + noise + 10 + div_ceil(n.saturating_sub(3), w) * 4;
-                    let measure = if sampled { self.pack_cost() } else { 0 };
-                    let update = rows_n * 9
-                        + 6 * 8
-                        + 2 * rows_n
-                        + div_ceil(np, w)
-                        + if sampled { rows_n } else { 0 };
-                    (predict, 1 + measure + update)
-                }
-                (CostKind::Tuo, RolloutMode::Expected) => (1, 1),
-                (CostKind::Tuo, RolloutMode::Sampled) => (1 + 2 * PHILOX_LOOP, 1),
-            },
-        }
-    }
-
-    /// Loop iterations of `sampled_sights` with `threads` threads: `⌈Ñ/W⌉` landmarks of up
-    /// to two Philox calls each.
-    fn sights_cost(&self, threads: u32) -> u64 {
-        div_ceil(u64::from(self.landmarks), u64::from(threads)) * (1 + 2 * PHILOX_LOOP)
-    }
-
-    /// Loop iterations of `visible_word` (thread 0 packs up to 32 flags).
-    fn pack_cost(&self) -> u64 {
-        u64::from(self.landmarks.min(32))
-    }
-
-    /// Loop iterations of one dispatch of `kernel` outside its units: loading and storing the
-    /// rollout's state and the terminal trace (`tcm`), and in sampled TCM the step's sights
-    /// again when the dispatch starts inside a step.
-    pub fn fixed_cost(&self, kernel: Kernel) -> u64 {
-        let resume = if kernel == Kernel::Rollout && self.tcm() && self.sampled() {
-            self.sights_cost(self.rollout_threads())
-        } else {
-            0
-        };
-        resume + self.io_cost(kernel)
-    }
-
-    fn io_cost(&self, kernel: Kernel) -> u64 {
-        let w = u64::from(WORKGROUP_SIZE);
-        match (kernel, self.cost) {
-            (Kernel::Rollout, CostKind::Tcm) if self.tiles() => {
-                // The tile-assignment loop, the mean's copies (sampled) and the trace.
-                let n = u64::from(self.n);
-                let w = u64::from(self.rollout_threads());
-                u64::from(self.tiles_per_side())
-                    + if self.sampled() {
-                        2 * div_ceil(n, w)
-                    } else {
-                        0
-                    }
-                    + n
-            }
-            (Kernel::Rollout, CostKind::Tcm) if self.p_global() => {
-                let n = u64::from(self.n);
-                (if self.sampled() {
-                    2 * div_ceil(n, w)
-                } else {
-                    0
-                }) + n
-            }
-            (Kernel::Rollout, CostKind::Tcm) => {
-                let n = u64::from(self.n);
-                let io = 2 * div_ceil(u64::from(self.packed()), w)
-                    + if self.sampled() {
-                        2 * div_ceil(n, w)
-                    } else {
-                        0
-                    };
-                io + n
-            }
-            _ => 0,
-        }
-    }
-
-    /// Cuts `total` units of `kernel` into dispatches `[begin, end)` within [`LOOP_BUDGET`].
-    /// Rollout units are cut at step boundaries when a whole step fits the budget.
-    pub fn chunks(&self, kernel: Kernel, total: u64) -> Result<Vec<(u32, u32)>> {
-        self.chunks_within(kernel, total, LOOP_BUDGET)
-    }
-
-    /// [`KernelLayout::chunks`] within `budget` loop iterations per invocation and dispatch.
-    pub fn chunks_within(
-        &self,
-        kernel: Kernel,
-        total: u64,
-        budget: u64,
-    ) -> Result<Vec<(u32, u32)>> {
-        let room = budget.saturating_sub(self.fixed_cost(kernel));
-        let (predict, landmark) = self.unit_cost(kernel);
-        let ups = u64::from(self.units_per_step());
-        let step = predict + landmark * u64::from(self.landmarks);
-        let per_chunk = if kernel == Kernel::Rollout && step <= room {
-            (room / step) * ups
-        } else {
-            room / predict.max(landmark)
-        };
-        if per_chunk == 0 {
-            return Err(Error::Gpu(format!(
-                "one work unit of the {:?} kernel needs {} loop iterations, more than the per-dispatch loop budget of {budget} \
-                 (state dimension {}): the covariance is too large for this evaluator",
-                kernel,
-                predict.max(landmark) + self.fixed_cost(kernel),
-                self.n
-            )));
-        }
-        let mut out = Vec::new();
-        let mut begin = 0;
-        while begin < total {
-            let end = (begin + per_chunk).min(total);
-            out.push((begin as u32, end as u32));
-            begin = end;
-        }
-        Ok(out)
     }
 }

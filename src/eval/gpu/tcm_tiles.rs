@@ -145,34 +145,22 @@ pub fn source() -> String {
     }
     s.push_str("}\n");
 
-    // The rank-3 update of the tile from the raw gains `wbt` and the shared coefficients,
-    // received negated (`n10 = −coef10`, …, `ninv0 = −1/s0`, …: a negation is exact, so
-    // `fma(n10, x, y)` is `joint_update`'s `fma(-coef10, x, y)` and `b · ninv` its
-    // `−(b · inv)` bit for bit): rows' corrected gains c_c = −(b_c · 1/s_c), columns'
-    // corrected b_c, then per entry p ← fma(c2, b2, fma(c1, b1, fma(c0, b0, p))).
-    s.push_str(
-        "\nfn tile_rank3(n10: f32, n20: f32, n21: f32, ninv0: f32, ninv1: f32, ninv2: f32) {\n",
-    );
+    // The rank-3 update of the tile from the corrected gains `wbt` (b_0, b_1', b_2') of its
+    // columns and the row coefficients `wcc` (c_c = −(b_c'·(1/s_c))) of its rows, formed once
+    // per index by `correct_row` (shaders/tcm_tiles.wgsl) with `joint_update`'s operations:
+    // per entry p ← fma(c2, b2', fma(c1, b1', fma(c0, b0, p))). Column by column, so that
+    // only the rows' coefficients and one column's gains are live beside the tile.
+    s.push_str("\nfn tile_rank3() {\n");
     for a in 0..TILE {
-        writeln!(
-            s,
-            "    let br{a} = wbt[r0 + {a}u];\n    let r1_{a} = fma(n10, br{a}.x, br{a}.y);\n    let r2_{a} = fma(n21, r1_{a}, fma(n20, br{a}.x, br{a}.z));\n    let c0_{a} = br{a}.x * ninv0;\n    let c1_{a} = r1_{a} * ninv1;\n    let c2_{a} = r2_{a} * ninv2;"
-        )
-        .unwrap();
+        writeln!(s, "    let c{a} = wcc[r0 + {a}u];").unwrap();
     }
     for b in 0..TILE {
-        writeln!(
-            s,
-            "    let bc{b} = wbt[q0 + {b}u];\n    let k1_{b} = fma(n10, bc{b}.x, bc{b}.y);\n    let k2_{b} = fma(n21, k1_{b}, fma(n20, bc{b}.x, bc{b}.z));"
-        )
-        .unwrap();
-    }
-    for a in 0..TILE {
-        for b in 0..TILE {
+        writeln!(s, "    let b{b} = wbt[q0 + {b}u];").unwrap();
+        for a in 0..TILE {
             let e = p(a, b);
             writeln!(
                 s,
-                "    {e} = fma(c2_{a}, k2_{b}, fma(c1_{a}, k1_{b}, fma(c0_{a}, bc{b}.x, {e})));"
+                "    {e} = fma(c{a}.z, b{b}.z, fma(c{a}.y, b{b}.y, fma(c{a}.x, b{b}.x, {e})));"
             )
             .unwrap();
         }

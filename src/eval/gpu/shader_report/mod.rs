@@ -19,9 +19,10 @@
 //! per step the truth's sights, which every landmark-step pays whether it is seen or not:
 //! thread 0's step of the truth and the EKF mean, the sights and measurement noise of all
 //! landmarks in parallel (`sampled_sights`, the warps holding the first `min(Ñ, W)` threads,
-//! `⌈Ñ/W⌉` landmarks each, both Philox calls counted), and per 32 landmarks thread 0's packing of
-//! the visibility flags and the `workgroupUniformLoad` (two barriers) that publishes them. These
-//! are reported per landmark-step (the step's cost over `Ñ`).
+//! `⌈Ñ/W⌉` landmarks each, both Philox calls counted). Expected mode's sights are the sight
+//! table's flags at θ (`expected_sights`, in the same warps). In both modes, per 32 landmarks,
+//! thread 0 packs the visibility flags and a `workgroupUniformLoad` (two barriers) publishes
+//! them. These are reported per landmark-step (the step's cost over `Ñ`).
 //!
 //! The rollout loop outside the update (`unit_loop.rs`: the visibility test, the loop's index
 //! arithmetic, the predict's share) is counted per landmark-step and added to the update with
@@ -75,17 +76,18 @@ pub struct ShaderRow {
     pub p_registers: u32,
     /// Issue-bound estimate of the fraction of the f32 FMA peak.
     pub fma_fraction: f64,
-    /// Sampled mode: warp instructions of the step's shared sights per landmark-step, seen or
-    /// not (0 in expected mode).
+    /// Warp instructions of the step's shared sights per landmark-step, seen or not (sampled:
+    /// the truth's move, sights and noise; expected: the sight table's flags at θ; both: the
+    /// packing of the flags).
     pub sight_warp_instructions: f64,
-    /// Sampled mode: barriers of the step's sights per landmark-step, seen or not.
+    /// Barriers of the step's sights per landmark-step, seen or not.
     pub sight_barriers: f64,
     /// Warp instructions per update by part (function, warps running it).
     pub parts: Vec<(String, f64)>,
     /// The rollout loop outside the update, per landmark-step, seen or not: the landmark's
     /// unit (the visibility test, the loop's own index arithmetic) in every warp, and the
-    /// step's predict unit shared by its `Ñ` landmarks (sampled mode: less the sights, which
-    /// `sight_warp_instructions` holds).
+    /// step's predict unit shared by its `Ñ` landmarks, less the sights, which
+    /// `sight_warp_instructions` holds.
     pub loop_warp_instructions: f64,
     /// Per update with the loop counted: the update, the loop and the sights of one
     /// landmark-step (every landmark seen; at a share `f` seen the last two count `1/f` times).
@@ -159,7 +161,9 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
                 "tile_publish_upper",
                 "tile_publish_diag",
                 "gain_row",
+                "preload_h0",
                 "scalar_chain",
+                "correct_row",
                 "tile_rank3",
                 "mean_row",
                 "linearise_row",
@@ -206,6 +210,11 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
                 "gain_row",
                 m.count("gain_row", &trips, &[])? * warps(0..layout.padded()),
             );
+            let chain = layout.chain_thread();
+            add(
+                "preload_h0",
+                m.count("preload_h0", &trips, &[])? * warps(chain..chain + 1),
+            );
             if sampled {
                 add(
                     "mean_row",
@@ -213,6 +222,10 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
                 );
             }
             add("scalar_chain", m.count("scalar_chain", &trips, &[])?);
+            add(
+                "correct_row",
+                m.count("correct_row", &trips, &[])? * warps(0..layout.padded()),
+            );
             add(
                 "tile_rank3",
                 m.count("tile_rank3", &trips, &[])? * warps(0..layout.tile_count()),
@@ -293,11 +306,7 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
             c
         }
     };
-    let (sight_warp_instructions, sight_barriers) = if sampled {
-        sights(&m, layout)?
-    } else {
-        (0.0, 0.0)
-    };
+    let (sight_warp_instructions, sight_barriers) = sights(&m, layout)?;
     let useful = (3.0 * packed + 24.0 * n) / 32.0;
     let p_registers = if layout.variant == TcmVariant::Tiles {
         36 * layout.tile_count()
@@ -424,23 +433,29 @@ fn traffic(layout: &KernelLayout) -> Traffic {
     }
 }
 
-/// Sampled mode: warp instructions and barriers of one step's shared sights, per landmark
-/// (see the module docs): thread 0's `sampled_step`, `sampled_sights` in the warps of its first
-/// `min(Ñ, W)` threads, and per 32 landmarks `visible_word` and one `workgroupUniformLoad`
-/// (two barriers, in every warp). The barrier that publishes the sights is the predict's own.
+/// Warp instructions and barriers of one step's shared sights, per landmark (see the module
+/// docs): sampled, thread 0's `sampled_step` and `sampled_sights` in the warps of its first
+/// `min(Ñ, W)` threads; expected, `expected_sights` in those warps; both, per 32 landmarks
+/// `visible_word` and one `workgroupUniformLoad` (two barriers, in every warp). The barrier
+/// that publishes the sights is the predict's own.
 fn sights(m: &Spirv, layout: &KernelLayout) -> Result<(f64, f64)> {
     let threads = layout.rollout_threads();
     let nl = layout.landmarks;
     let words = nl.div_ceil(32);
     let trips = move |f: &str, k: usize| match (f, k) {
         ("philox4x32_10", 0) => 10.0,
-        ("sampled_sights", 0) => f64::from(nl.div_ceil(threads)),
+        ("sampled_sights", 0) | ("expected_sights", 0) => f64::from(nl.div_ceil(threads)),
         ("visible_word", 0) => f64::from(nl) / f64::from(words.max(1)),
         _ => 1.0,
     };
     let all = f64::from(threads / 32);
-    let mut step = m.count("sampled_step", &trips, &[])?;
-    step += m.count("sampled_sights", &trips, &[])? * warps(0..nl.min(threads));
+    let mut step = Count::default();
+    if layout.mode == RolloutMode::Sampled {
+        step += m.count("sampled_step", &trips, &[])?;
+        step += m.count("sampled_sights", &trips, &[])? * warps(0..nl.min(threads));
+    } else {
+        step += m.count("expected_sights", &trips, &[])? * warps(0..nl.min(threads));
+    }
     step += m.count("visible_word", &trips, &[])? * f64::from(words);
     step += Count {
         instructions: 2.0 * all,

@@ -13,15 +13,17 @@ fn layout(landmarks: u32, variant: TcmVariant) -> KernelLayout {
     }
 }
 
-/// The counter against closed forms: a tile's rank-3 update is 36 entries × 3 FMAs plus
-/// the corrected gains of its 6 rows and 6 columns (3 FMAs each); one gain row is 24 FMAs.
+/// The counter against closed forms: a tile's rank-3 update is 36 entries × 3 FMAs (the
+/// corrected gains of its rows and columns are formed once per index, 3 FMAs each, by
+/// `correct_row`); one gain row is 24 FMAs.
 #[test]
 fn counts_match_the_closed_forms() {
     let l = layout(30, TcmVariant::Tiles);
     let m = Spirv::parse(&spirv(&l, false).unwrap()).unwrap();
     let one = |_: &str, _: usize| 1.0;
     let rank3 = m.count("tile_rank3", &one, &[]).unwrap();
-    assert_eq!(rank3.fmas, 36.0 * 3.0 + 12.0 * 3.0);
+    assert_eq!(rank3.fmas, 36.0 * 3.0);
+    assert_eq!(m.count("correct_row", &one, &[]).unwrap().fmas, 3.0);
     assert_eq!(m.count("gain_row", &one, &[]).unwrap().fmas, 24.0);
     // The chain on the published gains: 6 dot products of 8, 8 + 16 corrections.
     let chain = m.count("scalar_chain", &one, &[]).unwrap();
@@ -30,26 +32,35 @@ fn counts_match_the_closed_forms() {
 
 /// Sampled mode: a visible landmark's update has one barrier more than in expected mode
 /// in both kernels (`tiles`: the closing one, before the next linearisation reads the mean;
-/// `workgroup`: the one that publishes H), and the step's sights cost two barriers per 32
-/// landmarks (one `workgroupUniformLoad`), not two per landmark as when thread 0 ran them.
+/// `workgroup`: the one that publishes H), and in both modes the step's sights cost two
+/// barriers per 32 landmarks (one `workgroupUniformLoad`), not two per landmark as when
+/// thread 0 ran them; expected mode's sights (the table's flags) cost less than the
+/// truth's move, sights and noise of sampled mode.
 #[test]
-fn sampled_sights_cost_two_barriers_per_32_landmarks() {
+fn sights_cost_two_barriers_per_32_landmarks() {
     for variant in [TcmVariant::Tiles, TcmVariant::Workgroup] {
         let expected = row(&layout(30, variant), false).unwrap();
         let mut l = layout(30, variant);
         l.mode = RolloutMode::Sampled;
         let sampled = row(&l, false).unwrap();
         assert_eq!(sampled.barriers, expected.barriers + 1.0, "{variant}");
-        assert_eq!(sampled.sight_barriers, 2.0 / 30.0, "{variant}");
-        assert!(sampled.sight_warp_instructions > 0.0, "{variant}");
-        assert_eq!(expected.sight_warp_instructions, 0.0);
-        let mut l = layout(40, variant);
-        l.mode = RolloutMode::Sampled;
-        assert_eq!(
-            row(&l, false).unwrap().sight_barriers,
-            4.0 / 40.0,
+        for r in [&sampled, &expected] {
+            assert_eq!(r.sight_barriers, 2.0 / 30.0, "{variant} {}", r.mode);
+            assert!(r.sight_warp_instructions > 0.0, "{variant} {}", r.mode);
+        }
+        assert!(
+            expected.sight_warp_instructions < sampled.sight_warp_instructions,
             "{variant}"
         );
+        for mode in [RolloutMode::Expected, RolloutMode::Sampled] {
+            let mut l = layout(40, variant);
+            l.mode = mode;
+            assert_eq!(
+                row(&l, false).unwrap().sight_barriers,
+                4.0 / 40.0,
+                "{variant} {mode:?}"
+            );
+        }
     }
 }
 
@@ -74,14 +85,15 @@ fn panel_rows_are_reported() {
     );
 }
 
-/// The register-tiled kernel issues fewer instructions and barriers per update than the
-/// workgroup-memory kernel, and trusted modules fewer than checked ones.
+/// The register-tiled kernel issues fewer instructions per update than the workgroup-memory
+/// kernel with as many barriers (tiles: the publish, the gains, the chain and the corrected
+/// gains), and trusted modules fewer than checked ones.
 #[test]
 fn tiles_beat_the_workgroup_kernel() {
     let tiles = row(&layout(30, TcmVariant::Tiles), false).unwrap();
     let checked = row(&layout(30, TcmVariant::Tiles), true).unwrap();
     let shared = row(&layout(30, TcmVariant::Workgroup), false).unwrap();
-    assert_eq!(tiles.barriers, 3.0);
+    assert_eq!(tiles.barriers, 4.0);
     assert_eq!(shared.barriers, 4.0);
     assert!(tiles.warp_instructions * 3.0 < shared.warp_instructions);
     assert!(tiles.warp_instructions < checked.warp_instructions);
@@ -145,8 +157,9 @@ fn liveness_expands_callees() {
 }
 
 /// The landmark loop is counted, and more than the update alone: at 30 landmarks the tiles
-/// kernel's loop outside the update costs every warp its visibility test each
-/// landmark-step; the report's columns agree with each other.
+/// kernel's loop outside the update costs every warp its counters and mask test each
+/// landmark-step, and the step's sights (tested once per step, in one warp) far less; the
+/// report's columns agree with each other.
 #[test]
 fn the_loop_and_the_binding_limit_are_reported() {
     let r = row(&layout(30, TcmVariant::Tiles), false).unwrap();
@@ -155,9 +168,16 @@ fn the_loop_and_the_binding_limit_are_reported() {
         "{}",
         r.loop_warp_instructions
     );
+    assert!(
+        r.sight_warp_instructions > 0.0
+            && r.sight_warp_instructions < 0.2 * r.loop_warp_instructions,
+        "{} {}",
+        r.sight_warp_instructions,
+        r.loop_warp_instructions
+    );
     assert_eq!(
         r.total_warp_instructions,
-        r.warp_instructions + r.loop_warp_instructions
+        r.warp_instructions + r.loop_warp_instructions + r.sight_warp_instructions
     );
     assert_eq!(
         r.issue_fraction,

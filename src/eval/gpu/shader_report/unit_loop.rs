@@ -26,9 +26,10 @@ const PREDICT_HOOK: &str = "tcm_predict";
 /// every TCM kernel): the loop over the work units is the innermost loop around the call of
 /// the update hook; its `if (i == 0u)` is the outermost selection in it whose true side calls
 /// the predict hook. Counted once, in every warp: the loop's code without that true side,
-/// without the update (the panel kernel's hook only queues the landmark, which is counted)
-/// and (sampled) without the true sides that call `visible_word` (the sights and the update
-/// count them); and the predict's side (its callee's loops by their trips) over `Ñ`.
+/// without the update (the panel kernel's hook only queues the landmark, which is counted),
+/// without the true sides that call `visible_word` (the sights count them) and (sampled)
+/// `linearise_row` (the update counts it); and the predict's side (its callee's loops by
+/// their trips) over `Ñ`, without the step's sights (counted by `sights`).
 pub(super) fn loop_cost(m: &Spirv, layout: &KernelLayout) -> Result<f64> {
     let entry = layout.rollout_entry();
     let body = m.alive(m.body(STEPS)?);
@@ -72,8 +73,8 @@ pub(super) fn loop_cost(m: &Spirv, layout: &KernelLayout) -> Result<f64> {
         .min_by_key(|&(a, _)| a)
         .ok_or_else(|| missing(&format!("no branch around the call of `{PREDICT_HOOK}`")))?;
     let mut dropped = vec![predict_side];
+    dropped.extend(outer_then("visible_word"));
     if layout.mode == RolloutMode::Sampled {
-        dropped.extend(outer_then("visible_word"));
         dropped.extend(outer_then("linearise_row"));
     }
     let keep = |k: usize| !dropped.iter().any(|&(a, b)| a <= k && k < b);
@@ -96,6 +97,7 @@ pub(super) fn loop_cost(m: &Spirv, layout: &KernelLayout) -> Result<f64> {
         "visible_word",
         "sampled_step",
         "sampled_sights",
+        "expected_sights",
     ];
     let own = m.count_insts(STEPS, &unit, &no_loops, &skip)?;
     if unit.iter().any(|i| i.op == OP_LOOP_MERGE) {
