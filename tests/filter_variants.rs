@@ -47,7 +47,13 @@ fn a_variant_is_run_and_recorded_and_an_unknown_one_refused() {
         !config_toml(&dir, "default").contains("variant"),
         "the default is left out of config.toml"
     );
-    for variant in ["iekf", "fej", "iekf-inflate", "iekf-stacked"] {
+    for variant in [
+        "iekf",
+        "fej",
+        "iekf-inflate",
+        "iekf-stacked",
+        "iekf-nonlinear",
+    ] {
         let s = run(
             &dir,
             variant,
@@ -84,7 +90,14 @@ fn a_variant_is_run_and_recorded_and_an_unknown_one_refused() {
             "{variant}"
         );
     }
-    let allowed = ["ekf", "iekf", "fej", "iekf-inflate", "iekf-stacked"];
+    let allowed = [
+        "ekf",
+        "iekf",
+        "fej",
+        "iekf-inflate",
+        "iekf-stacked",
+        "iekf-nonlinear",
+    ];
     let err = common::ceslam_refused(
         &dir,
         &[

@@ -43,9 +43,17 @@ pub enum Variant {
     /// final estimate.
     #[serde(rename = "iekf-stacked")]
     IekfStacked,
+    /// [`Variant::IekfStacked`] that also iterates a step whose one Gauss-Newton step has a
+    /// linearisation error above [`NONLINEARITY_LEVEL`] ([`Limits::nonlinearity`]).
+    #[serde(rename = "iekf-nonlinear")]
+    IekfNonlinear,
 }
 
-crate::named::named!(Variant, "unknown filter variant", Variant::Ekf => "ekf", Variant::Iekf => "iekf", Variant::Fej => "fej", Variant::IekfInflate => "iekf-inflate", Variant::IekfStacked => "iekf-stacked");
+crate::named::named!(Variant, "unknown filter variant", Variant::Ekf => "ekf", Variant::Iekf => "iekf", Variant::Fej => "fej", Variant::IekfInflate => "iekf-inflate", Variant::IekfStacked => "iekf-stacked", Variant::IekfNonlinear => "iekf-nonlinear");
+
+/// The linearisation error, `Σ e_i² / R_i` over the step's rows, above which
+/// [`Variant::IekfNonlinear`] iterates a step whose joint NIS did not ask for it.
+pub const NONLINEARITY_LEVEL: f64 = 1.0;
 
 /// χ²(3) probability above whose quantile a measurement's NIS triggers the inflation
 /// ([`Variant::IekfInflate`]): the default gate's, 30.66.
@@ -162,7 +170,10 @@ impl Ekf {
                 );
                 self.linearisations += 1;
             }
-            Variant::Iekf | Variant::IekfInflate | Variant::IekfStacked => {
+            Variant::Iekf
+            | Variant::IekfInflate
+            | Variant::IekfStacked
+            | Variant::IekfNonlinear => {
                 let used = iterated_update(
                     params,
                     &mut self.x,
@@ -206,9 +217,11 @@ impl Ekf {
         let s = sight(params, x, [x[base], x[base + 1], x[base + 2]]);
         let h = match self.variant {
             Variant::Fej => jacobian_of(params, &sight(params, &self.pose_first, self.first[slot])),
-            Variant::Ekf | Variant::Iekf | Variant::IekfInflate | Variant::IekfStacked => {
-                jacobian_of(params, &s)
-            }
+            Variant::Ekf
+            | Variant::Iekf
+            | Variant::IekfInflate
+            | Variant::IekfStacked
+            | Variant::IekfNonlinear => jacobian_of(params, &s),
         };
         let zhat = s.z(x[4]);
         (h, [z[0] - zhat[0], wrap(z[1] - zhat[1]), z[2] - zhat[2]])
@@ -306,7 +319,7 @@ impl Ekf {
         measurements: &[(usize, [f64; 3])],
         threshold: f64,
     ) -> (u64, u64) {
-        if self.variant != Variant::IekfStacked {
+        if !matches!(self.variant, Variant::IekfStacked | Variant::IekfNonlinear) {
             let applied = measurements
                 .iter()
                 .filter(|&&(slot, z)| self.update_gated(params, slot, z, threshold))
@@ -318,6 +331,11 @@ impl Ekf {
             gate: threshold,
             iterate: Iterate::Above(ITERATE_PROBABILITY),
             max_iterations: MAX_ITERATIONS,
+            nonlinearity: if self.variant == Variant::IekfNonlinear {
+                NONLINEARITY_LEVEL
+            } else {
+                f64::INFINITY
+            },
         };
         let done = stacked_update(params, &mut self.x, &mut self.p, &slots, &zs, limits);
         self.linearisations += done.linearisations as u64;

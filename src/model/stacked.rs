@@ -25,6 +25,14 @@
 //! measurement noise alone −0.031, t = −7.8), while iterating only the steps whose joint NIS
 //! says the prior is off leaves it unbiased (−0.005, t = −0.9).
 //!
+//! **Also iterated when the one step is nonlinear** ([`Limits::nonlinearity`],
+//! `filter.variant = "iekf-nonlinear"`): after a long sector without landmarks the prior can
+//! be so wide (σ of the angles 0.2-0.3 rad, wider than the field of view; several length units
+//! along the track) that the measurements agree with it to first order (joint NIS under the
+//! level) while the one step's linearisation is wrong by far more than the noise. The step is
+//! iterated when its linearisation error, the residuals at the one step's mean less their
+//! linear prediction from the prior, exceeds the level in units of `R`.
+//!
 //! **The iteration** is [`super::iterated`]'s over the stacked rows: iteration `i` is the
 //! stacked EKF update of `x̂`, `P` with `H_i = ∂h/∂x (x_i)` and
 //! `ν_i = z − h(x_i) − H_i (x̂ − x_i)`, so `x_GN = x̂ + P H_iᵀ S_i⁻¹ ν_i`, and the next estimate
@@ -220,6 +228,30 @@ fn nis_at(
         .collect()
 }
 
+/// The linearisation error of the step from `x0` to `x1`: the residuals at `x1` less their
+/// linear prediction from `x0`, `e = r(x1) − (r(x0) − H(x0) (x1 − x0))` (azimuth wrapped),
+/// as `Σ e_i² / R_i`.
+fn nonlinearity(
+    params: &Params<f64>,
+    x0: &[f64],
+    x1: &[f64],
+    slots: &[usize],
+    zs: &[[f64; 3]],
+) -> f64 {
+    let idx = touched(slots);
+    let (h0, r0) = linearise(params, x0, slots, zs);
+    let (_, r1) = linearise(params, x1, slots, zs);
+    let dk = DVector::from_fn(idx.len(), |a, _| x1[idx[a]] - x0[idx[a]]);
+    let predicted = r0 - h0 * dk;
+    (0..r1.len())
+        .map(|i| {
+            let e = r1[i] - predicted[i];
+            let e = if i % 3 == 1 { wrap(e) } else { e };
+            e * e / params.r[i % 3]
+        })
+        .sum()
+}
+
 /// When [`stacked_update`] iterates, and what it gates.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Limits {
@@ -229,6 +261,9 @@ pub struct Limits {
     pub iterate: Iterate,
     /// Most Gauss-Newton linearisations of an iterated run (at least one).
     pub max_iterations: usize,
+    /// A step not iterated by [`Limits::iterate`] is iterated when the linearisation error of
+    /// its one Gauss-Newton step (module docs) exceeds this (`+∞`: never).
+    pub nonlinearity: f64,
 }
 
 /// When [`stacked_update`] iterates a step.
@@ -286,8 +321,17 @@ pub fn stacked_update(
                 }
             };
         let cap = if iterated { limits.max_iterations } else { 1 };
-        let (xf, used) = iterate(params, &x0, p, &s, &z, cap);
+        let (mut xf, used) = iterate(params, &x0, p, &s, &z, cap);
         linearisations += used;
+        if !iterated
+            && limits.max_iterations > 1
+            && limits.nonlinearity.is_finite()
+            && nonlinearity(params, &x0, &xf, &s, &z) > limits.nonlinearity
+        {
+            let (x2, used) = iterate(params, &x0, p, &s, &z, limits.max_iterations);
+            linearisations += used;
+            xf = x2;
+        }
         if !threshold.is_finite() {
             break (xf, s, z);
         }

@@ -13,6 +13,7 @@ fn limits(gate: f64, iterate: Iterate) -> Limits {
         gate,
         iterate,
         max_iterations: MAX_ITERATIONS,
+        nonlinearity: f64::INFINITY,
     }
 }
 
@@ -338,4 +339,81 @@ fn the_joint_nis_decides_between_the_stacked_ekf_and_the_iteration() {
         always(f64::INFINITY),
     );
     assert_eq!((x, p), (xa, pa));
+}
+
+/// A well-mapped landmark and a wide pose prior (σ 3 on the position, 0.3 rad on the
+/// angles: a long sector without landmarks), measured 1σ off along the track: the joint NIS is
+/// under χ²(3)'s 90% quantile, so `iekf-stacked` takes the one Gauss-Newton step, but that
+/// step's linearisation error is above [`NONLINEARITY_LEVEL`]; with the nonlinearity level the
+/// step is iterated (the same mean and covariance as always iterating), with a lower MAP cost
+/// than the one step's.
+#[test]
+fn a_nonlinear_step_is_iterated_though_its_joint_nis_is_small() {
+    use crate::model::ekf::NONLINEARITY_LEVEL;
+    let params = Params::from_config(&Config::default()).unwrap();
+    let mut ekf = Ekf::new([0.0, 29.2, 0.0, 0.0, 0.0], [0.01; 5], 1);
+    ekf.augment(&params, 0, [28.0, 0.01, -0.02]);
+    let wide = [9.0, 9.0, 9.0, 0.09, 0.09];
+    for (i, v) in wide.iter().enumerate() {
+        ekf.p[at(i, i)] += v;
+    }
+    let n = ekf.dim();
+    let mut truth = ekf.x.clone();
+    truth[0] += 3.0;
+    truth[3] += 0.3;
+    let z = vec![h_of(&params, &truth, 0)];
+    let nis = joint_nis(&params, &ekf.x, &ekf.p, &[0], &z);
+    assert!(
+        nis < crate::model::chi2::quantile(ITERATE_PROBABILITY, 3.0),
+        "NIS {nis}"
+    );
+    let run = |lim: Limits| {
+        let (mut x, mut p) = (ekf.x.clone(), ekf.p.clone());
+        let done = stacked_update(&params, &mut x, &mut p, &[0], &z, lim);
+        (x, p, done)
+    };
+    let above = limits(f64::INFINITY, Iterate::Above(ITERATE_PROBABILITY));
+    let (x1, _, one) = run(above);
+    assert_eq!(one.linearisations, 2, "one step and the covariance");
+    let error = nonlinearity(&params, &ekf.x, &x1, &[0], &z);
+    assert!(error > NONLINEARITY_LEVEL, "linearisation error {error}");
+    let (xn, pn, done) = run(Limits {
+        nonlinearity: NONLINEARITY_LEVEL,
+        ..above
+    });
+    assert!(done.linearisations > 3, "{done:?}");
+    let (xa, pa, _) = run(always(f64::INFINITY));
+    assert_eq!((&xn, &pn), (&xa, &pa));
+    let pinv = unpack(&ekf.p, n).try_inverse().unwrap();
+    let x0 = DVector::from_column_slice(&ekf.x);
+    let v1 = dense_cost(
+        &params,
+        &pinv,
+        &x0,
+        &DVector::from_column_slice(&x1),
+        &[0],
+        &z,
+    );
+    let vn = dense_cost(
+        &params,
+        &pinv,
+        &x0,
+        &DVector::from_column_slice(&xn),
+        &[0],
+        &z,
+    );
+    assert!(vn < v1, "MAP cost iterated {vn}, one step {v1}");
+    // The error is below the level at a prior of the usual width: the one step stands.
+    let narrow = belief(&params);
+    let zs = offsets(&params, &narrow.x, &[1], [0.01, 0.002, 0.001]);
+    let (mut x, mut p) = (narrow.x.clone(), narrow.p.clone());
+    let lim = Limits {
+        nonlinearity: NONLINEARITY_LEVEL,
+        ..above
+    };
+    let done = stacked_update(&params, &mut x, &mut p, &[1], &zs, lim);
+    assert_eq!(done.linearisations, 2, "{done:?}");
+    let (mut xs, mut ps) = (narrow.x.clone(), narrow.p.clone());
+    stacked_update(&params, &mut xs, &mut ps, &[1], &zs, above);
+    assert_eq!((x, p), (xs, ps));
 }
