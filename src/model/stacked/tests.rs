@@ -386,22 +386,17 @@ fn a_nonlinear_step_is_iterated_though_its_joint_nis_is_small() {
     assert_eq!((&xn, &pn), (&xa, &pa));
     let pinv = unpack(&ekf.p, n).try_inverse().unwrap();
     let x0 = DVector::from_column_slice(&ekf.x);
-    let v1 = dense_cost(
-        &params,
-        &pinv,
-        &x0,
-        &DVector::from_column_slice(&x1),
-        &[0],
-        &z,
-    );
-    let vn = dense_cost(
-        &params,
-        &pinv,
-        &x0,
-        &DVector::from_column_slice(&xn),
-        &[0],
-        &z,
-    );
+    let map_cost = |x: &[f64]| {
+        dense_cost(
+            &params,
+            &pinv,
+            &x0,
+            &DVector::from_column_slice(x),
+            &[0],
+            &z,
+        )
+    };
+    let (v1, vn) = (map_cost(&x1), map_cost(&xn));
     assert!(vn < v1, "MAP cost iterated {vn}, one step {v1}");
     // The error is below the level at a prior of the usual width: the one step stands.
     let narrow = belief(&params);
