@@ -207,20 +207,36 @@ fn gain_row(q: u32, hb: u32) {
     wbt[q] = gains_at(q, hb);
 }
 
+// The chain's six coefficients as published in `wcoef`, negated (exact): `fma(n10, x, y)` is
+// `fma(-coef10, x, y)`.
+struct Coefs {
+    n10: f32,
+    n20: f32,
+    n21: f32,
+    ninv0: f32,
+    ninv1: f32,
+    ninv2: f32,
+}
+
+fn coefficients() -> Coefs {
+    let ca = wcoef[0];
+    let cb = wcoef[1];
+    return Coefs(ca.x, ca.y, ca.z, ca.w, cb.x, cb.y);
+}
+
 // Thread q, after the chain: index q's corrected gains b_1' = fma(−coef10, b_0, b_1) and
 // b_2' = fma(−coef21, b_1', fma(−coef20, b_0, b_2)) into `wbt[q]` beside b_0, and its row
 // coefficients b_c'·(−1/s_c) into `wcc[q]` (from the negated coefficients: `fma(n10, x, y)`
 // is `fma(-coef10, x, y)` and `b · ninv` is `−(b · inv)` bit for bit), once per index
 // instead of once per tile that reads it.
 fn correct_row(q: u32) {
-    let ca = wcoef[0];
-    let cb = wcoef[1];
-    let n10 = ca.x;
-    let n20 = ca.y;
-    let n21 = ca.z;
-    let ninv0 = ca.w;
-    let ninv1 = cb.x;
-    let ninv2 = cb.y;
+    let c = coefficients();
+    let n10 = c.n10;
+    let n20 = c.n20;
+    let n21 = c.n21;
+    let ninv0 = c.ninv0;
+    let ninv1 = c.ninv1;
+    let ninv2 = c.ninv2;
     let b = wbt[q];
     let b1 = fma(n10, b.x, b.y);
     let b2 = fma(n21, b1, fma(n20, b.x, b.z));
@@ -233,14 +249,13 @@ fn correct_row(q: u32) {
 // `correct_row`. The coefficients are read from `wcoef` here, not kept from `correct_row`
 // (they would stay live across the rank-3 update, the sampled kernel's register peak).
 fn mean_row(i: u32) {
-    let ca = wcoef[0];
-    let cb = wcoef[1];
-    let n10 = ca.x;
-    let n20 = ca.y;
-    let n21 = ca.z;
-    let ninv0 = ca.w;
-    let ninv1 = cb.x;
-    let ninv2 = cb.y;
+    let c = coefficients();
+    let n10 = c.n10;
+    let n20 = c.n20;
+    let n21 = c.n21;
+    let ninv0 = c.ninv0;
+    let ninv1 = c.ninv1;
+    let ninv2 = c.ninv2;
     let nu0 = wnu[0];
     let nu1 = fma(n10, nu0, wnu[1]);
     let nu2 = fma(n21, nu1, fma(n20, nu0, wnu[2]));
