@@ -208,16 +208,25 @@ fn chunks_cover_the_units_within_the_budget() {
         let total = 300 * u64::from(layout.units_per_step());
         let chunks = layout.chunks(Kernel::Rollout, total).unwrap();
         let (predict, landmark) = layout.unit_cost(Kernel::Rollout);
+        let pack = layout.pack_cost(Kernel::Rollout);
+        let ups = layout.units_per_step();
         let mut next = 0;
         for &(b, e) in &chunks {
             assert_eq!(b, next);
             assert!(e > b);
-            // Worst case of the chunk: its predict units and landmark units all at full cost.
-            let ups = layout.units_per_step();
-            let predicts = (b..e).filter(|u| u % ups == 0).count() as u64;
-            let landmarks = u64::from(e - b) - predicts;
-            let cost =
-                layout.fixed_cost(Kernel::Rollout) + predicts * predict + landmarks * landmark;
+            // Worst case of the chunk, unit by unit: a predict unit, or a landmark unit, which
+            // packs the flags of landmarks lm .. lm + 31 when lm is a multiple of 32; a chunk
+            // that starts inside a step packs its first word once more (in `fixed_cost`).
+            let cost = layout.fixed_cost(Kernel::Rollout)
+                + (b..e)
+                    .map(|u| match u % ups {
+                        0 => predict,
+                        i if (i - 1) % 32 == 0 => {
+                            landmark + pack.min(u64::from(layout.landmarks - (i - 1)))
+                        }
+                        _ => landmark,
+                    })
+                    .sum::<u64>();
             assert!(
                 cost <= LOOP_BUDGET,
                 "{layout:?}: chunk {b}..{e} costs {cost}"

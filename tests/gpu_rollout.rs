@@ -712,8 +712,7 @@ fn long_horizon_matches_and_stays_positive_definite() {
         let p = problem(&c);
         let n = p.f64.n;
         let layout = ceslam::eval::gpu::KernelLayout::of(&p);
-        let (predict, landmark) = layout.unit_cost(ceslam::eval::gpu::Kernel::Rollout);
-        let whole = 300 * (predict + landmark * layout.landmarks as u64);
+        let whole = 300 * layout.step_cost(ceslam::eval::gpu::Kernel::Rollout);
         println!("worst-case loop iterations of one invocation over the sector: {whole} (budget per dispatch {})", ceslam::eval::gpu::LOOP_BUDGET);
         assert!(
             whole > ceslam::eval::gpu::LLVMPIPE_LOOP_LIMIT,
@@ -1139,13 +1138,17 @@ fn sampled_dispatches_cut_inside_steps_keep_the_bits() {
             ev.set_loop_budget(budget);
             let mut whole = vec![0.0; count];
             let whole_details = ev.rollout_details(&p, 4, &cands, &mut whole).unwrap();
-            // A budget of 7 units at full cost: no step (36 units) fits, and the cuts move
-            // through every unit of the step (7 and 36 are coprime).
+            // A budget of at most 7 units at full cost and less than a step (36 units): the
+            // cuts move through the step (7 and 36 are coprime; `tiles`' cheap landmark units
+            // leave room for 2 of its costlier predicts).
             ev.set_loop_budget(None);
             let layout = ev.layout(&p).unwrap();
             assert_eq!(layout.variant, variant);
             let (predict, landmark) = layout.unit_cost(Kernel::Rollout);
-            let small = layout.fixed_cost(Kernel::Rollout) + 7 * predict.max(landmark);
+            let worst = predict.max(landmark + layout.pack_cost(Kernel::Rollout));
+            let units = 7.min((layout.step_cost(Kernel::Rollout) - 1) / worst);
+            assert!(units >= 2, "{variant}: {units} units per dispatch");
+            let small = layout.fixed_cost(Kernel::Rollout) + units * worst;
             let total = 10 * u64::from(layout.units_per_step());
             let cuts = layout.chunks_within(Kernel::Rollout, total, small).unwrap();
             let ups = layout.units_per_step();

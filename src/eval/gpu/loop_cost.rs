@@ -18,12 +18,15 @@ impl KernelLayout {
     ///   (2·10) and `sampled_sights`, `⌈Ñ/W⌉` landmarks, each up to two Philox calls,
     ///   `⌈Ñ/W⌉·(1+20)`; expected: `expected_sights`, `⌈Ñ/W⌉`); thread 0's position block
     ///   and `Q` loops (6 + 4); the row loop with its 3-column inner loop (`⌈(n−3)/W⌉·4`).
-    /// - `tcm` landmark unit: the unit loop (1); thread 0's packing of 32 visibility flags
-    ///   (`min(Ñ, 32)`, counted on every landmark unit); `b_c = P h_cᵀ` (`⌈n/W⌉·(1+8)`);
+    /// - `tcm` landmark unit: the unit loop (1); `b_c = P h_cᵀ` (`⌈n/W⌉·(1+8)`);
     ///   five `dot8` and the last `s` (`6·8`); the two corrections of `b_1, b_2` (`2⌈n/W⌉`);
     ///   the triangle pass (`⌈n(n+1)/2 / W⌉`); sampled the mean (`⌈n/W⌉`).
-    /// - `tcm_tiles`: straight-line tile code; the unit loop, the same sights and packing
-    ///   loops with `W` its own thread count, and in sampled mode the Philox calls.
+    /// - `tcm_tiles`: straight-line tile code; the unit loop, the same sights with `W` its
+    ///   own thread count, and in sampled mode the Philox calls.
+    ///
+    /// Thread 0's packing of the step's visibility flags (`visible_word`) is not in the
+    /// landmark unit: it runs on the units of landmarks 0, 32, 64, ... ([`Self::pack_cost`]
+    /// iterations each, `Ñ` over a whole step).
     /// - `tuo_expected`: 1 per unit; `tuo_sample`: predict 1 + two Philox calls, landmark 1.
     /// - `init`: the copies of `P` (and `x`), the normals (`⌈⌈n/4⌉/W⌉·(10+4)`), the truth
     ///   (`⌈n/W⌉·(1+n)`).
@@ -47,30 +50,28 @@ impl KernelLayout {
             }
             Kernel::Rollout => match (self.cost, self.mode) {
                 (CostKind::Tcm, _) if self.tiles() => {
-                    // Straight-line tile, gain and chain code: only the unit loop, the
-                    // sights and the flag packing, and in sampled mode the Philox rounds.
+                    // Straight-line tile, gain and chain code: only the unit loop and the
+                    // sights, and in sampled mode the Philox rounds.
                     let noise = self.sights_cost(self.rollout_threads())
                         + if sampled { 2 * PHILOX_LOOP } else { 0 };
-                    (1 + noise, 1 + self.pack_cost())
+                    (1 + noise, 1)
                 }
                 (CostKind::Tcm, _) if self.panel() => {
                     let noise = self.sights_cost(WORKGROUP_SIZE)
                         + if sampled { 2 * PHILOX_LOOP } else { 0 };
                     let predict = 1 + noise + 10 + div_ceil(n.saturating_sub(3), w) * 4;
-                    let measure = self.pack_cost();
-                    (predict, 1 + measure + super::tcm_panel::landmark_cost(self))
+                    (predict, 1 + super::tcm_panel::landmark_cost(self))
                 }
                 (CostKind::Tcm, _) => {
                     let noise = self.sights_cost(WORKGROUP_SIZE)
                         + if sampled { 2 * PHILOX_LOOP } else { 0 };
                     let predict = 1 + noise + 10 + div_ceil(n.saturating_sub(3), w) * 4;
-                    let measure = self.pack_cost();
                     let update = rows_n * 9
                         + 6 * 8
                         + 2 * rows_n
                         + div_ceil(np, w)
                         + if sampled { rows_n } else { 0 };
-                    (predict, 1 + measure + update)
+                    (predict, 1 + update)
                 }
                 (CostKind::Tuo, RolloutMode::Expected) => (1, 1),
                 (CostKind::Tuo, RolloutMode::Sampled) => (1 + 2 * PHILOX_LOOP, 1),
@@ -90,17 +91,36 @@ impl KernelLayout {
         div_ceil(u64::from(self.landmarks), u64::from(threads)) * per
     }
 
-    /// Loop iterations of `visible_word` (thread 0 packs up to 32 flags).
-    fn pack_cost(&self) -> u64 {
-        u64::from(self.landmarks.min(32))
+    /// Worst-case loop iterations of one `visible_word` (thread 0 packs up to 32 flags) in a
+    /// TCM rollout: run on the landmark units of landmarks 0, 32, 64, ... of each step, and
+    /// once more by a dispatch that starts inside a step. 0 for every other kernel.
+    pub fn pack_cost(&self, kernel: Kernel) -> u64 {
+        if kernel == Kernel::Rollout && self.tcm() {
+            u64::from(self.landmarks.min(32))
+        } else {
+            0
+        }
+    }
+
+    /// Worst-case loop iterations of one whole step of `kernel`'s units: the predict unit,
+    /// the landmark units, and the packing of the step's flags (`Ñ` flags in all).
+    pub fn step_cost(&self, kernel: Kernel) -> u64 {
+        let (predict, landmark) = self.unit_cost(kernel);
+        let landmarks = u64::from(self.landmarks);
+        let pack = if self.pack_cost(kernel) > 0 {
+            landmarks
+        } else {
+            0
+        };
+        predict + landmark * landmarks + pack
     }
 
     /// Loop iterations of one dispatch of `kernel` outside its units: loading and storing the
-    /// rollout's state and the terminal trace (`tcm`), and in TCM the step's sights again
-    /// when the dispatch starts inside a step.
+    /// rollout's state and the terminal trace (`tcm`), and in TCM the step's sights and its
+    /// first flag word again when the dispatch starts inside a step.
     pub fn fixed_cost(&self, kernel: Kernel) -> u64 {
         let resume = if kernel == Kernel::Rollout && self.tcm() {
-            self.sights_cost(self.rollout_threads())
+            self.sights_cost(self.rollout_threads()) + self.pack_cost(kernel)
         } else {
             0
         };
@@ -145,7 +165,9 @@ impl KernelLayout {
     }
 
     /// Cuts `total` units of `kernel` into dispatches `[begin, end)` within [`LOOP_BUDGET`].
-    /// Rollout units are cut at step boundaries when a whole step fits the budget.
+    /// Rollout units are cut at step boundaries when a whole step fits the budget
+    /// ([`Self::step_cost`]); otherwise every unit is taken at its worst case, a landmark
+    /// unit with a flag word packed.
     pub fn chunks(&self, kernel: Kernel, total: u64) -> Result<Vec<(u32, u32)>> {
         self.chunks_within(kernel, total, LOOP_BUDGET)
     }
@@ -160,18 +182,19 @@ impl KernelLayout {
         let room = budget.saturating_sub(self.fixed_cost(kernel));
         let (predict, landmark) = self.unit_cost(kernel);
         let ups = u64::from(self.units_per_step());
-        let step = predict + landmark * u64::from(self.landmarks);
+        let step = self.step_cost(kernel);
+        let worst_unit = predict.max(landmark + self.pack_cost(kernel));
         let per_chunk = if kernel == Kernel::Rollout && step <= room {
             (room / step) * ups
         } else {
-            room / predict.max(landmark)
+            room / worst_unit
         };
         if per_chunk == 0 {
             return Err(Error::Gpu(format!(
                 "one work unit of the {:?} kernel needs {} loop iterations, more than the per-dispatch loop budget of {budget} \
                  (state dimension {}): the covariance is too large for this evaluator",
                 kernel,
-                predict.max(landmark) + self.fixed_cost(kernel),
+                worst_unit + self.fixed_cost(kernel),
                 self.n
             )));
         }

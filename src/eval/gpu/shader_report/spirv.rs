@@ -51,6 +51,7 @@ pub(super) const OP_TYPE_FUNCTION: u32 = 33;
 pub(super) const OP_CONSTANT_FALSE: u32 = 42;
 pub(super) const OP_CONSTANT_NULL: u32 = 46;
 pub(super) const OP_BRANCH_CONDITIONAL: u32 = 250;
+pub(super) const OP_SWITCH: u32 = 251;
 pub(super) const GLSL_FMA: u32 = 50;
 pub(super) const STORAGE_PRIVATE: u32 = 6;
 pub(super) const STORAGE_FUNCTION: u32 = 7;
@@ -271,44 +272,65 @@ impl Spirv {
         }
     }
 
-    /// `body` without the dead side of each branch on a constant (`if (SAMPLED)`): from its
-    /// first label up to the label that ends it. The branch itself is dropped too.
+    /// `body` without its blocks that cannot run once each branch on a constant (`if
+    /// (SAMPLED)`) goes its one way: the blocks reachable from the entry block, following
+    /// every branch's targets except a constant branch's dead side. So both the dead side of
+    /// an `if`/`else` and the rest of a function after `if (SAMPLED) { return ...; }` are
+    /// dropped. A constant branch itself is kept (the counter skips it).
     pub(super) fn alive<'a>(&self, body: &'a [Inst]) -> Vec<&'a Inst> {
-        let mut out = Vec::with_capacity(body.len());
-        let mut dead: HashMap<u32, u32> = HashMap::new();
-        let mut skipping: Option<u32> = None;
-        let mut merge = 0;
-        for inst in body {
-            if let Some(end) = skipping {
-                if inst.op == OP_LABEL && inst.words[0] == end {
-                    skipping = None;
-                } else {
-                    continue;
-                }
-            }
+        // Blocks: (label, first, end) positions; instructions before the first label
+        // (the function and its parameters) are kept.
+        let mut blocks: Vec<(u32, usize, usize)> = Vec::new();
+        for (k, inst) in body.iter().enumerate() {
             if inst.op == OP_LABEL {
-                if let Some(&end) = dead.get(&inst.words[0]) {
-                    skipping = Some(end);
-                    continue;
+                if let Some(last) = blocks.last_mut() {
+                    last.2 = k;
                 }
+                blocks.push((inst.words[0], k, body.len()));
             }
-            if inst.op == OP_SELECTION_MERGE {
-                merge = inst.words[0];
-            }
-            if inst.op == OP_BRANCH_CONDITIONAL {
-                if let Some(&c) = self.constants.get(&inst.words[0]) {
-                    let (then, other) = (inst.words[1], inst.words[2]);
-                    if c && other != merge {
-                        dead.insert(other, merge);
-                    } else if !c && then != merge {
-                        dead.insert(then, other);
+        }
+        let Some(&(_, first, _)) = blocks.first() else {
+            return body.iter().collect();
+        };
+        let index: HashMap<u32, usize> = blocks
+            .iter()
+            .enumerate()
+            .map(|(b, &(label, _, _))| (label, b))
+            .collect();
+        let mut reached = vec![false; blocks.len()];
+        let mut todo = vec![0];
+        reached[0] = true;
+        while let Some(b) = todo.pop() {
+            let (_, from, to) = blocks[b];
+            for inst in &body[from..to] {
+                let targets: Vec<u32> = match inst.op {
+                    OP_BRANCH => vec![inst.words[0]],
+                    OP_BRANCH_CONDITIONAL => match self.constants.get(&inst.words[0]) {
+                        Some(&true) => vec![inst.words[1]],
+                        Some(&false) => vec![inst.words[2]],
+                        None => vec![inst.words[1], inst.words[2]],
+                    },
+                    // Selector, default, then (literal, label) pairs of 32-bit literals.
+                    OP_SWITCH => std::iter::once(inst.words[1])
+                        .chain(inst.words[2..].iter().skip(1).step_by(2).copied())
+                        .collect(),
+                    _ => continue,
+                };
+                for t in targets {
+                    if let Some(&next) = index.get(&t) {
+                        if !reached[next] {
+                            reached[next] = true;
+                            todo.push(next);
+                        }
                     }
-                    // Taken unconditionally: an `OpBranch` to the live side.
-                    out.push(inst);
-                    continue;
                 }
             }
-            out.push(inst);
+        }
+        let mut out: Vec<&Inst> = body[..first].iter().collect();
+        for (b, &(_, from, to)) in blocks.iter().enumerate() {
+            if reached[b] {
+                out.extend(&body[from..to]);
+            }
         }
         out
     }

@@ -208,3 +208,28 @@ fn bad_landmark_counts_are_errors() {
         assert!(e.contains("the report takes 1 to"), "{e}");
     }
 }
+
+/// A branch on a constant drops its dead side whether it is written `if`/`else` or as an
+/// early return: `if (FLAG) { return ...; }` leaves the rest of the function dead when
+/// `FLAG` is true, and the `then` side dead when it is false; both forms count alike.
+#[test]
+fn an_early_return_on_a_constant_drops_the_rest() {
+    let count = |flag: bool, body: &str| {
+        let src = format!(
+            "@group(0) @binding(0) var<storage, read_write> buf: array<f32>;\n\
+             const FLAG: bool = {flag};\n\
+             fn g(k: u32) -> f32 {{\n{body}}}\n\
+             @compute @workgroup_size(1)\nfn main() {{\n  buf[0] = g(1u);\n}}\n"
+        );
+        let m = Spirv::parse(&spirv::spirv_of(&src, "main", false).unwrap()).unwrap();
+        m.count("g", &|_, _| 1.0, &[]).unwrap().instructions
+    };
+    let early = "  if (FLAG) {\n    return buf[k];\n  }\n\
+                 return buf[k] * buf[k + 1u] + buf[k + 2u] * buf[k + 3u];\n";
+    let split = "  if (FLAG) {\n    return buf[k];\n  } else {\n\
+                 return buf[k] * buf[k + 1u] + buf[k + 2u] * buf[k + 3u];\n  }\n";
+    for flag in [true, false] {
+        assert_eq!(count(flag, early), count(flag, split), "FLAG = {flag}");
+    }
+    assert!(count(true, early) < count(false, early));
+}
