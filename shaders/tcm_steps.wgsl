@@ -34,24 +34,13 @@ fn predict_packed(t: u32, k: u32, base: u32, c0: u32, c1: u32, c2: u32) {
 // landmarks t, t + W, ... (W = TCM_THREADS), 1 in `wvis` when the sight table says the
 // landmark is in range and elevation and it lies inside the azimuth window at θ, else 0
 // (the test every landmark unit made before, now once per landmark-step in parallel).
-// Published by the barrier that ends `tcm_predict`; thread 0 packs 32 flags at a time
-// (`visible_word`), as in sampled mode.
+// Published by the barrier that ends `tcm_predict`; `flag_word` packs 32 flags at a time,
+// as in sampled mode.
 fn expected_sights(t: u32, k: u32, theta: f32) {
     for (var lm = t; lm < NL; lm = lm + TCM_THREADS) {
         let e = sectors[sid].off_sight + 2u * (k * NL + lm);
         wvis[lm] = select(0u, 1u, tables[e + 1u] != 0.0 && in_azimuth(tables[e], theta));
     }
-}
-
-// Thread 0: the visibility flags of landmarks 32·word .. 32·word + 31 of the step as one mask
-// (bit j for landmark 32·word + j), for `workgroupUniformLoad`.
-fn visible_word(word: u32) -> u32 {
-    var mask = 0u;
-    let first = 32u * word;
-    for (var j = 0u; j < 32u && first + j < NL; j = j + 1u) {
-        mask = mask | (wvis[first + j] << j);
-    }
-    return mask;
 }
 
 fn tcm_steps(r: u32, t: u32) {
@@ -107,10 +96,7 @@ fn tcm_steps(r: u32, t: u32) {
             expected_sights(t, k, theta);
         }
         workgroupBarrier();
-        if (t == 0u) {
-            wflag = visible_word((i - 1u) / 32u);
-        }
-        mask = workgroupUniformLoad(&wflag);
+        mask = flag_word(t, (i - 1u) / 32u);
     }
     for (var u = chunk.begin; u < end; u = u + 1u) {
         if (i == 0u) {
@@ -129,10 +115,7 @@ fn tcm_steps(r: u32, t: u32) {
         } else {
             let lm = i - 1u;
             if (lm % 32u == 0u) {
-                if (t == 0u) {
-                    wflag = visible_word(lm / 32u);
-                }
-                mask = workgroupUniformLoad(&wflag);
+                mask = flag_word(t, lm / 32u);
             }
             if (((mask >> (lm % 32u)) & 1u) != 0u) {
                 seen = seen + 1u;

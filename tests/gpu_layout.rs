@@ -47,6 +47,37 @@ fn parse(layout: &KernelLayout) -> (naga::Module, naga::valid::ModuleInfo) {
     (module, info)
 }
 
+/// The modules built with subgroup operations (`source_with(true)`) parse and validate with
+/// the subgroup capability, and without it are refused (so the subgroup path is not what
+/// `source()` gives).
+#[test]
+fn subgroup_modules_validate_with_the_capability() {
+    use naga::valid::{Capabilities, ShaderStages, SubgroupOperationSet, ValidationFlags};
+    for layout in layouts() {
+        let plain = layout.source();
+        let source = layout.source_with(true);
+        if layout.cost == CostKind::Tuo {
+            assert_eq!(source, plain, "{layout:?}: a TUO module has no flag words");
+            continue;
+        }
+        assert_ne!(source, plain);
+        assert!(source.contains("subgroupOr") && !plain.contains("subgroupOr"));
+        let module = naga::front::wgsl::parse_str(&source)
+            .unwrap_or_else(|e| panic!("{layout:?}: {}", e.emit_to_string(&source)));
+        naga::valid::Validator::new(ValidationFlags::all(), Capabilities::SUBGROUP)
+            .subgroup_stages(ShaderStages::COMPUTE)
+            .subgroup_operations(SubgroupOperationSet::BASIC | SubgroupOperationSet::ARITHMETIC)
+            .validate(&module)
+            .unwrap_or_else(|e| panic!("{layout:?}: {}", e.emit_to_string(&source)));
+        assert!(
+            naga::valid::Validator::new(ValidationFlags::all(), Capabilities::empty())
+                .validate(&module)
+                .is_err(),
+            "{layout:?}: subgroup operations validated without the capability"
+        );
+    }
+}
+
 /// Every shape parses and validates with all checks on, and has exactly the four entry points
 /// its pipelines are created from (`prepare`, `init`, its rollout kernel, `finish`); every
 /// rollout kernel of `PIPELINES` is among the shapes.
@@ -375,7 +406,8 @@ fn bind_group_layout_matches_the_shader() {
 
 /// `ceslam bench --shader-source KERNEL` prints, after one comment line naming the layout and
 /// its entry point, exactly the module a pipeline is created from, and that module is valid
-/// WGSL; an unknown kernel is refused with the allowed names (exit 2).
+/// WGSL (with `--subgroups`, the module of a device with subgroup operations); an unknown
+/// kernel is refused with the allowed names (exit 2).
 #[test]
 fn shader_source_prints_the_pipelines_module() {
     let cases = [
@@ -463,6 +495,31 @@ fn shader_source_prints_the_pipelines_module() {
         .validate(&parsed)
         .unwrap_or_else(|e| panic!("{kernel}: {e:?}"));
     }
+    // `--subgroups`: the module a device with subgroup operations builds.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ceslam"))
+        .args([
+            "bench",
+            "--shader-source",
+            "tiles",
+            "--subgroups",
+            "--landmarks",
+            "30",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    let (comment, module) = text.split_once('\n').unwrap();
+    assert!(comment.ends_with(", with subgroup operations"), "{comment}");
+    let layout = KernelLayout {
+        n: 95,
+        landmarks: 30,
+        cost: CostKind::Tcm,
+        mode: RolloutMode::Expected,
+        variant: TcmVariant::Tiles,
+        block: ceslam::eval::gpu::PANEL_BLOCK,
+    };
+    assert_eq!(module, layout.source_with(true));
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_ceslam"))
         .args(["bench", "--shader-source", "tile"])
         .output()

@@ -1187,6 +1187,84 @@ fn sampled_dispatches_cut_inside_steps_keep_the_bits() {
     });
 }
 
+/// The step's flag words by subgroup operations (`flag_word_subgroups.wgsl`, where the device
+/// has them: lavapipe's Vulkan adapter does, with 8 lanes) give the bits of the module
+/// without them: 35 landmarks (two words, the second partial), both modes on `tiles` (160
+/// threads) and sampled `panel` (128), sampled also with dispatches cut inside steps (the
+/// resumed dispatch's first word).
+#[test]
+#[cfg_attr(skip_gpu_tests, ignore = "no GPU adapter found at build time")]
+fn subgroup_flag_words_keep_the_bits() {
+    use ceslam::eval::gpu::{Kernel, TcmVariant};
+    with_gpu("subgroup_flag_words_keep_the_bits", |ev| {
+        ev.set_subgroups(true);
+        if !ev.uses_subgroups() {
+            assert!(
+                !ev.describe().contains("Vulkan"),
+                "lavapipe's Vulkan adapter has subgroups: {}",
+                ev.describe()
+            );
+            common::skip_gpu(
+                "subgroup_flag_words_keep_the_bits",
+                "the adapter has no subgroup operations",
+            );
+            return;
+        }
+        let budget = ev.loop_budget();
+        for (variant, mode, samples) in [
+            (TcmVariant::Tiles, RolloutMode::Expected, 1),
+            (TcmVariant::Tiles, RolloutMode::Sampled, 2),
+            (TcmVariant::Panel, RolloutMode::Sampled, 2),
+        ] {
+            let c = config(29, 35, 10, CostKind::Tcm, mode, samples);
+            let p = problem(&c);
+            let count = 6;
+            let cands = candidates(&p, &c, count, 5);
+            ev.set_kernel_options(Some(variant), false);
+            let run = |ev: &mut GpuEvaluator, subgroups: bool, budget: Option<u64>| {
+                ev.set_subgroups(subgroups);
+                ev.set_loop_budget(budget);
+                assert_eq!(ev.uses_subgroups(), subgroups);
+                let mut costs = vec![0.0; count];
+                let details = ev.rollout_details(&p, 4, &cands, &mut costs).unwrap();
+                (costs, details)
+            };
+            let plain = run(ev, false, budget);
+            let mut runs = vec![("subgroups", run(ev, true, budget))];
+            if mode == RolloutMode::Sampled {
+                // About 5 units a dispatch: most dispatches start inside a step.
+                let layout = ev.layout(&p).unwrap();
+                let (predict, landmark) = layout.unit_cost(Kernel::Rollout);
+                let worst = predict.max(landmark + layout.pack_cost(Kernel::Rollout));
+                let units = 5.min((layout.step_cost(Kernel::Rollout) - 1) / worst);
+                let small = layout.fixed_cost(Kernel::Rollout) + units * worst;
+                runs.push(("subgroups, cut inside steps", run(ev, true, Some(small))));
+            }
+            for (what, (costs, details)) in &runs {
+                for (a, b) in plain.0.iter().zip(costs) {
+                    assert_eq!(
+                        a.to_bits(),
+                        b.to_bits(),
+                        "{variant} {mode:?} {what}: {a} vs {b}"
+                    );
+                }
+                assert_eq!(
+                    &plain.1, details,
+                    "{variant} {mode:?} {what}: details differ"
+                );
+            }
+            println!(
+                "{} {variant}: with subgroups ({} runs) the bits of the plain module",
+                label(&p),
+                runs.len()
+            );
+        }
+        ev.set_subgroups(true);
+        ev.set_loop_budget(budget);
+        ev.set_kernel_options(None, false);
+    });
+}
+
 /// A map too large for the register tiles and the workgroup memory (100 landmarks, state
 /// dimension 305) runs on a device-memory kernel (the panel kernel where the adapter's
 /// workgroup memory holds its panel, else `global`) and matches the CPU f32 mirror; forcing

@@ -82,6 +82,11 @@ pub struct BenchArgs {
     /// any other counter: `ceslam bench --shader-source tiles > tiles.wgsl`.
     #[arg(long, value_name = "KERNEL")]
     shader_source: Option<String>,
+    /// With `--shader-source`: the module as built for a device with subgroup operations
+    /// (the step's visibility masks by `subgroupOr`), which the GPU path uses where the
+    /// adapter has them.
+    #[arg(long, requires = "shader_source")]
+    subgroups: bool,
 }
 
 /// One row of the table.
@@ -184,7 +189,7 @@ pub fn bench(args: BenchArgs) -> anyhow::Result<()> {
     if let Some(kernel) = &args.shader_source {
         let (landmarks, mode) = (args.landmarks[0], args.rollout[0]);
         #[cfg(feature = "gpu")]
-        return super::shader_report::print_source(kernel, landmarks, mode);
+        return super::shader_report::print_source(kernel, landmarks, mode, args.subgroups);
         #[cfg(not(feature = "gpu"))]
         anyhow::bail!(
             "--shader-source {kernel} ({landmarks} landmarks, {mode}): {}",

@@ -13,8 +13,13 @@ const TUO: &str = "tuo";
 /// Prints the complete WGSL module of `kernel` (a [`TcmVariant`] name or `tuo`) at
 /// `landmarks` landmarks in `mode` (the panel's block sized for [`REPORT_WORKGROUP_BYTES`]): a
 /// comment naming the layout, its block and its entry point, then
-/// exactly the text the pipeline is created from.
-pub fn print_source(kernel: &str, landmarks: u32, mode: RolloutMode) -> anyhow::Result<()> {
+/// exactly the text the pipeline is created from, with subgroup operations where `subgroups`.
+pub fn print_source(
+    kernel: &str,
+    landmarks: u32,
+    mode: RolloutMode,
+    subgroups: bool,
+) -> anyhow::Result<()> {
     let (cost, variant) = if kernel == TUO {
         (CostKind::Tuo, TcmVariant::Workgroup)
     } else {
@@ -46,15 +51,20 @@ pub fn print_source(kernel: &str, landmarks: u32, mode: RolloutMode) -> anyhow::
         layout
     };
     println!(
-        "// ceslam bench --shader-source {kernel}: {cost} {mode}, {landmarks} landmarks{}, entry point `{}`",
+        "// ceslam bench --shader-source {kernel}: {cost} {mode}, {landmarks} landmarks{}, entry point `{}`{}",
         if variant == TcmVariant::Panel {
             format!(", blocks of {} (a workgroup memory of {REPORT_WORKGROUP_BYTES} B)", layout.block)
         } else {
             String::new()
         },
-        layout.rollout_entry()
+        layout.rollout_entry(),
+        if subgroups {
+            ", with subgroup operations"
+        } else {
+            ""
+        }
     );
-    print!("{}", layout.source());
+    print!("{}", layout.source_with(subgroups));
     Ok(())
 }
 
@@ -119,8 +129,8 @@ pub fn print(landmarks: &[u32], json: bool) -> anyhow::Result<()> {
             r.binds,
         );
         println!(
-            "           sights per landmark-step, seen or not: {:.0} warp instr, {:.2} barriers",
-            r.sight_warp_instructions, r.sight_barriers
+            "           sights per landmark-step, seen or not: {:.0} warp instr ({:.0} with subgroups), {:.2} barriers",
+            r.sight_warp_instructions, r.sight_warp_instructions_subgroups, r.sight_barriers
         );
         if r.parts.len() > 1 {
             let parts: Vec<String> = r

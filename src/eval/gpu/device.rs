@@ -28,8 +28,10 @@ impl GpuContext {
         let desc = wgpu::DeviceDescriptor {
             label: Some("ceslam rollouts"),
             // A pipeline cache where the adapter has one (Vulkan): the kernels compile once
-            // per driver, not once per process (`GpuOptions::pipeline_cache`).
-            required_features: adapter.features() & wgpu::Features::PIPELINE_CACHE,
+            // per driver, not once per process (`GpuOptions::pipeline_cache`); subgroup
+            // operations where it has them (`GpuOptions::without_subgroups`).
+            required_features: adapter.features()
+                & (wgpu::Features::PIPELINE_CACHE | wgpu::Features::SUBGROUP),
             required_limits: adapter.limits(),
             memory_hints: wgpu::MemoryHints::Performance,
             ..Default::default()
@@ -56,6 +58,11 @@ impl GpuContext {
     /// The adapter's description.
     pub fn info(&self) -> &wgpu::AdapterInfo {
         &self.info
+    }
+
+    /// Whether the device has subgroup operations (`Features::SUBGROUP`).
+    pub fn has_subgroups(&self) -> bool {
+        self.device.features().contains(wgpu::Features::SUBGROUP)
     }
 
     /// One line naming backend, adapter and driver.

@@ -152,6 +152,23 @@ impl GpuEvaluator {
         self.sector = None;
     }
 
+    /// Builds the kernels from now on with subgroup operations where the device has them
+    /// (`on`) or without (tests compare the two; the numbers are the same); the next
+    /// evaluation re-uploads its sector.
+    pub fn set_subgroups(&mut self, on: bool) {
+        if self.options.without_subgroups == on {
+            self.pipelines.clear();
+        }
+        self.options.without_subgroups = !on;
+        self.sector = None;
+    }
+
+    /// Whether the kernels are built with subgroup operations: the device has them and the
+    /// options do not rule them out.
+    pub fn uses_subgroups(&self) -> bool {
+        self.ctx.has_subgroups() && !self.options.without_subgroups
+    }
+
     /// The layout `problem` runs with on this device: the TCM variant of the options or, by
     /// default, the register-tiled kernel where it fits, the panel kernel (with the largest
     /// block its workgroup memory holds) beyond, and the device-memory kernel `global` where
@@ -180,6 +197,7 @@ impl GpuEvaluator {
                 self.pipeline_cache.as_ref(),
                 layout,
                 self.options.checked,
+                self.uses_subgroups(),
             )?;
             self.pipelines.insert(layout, pipelines);
             if let Some(c) = &self.pipeline_cache {
@@ -338,7 +356,9 @@ impl GpuEvaluator {
                             label: Some("rollouts"),
                         });
                 {
-                    let pipelines = &self.pipelines[&layout];
+                    let pipelines = self.pipelines.get(&layout).ok_or_else(|| {
+                        Error::Gpu(format!("no pipelines were built for {layout:?}"))
+                    })?;
                     let bg = self.buffers.current_bind_group();
                     let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                         label: Some("rollouts"),
@@ -535,7 +555,12 @@ impl Evaluator for GpuEvaluator {
                 "TCM kernel tiles, panel beyond (global where its panel does not fit)".to_string()
             }
         };
-        format!("gpu ({}, f32, {tcm})", self.ctx.describe())
+        let subgroups = if self.uses_subgroups() {
+            ", subgroups"
+        } else {
+            ""
+        };
+        format!("gpu ({}, f32, {tcm}{subgroups})", self.ctx.describe())
     }
 
     fn kind(&self) -> EvaluatorKind {

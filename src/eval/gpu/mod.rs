@@ -21,7 +21,10 @@
 //!   memory. Between dispatches it is stored in the global `state` buffer. All four give the
 //!   same bits. The step loop is written once (`shaders/tcm_steps.wgsl`); each TCM kernel
 //!   module defines its covariance's load, predict, landmark update and store under the
-//!   names the loop calls.
+//!   names the loop calls. The step's visibility masks come from `flag_word`: by
+//!   `subgroupOr` on a device with subgroup operations (`shaders/flag_word_subgroups.wgsl`,
+//!   [`KernelLayout::source_with`], [`GpuOptions::without_subgroups`]), else packed by one
+//!   thread (`shaders/flag_word.wgsl`); the same integers either way.
 //! - `tuo_expected`, `tuo_sample` (one thread per rollout): TUO needs no covariance.
 //! - `finish` (one thread per candidate): the mean over samples plus actuation.
 //!

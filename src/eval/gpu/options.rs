@@ -22,6 +22,10 @@ pub struct GpuOptions {
     /// where they are provably unnecessary. Off, modules are created trusted except on GL,
     /// where unchecked modules gave wrong numbers.
     pub checked: bool,
+    /// Build the kernels without subgroup operations also where the device has them. Off,
+    /// a device with `Features::SUBGROUP` forms the step's visibility masks by `subgroupOr`
+    /// (`shaders/flag_word_subgroups.wgsl`); the numbers are the same either way.
+    pub without_subgroups: bool,
     /// Where compiled pipelines are kept between processes, on adapters with a pipeline cache
     /// (Vulkan): `None` takes [`default_pipeline_cache_dir`].
     pub pipeline_cache: Option<PipelineCacheDir>,

@@ -85,18 +85,20 @@ impl Pipelines {
         }
     }
 
-    /// Compiles the module of `layout` (trusted off GL unless `checked`) and its four
-    /// pipelines, through `cache` when there is one.
+    /// Compiles the module of `layout` (trusted off GL unless `checked`; with subgroup
+    /// operations where `subgroups`) and its four pipelines, through `cache` when there is
+    /// one.
     pub(super) fn build(
         ctx: &GpuContext,
         pipeline_layout: &wgpu::PipelineLayout,
         cache: Option<&PipelineCache>,
         layout: KernelLayout,
         checked: bool,
+        subgroups: bool,
     ) -> Result<Self> {
         let device = &ctx.device;
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let source = layout.source();
+        let source = layout.source_with(subgroups);
         let desc = wgpu::ShaderModuleDescriptor {
             label: Some(layout.rollout_entry()),
             source: wgpu::ShaderSource::Wgsl(source.into()),

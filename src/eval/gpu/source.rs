@@ -29,6 +29,9 @@ pub enum Piece {
     Module(&'static str, &'static str),
     /// The tile registers and straight-line tile code ([`tcm_tiles::source`]).
     TileCode,
+    /// The step loop's `flag_word`: `shaders/flag_word.wgsl`, or in a module built with
+    /// subgroup operations ([`KernelLayout::source_with`]) `shaders/flag_word_subgroups.wgsl`.
+    FlagWord,
 }
 
 macro_rules! module {
@@ -58,6 +61,10 @@ const STOPPING: Piece = module!("stopping");
 const PREPARE: Piece = module!("prepare");
 /// The `init` kernel.
 const INIT: Piece = module!("init");
+/// A step's 32 visibility flags as one mask, without subgroup operations ([`Piece::FlagWord`]).
+const FLAG_WORD: &str = include_str!("../../../shaders/flag_word.wgsl");
+/// The same mask with subgroup operations (the twin of [`FLAG_WORD`]).
+const FLAG_WORD_SUBGROUPS: &str = include_str!("../../../shaders/flag_word_subgroups.wgsl");
 /// The TCM step loop, written once; each TCM kernel module defines its pieces.
 const TCM_STEPS: Piece = module!("tcm_steps");
 /// The `tcm` kernel (TCM variants `workgroup` and `global`).
@@ -90,6 +97,7 @@ pub const PIPELINES: [(&str, &[Piece]); 5] = [
             STOPPING,
             PREPARE,
             INIT,
+            Piece::FlagWord,
             TCM_STEPS,
             TCM,
             FINISH,
@@ -107,6 +115,7 @@ pub const PIPELINES: [(&str, &[Piece]); 5] = [
             STOPPING,
             PREPARE,
             INIT,
+            Piece::FlagWord,
             TCM_STEPS,
             Piece::TileCode,
             TCM_TILES,
@@ -125,6 +134,7 @@ pub const PIPELINES: [(&str, &[Piece]); 5] = [
             STOPPING,
             PREPARE,
             INIT,
+            Piece::FlagWord,
             TCM_STEPS,
             TCM_PANEL,
             FINISH,
@@ -249,15 +259,27 @@ impl KernelLayout {
             .expect("every rollout entry point has a pipeline")
     }
 
-    /// The complete WGSL module: the header and the [`pieces`](KernelLayout::pieces) of
-    /// this layout, joined in order.
+    /// The complete WGSL module without subgroup operations: the header and the
+    /// [`pieces`](KernelLayout::pieces) of this layout, joined in order.
     pub fn source(&self) -> String {
+        self.source_with(false)
+    }
+
+    /// The complete WGSL module, with subgroup operations (`subgroups`, for a device with
+    /// `Features::SUBGROUP`: the step's flag words by `subgroupOr`) or without: the same
+    /// numbers either way.
+    pub fn source_with(&self, subgroups: bool) -> String {
         let mut s = self.header();
         for piece in self.pieces() {
             s.push('\n');
             match piece {
                 Piece::Module(_, text) => s.push_str(text),
                 Piece::TileCode => s.push_str(&super::tcm_tiles::source()),
+                Piece::FlagWord => s.push_str(if subgroups {
+                    FLAG_WORD_SUBGROUPS
+                } else {
+                    FLAG_WORD
+                }),
             }
         }
         s

@@ -38,7 +38,7 @@ mod spirv;
 mod unit_loop;
 
 use self::machine::{bandwidth_bound, h100, issue_share, occupancy, Limit};
-use self::spirv::{spirv, Spirv};
+use self::spirv::{spirv, spirv_with_subgroups, Spirv};
 use self::unit_loop::loop_cost;
 use super::tcm_panel::fit_block;
 use super::{KernelLayout, TcmVariant, PANEL_BLOCK, WORKGROUP_SIZE};
@@ -82,6 +82,10 @@ pub struct ShaderRow {
     pub sight_warp_instructions: f64,
     /// Barriers of the step's sights per landmark-step, seen or not.
     pub sight_barriers: f64,
+    /// `sight_warp_instructions` of the module built with subgroup operations (the flag
+    /// words by `subgroupOr`, 32 lanes a subgroup), which a device with them runs; every
+    /// other column is the module without them.
+    pub sight_warp_instructions_subgroups: f64,
     /// Warp instructions per update by part (function, warps running it).
     pub parts: Vec<(String, f64)>,
     /// The rollout loop outside the update, per landmark-step, seen or not: the landmark's
@@ -307,6 +311,8 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
         }
     };
     let (sight_warp_instructions, sight_barriers) = sights(&m, layout)?;
+    let with_subgroups = Spirv::parse(&spirv_with_subgroups(layout, checked)?)?;
+    let (sight_warp_instructions_subgroups, _) = sights(&with_subgroups, layout)?;
     let useful = (3.0 * packed + 24.0 * n) / 32.0;
     let p_registers = if layout.variant == TcmVariant::Tiles {
         36 * layout.tile_count()
@@ -373,6 +379,7 @@ pub fn row(layout: &KernelLayout, checked: bool) -> Result<ShaderRow> {
         fma_fraction: useful / update.instructions,
         sight_warp_instructions,
         sight_barriers,
+        sight_warp_instructions_subgroups,
         parts: breakdown,
         loop_warp_instructions,
         total_warp_instructions: total,
@@ -436,8 +443,10 @@ fn traffic(layout: &KernelLayout) -> Traffic {
 /// Warp instructions and barriers of one step's shared sights, per landmark (see the module
 /// docs): sampled, thread 0's `sampled_step` and `sampled_sights` in the warps of its first
 /// `min(Ñ, W)` threads; expected, `expected_sights` in those warps; both, per 32 landmarks
-/// `visible_word` and one `workgroupUniformLoad` (two barriers, in every warp). The barrier
-/// that publishes the sights is the predict's own.
+/// `flag_word` (without subgroups: its test of thread 0, the store and the
+/// `workgroupUniformLoad`'s two barriers in every warp, and thread 0's `visible_word` in one
+/// warp; with them, all of it in every warp, each lane packing one flag of 32 lanes). The
+/// barrier that publishes the sights is the predict's own.
 fn sights(m: &Spirv, layout: &KernelLayout) -> Result<(f64, f64)> {
     let threads = layout.rollout_threads();
     let nl = layout.landmarks;
@@ -446,6 +455,8 @@ fn sights(m: &Spirv, layout: &KernelLayout) -> Result<(f64, f64)> {
         ("philox4x32_10", 0) => 10.0,
         ("sampled_sights", 0) | ("expected_sights", 0) => f64::from(nl.div_ceil(threads)),
         ("visible_word", 0) => f64::from(nl) / f64::from(words.max(1)),
+        // One flag a lane of a 32-lane subgroup.
+        ("flag_word", 0) => 1.0,
         _ => 1.0,
     };
     let all = f64::from(threads / 32);
@@ -456,12 +467,10 @@ fn sights(m: &Spirv, layout: &KernelLayout) -> Result<(f64, f64)> {
     } else {
         step += m.count("expected_sights", &trips, &[])? * warps(0..nl.min(threads));
     }
-    step += m.count("visible_word", &trips, &[])? * f64::from(words);
-    step += Count {
-        instructions: 2.0 * all,
-        fmas: 0.0,
-        barriers: 2.0 * all,
-    } * f64::from(words);
+    step += m.count("flag_word", &trips, &["visible_word"])? * all * f64::from(words);
+    if m.functions.contains_key("visible_word") {
+        step += m.count("visible_word", &trips, &[])? * f64::from(words);
+    }
     let per = f64::from(nl.max(1));
     Ok((step.instructions / per, step.barriers / all / per))
 }

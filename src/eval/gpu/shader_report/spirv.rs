@@ -458,18 +458,24 @@ pub(super) fn spirv(layout: &KernelLayout, checked: bool) -> Result<Vec<u32>> {
     spirv_of(&layout.source(), layout.rollout_entry(), checked)
 }
 
-/// naga's SPIR-V of entry point `entry` of the WGSL module `source`.
+/// [`spirv`] of the module built with subgroup operations ([`KernelLayout::source_with`]).
+pub(super) fn spirv_with_subgroups(layout: &KernelLayout, checked: bool) -> Result<Vec<u32>> {
+    spirv_of(&layout.source_with(true), layout.rollout_entry(), checked)
+}
+
+/// naga's SPIR-V of entry point `entry` of the WGSL module `source` (validated with the
+/// subgroup capability, which a module without subgroup operations does not use).
 pub(super) fn spirv_of(source: &str, entry: &str, checked: bool) -> Result<Vec<u32>> {
     use naga::back::spv;
     use naga::proc::{BoundsCheckPolicies, BoundsCheckPolicy};
+    use naga::valid::{Capabilities, ShaderStages, SubgroupOperationSet, ValidationFlags};
     let module = naga::front::wgsl::parse_str(source)
         .map_err(|e| Error::Gpu(format!("shader report: {}", e.emit_to_string(source))))?;
-    let info = naga::valid::Validator::new(
-        naga::valid::ValidationFlags::all(),
-        naga::valid::Capabilities::empty(),
-    )
-    .validate(&module)
-    .map_err(|e| Error::Gpu(format!("shader report: {}", e.emit_to_string(source))))?;
+    let info = naga::valid::Validator::new(ValidationFlags::all(), Capabilities::SUBGROUP)
+        .subgroup_stages(ShaderStages::COMPUTE)
+        .subgroup_operations(SubgroupOperationSet::BASIC | SubgroupOperationSet::ARITHMETIC)
+        .validate(&module)
+        .map_err(|e| Error::Gpu(format!("shader report: {}", e.emit_to_string(source))))?;
     let policy = if checked {
         BoundsCheckPolicy::Restrict
     } else {

@@ -52,6 +52,17 @@ fn sights_cost_two_barriers_per_32_landmarks() {
             expected.sight_warp_instructions < sampled.sight_warp_instructions,
             "{variant}"
         );
+        // With subgroups (32 lanes) the flag word is one flag a lane and one `subgroupOr` in
+        // every warp instead of thread 0's loop over 30 flags: fewer instructions per step.
+        for r in [&sampled, &expected] {
+            assert!(
+                r.sight_warp_instructions_subgroups < r.sight_warp_instructions,
+                "{variant} {}: {} with subgroups, {} without",
+                r.mode,
+                r.sight_warp_instructions_subgroups,
+                r.sight_warp_instructions
+            );
+        }
         for mode in [RolloutMode::Expected, RolloutMode::Sampled] {
             let mut l = layout(40, variant);
             l.mode = mode;

@@ -27,7 +27,7 @@ const PREDICT_HOOK: &str = "tcm_predict";
 /// the update hook; its `if (i == 0u)` is the outermost selection in it whose true side calls
 /// the predict hook. Counted once, in every warp: the loop's code without that true side,
 /// without the update (the panel kernel's hook only queues the landmark, which is counted),
-/// without the true sides that call `visible_word` (the sights count them) and (sampled)
+/// without the true sides that call `flag_word` (the sights count them) and (sampled)
 /// `linearise_row` (the update counts it); and the predict's side (its callee's loops by
 /// their trips) over `Ñ`, without the step's sights (counted by `sights`).
 pub(super) fn loop_cost(m: &Spirv, layout: &KernelLayout) -> Result<f64> {
@@ -73,7 +73,7 @@ pub(super) fn loop_cost(m: &Spirv, layout: &KernelLayout) -> Result<f64> {
         .min_by_key(|&(a, _)| a)
         .ok_or_else(|| missing(&format!("no branch around the call of `{PREDICT_HOOK}`")))?;
     let mut dropped = vec![predict_side];
-    dropped.extend(outer_then("visible_word"));
+    dropped.extend(outer_then("flag_word"));
     if layout.mode == RolloutMode::Sampled {
         dropped.extend(outer_then("linearise_row"));
     }
@@ -94,7 +94,7 @@ pub(super) fn loop_cost(m: &Spirv, layout: &KernelLayout) -> Result<f64> {
         hook,
         update,
         "linearise_row",
-        "visible_word",
+        "flag_word",
         "sampled_step",
         "sampled_sights",
         "expected_sights",
