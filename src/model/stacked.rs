@@ -120,12 +120,13 @@ fn cost(
     dk: &DVector<f64>,
 ) -> f64 {
     let (_, r) = linearise(params, x, slots, zs);
-    let fit: f64 = r
-        .iter()
-        .enumerate()
-        .map(|(i, v)| v * v / params.r[i % 3])
-        .sum();
-    0.5 * u.dot(dk) + 0.5 * fit
+    0.5 * u.dot(dk) + 0.5 * weighted_squares(params, r.iter().copied())
+}
+
+/// `Σ eᵢ² / R_(i mod 3)` of stacked residuals `e` (range, azimuth, elevation of each
+/// measurement in turn), summed in order.
+fn weighted_squares(params: &Params<f64>, e: impl Iterator<Item = f64>) -> f64 {
+    e.enumerate().map(|(i, v)| v * v / params.r[i % 3]).sum()
 }
 
 /// One damped Gauss-Newton run over the measurements `slots`/`zs` from the prior `x0`, `p`
@@ -243,13 +244,15 @@ fn nonlinearity(
     let (_, r1) = linearise(params, x1, slots, zs);
     let dk = DVector::from_fn(idx.len(), |a, _| x1[idx[a]] - x0[idx[a]]);
     let predicted = r0 - h0 * dk;
-    (0..r1.len())
-        .map(|i| {
-            let e = r1[i] - predicted[i];
-            let e = if i % 3 == 1 { wrap(e) } else { e };
-            e * e / params.r[i % 3]
-        })
-        .sum()
+    let errors = (0..r1.len()).map(|i| {
+        let e = r1[i] - predicted[i];
+        if i % 3 == 1 {
+            wrap(e)
+        } else {
+            e
+        }
+    });
+    weighted_squares(params, errors)
 }
 
 /// When [`stacked_update`] iterates, and what it gates.

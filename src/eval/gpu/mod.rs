@@ -67,7 +67,8 @@
 //! - `pipelines.rs`: the pipelines of a kernel shape and the pipeline cache.
 //! - `buffers.rs`: the device buffers, grown on demand, and their bind group.
 //! - `uploads.rs`: a sector problem's tables and uniform, and its fingerprint.
-//! - `evaluator.rs`: [`GpuEvaluator`]: builds the plan, executes it and reads back.
+//! - `evaluator.rs`: [`GpuEvaluator`]: builds the plan and executes it; `evaluator/readback.rs`:
+//!   what it reads back (costs, feasibility, rollout details).
 //! - `shader_report/`: the shader report (from naga's SPIR-V: instruction counts of each kernel
 //!   shape with the rollout loop, peak live registers, and an H100 model of residency, bytes and
 //!   the binding fraction of peak).
