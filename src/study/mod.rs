@@ -93,9 +93,47 @@ pub fn workers(backend: Backend, options: &StudyOptions, pending: usize) -> (usi
     (jobs, threads)
 }
 
+/// Writes the finished runs of `messages` to `store` as they come, until the workers are done;
+/// returns the runs written and the first error. A failed run or a stop request sets `stop`
+/// (no new run starts) but the runs that finish afterwards are still written, so a resumed
+/// study does not redo them; only a failure of the store itself ends the writing.
+fn collect(
+    messages: impl IntoIterator<Item = Message>,
+    spec: &StudySpec,
+    store: &mut Store,
+    observer: &mut dyn StudyObserver,
+    stop: &AtomicBool,
+) -> (usize, Option<crate::Error>) {
+    let mut ran = 0;
+    let mut first_error = None;
+    let mut store_failed = false;
+    for message in messages {
+        match message {
+            Message::Note(n) => observer.note(&n),
+            Message::Done(Ok(r)) if !store_failed => match store.append(spec, &r) {
+                Ok(()) => {
+                    ran += 1;
+                    observer.run_done(&r);
+                }
+                Err(e) => {
+                    stop.store(true, Ordering::Relaxed);
+                    store_failed = true;
+                    first_error.get_or_insert(e);
+                }
+            },
+            Message::Done(Ok(_)) => {}
+            Message::Done(Err(e)) => {
+                stop.store(true, Ordering::Relaxed);
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    (ran, first_error)
+}
+
 /// Runs the pending runs of the store at `dir` for `spec` (making the store if needed), then,
 /// once the store is complete, sorts it and writes `aggregate.csv`. A failed run stops the
-/// study after the runs in flight; finished runs stay in the store. A stop request
+/// study after the runs in flight, which are still written; finished runs stay in the store. A stop request
 /// ([`crate::interrupt`]) stops every run at its next safe point and returns
 /// [`crate::Error::Interrupted`]: the store keeps the runs written before it, and a resumed
 /// study runs the rest.
@@ -191,26 +229,7 @@ pub fn run_study(
                 });
             }
             drop(tx);
-            for message in rx {
-                match message {
-                    Message::Note(n) => observer.note(&n),
-                    Message::Done(Ok(r)) if first_error.is_none() => match store.append(spec, &r) {
-                        Ok(()) => {
-                            ran += 1;
-                            observer.run_done(&r);
-                        }
-                        Err(e) => {
-                            stop.store(true, Ordering::Relaxed);
-                            first_error = Some(e);
-                        }
-                    },
-                    Message::Done(Ok(_)) => {}
-                    Message::Done(Err(e)) => {
-                        stop.store(true, Ordering::Relaxed);
-                        first_error.get_or_insert(e);
-                    }
-                }
-            }
+            (ran, first_error) = collect(rx, spec, &mut store, observer, &stop);
         });
     }
     if let Some(e) = first_error {
@@ -223,4 +242,48 @@ pub fn run_study(
         part,
         complete,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(spec: &StudySpec, id: u64) -> RunResult {
+        RunResult {
+            id,
+            metrics: vec![0.5; runs::metric_names(spec.kind).len()],
+            history: Vec::new(),
+            costs: Vec::new(),
+            distribution: Vec::new(),
+            wall_s: 1.0,
+        }
+    }
+
+    /// A run that fails while others are in flight stops the study, but the runs that finish
+    /// after it are written: a resumed study has only the failed run left to do.
+    #[test]
+    fn runs_finished_after_a_failure_are_kept() {
+        let dir = std::env::temp_dir().join(format!("ceslam-collect-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let spec = StudySpec::parse("kind = \"mission\"\nseeds = 3\n", Path::new("t.toml"))
+            .expect("the spec parses");
+        let mut store = Store::open(&dir, &spec, None, false).expect("the store opens");
+        let stop = AtomicBool::new(false);
+        let messages = vec![
+            Message::Done(Ok(result(&spec, 0))),
+            Message::Done(Err(crate::Error::Numerical("run 1 failed".into()))),
+            Message::Note("a note".into()),
+            Message::Done(Ok(result(&spec, 2))),
+        ];
+        let (ran, error) = collect(messages, &spec, &mut store, &mut (), &stop);
+        assert_eq!(ran, 2);
+        assert!(matches!(error, Some(crate::Error::Numerical(_))));
+        assert!(stop.load(Ordering::Relaxed));
+        drop(store);
+        let resumed = Store::open(&dir, &spec, None, true).expect("the store resumes");
+        assert_eq!(resumed.done(), 2);
+        assert_eq!(resumed.pending(), vec![1]);
+        drop(resumed);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
