@@ -206,7 +206,8 @@ def study(
 
 class Store:
     """A study store's tables: ``runs`` and, where present, ``history``, ``costs``,
-    ``distribution`` (sector studies) and ``aggregate`` (a complete store), each a ``Table``;
+    ``distribution`` (sector studies), ``aggregate`` (a complete store) and ``compare`` (the
+    paired comparison ``ceslam study compare`` wrote into the store), each a ``Table``;
     ``study``: the dict of ``study.json``."""
 
     def __init__(self, raw: Dict[str, Any], path: str):

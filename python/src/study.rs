@@ -99,13 +99,14 @@ pub(crate) fn study_native<'py>(
 
 /// A store's contents, read without changing it (a torn last line is left out): a dict of
 /// `study` (the text of `study.json`), `tables` (`runs`, and where the store has them
-/// `history`, `costs`, `distribution` and `aggregate`, each a dict of columns).
+/// `history`, `costs`, `distribution`, `aggregate` and `compare`, the last written by
+/// `ceslam study compare`, each a dict of columns).
 #[pyfunction]
 pub(crate) fn read_store_native<'py>(
     py: Python<'py>,
     path: PathBuf,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let (data, study, aggregate) = py
+    let (data, study, aggregate, compare) = py
         .detach(|| -> ceslam::Result<_> {
             let data = StoreData::read(&path)?;
             let read = |name: &str| {
@@ -114,11 +115,13 @@ pub(crate) fn read_store_native<'py>(
                     .map_err(|e| ceslam::Error::io(format!("read {}", file.display()), e))
             };
             let study = read("study.json")?;
-            let aggregate = match path.join("aggregate.csv").exists() {
-                true => Some(read("aggregate.csv")?),
-                false => None,
+            let optional = |name: &str| match path.join(name).exists() {
+                true => read(name).map(Some),
+                false => Ok(None),
             };
-            Ok((data, study, aggregate))
+            let aggregate = optional("aggregate.csv")?;
+            let compare = optional("compare.csv")?;
+            Ok((data, study, aggregate, compare))
         })
         .map_err(to_py)?;
     let tables = PyDict::new(py);
@@ -132,6 +135,9 @@ pub(crate) fn read_store_native<'py>(
     }
     if let Some(text) = aggregate {
         tables.set_item("aggregate", csv_columns(py, &text, "aggregate.csv")?)?;
+    }
+    if let Some(text) = compare {
+        tables.set_item("compare", csv_columns(py, &text, "compare.csv")?)?;
     }
     let d = PyDict::new(py);
     d.set_item("study", study)?;

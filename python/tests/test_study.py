@@ -59,6 +59,18 @@ def test_study_and_read_store(ceslam_bin, tmp):
     for i, col in enumerate(header):
         if col not in timed:
             assert same_column(ours[col], [r[i] for r in rows]), col
+    # The paired comparison the CLI writes into the store is read as its `compare` table.
+    subprocess.run(
+        [str(ceslam_bin), "study", "compare", str(tmp / "py"), "--reference", "planner.candidates=20"],
+        check=True,
+        capture_output=True,
+    )
+    store = ceslam.read_store(tmp / "py")
+    assert set(store.tables) == {"runs", "aggregate", "compare"}
+    header, rows = read_csv(tmp / "py" / "compare.csv")
+    assert rows and list(store.tables["compare"]) == header
+    for i, col in enumerate(header):
+        assert same_column(store.tables["compare"][col], [r[i] for r in rows]), ("compare", col)
     # Resuming a complete store runs nothing; a second study into it without resume is refused.
     assert ceslam.study(spec, tmp / "py", resume=True)["ran"] == 0
     with pytest.raises((ceslam.StoreError, ceslam.ConfigError, OSError)):
