@@ -133,8 +133,8 @@ fn collect(
 
 /// Runs the pending runs of the store at `dir` for `spec` (making the store if needed), then,
 /// once the store is complete, sorts it and writes `aggregate.csv`. A failed run stops the
-/// study after the runs in flight, which are still written; finished runs stay in the store. A stop request
-/// ([`crate::interrupt`]) stops every run at its next safe point and returns
+/// study after the runs in flight, which are still written; finished runs stay in the store.
+/// A stop request ([`crate::interrupt`]) stops every run at its next safe point and returns
 /// [`crate::Error::Interrupted`]: the store keeps the runs written before it, and a resumed
 /// study runs the rest.
 pub fn run_study(
