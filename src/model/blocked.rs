@@ -172,12 +172,18 @@ fn body<T: Real>(
         std::array::from_fn(|m| if m < cols { column(m) } else { 0 });
     let starts = layout.starts();
     for (m, &sc) in state[..cols].iter().enumerate() {
-        let col = &mut panel[m * w..m * w + n];
         // Rows above the column's own: their stored entries `(sc, i)` are row `sc`'s first.
-        col[..sc].copy_from_slice(&p[starts[sc]..starts[sc] + sc]);
-        // From the diagonal down: the stored entry `(i, sc)` of each row.
-        for (i, e) in col.iter_mut().enumerate().skip(sc) {
-            *e = p[starts[i] + sc];
+        panel[m * w..m * w + sc].copy_from_slice(&p[starts[sc]..starts[sc] + sc]);
+    }
+    // From the diagonal down: the stored entry `(i, sc)` of each row, row by row (a column at a
+    // time touched a new cache line per entry: a quarter of this function's time at 30
+    // landmarks).
+    for i in 0..n {
+        let row = &p[starts[i]..starts[i + 1]];
+        for (m, &sc) in state[..cols].iter().enumerate() {
+            if sc <= i {
+                panel[m * w + i] = row[sc];
+            }
         }
     }
     let mut inv = [[T::zero(); 3]; MAX_BLOCK];
@@ -353,7 +359,7 @@ mod tests {
     }
 
     fn case<T: Real>(simd: Simd, of: impl Fn(f64) -> T, rng: &mut impl Rng) {
-        for landmarks in [10usize, 30, 60, 100] {
+        for landmarks in [10usize, 30, 31, 60, 100] {
             let n = POSE + 3 * landmarks;
             let canonical: Vec<T> = random_spd(n, rng).into_iter().map(&of).collect();
             let var = [of(0.3), of(0.2), of(0.5)];
@@ -423,7 +429,8 @@ mod tests {
         }
     }
 
-    /// At 10, 30, 60 and 100 landmarks, random SPD covariances and random `H`, a block of 1 to
+    /// At 10, 30, 31 (an even state dimension: every row of the AVX-512 pass paired), 60 and
+    /// 100 landmarks, random SPD covariances and random `H`, a block of 1 to
     /// 4 landmarks gives the bits of as many single [`joint_update`]s, covariance and mean
     /// (the next `H` formed at the moved mean), in both precisions, both layouts, at every
     /// SIMD level this CPU has.

@@ -382,10 +382,16 @@ impl Kernels for f64 {
         nb: usize,
     ) -> bool {
         match simd.min(Simd::detected()) {
-            // SAFETY: both levels include AVX2 and FMA (capped at the detected level); the
-            // kernel checks the layout and the lengths.
+            // SAFETY: the CPU has the level's instructions (capped at the detected level); the
+            // kernels check the layout and the lengths.
             #[cfg(target_arch = "x86_64")]
-            Simd::Avx512 | Simd::Avx2Fma => {
+            Simd::Avx512 => {
+                unsafe { super::pairs::pass_f64_avx512(p, starts, u, coef, nb) };
+                true
+            }
+            // SAFETY: as above.
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2Fma => {
                 unsafe { super::pairs::pass_f64(p, starts, u, coef, nb) };
                 true
             }

@@ -1,6 +1,7 @@
 //! The blocked update's pass over the triangle ([`super::blocked`], step 3) for `f64` on CPUs
-//! with AVX2 and FMA: the block's landmarks taken two at a time, each row in chunks of 8
-//! columns as four independent 2-wide chains.
+//! with AVX2 and FMA ([`pass_f64`]: the block's landmarks taken two at a time, each row in
+//! chunks of 8 columns as four independent 2-wide chains) and with AVX-512
+//! ([`pass_f64_avx512`]: the same pairs, two rows at a time in 8-wide chunks).
 //!
 //! Why its own kernel: the pass gives every stored entry `3B` fused multiply-adds in one fixed
 //! order, a dependent chain. The generic pass (compiled by LLVM from [`super::blocked`]) runs
@@ -21,17 +22,8 @@
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 
-/// The pass of a block of `nb` landmarks (1 to 4) over the padded triangle `p` with row starts
-/// `starts` (`n + 1` of them), gain vectors `u` and coefficient vectors `coef` (`3·nb` each;
-/// `u[3k + c]` is landmark `k`'s `b_c`, `coef[3k + c][q] = −(b^k_c[q]·(1/s^k_c))`; the gains at
-/// least as long as the widest row, the coefficients `n`). Panics unless every row's width is a
-/// multiple of 8 (the padded layout) and the lengths fit.
-///
-/// # Safety
-/// The CPU must have AVX2 and FMA.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-pub unsafe fn pass_f64(p: &mut [f64], starts: &[usize], u: &[&[f64]], coef: &[&[f64]], nb: usize) {
+/// The checks both versions make (see [`pass_f64`]); returns `n`.
+fn check(p: &[f64], starts: &[usize], u: &[&[f64]], coef: &[&[f64]], nb: usize) -> usize {
     let n = starts.len() - 1;
     assert!(
         (1..=4).contains(&nb) && u.len() == 3 * nb && coef.len() == 3 * nb,
@@ -52,6 +44,21 @@ pub unsafe fn pass_f64(p: &mut [f64], starts: &[usize], u: &[&[f64]], coef: &[&[
         u.iter().all(|v| v.len() >= widest),
         "gain vectors as wide as a row"
     );
+    n
+}
+
+/// The pass of a block of `nb` landmarks (1 to 4) over the padded triangle `p` with row starts
+/// `starts` (`n + 1` of them), gain vectors `u` and coefficient vectors `coef` (`3·nb` each;
+/// `u[3k + c]` is landmark `k`'s `b_c`, `coef[3k + c][q] = −(b^k_c[q]·(1/s^k_c))`; the gains at
+/// least as long as the widest row, the coefficients `n`). Panics unless every row's width is a
+/// multiple of 8 (the padded layout) and the lengths fit.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+pub unsafe fn pass_f64(p: &mut [f64], starts: &[usize], u: &[&[f64]], coef: &[&[f64]], nb: usize) {
+    let n = check(p, starts, u, coef, nb);
     let pp = p.as_mut_ptr();
     let mut k = 0;
     while k < nb {
@@ -79,5 +86,147 @@ pub unsafe fn pass_f64(p: &mut [f64], starts: &[usize], u: &[&[f64]], coef: &[&[
             }
         }
         k += m / 3;
+    }
+}
+
+/// [`pass_f64`] for CPUs with AVX-512: the same landmark pairs, entries and order, in 512-bit
+/// chunks of 8 columns, two rows at a time. A 128-bit chain uses a quarter of a 512-bit FMA
+/// unit (on AMD Zen 5, whose FMA units are 512 bits wide, the 128-bit pass ran at 16-18 % of
+/// the FMA probe's rate); here each chunk of gains is loaded once for both rows, and up to 4
+/// chunks of each row are in flight (8 independent chains of 6 FMAs, enough to cover a 4-cycle
+/// FMA latency on two units). The operations per entry are those of [`pass_f64`], so the bits
+/// are the same.
+///
+/// # Safety
+/// The CPU must have AVX-512F, AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+pub unsafe fn pass_f64_avx512(
+    p: &mut [f64],
+    starts: &[usize],
+    u: &[&[f64]],
+    coef: &[&[f64]],
+    nb: usize,
+) {
+    let n = check(p, starts, u, coef, nb);
+    let pp = p.as_mut_ptr();
+    let mut k = 0;
+    while k < nb {
+        if k + 1 < nb {
+            sweep_512::<6>(pp, starts, n, u, coef, k);
+            k += 2;
+        } else {
+            sweep_512::<3>(pp, starts, n, u, coef, k);
+            k += 1;
+        }
+    }
+}
+
+/// One sweep of [`pass_f64_avx512`] over the triangle: the `M / 3` landmarks from `k` on (a
+/// pair, `M = 6`, or the last landmark of an odd block, `M = 3`), rows two at a time.
+///
+/// # Safety
+/// As [`pass_f64_avx512`], whose checks it relies on.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn sweep_512<const M: usize>(
+    pp: *mut f64,
+    starts: &[usize],
+    n: usize,
+    u: &[&[f64]],
+    coef: &[&[f64]],
+    k: usize,
+) {
+    let gain: [*const f64; M] = std::array::from_fn(|t| u[3 * k + t].as_ptr());
+    let cf: [&[f64]; M] = std::array::from_fn(|t| coef[3 * k + t]);
+    let width = |q: usize| starts[q + 1] - starts[q];
+    let mut q = 0;
+    while q < n {
+        let rows = if q + 1 < n { 2 } else { 1 };
+        let r: [*mut f64; 2] = std::array::from_fn(|i| pp.add(starts[(q + i).min(n - 1)]));
+        // No closures around the intrinsics here and below: a closure does not inherit the
+        // caller's target features, so they would not be inlined into it (measured: 16 % of a
+        // run in `from_fn`'s closures).
+        let mut c = [[_mm512_setzero_pd(); M]; 2];
+        for (i, ci) in c.iter_mut().enumerate() {
+            for (t, ct) in ci.iter_mut().enumerate() {
+                *ct = _mm512_set1_pd(cf[t][(q + i).min(n - 1)]);
+            }
+        }
+        let (w0, w1) = (width(q), if rows == 2 { width(q + 1) } else { 0 });
+        let both = if rows == 2 { w0.min(w1) } else { 0 };
+        // SAFETY (every chunk below): j + 8·chunks ≤ the row's width, a multiple of 8, and the
+        // gain vectors are at least as long as the widest row (checked by `check`).
+        row_chunks::<M, 2>(&r, &c, &gain, 0, both);
+        // What one row has beyond the other (or the whole last row when `n` is odd).
+        for (i, &wi) in [w0, w1].iter().enumerate().take(rows) {
+            row_chunks::<M, 1>(&[r[i]], &[c[i]], &gain, both, wi);
+        }
+        q += rows;
+    }
+}
+
+/// Columns `from..to` (multiples of 8) of `R` rows: 4 chunks at a time, then the 1 to 3 left
+/// in one go (so that even a short row has several chains in flight).
+///
+/// # Safety
+/// Every row must have `to` entries and every gain vector as many.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn row_chunks<const M: usize, const R: usize>(
+    rows: &[*mut f64; R],
+    c: &[[__m512d; M]; R],
+    gain: &[*const f64; M],
+    from: usize,
+    to: usize,
+) {
+    let mut j = from;
+    while j + 32 <= to {
+        chunks_512::<M, R, 4>(rows, c, gain, j);
+        j += 32;
+    }
+    match (to - j) / 8 {
+        3 => chunks_512::<M, R, 3>(rows, c, gain, j),
+        2 => chunks_512::<M, R, 2>(rows, c, gain, j),
+        1 => chunks_512::<M, R, 1>(rows, c, gain, j),
+        _ => {}
+    }
+}
+
+/// `C` chunks of 8 columns from column `j` of `R` rows: each entry
+/// `p ← fma(c_{M−1}, u_{M−1}[j], … fma(c_0, u_0[j], p))`, each chunk of gains loaded once.
+///
+/// # Safety
+/// Every row must have `j + 8·C` entries and every gain vector as many.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn chunks_512<const M: usize, const R: usize, const C: usize>(
+    rows: &[*mut f64; R],
+    c: &[[__m512d; M]; R],
+    gain: &[*const f64; M],
+    j: usize,
+) {
+    let mut a = [[_mm512_setzero_pd(); C]; R];
+    for (i, ai) in a.iter_mut().enumerate() {
+        for (h, v) in ai.iter_mut().enumerate() {
+            *v = _mm512_loadu_pd(rows[i].add(j + 8 * h));
+        }
+    }
+    #[allow(
+        clippy::needless_range_loop,
+        reason = "`h` picks the gain chunk and the accumulator of every row"
+    )]
+    for t in 0..M {
+        for h in 0..C {
+            let g = _mm512_loadu_pd(gain[t].add(j + 8 * h));
+            for i in 0..R {
+                a[i][h] = _mm512_fmadd_pd(c[i][t], g, a[i][h]);
+            }
+        }
+    }
+    for (i, ai) in a.iter().enumerate() {
+        for (h, &v) in ai.iter().enumerate() {
+            _mm512_storeu_pd(rows[i].add(j + 8 * h), v);
+        }
     }
 }
