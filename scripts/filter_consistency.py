@@ -5,12 +5,13 @@ variant the twins inside both 95% NEES intervals, the median pose and landmark N
 share of measurements the gate rejected and the median landmark RMSE.
 
     scripts/filter_consistency.py [--bin target/release/ceslam] [--seeds 20]
-        [--variants ekf,iekf,fej,iekf-inflate,iekf-stacked] [--steps-per-box 100] [--orbits 3]
-        [--candidates 20] [--iterations 2] [--out DIR]
+        [--variants ekf,iekf,fej,iekf-inflate,iekf-stacked,iekf-nonlinear,iekf-schmidt] [--steps-per-box 100] [--orbits 3]
+        [--candidates 20] [--iterations 2] [--jobs 1] [--out DIR]
 
 Every run is `ceslam run --backend cpu --threads 1 -q --json --seed S --orbits O
 --candidates N --iterations I --set timing.steps_per_box=K --set filter.variant=V`; the
-summaries are kept under DIR (a fresh temporary folder by default).
+summaries are kept under DIR (a fresh temporary folder by default). `--jobs J` runs J missions
+at a time (each on one thread); the table does not depend on it.
 """
 
 import argparse
@@ -19,6 +20,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 
@@ -61,11 +63,14 @@ def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--bin", default="target/release/ceslam")
     p.add_argument("--seeds", type=int, default=20)
-    p.add_argument("--variants", default="ekf,iekf,fej,iekf-inflate,iekf-stacked")
+    p.add_argument(
+        "--variants", default="ekf,iekf,fej,iekf-inflate,iekf-stacked,iekf-nonlinear,iekf-schmidt"
+    )
     p.add_argument("--steps-per-box", type=int, default=100)
     p.add_argument("--orbits", type=int, default=3)
     p.add_argument("--candidates", type=int, default=20)
     p.add_argument("--iterations", type=int, default=2)
+    p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--out", type=Path)
     args = p.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="filter-consistency-"))
@@ -76,9 +81,11 @@ def main():
     print("| variant | twins inside both 95% intervals | median pose NEES (5 dof) "
           "| median landmark NEES | measurements gated | median landmark RMSE |")
     print("|---|---|---|---|---|---|")
-    for variant in args.variants.split(","):
-        summaries = [run(args, variant, seed, out) for seed in range(1, args.seeds + 1)]
-        print(row(variant, summaries), flush=True)
+    with ThreadPoolExecutor(max_workers=max(args.jobs, 1)) as pool:
+        for variant in args.variants.split(","):
+            seeds = range(1, args.seeds + 1)
+            summaries = list(pool.map(lambda seed: run(args, variant, seed, out), seeds))
+            print(row(variant, summaries), flush=True)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::fsio::{self, io_err, Lock};
 use crate::mission::{MissionReport, Run, RunSummary};
+use crate::model::ekf::Variant;
 use crate::model::orbit::POSE;
 use crate::planning::ce::CeIteration;
 
@@ -177,6 +178,7 @@ pub fn consistency_warnings(report: &MissionReport) -> Vec<String> {
         )
     };
     let mut out = Vec::new();
+    let mut any_over = false;
     for (name, tw) in [
         ("controlled", &s.controlled),
         ("uncontrolled", &s.uncontrolled),
@@ -202,6 +204,7 @@ pub fn consistency_warnings(report: &MissionReport) -> Vec<String> {
                 ));
             }
         }
+        any_over |= over;
         if !outside.is_empty() {
             let why = if over {
                 "the filter is overconfident (errors larger than its covariance says)"
@@ -221,6 +224,15 @@ pub fn consistency_warnings(report: &MissionReport) -> Vec<String> {
                 tw.gate_rejected + tw.updates
             ));
         }
+    }
+    if any_over && report.config.filter.variant != Variant::IekfSchmidt {
+        out.push(
+            "for long sectors, filter.variant = \"iekf-schmidt\" keeps maps consistent far more \
+             often than the paper's \"ekf\" (30 of 40 twins inside both NEES intervals against 7 \
+             of 40 at timing.steps_per_box = 100, 20 seeds; docs/MODEL-DECISIONS.md, \"Filter \
+             variants\")"
+                .to_string(),
+        );
     }
     out
 }

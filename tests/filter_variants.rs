@@ -1,7 +1,7 @@
 //! `filter.variant` through the binary (MODEL-DECISIONS.md, "Filter variants"): a variant
 //! runs and its run folder records it, an unknown one is refused with the allowed names, the
 //! explicit default is the default run byte for byte, and on the long-sector scenario the
-//! variants end as the consistency table says.
+//! variants end as the consistency table says (seeds 14 and 12).
 
 mod common;
 use std::path::Path;
@@ -53,6 +53,7 @@ fn a_variant_is_run_and_recorded_and_an_unknown_one_refused() {
         "iekf-inflate",
         "iekf-stacked",
         "iekf-nonlinear",
+        "iekf-schmidt",
     ] {
         let s = run(
             &dir,
@@ -97,6 +98,7 @@ fn a_variant_is_run_and_recorded_and_an_unknown_one_refused() {
         "iekf-inflate",
         "iekf-stacked",
         "iekf-nonlinear",
+        "iekf-schmidt",
     ];
     let err = common::ceslam_refused(
         &dir,
@@ -202,4 +204,45 @@ fn the_stacked_update_holds_the_long_sector_seed_14() {
         assert_eq!(t["consistency"]["pose_inside"], true, "{twin}: {t}");
         assert_eq!(t["consistency"]["landmark_inside"], true, "{twin}: {t}");
     }
+}
+
+/// The long-sector set's seed 12 (3 optimisation orbits, `steps_per_box = 100`, the small
+/// planner): the uncontrolled twin of `iekf-nonlinear` ends with its map overconfident
+/// (landmark NEES 152.8 over 90 dof, outside the 95 % interval), moved in its common mode at a
+/// re-sighting after a blind stretch; `iekf-schmidt`, whose iterated steps leave the map alone,
+/// ends inside both intervals with nothing gated (pose NEES 4.85, landmark NEES 93.4;
+/// docs/MODEL-DECISIONS.md, "Filter variants", measured 2026-12-25).
+#[test]
+fn the_schmidt_update_keeps_the_long_sector_seed_12_map() {
+    let dir = common::Scratch::new("filter-variants", "schmidt");
+    let long = [
+        "--seed",
+        "12",
+        "--orbits",
+        "3",
+        "--threads",
+        "1",
+        "--set",
+        "timing.steps_per_box=100",
+    ];
+    let with = |variant: &str| {
+        let mut args = long.to_vec();
+        let set = format!("filter.variant={variant}");
+        args.extend(["--set", &set]);
+        run(&dir, variant, &args)["uncontrolled"].clone()
+    };
+    let nonlinear = with("iekf-nonlinear");
+    assert_eq!(
+        nonlinear["consistency"]["landmark_inside"], false,
+        "{nonlinear}"
+    );
+    let nees = nonlinear["landmark_nees"].as_f64().unwrap();
+    let upper = nonlinear["consistency"]["landmark_nees_interval"][1]
+        .as_f64()
+        .unwrap();
+    assert!(nees > upper, "overconfident: {nonlinear}");
+    let schmidt = with("iekf-schmidt");
+    assert_eq!(schmidt["consistency"]["pose_inside"], true, "{schmidt}");
+    assert_eq!(schmidt["consistency"]["landmark_inside"], true, "{schmidt}");
+    assert_eq!(schmidt["gate_rejected"], 0, "{schmidt}");
 }

@@ -399,6 +399,16 @@ fn long_sector_mission_reports_its_consistency() {
             let gate_line = lines.iter().any(|l| l.contains("innovation gate rejected"));
             assert_eq!(gate_line, rejected > 0, "{tw}: {err}");
         }
+        // An overconfident paper's EKF points to the variant that keeps long sectors
+        // consistent (once per run).
+        let over = err
+            .lines()
+            .any(|l| l.contains("the filter is overconfident"));
+        let hints = err
+            .lines()
+            .filter(|l| l.contains("filter.variant = \"iekf-schmidt\""))
+            .count();
+        assert_eq!(hints, usize::from(over), "{err}");
     }
     let nees = |s: &serde_json::Value| s["controlled"]["pose_nees"].as_f64().unwrap();
     let lm_nees = |s: &serde_json::Value| s["controlled"]["landmark_nees"].as_f64().unwrap();

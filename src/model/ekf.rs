@@ -47,9 +47,13 @@ pub enum Variant {
     /// linearisation error above [`NONLINEARITY_LEVEL`] ([`Limits::nonlinearity`]).
     #[serde(rename = "iekf-nonlinear")]
     IekfNonlinear,
+    /// [`Variant::IekfNonlinear`] whose iterated steps update the pose alone, the map's mean
+    /// and covariance kept: the Schmidt ("consider") update ([`Limits::schmidt`]).
+    #[serde(rename = "iekf-schmidt")]
+    IekfSchmidt,
 }
 
-crate::named::named!(Variant, "unknown filter variant", Variant::Ekf => "ekf", Variant::Iekf => "iekf", Variant::Fej => "fej", Variant::IekfInflate => "iekf-inflate", Variant::IekfStacked => "iekf-stacked", Variant::IekfNonlinear => "iekf-nonlinear");
+crate::named::named!(Variant, "unknown filter variant", Variant::Ekf => "ekf", Variant::Iekf => "iekf", Variant::Fej => "fej", Variant::IekfInflate => "iekf-inflate", Variant::IekfStacked => "iekf-stacked", Variant::IekfNonlinear => "iekf-nonlinear", Variant::IekfSchmidt => "iekf-schmidt");
 
 /// The linearisation error, `Σ e_i² / R_i` over the step's rows, above which
 /// [`Variant::IekfNonlinear`] iterates a step whose joint NIS did not ask for it.
@@ -173,7 +177,8 @@ impl Ekf {
             Variant::Iekf
             | Variant::IekfInflate
             | Variant::IekfStacked
-            | Variant::IekfNonlinear => {
+            | Variant::IekfNonlinear
+            | Variant::IekfSchmidt => {
                 let used = iterated_update(
                     params,
                     &mut self.x,
@@ -221,7 +226,8 @@ impl Ekf {
             | Variant::Iekf
             | Variant::IekfInflate
             | Variant::IekfStacked
-            | Variant::IekfNonlinear => jacobian_of(params, &s),
+            | Variant::IekfNonlinear
+            | Variant::IekfSchmidt => jacobian_of(params, &s),
         };
         let zhat = s.z(x[4]);
         (h, [z[0] - zhat[0], wrap(z[1] - zhat[1]), z[2] - zhat[2]])
@@ -319,7 +325,10 @@ impl Ekf {
         measurements: &[(usize, [f64; 3])],
         threshold: f64,
     ) -> (u64, u64) {
-        if !matches!(self.variant, Variant::IekfStacked | Variant::IekfNonlinear) {
+        if !matches!(
+            self.variant,
+            Variant::IekfStacked | Variant::IekfNonlinear | Variant::IekfSchmidt
+        ) {
             let applied = measurements
                 .iter()
                 .filter(|&&(slot, z)| self.update_gated(params, slot, z, threshold))
@@ -331,11 +340,12 @@ impl Ekf {
             gate: threshold,
             iterate: Iterate::Above(ITERATE_PROBABILITY),
             max_iterations: MAX_ITERATIONS,
-            nonlinearity: if self.variant == Variant::IekfNonlinear {
+            nonlinearity: if matches!(self.variant, Variant::IekfNonlinear | Variant::IekfSchmidt) {
                 NONLINEARITY_LEVEL
             } else {
                 f64::INFINITY
             },
+            schmidt: self.variant == Variant::IekfSchmidt,
         };
         let done = stacked_update(params, &mut self.x, &mut self.p, &slots, &zs, limits);
         self.linearisations += done.linearisations as u64;

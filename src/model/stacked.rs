@@ -33,6 +33,19 @@
 //! iterated when its linearisation error, the residuals at the one step's mean less their
 //! linear prediction from the prior, exceeds the level in units of `R`.
 //!
+//! **The Schmidt update of an iterated step** ([`Limits::schmidt`], `filter.variant =
+//! "iekf-schmidt"`): a step that is iterated (its prior is off, or its one step nonlinear)
+//! moves the pose alone: it is the full update, then the map rolled back. The pose's mean is
+//! the full update's, the map's mean stays, and the covariance is the full update's (linearised
+//! at the full update's final estimate) in every entry with a pose index and the prior's in the
+//! map block. That is the covariance of the estimator's error for the gain with its map rows
+//! zeroed (the Schmidt-Kalman "consider" filter, in Joseph form `(I − K₀H) P (I − K₀H)ᵀ +
+//! K₀RK₀ᵀ`; with the optimal pose rows the cross terms reduce to the full update's), so it stays
+//! consistent in the linear case while it discards what the step says about the map. Why: the
+//! long-sector map is lost in its common mode at a re-sighting whose pose prior is several σ
+//! off (MODEL-DECISIONS.md, "Where the remaining long-sector twins fail"), and a common
+//! translation of chaser and map is not observable afterwards.
+//!
 //! **The iteration** is [`super::iterated`]'s over the stacked rows: iteration `i` is the
 //! stacked EKF update of `x̂`, `P` with `H_i = ∂h/∂x (x_i)` and
 //! `ν_i = z − h(x_i) − H_i (x̂ − x_i)`, so `x_GN = x̂ + P H_iᵀ S_i⁻¹ ν_i`, and the next estimate
@@ -267,6 +280,10 @@ pub struct Limits {
     /// A step not iterated by [`Limits::iterate`] is iterated when the linearisation error of
     /// its one Gauss-Newton step (module docs) exceeds this (`+∞`: never).
     pub nonlinearity: f64,
+    /// An iterated step updates the pose alone (`filter.variant = "iekf-schmidt"`): the pose's
+    /// mean, its covariance and its cross-covariance with the map as the full update gives
+    /// them, the map's mean and covariance as they were (module docs).
+    pub schmidt: bool,
 }
 
 /// When [`stacked_update`] iterates a step.
@@ -300,7 +317,7 @@ pub fn stacked_update(
     let mut kept = vec![true; slots.len()];
     let mut linearisations = 0;
     let x0 = x.to_vec();
-    let (xf, active_slots, active_z) = loop {
+    let (mut xf, active_slots, active_z, iterated) = loop {
         let (s, z): (Vec<usize>, Vec<[f64; 3]>) = slots
             .iter()
             .zip(zs)
@@ -326,6 +343,7 @@ pub fn stacked_update(
         let cap = if iterated { limits.max_iterations } else { 1 };
         let (mut xf, used) = iterate(params, &x0, p, &s, &z, cap);
         linearisations += used;
+        let mut iterated = iterated;
         if !iterated
             && limits.max_iterations > 1
             && limits.nonlinearity.is_finite()
@@ -334,16 +352,17 @@ pub fn stacked_update(
             let (x2, used) = iterate(params, &x0, p, &s, &z, limits.max_iterations);
             linearisations += used;
             xf = x2;
+            iterated = true;
         }
         if !threshold.is_finite() {
-            break (xf, s, z);
+            break (xf, s, z, iterated);
         }
         let nis = nis_at(params, &x0, p, &xf, &s, &z);
         let failed: Vec<usize> = (0..s.len())
             .filter(|&j| nis[j].is_nan() || nis[j] > threshold)
             .collect();
         if failed.is_empty() {
-            break (xf, s, z);
+            break (xf, s, z, iterated);
         }
         let positions: Vec<usize> = (0..slots.len()).filter(|&i| kept[i]).collect();
         for j in failed {
@@ -360,6 +379,11 @@ pub fn stacked_update(
     let mut s = &h * &pkk * h.transpose();
     add_noise(params, &mut s);
     linearisations += 1;
+    // The Schmidt update keeps the map's mean (and below its covariance).
+    let schmidt = limits.schmidt && iterated;
+    if schmidt {
+        xf[POSE..].copy_from_slice(&x0[POSE..]);
+    }
     x.copy_from_slice(&xf);
     let Some(ch) = s.cholesky() else {
         return Outcome {
@@ -376,7 +400,9 @@ pub fn stacked_update(
         };
     };
     for i in 0..n {
-        for j in 0..=i {
+        // The Schmidt update: only the entries with a pose index (`j ≤ i`, so `j < POSE`).
+        let cols = if schmidt { (i + 1).min(POSE) } else { i + 1 };
+        for j in 0..cols {
             p[row(i) + j] -= b.column(i).dot(&b.column(j));
         }
     }

@@ -14,6 +14,7 @@ fn limits(gate: f64, iterate: Iterate) -> Limits {
         iterate,
         max_iterations: MAX_ITERATIONS,
         nonlinearity: f64::INFINITY,
+        schmidt: false,
     }
 }
 
@@ -411,4 +412,63 @@ fn a_nonlinear_step_is_iterated_though_its_joint_nis_is_small() {
     let (mut xs, mut ps) = (narrow.x.clone(), narrow.p.clone());
     stacked_update(&params, &mut xs, &mut ps, &[1], &zs, above);
     assert_eq!((x, p), (xs, ps));
+}
+
+/// The Schmidt update of an iterated step: the full update, then the map rolled back. The
+/// pose's mean and every covariance entry with a pose index are the full update's bits, the
+/// map's mean and covariance the prior's; and the covariance equals the Joseph form of the
+/// gain with its map rows zeroed, `(I − K₀ H) P (I − K₀ H)ᵀ + K₀ R K₀ᵀ` with `H` at the full
+/// update's estimate (dense: the covariance of that estimator's error). A step not iterated is
+/// the full update.
+#[test]
+fn the_schmidt_update_keeps_the_map() {
+    let params = Params::from_config(&Config::default()).unwrap();
+    let ekf = belief(&params);
+    let n = ekf.dim();
+    let slots = [0, 2];
+    let z = offsets(&params, &ekf.x, &slots, [0.4, 0.05, 0.03]);
+    let run = |lim: Limits| {
+        let (mut x, mut p) = (ekf.x.clone(), ekf.p.clone());
+        let done = stacked_update(&params, &mut x, &mut p, &slots, &z, lim);
+        (x, p, done)
+    };
+    let (xf, pf, _) = run(always(f64::INFINITY));
+    let (xs, ps, done) = run(Limits {
+        schmidt: true,
+        ..always(f64::INFINITY)
+    });
+    assert!(done.linearisations > 2, "{done:?}");
+    assert_eq!(&xs[..POSE], &xf[..POSE], "the pose as the full update's");
+    assert_eq!(&xs[POSE..], &ekf.x[POSE..], "the map's mean kept");
+    assert!(
+        xf[POSE..].iter().zip(&ekf.x[POSE..]).any(|(a, b)| a != b),
+        "the full update moves the map"
+    );
+    let (p0, got, full) = (unpack(&ekf.p, n), unpack(&ps, n), unpack(&pf, n));
+    for i in 0..n {
+        for j in 0..=i {
+            let want = if j < POSE { full[(i, j)] } else { p0[(i, j)] };
+            assert_eq!(got[(i, j)], want, "P({i}, {j})");
+        }
+    }
+    // Dense: H at the full update's estimate, where its covariance is linearised.
+    let hm = dense_h(&params, &xf, &slots);
+    let r = dense_r(&params, slots.len());
+    let mut k0 = dense_gain(&p0, &hm, &r);
+    for i in POSE..n {
+        k0.row_mut(i).fill(0.0);
+    }
+    let a = DMatrix::identity(n, n) - &k0 * &hm;
+    let joseph = &a * &p0 * a.transpose() + &k0 * &r * k0.transpose();
+    let dp = (&got - &joseph).amax();
+    assert!(dp < 1e-10 * p0.amax(), "dp {dp}");
+    assert!(got.clone().cholesky().is_some(), "positive definite");
+    // Not iterated: the full update.
+    let never = Limits {
+        schmidt: true,
+        ..limits(f64::INFINITY, Iterate::Never)
+    };
+    let (xn, pn, _) = run(never);
+    let (xe, pe, _) = run(limits(f64::INFINITY, Iterate::Never));
+    assert_eq!((xn, pn), (xe, pe));
 }
