@@ -323,21 +323,14 @@ fn pass<T: Real, const B: usize>(p: &mut [T], layout: &Layout, gains: &[T], coef
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::filter::{joint_update, landmark_scratch, row, slot_base};
+    use crate::model::filter::{joint_update, landmark_scratch, pack, slot_base};
     use crate::model::kernel::Aligned;
     use rand::{Rng, SeedableRng};
 
     /// A random SPD packed triangle `A Aᵀ + n I` (canonical layout).
     fn random_spd(n: usize, rng: &mut impl Rng) -> Vec<f64> {
         let a = nalgebra::DMatrix::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0));
-        let m = &a * a.transpose() + nalgebra::DMatrix::identity(n, n) * (n as f64);
-        let mut v = vec![0.0; n * (n + 1) / 2];
-        for i in 0..n {
-            for j in 0..=i {
-                v[row(i) + j] = m[(i, j)];
-            }
-        }
-        v
+        pack(&(&a * a.transpose() + nalgebra::DMatrix::identity(n, n) * (n as f64)))
     }
 
     /// `H` rows and innovation of landmark `k` at mean `x`: random numbers moved by the mean,

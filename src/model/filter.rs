@@ -407,5 +407,14 @@ pub fn unpack(p: &[f64], n: usize) -> nalgebra::DMatrix<f64> {
     nalgebra::DMatrix::from_fn(n, n, |i, j| p[at(i, j)])
 }
 
+/// Packs the lower triangle of a dense square matrix (canonical layout), the inverse of
+/// [`unpack`] for a symmetric one.
+pub fn pack(m: &nalgebra::DMatrix<f64>) -> Vec<f64> {
+    let n = m.nrows();
+    (0..n)
+        .flat_map(|i| (0..=i).map(move |j| m[(i, j)]))
+        .collect()
+}
+
 #[cfg(test)]
 mod tests;

@@ -9,17 +9,6 @@ fn random_spd(n: usize, rng: &mut impl Rng) -> DMatrix<f64> {
     &a * a.transpose() + DMatrix::identity(n, n) * 0.5
 }
 
-fn pack(m: &DMatrix<f64>) -> Vec<f64> {
-    let n = m.nrows();
-    let mut v = vec![0.0; packed_len(n)];
-    for i in 0..n {
-        for j in 0..=i {
-            v[row(i) + j] = m[(i, j)];
-        }
-    }
-    v
-}
-
 /// `is_padded` says whether every row's width is a multiple of `PAD`, as the rows say.
 #[test]
 fn layouts_know_whether_they_are_padded() {
