@@ -4,7 +4,7 @@
 variant the twins inside both 95% NEES intervals, the median pose and landmark NEES, the
 share of measurements the gate rejected and the median landmark RMSE.
 
-    scripts/filter_consistency.py [--bin target/release/ceslam] [--seeds 20]
+    scripts/filter_consistency.py [--bin target/release/ceslam] [--seeds 20] [--first-seed 1]
         [--variants ekf,iekf,fej,iekf-inflate,iekf-stacked,iekf-nonlinear,iekf-schmidt] [--steps-per-box 100] [--orbits 3]
         [--candidates 20] [--iterations 2] [--jobs 1] [--out DIR]
 
@@ -63,6 +63,7 @@ def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--bin", default="target/release/ceslam")
     p.add_argument("--seeds", type=int, default=20)
+    p.add_argument("--first-seed", type=int, default=1)
     p.add_argument(
         "--variants", default="ekf,iekf,fej,iekf-inflate,iekf-stacked,iekf-nonlinear,iekf-schmidt"
     )
@@ -75,7 +76,8 @@ def main():
     args = p.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="filter-consistency-"))
     out.mkdir(parents=True, exist_ok=True)
-    print(f"seeds 1 to {args.seeds}, steps_per_box = {args.steps_per_box}, {args.orbits} "
+    last = args.first_seed + args.seeds - 1
+    print(f"seeds {args.first_seed} to {last}, steps_per_box = {args.steps_per_box}, {args.orbits} "
           f"optimisation orbits, {args.candidates} candidates × {args.iterations} iterations; "
           f"run folders in {out}")
     print("| variant | twins inside both 95% intervals | median pose NEES (5 dof) "
@@ -83,7 +85,7 @@ def main():
     print("|---|---|---|---|---|---|")
     with ThreadPoolExecutor(max_workers=max(args.jobs, 1)) as pool:
         for variant in args.variants.split(","):
-            seeds = range(1, args.seeds + 1)
+            seeds = range(args.first_seed, last + 1)
             summaries = list(pool.map(lambda seed: run(args, variant, seed, out), seeds))
             print(row(variant, summaries), flush=True)
 

@@ -94,8 +94,9 @@ pub unsafe fn pass_f64(p: &mut [f64], starts: &[usize], u: &[&[f64]], coef: &[&[
 /// unit (on AMD Zen 5, whose FMA units are 512 bits wide, the 128-bit pass ran at 16-18 % of
 /// the FMA probe's rate); here each chunk of gains is loaded once for both rows, and up to 4
 /// chunks of each row are in flight (8 independent chains of 6 FMAs, enough to cover a 4-cycle
-/// FMA latency on two units). The operations per entry are those of [`pass_f64`], so the bits
-/// are the same.
+/// FMA latency on two units). Both pairs of a block are applied to a pair of rows before the
+/// next two rows, so the rows come from L2 once per block, not once per pair. The operations
+/// per entry are those of [`pass_f64`], in the same order, so the bits are the same.
 ///
 /// # Safety
 /// The CPU must have AVX-512F, AVX2 and FMA.
@@ -110,59 +111,61 @@ pub unsafe fn pass_f64_avx512(
 ) {
     let n = check(p, starts, u, coef, nb);
     let pp = p.as_mut_ptr();
-    let mut k = 0;
-    while k < nb {
-        if k + 1 < nb {
-            sweep_512::<6>(pp, starts, n, u, coef, k);
-            k += 2;
-        } else {
-            sweep_512::<3>(pp, starts, n, u, coef, k);
-            k += 1;
+    let mut q = 0;
+    while q < n {
+        let rows = if q + 1 < n { 2 } else { 1 };
+        let mut k = 0;
+        while k < nb {
+            if k + 1 < nb {
+                rows_512::<6>(pp, starts, q, rows, u, coef, k);
+                k += 2;
+            } else {
+                rows_512::<3>(pp, starts, q, rows, u, coef, k);
+                k += 1;
+            }
         }
+        q += rows;
     }
 }
 
-/// One sweep of [`pass_f64_avx512`] over the triangle: the `M / 3` landmarks from `k` on (a
-/// pair, `M = 6`, or the last landmark of an odd block, `M = 3`), rows two at a time.
+/// Rows `q` and `q + 1` (or `q` alone, `rows = 1`) of [`pass_f64_avx512`] get the steps of the
+/// `M / 3` landmarks from `k` on (a pair, `M = 6`, or the last landmark of an odd block,
+/// `M = 3`).
 ///
 /// # Safety
 /// As [`pass_f64_avx512`], whose checks it relies on.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn sweep_512<const M: usize>(
+unsafe fn rows_512<const M: usize>(
     pp: *mut f64,
     starts: &[usize],
-    n: usize,
+    q: usize,
+    rows: usize,
     u: &[&[f64]],
     coef: &[&[f64]],
     k: usize,
 ) {
     let gain: [*const f64; M] = std::array::from_fn(|t| u[3 * k + t].as_ptr());
-    let cf: [&[f64]; M] = std::array::from_fn(|t| coef[3 * k + t]);
+    let last = q + rows - 1;
+    let r: [*mut f64; 2] = std::array::from_fn(|i| pp.add(starts[(q + i).min(last)]));
+    // No closures around the intrinsics here and below: a closure does not inherit the
+    // caller's target features, so they would not be inlined into it (measured: 16 % of a run
+    // in `from_fn`'s closures).
+    let mut c = [[_mm512_setzero_pd(); M]; 2];
+    for (i, ci) in c.iter_mut().enumerate() {
+        for (t, ct) in ci.iter_mut().enumerate() {
+            *ct = _mm512_set1_pd(coef[3 * k + t][(q + i).min(last)]);
+        }
+    }
     let width = |q: usize| starts[q + 1] - starts[q];
-    let mut q = 0;
-    while q < n {
-        let rows = if q + 1 < n { 2 } else { 1 };
-        let r: [*mut f64; 2] = std::array::from_fn(|i| pp.add(starts[(q + i).min(n - 1)]));
-        // No closures around the intrinsics here and below: a closure does not inherit the
-        // caller's target features, so they would not be inlined into it (measured: 16 % of a
-        // run in `from_fn`'s closures).
-        let mut c = [[_mm512_setzero_pd(); M]; 2];
-        for (i, ci) in c.iter_mut().enumerate() {
-            for (t, ct) in ci.iter_mut().enumerate() {
-                *ct = _mm512_set1_pd(cf[t][(q + i).min(n - 1)]);
-            }
-        }
-        let (w0, w1) = (width(q), if rows == 2 { width(q + 1) } else { 0 });
-        let both = if rows == 2 { w0.min(w1) } else { 0 };
-        // SAFETY (every chunk below): j + 8·chunks ≤ the row's width, a multiple of 8, and the
-        // gain vectors are at least as long as the widest row (checked by `check`).
-        row_chunks::<M, 2>(&r, &c, &gain, 0, both);
-        // What one row has beyond the other (or the whole last row when `n` is odd).
-        for (i, &wi) in [w0, w1].iter().enumerate().take(rows) {
-            row_chunks::<M, 1>(&[r[i]], &[c[i]], &gain, both, wi);
-        }
-        q += rows;
+    let (w0, w1) = (width(q), if rows == 2 { width(q + 1) } else { 0 });
+    let both = if rows == 2 { w0.min(w1) } else { 0 };
+    // SAFETY (every chunk below): j + 8·chunks ≤ the row's width, a multiple of 8, and the gain
+    // vectors are at least as long as the widest row (checked by `check`).
+    row_chunks::<M, 2>(&r, &c, &gain, 0, both);
+    // What one row has beyond the other (or the whole last row when `n` is odd).
+    for (i, &wi) in [w0, w1].iter().enumerate().take(rows) {
+        row_chunks::<M, 1>(&[r[i]], &[c[i]], &gain, both, wi);
     }
 }
 
