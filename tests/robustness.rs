@@ -399,14 +399,14 @@ fn long_sector_mission_reports_its_consistency() {
             let gate_line = lines.iter().any(|l| l.contains("innovation gate rejected"));
             assert_eq!(gate_line, rejected > 0, "{tw}: {err}");
         }
-        // An overconfident paper's EKF points to the variant that keeps long sectors
-        // consistent (once per run).
+        // An overconfident paper's EKF points to the variants that keep long sectors
+        // consistent more often (once per run).
         let over = err
             .lines()
             .any(|l| l.contains("the filter is overconfident"));
         let hints = err
             .lines()
-            .filter(|l| l.contains("filter.variant = \"iekf-schmidt\""))
+            .filter(|l| l.contains("filter.variant = \"iekf-nonlinear\""))
             .count();
         assert_eq!(hints, usize::from(over), "{err}");
     }

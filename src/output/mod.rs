@@ -230,12 +230,16 @@ pub fn consistency_warnings(report: &MissionReport) -> Vec<String> {
             ));
         }
     }
-    if any_over && report.config.filter.variant != Variant::IekfSchmidt {
+    let stacked = matches!(
+        report.config.filter.variant,
+        Variant::IekfStacked | Variant::IekfNonlinear | Variant::IekfSchmidt
+    );
+    if any_over && !stacked {
         out.push(
-            "for long sectors, filter.variant = \"iekf-schmidt\" keeps maps consistent far more \
-             often than the paper's \"ekf\" (30 of 40 twins inside both NEES intervals against 7 \
-             of 40 at timing.steps_per_box = 100, 20 seeds; docs/MODEL-DECISIONS.md, \"Filter \
-             variants\")"
+            "for long sectors, filter.variant = \"iekf-nonlinear\" keeps maps consistent far more \
+             often than the paper's \"ekf\": 51 of 80 twins inside both NEES intervals \
+             (\"iekf-schmidt\" 56, \"ekf\" 15) at timing.steps_per_box = 100, seeds 1 to 40 \
+             (docs/MODEL-DECISIONS.md, \"Filter variants\")"
                 .to_string(),
         );
     }
