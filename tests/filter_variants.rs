@@ -26,6 +26,26 @@ fn run(dir: &Path, name: &str, extra: &[&str]) -> serde_json::Value {
     serde_json::from_str(&text).unwrap()
 }
 
+/// A mission of the long-sector set (`seed`, 3 optimisation orbits, `steps_per_box = 100`, one
+/// thread, the small planner) with `filter.variant = variant`, into `dir/variant`; its
+/// `summary.json`.
+fn long_sector(dir: &Path, seed: u32, variant: &str) -> serde_json::Value {
+    let (seed, set) = (seed.to_string(), format!("filter.variant={variant}"));
+    let args = [
+        "--seed",
+        &seed,
+        "--orbits",
+        "3",
+        "--threads",
+        "1",
+        "--set",
+        "timing.steps_per_box=100",
+        "--set",
+        &set,
+    ];
+    run(dir, variant, &args)
+}
+
 fn config_toml(dir: &Path, name: &str) -> String {
     std::fs::read_to_string(dir.join(name).join("config.toml")).unwrap()
 }
@@ -173,26 +193,12 @@ fn the_explicit_ekf_is_the_default_run() {
 #[test]
 fn the_stacked_update_holds_the_long_sector_seed_14() {
     let dir = common::Scratch::new("filter-variants", "long-sector");
-    let long = [
-        "--seed",
-        "14",
-        "--orbits",
-        "3",
-        "--threads",
-        "1",
-        "--set",
-        "timing.steps_per_box=100",
-    ];
     let gated = |t: &serde_json::Value| {
         let r = t["gate_rejected"].as_f64().unwrap();
         r / (r + t["updates"].as_f64().unwrap())
     };
-    let mut ekf_args = long.to_vec();
-    ekf_args.extend(["--set", "filter.variant=ekf"]);
-    let ekf = run(&dir, "ekf", &ekf_args);
-    let mut stacked_args = long.to_vec();
-    stacked_args.extend(["--set", "filter.variant=iekf-stacked"]);
-    let stacked = run(&dir, "stacked", &stacked_args);
+    let ekf = long_sector(&dir, 14, "ekf");
+    let stacked = long_sector(&dir, 14, "iekf-stacked");
     for twin in ["controlled", "uncontrolled"] {
         let t = &ekf[twin];
         assert!(gated(t) > 0.005, "{twin}: {t}");
@@ -215,22 +221,7 @@ fn the_stacked_update_holds_the_long_sector_seed_14() {
 #[test]
 fn the_schmidt_update_keeps_the_long_sector_seed_12_map() {
     let dir = common::Scratch::new("filter-variants", "schmidt");
-    let long = [
-        "--seed",
-        "12",
-        "--orbits",
-        "3",
-        "--threads",
-        "1",
-        "--set",
-        "timing.steps_per_box=100",
-    ];
-    let with = |variant: &str| {
-        let mut args = long.to_vec();
-        let set = format!("filter.variant={variant}");
-        args.extend(["--set", &set]);
-        run(&dir, variant, &args)["uncontrolled"].clone()
-    };
+    let with = |variant: &str| long_sector(&dir, 12, variant)["uncontrolled"].clone();
     let nonlinear = with("iekf-nonlinear");
     assert_eq!(
         nonlinear["consistency"]["landmark_inside"], false,
