@@ -1,7 +1,7 @@
 //! `filter.variant` through the binary (MODEL-DECISIONS.md, "Filter variants"): a variant
 //! runs and its run folder records it, an unknown one is refused with the allowed names, the
 //! explicit default is the default run byte for byte, and on the long-sector scenario the
-//! variants end as the consistency table says (seeds 14 and 12).
+//! variants end as the consistency table says (seeds 14, 12 and 36).
 
 mod common;
 use std::path::Path;
@@ -236,4 +236,29 @@ fn the_schmidt_update_keeps_the_long_sector_seed_12_map() {
     assert_eq!(schmidt["consistency"]["pose_inside"], true, "{schmidt}");
     assert_eq!(schmidt["consistency"]["landmark_inside"], true, "{schmidt}");
     assert_eq!(schmidt["gate_rejected"], 0, "{schmidt}");
+}
+
+/// The long-sector set's seed 36: after 2,848 blind steps the uncontrolled twin re-sights the
+/// map with its heading 2.9σ off, and within a few steps its pose is confidently wrong. Without
+/// relocalisation `iekf-schmidt` kept it so (pose NEES 1.2e4, 39 % of the measurements gated,
+/// measured 2026-12-25 before it relocalised); it now widens the pose's prior at the step whose
+/// gate rejects half its measurements, and ends inside both intervals with at most 0.5 %
+/// gated (measured: one relocalisation, pose NEES 9.7, landmark NEES 91.9, 3 of 49,355
+/// gated; docs/MODEL-DECISIONS.md, "Filter variants").
+#[test]
+fn the_schmidt_update_relocalises_the_long_sector_seed_36_pose() {
+    let dir = common::Scratch::new("filter-variants", "relocalise");
+    let schmidt = long_sector(&dir, 36, "iekf-schmidt")["uncontrolled"].clone();
+    assert!(
+        schmidt["relocalisations"].as_u64().unwrap() >= 1,
+        "{schmidt}"
+    );
+    assert_eq!(schmidt["consistency"]["pose_inside"], true, "{schmidt}");
+    assert_eq!(schmidt["consistency"]["landmark_inside"], true, "{schmidt}");
+    let rejected = schmidt["gate_rejected"].as_f64().unwrap();
+    let updates = schmidt["updates"].as_f64().unwrap();
+    assert!(rejected <= 0.005 * (rejected + updates), "{schmidt}");
+    // Every other variant reports the field, as 0.
+    let ekf = run(&dir, "ekf", &["--seed", "36"]);
+    assert_eq!(ekf["uncontrolled"]["relocalisations"], 0, "{ekf}");
 }

@@ -406,7 +406,7 @@ fn long_sector_mission_reports_its_consistency() {
             .any(|l| l.contains("the filter is overconfident"));
         let hints = err
             .lines()
-            .filter(|l| l.contains("filter.variant = \"iekf-nonlinear\""))
+            .filter(|l| l.contains("filter.variant = \"iekf-schmidt\""))
             .count();
         assert_eq!(hints, usize::from(over), "{err}");
     }

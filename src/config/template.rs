@@ -173,7 +173,7 @@ pub(super) fn keys(c: &Config) -> Vec<Key> {
             "filter",
             "variant",
             toml_value(&f.variant),
-            "The mission filter's measurement update: \"ekf\" (the paper's), \"iekf\" (iterated: re-linearised at the updated estimate), \"fej\" (first-estimate Jacobians), \"iekf-inflate\" (iekf after inflating the pose's covariance when a measurement's NIS exceeds χ²(3)'s 1 − 1e-6 quantile), \"iekf-stacked\" (every measurement of a step in one update, iterated when their joint NIS says the prior is off, the gate judged at its final estimate), \"iekf-nonlinear\" (iekf-stacked, also iterated when the one step's linearisation error exceeds the measurement noise) or \"iekf-schmidt\" (iekf-nonlinear whose iterated steps update the pose alone, the map's mean and covariance kept). The rollouts run the paper's EKF.",
+            "The mission filter's measurement update: \"ekf\" (the paper's), \"iekf\" (iterated: re-linearised at the updated estimate), \"fej\" (first-estimate Jacobians), \"iekf-inflate\" (iekf after inflating the pose's covariance when a measurement's NIS exceeds χ²(3)'s 1 − 1e-6 quantile), \"iekf-stacked\" (every measurement of a step in one update, iterated when their joint NIS says the prior is off, the gate judged at its final estimate), \"iekf-nonlinear\" (iekf-stacked, also iterated when the one step's linearisation error exceeds the measurement noise) or \"iekf-schmidt\" (iekf-nonlinear whose iterated steps update the pose alone, the map's mean and covariance kept, and which widens the pose's covariance and reruns a step whose gate rejects half its measurements or more: the one for long sectors). The rollouts run the paper's EKF.",
         ),
         k(
             "planner",

@@ -48,7 +48,9 @@ pub enum Variant {
     #[serde(rename = "iekf-nonlinear")]
     IekfNonlinear,
     /// [`Variant::IekfNonlinear`] whose iterated steps update the pose alone, the map's mean
-    /// and covariance kept: the Schmidt ("consider") update ([`Limits::schmidt`]).
+    /// and covariance kept: the Schmidt ("consider") update ([`Limits::schmidt`]); a step
+    /// whose gate rejects half its measurements or more widens the pose's covariance and is
+    /// rerun ([`Limits::relocalise`]).
     #[serde(rename = "iekf-schmidt")]
     IekfSchmidt,
 }
@@ -102,6 +104,9 @@ pub struct Ekf {
     pub linearisations: u64,
     /// Updates that inflated the pose's covariance first ([`Variant::IekfInflate`]).
     pub inflations: u64,
+    /// Steps whose pose prior was widened because the gate rejected half their measurements
+    /// or more ([`Variant::IekfSchmidt`]; [`Limits::relocalise`]).
+    pub relocalisations: u64,
 }
 
 impl Ekf {
@@ -125,6 +130,7 @@ impl Ekf {
             work: Work::default(),
             linearisations: 0,
             inflations: 0,
+            relocalisations: 0,
         }
     }
 
@@ -346,9 +352,11 @@ impl Ekf {
                 f64::INFINITY
             },
             schmidt: self.variant == Variant::IekfSchmidt,
+            relocalise: self.variant == Variant::IekfSchmidt,
         };
         let done = stacked_update(params, &mut self.x, &mut self.p, &slots, &zs, limits);
         self.linearisations += done.linearisations as u64;
+        self.relocalisations += u64::from(done.relocalised);
         let applied = done.kept.iter().filter(|&&k| k).count() as u64;
         (applied, measurements.len() as u64 - applied)
     }

@@ -46,6 +46,25 @@
 //! off (MODEL-DECISIONS.md, "Where the remaining long-sector twins fail"), and a common
 //! translation of chaser and map is not observable afterwards.
 //!
+//! **Relocalising a lost pose** ([`Limits::relocalise`], with the Schmidt update in
+//! `filter.variant = "iekf-schmidt"`): when the gate rejects half a step's measurements or
+//! more (two at least), it is the pose that is lost, not the measurements. In the long-sector
+//! twins that `"iekf-schmidt"` lost without it (seeds 36 and 38), a re-sighting after 1,600 to
+//! 2,800 blind steps found the heading 2.9σ off; within a few iterated steps the pose's σ fell
+//! to 0.07 with its error still above 1 length unit, and the gate then refused the landmarks
+//! that would have brought it back (57 % of them on seed 38, with up to 30 in view). Such a
+//! step widens the pose's block of `P` (its covariance; the cross-covariance with the map is
+//! kept, so `P` grows by a positive semi-definite term) by the factor that brings the step's
+//! joint NIS at the prior towards χ²(3m)'s [`RELOCALISE_PROBABILITY`] quantile, and reruns
+//! with every measurement, iterated (so, with `schmidt`, against the map held), once per step.
+//!
+//! **Turns.** The positions depend on φ through its cosine and sine, and the azimuth on
+//! `φ + θ` wrapped, so a pose with φ or θ a whole turn away gives the same measurements. An
+//! update that moves either angle by more than π (only a widened prior lets it: seed 38's
+//! relocalised step moved φ by +5.6 and θ by −6.0 rad, to within 0.7 rad of the truth's
+//! angles plus and minus 2π) keeps the prior's turn: the angle is moved by whole turns to within π
+//! of the prior's.
+//!
 //! **The iteration** is [`super::iterated`]'s over the stacked rows: iteration `i` is the
 //! stacked EKF update of `x̂`, `P` with `H_i = ∂h/∂x (x_i)` and
 //! `ν_i = z − h(x_i) − H_i (x̂ − x_i)`, so `x_GN = x̂ + P H_iᵀ S_i⁻¹ ν_i`, and the next estimate
@@ -65,6 +84,10 @@ use super::orbit::POSE;
 use super::params::{wrap, Params};
 use super::sensor::{jacobian_of, sight};
 
+/// The heading's and the sensor angle's entries of the state.
+const PHI: usize = 3;
+const THETA: usize = 4;
+
 /// What [`stacked_update`] did.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Outcome {
@@ -72,6 +95,8 @@ pub struct Outcome {
     pub kept: Vec<bool>,
     /// Linearisations run, over every rerun, the final covariance's included.
     pub linearisations: usize,
+    /// Whether the pose's prior was widened ([`Limits::relocalise`]).
+    pub relocalised: bool,
 }
 
 /// The entries of the state the step's measurements touch: the pose, then each slot's three.
@@ -268,6 +293,16 @@ fn nonlinearity(
     weighted_squares(params, errors)
 }
 
+/// An angle of `x` (φ or θ) more than π from the prior's `x0` is moved by whole turns to
+/// within π of it (module docs); an angle within π is left as it is, bit for bit.
+fn keep_turns(x0: &[f64], x: &mut [f64]) {
+    for i in [PHI, THETA] {
+        if (x[i] - x0[i]).abs() > std::f64::consts::PI {
+            x[i] = x0[i] + wrap(x[i] - x0[i]);
+        }
+    }
+}
+
 /// When [`stacked_update`] iterates, and what it gates.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Limits {
@@ -284,6 +319,50 @@ pub struct Limits {
     /// mean, its covariance and its cross-covariance with the map as the full update gives
     /// them, the map's mean and covariance as they were (module docs).
     pub schmidt: bool,
+    /// A step whose gate rejects half its measurements or more (two at least) widens the
+    /// pose's prior and is rerun (module docs).
+    pub relocalise: bool,
+}
+
+/// The χ²(3m) probability whose quantile [`Limits::relocalise`] brings a step's joint NIS to.
+pub const RELOCALISE_PROBABILITY: f64 = 0.99;
+/// Rounds of the relocalisation's search for its scale.
+const RELOCALISE_ROUNDS: usize = 4;
+/// The largest factor on the variances of a relocalised pose (σ × 100).
+pub const RELOCALISE_MAX: f64 = 1e4;
+
+/// Widens the pose's block of `p` (its covariance, not its cross-covariance with the map) by
+/// the factor `λ ≥ 1` that brings the step's joint NIS at the prior `x0` towards χ²(3m)'s
+/// [`RELOCALISE_PROBABILITY`] quantile: `λ ← λ·NIS(λ)/level`, from `λ = 1`, at most
+/// [`RELOCALISE_ROUNDS`] times and at most [`RELOCALISE_MAX`] (module docs). `P + (λ − 1)·P_pp`
+/// (on the pose block) is a sum of positive semi-definite matrices, so `p` stays a covariance.
+/// Returns `λ`.
+fn relocalise(
+    params: &Params<f64>,
+    x0: &[f64],
+    p: &mut [f64],
+    slots: &[usize],
+    zs: &[[f64; 3]],
+) -> f64 {
+    let level = crate::model::chi2::quantile(RELOCALISE_PROBABILITY, 3.0 * slots.len() as f64);
+    let pose: Vec<f64> = (0..POSE)
+        .flat_map(|i| (0..=i).map(move |j| row(i) + j))
+        .map(|e| p[e])
+        .collect();
+    let mut scale = 1.0_f64;
+    for _ in 0..RELOCALISE_ROUNDS {
+        let nis = joint_nis(params, x0, p, slots, zs);
+        // A NaN NIS (no Cholesky factor is `+∞`) stops the search where it is.
+        if nis.is_nan() || nis <= level || scale >= RELOCALISE_MAX {
+            break;
+        }
+        scale = (scale * nis / level).min(RELOCALISE_MAX);
+        let entries = (0..POSE).flat_map(|i| (0..=i).map(move |j| row(i) + j));
+        for (e, &v) in entries.zip(&pose) {
+            p[e] = scale * v;
+        }
+    }
+    scale
 }
 
 /// When [`stacked_update`] iterates a step.
@@ -317,6 +396,7 @@ pub fn stacked_update(
     let mut kept = vec![true; slots.len()];
     let mut linearisations = 0;
     let x0 = x.to_vec();
+    let mut relocalised = false;
     let (mut xf, active_slots, active_z, iterated) = loop {
         let (s, z): (Vec<usize>, Vec<[f64; 3]>) = slots
             .iter()
@@ -329,17 +409,21 @@ pub fn stacked_update(
             return Outcome {
                 kept,
                 linearisations,
+                relocalised,
             };
         }
+        // A relocalised step is iterated (a widened prior is the one-step linearisation's
+        // worst case) and, with `schmidt`, keeps the map.
         let iterated = limits.max_iterations > 1
-            && match limits.iterate {
-                Iterate::Always => true,
-                Iterate::Never => false,
-                Iterate::Above(prob) => {
-                    let level = crate::model::chi2::quantile(prob, 3.0 * s.len() as f64);
-                    joint_nis(params, &x0, p, &s, &z) > level
-                }
-            };
+            && (relocalised
+                || match limits.iterate {
+                    Iterate::Always => true,
+                    Iterate::Never => false,
+                    Iterate::Above(prob) => {
+                        let level = crate::model::chi2::quantile(prob, 3.0 * s.len() as f64);
+                        joint_nis(params, &x0, p, &s, &z) > level
+                    }
+                });
         let cap = if iterated { limits.max_iterations } else { 1 };
         let (mut xf, used) = iterate(params, &x0, p, &s, &z, cap);
         linearisations += used;
@@ -364,11 +448,21 @@ pub fn stacked_update(
         if failed.is_empty() {
             break (xf, s, z, iterated);
         }
+        // Half the step's measurements or more disagree with the prior: the pose is lost, not
+        // the measurements. Widen the pose's prior until the step agrees with it, once, and
+        // rerun with every measurement.
+        if limits.relocalise && !relocalised && s.len() >= 2 && 2 * failed.len() >= s.len() {
+            relocalised = true;
+            relocalise(params, &x0, p, &s, &z);
+            kept.iter_mut().for_each(|k| *k = true);
+            continue;
+        }
         let positions: Vec<usize> = (0..slots.len()).filter(|&i| kept[i]).collect();
         for j in failed {
             kept[positions[j]] = false;
         }
     };
+    keep_turns(&x0, &mut xf);
     // P ← P − (P Hᵀ) S⁻¹ (H P), linearised at the final estimate, iterated or not.
     let n = x.len();
     let idx = touched(&active_slots);
@@ -389,6 +483,7 @@ pub fn stacked_update(
         return Outcome {
             kept,
             linearisations,
+            relocalised,
         };
     };
     // B = L⁻¹ (H Pₖₙ): P ← P − Bᵀ B.
@@ -397,6 +492,7 @@ pub fn stacked_update(
         return Outcome {
             kept,
             linearisations,
+            relocalised,
         };
     };
     for i in 0..n {
@@ -409,6 +505,7 @@ pub fn stacked_update(
     Outcome {
         kept,
         linearisations,
+        relocalised,
     }
 }
 

@@ -121,6 +121,9 @@ pub struct TwinTotals {
     pub updates: u64,
     /// Measurements of mapped landmarks the innovation gate rejected, whole run.
     pub gate_rejected: u64,
+    /// Steps whose pose prior the filter widened because its gate rejected half their
+    /// measurements or more (`filter.variant = "iekf-schmidt"`; 0 otherwise), whole run.
+    pub relocalisations: u64,
     /// The end-of-run NEES against their two-sided 95% χ² intervals.
     pub consistency: Consistency,
 }
@@ -236,10 +239,10 @@ pub fn consistency_warnings(report: &MissionReport) -> Vec<String> {
     );
     if any_over && !stacked {
         out.push(
-            "for long sectors, filter.variant = \"iekf-nonlinear\" keeps maps consistent far more \
-             often than the paper's \"ekf\": 51 of 80 twins inside both NEES intervals \
-             (\"iekf-schmidt\" 56, \"ekf\" 15) at timing.steps_per_box = 100, seeds 1 to 40 \
-             (docs/MODEL-DECISIONS.md, \"Filter variants\")"
+            "for long sectors, filter.variant = \"iekf-schmidt\" keeps maps consistent far more \
+             often than the paper's \"ekf\": 91 of 120 twins inside both NEES intervals, 0.004% of \
+             measurements gated (\"iekf-nonlinear\" 75, \"ekf\" 26) at timing.steps_per_box = \
+             100, seeds 1 to 60 (docs/MODEL-DECISIONS.md, \"Filter variants\")"
                 .to_string(),
         );
     }
@@ -399,6 +402,7 @@ impl Summary {
                 landmark_nees,
                 updates: run.updates,
                 gate_rejected: run.rejected,
+                relocalisations: run.ekf.relocalisations,
                 consistency,
             }
         };

@@ -15,6 +15,7 @@ fn limits(gate: f64, iterate: Iterate) -> Limits {
         max_iterations: MAX_ITERATIONS,
         nonlinearity: f64::INFINITY,
         schmidt: false,
+        relocalise: false,
     }
 }
 
@@ -471,4 +472,97 @@ fn the_schmidt_update_keeps_the_map() {
     let (xn, pn, _) = run(never);
     let (xe, pe, _) = run(limits(f64::INFINITY, Iterate::Never));
     assert_eq!((xn, pn), (xe, pe));
+}
+
+/// A map known tightly and a pose prior 30σ off it (along the observable directions: `θ − φ`
+/// is in the null space of every `H`): every measurement fails the gate, so the step widens
+/// the pose's prior, relocalises the pose against the map and keeps the map; a
+/// step where fewer than half fail is the update without relocalisation, bit for bit.
+#[test]
+fn a_lost_pose_is_relocalised_against_the_map() {
+    let params = Params::from_config(&Config::default()).unwrap();
+    let mut ekf = Ekf::new([0.0, 29.2, 0.0, 0.0, 0.0], [0.01; POSE], 3);
+    ekf.augment(&params, 0, [28.0, 0.01, -0.02]);
+    ekf.augment(&params, 1, [27.5, -0.03, 0.05]);
+    ekf.augment(&params, 2, [29.1, 0.06, 0.01]);
+    let n = ekf.dim();
+    let slots = [0, 1, 2];
+    let mut truth = ekf.x.clone();
+    for (t, d) in truth.iter_mut().zip([0.3, -0.3, 0.2, 0.02, 0.02]) {
+        *t += d;
+    }
+    let z: Vec<[f64; 3]> = slots.iter().map(|&s| h_of(&params, &truth, s)).collect();
+    let gate = crate::model::chi2::quantile(1.0 - 1e-6, 3.0);
+    let schmidt = Limits {
+        schmidt: true,
+        nonlinearity: crate::model::ekf::NONLINEARITY_LEVEL,
+        ..limits(gate, Iterate::Above(ITERATE_PROBABILITY))
+    };
+    let run = |lim: Limits, z: &[[f64; 3]]| {
+        let (mut x, mut p) = (ekf.x.clone(), ekf.p.clone());
+        let done = stacked_update(&params, &mut x, &mut p, &slots, z, lim);
+        (x, p, done)
+    };
+    let (x0, p0, lost) = run(schmidt, &z);
+    assert_eq!(lost.kept, [false; 3], "{lost:?}");
+    assert!(!lost.relocalised);
+    assert_eq!((&x0, &p0), (&ekf.x, &ekf.p), "nothing applied");
+    let relocalise = Limits {
+        relocalise: true,
+        ..schmidt
+    };
+    let (x, p, done) = run(relocalise, &z);
+    assert!(done.relocalised, "{done:?}");
+    assert_eq!(done.kept, [true; 3], "{done:?}");
+    let error = |x: &[f64]| {
+        (0..POSE)
+            .map(|i| (x[i] - truth[i]).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let (before, after) = (error(&ekf.x), error(&x));
+    assert!(after < before / 3.0, "pose error {before} → {after}");
+    assert_eq!(&x[POSE..], &ekf.x[POSE..], "the map's mean kept");
+    let (pm, pr) = (unpack(&p, n), unpack(&ekf.p, n));
+    for i in POSE..n {
+        for j in POSE..=i {
+            assert_eq!(pm[(i, j)], pr[(i, j)], "P({i}, {j}) of the map kept");
+        }
+    }
+    assert!(pm.clone().cholesky().is_some(), "positive definite");
+    let nees = {
+        let e = DVector::from_fn(POSE, |i, _| x[i] - truth[i]);
+        let pp = pm.view((0, 0), (POSE, POSE)).into_owned();
+        (e.transpose() * pp.try_inverse().unwrap() * &e)[(0, 0)]
+    };
+    eprintln!("nees {nees}");
+    assert!(
+        nees < 25.0,
+        "pose NEES {nees} against the relocalised covariance"
+    );
+    // One measurement of three off (a third fail): no relocalisation, the same bits.
+    let mut one_off = offsets(&params, &ekf.x, &slots, [0.0; 3]);
+    one_off[1] = z[1];
+    let (xa, pa, a) = run(relocalise, &one_off);
+    let (xb, pb, b) = run(schmidt, &one_off);
+    assert_eq!(a.kept, [true, false, true], "{a:?}");
+    assert!(!a.relocalised);
+    assert_eq!((xa, pa, a), (xb, pb, b));
+}
+
+/// An angle an update moved by more than π goes back by whole turns to within π of the
+/// prior's; one moved by less, and every other entry, keeps its bits.
+#[test]
+fn an_angle_keeps_the_prior_turn() {
+    let x0 = [1.0, 29.0, 0.5, 40.0, 0.3, 2.0];
+    let mut x = [1.5, 28.0, 0.4, 40.0 + 5.6, 0.3 - 6.05, 9.0];
+    keep_turns(&x0, &mut x);
+    let tau = std::f64::consts::TAU;
+    assert!((x[3] - (40.0 + 5.6 - tau)).abs() < 1e-12, "{x:?}");
+    assert!((x[4] - (0.3 - 6.05 + tau)).abs() < 1e-12, "{x:?}");
+    assert_eq!([x[0], x[1], x[2], x[5]], [1.5, 28.0, 0.4, 9.0]);
+    let near = [1.5, 28.0, 0.4, 40.0 + 3.1, 0.3 - 3.1, 9.0];
+    let mut y = near;
+    keep_turns(&x0, &mut y);
+    assert_eq!(y, near);
 }
