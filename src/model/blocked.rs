@@ -177,13 +177,21 @@ fn body<T: Real>(
     }
     // From the diagonal down: the stored entry `(i, sc)` of each row, row by row (a column at a
     // time touched a new cache line per entry: a quarter of this function's time at 30
-    // landmarks).
+    // landmarks). The columns in increasing state order, so that row `i`'s are a prefix (those
+    // with `sc ≤ i`), found by one pointer moving down with `i`.
+    let mut order: [(usize, usize); POSE + 3 * MAX_BLOCK] = [(0, 0); POSE + 3 * MAX_BLOCK];
+    for (m, o) in order[..cols].iter_mut().enumerate() {
+        *o = (state[m], m * w);
+    }
+    order[..cols].sort_unstable();
+    let mut reach = 0;
     for i in 0..n {
+        while reach < cols && order[reach].0 <= i {
+            reach += 1;
+        }
         let row = &p[starts[i]..starts[i + 1]];
-        for (m, &sc) in state[..cols].iter().enumerate() {
-            if sc <= i {
-                panel[m * w + i] = row[sc];
-            }
+        for &(sc, at) in &order[..reach] {
+            panel[at + i] = row[sc];
         }
     }
     let mut inv = [[T::zero(); 3]; MAX_BLOCK];
@@ -247,15 +255,17 @@ fn body<T: Real>(
                 let col = &mut panel[m * w..m * w + n];
                 // Rows above the column's own: the stored entry is `(sc, i)`.
                 let cq = coef(sc);
+                // (Zipped iterators, not indices: without bounds checks these loops vectorise.)
                 let (above, below) = col.split_at_mut(sc);
-                for (i, e) in above.iter_mut().enumerate() {
-                    *e = cq[2].mul_add(b[2][i], cq[1].mul_add(b[1][i], cq[0].mul_add(b[0][i], *e)));
+                let bq = b[0][..sc].iter().zip(&b[1][..sc]).zip(&b[2][..sc]);
+                for (e, ((&b0, &b1), &b2)) in above.iter_mut().zip(bq) {
+                    *e = cq[2].mul_add(b2, cq[1].mul_add(b1, cq[0].mul_add(b0, *e)));
                 }
                 // From the diagonal down: the stored entry is `(i, sc)`.
                 let u = [b[0][sc], b[1][sc], b[2][sc]];
-                let (c0, c1, c2) = (&cv[0][sc..], &cv[1][sc..], &cv[2][sc..]);
-                for (d, e) in below.iter_mut().enumerate() {
-                    *e = c2[d].mul_add(u[2], c1[d].mul_add(u[1], c0[d].mul_add(u[0], *e)));
+                let cs = cv[0][sc..].iter().zip(&cv[1][sc..]).zip(&cv[2][sc..]);
+                for (e, ((&c0, &c1), &c2)) in below.iter_mut().zip(cs) {
+                    *e = c2.mul_add(u[2], c1.mul_add(u[1], c0.mul_add(u[0], *e)));
                 }
             }
         }
