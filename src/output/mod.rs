@@ -240,7 +240,7 @@ pub fn consistency_warnings(report: &MissionReport) -> Vec<String> {
     if any_over && !stacked {
         out.push(
             "for long sectors, filter.variant = \"iekf-schmidt\" keeps maps consistent far more \
-             often than the paper's \"ekf\": 91 of 120 twins inside both NEES intervals, 0.004% of \
+             often than the paper's \"ekf\": 93 of 120 twins inside both NEES intervals, 0.004% of \
              measurements gated (\"iekf-nonlinear\" 75, \"ekf\" 26) at timing.steps_per_box = \
              100, seeds 1 to 60 (docs/MODEL-DECISIONS.md, \"Filter variants\")"
                 .to_string(),

@@ -535,10 +535,10 @@ fn a_lost_pose_is_relocalised_against_the_map() {
         let pp = pm.view((0, 0), (POSE, POSE)).into_owned();
         (e.transpose() * pp.try_inverse().unwrap() * &e)[(0, 0)]
     };
-    eprintln!("nees {nees}");
+    let bound = crate::model::chi2::quantile(0.999, POSE as f64);
     assert!(
-        nees < 25.0,
-        "pose NEES {nees} against the relocalised covariance"
+        nees < bound,
+        "pose NEES {nees} against the relocalised covariance, χ²(5)'s 99.9% quantile {bound}"
     );
     // One measurement of three off (a third fail): no relocalisation, the same bits.
     let mut one_off = offsets(&params, &ekf.x, &slots, [0.0; 3]);
