@@ -276,7 +276,7 @@ impl RunData {
     }
 
     /// The trace of the landmark covariance after every step, by replaying the filter on the
-    /// run's measurements and rates exactly as the mission ran it (`src/mission.rs`,
+    /// run's measurements and rates exactly as the mission ran it (`src/mission/twin.rs`,
     /// `Run::advance`): predict with the step's `ω_θ`, update with the measured mapped
     /// landmarks in slot order (the run's `filter.variant`, behind its gate), then map the new
     /// ones in id order.
