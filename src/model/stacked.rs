@@ -336,19 +336,12 @@ pub const RELOCALISE_MAX: f64 = 1e4;
 /// [`RELOCALISE_PROBABILITY`] quantile: `λ ← λ·NIS(λ)/level`, from `λ = 1`, at most
 /// [`RELOCALISE_ROUNDS`] times and at most [`RELOCALISE_MAX`] (module docs). `P + (λ − 1)·P_pp`
 /// (on the pose block) is a sum of positive semi-definite matrices, so `p` stays a covariance.
-/// Returns `λ`.
-fn relocalise(
-    params: &Params<f64>,
-    x0: &[f64],
-    p: &mut [f64],
-    slots: &[usize],
-    zs: &[[f64; 3]],
-) -> f64 {
+fn relocalise(params: &Params<f64>, x0: &[f64], p: &mut [f64], slots: &[usize], zs: &[[f64; 3]]) {
     let level = crate::model::chi2::quantile(RELOCALISE_PROBABILITY, 3.0 * slots.len() as f64);
-    let pose: Vec<f64> = (0..POSE)
+    let entries: Vec<usize> = (0..POSE)
         .flat_map(|i| (0..=i).map(move |j| row(i) + j))
-        .map(|e| p[e])
         .collect();
+    let pose: Vec<f64> = entries.iter().map(|&e| p[e]).collect();
     let mut scale = 1.0_f64;
     for _ in 0..RELOCALISE_ROUNDS {
         let nis = joint_nis(params, x0, p, slots, zs);
@@ -357,12 +350,10 @@ fn relocalise(
             break;
         }
         scale = (scale * nis / level).min(RELOCALISE_MAX);
-        let entries = (0..POSE).flat_map(|i| (0..=i).map(move |j| row(i) + j));
-        for (e, &v) in entries.zip(&pose) {
+        for (&e, &v) in entries.iter().zip(&pose) {
             p[e] = scale * v;
         }
     }
-    scale
 }
 
 /// When [`stacked_update`] iterates a step.
