@@ -1,6 +1,7 @@
 //! The CPU evaluator allocates nothing per candidate: its scratches (one per worker thread)
-//! are kept across candidates and evaluations, and a candidate's accelerations are converted
-//! into a buffer of the scratch. Counted with a counting global allocator, one test in this
+//! are kept across candidates and evaluations and sized for the problem before each batch
+//! (whichever worker the pool gives which candidate), and a candidate's accelerations are
+//! converted into a buffer of the scratch. Counted with a counting global allocator, one test in this
 //! binary so that no other test allocates while it counts.
 
 #![allow(
@@ -87,19 +88,20 @@ fn a_second_evaluation_allocates_nothing_per_candidate() {
             for threads in [1, 2] {
                 let mut cpu = CpuEvaluator::new(precision, threads).unwrap();
                 let mut costs = vec![0.0; big];
-                // Warm: every worker's scratch built and grown to its sizes (each thread has
-                // scored some candidates, with all but certainty, after three batches).
-                for _ in 0..3 {
-                    cpu.evaluate(&problem, 1, &candidates, &mut costs).unwrap();
-                }
-                let feasible = costs.iter().filter(|c| c.is_finite()).count();
-                assert!(feasible > big / 2, "{cost:?} {mode:?}: {feasible} feasible");
+                // One candidate first: every worker's scratch is built and sized for the
+                // problem, though one worker at least has scored nothing (an earlier version
+                // sized a scratch on its worker's first sample, and allocated in a later
+                // batch when the pool had left a worker idle in the warm-up: CI, 2026-12-25).
+                cpu.evaluate(&problem, 1, &candidates[..m], &mut costs[..1])
+                    .unwrap();
                 let mut counts = Vec::new();
                 for k in [8, big] {
                     let (cands, out) = (&candidates[..k * m], &mut costs[..k]);
                     let n = allocations(|| cpu.evaluate(&problem, 2, cands, out).unwrap());
                     counts.push(n);
                 }
+                let feasible = costs.iter().filter(|c| c.is_finite()).count();
+                assert!(feasible > big / 2, "{cost:?} {mode:?}: {feasible} feasible");
                 let case = format!("{cost:?} {mode:?} {precision:?} {threads} threads");
                 eprintln!("{case}: allocations for 8 and {big} candidates: {counts:?}");
                 assert!(

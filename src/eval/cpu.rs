@@ -68,10 +68,13 @@ impl<T: Real> Scratches<T> {
         slot
     }
 
-    /// Makes every worker's scratch fit (before a batch: so that no worker builds one in it).
-    fn fit(&self, n: usize, block: usize) {
+    /// Makes every worker's scratch fit `problem` (before a batch: so that no worker builds
+    /// or grows one in it, whichever candidates the pool gives it).
+    fn fit(&self, problem: &SectorProblem, d: &SectorData<T>, block: usize) {
         for worker in 0..self.0.len() {
-            drop(self.get(worker, n, block));
+            let mut slot = self.get(worker, d.n, block);
+            let s = slot.as_mut().expect("filled by `get`");
+            s.fit(d, problem.boxes, problem.samples as usize);
         }
     }
 }
@@ -227,8 +230,8 @@ impl Evaluator for CpuEvaluator {
             let (candidates, costs) = (r.candidates, &mut *r.costs);
             let (d64, d32) = (&problem.f64, &problem.f32);
             match precision {
-                Precision::F64 => s64.fit(d64.n, block),
-                Precision::F32 => s32.fit(d32.n, block),
+                Precision::F64 => s64.fit(problem, d64, block),
+                Precision::F32 => s32.fit(problem, d32, block),
             }
             self.pool.install(|| match precision {
                 Precision::F64 => batch(

@@ -88,6 +88,19 @@ impl<T: Real> Scratch<T> {
         self.block
     }
 
+    /// Sizes every buffer a rollout of `d` with `boxes` accelerations and `samples` samples
+    /// uses (the fast path's included), so that scoring a batch grows nothing whichever
+    /// candidates this scratch's worker is given ([`crate::eval::cpu`] calls it for every
+    /// worker before a batch). `d` must have the dimension the scratch was built for.
+    pub fn fit(&mut self, d: &SectorData<T>, boxes: usize, samples: usize) {
+        assert_eq!(d.n, self.n(), "a scratch built for this state dimension");
+        hold(&mut self.eta, boxes);
+        hold(&mut self.terminal, samples);
+        hold(&mut self.seen, samples);
+        hold(&mut self.order, samples);
+        self.fast.fit(d.n, d.landmarks, d.steps);
+    }
+
     /// The buffer [`crate::eval::cpu::score`] converts a candidate's accelerations into,
     /// taken out of the scratch (put it back with [`Scratch::put_eta`] to keep its capacity).
     pub fn take_eta(&mut self) -> Vec<T> {
@@ -116,6 +129,11 @@ impl<T: Real> Scratch<T> {
         }
         out
     }
+}
+
+/// Makes `v`'s capacity at least `capacity` (its contents kept).
+fn hold<V>(v: &mut Vec<V>, capacity: usize) {
+    v.reserve(capacity.saturating_sub(v.len()));
 }
 
 /// What a rollout reports: its cost and the landmark-steps under observation.

@@ -64,6 +64,45 @@ pub struct TruthScratch<T> {
     exact_steps: u64,
 }
 
+impl<T: Real> TruthScratch<T> {
+    /// Sizes every buffer for a rollout of state dimension `n` with `landmarks` landmarks
+    /// over `steps` steps: the one place the fast path's buffers are sized, called by each
+    /// sample and, before a batch, for every worker ([`super::rollout::Scratch::fit`]), so
+    /// that no buffer grows inside a batch whichever worker scores which candidate.
+    pub(super) fn fit(&mut self, n: usize, landmarks: usize, steps: usize) {
+        let init_blocks = n.div_ceil(4);
+        let blocks = init_blocks + 2 * steps;
+        self.ctr.resize(blocks, [0; 4]);
+        self.words.resize(blocks, [0; 4]);
+        self.init_normals.resize(4 * init_blocks, 0.0);
+        self.z.resize(4 * init_blocks, T::zero());
+        self.truth.clear();
+        self.truth.reserve(n);
+        for lm in &mut self.lm {
+            lm.resize(landmarks, T::zero());
+        }
+        self.frame.fit(landmarks);
+        self.flags.resize(landmarks, 0);
+        for v in [
+            &mut self.bm_u,
+            &mut self.bm_ang,
+            &mut self.bm_cos,
+            &mut self.bm_sin,
+        ] {
+            v.resize(3 * steps, 0.0);
+        }
+        self.noise.resize(steps, [0.0; POSE]);
+        for v in [
+            &mut self.heading,
+            &mut self.heading_sin,
+            &mut self.heading_cos,
+        ] {
+            v.resize(steps, 0.0);
+        }
+        self.omega.resize(steps, T::zero());
+    }
+}
+
 impl<T> TruthScratch<T> {
     /// The share of the steps run with this scratch that the exact pose was advanced through
     /// (the fallback of the screen; 0 before any step).
@@ -363,9 +402,7 @@ fn tuo_sample_body<T: Real>(
     let init_blocks = n.div_ceil(4);
     // Counters: the init's blocks, then two per step (indexed writes into buffers sized once,
     // so that the loops are compiled into this version rather than called).
-    let blocks = init_blocks + 2 * steps;
-    s.ctr.resize(blocks, [0; 4]);
-    s.words.resize(blocks, [0; 4]);
+    s.fit(n, nl, steps);
     let init = Tuple::new(seed, sector, iteration, candidate, sample, 0);
     for (b, c) in s.ctr[..init_blocks].iter_mut().enumerate() {
         *c = init.counter(Stream::RolloutInit, b as u32);
@@ -380,12 +417,10 @@ fn tuo_sample_body<T: Real>(
     }
     let widen = |x: f32| T::of(f64::from(x));
     // Normals of the init: Box-Muller's bits, in lanes (`exact`).
-    s.init_normals.resize(4 * init_blocks, 0.0);
     match draws {
         Draws::Philox => exact::box_muller_many(&s.words[..init_blocks], &mut s.init_normals),
         Draws::Zero => s.init_normals.fill(0.0),
     }
-    s.z.resize(4 * init_blocks, T::zero());
     for (z, &v) in s.z.iter_mut().zip(&s.init_normals) {
         *z = widen(v);
     }
@@ -409,27 +444,19 @@ fn tuo_sample_body<T: Real>(
     approx_step_normals(step_words, draws, s);
     // Landmarks by coordinate (they do not move).
     for (c, lm) in s.lm.iter_mut().enumerate() {
-        lm.resize(nl, T::zero());
         for (i, x) in lm.iter_mut().enumerate() {
             *x = s.truth[POSE + 3 * i + c];
         }
     }
-    s.flags.resize(nl, 0);
     let p = &d.params;
     s.frame.fill(p, &s.lm);
     // ω per step (the same on both poses) and the approximate heading before each step.
-    s.omega.resize(steps, T::zero());
     let mut omega = d.omega0;
     for (k, w) in s.omega.iter_mut().enumerate() {
         omega = eta[k / d.steps_per_box].mul_add(p.dt, omega);
         *w = omega;
     }
     let ndt = p.n * p.dt;
-    s.heading.resize(steps, 0.0);
-    // Sized whether or not this sample takes the approximations: a thread's scratch then stops
-    // growing after its first sample (no allocation in a later evaluation).
-    s.heading_sin.resize(steps, 0.0);
-    s.heading_cos.resize(steps, 0.0);
     let mut phi = s.truth[3];
     for (h, v) in s.heading.iter_mut().zip(&s.noise[..steps]) {
         *h = phi.f64();
@@ -531,15 +558,13 @@ fn tuo_sample_body<T: Real>(
 #[inline(always)]
 fn approx_step_normals<T>(words: &[[u32; 4]], draws: Draws, s: &mut TruthScratch<T>) {
     let steps = words.len() / 2;
-    s.noise.resize(steps, [0.0; POSE]);
+    debug_assert_eq!(s.noise.len(), steps, "sized by `TruthScratch::fit`");
     if draws == Draws::Zero {
         s.noise.fill([0.0; POSE]);
         return;
     }
     // (Indexed writes into buffers sized once: no capacity check per element.)
-    let pairs = 3 * steps;
-    s.bm_u.resize(pairs, 0.0);
-    s.bm_ang.resize(pairs, 0.0);
+    debug_assert_eq!(s.bm_u.len(), 3 * steps, "sized by `TruthScratch::fit`");
     for (k, w) in words.chunks_exact(2).enumerate() {
         let (a, b) = (w[0], w[1]);
         for (j, (wu, wa)) in [(a[0], a[1]), (a[2], a[3]), (b[0], b[1])]
@@ -550,8 +575,6 @@ fn approx_step_normals<T>(words: &[[u32; 4]], draws: Draws, s: &mut TruthScratch
             s.bm_ang[3 * k + j] = f64::from(std::f32::consts::TAU * uniform_co(wa));
         }
     }
-    s.bm_cos.resize(pairs, 0.0);
-    s.bm_sin.resize(pairs, 0.0);
     approx::box_muller_many(&s.bm_u, &s.bm_ang, &mut s.bm_cos, &mut s.bm_sin);
     for (k, v) in s.noise.iter_mut().enumerate() {
         let (c, sn) = (&s.bm_cos[3 * k..3 * k + 3], &s.bm_sin[3 * k..3 * k + 3]);
@@ -581,6 +604,14 @@ const PAD_TO: usize = 16;
 const PAD_AT: f64 = 1e150;
 
 impl Frame {
+    /// Sizes the rows for `landmarks` landmarks, padded (see [`TruthScratch::fit`]).
+    fn fit(&mut self, landmarks: usize) {
+        let padded = landmarks.next_multiple_of(PAD_TO);
+        for a in &mut self.a {
+            a.resize(padded, PAD_AT);
+        }
+    }
+
     #[inline(always)]
     fn fill<T: Real>(&mut self, p: &Params<T>, lm: &[Vec<T>; 3]) {
         let nl = lm[0].len();
@@ -593,7 +624,7 @@ impl Frame {
         }
         let padded = nl.next_multiple_of(PAD_TO);
         for (a, row) in self.a.iter_mut().zip(&self.rows) {
-            a.resize(padded, PAD_AT);
+            debug_assert_eq!(a.len(), padded, "sized by `Frame::fit`");
             let a = &mut a[..padded];
             for i in 0..nl {
                 a[i] = row[0] * x[i].f64() + row[1] * y[i].f64() + row[2] * z[i].f64();
@@ -826,6 +857,7 @@ mod tests {
             };
             let decide = |axis: &mut Axis, lm: &[Vec<T>; 3], flags: &mut [u8]| {
                 let mut frame = Frame::default();
+                frame.fit(lm[0].len());
                 frame.fill(&p, lm);
                 let (mut seen, unsure) =
                     count_visible(&screen, axis, &screen_pose, slack, &frame, flags);
