@@ -65,6 +65,21 @@ const PER_EVALUATION: usize = 2;
 #[test]
 fn a_second_evaluation_allocates_nothing_per_candidate() {
     let big = 64;
+    // Every evaluator made before the first count and kept to the end: a dropped pool's
+    // threads exit while later code runs, and an exiting thread may allocate (CI, 2026-12-25:
+    // 1 to 3 allocations in the count that followed a drop, on one thread as on two).
+    let mut evaluators: Vec<_> = [Precision::F64, Precision::F32]
+        .into_iter()
+        .flat_map(|precision| {
+            [1, 2].map(|threads| {
+                (
+                    precision,
+                    threads,
+                    CpuEvaluator::new(precision, threads).unwrap(),
+                )
+            })
+        })
+        .collect();
     for (cost, mode) in [
         (CostKind::Tcm, RolloutMode::Expected),
         (CostKind::Tuo, RolloutMode::Expected),
@@ -84,31 +99,28 @@ fn a_second_evaluation_allocates_nothing_per_candidate() {
         let mut candidates = vec![0.0; big * m];
         ce.sample(0, &vec![0.0; m], &vec![0.0; m], &mut candidates);
         candidates.iter_mut().for_each(|e| *e *= 0.1);
-        for precision in [Precision::F64, Precision::F32] {
-            for threads in [1, 2] {
-                let mut cpu = CpuEvaluator::new(precision, threads).unwrap();
-                let mut costs = vec![0.0; big];
-                // One candidate first: every worker's scratch is built and sized for the
-                // problem, though one worker at least has scored nothing (an earlier version
-                // sized a scratch on its worker's first sample, and allocated in a later
-                // batch when the pool had left a worker idle in the warm-up: CI, 2026-12-25).
-                cpu.evaluate(&problem, 1, &candidates[..m], &mut costs[..1])
-                    .unwrap();
-                let mut counts = Vec::new();
-                for k in [8, big] {
-                    let (cands, out) = (&candidates[..k * m], &mut costs[..k]);
-                    let n = allocations(|| cpu.evaluate(&problem, 2, cands, out).unwrap());
-                    counts.push(n);
-                }
-                let feasible = costs.iter().filter(|c| c.is_finite()).count();
-                assert!(feasible > big / 2, "{cost:?} {mode:?}: {feasible} feasible");
-                let case = format!("{cost:?} {mode:?} {precision:?} {threads} threads");
-                eprintln!("{case}: allocations for 8 and {big} candidates: {counts:?}");
-                assert!(
-                    counts.iter().all(|&n| n <= PER_EVALUATION),
-                    "{case}: {counts:?} allocations, more than {PER_EVALUATION} per evaluation"
-                );
+        for (precision, threads, cpu) in &mut evaluators {
+            let mut costs = vec![0.0; big];
+            // One candidate first: every worker's scratch is built and sized for the
+            // problem, though one worker at least has scored nothing (an earlier version
+            // sized a scratch on its worker's first sample, and allocated in a later
+            // batch when the pool had left a worker idle in the warm-up: CI, 2026-12-25).
+            cpu.evaluate(&problem, 1, &candidates[..m], &mut costs[..1])
+                .unwrap();
+            let mut counts = Vec::new();
+            for k in [8, big] {
+                let (cands, out) = (&candidates[..k * m], &mut costs[..k]);
+                let n = allocations(|| cpu.evaluate(&problem, 2, cands, out).unwrap());
+                counts.push(n);
             }
+            let feasible = costs.iter().filter(|c| c.is_finite()).count();
+            assert!(feasible > big / 2, "{cost:?} {mode:?}: {feasible} feasible");
+            let case = format!("{cost:?} {mode:?} {precision:?} {threads} threads");
+            eprintln!("{case}: allocations for 8 and {big} candidates: {counts:?}");
+            assert!(
+                counts.iter().all(|&n| n <= PER_EVALUATION),
+                "{case}: {counts:?} allocations, more than {PER_EVALUATION} per evaluation"
+            );
         }
     }
 }
