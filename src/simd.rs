@@ -7,6 +7,10 @@
 //! (`#[target_feature(enable = …)]`) and pick one per call from [`Simd::detected`]. Every
 //! version does the same correctly rounded operations per entry, so the choice never changes a
 //! bit of a result, only the speed.
+//!
+//! [`SIMD_ENV`] caps the level (`CESLAM_SIMD=avx2+fma` runs the AVX2 versions, and the FMA
+//! probe at AVX2's width, on a CPU with AVX-512), so that one binary on one machine can be
+//! measured at each width it has.
 
 use std::sync::atomic::{AtomicU8, Ordering};
 
@@ -23,6 +27,12 @@ pub enum Simd {
     Avx512,
 }
 
+/// The environment variable that caps the level [`Simd::detected`] returns: one of the names
+/// of [`Simd::name`] (`portable`, `avx2+fma`, `avx512f`). A level above the CPU's leaves the
+/// CPU's; a value that is not a level's name is refused by [`Simd::check_env`] (which the CPU
+/// evaluator calls) and otherwise ignored.
+pub const SIMD_ENV: &str = "CESLAM_SIMD";
+
 /// `u8::MAX` until the first [`Simd::detected`], then the detected level's index.
 static DETECTED: AtomicU8 = AtomicU8::new(u8::MAX);
 
@@ -30,7 +40,8 @@ impl Simd {
     /// All levels, in increasing order.
     pub const ALL: [Simd; 3] = [Simd::Portable, Simd::Avx2Fma, Simd::Avx512];
 
-    /// The best level this CPU supports (detected on the first call, then cached).
+    /// The best level this CPU supports, capped by [`SIMD_ENV`] (detected on the first call,
+    /// then cached).
     #[inline]
     pub fn detected() -> Simd {
         match DETECTED.load(Ordering::Relaxed) {
@@ -52,6 +63,26 @@ impl Simd {
         Self::ALL.into_iter().filter(|&s| s <= best).collect()
     }
 
+    /// The level [`SIMD_ENV`] asks for: `None` when it is unset, an error naming the value and
+    /// the levels allowed when it names none.
+    pub fn check_env() -> crate::error::Result<Option<Simd>> {
+        let Ok(value) = std::env::var(SIMD_ENV) else {
+            return Ok(None);
+        };
+        Self::ALL
+            .into_iter()
+            .find(|l| l.name() == value.trim())
+            .map(Some)
+            .ok_or_else(|| crate::error::Error::InvalidConfig {
+                field: format!("{SIMD_ENV} (environment variable)"),
+                value,
+                allowed: format!(
+                    "one of {} (the highest level the kernels may use)",
+                    Self::ALL.map(Simd::name).join(", ")
+                ),
+            })
+    }
+
     /// The level's name as printed by `ceslam bench` and the docs.
     pub fn name(self) -> &'static str {
         match self {
@@ -61,8 +92,16 @@ impl Simd {
         }
     }
 
-    #[cfg(target_arch = "x86_64")]
     fn detect() -> Simd {
+        let cpu = Self::hardware();
+        match Self::check_env() {
+            Ok(Some(cap)) => cpu.min(cap),
+            _ => cpu,
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    fn hardware() -> Simd {
         let avx2 = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
         if avx2 && is_x86_feature_detected!("avx512f") {
             Simd::Avx512
@@ -74,7 +113,7 @@ impl Simd {
     }
 
     #[cfg(not(target_arch = "x86_64"))]
-    fn detect() -> Simd {
+    fn hardware() -> Simd {
         Simd::Portable
     }
 }

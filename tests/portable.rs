@@ -5,7 +5,8 @@
 //! CPU, then under `qemu-x86_64 -cpu Nehalem` (SSE4.2: no AVX, no FMA, so the portable kernels
 //! and a CPU on which an instruction from a later set would kill the process) and `-cpu Haswell`
 //! (AVX2 and FMA, no AVX-512), and on this CPU with glibc's own per-CPU choices masked
-//! (`GLIBC_TUNABLES`, which changed the bits before `src/math.rs`). Every file of the run
+//! (`GLIBC_TUNABLES`, which changed the bits before `src/math.rs`), and on this CPU with the
+//! kernels capped by `CESLAM_SIMD` at `portable` and `avx2+fma`. Every file of the run
 //! folders but `timing.json` must be byte-identical, and `timing.json` must name the kernel
 //! level the emulated CPU allows.
 //!
@@ -148,6 +149,49 @@ fn one_binary_gives_the_same_run_folder_with_glibc_s_cpu_functions_masked() {
         );
         assert_same_folder(&native, &masked, &format!("{name}, glibc masked"));
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn every_cap_of_the_vector_width_gives_the_same_run_folder() {
+    let dir = temp_dir("cap");
+    let natives = native_runs(&dir);
+    let native_level = simd_of(&natives[0].1);
+    for ((cost, rollout), (name, native)) in MISSIONS.iter().zip(natives) {
+        for cap in ["portable", "avx2+fma"] {
+            let capped = dir.join(format!("{name}-{cap}"));
+            let mut cmd = Command::new(BIN);
+            cmd.args(mission_args(cost, rollout, &capped))
+                .env("CESLAM_SIMD", cap);
+            run(cmd, &format!("{name} with CESLAM_SIMD={cap}"));
+            // The lower of the cap and the CPU's level.
+            let expected = if native_level == "portable" {
+                "portable"
+            } else {
+                cap
+            };
+            assert_eq!(
+                simd_of(&capped),
+                expected,
+                "{name}: kernels under the cap {cap}"
+            );
+            assert_same_folder(&native, &capped, &format!("{name}, CESLAM_SIMD={cap}"));
+        }
+    }
+    // A value that names no level is refused before anything is written.
+    let refused = dir.join("refused");
+    let out = Command::new(BIN)
+        .args(mission_args("tuo", "expected", &refused))
+        .env("CESLAM_SIMD", "avx3")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("CESLAM_SIMD") && stderr.contains("avx3") && stderr.contains("avx2+fma"),
+        "{stderr}"
+    );
+    assert!(!refused.exists(), "nothing written for a refused run");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -108,6 +108,7 @@ impl CpuEvaluator {
 
     /// [`CpuEvaluator::new`] with blocks of `block` landmarks (1 to [`MAX_BLOCK`]).
     pub fn with_block(precision: Precision, threads: usize, block: usize) -> Result<Self> {
+        crate::simd::Simd::check_env()?;
         if !(1..=MAX_BLOCK).contains(&block) {
             return Err(Error::InvalidConfig {
                 field: "landmark block".into(),
@@ -200,13 +201,14 @@ fn batch<T: Real>(
 impl Evaluator for CpuEvaluator {
     fn describe(&self) -> String {
         format!(
-            "cpu ({}, {} threads)",
+            "cpu ({}, {} threads, {})",
             if self.precision == Precision::F64 {
                 "f64"
             } else {
                 "f32"
             },
-            self.threads()
+            self.threads(),
+            crate::simd::Simd::detected().name()
         )
     }
 
