@@ -125,8 +125,9 @@ impl Workload {
     }
 }
 
-/// This core's f64 multiply-add peak, measured by a probe: 12 independent 8-wide accumulators,
-/// so every FMA unit stays busy whatever its latency; the best of 5 runs of `iterations`
+/// This core's f64 multiply-add peak, measured by a probe: 12 independent accumulators of one
+/// vector register each at the level's width (8 `f64` with AVX-512, 4 with AVX2, 2 on the
+/// baseline), so every FMA unit stays busy whatever its latency and nothing is spilled; the best of 5 runs of `iterations`
 /// (a peak: on a shared or virtual machine a single short run often catches a slice of time
 /// lost to something else). Returns flops per second.
 pub fn f64_fma_peak(iterations: u64) -> f64 {
@@ -141,7 +142,7 @@ fn fma_probe(iterations: u64) -> f64 {
         // SAFETY: as above.
         #[cfg(target_arch = "x86_64")]
         crate::simd::Simd::Avx2Fma => unsafe { fma_probe_avx2(iterations) },
-        _ => fma_probe_loop(iterations),
+        _ => fma_probe_loop::<2>(iterations),
     }
 }
 
@@ -152,23 +153,26 @@ fn fma_probe(iterations: u64) -> f64 {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 unsafe fn fma_probe_avx512(iterations: u64) -> f64 {
-    fma_probe_loop(iterations)
+    fma_probe_loop::<8>(iterations)
 }
 
-/// The probe compiled for AVX2 and FMA.
+/// The probe compiled for AVX2 and FMA: the accumulators in `ymm` registers (12 of the 16; with
+/// 8-wide accumulators, 24 registers' worth, every one lived in memory, and on AMD Zen 5 the
+/// probe read 35-39 GFLOP/s where 4-wide ones read about half the AVX-512 probe's rate).
 ///
 /// # Safety
 /// The CPU must have AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn fma_probe_avx2(iterations: u64) -> f64 {
-    fma_probe_loop(iterations)
+    fma_probe_loop::<4>(iterations)
 }
 
-/// The probe's loop, inlined into the version for each instruction set.
+/// The probe's loop, inlined into the version for each instruction set: 12 accumulators of
+/// `W` lanes.
 #[inline(always)]
-fn fma_probe_loop(iterations: u64) -> f64 {
-    let mut acc = [[1.0f64; 8]; 12];
+fn fma_probe_loop<const W: usize>(iterations: u64) -> f64 {
+    let mut acc = [[1.0f64; W]; 12];
     let (a, b) = (
         std::hint::black_box(0.999_999_9),
         std::hint::black_box(1e-9),
@@ -183,7 +187,7 @@ fn fma_probe_loop(iterations: u64) -> f64 {
     }
     let t = start.elapsed().as_secs_f64();
     std::hint::black_box(acc);
-    iterations as f64 * 12.0 * 8.0 * 2.0 / t
+    iterations as f64 * 12.0 * W as f64 * 2.0 / t
 }
 
 /// Sample-rollouts per second of sampled TUO on one thread, `(fast, reference)`: the fast path
