@@ -1,18 +1,19 @@
 //! The blocked update's pass over the triangle ([`super::blocked`], step 3) for `f64` on CPUs
-//! with AVX2 and FMA ([`pass_f64`]: the block's landmarks taken two at a time, each row in
-//! chunks of 8 columns as four independent 2-wide chains) and with AVX-512
-//! ([`pass_f64_avx512`]: the same pairs, two rows at a time in 8-wide chunks).
+//! with AVX2 and FMA ([`pass_f64`]: the block's landmarks taken two at a time, one row at a
+//! time in 256-bit chunks, 8 independent chains) and with AVX-512 ([`pass_f64_avx512`]: the
+//! same pairs, two rows at a time in 8-wide chunks).
 //!
 //! Why its own kernel: the pass gives every stored entry `3B` fused multiply-adds in one fixed
 //! order, a dependent chain. The generic pass (compiled by LLVM from [`super::blocked`]) runs
-//! one 4-wide chunk of a row at a time, a chain of `3B = 12` FMAs of 5 cycles' latency each on
-//! AMD Zen 1, with each gain vector a memory operand: it is bound by the chain's latency, not by
-//! the FMA units (27-45 % of the FMA probe's rate in a micro-benchmark of the pass alone at 30 and
-//! 100 landmarks). Here each landmark pair is one sweep over the triangle: per row its six
-//! coefficients in registers, per chunk of 8 columns four 128-bit chains of 6 FMAs (on Zen 1 a
-//! 256-bit operation is two 128-bit ones anyway), so the chains are short and four of them are
-//! in flight at once. The same micro-benchmark gave 52-64 % (docs/PERFORMANCE.md, "Blocked
-//! landmark updates"). The price is one more read and write of `P` per pair.
+//! one 4-wide chunk of a row at a time, a chain of `3B = 12` FMAs of 4-5 cycles' latency each,
+//! with each gain vector a memory operand: it is bound by the chain's latency, not by the FMA
+//! units (27-45 % of the FMA probe's rate in a micro-benchmark of the pass alone at 30 and 100
+//! landmarks, AMD Zen 1). Here each landmark pair is one sweep: per row its six coefficients in
+//! registers and several chunks' chains of 6 FMAs in flight at once. The price is one more read
+//! and write of a row per pair, from L1 since every pair of the block is applied to a row (or
+//! two) before the next. (The AVX2 version first ran 128-bit chains, right for Zen 1, where a
+//! 256-bit operation is two 128-bit ones; on AMD Zen 5 capped at AVX2 its 256-bit successor
+//! runs 1.3-1.8 times as many rollouts/s: docs/PERFORMANCE.md, "The AVX2 pass at 256 bits".)
 //!
 //! Per entry the operations and their order are those of the generic pass, `k = 0 … B−1`, each
 //! `p ← fma(c₂, u₂, fma(c₁, u₁, fma(c₀, u₀, p)))` (a pair is two consecutive `k`), so the bits
@@ -53,6 +54,11 @@ fn check(p: &[f64], starts: &[usize], u: &[&[f64]], coef: &[&[f64]], nb: usize) 
 /// least as long as the widest row, the coefficients `n`). Panics unless every row's width is a
 /// multiple of 8 (the padded layout) and the lengths fit.
 ///
+/// One row at a time, every pair of the block applied to it before the next row (the row is in
+/// L1 for the second pair); per pair the row's six coefficients in `ymm` registers and the row
+/// in 256-bit chunks, 8 in flight (8 independent chains of 6 FMAs; with the six coefficients
+/// that is 14 of the 16 registers).
+///
 /// # Safety
 /// The CPU must have AVX2 and FMA.
 #[cfg(target_arch = "x86_64")]
@@ -60,32 +66,81 @@ fn check(p: &[f64], starts: &[usize], u: &[&[f64]], coef: &[&[f64]], nb: usize) 
 pub unsafe fn pass_f64(p: &mut [f64], starts: &[usize], u: &[&[f64]], coef: &[&[f64]], nb: usize) {
     let n = check(p, starts, u, coef, nb);
     let pp = p.as_mut_ptr();
-    let mut k = 0;
-    while k < nb {
-        let m = if k + 1 < nb { 6 } else { 3 };
-        let gain: [*const f64; 6] = std::array::from_fn(|t| u[3 * k + t.min(m - 1)].as_ptr());
-        for q in 0..n {
-            let (row, width) = (pp.add(starts[q]), starts[q + 1] - starts[q]);
-            let c: [__m128d; 6] =
-                std::array::from_fn(|t| _mm_set1_pd(coef[3 * k + t.min(m - 1)][q]));
-            let mut j = 0;
-            // SAFETY: j + 8 ≤ width (a multiple of 8, checked above) and the gain vectors are at
-            // least `widest` long.
-            while j < width {
-                let e = row.add(j);
-                let mut a: [__m128d; 4] = std::array::from_fn(|r| _mm_loadu_pd(e.add(2 * r)));
-                for t in 0..m {
-                    for (r, a) in a.iter_mut().enumerate() {
-                        *a = _mm_fmadd_pd(c[t], _mm_loadu_pd(gain[t].add(j + 2 * r)), *a);
-                    }
-                }
-                for (r, a) in a.iter().enumerate() {
-                    _mm_storeu_pd(e.add(2 * r), *a);
-                }
-                j += 8;
+    for q in 0..n {
+        let (row, width) = (pp.add(starts[q]), starts[q + 1] - starts[q]);
+        let mut k = 0;
+        while k < nb {
+            if k + 1 < nb {
+                row_256::<6>(row, width, q, u, coef, k);
+                k += 2;
+            } else {
+                row_256::<3>(row, width, q, u, coef, k);
+                k += 1;
             }
         }
-        k += m / 3;
+    }
+}
+
+/// Row `q` (at `row`, `width` entries) of [`pass_f64`] gets the steps of the `M / 3` landmarks
+/// from `k` on (a pair, `M = 6`, or the last landmark of an odd block, `M = 3`).
+///
+/// # Safety
+/// As [`pass_f64`], whose checks it relies on.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn row_256<const M: usize>(
+    row: *mut f64,
+    width: usize,
+    q: usize,
+    u: &[&[f64]],
+    coef: &[&[f64]],
+    k: usize,
+) {
+    let gain: [*const f64; M] = std::array::from_fn(|t| u[3 * k + t].as_ptr());
+    // (No closure around an intrinsic: see `rows_512`.)
+    let mut c = [_mm256_setzero_pd(); M];
+    for (t, ct) in c.iter_mut().enumerate() {
+        *ct = _mm256_set1_pd(coef[3 * k + t][q]);
+    }
+    // SAFETY (every chunk below): j + 4·chunks ≤ width, a multiple of 8, and the gain vectors
+    // are at least as long as the widest row (checked by `check`).
+    let mut j = 0;
+    while j + 32 <= width {
+        chunks_256::<M, 8>(row, &c, &gain, j);
+        j += 32;
+    }
+    match (width - j) / 8 {
+        3 => chunks_256::<M, 6>(row, &c, &gain, j),
+        2 => chunks_256::<M, 4>(row, &c, &gain, j),
+        1 => chunks_256::<M, 2>(row, &c, &gain, j),
+        _ => {}
+    }
+}
+
+/// `C` chunks of 4 columns from column `j` of one row: each entry
+/// `p ← fma(c_{M−1}, u_{M−1}[j], … fma(c_0, u_0[j], p))`.
+///
+/// # Safety
+/// The row must have `j + 4·C` entries and every gain vector as many.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn chunks_256<const M: usize, const C: usize>(
+    row: *mut f64,
+    c: &[__m256d; M],
+    gain: &[*const f64; M],
+    j: usize,
+) {
+    let mut a = [_mm256_setzero_pd(); C];
+    for (h, v) in a.iter_mut().enumerate() {
+        *v = _mm256_loadu_pd(row.add(j + 4 * h));
+    }
+    for (t, &ct) in c.iter().enumerate() {
+        for (h, v) in a.iter_mut().enumerate() {
+            *v = _mm256_fmadd_pd(ct, _mm256_loadu_pd(gain[t].add(j + 4 * h)), *v);
+        }
+    }
+    for (h, &v) in a.iter().enumerate() {
+        _mm256_storeu_pd(row.add(j + 4 * h), v);
     }
 }
 
