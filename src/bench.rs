@@ -127,9 +127,9 @@ impl Workload {
 
 /// This core's f64 multiply-add peak, measured by a probe: 12 independent accumulators of one
 /// vector register each at the level's width (8 `f64` with AVX-512, 4 with AVX2, 2 on the
-/// baseline), so every FMA unit stays busy whatever its latency and nothing is spilled; the best of 5 runs of `iterations`
-/// (a peak: on a shared or virtual machine a single short run often catches a slice of time
-/// lost to something else). Returns flops per second.
+/// baseline), so every FMA unit stays busy whatever its latency and nothing is spilled; the
+/// best of 5 runs of `iterations` (a peak: on a shared or virtual machine a single short run
+/// often catches a slice of time lost to something else). Returns flops per second.
 pub fn f64_fma_peak(iterations: u64) -> f64 {
     (0..5).map(|_| fma_probe(iterations)).fold(0.0, f64::max)
 }

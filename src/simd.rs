@@ -56,8 +56,8 @@ impl Simd {
         }
     }
 
-    /// The levels this CPU supports, in increasing order (always starts with
-    /// [`Simd::Portable`]).
+    /// The levels this CPU supports up to [`Simd::detected`] (so under the cap of
+    /// [`SIMD_ENV`]), in increasing order (always starts with [`Simd::Portable`]).
     pub fn supported() -> Vec<Simd> {
         let best = Self::detected();
         Self::ALL.into_iter().filter(|&s| s <= best).collect()
