@@ -95,5 +95,5 @@ fn evaluators_report_their_kind() {
     let gather = Gather::new(Box::new(cpu), 1);
     let client = gather.client();
     assert_eq!(client.kind(), kind);
-    assert!(client.describe().starts_with("cpu (f32, 2 threads)"));
+    assert!(client.describe().starts_with("cpu (f32, 2 threads, "));
 }
