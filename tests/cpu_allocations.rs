@@ -1,8 +1,8 @@
 //! The CPU evaluator allocates nothing per candidate: its scratches (one per worker thread)
 //! are kept across candidates and evaluations and sized for the problem before each batch
 //! (whichever worker the pool gives which candidate), and a candidate's accelerations are
-//! converted into a buffer of the scratch. Counted with a counting global allocator, one test in this
-//! binary so that no other test allocates while it counts.
+//! converted into a buffer of the scratch. Counted with a counting global allocator, one test
+//! in this binary so that no other test allocates while it counts.
 
 #![allow(
     clippy::field_reassign_with_default,
