@@ -5,7 +5,8 @@
 //! group shrinks to its smallest point: lavapipe validates the kernels, it does not run them
 //! fast. `CESLAM_BENCH_QUICK=1` shrinks the batches and the timing for CI.
 //!
-//! A third group times one landmark update alone (the kernel under every TCM rollout).
+//! A third group times one landmark update alone, and one blocked update of 4 landmarks at 30
+//! and 100 landmarks (the kernels under every TCM rollout).
 //! Criterion reports time per batch; the closing table ("rollout summary") gives rollouts/s,
 //! GFLOP/s by the flop model of `ceslam::eval::flops`, the fraction of the probe's peak, the
 //! thread speedup and the TUO/TCM rate ratio. See docs/PERFORMANCE.md.
@@ -26,6 +27,7 @@ use ceslam::eval::gpu::{GpuEvaluator, GpuOptions};
 use ceslam::eval::Evaluator;
 #[cfg(feature = "gpu")]
 use ceslam::eval::EvaluatorKind;
+use ceslam::model::blocked::{block_scratch, joint_update_block, Linearise};
 use ceslam::model::filter::{joint_update, landmark_scratch, slot_base, Layout};
 use ceslam::model::kernel::Aligned;
 use criterion::{criterion_group, Criterion, Throughput};
@@ -283,10 +285,74 @@ fn bench_joint_update(c: &mut Criterion) {
     group.finish();
 }
 
+/// One blocked update of 4 landmarks (`ceslam::model::blocked`, the update every expected TCM
+/// rollout runs for the landmarks one step sees) at 30 and 100 landmarks; throughput in flops
+/// of the flop model (4 single updates). The pass over the triangle is most of it: this is
+/// where the pass kernels (`ceslam::model::pairs`) are compared.
+fn bench_blocked_update(c: &mut Criterion) {
+    let mut group = c.benchmark_group("cpu_kernel");
+    for landmarks in [30usize, 100] {
+        let n = 5 + 3 * landmarks;
+        let layout = Layout::padded(n);
+        let mut canonical = vec![0.0; n * (n + 1) / 2];
+        for i in 0..n {
+            for j in 0..=i {
+                canonical[i * (i + 1) / 2 + j] = if i == j { n as f64 } else { 0.01 };
+            }
+        }
+        let mut p0 = Aligned::zeroed(layout.len());
+        layout.load(&canonical, &mut p0);
+        let mut p = p0.clone();
+        let mut scratch = Aligned::zeroed(block_scratch(&layout, 4));
+        let h: Vec<[[f64; 8]; 3]> = (0..4)
+            .map(|k| {
+                std::array::from_fn(|c| {
+                    std::array::from_fn(|t| 0.1 + 0.01 * (k + 8 * c + t) as f64)
+                })
+            })
+            .collect();
+        // Spread over the map, so that the panel's columns lie far apart.
+        let bases: Vec<usize> = (0..4)
+            .map(|k| slot_base((2 * k + 1) * landmarks / 8))
+            .collect();
+        let var = [1e3; 3];
+        group.throughput(Throughput::Elements(4 * flops::joint_update(n as u64)));
+        let mut count = 0;
+        group.bench_function(format!("blocked_update_4of{landmarks}lm_f64"), |b| {
+            b.iter(|| {
+                count += 1;
+                if count % 64 == 0 {
+                    p.copy_from_slice(&p0);
+                }
+                joint_update_block(
+                    &mut p,
+                    &layout,
+                    &bases,
+                    &var,
+                    &mut scratch,
+                    Linearise::Given(&h),
+                );
+            })
+        });
+    }
+    group.finish();
+}
+
 #[cfg(feature = "gpu")]
-criterion_group!(benches, bench_joint_update, bench_rollouts, bench_gpu);
+criterion_group!(
+    benches,
+    bench_joint_update,
+    bench_blocked_update,
+    bench_rollouts,
+    bench_gpu
+);
 #[cfg(not(feature = "gpu"))]
-criterion_group!(benches, bench_joint_update, bench_rollouts);
+criterion_group!(
+    benches,
+    bench_joint_update,
+    bench_blocked_update,
+    bench_rollouts
+);
 
 fn main() {
     benches();

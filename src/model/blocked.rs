@@ -13,8 +13,9 @@
 //!    *stored* entry `(q, j)`, `q ≥ j`, exactly as the pass computes it;
 //! 3. the pass over the stored triangle: every entry gets the `B` rank-3 steps in order, three
 //!    fused multiply-adds each, in one sweep with the gains of every landmark loaded once per
-//!    chunk of the row (the traffic of `P` once per block), or, for `f64` with AVX2 and FMA, in
-//!    one sweep per landmark pair ([`super::pairs`]: shorter FMA chains, measured faster).
+//!    chunk of the row (the traffic of `P` once per block), or, for `f64` with AVX2 and FMA or
+//!    AVX-512, in the kernels of [`super::pairs`] (register tiles, or landmark pairs: many
+//!    independent FMA chains, measured faster).
 //!
 //! So every stored entry sees the fused multiply-adds of `B` single updates with the same
 //! operands in the same order: any `B` gives the bits of `B = 1`, which is
@@ -270,8 +271,8 @@ fn body<T: Real>(
             }
         }
     }
-    // 3. The pass over the stored triangle, the block's steps in order per entry: as landmark
-    // pairs where this type and level have that kernel (`super::pairs`), else in one sweep.
+    // 3. The pass over the stored triangle, the block's steps in order per entry: in the
+    // kernel of `super::pairs` where this type and level have one, else in one sweep.
     let (gains, coef) = (&*gains, &*coef);
     if layout.is_padded() {
         let u: [&[T]; 3 * MAX_BLOCK] =

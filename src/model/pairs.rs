@@ -1,24 +1,24 @@
 //! The blocked update's pass over the triangle ([`super::blocked`], step 3) for `f64` on CPUs
-//! with AVX2 and FMA ([`pass_f64`]: the block's landmarks taken two at a time, one row at a
-//! time in 256-bit chunks, 8 independent chains) and with AVX-512 ([`pass_f64_avx512`]: the
-//! same pairs, two rows at a time in 8-wide chunks).
+//! with AVX2 and FMA ([`pass_f64`]: register tiles of 6 rows by 8 columns) and with AVX-512
+//! ([`pass_f64_avx512`]: the block's landmarks two at a time, two rows at a time in 8-wide
+//! chunks).
 //!
 //! Why its own kernel: the pass gives every stored entry `3B` fused multiply-adds in one fixed
 //! order, a dependent chain. The generic pass (compiled by LLVM from [`super::blocked`]) runs
 //! one 4-wide chunk of a row at a time, a chain of `3B = 12` FMAs of 4-5 cycles' latency each,
 //! with each gain vector a memory operand: it is bound by the chain's latency, not by the FMA
 //! units (27-45 % of the FMA probe's rate in a micro-benchmark of the pass alone at 30 and 100
-//! landmarks, AMD Zen 1). Here each landmark pair is one sweep: per row its six coefficients in
-//! registers and several chunks' chains of 6 FMAs in flight at once. The price is one more read
-//! and write of a row per pair, from L1 since every pair of the block is applied to a row (or
-//! two) before the next. (The AVX2 version first ran 128-bit chains, right for Zen 1, where a
-//! 256-bit operation is two 128-bit ones; on AMD Zen 5 capped at AVX2 its 256-bit successor
-//! runs 1.3-1.8 times as many rollouts/s: docs/PERFORMANCE.md, "The AVX2 pass at 256 bits".)
+//! landmarks, AMD Zen 1). Both kernels here keep many independent chains in flight. The AVX2
+//! one holds a tile of `P` in 12 registers through all the block's steps, so that per step
+//! and per 12 FMAs it loads only two gain chunks and six coefficients; before it (until
+//! 2026-12-25) it took the landmarks in pairs, one row at a time, each row read and written
+//! once per pair, and a block of 4 landmarks at 100 landmarks ran 1.07 times slower (AMD Zen 3:
+//! docs/PERFORMANCE.md, "Register tiles for the AVX2 pass").
 //!
 //! Per entry the operations and their order are those of the generic pass, `k = 0 … B−1`, each
-//! `p ← fma(c₂, u₂, fma(c₁, u₁, fma(c₀, u₀, p)))` (a pair is two consecutive `k`), so the bits
-//! are the same (`blocked::tests::blocks_have_the_bits_of_single_updates` runs both). The padded
-//! layout only ([`super::filter::Layout::padded`]): there every row is a whole number of chunks.
+//! `p ← fma(c₂, u₂, fma(c₁, u₁, fma(c₀, u₀, p)))`, so the bits are the same
+//! (`blocked::tests::blocks_have_the_bits_of_single_updates` runs both). The padded layout only
+//! ([`super::filter::Layout::padded`]): there every row is a whole number of chunks.
 
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
@@ -35,12 +35,16 @@ fn check(p: &[f64], starts: &[usize], u: &[&[f64]], coef: &[&[f64]], nb: usize) 
         "coefficients of every row"
     );
     assert!(starts[n] <= p.len(), "rows inside the triangle");
-    let width = |q: usize| starts[q + 1] - starts[q];
-    assert!(
-        (0..n).all(|q| width(q).is_multiple_of(8) && width(q) > q),
-        "the padded layout"
-    );
-    let widest = (0..n).map(width).max().unwrap_or(0);
+    // One sweep over the rows: widths whole chunks, past the diagonal, never narrowing.
+    let mut widest = 0;
+    for q in 0..n {
+        let width = starts[q + 1] - starts[q];
+        assert!(
+            width.is_multiple_of(8) && width > q && width >= widest,
+            "the padded layout"
+        );
+        widest = width;
+    }
     assert!(
         u.iter().all(|v| v.len() >= widest),
         "gain vectors as wide as a row"
@@ -48,16 +52,23 @@ fn check(p: &[f64], starts: &[usize], u: &[&[f64]], coef: &[&[f64]], nb: usize) 
     n
 }
 
+/// Rows per register tile of [`pass_f64`] (12 accumulators of the 16 `ymm` registers; 4 and 5
+/// rows measured slower on AMD Zen 3: docs/PERFORMANCE.md).
+const TILE_ROWS: usize = 6;
+
 /// The pass of a block of `nb` landmarks (1 to 4) over the padded triangle `p` with row starts
 /// `starts` (`n + 1` of them), gain vectors `u` and coefficient vectors `coef` (`3·nb` each;
 /// `u[3k + c]` is landmark `k`'s `b_c`, `coef[3k + c][q] = −(b^k_c[q]·(1/s^k_c))`; the gains at
 /// least as long as the widest row, the coefficients `n`). Panics unless every row's width is a
-/// multiple of 8 (the padded layout) and the lengths fit.
+/// multiple of 8 (the padded layout), no row is narrower than the one above, and the lengths
+/// fit.
 ///
-/// One row at a time, every pair of the block applied to it before the next row (the row is in
-/// L1 for the second pair); per pair the row's six coefficients in `ymm` registers and the row
-/// in 256-bit chunks, 8 in flight (8 independent chains of 6 FMAs; with the six coefficients
-/// that is 14 of the 16 registers).
+/// Register tiles of [`TILE_ROWS`] rows by 8 columns: the tile's 12 `ymm` accumulators are
+/// loaded once, get all `3·nb` steps (per step two gain chunks loaded and one broadcast
+/// coefficient per row: 12 independent FMAs), and are stored once, as in the micro-kernel of a
+/// small-`k` matrix product. The rows of a tile have the width of its first row or 8 more (the
+/// padded layout widens every 8 rows); the last 8 columns of the wider ones are a tile of fewer
+/// rows.
 ///
 /// # Safety
 /// The CPU must have AVX2 and FMA.
@@ -65,87 +76,79 @@ fn check(p: &[f64], starts: &[usize], u: &[&[f64]], coef: &[&[f64]], nb: usize) 
 #[target_feature(enable = "avx2,fma")]
 pub unsafe fn pass_f64(p: &mut [f64], starts: &[usize], u: &[&[f64]], coef: &[&[f64]], nb: usize) {
     let n = check(p, starts, u, coef, nb);
+    let m = 3 * nb;
     let pp = p.as_mut_ptr();
-    for q in 0..n {
-        let (row, width) = (pp.add(starts[q]), starts[q + 1] - starts[q]);
-        let mut k = 0;
-        while k < nb {
-            if k + 1 < nb {
-                row_256::<6>(row, width, q, u, coef, k);
-                k += 2;
-            } else {
-                row_256::<3>(row, width, q, u, coef, k);
-                k += 1;
+    let gain: [*const f64; 12] = std::array::from_fn(|t| u[t.min(m - 1)].as_ptr());
+    let cf: [*const f64; 12] = std::array::from_fn(|t| coef[t.min(m - 1)].as_ptr());
+    let width = |q: usize| starts[q + 1] - starts[q];
+    let mut q0 = 0;
+    while q0 < n {
+        let rows = (n - q0).min(TILE_ROWS);
+        // The widest row of the group is its last (rows never narrow).
+        let last = width(q0 + rows - 1);
+        let mut first = 0;
+        let mut j = 0;
+        while j < last {
+            // The rows of the group that reach past column `j`: from `q` on.
+            while width(q0 + first) <= j {
+                first += 1;
             }
+            let q = q0 + first;
+            // SAFETY (the pointers and every tile below): each of rows `q … q0 + rows − 1` is
+            // at least `j + 8` wide (widths are multiples of 8, never narrowing, and row `q`'s
+            // exceeds `j`) and inside `p`; the gain vectors are as wide as the widest row and
+            // the coefficient vectors have `n` entries (checked by `check`).
+            let row = |i: usize| pp.add(starts[q + i] + j);
+            match rows - first {
+                6 => tile::<6>(std::array::from_fn(&row), q, &gain, &cf, m, j),
+                5 => tile::<5>(std::array::from_fn(&row), q, &gain, &cf, m, j),
+                4 => tile::<4>(std::array::from_fn(&row), q, &gain, &cf, m, j),
+                3 => tile::<3>(std::array::from_fn(&row), q, &gain, &cf, m, j),
+                2 => tile::<2>(std::array::from_fn(&row), q, &gain, &cf, m, j),
+                _ => tile::<1>([row(0)], q, &gain, &cf, m, j),
+            }
+            j += 8;
         }
+        q0 += rows;
     }
 }
 
-/// Row `q` (at `row`, `width` entries) of [`pass_f64`] gets the steps of the `M / 3` landmarks
-/// from `k` on (a pair, `M = 6`, or the last landmark of an odd block, `M = 3`).
+/// One tile: 8 columns from `j` of the `R` rows at `rows` (rows `q … q + R − 1`), every step
+/// `t < m` in order, `p ← fma(coef_t[q_i], u_t[j], p)`, the tile held in registers.
 ///
 /// # Safety
 /// As [`pass_f64`], whose checks it relies on.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-unsafe fn row_256<const M: usize>(
-    row: *mut f64,
-    width: usize,
+unsafe fn tile<const R: usize>(
+    rows: [*mut f64; R],
     q: usize,
-    u: &[&[f64]],
-    coef: &[&[f64]],
-    k: usize,
-) {
-    let gain: [*const f64; M] = std::array::from_fn(|t| u[3 * k + t].as_ptr());
-    // (No closure around an intrinsic: see `rows_512`.)
-    let mut c = [_mm256_setzero_pd(); M];
-    for (t, ct) in c.iter_mut().enumerate() {
-        *ct = _mm256_set1_pd(coef[3 * k + t][q]);
-    }
-    // SAFETY (every chunk below): j + 4·chunks ≤ width, a multiple of 8, and the gain vectors
-    // are at least as long as the widest row (checked by `check`).
-    let mut j = 0;
-    while j + 32 <= width {
-        chunks_256::<M, 8>(row, &c, &gain, j);
-        j += 32;
-    }
-    match (width - j) / 8 {
-        3 => chunks_256::<M, 6>(row, &c, &gain, j),
-        2 => chunks_256::<M, 4>(row, &c, &gain, j),
-        1 => chunks_256::<M, 2>(row, &c, &gain, j),
-        _ => {}
-    }
-}
-
-/// `C` chunks of 4 columns from column `j` of one row: each entry
-/// `p ← fma(c_{M−1}, u_{M−1}[j], … fma(c_0, u_0[j], p))`.
-///
-/// # Safety
-/// The row must have `j + 4·C` entries and every gain vector as many.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-unsafe fn chunks_256<const M: usize, const C: usize>(
-    row: *mut f64,
-    c: &[__m256d; M],
-    gain: &[*const f64; M],
+    gain: &[*const f64; 12],
+    cf: &[*const f64; 12],
+    m: usize,
     j: usize,
 ) {
-    let mut a = [_mm256_setzero_pd(); C];
-    for (h, v) in a.iter_mut().enumerate() {
-        *v = _mm256_loadu_pd(row.add(j + 4 * h));
-    }
-    for (t, &ct) in c.iter().enumerate() {
-        for (h, v) in a.iter_mut().enumerate() {
-            *v = _mm256_fmadd_pd(ct, _mm256_loadu_pd(gain[t].add(j + 4 * h)), *v);
+    let mut a: [[__m256d; 2]; R] =
+        std::array::from_fn(|i| [_mm256_loadu_pd(rows[i]), _mm256_loadu_pd(rows[i].add(4))]);
+    for t in 0..m {
+        let g0 = _mm256_loadu_pd(gain[t].add(j));
+        let g1 = _mm256_loadu_pd(gain[t].add(j + 4));
+        let c = cf[t].add(q);
+        for (i, acc) in a.iter_mut().enumerate() {
+            let b = _mm256_broadcast_sd(&*c.add(i));
+            acc[0] = _mm256_fmadd_pd(b, g0, acc[0]);
+            acc[1] = _mm256_fmadd_pd(b, g1, acc[1]);
         }
     }
-    for (h, &v) in a.iter().enumerate() {
-        _mm256_storeu_pd(row.add(j + 4 * h), v);
+    for (row, acc) in rows.iter().zip(&a) {
+        _mm256_storeu_pd(*row, acc[0]);
+        _mm256_storeu_pd(row.add(4), acc[1]);
     }
 }
 
-/// [`pass_f64`] for CPUs with AVX-512: the same landmark pairs, entries and order, in 512-bit
-/// chunks of 8 columns, two rows at a time. A 128-bit chain uses a quarter of a 512-bit FMA
+/// [`pass_f64`] for CPUs with AVX-512: the same entries and order, the block's landmarks taken
+/// two at a time (one sweep of six FMAs per entry and pair), in 512-bit chunks of 8 columns, two
+/// rows at a time. A 128-bit chain uses a quarter of a 512-bit FMA
 /// unit (on AMD Zen 5, whose FMA units are 512 bits wide, the 128-bit pass ran at 16-18 % of
 /// the FMA probe's rate); here each chunk of gains is loaded once for both rows, and up to 4
 /// chunks of each row are in flight (8 independent chains of 6 FMAs, enough to cover a 4-cycle
