@@ -1,4 +1,4 @@
-//! The expected TCM rollout with its visible landmarks updated in blocks of 1 to 4
+//! The expected TCM rollout with its visible landmarks updated in blocks of 1 to `MAX_BLOCK` (8)
 //! (`model::blocked`) gives the same bits, cost and terminal covariance, for every candidate,
 //! in both precisions, at 10, 30, 60 and 100 landmarks; and the evaluator's costs do not
 //! depend on its block size.
@@ -14,9 +14,10 @@ use ceslam::eval::problem::{SectorData, SectorProblem};
 use ceslam::eval::rollout::{expected, Scratch};
 use ceslam::eval::Evaluator;
 use ceslam::mission::SectorStart;
-use ceslam::model::blocked::MAX_BLOCK;
+use ceslam::model::blocked::{block_for, MAX_BLOCK};
 use ceslam::model::Real;
 use ceslam::planning::sector::settings;
+use ceslam::simd::Simd;
 
 fn problem(landmarks: u32) -> (SectorProblem, Vec<f64>) {
     let mut config = Config::default();
@@ -107,15 +108,16 @@ fn expected_tcm_has_the_same_bits_for_every_block_size() {
     }
 }
 
-/// The evaluator's costs (its scratches kept across evaluations) for blocks of 1 and of the
-/// size chosen for this CPU: the same bits, and the same again on a second evaluation.
+/// The evaluator's costs (its scratches kept across evaluations) for blocks of 1, of the size
+/// chosen for this CPU and of the largest: the same bits, and the same again on a second
+/// evaluation.
 #[test]
 fn evaluator_costs_do_not_depend_on_the_block_size() {
     let (p, candidates) = problem(30);
     let k = candidates.len() / p.boxes;
     for precision in [Precision::F64, Precision::F32] {
         let mut costs = Vec::new();
-        for block in [1, MAX_BLOCK] {
+        for block in [1, block_for(Simd::detected()), MAX_BLOCK] {
             let mut cpu = CpuEvaluator::with_block(precision, 2, block).unwrap();
             for _ in 0..2 {
                 let mut c = vec![0.0; k];

@@ -28,15 +28,17 @@ use super::orbit::POSE;
 use super::params::Real;
 use crate::simd::Simd;
 
-/// The largest block [`joint_update_block`] takes.
-pub const MAX_BLOCK: usize = 4;
+/// The largest block [`joint_update_block`] takes (and `CESLAM_LANDMARK_BLOCK` may ask for).
+pub const MAX_BLOCK: usize = 8;
 
 /// The block size measured fastest at `simd` (docs/PERFORMANCE.md, "Blocked landmark
-/// updates"): the bits are the same for every size.
+/// updates" and "Blocks of 6 with AVX2"): the bits are the same for every size. AVX-512 keeps
+/// the 4 measured on Zen 5 (blocks above 4 were not measured there).
 pub fn block_for(simd: Simd) -> usize {
     match simd {
         Simd::Portable => 1,
-        Simd::Avx2Fma | Simd::Avx512 => 4,
+        Simd::Avx2Fma => 6,
+        Simd::Avx512 => 4,
     }
 }
 
@@ -286,12 +288,16 @@ fn body<T: Real>(
         1 => pass::<T, 1>(p, layout, gains, coef),
         2 => pass::<T, 2>(p, layout, gains, coef),
         3 => pass::<T, 3>(p, layout, gains, coef),
-        _ => pass::<T, 4>(p, layout, gains, coef),
+        4 => pass::<T, 4>(p, layout, gains, coef),
+        5 => pass::<T, 5>(p, layout, gains, coef),
+        6 => pass::<T, 6>(p, layout, gains, coef),
+        7 => pass::<T, 7>(p, layout, gains, coef),
+        _ => pass::<T, 8>(p, layout, gains, coef),
     }
 }
 
 /// Columns per tile of [`pass`]: the block's `3B` gain vectors over one tile (12 KB for
-/// `f64` at `B = 4`) stay in L1 while the rows stream past them.
+/// `f64` at `B = 4`, 18 KB at `B = 6`) stay in L1 while the rows stream past them.
 const TILE: usize = 128;
 
 /// Every stored entry `p` of row `q`, column `j` (padding included) gets, for `k = 0 … B−1`,

@@ -23,12 +23,14 @@
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 
+use super::blocked::MAX_BLOCK;
+
 /// The checks both versions make (see [`pass_f64`]); returns `n`.
 fn check(p: &[f64], starts: &[usize], u: &[&[f64]], coef: &[&[f64]], nb: usize) -> usize {
     let n = starts.len() - 1;
     assert!(
-        (1..=4).contains(&nb) && u.len() == 3 * nb && coef.len() == 3 * nb,
-        "1 to 4 landmarks"
+        (1..=MAX_BLOCK).contains(&nb) && u.len() == 3 * nb && coef.len() == 3 * nb,
+        "1 to {MAX_BLOCK} landmarks"
     );
     assert!(
         coef.iter().all(|c| c.len() >= n),
@@ -56,7 +58,7 @@ fn check(p: &[f64], starts: &[usize], u: &[&[f64]], coef: &[&[f64]], nb: usize) 
 /// rows measured slower on AMD Zen 3: docs/PERFORMANCE.md).
 const TILE_ROWS: usize = 6;
 
-/// The pass of a block of `nb` landmarks (1 to 4) over the padded triangle `p` with row starts
+/// The pass of a block of `nb` landmarks (1 to [`MAX_BLOCK`]) over the padded triangle `p` with row starts
 /// `starts` (`n + 1` of them), gain vectors `u` and coefficient vectors `coef` (`3·nb` each;
 /// `u[3k + c]` is landmark `k`'s `b_c`, `coef[3k + c][q] = −(b^k_c[q]·(1/s^k_c))`; the gains at
 /// least as long as the widest row, the coefficients `n`). Panics unless every row's width is a
@@ -78,8 +80,8 @@ pub unsafe fn pass_f64(p: &mut [f64], starts: &[usize], u: &[&[f64]], coef: &[&[
     let n = check(p, starts, u, coef, nb);
     let m = 3 * nb;
     let pp = p.as_mut_ptr();
-    let gain: [*const f64; 12] = std::array::from_fn(|t| u[t.min(m - 1)].as_ptr());
-    let cf: [*const f64; 12] = std::array::from_fn(|t| coef[t.min(m - 1)].as_ptr());
+    let gain: [*const f64; 3 * MAX_BLOCK] = std::array::from_fn(|t| u[t.min(m - 1)].as_ptr());
+    let cf: [*const f64; 3 * MAX_BLOCK] = std::array::from_fn(|t| coef[t.min(m - 1)].as_ptr());
     let width = |q: usize| starts[q + 1] - starts[q];
     let mut q0 = 0;
     while q0 < n {
@@ -123,8 +125,8 @@ pub unsafe fn pass_f64(p: &mut [f64], starts: &[usize], u: &[&[f64]], coef: &[&[
 unsafe fn tile<const R: usize>(
     rows: [*mut f64; R],
     q: usize,
-    gain: &[*const f64; 12],
-    cf: &[*const f64; 12],
+    gain: &[*const f64; 3 * MAX_BLOCK],
+    cf: &[*const f64; 3 * MAX_BLOCK],
     m: usize,
     j: usize,
 ) {
