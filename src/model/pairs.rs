@@ -65,7 +65,7 @@ const TILE_ROWS: usize = 6;
 /// multiple of 8 (the padded layout), no row is narrower than the one above, and the lengths
 /// fit.
 ///
-/// Register tiles of [`TILE_ROWS`] rows by 8 columns: the tile's 12 `ymm` accumulators are
+/// Register tiles of 6 rows (`TILE_ROWS`) by 8 columns: the tile's 12 `ymm` accumulators are
 /// loaded once, get all `3·nb` steps (per step two gain chunks loaded and one broadcast
 /// coefficient per row: 12 independent FMAs), and are stored once, as in the micro-kernel of a
 /// small-`k` matrix product. The rows of a tile have the width of its first row or 8 more (the
