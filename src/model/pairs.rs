@@ -58,12 +58,12 @@ fn check(p: &[f64], starts: &[usize], u: &[&[f64]], coef: &[&[f64]], nb: usize) 
 /// rows measured slower on AMD Zen 3: docs/PERFORMANCE.md).
 const TILE_ROWS: usize = 6;
 
-/// The pass of a block of `nb` landmarks (1 to [`MAX_BLOCK`]) over the padded triangle `p` with row starts
-/// `starts` (`n + 1` of them), gain vectors `u` and coefficient vectors `coef` (`3·nb` each;
-/// `u[3k + c]` is landmark `k`'s `b_c`, `coef[3k + c][q] = −(b^k_c[q]·(1/s^k_c))`; the gains at
-/// least as long as the widest row, the coefficients `n`). Panics unless every row's width is a
-/// multiple of 8 (the padded layout), no row is narrower than the one above, and the lengths
-/// fit.
+/// The pass of a block of `nb` landmarks (1 to [`MAX_BLOCK`]) over the padded triangle `p`
+/// with row starts `starts` (`n + 1` of them), gain vectors `u` and coefficient vectors `coef`
+/// (`3·nb` each; `u[3k + c]` is landmark `k`'s `b_c`, `coef[3k + c][q] = −(b^k_c[q]·(1/s^k_c))`;
+/// the gains at least as long as the widest row, the coefficients `n`). Panics unless every
+/// row's width is a multiple of 8 (the padded layout), no row is narrower than the one above,
+/// and the lengths fit.
 ///
 /// Register tiles of 6 rows (`TILE_ROWS`) by 8 columns: the tile's 12 `ymm` accumulators are
 /// loaded once, get all `3·nb` steps (per step two gain chunks loaded and one broadcast
