@@ -32,8 +32,9 @@ use crate::simd::Simd;
 pub const MAX_BLOCK: usize = 8;
 
 /// The block size measured fastest at `simd` (docs/PERFORMANCE.md, "Blocked landmark
-/// updates" and "Blocks of 6 with AVX2"): the bits are the same for every size. AVX-512 keeps
-/// the 4 measured on Zen 5 (blocks above 4 were not measured there).
+/// updates" and, for blocks of 6 with AVX2, "Register tiles for the AVX2 pass"): the bits are
+/// the same for every size. AVX-512 keeps the 4 measured on Zen 5 (blocks above 4 were not
+/// measured there).
 pub fn block_for(simd: Simd) -> usize {
     match simd {
         Simd::Portable => 1,
