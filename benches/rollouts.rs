@@ -243,20 +243,27 @@ fn summary() {
     );
 }
 
+/// A positive definite `n × n` covariance for the kernel benches, `diagonal` on the diagonal and
+/// 0.01 off it, in the padded layout: the layout and the aligned buffer.
+fn covariance(n: usize, diagonal: f64) -> (Layout, Aligned<f64>) {
+    let layout = Layout::padded(n);
+    let mut canonical = vec![0.0; n * (n + 1) / 2];
+    for i in 0..n {
+        for j in 0..=i {
+            canonical[i * (i + 1) / 2 + j] = if i == j { diagonal } else { 0.01 };
+        }
+    }
+    let mut p = Aligned::zeroed(layout.len());
+    layout.load(&canonical, &mut p);
+    (layout, p)
+}
+
 /// One landmark update at paper scale (n = 95, padded layout, aligned buffers), the inner
 /// loop of every TCM rollout; throughput in flops of the flop model (so "Gelem/s" reads as
 /// GFLOP/s). The landmark slot walks through all 30 so every column block is exercised.
 fn bench_joint_update(c: &mut Criterion) {
     let n = 95;
-    let layout = Layout::padded(n);
-    let mut canonical = vec![0.0; n * (n + 1) / 2];
-    for i in 0..n {
-        for j in 0..=i {
-            canonical[i * (i + 1) / 2 + j] = if i == j { 10.0 } else { 0.01 };
-        }
-    }
-    let mut p0 = Aligned::zeroed(layout.len());
-    layout.load(&canonical, &mut p0);
+    let (layout, p0) = covariance(n, 10.0);
     let mut p = p0.clone();
     let mut scratch = Aligned::zeroed(landmark_scratch(&layout));
     let h: [[f64; 8]; 3] =
@@ -293,15 +300,7 @@ fn bench_blocked_update(c: &mut Criterion) {
     let mut group = c.benchmark_group("cpu_kernel");
     for landmarks in [30usize, 100] {
         let n = 5 + 3 * landmarks;
-        let layout = Layout::padded(n);
-        let mut canonical = vec![0.0; n * (n + 1) / 2];
-        for i in 0..n {
-            for j in 0..=i {
-                canonical[i * (i + 1) / 2 + j] = if i == j { n as f64 } else { 0.01 };
-            }
-        }
-        let mut p0 = Aligned::zeroed(layout.len());
-        layout.load(&canonical, &mut p0);
+        let (layout, p0) = covariance(n, n as f64);
         let mut p = p0.clone();
         let mut scratch = Aligned::zeroed(block_scratch(&layout, 4));
         let h: Vec<[[f64; 8]; 3]> = (0..4)
