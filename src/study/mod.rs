@@ -12,6 +12,7 @@
 pub mod compare;
 pub mod paired;
 pub mod runs;
+pub mod signed_rank;
 pub mod spec;
 pub mod stats;
 pub mod store;

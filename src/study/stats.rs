@@ -1,6 +1,10 @@
 //! Statistics of a grid point: n, mean, sample standard deviation and the Student-t interval of
 //! the mean at a confidence level `c` (the spec's `confidence`, default 0.95),
-//! `mean ± t((1 + c)/2, n − 1) · std / √n`. The t quantile is `statrs`'s.
+//! `mean ± t((1 + c)/2, n − 1) · std / √n`. The t quantile is `statrs`'s. Also the standard
+//! normal distribution function and quantile of the paired comparisons ([`normal_cdf`],
+//! [`normal_quantile`]): `Φ` from the `libm` crate's `erfc`, `Φ⁻¹` by Wichura's algorithm
+//! AS 241 (PPND16), with the logarithm of [`crate::math`], so both have the same bits on every
+//! CPU.
 
 use statrs::distribution::{ContinuousCDF as _, StudentsT};
 
@@ -130,9 +134,142 @@ pub fn percent(confidence: f64) -> String {
     format!("{}", (confidence * 100.0 * 1e9).round() / 1e9)
 }
 
+/// The standard normal distribution function `Φ(x) = erfc(−x/√2)/2` (`NaN` for `NaN`).
+pub fn normal_cdf(x: f64) -> f64 {
+    0.5 * libm::erfc(-x / std::f64::consts::SQRT_2)
+}
+
+/// The standard normal quantile `Φ⁻¹(p)` by Wichura's AS 241 (PPND16, relative error about
+/// 1e−16): `−inf` at 0, `inf` at 1, `NaN` outside `[0, 1]` or for `NaN`.
+#[allow(
+    clippy::excessive_precision,
+    reason = "AS 241's coefficients as published, to check the transcription"
+)]
+pub fn normal_quantile(p: f64) -> f64 {
+    const A: [f64; 8] = [
+        3.387_132_872_796_366_608,
+        1.331_416_678_917_843_774_5e2,
+        1.971_590_950_306_551_442_7e3,
+        1.373_169_376_550_946_112_5e4,
+        4.592_195_393_154_987_145_7e4,
+        6.726_577_092_700_870_085_3e4,
+        3.343_057_558_358_812_810_5e4,
+        2.509_080_928_730_122_672_7e3,
+    ];
+    const B: [f64; 8] = [
+        1.0,
+        4.231_333_070_160_091_125_2e1,
+        6.871_870_074_920_579_083e2,
+        5.394_196_021_424_751_107_7e3,
+        2.121_379_430_158_659_586_7e4,
+        3.930_789_580_009_271_061e4,
+        2.872_908_573_572_194_267_4e4,
+        5.226_495_278_852_854_561e3,
+    ];
+    const C: [f64; 8] = [
+        1.423_437_110_749_683_577_34,
+        4.630_337_846_156_545_295_9,
+        5.769_497_221_460_691_405_5,
+        3.647_848_324_763_204_605_04,
+        1.270_458_252_452_368_382_58,
+        2.417_807_251_774_506_117_7e-1,
+        2.272_384_498_926_918_458_33e-2,
+        7.745_450_142_783_414_076_4e-4,
+    ];
+    const D: [f64; 8] = [
+        1.0,
+        2.053_191_626_637_758_821_87,
+        1.676_384_830_183_803_849_4,
+        6.897_673_349_851_000_045_5e-1,
+        1.481_039_764_274_800_745_9e-1,
+        1.519_866_656_361_645_719_66e-2,
+        5.475_938_084_995_344_946e-4,
+        1.050_750_071_644_416_843_24e-9,
+    ];
+    const E: [f64; 8] = [
+        6.657_904_643_501_103_777_2,
+        5.463_784_911_164_114_369_9,
+        1.784_826_539_917_291_335_8,
+        2.965_605_718_285_048_912_3e-1,
+        2.653_218_952_657_612_309_3e-2,
+        1.242_660_947_388_078_438_6e-3,
+        2.711_555_568_743_487_578_15e-5,
+        2.010_334_399_292_288_132_65e-7,
+    ];
+    const F: [f64; 8] = [
+        1.0,
+        5.998_322_065_558_879_376_9e-1,
+        1.369_298_809_227_358_053_1e-1,
+        1.487_536_129_085_061_485_25e-2,
+        7.868_691_311_456_132_591e-4,
+        1.846_318_317_510_054_681_8e-5,
+        1.421_511_758_316_445_888_7e-7,
+        2.044_263_103_389_939_785_64e-15,
+    ];
+    fn poly(c: &[f64; 8], x: f64) -> f64 {
+        c.iter().rev().fold(0.0, |acc, &k| acc * x + k)
+    }
+    if p.is_nan() || !(0.0..=1.0).contains(&p) {
+        return f64::NAN;
+    }
+    if p == 0.0 {
+        return f64::NEG_INFINITY;
+    }
+    if p == 1.0 {
+        return f64::INFINITY;
+    }
+    let q = p - 0.5;
+    if q.abs() <= 0.425 {
+        let r = 0.180_625 - q * q;
+        return q * poly(&A, r) / poly(&B, r);
+    }
+    let tail = if q < 0.0 { p } else { 1.0 - p };
+    let r = (-crate::math::ln(tail)).sqrt();
+    let x = if r <= 5.0 {
+        poly(&C, r - 1.6) / poly(&D, r - 1.6)
+    } else {
+        poly(&E, r - 5.0) / poly(&F, r - 5.0)
+    };
+    if q < 0.0 {
+        -x
+    } else {
+        x
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn normal_functions() {
+        assert!((normal_quantile(0.975) - 1.959_963_984_540_054).abs() < 1e-9);
+        assert!((normal_quantile(0.025) + 1.959_963_984_540_054).abs() < 1e-9);
+        assert_eq!(normal_quantile(0.5), 0.0);
+        assert!((normal_cdf(1.96) - 0.975_002_104_851_780).abs() < 1e-12);
+        assert_eq!(normal_cdf(0.0), 0.5);
+        // Φ(1) − Φ(−1) = erf(1/√2) = 0.682689492137086 (the "68 %" of one standard deviation).
+        assert!((normal_cdf(1.0) - normal_cdf(-1.0) - 0.682_689_492_137_086).abs() < 1e-14);
+        assert!((normal_cdf(-1.0) - 0.158_655_253_931_457).abs() < 1e-14);
+        // Round trips through all three regions of AS 241, the tails to relative 1e-12.
+        for p in [
+            1e-300, 1e-100, 1e-30, 1e-12, 1e-6, 0.01, 0.07, 0.3, 0.5, 0.74, 0.93, 0.999,
+        ] {
+            let x = normal_quantile(p);
+            assert!((normal_cdf(x) - p).abs() <= 1e-12 * p, "p {p}");
+            // Symmetric, where 1 − p is close enough to exact.
+            if p >= 1e-6 {
+                assert!(
+                    (normal_quantile(1.0 - p) + x).abs() <= 1e-8 * x.abs().max(1.0),
+                    "p {p}"
+                );
+            }
+        }
+        assert_eq!(normal_quantile(0.0), f64::NEG_INFINITY);
+        assert_eq!(normal_quantile(1.0), f64::INFINITY);
+        assert!(normal_quantile(1.5).is_nan() && normal_quantile(f64::NAN).is_nan());
+        assert!(normal_cdf(f64::NAN).is_nan());
+    }
 
     #[test]
     fn t_quantiles_match_the_tables() {
