@@ -6,6 +6,15 @@ use std::path::{Path, PathBuf};
 use super::Config;
 use crate::error::{Error, Result};
 
+/// The dotted key of `key` inside the table at `prefix` (`key` itself at the top, `prefix` empty).
+pub fn dotted(prefix: &str, key: &str) -> String {
+    if prefix.is_empty() {
+        key.to_owned()
+    } else {
+        format!("{prefix}.{key}")
+    }
+}
+
 /// Splits `a.b[2]` into (`["a", "b"]`, `Some(2)`).
 fn split_key(key: &str) -> Option<(Vec<&str>, Option<usize>)> {
     let (path, index) = match key.strip_suffix(']') {
@@ -50,11 +59,7 @@ pub fn leaf_keys(v: &toml::Value) -> Vec<String> {
         match v {
             toml::Value::Table(t) => {
                 for (k, x) in t {
-                    let key = if prefix.is_empty() {
-                        k.clone()
-                    } else {
-                        format!("{prefix}.{k}")
-                    };
+                    let key = dotted(prefix, k);
                     walk(&key, x, out);
                 }
             }

@@ -6,6 +6,7 @@ use std::io::ErrorKind;
 use std::path::Path;
 
 use super::{Accumulator, Diff, Shape, Tolerance, BUILD_KEYS, MAX_TEXT_BYTES, RUN_FILES};
+use crate::config::keys::dotted;
 use crate::config::Config;
 use crate::error::{Error, Result};
 
@@ -97,11 +98,7 @@ fn json_leaves(path: &Path) -> Result<Vec<(String, String)>> {
         match v {
             serde_json::Value::Object(m) => {
                 for (k, x) in m {
-                    let key = if prefix.is_empty() {
-                        k.clone()
-                    } else {
-                        format!("{prefix}.{k}")
-                    };
+                    let key = dotted(&prefix, k);
                     walk(key, x, out);
                 }
             }
@@ -130,11 +127,7 @@ fn toml_leaves(path: &Path) -> Result<Vec<(String, String)>> {
         match v {
             toml::Value::Table(t) => {
                 for (k, x) in t {
-                    let key = if prefix.is_empty() {
-                        k.clone()
-                    } else {
-                        format!("{prefix}.{k}")
-                    };
+                    let key = dotted(&prefix, k);
                     walk(key, x, out);
                 }
             }

@@ -4,7 +4,7 @@
 use serde::Deserialize;
 
 use super::{Arm, StudyKind, MAX_AXIS_VALUES};
-use crate::config::keys::{get_path, unknown_key_hint};
+use crate::config::keys::{dotted, get_path, unknown_key_hint};
 use crate::eval::backend::Backend;
 
 #[derive(Deserialize)]
@@ -156,11 +156,7 @@ pub(super) fn raw_arms(
 /// `{ "planner.samples" = 8 }` both give `planner.samples`; arrays are leaves).
 pub(super) fn flatten(prefix: &str, table: &toml::Table, out: &mut Vec<(String, toml::Value)>) {
     for (k, v) in table {
-        let key = if prefix.is_empty() {
-            k.clone()
-        } else {
-            format!("{prefix}.{k}")
-        };
+        let key = dotted(prefix, k);
         match v {
             toml::Value::Table(t) => flatten(&key, t, out),
             _ => out.push((key, v.clone())),
