@@ -17,6 +17,15 @@
 //!    AVX-512, in the kernels of [`super::pairs`] (register tiles, or landmark pairs: many
 //!    independent FMA chains, measured faster).
 //!
+//! For `f64` with AVX2 and FMA (or AVX-512) in the padded layout, steps 1 and 2 run *lazily*,
+//! in the kernel of [`super::sweep`]: no panel is gathered, and landmark ℓ_k's one sweep over
+//! the rows gives the pose's columns ℓ_{k−1}'s step (kept in the panel, which ℓ_1's sweep fills
+//! from `P`), gives ℓ_k's three columns, read from `P`, the steps of `ℓ_1 … ℓ_{k−1}` in
+//! order (and does not keep them: no later landmark reads them), and forms the projection from
+//! the eight values. Each entry gets the same operations in the same order as in the panel,
+//! only later: the same bits, with the panel's stores and loads of the landmark columns and
+//! the separate gather gone.
+//!
 //! So every stored entry sees the fused multiply-adds of `B` single updates with the same
 //! operands in the same order: any `B` gives the bits of `B = 1`, which is
 //! [`joint_update`](super::filter::joint_update) (`tests::blocks_have_the_bits_of_single_updates`).
@@ -175,7 +184,10 @@ fn body<T: Real>(
     let state: [usize; POSE + 3 * MAX_BLOCK] =
         std::array::from_fn(|m| if m < cols { column(m) } else { 0 });
     let starts = layout.starts();
-    for (m, &sc) in state[..cols].iter().enumerate() {
+    // With the lazy sweep (the module docs) there is no gather: the sweeps read `P` itself,
+    // and the first fills the pose's columns of the panel.
+    let lazy = layout.is_padded() && T::has_sweep_rows(simd);
+    for (m, &sc) in state[..if lazy { 0 } else { cols }].iter().enumerate() {
         // Rows above the column's own: their stored entries `(sc, i)` are row `sc`'s first.
         panel[m * w..m * w + sc].copy_from_slice(&p[starts[sc]..starts[sc] + sc]);
     }
@@ -189,7 +201,7 @@ fn body<T: Real>(
     }
     order[..cols].sort_unstable();
     let mut reach = 0;
-    for i in 0..n {
+    for i in 0..if lazy { 0 } else { n } {
         while reach < cols && order[reach].0 <= i {
             reach += 1;
         }
@@ -206,9 +218,14 @@ fn body<T: Real>(
         };
         let base = bases[k];
         let idx = [0, 1, 2, 3, 4, base, base + 1, base + 2];
+        if lazy {
+            // The pose's steps of landmark `k − 1`, landmark `k`'s columns brought up to date,
+            // and the projection, in one sweep (the module docs).
+            lazy_sweep(simd, k, p, layout, panel, base, &h, gains, coef);
+        }
         let bs = &mut gains[3 * k * w..3 * (k + 1) * w];
         // The projection from the panel: the pose columns, then the landmark's.
-        {
+        if !lazy {
             let pc: [&[T]; 8] = std::array::from_fn(|t| {
                 let m = if t < POSE { t } else { POSE + 3 * k + t - POSE };
                 &panel[m * w..m * w + n]
@@ -251,7 +268,7 @@ fn body<T: Real>(
             }
         }
         // The panel columns still to be read get this landmark's step, entry by stored entry.
-        if k + 1 < nb {
+        if k + 1 < nb && !lazy {
             let cv: [&[T]; 3] = std::array::from_fn(|c| &coef[(3 * k + c) * w..][..n]);
             let coef = |q: usize| -> [T; 3] { std::array::from_fn(|c| cv[c][q]) };
             for m in (0..POSE).chain(POSE + 3 * (k + 1)..cols) {
@@ -295,6 +312,100 @@ fn body<T: Real>(
         7 => pass::<T, 7>(p, layout, gains, coef),
         _ => pass::<T, 8>(p, layout, gains, coef),
     }
+}
+
+/// Landmark `k`'s lazy sweep (step 2 in the module docs, in the kernel of [`super::sweep`]):
+/// its gain vectors into `gains` (after those of landmarks `0 … k − 1`), their padding zeroed.
+/// Only for a type and level with that kernel
+/// ([`Kernels::has_sweep_rows`](super::kernel::Kernels::has_sweep_rows)) and the padded layout.
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the block's operands, split for the borrow checker"
+)]
+#[inline(always)]
+fn lazy_sweep<T: Real>(
+    simd: Simd,
+    k: usize,
+    p: &[T],
+    layout: &Layout,
+    panel: &mut [T],
+    base: usize,
+    h: &[[T; 8]; 3],
+    gains: &mut [T],
+    coef: &[T],
+) {
+    let (n, w) = (layout.n(), layout.max_width());
+    let (done, rest) = gains.split_at_mut(3 * k * w);
+    let out = &mut rest[..3 * w];
+    let pose = &mut panel[..POSE * w];
+    let ran = match k {
+        0 => sweep_k::<T, 0>(simd, p, layout, pose, base, h, done, coef, out),
+        1 => sweep_k::<T, 1>(simd, p, layout, pose, base, h, done, coef, out),
+        2 => sweep_k::<T, 2>(simd, p, layout, pose, base, h, done, coef, out),
+        3 => sweep_k::<T, 3>(simd, p, layout, pose, base, h, done, coef, out),
+        4 => sweep_k::<T, 4>(simd, p, layout, pose, base, h, done, coef, out),
+        5 => sweep_k::<T, 5>(simd, p, layout, pose, base, h, done, coef, out),
+        6 => sweep_k::<T, 6>(simd, p, layout, pose, base, h, done, coef, out),
+        _ => sweep_k::<T, 7>(simd, p, layout, pose, base, h, done, coef, out),
+    };
+    assert!(ran, "a sweep kernel for this type and level");
+    for c in 0..3 {
+        out[c * w + n..(c + 1) * w].fill(T::zero());
+    }
+}
+
+/// [`lazy_sweep`] for landmark `K` of the block: its operands (`done` and `coef` hold the
+/// gains and coefficients of landmarks `0 … K − 1`, `pose` the panel's pose columns) gathered
+/// for [`super::sweep::Rows`]; returns whether a kernel ran.
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the block's operands, split for the borrow checker"
+)]
+#[inline(always)]
+fn sweep_k<T: Real, const K: usize>(
+    simd: Simd,
+    p: &[T],
+    layout: &Layout,
+    pose: &mut [T],
+    base: usize,
+    h: &[[T; 8]; 3],
+    done: &[T],
+    coef: &[T],
+    out: &mut [T],
+) -> bool {
+    let w = layout.max_width();
+    let bj: [[&[T]; 3]; K] =
+        std::array::from_fn(|j| std::array::from_fn(|c| &done[(3 * j + c) * w..][..w]));
+    let cj: [[&[T]; 3]; K] =
+        std::array::from_fn(|j| std::array::from_fn(|c| &coef[(3 * j + c) * w..][..w]));
+    // Per column: the pose's `b_{K−1}[c][m]` and `c_{K−1}[c][m]`, the landmark's `b_j[c][sc]`
+    // and `c_j[c][sc]`.
+    let last =
+        |v: &[[&[T]; 3]; K], m: usize, c: usize| if K > 0 { v[K - 1][c][m] } else { T::zero() };
+    let pu: [[T; 3]; POSE] = std::array::from_fn(|m| std::array::from_fn(|c| last(&bj, m, c)));
+    let pq: [[T; 3]; POSE] = std::array::from_fn(|m| std::array::from_fn(|c| last(&cj, m, c)));
+    let at = |v: &[[&[T]; 3]; K]| -> [[[T; 3]; 3]; K] {
+        std::array::from_fn(|j| std::array::from_fn(|r| std::array::from_fn(|c| v[j][c][base + r])))
+    };
+    let (lu, lc) = (at(&bj), at(&cj));
+    let mut it = pose.chunks_exact_mut(w);
+    let mut pc: [&mut [T]; POSE] = std::array::from_fn(|_| it.next().expect("the pose's columns"));
+    let (o0, rest) = out.split_at_mut(w);
+    let (o1, o2) = rest.split_at_mut(w);
+    let mut o = [o0, o1, o2];
+    let rows = super::sweep::Rows {
+        h,
+        base,
+        bj: &bj,
+        cj: &cj,
+        pu: &pu,
+        pq: &pq,
+        lu: &lu,
+        lc: &lc,
+        p,
+        layout,
+    };
+    T::sweep_rows_on::<K>(simd, &rows, &mut pc, &mut o, w)
 }
 
 /// Columns per tile of [`pass`]: the block's `3B` gain vectors over one tile (12 KB for

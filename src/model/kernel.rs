@@ -73,6 +73,26 @@ pub trait Kernels: Copy {
         false
     }
 
+    /// [`super::sweep`]'s kernel over rows `0 … end` where this type has one at `simd`
+    /// (capped at this CPU's level): returns whether it ran; when it returns false nothing was
+    /// touched.
+    fn sweep_rows_on<const K: usize>(
+        simd: Simd,
+        a: &super::sweep::Rows<'_, Self, K>,
+        pc: &mut [&mut [Self]; 5],
+        o: &mut [&mut [Self]; 3],
+        end: usize,
+    ) -> bool {
+        let _ = (simd, a, pc, o, end);
+        false
+    }
+
+    /// Whether [`Kernels::sweep_rows_on`] has a kernel at `simd` for this type.
+    fn has_sweep_rows(simd: Simd) -> bool {
+        let _ = simd;
+        false
+    }
+
     /// [`Kernels::project_block_on`] at this CPU's level.
     #[inline]
     fn project_block(
@@ -371,6 +391,28 @@ impl Kernels for f64 {
             Simd::Avx2Fma => unsafe { fma_f64::rank3(rows, width, c, u) },
             _ => rank3_cols(rows, width, 0, c, u),
         }
+    }
+
+    fn sweep_rows_on<const K: usize>(
+        simd: Simd,
+        a: &super::sweep::Rows<'_, f64, K>,
+        pc: &mut [&mut [f64]; 5],
+        o: &mut [&mut [f64]; 3],
+        end: usize,
+    ) -> bool {
+        match simd.min(Simd::detected()) {
+            // SAFETY: the CPU has the level's instructions (capped at the detected level).
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 | Simd::Avx2Fma => {
+                unsafe { super::sweep::rows_f64::<K>(a, pc, o, end) };
+                true
+            }
+            _ => false,
+        }
+    }
+
+    fn has_sweep_rows(simd: Simd) -> bool {
+        cfg!(target_arch = "x86_64") && simd.min(Simd::detected()) >= Simd::Avx2Fma
     }
 
     fn rank3_pairs_on(

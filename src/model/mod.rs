@@ -16,5 +16,6 @@ pub mod pairs;
 pub mod params;
 pub mod sensor;
 pub mod stacked;
+pub mod sweep;
 
 pub use params::{Params, Real};
