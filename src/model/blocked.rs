@@ -187,27 +187,30 @@ fn body<T: Real>(
     // With the lazy sweep (the module docs) there is no gather: the sweeps read `P` itself,
     // and the first fills the pose's columns of the panel.
     let lazy = layout.is_padded() && T::has_sweep_rows(simd);
-    for (m, &sc) in state[..if lazy { 0 } else { cols }].iter().enumerate() {
-        // Rows above the column's own: their stored entries `(sc, i)` are row `sc`'s first.
-        panel[m * w..m * w + sc].copy_from_slice(&p[starts[sc]..starts[sc] + sc]);
-    }
-    // From the diagonal down: the stored entry `(i, sc)` of each row, row by row (a column at a
-    // time touched a new cache line per entry: a quarter of this function's time at 30
-    // landmarks). The columns in increasing state order, so that row `i`'s are a prefix (those
-    // with `sc ≤ i`), found by one pointer moving down with `i`.
-    let mut order: [(usize, usize); POSE + 3 * MAX_BLOCK] = [(0, 0); POSE + 3 * MAX_BLOCK];
-    for (m, o) in order[..cols].iter_mut().enumerate() {
-        *o = (state[m], m * w);
-    }
-    order[..cols].sort_unstable();
-    let mut reach = 0;
-    for i in 0..if lazy { 0 } else { n } {
-        while reach < cols && order[reach].0 <= i {
-            reach += 1;
+    if !lazy {
+        for (m, &sc) in state[..cols].iter().enumerate() {
+            // Rows above the column's own: their stored entries `(sc, i)` are row `sc`'s
+            // first.
+            panel[m * w..m * w + sc].copy_from_slice(&p[starts[sc]..starts[sc] + sc]);
         }
-        let row = &p[starts[i]..starts[i + 1]];
-        for &(sc, at) in &order[..reach] {
-            panel[at + i] = row[sc];
+        // From the diagonal down: the stored entry `(i, sc)` of each row, row by row (a column
+        // at a time touched a new cache line per entry: a quarter of this function's time at 30
+        // landmarks). The columns in increasing state order, so that row `i`'s are a prefix
+        // (those with `sc ≤ i`), found by one pointer moving down with `i`.
+        let mut order: [(usize, usize); POSE + 3 * MAX_BLOCK] = [(0, 0); POSE + 3 * MAX_BLOCK];
+        for (m, o) in order[..cols].iter_mut().enumerate() {
+            *o = (state[m], m * w);
+        }
+        order[..cols].sort_unstable();
+        let mut reach = 0;
+        for i in 0..n {
+            while reach < cols && order[reach].0 <= i {
+                reach += 1;
+            }
+            let row = &p[starts[i]..starts[i + 1]];
+            for &(sc, at) in &order[..reach] {
+                panel[at + i] = row[sc];
+            }
         }
     }
     let mut inv = [[T::zero(); 3]; MAX_BLOCK];

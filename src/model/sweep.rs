@@ -84,8 +84,8 @@ pub unsafe fn rows_f64<const K: usize>(
     );
     let mut i = 0;
     while i < end {
-        // SAFETY: rows i … i + 8 ≤ end lie in every vector (checked above), and every read of
-        // `p` is inside a row of the layout (each row `q` is wider than `q`: see `chunk`).
+        // SAFETY: AVX2 and FMA (this function's); rows i … i + 8 ≤ end lie in every vector
+        // (checked above).
         unsafe {
             if i >= 8 && i + 8 <= a.base {
                 chunk::<K, ABOVE>(a, pc, o, i, n);
@@ -109,10 +109,11 @@ const BELOW: u8 = 2;
 /// (`8 ≤ i`, `base + 3 ≤ i`), [`MIXED`] chooses per lane.
 ///
 /// # Safety
-/// AVX2 and FMA; rows `i … i + 8` inside every vector; the form's conditions hold. Then every
-/// read of `p` lies in a row of the layout, since each row `q` is wider than `q`: below the
-/// diagonal the four-wide loads of row `q ≥ c0 + 3` at `c0`, above it row `base + r`'s
-/// entries `i … i + 8 ≤ base`.
+/// AVX2 and FMA; rows `i … i + 8` inside every vector (the panel's, the gains', the
+/// coefficients', the outputs': read and written unchecked). The reads of `p` are checked; the
+/// form's conditions keep them inside a row of the layout, since each row `q` is wider than
+/// `q`: below the diagonal the four-wide loads of a row `q ≥ c0 + 3` at `c0`, above it row
+/// `base + r`'s entries `i … i + 8 ≤ base`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[inline]
@@ -298,10 +299,11 @@ impl Cov<'_> {
         ]
     }
 
-    /// Row `q`'s entries `i … i + 8`, i.e. column `q` above its diagonal.
+    /// Row `q`'s entries `i … i + 8`, i.e. column `q` above its diagonal. Panics unless row `q`
+    /// holds them (it does where `q < n` and `i + 8 ≤ q`: the row is wider than `q`).
     ///
     /// # Safety
-    /// AVX; `q < n` and `i + 8 ≤ q` (so that row `q`, wider than `q`, holds them).
+    /// AVX.
     #[inline(always)]
     unsafe fn row_run(&self, q: usize) -> [__m256d; 2] {
         let s = self.starts[q] + self.i;
@@ -309,9 +311,11 @@ impl Cov<'_> {
     }
 
     /// Columns `c0 … c0 + 3`, from four-wide loads of each row and two 4 × 4 transposes.
+    /// Panics unless each row `q < n` of the chunk holds them (it does where `c0 + 3 ≤ i`: the
+    /// row is wider than `q ≥ c0 + 3`).
     ///
     /// # Safety
-    /// AVX; `c0 + 3 ≤ i` (so that each row `q < n`, wider than `q ≥ c0 + 3`, holds them).
+    /// AVX.
     #[inline(always)]
     unsafe fn columns4(&self, c0: usize) -> [[__m256d; 2]; 4] {
         // (No closures here: a closure would not be compiled for AVX.)
